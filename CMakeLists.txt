@@ -1,0 +1,33 @@
+cmake_minimum_required(VERSION 3.25)
+project(radbake VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(RADBAKE_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
+option(RADBAKE_BUILD_TESTS "Build the tests" ON)
+
+add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
+if(RADBAKE_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(Threads REQUIRED)
+find_package(OpenMP REQUIRED)
+find_package(TinyGLTF REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+# OpenImageIO via pkg-config: Debian's CMake config names /usr/include/opencv4, which only
+# exists with libopencv-dev installed.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(OpenImageIO REQUIRED IMPORTED_TARGET OpenImageIO)
+find_package(embree 3 REQUIRED)
+find_package(CLI11 REQUIRED)
+
+add_subdirectory(server)
+if(RADBAKE_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

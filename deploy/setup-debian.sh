@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Installs every Debian 12 package radbake needs to build, test and run.
+# Idempotent: packages already present are not touched, and nothing is printed for them.
+set -euo pipefail
+
+packages=(
+  build-essential cmake ninja-build pkg-config
+  libvulkan-dev mesa-vulkan-drivers vulkan-validationlayers vulkan-tools
+  glslang-tools glslang-dev
+  libtinygltf-dev nlohmann-json3-dev
+  libopenimageio-dev openimageio-tools
+  libboost-all-dev
+  libembree-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  libcli11-dev
+  protobuf-compiler libprotobuf-dev
+  python3
+)
+
+missing=()
+for p in "${packages[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+[ ${#missing[@]} -eq 0 ] && exit 0
+
+sudo=""
+[ "$(id -u)" -ne 0 ] && sudo="sudo"
+echo "setup-debian: installing ${missing[*]}" >&2
+export DEBIAN_FRONTEND=noninteractive
+$sudo apt-get update -qq
+$sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null

@@ -1,0 +1,32 @@
+// The lightmap atlas: where every triangle lies in the square lightmap.
+//
+// If every triangle has TEXCOORD_1 it is used as the atlas (one shared [0,1]^2 layout).
+// Otherwise charts are generated: adjacent triangles whose normals lie within
+// lightmap.chart_angle_deg of the chart's first triangle form a chart, each chart is projected
+// onto its plane at lightmap.texels_per_meter and the charts are shelf-packed with
+// lightmap.padding empty texels between them.
+#pragma once
+
+#include <array>
+#include <vector>
+
+#include "math.h"
+#include "scene.h"
+#include "settings.h"
+
+namespace radbake {
+
+struct Atlas {
+  int resolution = 0;            // width = height, texels
+  bool generated = false;        // false: the scene's TEXCOORD_1
+  double texels_per_meter = 0;   // generated atlases: the density used
+  int chart_count = 0;
+  std::vector<std::array<Vec2, 3>> uv;  // per scene triangle, atlas UV in [0,1]^2
+  std::vector<int> chart;               // per scene triangle
+  double used_fraction = 0;             // packed chart rectangles / atlas area
+};
+
+// Throws SettingsError (naming the key) when an explicit density cannot fit the resolution.
+Atlas build_atlas(const Scene& scene, const Settings& settings);
+
+}  // namespace radbake

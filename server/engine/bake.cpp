@@ -1,0 +1,90 @@
+#include "bake.h"
+
+#include <chrono>
+
+namespace radbake {
+namespace {
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& on_progress) {
+  BakeResult result;
+  result.scene = std::move(scene);
+  result.settings = settings;
+  auto t0 = std::chrono::steady_clock::now();
+  result.atlas = build_atlas(result.scene, settings);
+  result.timings.atlas_ms = ms_since(t0);
+  t0 = std::chrono::steady_clock::now();
+  result.elements = build_elements(result.scene, result.atlas);
+  result.timings.elements_ms = ms_since(t0);
+  t0 = std::chrono::steady_clock::now();
+  auto solver = make_solver(result.scene, result.elements, settings);
+  result.solution = solver->solve(on_progress);
+  result.timings.solve_ms = ms_since(t0);
+  return result;
+}
+
+std::vector<float> atlas_image(const Elements& elements, const std::vector<double>& per_element_rgb) {
+  const std::size_t res = static_cast<std::size_t>(elements.atlas_resolution);
+  std::vector<float> image(res * res * 4, 0.0f);
+  for (std::size_t i = 0; i < elements.size(); ++i) {
+    float* px = &image[static_cast<std::size_t>(elements.texel[i]) * 4];
+    for (int c = 0; c < 3; ++c) px[c] = static_cast<float>(per_element_rgb[3 * i + c]);
+    px[3] = 1.0f;
+  }
+  return image;
+}
+
+nlohmann::json make_report(const BakeResult& r) {
+  using nlohmann::json;
+  const Solution& s = r.solution;
+  json history = json::array();
+  // Every iteration up to 4096 entries; beyond that an even stride, always keeping the last.
+  const std::size_t n = s.history.size(), stride = n > 4096 ? (n + 4095) / 4096 : 1;
+  for (std::size_t i = 0; i < n; ++i)
+    if (i % stride == 0 || i + 1 == n)
+      history.push_back({{"iteration", s.history[i].iteration}, {"residual", s.history[i].residual},
+                         {"elapsed_ms", s.history[i].elapsed_ms}});
+  std::size_t covered_triangles = 0;
+  (void)covered_triangles;
+  json warnings = r.scene.report.warnings;
+  if (r.elements.clipped_triangles > 0)
+    warnings.push_back(std::to_string(r.elements.clipped_triangles) + " triangles lie partly outside the [0,1]^2 atlas; " +
+                       std::to_string(r.elements.clipped_area) + " m^2 not baked");
+  return json{
+      {"radbake_version", "0.1.0"},
+      {"texels", r.elements.size()},
+      {"triangles", r.scene.triangles.size()},
+      {"degenerate_triangles_dropped", r.scene.report.degenerate_triangles},
+      {"primitives_skipped", r.scene.report.skipped_primitives},
+      {"lights", r.scene.lights.size()},
+      {"atlas",
+       {{"resolution", r.atlas.resolution},
+        {"generated", r.atlas.generated},
+        {"texels_per_meter", r.atlas.texels_per_meter},
+        {"charts", r.atlas.chart_count},
+        {"used_fraction", r.atlas.used_fraction}}},
+      {"iterations", s.last.iteration},
+      {"shots", s.last.shots},
+      {"residual", s.last.residual},
+      {"stop_reason", to_string(s.stop_reason)},
+      {"elapsed_ms", r.timings.atlas_ms + r.timings.elements_ms + r.timings.solve_ms},
+      {"timings_ms", {{"atlas", r.timings.atlas_ms}, {"elements", r.timings.elements_ms}, {"solve", r.timings.solve_ms}}},
+      {"energy_w",
+       {{"emitted", s.energy.emitted},
+        {"injected", s.energy.injected},
+        {"absorbed", s.energy.absorbed},
+        {"unshot", s.energy.unshot},
+        {"escaped", s.energy.escaped}}},
+      {"solver", {{"backend", s.backend}, {"device", s.device}}},
+      {"settings", settings_to_json(r.settings)},
+      {"warnings", warnings},
+      {"history", history},
+  };
+}
+
+}  // namespace radbake

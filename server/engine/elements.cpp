@@ -1,0 +1,178 @@
+#include "elements.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace radbake {
+namespace {
+
+// Sutherland-Hodgman against one axis-aligned half-plane.
+void clip(std::vector<Vec2>& poly, int axis, double bound, bool keep_greater, std::vector<Vec2>& scratch) {
+  scratch.clear();
+  auto inside = [&](Vec2 p) { double v = axis == 0 ? p.x : p.y; return keep_greater ? v >= bound : v <= bound; };
+  for (std::size_t i = 0; i < poly.size(); ++i) {
+    const Vec2 a = poly[i], b = poly[(i + 1) % poly.size()];
+    const bool ia = inside(a), ib = inside(b);
+    if (ia) scratch.push_back(a);
+    if (ia != ib) {
+      const double va = axis == 0 ? a.x : a.y, vb = axis == 0 ? b.x : b.y;
+      const double t = (bound - va) / (vb - va);
+      scratch.push_back(a + (b - a) * t);
+    }
+  }
+  poly.swap(scratch);
+}
+
+// Area and centroid of a simple polygon (shoelace).
+std::pair<double, Vec2> area_centroid(const std::vector<Vec2>& poly) {
+  double twice_area = 0;
+  Vec2 c{};
+  for (std::size_t i = 0; i < poly.size(); ++i) {
+    const Vec2 a = poly[i], b = poly[(i + 1) % poly.size()];
+    const double w = cross(a, b);
+    twice_area += w;
+    c = c + (a + b) * w;
+  }
+  if (std::abs(twice_area) < 1e-300) return {0, {}};
+  return {std::abs(twice_area) * 0.5, c * (1.0 / (3.0 * twice_area))};
+}
+
+struct Piece {
+  std::uint32_t texel;
+  std::uint32_t triangle;
+  double area;       // world m^2
+  Vec3 position;     // world centroid of the piece
+  Vec3 reflectance;
+  Vec3 emission;     // radiance
+};
+
+Vec3 material_value(const Scene& scene, const TextureRef& ref, Vec3 factor, const Triangle& t, Vec3 bary) {
+  if (ref.texture < 0) return factor;
+  const auto& uv = ref.texcoord == 0 ? t.uv0 : t.uv1;
+  if ((ref.texcoord == 0 && !t.has_uv0) || (ref.texcoord == 1 && !t.has_uv1)) return factor;
+  const Vec2 at = uv[0] * bary.x + uv[1] * bary.y + uv[2] * bary.z;
+  return factor * scene.textures[ref.texture].sample(at);
+}
+
+}  // namespace
+
+Elements build_elements(const Scene& scene, const Atlas& atlas) {
+  const int res = atlas.resolution;
+  std::vector<Piece> pieces;
+  Elements out;
+  out.atlas_resolution = res;
+  std::vector<Vec2> poly, scratch;
+
+  for (std::size_t ti = 0; ti < scene.triangles.size(); ++ti) {
+    const Triangle& tri = scene.triangles[ti];
+    const Material& mat = scene.materials[tri.material];
+    std::array<Vec2, 3> p;
+    for (int k = 0; k < 3; ++k) p[k] = atlas.uv[ti][k] * static_cast<double>(res);
+    const double uv_area = 0.5 * std::abs(cross(p[1] - p[0], p[2] - p[0]));
+    const double world_area = tri.area();
+    auto add_piece = [&](int x, int y, double piece_uv_area, Vec2 centroid, double world) {
+      // Barycentrics of the centroid in the UV triangle give the world position and the
+      // texture coordinates the material is sampled at.
+      const double d = cross(p[1] - p[0], p[2] - p[0]);
+      Vec3 bary{1.0 / 3, 1.0 / 3, 1.0 / 3};
+      if (std::abs(d) > 0) {
+        const double b1 = cross(centroid - p[0], p[2] - p[0]) / d;
+        const double b2 = cross(p[1] - p[0], centroid - p[0]) / d;
+        bary = {1 - b1 - b2, b1, b2};
+      }
+      (void)piece_uv_area;
+      Piece piece;
+      piece.texel = static_cast<std::uint32_t>(y) * static_cast<std::uint32_t>(res) + static_cast<std::uint32_t>(x);
+      piece.triangle = static_cast<std::uint32_t>(ti);
+      piece.area = world;
+      piece.position = tri.position[0] * bary.x + tri.position[1] * bary.y + tri.position[2] * bary.z;
+      piece.reflectance = material_value(scene, mat.base_color_texture, mat.base_color, tri, bary);
+      piece.emission = material_value(scene, mat.emissive_texture, mat.emission, tri, bary);
+      pieces.push_back(piece);
+    };
+
+    if (!(uv_area > 1e-12)) {
+      // No extent in the atlas: the whole triangle goes to the texel under its UV centroid.
+      ++out.uv_degenerate_triangles;
+      const Vec2 c = (p[0] + p[1] + p[2]) * (1.0 / 3);
+      const int x = static_cast<int>(std::floor(c.x)), y = static_cast<int>(std::floor(c.y));
+      if (x < 0 || y < 0 || x >= res || y >= res) {
+        ++out.clipped_triangles;
+        out.clipped_area += world_area;
+        continue;
+      }
+      add_piece(x, y, 0, c, world_area);
+      continue;
+    }
+    const double world_per_uv = world_area / uv_area;
+    const int x0 = std::max(0, static_cast<int>(std::floor(std::min({p[0].x, p[1].x, p[2].x}))));
+    const int y0 = std::max(0, static_cast<int>(std::floor(std::min({p[0].y, p[1].y, p[2].y}))));
+    const int x1 = std::min(res - 1, static_cast<int>(std::floor(std::max({p[0].x, p[1].x, p[2].x}))));
+    const int y1 = std::min(res - 1, static_cast<int>(std::floor(std::max({p[0].y, p[1].y, p[2].y}))));
+    double kept_uv = 0;
+    for (int y = y0; y <= y1; ++y)
+      for (int x = x0; x <= x1; ++x) {
+        poly.assign(p.begin(), p.end());
+        clip(poly, 0, x, true, scratch);
+        if (poly.size() >= 3) clip(poly, 0, x + 1, false, scratch);
+        if (poly.size() >= 3) clip(poly, 1, y, true, scratch);
+        if (poly.size() >= 3) clip(poly, 1, y + 1, false, scratch);
+        if (poly.size() < 3) continue;
+        const auto [a, c] = area_centroid(poly);
+        if (!(a > 0)) continue;
+        kept_uv += a;
+        add_piece(x, y, a, c, a * world_per_uv);
+      }
+    if (kept_uv < uv_area * (1 - 1e-9)) {
+      ++out.clipped_triangles;
+      out.clipped_area += (uv_area - kept_uv) * world_per_uv;
+    }
+  }
+
+  std::stable_sort(pieces.begin(), pieces.end(), [](const Piece& a, const Piece& b) { return a.texel < b.texel; });
+  for (std::size_t i = 0; i < pieces.size();) {
+    std::size_t j = i;
+    double area = 0, largest = -1;
+    Vec3 position{}, normal{}, reflectance{}, emission{};
+    std::uint32_t dominant = pieces[i].triangle;
+    for (; j < pieces.size() && pieces[j].texel == pieces[i].texel; ++j) {
+      const Piece& pc = pieces[j];
+      area += pc.area;
+      position += pc.position * pc.area;
+      normal += scene.triangles[pc.triangle].normal() * pc.area;
+      reflectance += pc.reflectance * pc.area;
+      emission += pc.emission * pc.area;
+      if (pc.area > largest) largest = pc.area, dominant = pc.triangle;
+    }
+    const std::uint32_t texel = pieces[i].texel;
+    i = j;
+    if (!(area > 0)) continue;
+    position = position / area;
+    normal = length(normal) > 0 ? normalize(normal) : scene.triangles[dominant].normal();
+    reflectance = reflectance / area;
+    const bool two_sided = scene.materials[scene.triangles[dominant].material].double_sided;
+    // Exitance: pi x radiance per emitting face; a two-sided element emits from both faces.
+    emission = emission / area * (kPi * (two_sided ? 2.0 : 1.0));
+
+    out.texel.push_back(texel);
+    out.position_x.push_back(static_cast<float>(position.x));
+    out.position_y.push_back(static_cast<float>(position.y));
+    out.position_z.push_back(static_cast<float>(position.z));
+    out.normal_x.push_back(static_cast<float>(normal.x));
+    out.normal_y.push_back(static_cast<float>(normal.y));
+    out.normal_z.push_back(static_cast<float>(normal.z));
+    out.area.push_back(static_cast<float>(area));
+    out.reflectance_r.push_back(static_cast<float>(reflectance.x));
+    out.reflectance_g.push_back(static_cast<float>(reflectance.y));
+    out.reflectance_b.push_back(static_cast<float>(reflectance.z));
+    out.emission_r.push_back(static_cast<float>(emission.x));
+    out.emission_g.push_back(static_cast<float>(emission.y));
+    out.emission_b.push_back(static_cast<float>(emission.z));
+    out.triangle.push_back(dominant);
+    out.chart.push_back(static_cast<std::uint32_t>(atlas.chart[dominant]));
+    out.two_sided.push_back(two_sided ? 1u : 0u);
+  }
+  return out;
+}
+
+}  // namespace radbake

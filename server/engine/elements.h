@@ -1,0 +1,46 @@
+// Texel elements: every lightmap texel a triangle touches is one radiosity element.
+//
+// Triangles are rasterised conservatively: each triangle is clipped against every texel square
+// it overlaps, so a thin or tiny triangle keeps its texels and each texel's world-space area is
+// exactly the area of the triangle pieces inside it (the areas sum to the triangle areas).
+// An element's position is the area-weighted centroid of its pieces (so it lies on the surface
+// even for texels a triangle only grazes), its normal the area-weighted normal, and its
+// reflectance and emission the area-weighted material values at the pieces' centroids.
+//
+// Struct-of-arrays in 32-bit types so a GPU backend uploads the arrays as they are.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "atlas.h"
+#include "math.h"
+#include "scene.h"
+
+namespace radbake {
+
+struct Elements {
+  int atlas_resolution = 0;
+  std::vector<std::uint32_t> texel;                 // y * resolution + x, ascending
+  std::vector<float> position_x, position_y, position_z;  // world space, metres
+  std::vector<float> normal_x, normal_y, normal_z;        // unit, front face
+  std::vector<float> area;                          // world space, m^2
+  std::vector<float> reflectance_r, reflectance_g, reflectance_b;  // rho in [0, 1]
+  std::vector<float> emission_r, emission_g, emission_b;           // exitance E, W/m^2
+  std::vector<std::uint32_t> triangle;              // scene triangle with the largest piece
+  std::vector<std::uint32_t> chart;
+  std::vector<std::uint32_t> two_sided;             // 1: doubleSided material (see docs/elements.md)
+  std::size_t uv_degenerate_triangles = 0;          // zero UV area: whole area in one texel
+  std::size_t clipped_triangles = 0;                // partly outside [0,1]^2: outside part lost
+  double clipped_area = 0;                          // m^2 lost to clipping
+
+  std::size_t size() const { return texel.size(); }
+  Vec3 position(std::size_t i) const { return {position_x[i], position_y[i], position_z[i]}; }
+  Vec3 normal(std::size_t i) const { return {normal_x[i], normal_y[i], normal_z[i]}; }
+  Vec3 reflectance(std::size_t i) const { return {reflectance_r[i], reflectance_g[i], reflectance_b[i]}; }
+  Vec3 emission(std::size_t i) const { return {emission_r[i], emission_g[i], emission_b[i]}; }
+};
+
+Elements build_elements(const Scene& scene, const Atlas& atlas);
+
+}  // namespace radbake

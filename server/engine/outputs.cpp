@@ -1,0 +1,197 @@
+// The bake's files. Every file is written under a temporary name in the same directory and
+// renamed into place, so a crash never leaves a truncated result behind a final name.
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+
+#include <OpenImageIO/imageio.h>
+#include <tiny_gltf.h>
+
+#include "bake.h"
+
+namespace radbake {
+namespace {
+
+namespace fs = std::filesystem;
+
+void commit(const fs::path& temporary, const fs::path& final_path) {
+  std::error_code ec;
+  fs::rename(temporary, final_path, ec);
+  if (ec) throw std::runtime_error(final_path.string() + ": cannot be written: " + ec.message());
+}
+
+fs::path temporary_for(const fs::path& final_path) {
+  // The extension stays last: OpenImageIO picks the format from it.
+  return final_path.parent_path() / (".tmp-" + final_path.stem().string() + final_path.extension().string());
+}
+
+void write_image(const fs::path& path, int width, int height, int channels, OIIO::TypeDesc type, const void* pixels) {
+  const fs::path tmp = temporary_for(path);
+  auto out = OIIO::ImageOutput::create(tmp.string());
+  if (!out) throw std::runtime_error(path.string() + ": " + OIIO::geterror());
+  OIIO::ImageSpec spec(width, height, channels, type);
+  spec.channelnames = {"R", "G", "B", "A"};
+  spec.alpha_channel = 3;
+  if (type == OIIO::TypeDesc::FLOAT) spec.attribute("compression", "zip");
+  if (!out->open(tmp.string(), spec) || !out->write_image(type, pixels) || !out->close())
+    throw std::runtime_error(path.string() + ": " + out->geterror());
+  commit(tmp, path);
+}
+
+void write_text(const fs::path& path, const std::string& text) {
+  const fs::path tmp = temporary_for(path);
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    out << text;
+    out.close();
+    if (!out) throw std::runtime_error(path.string() + ": cannot be written");
+  }
+  commit(tmp, path);
+}
+
+std::uint8_t encode_srgb(double linear) {
+  linear = std::clamp(linear, 0.0, 1.0);
+  const double e = linear <= 0.0031308 ? 12.92 * linear : 1.055 * std::pow(linear, 1 / 2.4) - 0.055;
+  return static_cast<std::uint8_t>(std::lround(e * 255));
+}
+
+// Exposure from the 99th percentile of covered texels' luminance, then x / (1 + x): bright
+// emitters do not wash out the walls.
+std::vector<std::uint8_t> tonemap(const std::vector<float>& rgba) {
+  std::vector<double> luminance;
+  for (std::size_t p = 0; p < rgba.size() / 4; ++p)
+    if (rgba[p * 4 + 3] > 0) luminance.push_back(0.2126 * rgba[p * 4] + 0.7152 * rgba[p * 4 + 1] + 0.0722 * rgba[p * 4 + 2]);
+  double white = 1;
+  if (!luminance.empty()) {
+    const std::size_t k = std::min(luminance.size() - 1, luminance.size() * 99 / 100);
+    std::nth_element(luminance.begin(), luminance.begin() + static_cast<long>(k), luminance.end());
+    if (luminance[k] > 0) white = luminance[k];
+  }
+  const double exposure = 2.0 / white;  // the 99th percentile lands at 2/(1+2) before sRGB
+  std::vector<std::uint8_t> out(rgba.size());
+  for (std::size_t p = 0; p < rgba.size() / 4; ++p) {
+    for (int c = 0; c < 3; ++c) {
+      const double x = rgba[p * 4 + c] * exposure;
+      out[p * 4 + c] = encode_srgb(x / (1 + x));
+    }
+    out[p * 4 + 3] = rgba[p * 4 + 3] > 0 ? 255 : 0;
+  }
+  return out;
+}
+
+template <typename T>
+int add_accessor(tinygltf::Model& model, const std::vector<T>& values, int components, int type, bool with_bounds) {
+  tinygltf::Buffer& buffer = model.buffers[0];
+  while (buffer.data.size() % 4) buffer.data.push_back(0);
+  tinygltf::BufferView view;
+  view.buffer = 0;
+  view.byteOffset = buffer.data.size();
+  view.byteLength = values.size() * sizeof(T);
+  view.target = TINYGLTF_TARGET_ARRAY_BUFFER;
+  const auto* bytes = reinterpret_cast<const unsigned char*>(values.data());
+  buffer.data.insert(buffer.data.end(), bytes, bytes + view.byteLength);
+  model.bufferViews.push_back(view);
+  tinygltf::Accessor acc;
+  acc.bufferView = static_cast<int>(model.bufferViews.size()) - 1;
+  acc.componentType = TINYGLTF_COMPONENT_TYPE_FLOAT;
+  acc.count = values.size() / components;
+  acc.type = type;
+  if (with_bounds) {
+    acc.minValues.assign(components, 1e300);
+    acc.maxValues.assign(components, -1e300);
+    for (std::size_t i = 0; i < values.size(); ++i) {
+      acc.minValues[i % components] = std::min<double>(acc.minValues[i % components], values[i]);
+      acc.maxValues[i % components] = std::max<double>(acc.maxValues[i % components], values[i]);
+    }
+  }
+  model.accessors.push_back(acc);
+  return static_cast<int>(model.accessors.size()) - 1;
+}
+
+// The baked triangles in world space, one primitive per material, with the lightmap UVs as
+// TEXCOORD_1: what a viewer needs to apply irradiance.exr as a light map.
+std::string baked_scene_glb(const BakeResult& r) {
+  tinygltf::Model model;
+  model.asset.version = "2.0";
+  model.asset.generator = "radbake 0.1.0";
+  model.buffers.resize(1);
+  for (const Material& m : r.scene.materials) {
+    tinygltf::Material out;
+    out.name = m.name;
+    out.pbrMetallicRoughness.baseColorFactor = {m.base_color.x, m.base_color.y, m.base_color.z, 1.0};
+    out.pbrMetallicRoughness.metallicFactor = 0;
+    out.pbrMetallicRoughness.roughnessFactor = 1;
+    const double peak = std::max({m.emission.x, m.emission.y, m.emission.z});
+    if (peak > 0) {
+      out.emissiveFactor = {m.emission.x / peak, m.emission.y / peak, m.emission.z / peak};
+      if (peak != 1) {
+        tinygltf::Value::Object strength;
+        strength["emissiveStrength"] = tinygltf::Value(peak);
+        out.extensions["KHR_materials_emissive_strength"] = tinygltf::Value(strength);
+        if (std::find(model.extensionsUsed.begin(), model.extensionsUsed.end(), "KHR_materials_emissive_strength") ==
+            model.extensionsUsed.end())
+          model.extensionsUsed.push_back("KHR_materials_emissive_strength");
+      }
+    }
+    out.doubleSided = m.double_sided;
+    model.materials.push_back(out);
+  }
+  tinygltf::Mesh mesh;
+  mesh.name = "baked";
+  for (std::size_t mat = 0; mat < r.scene.materials.size(); ++mat) {
+    std::vector<float> position, normal, uv1;
+    for (std::size_t t = 0; t < r.scene.triangles.size(); ++t) {
+      const Triangle& tri = r.scene.triangles[t];
+      if (tri.material != static_cast<int>(mat)) continue;
+      const Vec3 n = tri.normal();
+      for (int k = 0; k < 3; ++k) {
+        for (int a = 0; a < 3; ++a) position.push_back(static_cast<float>(tri.position[k][a]));
+        for (int a = 0; a < 3; ++a) normal.push_back(static_cast<float>(n[a]));
+        uv1.push_back(static_cast<float>(r.atlas.uv[t][k].x));
+        uv1.push_back(static_cast<float>(r.atlas.uv[t][k].y));
+      }
+    }
+    if (position.empty()) continue;
+    tinygltf::Primitive prim;
+    prim.mode = TINYGLTF_MODE_TRIANGLES;
+    prim.material = static_cast<int>(mat);
+    prim.attributes["POSITION"] = add_accessor(model, position, 3, TINYGLTF_TYPE_VEC3, true);
+    prim.attributes["NORMAL"] = add_accessor(model, normal, 3, TINYGLTF_TYPE_VEC3, false);
+    prim.attributes["TEXCOORD_1"] = add_accessor(model, uv1, 2, TINYGLTF_TYPE_VEC2, false);
+    mesh.primitives.push_back(prim);
+  }
+  model.meshes.push_back(mesh);
+  tinygltf::Node node;
+  node.mesh = 0;
+  node.name = "baked";
+  model.nodes.push_back(node);
+  tinygltf::Scene scene;
+  scene.nodes = {0};
+  model.scenes.push_back(scene);
+  model.defaultScene = 0;
+  std::ostringstream stream;
+  tinygltf::TinyGLTF writer;
+  if (!writer.WriteGltfSceneToStream(&model, stream, false, true)) throw std::runtime_error("scene.glb: tinygltf could not write it");
+  return stream.str();
+}
+
+}  // namespace
+
+void write_outputs(const BakeResult& result, const fs::path& dir) {
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) throw std::runtime_error(dir.string() + ": cannot create: " + ec.message());
+  const int res = result.elements.atlas_resolution;
+  const std::vector<float> irradiance = atlas_image(result.elements, result.solution.irradiance);
+  const std::vector<float> radiosity = atlas_image(result.elements, result.solution.radiosity);
+  write_image(dir / "irradiance.exr", res, res, 4, OIIO::TypeDesc::FLOAT, irradiance.data());
+  write_image(dir / "radiosity.exr", res, res, 4, OIIO::TypeDesc::FLOAT, radiosity.data());
+  const std::vector<std::uint8_t> preview = tonemap(radiosity);
+  write_image(dir / "preview.png", res, res, 4, OIIO::TypeDesc::UINT8, preview.data());
+  write_text(dir / "scene.glb", baked_scene_glb(result));
+  write_text(dir / "report.json", make_report(result).dump(2) + "\n");
+}
+
+}  // namespace radbake

@@ -1,0 +1,352 @@
+#include "reference_solver.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+
+#include <embree3/rtcore.h>
+
+namespace radbake {
+namespace {
+
+// Power of a light as radbake counts it, summed over channels; directional lights have no
+// finite output, so their power is what reaches the scene (counted when shot).
+double spot_attenuation(const Light& light, double cos_angle) {
+  const double cos_outer = std::cos(light.outer_cone), cos_inner = std::cos(light.inner_cone);
+  const double t = std::clamp((cos_angle - cos_outer) / std::max(cos_inner - cos_outer, 1e-9), 0.0, 1.0);
+  return t * t;
+}
+
+double light_solid_angle_weight(const Light& light) {
+  if (light.type == Light::Type::point) return 4 * kPi;
+  // 2 pi integral of the attenuation over the cone, by the midpoint rule (smooth integrand).
+  const int steps = 4096;
+  double sum = 0;
+  for (int i = 0; i < steps; ++i) {
+    const double theta = (i + 0.5) / steps * light.outer_cone;
+    sum += spot_attenuation(light, std::cos(theta)) * std::sin(theta);
+  }
+  return 2 * kPi * sum * light.outer_cone / steps;
+}
+
+}  // namespace
+
+const char* to_string(StopReason reason) {
+  switch (reason) {
+    case StopReason::converged: return "converged";
+    case StopReason::max_iterations: return "max_iterations";
+    case StopReason::max_seconds: return "max_seconds";
+    case StopReason::cancelled: return "cancelled";
+  }
+  return "unknown";
+}
+
+struct ReferenceSolver::Impl {
+  const Scene& scene;
+  const Elements& elements;
+  Settings settings;
+  RTCDevice device = nullptr;
+  RTCScene rtc_scene = nullptr;
+  double ray_offset = 0;
+  Solution solution;
+  std::vector<double> patch_power;                  // unshot power per patch, for selection
+  std::vector<std::vector<std::uint32_t>> patch_members;
+  std::vector<std::uint32_t> patch_of;
+  std::vector<double> delivered_scratch;            // per receiver, one shot
+  bool lights_shot = false;
+  std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
+
+  Impl(const Scene& s, const Elements& e, const Settings& st) : scene(s), elements(e), settings(st) {
+    device = rtcNewDevice("threads=0");
+    if (!device) throw std::runtime_error("Embree: rtcNewDevice failed");
+    rtc_scene = rtcNewScene(device);
+    RTCGeometry geometry = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_TRIANGLE);
+    auto* vertices = static_cast<float*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
+                                                                 3 * sizeof(float), scene.triangles.size() * 3));
+    auto* indices = static_cast<unsigned*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
+                                                                   3 * sizeof(unsigned), scene.triangles.size()));
+    for (std::size_t t = 0; t < scene.triangles.size(); ++t)
+      for (int k = 0; k < 3; ++k) {
+        const Vec3 p = scene.triangles[t].position[k];
+        vertices[(t * 3 + k) * 3 + 0] = static_cast<float>(p.x);
+        vertices[(t * 3 + k) * 3 + 1] = static_cast<float>(p.y);
+        vertices[(t * 3 + k) * 3 + 2] = static_cast<float>(p.z);
+        indices[t * 3 + k] = static_cast<unsigned>(t * 3 + k);
+      }
+    rtcCommitGeometry(geometry);
+    rtcAttachGeometry(rtc_scene, geometry);
+    rtcReleaseGeometry(geometry);
+    rtcCommitScene(rtc_scene);
+    if (rtcGetDeviceError(device) != RTC_ERROR_NONE) throw std::runtime_error("Embree: scene build failed");
+
+    // Rays leave surfaces this far along the normal, so they do not hit their own triangle:
+    // well below a texel, well above float rounding at the scene's coordinates.
+    const double extent = std::max({std::abs(scene.bounds_min.x), std::abs(scene.bounds_min.y), std::abs(scene.bounds_min.z),
+                                    std::abs(scene.bounds_max.x), std::abs(scene.bounds_max.y), std::abs(scene.bounds_max.z)});
+    ray_offset = std::max(1e-5 * scene.diagonal(), 4e-7 * extent);
+
+    const std::size_t n = elements.size();
+    solution.irradiance.assign(3 * n, 0);
+    solution.radiosity.assign(3 * n, 0);
+    solution.unshot.assign(3 * n, 0);
+    solution.backend = "reference";
+    solution.device = "cpu (Embree " + std::to_string(RTC_VERSION_MAJOR) + "." + std::to_string(RTC_VERSION_MINOR) + ")";
+    delivered_scratch.assign(n, 0);
+    for (std::size_t i = 0; i < n; ++i) {
+      const Vec3 emission = elements.emission(i);
+      for (int c = 0; c < 3; ++c) solution.radiosity[3 * i + c] = solution.unshot[3 * i + c] = emission[c];
+      solution.energy.emitted += channel_sum(emission) * elements.area[i];
+    }
+    solution.energy.injected = solution.energy.emitted;
+    for (const Light& light : scene.lights)
+      if (light.type != Light::Type::directional)
+        solution.energy.emitted += channel_sum(light.intensity) * light_solid_angle_weight(light);
+
+    const int p = settings.solver_patch_size, res = elements.atlas_resolution;
+    const int patches_per_row = (res + p - 1) / p;
+    patch_of.resize(n);
+    patch_power.assign(static_cast<std::size_t>(patches_per_row) * patches_per_row, 0);
+    patch_members.resize(patch_power.size());
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::uint32_t x = elements.texel[i] % res, y = elements.texel[i] / res;
+      patch_of[i] = (y / p) * patches_per_row + x / p;
+      patch_members[patch_of[i]].push_back(static_cast<std::uint32_t>(i));
+      patch_power[patch_of[i]] += unshot_power(i);
+    }
+  }
+
+  ~Impl() {
+    if (rtc_scene) rtcReleaseScene(rtc_scene);
+    if (device) rtcReleaseDevice(device);
+  }
+
+  double unshot_power(std::size_t i) const {
+    return (solution.unshot[3 * i] + solution.unshot[3 * i + 1] + solution.unshot[3 * i + 2]) * elements.area[i];
+  }
+
+  // Which side of element j faces point q: +1 front, -1 back (two-sided only), 0 none.
+  int facing(std::size_t j, Vec3 to_q) const {
+    const double c = dot(elements.normal(j), to_q);
+    if (c > 0) return 1;
+    if (c < 0 && elements.two_sided[j]) return -1;
+    return 0;
+  }
+
+  bool visible(Vec3 from, Vec3 to) const {
+    RTCIntersectContext context;
+    rtcInitIntersectContext(&context);
+    RTCRay ray{};
+    ray.org_x = static_cast<float>(from.x), ray.org_y = static_cast<float>(from.y), ray.org_z = static_cast<float>(from.z);
+    const Vec3 d = to - from;
+    ray.dir_x = static_cast<float>(d.x), ray.dir_y = static_cast<float>(d.y), ray.dir_z = static_cast<float>(d.z);
+    ray.tnear = 0;
+    ray.tfar = 1.0f - 1e-5f;
+    ray.mask = 0xFFFFFFFFu;
+    rtcOccluded1(rtc_scene, &context, &ray);
+    return ray.tfar >= 0;  // Embree sets tfar to -inf on a hit
+  }
+
+  // Adds `dh` (W/m^2 per channel) of irradiance to receiver j and returns the received power.
+  double receive(std::size_t j, Vec3 dh) {
+    const Vec3 rho = elements.reflectance(j);
+    for (int c = 0; c < 3; ++c) {
+      solution.irradiance[3 * j + c] += dh[c];
+      solution.radiosity[3 * j + c] += rho[c] * dh[c];
+      solution.unshot[3 * j + c] += rho[c] * dh[c];
+    }
+    return channel_sum(dh) * elements.area[j];
+  }
+
+  // Shoots element i's unshot radiosity to every receiver; returns the power that arrived.
+  double shoot_element(std::size_t i) {
+    const Vec3 u{solution.unshot[3 * i], solution.unshot[3 * i + 1], solution.unshot[3 * i + 2]};
+    const Vec3 ci = elements.position(i), ni = elements.normal(i);
+    const double area_i = elements.area[i];
+    const bool two_sided_i = elements.two_sided[i] != 0;
+    const int m = settings.solver_subdisks;
+    const double sub_area = area_i / (m * m), side = std::sqrt(area_i);
+    Vec3 t, b;
+    orthonormal_basis(ni, t, b);
+    const std::size_t n = elements.size();
+    const long count = static_cast<long>(n);
+#pragma omp parallel for schedule(dynamic, 256)
+    for (long jl = 0; jl < count; ++jl) {
+      const std::size_t j = static_cast<std::size_t>(jl);
+      delivered_scratch[j] = 0;
+      if (j == i) continue;
+      const Vec3 cj = elements.position(j);
+      const Vec3 to_shooter = ci - cj;
+      const int side_j = facing(j, to_shooter);
+      const double cos_i_centre = -dot(ni, to_shooter);
+      const int side_i = cos_i_centre > 0 ? 1 : (two_sided_i && cos_i_centre < 0 ? -1 : 0);
+      if (side_j == 0 || side_i == 0) continue;
+      const Vec3 nj = elements.normal(j) * side_j, ni_facing = ni * side_i;
+      double f = 0;
+      for (int a = 0; a < m; ++a)
+        for (int c = 0; c < m; ++c) {
+          const Vec3 s = ci + t * (((a + 0.5) / m - 0.5) * side) + b * (((c + 0.5) / m - 0.5) * side);
+          const Vec3 d = s - cj;
+          const double r2 = dot(d, d), r = std::sqrt(r2);
+          f += point_to_disk(sub_area, dot(nj, d) / r, -dot(ni_facing, d) / r, r2);
+        }
+      if (two_sided_i) f *= 0.5;  // a two-sided element sends half its exitance out of each face
+      if (f <= 0) continue;
+      if (!visible(cj + nj * ray_offset, ci + ni_facing * ray_offset)) continue;
+      delivered_scratch[j] = receive(j, u * f);
+    }
+    double delivered = 0;
+    for (std::size_t j = 0; j < n; ++j) delivered += delivered_scratch[j];
+    return delivered;
+  }
+
+  // Lambert's law from one light; returns the power that arrived.
+  double shoot_light(const Light& light) {
+    const std::size_t n = elements.size();
+    const long count = static_cast<long>(n);
+    const double far = 4 * scene.diagonal() + 1;
+#pragma omp parallel for schedule(dynamic, 256)
+    for (long jl = 0; jl < count; ++jl) {
+      const std::size_t j = static_cast<std::size_t>(jl);
+      delivered_scratch[j] = 0;
+      const Vec3 cj = elements.position(j);
+      Vec3 to_light;
+      double scale;
+      if (light.type == Light::Type::directional) {
+        to_light = -light.direction;
+        scale = 1;
+      } else {
+        to_light = light.position - cj;
+        const double r2 = dot(to_light, to_light);
+        if (!(r2 > 0)) continue;
+        scale = 1 / r2;
+        to_light = to_light / std::sqrt(r2);
+        if (light.type == Light::Type::spot) scale *= spot_attenuation(light, dot(light.direction, -to_light));
+      }
+      const int side = facing(j, to_light);
+      if (side == 0 || scale <= 0) continue;
+      const Vec3 nj = elements.normal(j) * side;
+      const double cos_j = dot(nj, to_light);
+      const Vec3 target = light.type == Light::Type::directional ? cj + to_light * far : light.position;
+      if (!visible(cj + nj * ray_offset, target)) continue;
+      delivered_scratch[j] = receive(j, light.intensity * (scale * cos_j));
+    }
+    double delivered = 0;
+    for (std::size_t j = 0; j < n; ++j) delivered += delivered_scratch[j];
+    return delivered;
+  }
+
+  void refresh_patch_power() {
+    std::fill(patch_power.begin(), patch_power.end(), 0.0);
+    for (std::size_t i = 0; i < elements.size(); ++i) patch_power[patch_of[i]] += unshot_power(i);
+  }
+
+  void record(std::int64_t iterations_done) {
+    solution.last.iteration = iterations_done;
+    solution.last.residual = residual();
+    solution.last.elapsed_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    solution.history.push_back(solution.last);
+  }
+
+  double total_unshot() const {
+    double s = 0;
+    for (std::size_t i = 0; i < elements.size(); ++i) s += unshot_power(i);
+    return s;
+  }
+
+  double residual() const {
+    return solution.energy.injected > 0 ? solution.energy.unshot / solution.energy.injected : 0.0;
+  }
+};
+
+ReferenceSolver::ReferenceSolver(const Scene& scene, const Elements& elements, const Settings& settings)
+    : impl_(std::make_unique<Impl>(scene, elements, settings)) {
+  impl_->solution.energy.unshot = impl_->total_unshot();
+}
+
+ReferenceSolver::~ReferenceSolver() = default;
+
+void ReferenceSolver::shoot_lights() {
+  Impl& s = *impl_;
+  if (s.lights_shot) return;
+  s.lights_shot = true;
+  for (const Light& light : s.scene.lights) {
+    const double delivered = s.shoot_light(light);
+    s.solution.energy.injected += delivered;
+    if (light.type == Light::Type::directional) {
+      s.solution.energy.emitted += delivered;  // no finite output: it is what reaches the scene
+    } else {
+      s.solution.energy.escaped += channel_sum(light.intensity) * light_solid_angle_weight(light) - delivered;
+    }
+    ++s.solution.last.shots;
+    s.solution.energy.unshot = s.total_unshot();
+    s.record(s.solution.last.iteration + 1);
+  }
+  s.refresh_patch_power();
+}
+
+bool ReferenceSolver::shoot_next_patch() {
+  Impl& s = *impl_;
+  const auto best = std::max_element(s.patch_power.begin(), s.patch_power.end());
+  if (best == s.patch_power.end() || !(*best > 0)) return false;
+  const std::size_t patch = static_cast<std::size_t>(best - s.patch_power.begin());
+  for (std::uint32_t i : s.patch_members[patch]) {
+    const double shot = s.unshot_power(i);
+    if (!(shot > 0)) continue;
+    const double delivered = s.shoot_element(i);
+    s.solution.energy.escaped += shot - delivered;
+    for (int c = 0; c < 3; ++c) s.solution.unshot[3 * i + c] = 0;
+    ++s.solution.last.shots;
+  }
+  // Receivers anywhere may have gained unshot power: recompute the selection table.
+  s.refresh_patch_power();
+  s.solution.energy.unshot = s.total_unshot();
+  s.record(s.solution.last.iteration + 1);
+  return true;
+}
+
+EnergyBalance ReferenceSolver::energy() const {
+  EnergyBalance e = impl_->solution.energy;
+  e.absorbed = 0;
+  for (std::size_t j = 0; j < impl_->elements.size(); ++j) {
+    const Vec3 rho = impl_->elements.reflectance(j);
+    for (int c = 0; c < 3; ++c) e.absorbed += (1 - rho[c]) * impl_->solution.irradiance[3 * j + c] * impl_->elements.area[j];
+  }
+  e.unshot = impl_->total_unshot();
+  return e;
+}
+
+double ReferenceSolver::residual() const { return impl_->residual(); }
+const Solution& ReferenceSolver::state() const { return impl_->solution; }
+
+Solution ReferenceSolver::solve(const ProgressCallback& on_progress) {
+  Impl& s = *impl_;
+  s.start = std::chrono::steady_clock::now();
+  shoot_lights();
+  s.solution.stop_reason = StopReason::converged;
+  while (true) {
+    if (s.residual() <= s.settings.solver_stop_residual) break;
+    if (s.solution.last.iteration >= s.settings.solver_max_iterations) {
+      s.solution.stop_reason = StopReason::max_iterations;
+      break;
+    }
+    if (s.settings.solver_max_seconds > 0 && s.solution.last.elapsed_ms >= s.settings.solver_max_seconds * 1000) {
+      s.solution.stop_reason = StopReason::max_seconds;
+      break;
+    }
+    if (!shoot_next_patch()) break;
+    if (on_progress && !on_progress(s.solution.last)) {
+      s.solution.stop_reason = StopReason::cancelled;
+      break;
+    }
+  }
+  s.solution.energy = energy();
+  return s.solution;
+}
+
+std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings) {
+  if (settings.solver_backend == "reference") return std::make_unique<ReferenceSolver>(scene, elements, settings);
+  throw SettingsError("solver.backend", "unknown backend '" + settings.solver_backend + "'");
+}
+
+}  // namespace radbake

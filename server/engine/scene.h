@@ -1,0 +1,103 @@
+// A glTF 2.0 scene flattened to world-space triangles, materials and punctual lights.
+//
+// Units (docs/units.md): positions in metres; a material's emission (emissiveFactor x
+// KHR_materials_emissive_strength x emissiveTexture) is the surface's radiance L; its exitance is
+// pi*L per emitting face. Point and spot light intensity (colour x intensity) is a radiant
+// intensity I (per sr); a directional light's is the irradiance on a surface facing it.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <span>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "math.h"
+
+namespace radbake {
+
+// A scene the loader refuses; the message names the offending glTF element.
+class SceneError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// A decoded texture in linear RGB (sRGB-encoded images are linearised when decoded).
+struct Texture {
+  int width = 0, height = 0;
+  std::vector<float> rgb;  // row-major, 3 floats per pixel
+  bool repeat_s = true, repeat_t = true;
+  bool mirror_s = false, mirror_t = false;
+
+  // Bilinear lookup honouring the sampler's wrap modes.
+  Vec3 sample(Vec2 uv) const;
+};
+
+struct TextureRef {
+  int texture = -1;  // index into Scene::textures, -1 = none
+  int texcoord = 0;  // TEXCOORD_n set (0 or 1)
+};
+
+struct Material {
+  std::string name;
+  Vec3 base_color{1, 1, 1};  // diffuse reflectance rho
+  TextureRef base_color_texture;
+  Vec3 emission{0, 0, 0};  // radiance L = emissiveFactor x emissive strength
+  TextureRef emissive_texture;
+  bool double_sided = false;
+};
+
+struct Triangle {
+  std::array<Vec3, 3> position;  // world space, counter-clockwise seen from the front
+  std::array<Vec2, 3> uv0{}, uv1{};
+  bool has_uv0 = false, has_uv1 = false;
+  int material = 0;  // index into Scene::materials
+  // Where it came from, for messages and for writing the result back into the glTF.
+  int node = -1, mesh = -1, primitive = -1;
+  std::array<std::uint32_t, 3> vertex{};  // vertex indices within the primitive
+  bool flipped = false;  // winding reversed because the node's transform mirrors
+
+  Vec3 normal() const { return normalize(cross(position[1] - position[0], position[2] - position[0])); }
+  double area() const { return 0.5 * length(cross(position[1] - position[0], position[2] - position[0])); }
+};
+
+struct Light {
+  enum class Type { point, spot, directional };
+  Type type = Type::point;
+  std::string name;
+  Vec3 intensity{1, 1, 1};  // colour x intensity
+  Vec3 position{};          // world space (point, spot)
+  Vec3 direction{0, 0, -1}; // world space, the way light travels (spot, directional)
+  double inner_cone = 0, outer_cone = kPi / 4;  // radians (spot)
+  double range = 0;         // ignored: radbake uses the physical inverse-square law
+};
+
+struct LoadReport {
+  std::size_t degenerate_triangles = 0;  // zero-area triangles dropped
+  std::size_t skipped_primitives = 0;    // points and lines
+  std::vector<std::string> warnings;
+};
+
+struct Scene {
+  std::vector<Triangle> triangles;
+  std::vector<Material> materials;
+  std::vector<Texture> textures;
+  std::vector<Light> lights;
+  LoadReport report;
+  Vec3 bounds_min{}, bounds_max{};
+  bool every_triangle_has_uv1 = false;
+
+  double diagonal() const { return length(bounds_max - bounds_min); }
+};
+
+// Reads glTF 2.0 JSON or GLB from memory. Only GLB buffers and data: URIs are read; anything
+// else (files, network) is refused. Throws SceneError naming the offending element.
+Scene load_scene(std::span<const std::uint8_t> bytes);
+Scene load_scene_file(const std::filesystem::path& path);
+
+// Decodes sRGB to linear (the glTF transfer function).
+float srgb_to_linear(float encoded);
+
+}  // namespace radbake

@@ -1,0 +1,620 @@
+// glTF 2.0 / GLB -> Scene. tinygltf parses; this file validates everything it reads, because
+// scenes arrive from the network: every index is range-checked, every accessor is bounds-checked
+// with overflow-safe arithmetic, and only embedded data is read.
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <limits>
+#include <optional>
+
+#include <nlohmann/json.hpp>
+#include <tiny_gltf.h>
+
+#include "scene.h"
+
+namespace radbake {
+namespace {
+
+using Matrix = std::array<double, 16>;  // column-major, as glTF stores it
+
+constexpr Matrix kIdentity = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+
+Matrix multiply(const Matrix& a, const Matrix& b) {
+  Matrix r{};
+  for (int c = 0; c < 4; ++c)
+    for (int row = 0; row < 4; ++row) {
+      double s = 0;
+      for (int k = 0; k < 4; ++k) s += a[k * 4 + row] * b[c * 4 + k];
+      r[c * 4 + row] = s;
+    }
+  return r;
+}
+
+Vec3 transform_point(const Matrix& m, Vec3 p) {
+  return {m[0] * p.x + m[4] * p.y + m[8] * p.z + m[12], m[1] * p.x + m[5] * p.y + m[9] * p.z + m[13],
+          m[2] * p.x + m[6] * p.y + m[10] * p.z + m[14]};
+}
+
+Vec3 transform_direction(const Matrix& m, Vec3 d) {
+  return {m[0] * d.x + m[4] * d.y + m[8] * d.z, m[1] * d.x + m[5] * d.y + m[9] * d.z,
+          m[2] * d.x + m[6] * d.y + m[10] * d.z};
+}
+
+double determinant3(const Matrix& m) {
+  return m[0] * (m[5] * m[10] - m[9] * m[6]) - m[4] * (m[1] * m[10] - m[9] * m[2]) +
+         m[8] * (m[1] * m[6] - m[5] * m[2]);
+}
+
+Matrix node_matrix(const tinygltf::Node& node, const std::string& where) {
+  Matrix m = kIdentity;
+  if (!node.matrix.empty()) {
+    if (node.matrix.size() != 16) throw SceneError(where + ".matrix: needs 16 numbers");
+    std::copy(node.matrix.begin(), node.matrix.end(), m.begin());
+  } else {
+    Vec3 t{}, s{1, 1, 1};
+    std::array<double, 4> q{0, 0, 0, 1};
+    if (!node.translation.empty()) {
+      if (node.translation.size() != 3) throw SceneError(where + ".translation: needs 3 numbers");
+      t = {node.translation[0], node.translation[1], node.translation[2]};
+    }
+    if (!node.scale.empty()) {
+      if (node.scale.size() != 3) throw SceneError(where + ".scale: needs 3 numbers");
+      s = {node.scale[0], node.scale[1], node.scale[2]};
+    }
+    if (!node.rotation.empty()) {
+      if (node.rotation.size() != 4) throw SceneError(where + ".rotation: needs 4 numbers");
+      std::copy(node.rotation.begin(), node.rotation.end(), q.begin());
+      const double len = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+      if (!(len > 0) || !std::isfinite(len)) throw SceneError(where + ".rotation: not a unit quaternion");
+      for (double& c : q) c /= len;
+    }
+    const double x = q[0], y = q[1], z = q[2], w = q[3];
+    const Matrix r = {1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w), 0,
+                      2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w), 0,
+                      2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y), 0,
+                      0, 0, 0, 1};
+    for (int c = 0; c < 3; ++c)
+      for (int row = 0; row < 3; ++row) m[c * 4 + row] = r[c * 4 + row] * s[c];
+    m[12] = t.x, m[13] = t.y, m[14] = t.z;
+  }
+  for (double v : m)
+    if (!std::isfinite(v)) throw SceneError(where + ": transform is not finite");
+  return m;
+}
+
+// Checked a + b and a * b on 64-bit sizes: accessor arithmetic must not wrap.
+std::uint64_t add_checked(std::uint64_t a, std::uint64_t b, const std::string& where) {
+  std::uint64_t r;
+  if (__builtin_add_overflow(a, b, &r)) throw SceneError(where + ": size overflows");
+  return r;
+}
+std::uint64_t mul_checked(std::uint64_t a, std::uint64_t b, const std::string& where) {
+  std::uint64_t r;
+  if (__builtin_mul_overflow(a, b, &r)) throw SceneError(where + ": size overflows");
+  return r;
+}
+
+// Reads one accessor into doubles, `components` per element, normalising integer types as glTF
+// says. Every byte read is proven inside both the buffer view and the buffer.
+std::vector<double> read_accessor(const tinygltf::Model& model, int index, int expected_type,
+                                  bool allow_normalized_ints, const std::string& where) {
+  const std::string acc_where = "accessors[" + std::to_string(index) + "] (" + where + ")";
+  if (index < 0 || index >= static_cast<int>(model.accessors.size()))
+    throw SceneError(where + ": accessor index " + std::to_string(index) + " does not exist");
+  const tinygltf::Accessor& acc = model.accessors[index];
+  if (acc.sparse.isSparse) throw SceneError(acc_where + ": sparse accessors are not supported");
+  if (acc.type != expected_type)
+    throw SceneError(acc_where + ": has type " + std::to_string(acc.type) + ", expected " +
+                     std::to_string(expected_type));
+  const int components = tinygltf::GetNumComponentsInType(static_cast<std::uint32_t>(acc.type));
+  const int component_size = tinygltf::GetComponentSizeInBytes(static_cast<std::uint32_t>(acc.componentType));
+  if (components <= 0 || component_size <= 0)
+    throw SceneError(acc_where + ": unknown type or componentType");
+  const bool is_float = acc.componentType == TINYGLTF_COMPONENT_TYPE_FLOAT;
+  if (!is_float && !allow_normalized_ints)
+    throw SceneError(acc_where + ": componentType must be FLOAT");
+  if (!is_float && !acc.normalized && expected_type != TINYGLTF_TYPE_SCALAR)
+    throw SceneError(acc_where + ": integer components must be normalized");
+  if (acc.bufferView < 0 || acc.bufferView >= static_cast<int>(model.bufferViews.size()))
+    throw SceneError(acc_where + ": bufferView " + std::to_string(acc.bufferView) + " does not exist");
+  const tinygltf::BufferView& view = model.bufferViews[acc.bufferView];
+  const std::string view_where = "bufferViews[" + std::to_string(acc.bufferView) + "]";
+  if (view.buffer < 0 || view.buffer >= static_cast<int>(model.buffers.size()))
+    throw SceneError(view_where + ": buffer " + std::to_string(view.buffer) + " does not exist");
+  const std::vector<unsigned char>& data = model.buffers[view.buffer].data;
+
+  const std::uint64_t element_size = static_cast<std::uint64_t>(components) * component_size;
+  const std::uint64_t stride = view.byteStride ? view.byteStride : element_size;
+  if (stride < element_size) throw SceneError(view_where + ": byteStride is smaller than an element");
+  const std::uint64_t view_end = add_checked(view.byteOffset, view.byteLength, view_where);
+  if (view_end > data.size())
+    throw SceneError(view_where + ": extends past the end of buffer " + std::to_string(view.buffer));
+  if (acc.count == 0) return {};
+  const std::uint64_t last = add_checked(
+      add_checked(acc.byteOffset, mul_checked(stride, acc.count - 1, acc_where), acc_where),
+      element_size, acc_where);
+  if (last > view.byteLength)
+    throw SceneError(acc_where + ": count " + std::to_string(acc.count) + " x stride " +
+                     std::to_string(stride) + " from byteOffset " + std::to_string(acc.byteOffset) +
+                     " reads past the end of " + view_where);
+
+  std::vector<double> out(mul_checked(acc.count, static_cast<std::uint64_t>(components), acc_where));
+  const unsigned char* base = data.data() + view.byteOffset + acc.byteOffset;
+  for (std::size_t i = 0; i < acc.count; ++i) {
+    const unsigned char* element = base + i * stride;
+    for (int c = 0; c < components; ++c) {
+      const unsigned char* p = element + c * component_size;
+      double v = 0;
+      switch (acc.componentType) {
+        case TINYGLTF_COMPONENT_TYPE_FLOAT: { float f; std::memcpy(&f, p, 4); v = f; break; }
+        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: v = *p; if (acc.normalized) v /= 255.0; break;
+        case TINYGLTF_COMPONENT_TYPE_BYTE: { auto s = static_cast<signed char>(*p); v = acc.normalized ? std::max(s / 127.0, -1.0) : s; break; }
+        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: { std::uint16_t u; std::memcpy(&u, p, 2); v = acc.normalized ? u / 65535.0 : u; break; }
+        case TINYGLTF_COMPONENT_TYPE_SHORT: { std::int16_t s; std::memcpy(&s, p, 2); v = acc.normalized ? std::max(s / 32767.0, -1.0) : s; break; }
+        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT: { std::uint32_t u; std::memcpy(&u, p, 4); v = u; break; }
+        default: throw SceneError(acc_where + ": unsupported componentType " + std::to_string(acc.componentType));
+      }
+      out[i * components + c] = v;
+    }
+  }
+  return out;
+}
+
+std::vector<std::uint32_t> read_indices(const tinygltf::Model& model, int index, std::size_t vertex_count,
+                                        const std::string& where) {
+  const tinygltf::Accessor* acc =
+      (index >= 0 && index < static_cast<int>(model.accessors.size())) ? &model.accessors[index] : nullptr;
+  if (acc && acc->componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE &&
+      acc->componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT &&
+      acc->componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT)
+    throw SceneError(where + ": indices must be unsigned integers");
+  const std::vector<double> raw = read_accessor(model, index, TINYGLTF_TYPE_SCALAR, true, where);
+  std::vector<std::uint32_t> out(raw.size());
+  for (std::size_t i = 0; i < raw.size(); ++i) {
+    if (raw[i] >= static_cast<double>(vertex_count))
+      throw SceneError(where + ": index " + std::to_string(static_cast<std::uint64_t>(raw[i])) + " at position " +
+                       std::to_string(i) + " is past the " + std::to_string(vertex_count) + " vertices");
+    out[i] = static_cast<std::uint32_t>(raw[i]);
+  }
+  return out;
+}
+
+// Refuses nesting deep enough to exhaust the stack of a recursive JSON parser.
+void check_json_depth(std::string_view json) {
+  int depth = 0;
+  bool in_string = false, escaped = false;
+  for (char c : json) {
+    if (in_string) {
+      if (escaped) escaped = false;
+      else if (c == '\\') escaped = true;
+      else if (c == '"') in_string = false;
+    } else if (c == '"') {
+      in_string = true;
+    } else if (c == '[' || c == '{') {
+      if (++depth > 256) throw SceneError("glTF JSON: nested deeper than 256 levels");
+    } else if (c == ']' || c == '}') {
+      --depth;
+    }
+  }
+}
+
+std::uint32_t read_u32(std::span<const std::uint8_t> bytes, std::size_t offset) {
+  std::uint32_t v;
+  std::memcpy(&v, bytes.data() + offset, 4);
+  return v;  // GLB is little-endian, as is every target we build for
+}
+
+// Extracts the JSON chunk of a GLB, checking the container's own lengths.
+std::string_view glb_json(std::span<const std::uint8_t> bytes) {
+  if (bytes.size() < 20) throw SceneError("GLB: file is " + std::to_string(bytes.size()) + " bytes, shorter than its headers");
+  const std::uint32_t version = read_u32(bytes, 4), length = read_u32(bytes, 8);
+  if (version != 2) throw SceneError("GLB: version " + std::to_string(version) + ", expected 2");
+  if (length != bytes.size())
+    throw SceneError("GLB: header says " + std::to_string(length) + " bytes, file has " + std::to_string(bytes.size()));
+  const std::uint32_t json_length = read_u32(bytes, 12), json_type = read_u32(bytes, 16);
+  if (json_type != 0x4E4F534Au) throw SceneError("GLB: first chunk is not JSON");
+  if (json_length > bytes.size() - 20) throw SceneError("GLB: JSON chunk runs past the end of the file");
+  return {reinterpret_cast<const char*>(bytes.data() + 20), json_length};
+}
+
+// Only data embedded in the file is read: a URI must be a data: URI (or absent, for the GLB
+// buffer). Checked on the raw JSON before tinygltf sees it, so nothing is ever fetched.
+void refuse_external_uris(std::string_view json_text) {
+  check_json_depth(json_text);
+  const nlohmann::json doc = nlohmann::json::parse(json_text.begin(), json_text.end(), nullptr, false);
+  if (doc.is_discarded()) throw SceneError("glTF JSON: not valid JSON");
+  if (!doc.is_object()) throw SceneError("glTF JSON: top level is not an object");
+  for (const char* section : {"buffers", "images"}) {
+    auto it = doc.find(section);
+    if (it == doc.end() || !it->is_array()) continue;
+    for (std::size_t i = 0; i < it->size(); ++i) {
+      const nlohmann::json& entry = (*it)[i];
+      if (!entry.is_object()) continue;
+      auto uri = entry.find("uri");
+      if (uri == entry.end()) continue;
+      const std::string where = std::string(section) + "[" + std::to_string(i) + "].uri";
+      if (!uri->is_string()) throw SceneError(where + ": not a string");
+      const std::string& text = uri->get_ref<const std::string&>();
+      if (text.rfind("data:", 0) != 0) {
+        throw SceneError(where + ": external URI '" + text.substr(0, 80) +
+                         "' refused: only GLB buffers and data: URIs are read");
+      }
+    }
+  }
+}
+
+// tinygltf's file-system hooks, all refusing: a second guard behind refuse_external_uris.
+bool no_file_exists(const std::string&, void*) { return false; }
+std::string no_expand(const std::string& path, void*) { return path; }
+bool no_read(std::vector<unsigned char>*, std::string* err, const std::string& path, void*) {
+  if (err) *err += "refused to read '" + path + "': only embedded data is read\n";
+  return false;
+}
+bool no_write(std::string* err, const std::string&, const std::vector<unsigned char>&, void*) {
+  if (err) *err += "writing is disabled\n";
+  return false;
+}
+
+Texture decode_texture(const tinygltf::Model& model, int texture_index, bool srgb, const std::string& where) {
+  if (texture_index < 0 || texture_index >= static_cast<int>(model.textures.size()))
+    throw SceneError(where + ": texture " + std::to_string(texture_index) + " does not exist");
+  const tinygltf::Texture& tex = model.textures[texture_index];
+  const std::string tex_where = "textures[" + std::to_string(texture_index) + "]";
+  if (tex.source < 0 || tex.source >= static_cast<int>(model.images.size()))
+    throw SceneError(tex_where + ".source: image " + std::to_string(tex.source) + " does not exist");
+  const tinygltf::Image& image = model.images[tex.source];
+  const std::string image_where = "images[" + std::to_string(tex.source) + "]";
+  const int bytes_per_component = image.bits == 16 ? 2 : 1;
+  if (image.width <= 0 || image.height <= 0 || image.component < 1 || image.component > 4 ||
+      (image.bits != 8 && image.bits != 16))
+    throw SceneError(image_where + ": could not be decoded");
+  const std::uint64_t expected = static_cast<std::uint64_t>(image.width) * image.height * image.component * bytes_per_component;
+  if (image.image.size() < expected) throw SceneError(image_where + ": decoded size does not match");
+  Texture out;
+  out.width = image.width;
+  out.height = image.height;
+  out.rgb.resize(static_cast<std::size_t>(image.width) * image.height * 3);
+  for (std::size_t p = 0; p < static_cast<std::size_t>(image.width) * image.height; ++p) {
+    for (int c = 0; c < 3; ++c) {
+      const int source_channel = image.component >= 3 ? c : 0;  // grey images repeat their channel
+      const std::size_t at = (p * image.component + source_channel) * bytes_per_component;
+      float v = bytes_per_component == 2
+                    ? static_cast<float>(image.image[at] | (image.image[at + 1] << 8)) / 65535.0f
+                    : static_cast<float>(image.image[at]) / 255.0f;
+      out.rgb[p * 3 + c] = srgb ? srgb_to_linear(v) : v;
+    }
+  }
+  if (tex.sampler >= 0 && tex.sampler < static_cast<int>(model.samplers.size())) {
+    const tinygltf::Sampler& s = model.samplers[tex.sampler];
+    out.repeat_s = s.wrapS != TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE;
+    out.repeat_t = s.wrapT != TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE;
+    out.mirror_s = s.wrapS == TINYGLTF_TEXTURE_WRAP_MIRRORED_REPEAT;
+    out.mirror_t = s.wrapT == TINYGLTF_TEXTURE_WRAP_MIRRORED_REPEAT;
+  }
+  return out;
+}
+
+class Loader {
+ public:
+  explicit Loader(const tinygltf::Model& model) : model_(model) {}
+
+  Scene run() {
+    load_materials();
+    std::vector<int> roots;
+    if (!model_.scenes.empty()) {
+      const int scene_index = model_.defaultScene >= 0 ? model_.defaultScene : 0;
+      if (scene_index >= static_cast<int>(model_.scenes.size()))
+        throw SceneError("scene: default scene " + std::to_string(scene_index) + " does not exist");
+      roots = model_.scenes[scene_index].nodes;
+    } else {
+      // No scenes: every node that is nobody's child is a root.
+      std::vector<bool> is_child(model_.nodes.size(), false);
+      for (const auto& node : model_.nodes)
+        for (int c : node.children)
+          if (c >= 0 && c < static_cast<int>(is_child.size())) is_child[c] = true;
+      for (std::size_t i = 0; i < model_.nodes.size(); ++i)
+        if (!is_child[i]) roots.push_back(static_cast<int>(i));
+    }
+    std::vector<int> path;
+    for (int root : roots) visit(root, kIdentity, path);
+    finish();
+    return std::move(scene_);
+  }
+
+ private:
+  int texture_slot(int texture_index, bool srgb, const std::string& where) {
+    const auto key = std::make_pair(texture_index, srgb);
+    auto it = texture_slots_.find(key);
+    if (it != texture_slots_.end()) return it->second;
+    scene_.textures.push_back(decode_texture(model_, texture_index, srgb, where));
+    const int slot = static_cast<int>(scene_.textures.size()) - 1;
+    texture_slots_[key] = slot;
+    return slot;
+  }
+
+  TextureRef texture_ref(const tinygltf::TextureInfo& info, const std::string& where) {
+    if (info.index < 0) return {};
+    if (info.texCoord < 0 || info.texCoord > 1)
+      throw SceneError(where + ".texCoord: TEXCOORD_" + std::to_string(info.texCoord) + " is not supported (0 or 1)");
+    return {texture_slot(info.index, true, where), info.texCoord};
+  }
+
+  void load_materials() {
+    for (std::size_t i = 0; i < model_.materials.size(); ++i) {
+      const tinygltf::Material& m = model_.materials[i];
+      const std::string where = "materials[" + std::to_string(i) + "]";
+      Material out;
+      out.name = m.name.empty() ? where : m.name;
+      const auto& bc = m.pbrMetallicRoughness.baseColorFactor;
+      if (bc.size() != 4) throw SceneError(where + ".pbrMetallicRoughness.baseColorFactor: needs 4 numbers");
+      out.base_color = {bc[0], bc[1], bc[2]};
+      if (!is_finite(out.base_color) || std::min({bc[0], bc[1], bc[2]}) < 0 || std::max({bc[0], bc[1], bc[2]}) > 1)
+        throw SceneError(where + ".pbrMetallicRoughness.baseColorFactor: must be in [0, 1]");
+      out.base_color_texture = texture_ref(m.pbrMetallicRoughness.baseColorTexture, where + ".pbrMetallicRoughness.baseColorTexture");
+      if (m.emissiveFactor.size() != 3) throw SceneError(where + ".emissiveFactor: needs 3 numbers");
+      double strength = 1;
+      auto ext = m.extensions.find("KHR_materials_emissive_strength");
+      if (ext != m.extensions.end() && ext->second.Has("emissiveStrength")) {
+        const tinygltf::Value& v = ext->second.Get("emissiveStrength");
+        if (!v.IsNumber()) throw SceneError(where + ".extensions.KHR_materials_emissive_strength.emissiveStrength: not a number");
+        strength = v.GetNumberAsDouble();
+        if (!(strength >= 0) || !std::isfinite(strength))
+          throw SceneError(where + ".extensions.KHR_materials_emissive_strength.emissiveStrength: must be finite and >= 0");
+      }
+      out.emission = Vec3{m.emissiveFactor[0], m.emissiveFactor[1], m.emissiveFactor[2]} * strength;
+      if (!is_finite(out.emission) || std::min({out.emission.x, out.emission.y, out.emission.z}) < 0)
+        throw SceneError(where + ".emissiveFactor: must be finite and >= 0");
+      tinygltf::TextureInfo emissive_info;
+      emissive_info.index = m.emissiveTexture.index;
+      emissive_info.texCoord = m.emissiveTexture.texCoord;
+      out.emissive_texture = texture_ref(emissive_info, where + ".emissiveTexture");
+      out.double_sided = m.doubleSided;
+      scene_.materials.push_back(std::move(out));
+    }
+  }
+
+  int default_material() {
+    if (default_material_ < 0) {
+      Material m;
+      m.name = "(glTF default material)";
+      scene_.materials.push_back(m);
+      default_material_ = static_cast<int>(scene_.materials.size()) - 1;
+      scene_.report.warnings.push_back("a primitive has no material: using the glTF default (white, reflectance 1)");
+    }
+    return default_material_;
+  }
+
+  void visit(int node_index, const Matrix& parent, std::vector<int>& path) {
+    const std::string where = "nodes[" + std::to_string(node_index) + "]";
+    if (node_index < 0 || node_index >= static_cast<int>(model_.nodes.size()))
+      throw SceneError(where + ": does not exist");
+    if (std::find(path.begin(), path.end(), node_index) != path.end())
+      throw SceneError(where + ": node hierarchy has a cycle");
+    if (path.size() > 1000) throw SceneError(where + ": node hierarchy deeper than 1000");
+    const tinygltf::Node& node = model_.nodes[node_index];
+    const Matrix world = multiply(parent, node_matrix(node, where));
+    if (node.mesh >= 0) {
+      if (node.mesh >= static_cast<int>(model_.meshes.size())) throw SceneError(where + ".mesh: mesh " + std::to_string(node.mesh) + " does not exist");
+      load_mesh(node_index, node.mesh, world);
+    } else if (node.mesh < -1) {
+      throw SceneError(where + ".mesh: mesh " + std::to_string(node.mesh) + " does not exist");
+    }
+    auto ext = node.extensions.find("KHR_lights_punctual");
+    if (ext != node.extensions.end() && ext->second.Has("light")) load_light(where, ext->second.Get("light"), world);
+    path.push_back(node_index);
+    for (int child : node.children) visit(child, world, path);
+    path.pop_back();
+  }
+
+  void load_light(const std::string& node_where, const tinygltf::Value& index_value, const Matrix& world) {
+    const std::string where = node_where + ".extensions.KHR_lights_punctual.light";
+    if (!index_value.IsInt()) throw SceneError(where + ": not an integer");
+    const int index = index_value.GetNumberAsInt();
+    if (index < 0 || index >= static_cast<int>(model_.lights.size())) throw SceneError(where + ": light " + std::to_string(index) + " does not exist");
+    const tinygltf::Light& l = model_.lights[index];
+    const std::string light_where = "extensions.KHR_lights_punctual.lights[" + std::to_string(index) + "]";
+    Light out;
+    out.name = l.name.empty() ? light_where : l.name;
+    Vec3 color{1, 1, 1};
+    if (!l.color.empty()) {
+      if (l.color.size() != 3) throw SceneError(light_where + ".color: needs 3 numbers");
+      color = {l.color[0], l.color[1], l.color[2]};
+    }
+    out.intensity = color * l.intensity;
+    if (!is_finite(out.intensity) || std::min({out.intensity.x, out.intensity.y, out.intensity.z}) < 0)
+      throw SceneError(light_where + ": colour x intensity must be finite and >= 0");
+    if (l.type == "point") out.type = Light::Type::point;
+    else if (l.type == "spot") out.type = Light::Type::spot;
+    else if (l.type == "directional") out.type = Light::Type::directional;
+    else throw SceneError(light_where + ".type: unknown light type '" + l.type + "'");
+    out.position = transform_point(world, {0, 0, 0});
+    const Vec3 dir = transform_direction(world, {0, 0, -1});
+    if (!(length(dir) > 0) || !is_finite(dir)) throw SceneError(node_where + ": transform collapses the light's direction");
+    out.direction = normalize(dir);
+    out.inner_cone = l.spot.innerConeAngle;
+    out.outer_cone = l.spot.outerConeAngle;
+    if (out.type == Light::Type::spot &&
+        !(out.inner_cone >= 0 && out.inner_cone < out.outer_cone && out.outer_cone <= kPi / 2))
+      throw SceneError(light_where + ".spot: need 0 <= innerConeAngle < outerConeAngle <= pi/2");
+    out.range = l.range;
+    if (l.range > 0) scene_.report.warnings.push_back(light_where + ".range is ignored: light falls off by the inverse-square law");
+    scene_.lights.push_back(out);
+  }
+
+  void load_mesh(int node_index, int mesh_index, const Matrix& world) {
+    const tinygltf::Mesh& mesh = model_.meshes[mesh_index];
+    const bool mirrored = determinant3(world) < 0;
+    for (std::size_t p = 0; p < mesh.primitives.size(); ++p) {
+      const tinygltf::Primitive& prim = mesh.primitives[p];
+      const std::string where = "meshes[" + std::to_string(mesh_index) + "].primitives[" + std::to_string(p) + "]";
+      if (prim.mode != TINYGLTF_MODE_TRIANGLES && prim.mode != TINYGLTF_MODE_TRIANGLE_STRIP &&
+          prim.mode != TINYGLTF_MODE_TRIANGLE_FAN) {
+        ++scene_.report.skipped_primitives;
+        scene_.report.warnings.push_back(where + ": mode " + std::to_string(prim.mode) + " is not triangles; skipped");
+        continue;
+      }
+      auto pos_it = prim.attributes.find("POSITION");
+      if (pos_it == prim.attributes.end()) throw SceneError(where + ".attributes: no POSITION");
+      const std::vector<double> positions = read_accessor(model_, pos_it->second, TINYGLTF_TYPE_VEC3, false, where + ".attributes.POSITION");
+      const std::size_t vertex_count = positions.size() / 3;
+      for (std::size_t i = 0; i < positions.size(); ++i)
+        if (!std::isfinite(positions[i]))
+          throw SceneError(where + ".attributes.POSITION: vertex " + std::to_string(i / 3) + " is not finite (NaN or Inf)");
+      std::array<std::vector<double>, 2> uvs;
+      for (int set = 0; set < 2; ++set) {
+        auto it = prim.attributes.find("TEXCOORD_" + std::to_string(set));
+        if (it == prim.attributes.end()) continue;
+        const std::string uv_where = where + ".attributes.TEXCOORD_" + std::to_string(set);
+        uvs[set] = read_accessor(model_, it->second, TINYGLTF_TYPE_VEC2, true, uv_where);
+        if (uvs[set].size() / 2 != vertex_count) throw SceneError(uv_where + ": count differs from POSITION");
+        for (double v : uvs[set])
+          if (!std::isfinite(v)) throw SceneError(uv_where + ": not finite");
+      }
+      std::vector<std::uint32_t> indices;
+      if (prim.indices >= 0) {
+        indices = read_indices(model_, prim.indices, vertex_count, where + ".indices");
+      } else {
+        indices.resize(vertex_count);
+        for (std::size_t i = 0; i < vertex_count; ++i) indices[i] = static_cast<std::uint32_t>(i);
+      }
+      int material = prim.material;
+      if (material < 0) material = default_material();
+      else if (material >= static_cast<int>(model_.materials.size()))
+        throw SceneError(where + ".material: material " + std::to_string(material) + " does not exist");
+
+      auto emit = [&](std::uint32_t a, std::uint32_t b, std::uint32_t c, std::uint32_t triangle_index) {
+        Triangle t;
+        t.vertex = {a, b, c};
+        if (mirrored) std::swap(t.vertex[1], t.vertex[2]);  // mirrored transforms reverse the winding
+        t.flipped = mirrored;
+        for (int k = 0; k < 3; ++k) {
+          const std::uint32_t v = t.vertex[k];
+          t.position[k] = transform_point(world, {positions[v * 3], positions[v * 3 + 1], positions[v * 3 + 2]});
+          if (!uvs[0].empty()) t.uv0[k] = {uvs[0][v * 2], uvs[0][v * 2 + 1]};
+          if (!uvs[1].empty()) t.uv1[k] = {uvs[1][v * 2], uvs[1][v * 2 + 1]};
+        }
+        t.has_uv0 = !uvs[0].empty();
+        t.has_uv1 = !uvs[1].empty();
+        t.material = material;
+        t.node = node_index, t.mesh = mesh_index, t.primitive = static_cast<int>(p);
+        (void)triangle_index;
+        const double area = t.area();
+        if (!(area > 0) || !std::isfinite(area) || !is_finite(t.normal())) {
+          ++scene_.report.degenerate_triangles;
+          return;
+        }
+        scene_.triangles.push_back(t);
+      };
+      if (prim.mode == TINYGLTF_MODE_TRIANGLES) {
+        if (indices.size() % 3 != 0)
+          scene_.report.warnings.push_back(where + ": index count is not a multiple of 3; the rest is ignored");
+        for (std::size_t i = 0; i + 2 < indices.size(); i += 3)
+          emit(indices[i], indices[i + 1], indices[i + 2], static_cast<std::uint32_t>(i / 3));
+      } else if (prim.mode == TINYGLTF_MODE_TRIANGLE_STRIP) {
+        for (std::size_t i = 0; i + 2 < indices.size(); ++i) {
+          if (i % 2 == 0) emit(indices[i], indices[i + 1], indices[i + 2], static_cast<std::uint32_t>(i));
+          else emit(indices[i + 1], indices[i], indices[i + 2], static_cast<std::uint32_t>(i));
+        }
+      } else {
+        for (std::size_t i = 1; i + 1 < indices.size(); ++i)
+          emit(indices[0], indices[i], indices[i + 1], static_cast<std::uint32_t>(i - 1));
+      }
+    }
+  }
+
+  void finish() {
+    if (scene_.triangles.empty()) throw SceneError("scene: no triangles to bake");
+    Vec3 lo{1e300, 1e300, 1e300}, hi{-1e300, -1e300, -1e300};
+    bool all_uv1 = true;
+    for (const Triangle& t : scene_.triangles) {
+      all_uv1 = all_uv1 && t.has_uv1;
+      for (const Vec3& p : t.position)
+        for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], p[a]), hi[a] = std::max(hi[a], p[a]);
+    }
+    scene_.bounds_min = lo;
+    scene_.bounds_max = hi;
+    scene_.every_triangle_has_uv1 = all_uv1;
+    if (scene_.report.degenerate_triangles > 0)
+      scene_.report.warnings.push_back(std::to_string(scene_.report.degenerate_triangles) + " zero-area triangles dropped");
+  }
+
+  const tinygltf::Model& model_;
+  Scene scene_;
+  std::map<std::pair<int, bool>, int> texture_slots_;
+  int default_material_ = -1;
+};
+
+}  // namespace
+
+float srgb_to_linear(float encoded) {
+  return encoded <= 0.04045f ? encoded / 12.92f : std::pow((encoded + 0.055f) / 1.055f, 2.4f);
+}
+
+Vec3 Texture::sample(Vec2 uv) const {
+  auto wrap = [](double t, int size, bool repeat, bool mirror) {
+    const double x = t * size - 0.5;
+    return std::pair{x, std::array{repeat, mirror}};
+  };
+  auto texel_index = [](long i, int size, bool repeat, bool mirror) -> long {
+    if (!repeat) return std::clamp(i, 0L, static_cast<long>(size) - 1);
+    if (mirror) {
+      const long period = 2L * size;
+      long m = ((i % period) + period) % period;
+      return m < size ? m : period - 1 - m;
+    }
+    return ((i % size) + size) % size;
+  };
+  const auto [fx, ws] = wrap(uv.x, width, repeat_s, mirror_s);
+  const auto [fy, wt] = wrap(uv.y, height, repeat_t, mirror_t);
+  if (!std::isfinite(fx) || !std::isfinite(fy) || std::abs(fx) > 1e9 || std::abs(fy) > 1e9) return {0, 0, 0};
+  const long x0 = static_cast<long>(std::floor(fx)), y0 = static_cast<long>(std::floor(fy));
+  const double ax = fx - static_cast<double>(x0), ay = fy - static_cast<double>(y0);
+  Vec3 result{};
+  for (int dy = 0; dy < 2; ++dy)
+    for (int dx = 0; dx < 2; ++dx) {
+      const long x = texel_index(x0 + dx, width, ws[0], ws[1]);
+      const long y = texel_index(y0 + dy, height, wt[0], wt[1]);
+      const double w = (dx ? ax : 1 - ax) * (dy ? ay : 1 - ay);
+      const float* p = &rgb[(static_cast<std::size_t>(y) * width + x) * 3];
+      result += Vec3{p[0], p[1], p[2]} * w;
+    }
+  return result;
+}
+
+Scene load_scene(std::span<const std::uint8_t> bytes) {
+  const bool is_glb = bytes.size() >= 4 && std::memcmp(bytes.data(), "glTF", 4) == 0;
+  if (bytes.size() > std::numeric_limits<unsigned int>::max()) throw SceneError("scene: larger than 4 GiB");
+  std::string_view json_text = is_glb ? glb_json(bytes)
+                                      : std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size());
+  refuse_external_uris(json_text);
+
+  tinygltf::TinyGLTF gltf;
+  gltf.SetFsCallbacks(tinygltf::FsCallbacks{&no_file_exists, &no_expand, &no_read, &no_write, nullptr});
+  tinygltf::Model model;
+  std::string err, warn;
+  const bool ok = is_glb
+      ? gltf.LoadBinaryFromMemory(&model, &err, &warn, bytes.data(), static_cast<unsigned int>(bytes.size()), "")
+      : gltf.LoadASCIIFromString(&model, &err, &warn, reinterpret_cast<const char*>(bytes.data()),
+                                 static_cast<unsigned int>(bytes.size()), "");
+  if (!ok) {
+    while (!err.empty() && (err.back() == '\n' || err.back() == ' ')) err.pop_back();
+    throw SceneError("glTF: " + (err.empty() ? std::string("could not be parsed") : err));
+  }
+  Scene scene = Loader(model).run();
+  if (!warn.empty()) scene.report.warnings.push_back("glTF: " + warn);
+  return scene;
+}
+
+Scene load_scene_file(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw SceneError(path.string() + ": cannot be opened");
+  std::vector<std::uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  try {
+    return load_scene(bytes);
+  } catch (const SceneError& e) {
+    throw SceneError(path.string() + ": " + e.what());
+  }
+}
+
+}  // namespace radbake

@@ -1,0 +1,113 @@
+#include "settings.h"
+
+#include <charconv>
+#include <cmath>
+#include <functional>
+
+#include <nlohmann/json.hpp>
+
+namespace radbake {
+namespace {
+
+template <typename T>
+T parse_number(const std::string& key, std::string_view text) {
+  T value{};
+  const char* end = text.data() + text.size();
+  auto [ptr, ec] = std::from_chars(text.data(), end, value);
+  if (ec != std::errc() || ptr != end || text.empty()) {
+    throw SettingsError(key, "'" + std::string(text) + "' is not a number");
+  }
+  if constexpr (std::is_floating_point_v<T>) {
+    if (!std::isfinite(value)) throw SettingsError(key, "must be finite");
+  }
+  return value;
+}
+
+template <typename T>
+void check_range(const std::string& key, T value, T lo, T hi) {
+  if (value < lo || value > hi) {
+    throw SettingsError(key, "must be in [" + nlohmann::json(lo).dump() + ", " +
+                                 nlohmann::json(hi).dump() + "], got " +
+                                 nlohmann::json(value).dump());
+  }
+}
+
+struct Field {
+  const char* key;
+  std::function<void(Settings&, const std::string& key, std::string_view)> set;
+  std::function<nlohmann::json(const Settings&)> get;
+};
+
+template <typename T>
+Field number_field(const char* key, T Settings::*member, T lo, T hi) {
+  return Field{key,
+               [member, lo, hi](Settings& s, const std::string& k, std::string_view text) {
+                 T v = parse_number<T>(k, text);
+                 check_range(k, v, lo, hi);
+                 s.*member = v;
+               },
+               [member](const Settings& s) { return nlohmann::json(s.*member); }};
+}
+
+const std::vector<Field>& fields() {
+  static const std::vector<Field> table = {
+      number_field("lightmap.resolution", &Settings::lightmap_resolution, 4, 16384),
+      number_field("lightmap.texels_per_meter", &Settings::lightmap_texels_per_meter, 0.0, 1e9),
+      number_field("lightmap.padding", &Settings::lightmap_padding, 1, 64),
+      number_field("lightmap.chart_angle_deg", &Settings::lightmap_chart_angle_deg, 0.0, 89.0),
+      Field{"solver.backend",
+            [](Settings& s, const std::string& k, std::string_view text) {
+              if (text != "reference") {
+                throw SettingsError(k, "unknown backend '" + std::string(text) +
+                                           "' (known: reference)");
+              }
+              s.solver_backend = std::string(text);
+            },
+            [](const Settings& s) { return nlohmann::json(s.solver_backend); }},
+      number_field("solver.stop_residual", &Settings::solver_stop_residual, 0.0, 1.0),
+      number_field("solver.max_iterations", &Settings::solver_max_iterations, std::int64_t{0},
+                   std::int64_t{1} << 40),
+      number_field("solver.max_seconds", &Settings::solver_max_seconds, 0.0, 1e7),
+      number_field("solver.subdisks", &Settings::solver_subdisks, 1, 16),
+      number_field("solver.patch_size", &Settings::solver_patch_size, 1, 64),
+  };
+  return table;
+}
+
+}  // namespace
+
+void apply_setting(Settings& settings, std::string_view key_value) {
+  const auto eq = key_value.find('=');
+  if (eq == std::string_view::npos) {
+    throw SettingsError(std::string(key_value), "expected key=value");
+  }
+  const std::string key(key_value.substr(0, eq));
+  const std::string_view value = key_value.substr(eq + 1);
+  for (const Field& field : fields()) {
+    if (key == field.key) {
+      field.set(settings, key, value);
+      return;
+    }
+  }
+  throw SettingsError(key, "unknown setting (see docs/settings.md)");
+}
+
+Settings parse_settings(const std::vector<std::string>& key_values) {
+  Settings settings;
+  for (const std::string& kv : key_values) apply_setting(settings, kv);
+  return settings;
+}
+
+nlohmann::json settings_to_json(const Settings& settings) {
+  nlohmann::json out = nlohmann::json::object();
+  for (const Field& field : fields()) out[field.key] = field.get(settings);
+  return out;
+}
+
+std::vector<std::string> setting_keys() {
+  std::vector<std::string> keys;
+  for (const Field& field : fields()) keys.emplace_back(field.key);
+  return keys;
+}
+
+}  // namespace radbake

@@ -1,0 +1,49 @@
+// Bake settings: named keys with documented defaults (docs/settings.md lists every key).
+#pragma once
+
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <nlohmann/json_fwd.hpp>
+
+namespace radbake {
+
+// A bad key or value; the message names the key.
+class SettingsError : public std::runtime_error {
+ public:
+  SettingsError(std::string key, const std::string& message)
+      : std::runtime_error(key + ": " + message), key_(std::move(key)) {}
+  const std::string& key() const { return key_; }
+
+ private:
+  std::string key_;
+};
+
+struct Settings {
+  // lightmap.*
+  int lightmap_resolution = 256;         // atlas width = height, texels
+  double lightmap_texels_per_meter = 0;  // generated atlases; 0 = densest that fits
+  int lightmap_padding = 2;              // texels between generated charts
+  double lightmap_chart_angle_deg = 5;   // neighbours within this angle share a chart
+  // solver.*
+  std::string solver_backend = "reference";
+  double solver_stop_residual = 1e-3;    // stop when unshot / injected power falls below
+  std::int64_t solver_max_iterations = 1'000'000;
+  double solver_max_seconds = 0;         // 0 = no time budget
+  int solver_subdisks = 2;               // shooter split into m x m sub-disks
+  int solver_patch_size = 1;             // shooters are aligned p x p texel blocks
+};
+
+// Applies "key=value"; throws SettingsError naming the key on an unknown key or a bad value.
+void apply_setting(Settings& settings, std::string_view key_value);
+Settings parse_settings(const std::vector<std::string>& key_values);
+
+// Every key with its current value, in documentation order.
+nlohmann::json settings_to_json(const Settings& settings);
+// The names of all keys (for the docs test).
+std::vector<std::string> setting_keys();
+
+}  // namespace radbake

@@ -1,0 +1,60 @@
+// What every radiosity backend produces, and the interface the bake drives.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "elements.h"
+#include "scene.h"
+#include "settings.h"
+
+namespace radbake {
+
+struct SolverProgress {
+  std::int64_t iteration = 0;  // shooter selections so far (patches and lights)
+  std::int64_t shots = 0;      // elements and lights shot so far
+  double residual = 0;         // unshot power / injected power
+  double elapsed_ms = 0;
+};
+
+// Power bookkeeping, watts summed over the RGB channels. Invariant at every iteration:
+// emitted = absorbed + unshot + escaped (escaped: shot power that reached no element).
+struct EnergyBalance {
+  double emitted = 0;   // emissive surfaces + lights' total output
+  double injected = 0;  // emissive surfaces + light that reached an element
+  double absorbed = 0;  // sum (1 - rho) H A
+  double unshot = 0;    // sum U A
+  double escaped = 0;
+};
+
+enum class StopReason { converged, max_iterations, max_seconds, cancelled };
+const char* to_string(StopReason reason);
+
+struct Solution {
+  // Per element, RGB interleaved (3 x Elements::size()).
+  std::vector<double> irradiance;  // H, W/m^2: light arriving
+  std::vector<double> radiosity;   // B = E + rho H, W/m^2: light leaving
+  std::vector<double> unshot;      // U, W/m^2
+  SolverProgress last;
+  StopReason stop_reason = StopReason::converged;
+  EnergyBalance energy;
+  std::vector<SolverProgress> history;  // one entry per iteration
+  std::string backend;
+  std::string device;
+};
+
+// Called after every iteration; return false to stop (the partial solution is kept).
+using ProgressCallback = std::function<bool(const SolverProgress&)>;
+
+class Solver {
+ public:
+  virtual ~Solver() = default;
+  virtual Solution solve(const ProgressCallback& on_progress) = 0;
+};
+
+std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings);
+
+}  // namespace radbake
