@@ -12,6 +12,8 @@ namespace {
 
 // Power of a light as radbake counts it, summed over channels; directional lights have no
 // finite output, so their power is what reaches the scene (counted when shot).
+constexpr int kNearFieldSubdisks = 8;
+
 double spot_attenuation(const Light& light, double cos_angle) {
   const double cos_outer = std::cos(light.outer_cone), cos_inner = std::cos(light.inner_cone);
   const double t = std::clamp((cos_angle - cos_outer) / std::max(cos_inner - cos_outer, 1e-9), 0.0, 1.0);
@@ -165,7 +167,7 @@ struct ReferenceSolver::Impl {
     const double area_i = elements.area[i];
     const bool two_sided_i = elements.two_sided[i] != 0;
     const int m = settings.solver_subdisks;
-    const double sub_area = area_i / (m * m), side = std::sqrt(area_i);
+    const double side = std::sqrt(area_i);
     Vec3 t, b;
     orthonormal_basis(ni, t, b);
     const std::size_t n = elements.size();
@@ -182,10 +184,14 @@ struct ReferenceSolver::Impl {
       const int side_i = cos_i_centre > 0 ? 1 : (two_sided_i && cos_i_centre < 0 ? -1 : 0);
       if (side_j == 0 || side_i == 0) continue;
       const Vec3 nj = elements.normal(j) * side_j, ni_facing = ni * side_i;
+      // Near field (receiver within two shooter widths): the disk approximation saturates, so
+      // the shooter is split finer there; far receivers keep the configured m.
+      const int sub = dot(to_shooter, to_shooter) < 4 * area_i ? std::max(m, kNearFieldSubdisks) : m;
+      const double sub_area = area_i / (sub * sub);
       double f = 0;
-      for (int a = 0; a < m; ++a)
-        for (int c = 0; c < m; ++c) {
-          const Vec3 s = ci + t * (((a + 0.5) / m - 0.5) * side) + b * (((c + 0.5) / m - 0.5) * side);
+      for (int a = 0; a < sub; ++a)
+        for (int c = 0; c < sub; ++c) {
+          const Vec3 s = ci + t * (((a + 0.5) / sub - 0.5) * side) + b * (((c + 0.5) / sub - 0.5) * side);
           const Vec3 d = s - cj;
           const double r2 = dot(d, d), r = std::sqrt(r2);
           f += point_to_disk(sub_area, dot(nj, d) / r, -dot(ni_facing, d) / r, r2);

@@ -205,8 +205,14 @@ std::uint32_t read_u32(std::span<const std::uint8_t> bytes, std::size_t offset) 
   return v;  // GLB is little-endian, as is every target we build for
 }
 
-// Extracts the JSON chunk of a GLB, checking the container's own lengths.
-std::string_view glb_json(std::span<const std::uint8_t> bytes) {
+struct GlbChunks {
+  std::string_view json;
+  std::optional<std::uint64_t> bin_length;  // absent: no BIN chunk
+};
+
+// Checks the GLB container's own lengths (header, JSON chunk, optional BIN chunk) and returns the
+// JSON. tinygltf 2.7 trusts these lengths and reads past the end of a truncated file.
+GlbChunks glb_chunks(std::span<const std::uint8_t> bytes) {
   if (bytes.size() < 20) throw SceneError("GLB: file is " + std::to_string(bytes.size()) + " bytes, shorter than its headers");
   const std::uint32_t version = read_u32(bytes, 4), length = read_u32(bytes, 8);
   if (version != 2) throw SceneError("GLB: version " + std::to_string(version) + ", expected 2");
@@ -215,16 +221,38 @@ std::string_view glb_json(std::span<const std::uint8_t> bytes) {
   const std::uint32_t json_length = read_u32(bytes, 12), json_type = read_u32(bytes, 16);
   if (json_type != 0x4E4F534Au) throw SceneError("GLB: first chunk is not JSON");
   if (json_length > bytes.size() - 20) throw SceneError("GLB: JSON chunk runs past the end of the file");
-  return {reinterpret_cast<const char*>(bytes.data() + 20), json_length};
+  GlbChunks chunks{{reinterpret_cast<const char*>(bytes.data() + 20), json_length}, std::nullopt};
+  const std::size_t bin_at = 20 + static_cast<std::size_t>(json_length);
+  const std::size_t rest = bytes.size() - bin_at;
+  if (rest == 0) return chunks;
+  if (rest < 8) throw SceneError("GLB: " + std::to_string(rest) + " stray bytes after the JSON chunk");
+  const std::uint32_t bin_length = read_u32(bytes, bin_at), bin_type = read_u32(bytes, bin_at + 4);
+  if (bin_type != 0x004E4942u) throw SceneError("GLB: second chunk is not BIN");
+  if (bin_length > rest - 8) throw SceneError("GLB: BIN chunk of " + std::to_string(bin_length) + " bytes runs past the end of the file");
+  chunks.bin_length = bin_length;
+  return chunks;
 }
 
 // Only data embedded in the file is read: a URI must be a data: URI (or absent, for the GLB
 // buffer). Checked on the raw JSON before tinygltf sees it, so nothing is ever fetched.
-void refuse_external_uris(std::string_view json_text) {
+void refuse_external_uris(std::string_view json_text, std::optional<std::uint64_t> glb_bin_length) {
   check_json_depth(json_text);
   const nlohmann::json doc = nlohmann::json::parse(json_text.begin(), json_text.end(), nullptr, false);
   if (doc.is_discarded()) throw SceneError("glTF JSON: not valid JSON");
   if (!doc.is_object()) throw SceneError("glTF JSON: top level is not an object");
+  if (auto buffers = doc.find("buffers"); buffers != doc.end() && buffers->is_array() && !buffers->empty()) {
+    const nlohmann::json& first = (*buffers)[0];
+    // The GLB-stored buffer (buffers[0] without a uri) must fit in the BIN chunk.
+    if (first.is_object() && !first.contains("uri")) {
+      const auto declared = first.find("byteLength");
+      if (declared == first.end() || !declared->is_number_unsigned())
+        throw SceneError("buffers[0].byteLength: missing or not a non-negative integer");
+      if (!glb_bin_length) throw SceneError("buffers[0]: has no uri and the file has no GLB BIN chunk");
+      if (declared->get<std::uint64_t>() > *glb_bin_length)
+        throw SceneError("buffers[0].byteLength: " + std::to_string(declared->get<std::uint64_t>()) +
+                         " bytes, but the GLB BIN chunk holds " + std::to_string(*glb_bin_length));
+    }
+  }
   for (const char* section : {"buffers", "images"}) {
     auto it = doc.find(section);
     if (it == doc.end() || !it->is_array()) continue;
@@ -585,9 +613,10 @@ Vec3 Texture::sample(Vec2 uv) const {
 Scene load_scene(std::span<const std::uint8_t> bytes) {
   const bool is_glb = bytes.size() >= 4 && std::memcmp(bytes.data(), "glTF", 4) == 0;
   if (bytes.size() > std::numeric_limits<unsigned int>::max()) throw SceneError("scene: larger than 4 GiB");
-  std::string_view json_text = is_glb ? glb_json(bytes)
-                                      : std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size());
-  refuse_external_uris(json_text);
+  GlbChunks chunks;
+  if (is_glb) chunks = glb_chunks(bytes);
+  else chunks.json = std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size());
+  refuse_external_uris(chunks.json, chunks.bin_length);
 
   tinygltf::TinyGLTF gltf;
   gltf.SetFsCallbacks(tinygltf::FsCallbacks{&no_file_exists, &no_expand, &no_read, &no_write, nullptr});

@@ -1,0 +1,67 @@
+// Builds small glTF scenes in the tests themselves, so every test scene goes through the real
+// loader (GLB bytes -> load_scene).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "math.h"
+#include "scene.h"
+
+namespace radbake::test {
+
+struct MaterialSpec {
+  std::string name = "grey";
+  Vec3 base_color{0.5, 0.5, 0.5};
+  Vec3 emissive{0, 0, 0};         // emissiveFactor
+  double emissive_strength = 1;   // KHR_materials_emissive_strength, written when != 1
+  bool double_sided = false;
+  // Optional baseColorTexture: width x height linear-encoded... written as sRGB 8-bit RGB.
+  int texture_width = 0, texture_height = 0;
+  std::vector<std::uint8_t> texture_srgb;  // 3 bytes per pixel
+};
+
+struct LightSpec {
+  std::string type = "point";  // point, spot, directional
+  Vec3 color{1, 1, 1};
+  double intensity = 1;
+  Vec3 position{};
+  Vec3 direction{0, -1, 0};    // the way light travels
+  double inner_cone = 0, outer_cone = kPi / 4;
+};
+
+class SceneBuilder {
+ public:
+  int add_material(const MaterialSpec& spec);
+  // World-space triangles as one mesh and node; counter-clockwise front faces.
+  void add_mesh(const std::vector<Vec3>& positions, const std::vector<std::uint32_t>& indices, int material,
+                const std::vector<Vec2>& uv1 = {}, const std::vector<Vec2>& uv0 = {});
+  // A parallelogram corner, corner+u, corner+u+v, corner+v, split into n x n quads; its front
+  // face is cross(u, v).
+  void add_quad(Vec3 corner, Vec3 u, Vec3 v, int material, int subdivisions = 1);
+  // The six inner faces of an axis-aligned box, facing inward.
+  void add_box_interior(Vec3 lo, Vec3 hi, int material, int subdivisions = 1);
+  void add_light(const LightSpec& spec);
+
+  std::vector<std::uint8_t> glb() const;
+  std::string gltf_json() const;  // the same scene as glTF JSON with a data: URI buffer
+  Scene load() const { return load_scene(glb()); }
+
+ private:
+  struct Mesh {
+    std::vector<Vec3> positions;
+    std::vector<std::uint32_t> indices;
+    std::vector<Vec2> uv0, uv1;
+    int material;
+  };
+  std::vector<MaterialSpec> materials_;
+  std::vector<Mesh> meshes_;
+  std::vector<LightSpec> lights_;
+  std::string write(bool binary) const;
+};
+
+// The scene file for the Cornell box committed in the repository.
+std::string cornell_box_path();
+
+}  // namespace radbake::test

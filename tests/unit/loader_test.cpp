@@ -1,0 +1,216 @@
+// The loader against malformed input: every failure is a SceneError naming what is wrong, never
+// a crash (these tests run under AddressSanitizer and UBSan).
+#include <gtest/gtest.h>
+
+#include <cstring>
+#include <fstream>
+#include <random>
+
+#include <nlohmann/json.hpp>
+
+#include "gltf_builder.h"
+#include "scene.h"
+
+namespace radbake::test {
+namespace {
+
+std::vector<std::uint8_t> read_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+std::vector<std::uint8_t> bytes_of(const std::string& s) { return {s.begin(), s.end()}; }
+
+std::string load_error(const std::vector<std::uint8_t>& bytes) {
+  try {
+    load_scene(bytes);
+  } catch (const SceneError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+// A small valid scene as glTF JSON (data: URI buffer), to edit in tests.
+nlohmann::json small_scene_json() {
+  SceneBuilder b;
+  b.add_quad({0, 0, 0}, {1, 0, 0}, {0, 1, 0}, b.add_material({}));
+  return nlohmann::json::parse(b.gltf_json());
+}
+
+std::vector<std::uint8_t> to_bytes(const nlohmann::json& j) { return bytes_of(j.dump()); }
+
+TEST(Loader, LoadsTheCornellBox) {
+  const Scene scene = load_scene_file(cornell_box_path());
+  EXPECT_EQ(scene.triangles.size(), 32u);
+  EXPECT_EQ(scene.materials.size(), 4u);
+  EXPECT_TRUE(scene.report.warnings.empty());
+  double emissive_area = 0;
+  for (const Triangle& t : scene.triangles)
+    if (scene.materials[t.material].emission.x > 0) emissive_area += t.area();
+  EXPECT_NEAR(emissive_area, 0.01365, 1e-5);
+  bool found_light = false;
+  for (const Material& m : scene.materials)
+    if (m.emission.x > 0) {
+      found_light = true;
+      EXPECT_NEAR(m.emission.x, 17, 1e-4);
+      EXPECT_NEAR(m.emission.y, 12, 1e-4);
+      EXPECT_NEAR(m.emission.z, 4, 1e-4);
+    }
+  EXPECT_TRUE(found_light);
+}
+
+TEST(Loader, EveryPrefixOfAValidGlbIsRefusedCleanly) {
+  const std::vector<std::uint8_t> glb = read_file(cornell_box_path());
+  ASSERT_GT(glb.size(), 100u);
+  for (std::size_t n = 0; n < glb.size(); ++n) {
+    std::vector<std::uint8_t> prefix(glb.begin(), glb.begin() + static_cast<long>(n));
+    EXPECT_FALSE(load_error(prefix).empty()) << "prefix of " << n << " bytes was accepted";
+    // Again with the header's length patched to match, so the chunk parsing is exercised too.
+    if (n >= 12) {
+      const auto length = static_cast<std::uint32_t>(n);
+      std::memcpy(prefix.data() + 8, &length, 4);
+      load_error(prefix);  // may load if only padding was cut; must not crash
+    }
+  }
+}
+
+TEST(Loader, EveryPrefixOfAValidGltfJsonIsRefusedCleanly) {
+  const std::vector<std::uint8_t> json = to_bytes(small_scene_json());
+  for (std::size_t n = 0; n + 1 < json.size(); ++n)
+    EXPECT_FALSE(load_error({json.begin(), json.begin() + static_cast<long>(n)}).empty()) << n;
+}
+
+TEST(Loader, RandomByteFlipsNeverCrash) {
+  const std::vector<std::uint8_t> glb = read_file(cornell_box_path());
+  std::mt19937 random(12345);
+  for (int trial = 0; trial < 400; ++trial) {
+    std::vector<std::uint8_t> mutated = glb;
+    for (int k = 0; k < 1 + trial % 8; ++k) mutated[random() % mutated.size()] = static_cast<std::uint8_t>(random());
+    load_error(mutated);  // either loads or throws SceneError
+  }
+}
+
+TEST(Loader, CorruptedTexturedScenesNeverCrash) {
+  // Embedded images go through tinygltf's image path: truncate and flip bytes there too.
+  SceneBuilder b;
+  b.add_quad({0, 0, 0}, {1, 0, 0}, {0, 1, 0},
+             b.add_material({.name = "textured", .texture_width = 2, .texture_height = 2,
+                             .texture_srgb = {255, 0, 0, 0, 255, 0, 0, 0, 255, 255, 255, 255}}));
+  const std::vector<std::uint8_t> glb = b.glb();
+  ASSERT_NO_THROW(load_scene(glb));
+  std::mt19937 random(777);
+  for (std::size_t n = 12; n < glb.size(); ++n) {
+    std::vector<std::uint8_t> prefix(glb.begin(), glb.begin() + static_cast<long>(n));
+    const auto length = static_cast<std::uint32_t>(n);
+    std::memcpy(prefix.data() + 8, &length, 4);
+    load_error(prefix);
+  }
+  for (int trial = 0; trial < 400; ++trial) {
+    std::vector<std::uint8_t> mutated = glb;
+    for (int k = 0; k < 1 + trial % 4; ++k) mutated[random() % mutated.size()] = static_cast<std::uint8_t>(random());
+    load_error(mutated);
+  }
+}
+
+TEST(Loader, RefusesExternalUris) {
+  nlohmann::json j = small_scene_json();
+  j["buffers"][0]["uri"] = "/etc/passwd";
+  EXPECT_NE(load_error(to_bytes(j)).find("buffers[0].uri: external URI '/etc/passwd' refused"), std::string::npos)
+      << load_error(to_bytes(j));
+  j = small_scene_json();
+  j["images"] = nlohmann::json::array({{{"uri", "http://example.com/x.png"}}});
+  EXPECT_NE(load_error(to_bytes(j)).find("images[0].uri: external URI"), std::string::npos) << load_error(to_bytes(j));
+}
+
+TEST(Loader, RefusesAccessorsOutsideTheirBufferView) {
+  nlohmann::json j = small_scene_json();
+  const int position = j["meshes"][0]["primitives"][0]["attributes"]["POSITION"];
+  j["accessors"][position]["count"] = 1000;
+  EXPECT_NE(load_error(to_bytes(j)).find("accessors[" + std::to_string(position) + "]"), std::string::npos)
+      << load_error(to_bytes(j));
+  // Offsets chosen so a 32-bit or unchecked 64-bit sum would wrap.
+  j = small_scene_json();
+  j["accessors"][position]["byteOffset"] = 4294967292u;
+  EXPECT_FALSE(load_error(to_bytes(j)).empty());
+  j = small_scene_json();
+  const int view = j["accessors"][position]["bufferView"];
+  j["bufferViews"][view]["byteLength"] = 1u << 30;
+  EXPECT_NE(load_error(to_bytes(j)).find("bufferViews[" + std::to_string(view) + "]"), std::string::npos)
+      << load_error(to_bytes(j));
+  j = small_scene_json();
+  j["meshes"][0]["primitives"][0]["indices"] = 99;
+  EXPECT_FALSE(load_error(to_bytes(j)).empty());
+}
+
+TEST(Loader, RefusesIndicesPastTheVertices) {
+  SceneBuilder b;
+  b.add_mesh({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}}, {0, 1, 7}, b.add_material({}));
+  const std::string error = load_error(b.glb());
+  EXPECT_NE(error.find("meshes[0].primitives[0].indices: index 7"), std::string::npos) << error;
+}
+
+TEST(Loader, RefusesNonFinitePositionsNamingTheVertex) {
+  SceneBuilder b;
+  b.add_mesh({{0, 0, 0}, {1, 0, 0}, {0, std::nan(""), 0}}, {0, 1, 2}, b.add_material({}));
+  const std::string error = load_error(b.glb());
+  EXPECT_NE(error.find("meshes[0].primitives[0].attributes.POSITION: vertex 2 is not finite"), std::string::npos) << error;
+}
+
+TEST(Loader, SkipsNonTrianglePrimitivesWithAWarningAndCountsDegenerates) {
+  nlohmann::json j = small_scene_json();
+  nlohmann::json lines = j["meshes"][0]["primitives"][0];
+  lines["mode"] = 1;
+  j["meshes"][0]["primitives"].push_back(lines);
+  // A degenerate triangle: repeat one index.
+  SceneBuilder b;
+  const int m = b.add_material({});
+  b.add_mesh({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}}, {0, 1, 2, 0, 1, 1, 2, 2, 2}, m);
+  const Scene degenerate = b.load();
+  EXPECT_EQ(degenerate.triangles.size(), 1u);
+  EXPECT_EQ(degenerate.report.degenerate_triangles, 2u);
+  const Scene with_lines = load_scene(to_bytes(j));
+  EXPECT_EQ(with_lines.report.skipped_primitives, 1u);
+  ASSERT_FALSE(with_lines.report.warnings.empty());
+  EXPECT_NE(with_lines.report.warnings[0].find("meshes[0].primitives[1]: mode 1 is not triangles"), std::string::npos);
+}
+
+TEST(Loader, NodeTransformsApplyAndMirroringKeepsFrontFaces) {
+  nlohmann::json j = small_scene_json();
+  j["nodes"][0]["scale"] = {1, 1, -1};  // mirror: the quad faces +z before, must still face +z after
+  j["nodes"][0]["translation"] = {0, 0, 5};
+  const Scene scene = load_scene(to_bytes(j));
+  ASSERT_EQ(scene.triangles.size(), 2u);
+  for (const Triangle& t : scene.triangles) {
+    EXPECT_NEAR(t.normal().z, -1, 1e-12);  // a mirror in z flips the facing direction itself
+    EXPECT_NEAR(t.position[0].z, 5, 1e-12);
+    EXPECT_TRUE(t.flipped);
+  }
+  j = small_scene_json();
+  j["nodes"][0]["children"] = {0};
+  EXPECT_NE(load_error(to_bytes(j)).find("cycle"), std::string::npos);
+}
+
+TEST(Loader, ReadsPunctualLights) {
+  SceneBuilder b;
+  b.add_quad({0, 0, 0}, {1, 0, 0}, {0, 1, 0}, b.add_material({}));
+  b.add_light({.type = "spot", .color = {1, 0.5, 0.25}, .intensity = 10, .position = {1, 2, 3}, .direction = {0, 0, 1},
+               .inner_cone = 0.1, .outer_cone = 0.4});
+  b.add_light({.type = "directional", .intensity = 2, .direction = {0, -1, 0}});
+  const Scene scene = b.load();
+  ASSERT_EQ(scene.lights.size(), 2u);
+  EXPECT_EQ(scene.lights[0].type, Light::Type::spot);
+  EXPECT_NEAR(scene.lights[0].intensity.y, 5, 1e-12);
+  EXPECT_NEAR(scene.lights[0].position.z, 3, 1e-12);
+  EXPECT_NEAR(scene.lights[0].direction.z, 1, 1e-9);
+  EXPECT_NEAR(scene.lights[0].outer_cone, 0.4, 1e-12);
+  EXPECT_EQ(scene.lights[1].type, Light::Type::directional);
+  EXPECT_NEAR(scene.lights[1].direction.y, -1, 1e-9);
+}
+
+TEST(Loader, RefusesDeepNesting) {
+  std::string deep = "{\"asset\":{\"version\":\"2.0\"},\"extras\":" + std::string(100000, '[') + std::string(100000, ']') + "}";
+  EXPECT_NE(load_error(bytes_of(deep)).find("nested deeper"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace radbake::test
