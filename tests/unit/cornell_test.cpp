@@ -109,3 +109,26 @@ TEST(CornellBox, BakeCommandWritesItsOutputs) {
 
 }  // namespace
 }  // namespace radbake::test
+
+namespace radbake::test {
+namespace {
+
+TEST(CornellBox, BudgetsAndCancellationStopWithAPartialResult) {
+  const Scene scene = load_scene_file(cornell_box_path());
+  const BakeResult capped = bake(scene, parse_settings({"lightmap.resolution=32", "solver.max_iterations=5"}));
+  EXPECT_EQ(capped.solution.stop_reason, StopReason::max_iterations);
+  EXPECT_EQ(capped.solution.last.iteration, 5);
+  EXPECT_GT(capped.solution.last.residual, 1e-3);
+
+  int calls = 0;
+  const BakeResult cancelled =
+      bake(scene, parse_settings({"lightmap.resolution=32"}), [&](const SolverProgress&) { return ++calls < 3; });
+  EXPECT_EQ(cancelled.solution.stop_reason, StopReason::cancelled);
+  EXPECT_EQ(cancelled.solution.last.iteration, 3);
+  // The residual falls monotonically in a shooting solver: no shot adds more unshot power than it removes.
+  for (std::size_t i = 1; i < capped.solution.history.size(); ++i)
+    EXPECT_LE(capped.solution.history[i].residual, capped.solution.history[i - 1].residual);
+}
+
+}  // namespace
+}  // namespace radbake::test
