@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash deploy/setup-debian.sh
 cmake --preset release >/dev/null
-cmake --build --preset release -j "$(nproc)"
+cmake --build --preset release -j "$(nproc)" --target radbake-server
 out=out/cornell_box
 ./build/release/server/radbake-server bake scenes/cornell_box.glb --out "$out" --set lightmap.resolution=128 "$@"
 echo "lightmaps: $out/irradiance.exr $out/radiosity.exr"

@@ -7,6 +7,14 @@ add_library(radbake_engine STATIC
   engine/scene_loader.cpp
   engine/settings.cpp
 )
+
+# The GPU side: a headless Vulkan context and one file per pass (shaders/<pass>.*.glsl).
+add_library(radbake_gpu STATIC
+  engine/gpu/context.cpp
+  engine/gpu/unshot_power.cpp
+)
+target_include_directories(radbake_gpu PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/engine/gpu)
+target_link_libraries(radbake_gpu PUBLIC Vulkan::Vulkan PRIVATE radbake_shader_headers)
 target_include_directories(radbake_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/engine)
 target_link_libraries(radbake_engine
   PUBLIC nlohmann_json::nlohmann_json

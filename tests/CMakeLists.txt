@@ -12,8 +12,9 @@ add_executable(radbake_unit_tests
   unit/loader_test.cpp
   unit/settings_test.cpp
   unit/cornell_test.cpp
+  unit/gpu_test.cpp
 )
-target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_engine GTest::gtest_main
+target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_engine radbake_gpu GTest::gtest_main
   PkgConfig::OpenImageIO)
 target_compile_definitions(radbake_unit_tests PRIVATE RADBAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>")

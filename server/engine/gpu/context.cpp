@@ -1,0 +1,142 @@
+#include "context.h"
+
+#include <algorithm>
+#include <cstdlib>
+
+namespace radbake::gpu {
+namespace {
+
+constexpr const char* kValidationLayer = "VK_LAYER_KHRONOS_validation";
+
+bool has_layer(const vk::raii::Context& loader, const char* name) {
+  for (const auto& layer : loader.enumerateInstanceLayerProperties())
+    if (std::string_view(layer.layerName) == name) return true;
+  return false;
+}
+
+}  // namespace
+
+VkBool32 VKAPI_PTR Context::on_message(VkDebugUtilsMessageSeverityFlagBitsEXT severity, VkDebugUtilsMessageTypeFlagsEXT,
+                                       const VkDebugUtilsMessengerCallbackDataEXT* data, void* user) {
+  auto* self = static_cast<Context*>(user);
+  const std::string text = std::string(severity >= VK_DEBUG_UTILS_MESSAGE_SEVERITY_ERROR_BIT_EXT ? "error: " : "warning: ") +
+                           (data && data->pMessage ? data->pMessage : "(no message)");
+  std::lock_guard lock(self->messages_mutex_);
+  self->messages_.push_back(text);
+  return VK_FALSE;
+}
+
+Context::Context(const ContextOptions& options) {
+  const vk::ApplicationInfo app{.pApplicationName = "radbake", .applicationVersion = 1, .pEngineName = "radbake",
+                                .engineVersion = 1, .apiVersion = VK_API_VERSION_1_1};
+  std::vector<const char*> layers, extensions;
+  if (options.validation) {
+    if (!has_layer(loader_, kValidationLayer))
+      throw VulkanError("validation requested but VK_LAYER_KHRONOS_validation is not installed (vulkan-validationlayers)");
+    layers.push_back(kValidationLayer);
+    extensions.push_back(VK_EXT_DEBUG_UTILS_EXTENSION_NAME);
+  }
+  const vk::DebugUtilsMessengerCreateInfoEXT messenger_info{
+      .messageSeverity = vk::DebugUtilsMessageSeverityFlagBitsEXT::eWarning | vk::DebugUtilsMessageSeverityFlagBitsEXT::eError,
+      .messageType = vk::DebugUtilsMessageTypeFlagBitsEXT::eGeneral | vk::DebugUtilsMessageTypeFlagBitsEXT::eValidation |
+                     vk::DebugUtilsMessageTypeFlagBitsEXT::ePerformance,
+      .pfnUserCallback = &Context::on_message,
+      .pUserData = this};
+  // Chained into instance creation so messages from vkCreateInstance itself are caught too.
+  const vk::InstanceCreateInfo instance_info{.pNext = options.validation ? &messenger_info : nullptr,
+                                             .pApplicationInfo = &app,
+                                             .enabledLayerCount = static_cast<std::uint32_t>(layers.size()),
+                                             .ppEnabledLayerNames = layers.data(),
+                                             .enabledExtensionCount = static_cast<std::uint32_t>(extensions.size()),
+                                             .ppEnabledExtensionNames = extensions.data()};
+  instance_ = vk::raii::Instance(loader_, instance_info);
+  if (options.validation) messenger_ = vk::raii::DebugUtilsMessengerEXT(instance_, messenger_info);
+
+  vk::raii::PhysicalDevices devices(instance_);
+  if (devices.empty()) throw VulkanError("no Vulkan device (install mesa-vulkan-drivers for lavapipe)");
+  std::string wanted = options.device;
+  if (wanted.empty())
+    if (const char* env = std::getenv("RADBAKE_DEVICE")) wanted = env;
+  int chosen = -1;
+  if (!wanted.empty()) {
+    for (std::size_t i = 0; i < devices.size() && chosen < 0; ++i)
+      if (std::string(devices[i].getProperties().deviceName.data()).find(wanted) != std::string::npos ||
+          wanted == std::to_string(i))
+        chosen = static_cast<int>(i);
+    if (chosen < 0) throw VulkanError("no Vulkan device matches '" + wanted + "'");
+  } else {
+    // Discrete GPU, then integrated or virtual, then the CPU (lavapipe) as the fallback.
+    auto rank = [](vk::PhysicalDeviceType type) {
+      switch (type) {
+        case vk::PhysicalDeviceType::eDiscreteGpu: return 0;
+        case vk::PhysicalDeviceType::eIntegratedGpu: return 1;
+        case vk::PhysicalDeviceType::eVirtualGpu: return 2;
+        case vk::PhysicalDeviceType::eCpu: return 3;
+        default: return 4;
+      }
+    };
+    for (std::size_t i = 0; i < devices.size(); ++i)
+      if (chosen < 0 || rank(devices[i].getProperties().deviceType) < rank(devices[chosen].getProperties().deviceType))
+        chosen = static_cast<int>(i);
+  }
+  physical_ = std::move(devices[static_cast<std::size_t>(chosen)]);
+  const auto properties = physical_.getProperties();
+  device_name_ = properties.deviceName.data();
+  cpu_device_ = properties.deviceType == vk::PhysicalDeviceType::eCpu;
+
+  const auto families = physical_.getQueueFamilyProperties();
+  const auto family = std::find_if(families.begin(), families.end(), [](const vk::QueueFamilyProperties& f) {
+    return (f.queueFlags & vk::QueueFlagBits::eCompute) && (f.queueFlags & vk::QueueFlagBits::eGraphics);
+  });
+  if (family == families.end()) throw VulkanError(device_name_ + ": no queue family with graphics and compute");
+  queue_family_ = static_cast<std::uint32_t>(family - families.begin());
+  const float priority = 1.0f;
+  const vk::DeviceQueueCreateInfo queue_info{.queueFamilyIndex = queue_family_, .queueCount = 1, .pQueuePriorities = &priority};
+  device_ = vk::raii::Device(physical_, vk::DeviceCreateInfo{.queueCreateInfoCount = 1, .pQueueCreateInfos = &queue_info});
+  queue_ = device_.getQueue(queue_family_, 0);
+  pool_ = vk::raii::CommandPool(device_, vk::CommandPoolCreateInfo{.flags = vk::CommandPoolCreateFlagBits::eResetCommandBuffer,
+                                                                   .queueFamilyIndex = queue_family_});
+}
+
+Buffer Context::create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage) const {
+  Buffer out;
+  out.size = size;
+  out.buffer = vk::raii::Buffer(device_, vk::BufferCreateInfo{.size = size, .usage = usage, .sharingMode = vk::SharingMode::eExclusive});
+  const vk::MemoryRequirements needs = out.buffer.getMemoryRequirements();
+  const auto memory = physical_.getMemoryProperties();
+  const auto wanted = vk::MemoryPropertyFlagBits::eHostVisible | vk::MemoryPropertyFlagBits::eHostCoherent;
+  std::uint32_t type = UINT32_MAX;
+  for (std::uint32_t i = 0; i < memory.memoryTypeCount && type == UINT32_MAX; ++i)
+    if ((needs.memoryTypeBits & (1u << i)) && (memory.memoryTypes[i].propertyFlags & wanted) == wanted) type = i;
+  if (type == UINT32_MAX) throw VulkanError(device_name_ + ": no host-visible coherent memory for a buffer");
+  out.memory = vk::raii::DeviceMemory(device_, vk::MemoryAllocateInfo{.allocationSize = needs.size, .memoryTypeIndex = type});
+  out.buffer.bindMemory(*out.memory, 0);
+  out.mapped = out.memory.mapMemory(0, size);
+  return out;
+}
+
+vk::raii::ShaderModule Context::create_shader(std::span<const std::uint32_t> spirv) const {
+  return vk::raii::ShaderModule(device_, vk::ShaderModuleCreateInfo{.codeSize = spirv.size_bytes(), .pCode = spirv.data()});
+}
+
+void Context::submit_and_wait(const std::function<void(const vk::raii::CommandBuffer&)>& record) const {
+  vk::raii::CommandBuffers buffers(device_, vk::CommandBufferAllocateInfo{.commandPool = *pool_,
+                                                                          .level = vk::CommandBufferLevel::ePrimary,
+                                                                          .commandBufferCount = 1});
+  const vk::raii::CommandBuffer& cmd = buffers[0];
+  cmd.begin(vk::CommandBufferBeginInfo{.flags = vk::CommandBufferUsageFlagBits::eOneTimeSubmit});
+  record(cmd);
+  cmd.end();
+  vk::raii::Fence fence(device_, vk::FenceCreateInfo{});
+  const vk::CommandBuffer handle = *cmd;
+  queue_.submit(vk::SubmitInfo{.commandBufferCount = 1, .pCommandBuffers = &handle}, *fence);
+  if (device_.waitForFences(*fence, VK_TRUE, UINT64_MAX) != vk::Result::eSuccess)
+    throw VulkanError("waiting for a submission timed out");
+}
+
+std::vector<std::string> Context::validation_messages() const {
+  std::lock_guard lock(messages_mutex_);
+  return messages_;
+}
+
+}  // namespace radbake::gpu

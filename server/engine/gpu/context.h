@@ -1,0 +1,89 @@
+// A headless Vulkan context: instance (no surface extensions), one device with a compute-capable
+// queue, a command pool. Created once and reused across bakes; the daemon will hold several.
+// Every object is owned by vulkan.hpp's RAII wrappers; failures throw (never abort the process).
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <mutex>
+#include <span>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#define VULKAN_HPP_NO_CONSTRUCTORS
+#include <vulkan/vulkan_raii.hpp>
+
+namespace radbake::gpu {
+
+class VulkanError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// For the C entry points vulkan.hpp does not wrap: throws with the call's text, the result's
+// name, file and line.
+#define VK_CHECK(call)                                                                                  \
+  do {                                                                                                  \
+    const VkResult vk_check_result = (call);                                                            \
+    if (vk_check_result < 0)                                                                            \
+      throw ::radbake::gpu::VulkanError(std::string(#call) + " failed: " +                              \
+                                        vk::to_string(static_cast<vk::Result>(vk_check_result)) + " (" + \
+                                        __FILE__ + ":" + std::to_string(__LINE__) + ")");               \
+  } while (0)
+
+struct ContextOptions {
+  // Substring of the device name, or its index in enumeration order; empty: $RADBAKE_DEVICE, then
+  // the first discrete GPU, then any GPU, then lavapipe (a CPU device).
+  std::string device;
+  bool validation = false;  // Khronos validation layer; every message is recorded
+};
+
+// A host-visible storage buffer, persistently mapped (lavapipe and every desktop GPU offer
+// host-visible memory; large atlases will move to device-local memory with staging).
+struct Buffer {
+  vk::raii::Buffer buffer = nullptr;
+  vk::raii::DeviceMemory memory = nullptr;
+  vk::DeviceSize size = 0;
+  void* mapped = nullptr;
+
+  template <typename T>
+  std::span<T> as() const { return {static_cast<T*>(mapped), static_cast<std::size_t>(size / sizeof(T))}; }
+};
+
+class Context {
+ public:
+  explicit Context(const ContextOptions& options = {});
+
+  const vk::raii::Device& device() const { return device_; }
+  const std::string& device_name() const { return device_name_; }
+  bool is_cpu_device() const { return cpu_device_; }
+
+  Buffer create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage = vk::BufferUsageFlagBits::eStorageBuffer) const;
+  vk::raii::ShaderModule create_shader(std::span<const std::uint32_t> spirv) const;
+
+  // Records commands into a fresh command buffer, submits them and waits for the fence.
+  void submit_and_wait(const std::function<void(const vk::raii::CommandBuffer&)>& record) const;
+
+  // Validation-layer messages (warnings and errors) since creation.
+  std::vector<std::string> validation_messages() const;
+
+ private:
+  static VkBool32 VKAPI_PTR on_message(VkDebugUtilsMessageSeverityFlagBitsEXT, VkDebugUtilsMessageTypeFlagsEXT,
+                                       const VkDebugUtilsMessengerCallbackDataEXT*, void*);
+
+  vk::raii::Context loader_;
+  vk::raii::Instance instance_ = nullptr;
+  vk::raii::DebugUtilsMessengerEXT messenger_ = nullptr;
+  vk::raii::PhysicalDevice physical_ = nullptr;
+  vk::raii::Device device_ = nullptr;
+  vk::raii::Queue queue_ = nullptr;
+  vk::raii::CommandPool pool_ = nullptr;
+  std::uint32_t queue_family_ = 0;
+  std::string device_name_;
+  bool cpu_device_ = false;
+  mutable std::mutex messages_mutex_;
+  std::vector<std::string> messages_;
+};
+
+}  // namespace radbake::gpu
