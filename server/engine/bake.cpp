@@ -49,8 +49,6 @@ nlohmann::json make_report(const BakeResult& r) {
     if (i % stride == 0 || i + 1 == n)
       history.push_back({{"iteration", s.history[i].iteration}, {"residual", s.history[i].residual},
                          {"elapsed_ms", s.history[i].elapsed_ms}});
-  std::size_t covered_triangles = 0;
-  (void)covered_triangles;
   json warnings = r.scene.report.warnings;
   if (r.elements.clipped_triangles > 0)
     warnings.push_back(std::to_string(r.elements.clipped_triangles) + " triangles lie partly outside the [0,1]^2 atlas; " +

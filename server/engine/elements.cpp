@@ -70,7 +70,7 @@ Elements build_elements(const Scene& scene, const Atlas& atlas) {
     for (int k = 0; k < 3; ++k) p[k] = atlas.uv[ti][k] * static_cast<double>(res);
     const double uv_area = 0.5 * std::abs(cross(p[1] - p[0], p[2] - p[0]));
     const double world_area = tri.area();
-    auto add_piece = [&](int x, int y, double piece_uv_area, Vec2 centroid, double world) {
+    auto add_piece = [&](int x, int y, Vec2 centroid, double world) {
       // Barycentrics of the centroid in the UV triangle give the world position and the
       // texture coordinates the material is sampled at.
       const double d = cross(p[1] - p[0], p[2] - p[0]);
@@ -80,7 +80,6 @@ Elements build_elements(const Scene& scene, const Atlas& atlas) {
         const double b2 = cross(p[1] - p[0], centroid - p[0]) / d;
         bary = {1 - b1 - b2, b1, b2};
       }
-      (void)piece_uv_area;
       Piece piece;
       piece.texel = static_cast<std::uint32_t>(y) * static_cast<std::uint32_t>(res) + static_cast<std::uint32_t>(x);
       piece.triangle = static_cast<std::uint32_t>(ti);
@@ -101,7 +100,7 @@ Elements build_elements(const Scene& scene, const Atlas& atlas) {
         out.clipped_area += world_area;
         continue;
       }
-      add_piece(x, y, 0, c, world_area);
+      add_piece(x, y, c, world_area);
       continue;
     }
     const double world_per_uv = world_area / uv_area;
@@ -121,7 +120,7 @@ Elements build_elements(const Scene& scene, const Atlas& atlas) {
         const auto [a, c] = area_centroid(poly);
         if (!(a > 0)) continue;
         kept_uv += a;
-        add_piece(x, y, a, c, a * world_per_uv);
+        add_piece(x, y, c, a * world_per_uv);
       }
     if (kept_uv < uv_area * (1 - 1e-9)) {
       ++out.clipped_triangles;

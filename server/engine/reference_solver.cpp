@@ -10,8 +10,7 @@
 namespace radbake {
 namespace {
 
-// Power of a light as radbake counts it, summed over channels; directional lights have no
-// finite output, so their power is what reaches the scene (counted when shot).
+// Sub-disks per side for receivers closer than two shooter widths (docs/elements.md).
 constexpr int kNearFieldSubdisks = 8;
 
 double spot_attenuation(const Light& light, double cos_angle) {
@@ -20,6 +19,8 @@ double spot_attenuation(const Light& light, double cos_angle) {
   return t * t;
 }
 
+// A point or spot light's output per unit intensity (sr). Directional lights have no finite
+// output; theirs is counted as what reaches the scene, when shot.
 double light_solid_angle_weight(const Light& light) {
   if (light.type == Light::Type::point) return 4 * kPi;
   // 2 pi integral of the attenuation over the cone, by the midpoint rule (smooth integrand).

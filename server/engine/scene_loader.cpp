@@ -511,7 +511,7 @@ class Loader {
       else if (material >= static_cast<int>(model_.materials.size()))
         throw SceneError(where + ".material: material " + std::to_string(material) + " does not exist");
 
-      auto emit = [&](std::uint32_t a, std::uint32_t b, std::uint32_t c, std::uint32_t triangle_index) {
+      auto emit = [&](std::uint32_t a, std::uint32_t b, std::uint32_t c) {
         Triangle t;
         t.vertex = {a, b, c};
         if (mirrored) std::swap(t.vertex[1], t.vertex[2]);  // mirrored transforms reverse the winding
@@ -526,7 +526,6 @@ class Loader {
         t.has_uv1 = !uvs[1].empty();
         t.material = material;
         t.node = node_index, t.mesh = mesh_index, t.primitive = static_cast<int>(p);
-        (void)triangle_index;
         const double area = t.area();
         if (!(area > 0) || !std::isfinite(area) || !is_finite(t.normal())) {
           ++scene_.report.degenerate_triangles;
@@ -538,15 +537,15 @@ class Loader {
         if (indices.size() % 3 != 0)
           scene_.report.warnings.push_back(where + ": index count is not a multiple of 3; the rest is ignored");
         for (std::size_t i = 0; i + 2 < indices.size(); i += 3)
-          emit(indices[i], indices[i + 1], indices[i + 2], static_cast<std::uint32_t>(i / 3));
+          emit(indices[i], indices[i + 1], indices[i + 2]);
       } else if (prim.mode == TINYGLTF_MODE_TRIANGLE_STRIP) {
         for (std::size_t i = 0; i + 2 < indices.size(); ++i) {
-          if (i % 2 == 0) emit(indices[i], indices[i + 1], indices[i + 2], static_cast<std::uint32_t>(i));
-          else emit(indices[i + 1], indices[i], indices[i + 2], static_cast<std::uint32_t>(i));
+          if (i % 2 == 0) emit(indices[i], indices[i + 1], indices[i + 2]);
+          else emit(indices[i + 1], indices[i], indices[i + 2]);
         }
       } else {
         for (std::size_t i = 1; i + 1 < indices.size(); ++i)
-          emit(indices[0], indices[i], indices[i + 1], static_cast<std::uint32_t>(i - 1));
+          emit(indices[0], indices[i], indices[i + 1]);
       }
     }
   }
