@@ -2,6 +2,7 @@ add_library(radbake_engine STATIC
   engine/atlas.cpp
   engine/bake.cpp
   engine/elements.cpp
+  engine/gpu_solver.cpp
   engine/outputs.cpp
   engine/reference_solver.cpp
   engine/scene_loader.cpp
@@ -11,14 +12,18 @@ add_library(radbake_engine STATIC
 # The GPU side: a headless Vulkan context and one file per pass (shaders/<pass>.*.glsl).
 add_library(radbake_gpu STATIC
   engine/gpu/context.cpp
+  engine/gpu/descriptors.cpp
+  engine/gpu/patch_power.cpp
+  engine/gpu/receivers.cpp
   engine/gpu/unshot_power.cpp
+  engine/gpu/visibility.cpp
 )
 target_include_directories(radbake_gpu PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/engine/gpu)
 target_link_libraries(radbake_gpu PUBLIC Vulkan::Vulkan PRIVATE radbake_shader_headers)
 target_include_directories(radbake_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/engine)
 target_link_libraries(radbake_engine
-  PUBLIC nlohmann_json::nlohmann_json
-  PRIVATE TinyGLTF::TinyGLTF PkgConfig::OpenImageIO embree OpenMP::OpenMP_CXX Threads::Threads)
+  PUBLIC nlohmann_json::nlohmann_json radbake_gpu
+  PRIVATE radbake_shader_headers TinyGLTF::TinyGLTF PkgConfig::OpenImageIO embree OpenMP::OpenMP_CXX Threads::Threads)
 
 add_executable(radbake-server main.cpp)
 target_link_libraries(radbake-server PRIVATE radbake_engine CLI11::CLI11)

@@ -1,5 +1,5 @@
 // GPU-visible structs, declared once for GLSL and C++ (C++ static_asserts their sizes).
-// std430 / push-constant layout: every member 4 bytes, structs padded to 16.
+// std430 / push-constant layout: 4-byte scalars and 16-byte vectors, structs padded to 16.
 #ifndef RADBAKE_GPU_SHARED_H
 #define RADBAKE_GPU_SHARED_H
 
@@ -7,18 +7,77 @@
 #include <cstdint>
 namespace radbake::gpu {
 using uint = std::uint32_t;
+struct vec4 {
+  float x, y, z, w;
+};
+struct uvec4 {
+  uint x, y, z, w;
+};
 #endif
 
-// shaders/unshot_power.comp.glsl: per-element unshot power and its per-workgroup maximum.
+// ---- shaders/unshot_power.comp.glsl: shooter selection ----------------------------------------
+// Per span of `span` consecutive elements (a power of two up to the group size): the largest
+// unshot power (U_r + U_g + U_b) * area, the element holding it, and the span's total unshot
+// power (for the residual). Small scenes use short spans, so a batch finds K candidates.
 struct UnshotPowerPush {
   uint element_count;
+  uint span;
+  uint pad0, pad1;
+};
+#define UNSHOT_POWER_GROUP_SIZE 256
+
+// ---- shaders/patch_power.comp.glsl: unshot power per patch of texels -------------------------
+struct PatchPowerPush {
+  uint patch_count;
   uint pad0, pad1, pad2;
 };
+#define PATCH_POWER_GROUP_SIZE 64
 
-#define UNSHOT_POWER_GROUP_SIZE 256
+// ---- shooters: what one visibility map is rendered from and what the receivers gather --------
+#define SHOOTER_ELEMENT 0u      // one face of a texel element (a two-sided element is two shooters)
+#define SHOOTER_POINT 1u        // one hemisphere of a point light (a point light is two shooters)
+#define SHOOTER_SPOT 2u         // a spot light: its cone fits the hemisphere around its direction
+#define SHOOTER_DIRECTIONAL 3u  // an orthographic map along the light's direction
+#define GPU_MAX_BATCH 32        // shooters per pass; the visible-triangle mask holds one bit each
+
+struct Shooter {
+  vec4 origin;        // xyz: element centre or light position (world, metres); w: eye offset along axis_z
+  vec4 axis_z;        // hemisphere axis (the facing normal; directional: towards the light); w: element area
+  vec4 axis_x;        // tangent frame; w: directional: the map's half extent
+  vec4 axis_y;        // w: share of the element's exitance sent through this face (0.5 two-sided, else 1)
+  vec4 power;         // rgb: unshot radiosity U (W/m^2) or light intensity (W/sr); w: depth range (m)
+  vec4 spot;          // xyz: spot direction; w: cos(outer cone)
+  vec4 spot_extra;    // x: cos(inner cone); y, z: element/patch sides along axis_x, axis_y (m)
+  uvec4 info;         // x: SHOOTER_*; y: element index (0xffffffff for lights); z: 1 if d.z == 0 counts as inside
+};
+
+// ---- shaders/visibility.{vert,frag}.glsl: the stereographic ID/depth map of one shooter -------
+struct VisibilityPush {
+  uint slot;            // which shooter of the batch, and which layer of the map
+  uint map_resolution;  // pixels per side
+  uint pad0, pad1;
+};
+
+// ---- shaders/receivers.comp.glsl: form factors and visibility for every texel ----------------
+struct ReceiverPush {
+  uint element_count;
+  uint shooter_count;
+  uint map_resolution;
+  uint subdisks;          // m: the shooter is split into m x m sub-disks
+  uint near_subdisks;     // at least this many per side within two shooter widths
+  float receiver_offset;  // absolute depth tolerance of the visibility test (m)
+  float depth_bias;       // relative depth tolerance of the visibility test (docs/gpu.md)
+  float pad0;
+};
+#define RECEIVER_GROUP_SIZE 64
+#define MAX_SUBDISKS 32u  // per side, near a large patch
 
 #ifdef __cplusplus
 static_assert(sizeof(UnshotPowerPush) == 16);
+static_assert(sizeof(Shooter) == 128);
+static_assert(sizeof(PatchPowerPush) == 16);
+static_assert(sizeof(VisibilityPush) == 16);
+static_assert(sizeof(ReceiverPush) == 32);
 }  // namespace radbake::gpu
 #endif
 

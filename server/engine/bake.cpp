@@ -11,7 +11,7 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
 
 }  // namespace
 
-BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& on_progress) {
+BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& on_progress, gpu::Context* gpu_context) {
   BakeResult result;
   result.scene = std::move(scene);
   result.settings = settings;
@@ -22,7 +22,7 @@ BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& o
   result.elements = build_elements(result.scene, result.atlas);
   result.timings.elements_ms = ms_since(t0);
   t0 = std::chrono::steady_clock::now();
-  auto solver = make_solver(result.scene, result.elements, settings);
+  auto solver = make_solver(result.scene, result.elements, settings, gpu_context);
   result.solution = solver->solve(on_progress);
   result.timings.solve_ms = ms_since(t0);
   return result;
@@ -79,6 +79,11 @@ nlohmann::json make_report(const BakeResult& r) {
         {"unshot", s.energy.unshot},
         {"escaped", s.energy.escaped}}},
       {"solver", {{"backend", s.backend}, {"device", s.device}}},
+      {"gpu_pass_ms",
+       {{"visibility", s.gpu_passes.visibility_ms},
+        {"receivers", s.gpu_passes.receivers_ms},
+        {"selection", s.gpu_passes.selection_ms},
+        {"batches", s.gpu_passes.batches}}},
       {"settings", settings_to_json(r.settings)},
       {"warnings", warnings},
       {"history", history},

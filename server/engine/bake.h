@@ -26,7 +26,10 @@ struct BakeResult {
   BakeTimings timings;
 };
 
-BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& on_progress = {});
+// `gpu_context`: the context a vulkan bake runs on (the daemon leases one per bake); null
+// creates one for this bake.
+BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& on_progress = {},
+                gpu::Context* gpu_context = nullptr);
 
 // Atlas images: one RGBA float per texel, alpha 1 where an element covers the texel, 0 elsewhere.
 std::vector<float> atlas_image(const Elements& elements, const std::vector<double>& per_element_rgb);

@@ -7,11 +7,9 @@
 
 #include <embree3/rtcore.h>
 
-namespace radbake {
-namespace {
+#include "gpu_solver.h"
 
-// Sub-disks per side for receivers closer than two shooter widths (docs/elements.md).
-constexpr int kNearFieldSubdisks = 8;
+namespace radbake {
 
 double spot_attenuation(const Light& light, double cos_angle) {
   const double cos_outer = std::cos(light.outer_cone), cos_inner = std::cos(light.inner_cone);
@@ -19,8 +17,12 @@ double spot_attenuation(const Light& light, double cos_angle) {
   return t * t;
 }
 
-// A point or spot light's output per unit intensity (sr). Directional lights have no finite
-// output; theirs is counted as what reaches the scene, when shot.
+double surface_offset(const Scene& scene) {
+  const double extent = std::max({std::abs(scene.bounds_min.x), std::abs(scene.bounds_min.y), std::abs(scene.bounds_min.z),
+                                  std::abs(scene.bounds_max.x), std::abs(scene.bounds_max.y), std::abs(scene.bounds_max.z)});
+  return std::max(1e-5 * scene.diagonal(), 4e-7 * extent);
+}
+
 double light_solid_angle_weight(const Light& light) {
   if (light.type == Light::Type::point) return 4 * kPi;
   // 2 pi integral of the attenuation over the cone, by the midpoint rule (smooth integrand).
@@ -32,8 +34,6 @@ double light_solid_angle_weight(const Light& light) {
   }
   return 2 * kPi * sum * light.outer_cone / steps;
 }
-
-}  // namespace
 
 const char* to_string(StopReason reason) {
   switch (reason) {
@@ -83,11 +83,7 @@ struct ReferenceSolver::Impl {
     rtcCommitScene(rtc_scene);
     if (rtcGetDeviceError(device) != RTC_ERROR_NONE) throw std::runtime_error("Embree: scene build failed");
 
-    // Rays leave surfaces this far along the normal, so they do not hit their own triangle:
-    // well below a texel, well above float rounding at the scene's coordinates.
-    const double extent = std::max({std::abs(scene.bounds_min.x), std::abs(scene.bounds_min.y), std::abs(scene.bounds_min.z),
-                                    std::abs(scene.bounds_max.x), std::abs(scene.bounds_max.y), std::abs(scene.bounds_max.z)});
-    ray_offset = std::max(1e-5 * scene.diagonal(), 4e-7 * extent);
+    ray_offset = surface_offset(scene);
 
     const std::size_t n = elements.size();
     solution.irradiance.assign(3 * n, 0);
@@ -351,8 +347,9 @@ Solution ReferenceSolver::solve(const ProgressCallback& on_progress) {
   return s.solution;
 }
 
-std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings) {
+std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context) {
   if (settings.solver_backend == "reference") return std::make_unique<ReferenceSolver>(scene, elements, settings);
+  if (settings.solver_backend == "vulkan") return std::make_unique<GpuSolver>(scene, elements, settings, context);
   throw SettingsError("solver.backend", "unknown backend '" + settings.solver_backend + "'");
 }
 

@@ -57,9 +57,9 @@ const std::vector<Field>& fields() {
       number_field("lightmap.chart_angle_deg", &Settings::lightmap_chart_angle_deg, 0.0, 89.0),
       Field{"solver.backend",
             [](Settings& s, const std::string& k, std::string_view text) {
-              if (text != "reference") {
+              if (text != "reference" && text != "vulkan") {
                 throw SettingsError(k, "unknown backend '" + std::string(text) +
-                                           "' (known: reference)");
+                                           "' (known: vulkan, reference)");
               }
               s.solver_backend = std::string(text);
             },
@@ -70,6 +70,13 @@ const std::vector<Field>& fields() {
       number_field("solver.max_seconds", &Settings::solver_max_seconds, 0.0, 1e7),
       number_field("solver.subdisks", &Settings::solver_subdisks, 1, 16),
       number_field("solver.patch_size", &Settings::solver_patch_size, 1, 64),
+      Field{"gpu.device",
+            [](Settings& s, const std::string&, std::string_view text) { s.gpu_device = std::string(text); },
+            [](const Settings& s) { return nlohmann::json(s.gpu_device); }},
+      number_field("gpu.batch", &Settings::gpu_batch, 1, 32),
+      number_field("gpu.visibility_resolution", &Settings::gpu_visibility_resolution, 16, 4096),
+      number_field("gpu.max_edge", &Settings::gpu_max_edge, 1e-3, 10.0),
+      number_field("gpu.depth_bias", &Settings::gpu_depth_bias, 0.0, 0.1),
   };
   return table;
 }

@@ -35,6 +35,12 @@ struct Settings {
   double solver_max_seconds = 0;         // 0 = no time budget
   int solver_subdisks = 2;               // shooter split into m x m sub-disks
   int solver_patch_size = 1;             // shooters are aligned p x p texel blocks
+  // gpu.* (the vulkan backend)
+  std::string gpu_device;                // name substring or index; empty: $RADBAKE_DEVICE, then the best
+  int gpu_batch = 8;                     // shooters per pass (K)
+  int gpu_visibility_resolution = 512;   // stereographic visibility map, pixels per side
+  double gpu_max_edge = 0.1;             // projected triangles split to edges <= this x scene diagonal
+  double gpu_depth_bias = 1e-5;          // visibility depth tolerance, relative to the distance
 };
 
 // Applies "key=value"; throws SettingsError naming the key on an unknown key or a bad value.

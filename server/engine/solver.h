@@ -12,6 +12,9 @@
 #include "settings.h"
 
 namespace radbake {
+namespace gpu {
+class Context;
+}
 
 struct SolverProgress {
   std::int64_t iteration = 0;  // shooter selections so far (patches and lights)
@@ -42,6 +45,11 @@ struct Solution {
   StopReason stop_reason = StopReason::converged;
   EnergyBalance energy;
   std::vector<SolverProgress> history;  // one entry per iteration
+  // GPU time per pass, summed over the bake, from timestamp queries (vulkan backend only).
+  struct PassTimes {
+    double visibility_ms = 0, receivers_ms = 0, selection_ms = 0;
+    std::int64_t batches = 0;
+  } gpu_passes;
   std::string backend;
   std::string device;
 };
@@ -55,6 +63,21 @@ class Solver {
   virtual Solution solve(const ProgressCallback& on_progress) = 0;
 };
 
-std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings);
+// `context`: the GPU context the vulkan backend runs on; null creates one for this solver.
+std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings,
+                                    gpu::Context* context = nullptr);
+
+// Sub-disks per side for receivers closer than two shooter widths (docs/elements.md).
+constexpr int kNearFieldSubdisks = 8;
+
+// Visibility is tested this far in front of surfaces, so a surface does not occlude itself:
+// well below a texel, well above float rounding at the scene's coordinates.
+double surface_offset(const Scene& scene);
+
+// Lights, shared by the backends: the glTF spot falloff (smoothstep-free, squared linear ramp
+// between the cone angles) and a point or spot light's output per unit intensity (sr).
+// Directional lights have no finite output; theirs is counted as what reaches the scene.
+double spot_attenuation(const Light& light, double cos_angle);
+double light_solid_angle_weight(const Light& light);
 
 }  // namespace radbake

@@ -2,8 +2,9 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <map>
 
-#include "bake_helpers.h"
+#include "gpu_support.h"
 #include "reference_solver.h"
 
 namespace radbake::test {
@@ -23,33 +24,35 @@ TEST(FormFactorKernel, CoaxialParallelDiskIsExact) {
 
 // Emitter with exitance pi (radiance 1) and black surfaces: received / emitted power is the form
 // factor from the emitter to the receiver.
-double plate_form_factor(Vec3 emitter_corner, Vec3 eu, Vec3 ev, Vec3 receiver_corner, Vec3 ru, Vec3 rv, Vec3 receiver_normal,
+double plate_form_factor(const std::string& backend, Vec3 emitter_corner, Vec3 eu, Vec3 ev, Vec3 receiver_corner, Vec3 ru, Vec3 rv, Vec3 receiver_normal,
                          const std::vector<std::string>& settings) {
   SceneBuilder b;
   const int emitter = b.add_material({.name = "emitter", .base_color = {0, 0, 0}, .emissive = {1, 1, 1}});
   const int black = b.add_material({.name = "black", .base_color = {0, 0, 0}});
   b.add_quad(emitter_corner, eu, ev, emitter);
   b.add_quad(receiver_corner, ru, rv, black);
-  const BakeResult r = bake_scene(b, settings);
+  const BakeResult r = bake_on(backend, b, settings);
   EXPECT_EQ(r.solution.stop_reason, StopReason::converged);
   const double received = received_power(r, [&](std::size_t i) { return dot(r.elements.normal(i), receiver_normal) > 0.99; });
   return received / (kPi * length(cross(eu, ev)));
 }
 
-TEST(Plates, ParallelCoaxialUnitSquaresAtDistanceOne) {
-  const double f = plate_form_factor({0, 1, 0}, {1, 0, 0}, {0, 0, 1}, {0, 0, 0}, {0, 0, 1}, {1, 0, 0}, {0, 1, 0},
+class Plates : public BackendTest {};
+
+TEST_P(Plates, ParallelCoaxialUnitSquaresAtDistanceOne) {
+  const double f = plate_form_factor(backend(), {0, 1, 0}, {1, 0, 0}, {0, 0, 1}, {0, 0, 0}, {0, 0, 1}, {1, 0, 0}, {0, 1, 0},
                                      {"lightmap.resolution=64", "lightmap.texels_per_meter=24"});
   EXPECT_NEAR(f, 0.199825, 0.01 * 0.199825);  // Howell's catalogue
 }
 
-TEST(Plates, PerpendicularUnitSquaresSharingAnEdge) {
+TEST_P(Plates, PerpendicularUnitSquaresSharingAnEdge) {
   // Emitter in the plane x = 0 facing +x; receiver the floor y = 0 facing +y; shared edge along z.
-  const double f = plate_form_factor({0, 0, 0}, {0, 1, 0}, {0, 0, 1}, {0, 0, 0}, {0, 0, 1}, {1, 0, 0}, {0, 1, 0},
+  const double f = plate_form_factor(backend(), {0, 0, 0}, {0, 1, 0}, {0, 0, 1}, {0, 0, 0}, {0, 0, 1}, {1, 0, 0}, {0, 1, 0},
                                      {"lightmap.resolution=128", "lightmap.texels_per_meter=48", "solver.subdisks=3"});
   EXPECT_NEAR(f, 0.200044, 0.02 * 0.200044);
 }
 
-TEST(Plates, IrradianceUnderTheCentreOfAnEmittingSquare) {
+TEST_P(Plates, IrradianceUnderTheCentreOfAnEmittingSquare) {
   SceneBuilder b;
   const int emitter = b.add_material({.name = "emitter", .base_color = {0, 0, 0}, .emissive = {1, 1, 1}});
   const int black = b.add_material({.name = "black", .base_color = {0, 0, 0}});
@@ -66,40 +69,47 @@ TEST(Plates, IrradianceUnderTheCentreOfAnEmittingSquare) {
 
 // The unit-cube furnace at 8 texels per metre: coarse on purpose, so the tests stay fast and
 // the edges and corners, where the point-to-disk kernel is least accurate, weigh a lot.
-BakeResult furnace(double rho) {
+BakeResult furnace(const std::string& backend, double rho) {
   SceneBuilder b;
   const int wall = b.add_material({.name = "furnace", .base_color = {rho, rho, rho}, .emissive = {1, 1, 1}});
   b.add_box_interior({0, 0, 0}, {1, 1, 1}, wall);
-  return bake_scene(b, {"lightmap.resolution=64", "lightmap.texels_per_meter=8", "solver.stop_residual=1e-6"});
+  std::vector<std::string> settings = {"lightmap.resolution=64", "lightmap.texels_per_meter=8", "solver.stop_residual=1e-6"};
+  // Nothing in a closed box occludes anything, so a coarse, untessellated visibility map loses
+  // nothing here, and full batches keep the ~30k shots this residual takes quick.
+  if (backend == "vulkan") settings.insert(settings.end(), {"gpu.batch=32", "gpu.visibility_resolution=32", "gpu.max_edge=10"});
+  return bake_on(backend, b, settings);
 }
 
 // In a closed box every shot's form factors sum to one, so with black walls nothing may escape
 // but what the discretisation loses.
-double furnace_form_factor_sum() {
-  static const double sum = [] {
-    const BakeResult r = furnace(0);
-    return 1 - r.solution.energy.escaped / r.solution.energy.emitted;
-  }();
-  return sum;
+double furnace_form_factor_sum(const std::string& backend) {
+  static std::map<std::string, double> sums;
+  if (!sums.count(backend)) {
+    const BakeResult r = furnace(backend, 0);
+    sums[backend] = 1 - r.solution.energy.escaped / r.solution.energy.emitted;
+  }
+  return sums[backend];
 }
 
-TEST(Furnace, FormFactorsOfAClosedBoxSumToOne) { EXPECT_NEAR(furnace_form_factor_sum(), 1, 0.01); }
+class Furnace : public BackendTest {};
 
-class FurnaceReflectance : public ::testing::TestWithParam<double> {};
+TEST_P(Furnace, FormFactorsOfAClosedBoxSumToOne) { EXPECT_NEAR(furnace_form_factor_sum(backend()), 1, 0.01); }
+
+class FurnaceReflectance : public ValidatedTest<std::tuple<std::string, double>> {};
 
 TEST_P(FurnaceReflectance, ClosedBoxReachesEOverOneMinusRho) {
   // Every face emits E and reflects rho: B = E / (1 - rho) everywhere. The discrete system's own
   // answer is E / (1 - rho S) with S the form-factor sum measured above; the solver must reach
   // that closely, and the exact answer within the discretisation error, which 1 / (1 - rho)
   // amplifies (docs/elements.md).
-  const double rho = GetParam();
-  const BakeResult r = furnace(rho);
+  const auto& [backend, rho] = GetParam();
+  const BakeResult r = furnace(backend, rho);
   ASSERT_EQ(r.solution.stop_reason, StopReason::converged);
-  const double exact = kPi / (1 - rho), discrete = kPi / (1 - rho * furnace_form_factor_sum());
+  const double exact = kPi / (1 - rho), discrete = kPi / (1 - rho * furnace_form_factor_sum(backend));
   double worst = 0, mean = 0, area = 0;
   for (std::size_t i = 0; i < r.elements.size(); ++i) {
     const double b_i = r.solution.radiosity[3 * i];
-    ASSERT_LE(b_i, exact * (1 + 1e-9)) << "B above E/(1-rho) at element " << i;
+    ASSERT_LE(b_i, exact * (1 + (backend == "vulkan" ? 1e-5 : 1e-9))) << "B above E/(1-rho) at element " << i;
     worst = std::max(worst, std::abs(b_i - exact) / exact);
     mean += b_i * r.elements.area[i];
     area += r.elements.area[i];
@@ -112,9 +122,14 @@ TEST_P(FurnaceReflectance, ClosedBoxReachesEOverOneMinusRho) {
   EXPECT_LT(worst, rho < 0.7 ? 0.05 : 0.15);
 }
 
-INSTANTIATE_TEST_SUITE_P(Rho, FurnaceReflectance, ::testing::Values(0.5, 0.9));
+INSTANTIATE_TEST_SUITE_P(Backends, FurnaceReflectance, ::testing::Combine(::testing::ValuesIn(kBackends), ::testing::Values(0.5, 0.9)),
+                         [](const auto& info) {
+                           return std::get<0>(info.param) + "_rho" + std::to_string(int(std::get<1>(info.param) * 10));
+                         });
 
-TEST(Lights, PointLightOnAFloorDeliversIntensityTimesSolidAngle) {
+class Lights : public BackendTest {};
+
+TEST_P(Lights, PointLightOnAFloorDeliversIntensityTimesSolidAngle) {
   SceneBuilder b;
   const int black = b.add_material({.name = "black", .base_color = {0, 0, 0}});
   b.add_quad({-1, 0, -1}, {0, 0, 2}, {2, 0, 0}, black);
@@ -129,7 +144,7 @@ TEST(Lights, PointLightOnAFloorDeliversIntensityTimesSolidAngle) {
   }
 }
 
-TEST(Lights, HardSpotConeDeliversIntensityTimesConeSolidAngle) {
+TEST_P(Lights, HardSpotConeDeliversIntensityTimesConeSolidAngle) {
   SceneBuilder b;
   const int black = b.add_material({.name = "black", .base_color = {0, 0, 0}});
   b.add_quad({-2, 0, -2}, {0, 0, 4}, {4, 0, 0}, black);
@@ -141,7 +156,7 @@ TEST(Lights, HardSpotConeDeliversIntensityTimesConeSolidAngle) {
   EXPECT_NEAR(received_power(r, [](std::size_t) { return true; }), expected, 0.01 * expected);
 }
 
-TEST(Lights, DirectionalLightFollowsLambertsCosine) {
+TEST_P(Lights, DirectionalLightFollowsLambertsCosine) {
   SceneBuilder b;
   const int black = b.add_material({.name = "black", .base_color = {0, 0, 0}});
   b.add_quad({0, 0, 0}, {0, 0, 1}, {1, 0, 0}, black);
@@ -151,7 +166,7 @@ TEST(Lights, DirectionalLightFollowsLambertsCosine) {
   for (std::size_t i = 0; i < r.elements.size(); ++i) EXPECT_NEAR(r.solution.irradiance[3 * i], 3 * std::cos(angle), 1e-6);
 }
 
-TEST(Lights, OccluderCastsAShadowAndLitTexelsGetLambert) {
+TEST_P(Lights, OccluderCastsAShadowAndLitTexelsGetLambert) {
   SceneBuilder b;
   const int black = b.add_material({.name = "black", .base_color = {0, 0, 0}});
   b.add_quad({-1, 0, -1}, {0, 0, 2}, {2, 0, 0}, black);              // floor
@@ -176,6 +191,10 @@ TEST(Lights, OccluderCastsAShadowAndLitTexelsGetLambert) {
   EXPECT_GT(shadowed, 100);
   EXPECT_GT(lit, 1000);
 }
+
+INSTANTIATE_TEST_SUITE_P(Backends, Plates, ::testing::ValuesIn(kBackends), [](const auto& info) { return info.param; });
+INSTANTIATE_TEST_SUITE_P(Backends, Furnace, ::testing::ValuesIn(kBackends), [](const auto& info) { return info.param; });
+INSTANTIATE_TEST_SUITE_P(Backends, Lights, ::testing::ValuesIn(kBackends), [](const auto& info) { return info.param; });
 
 TEST(Energy, BalancesAtEveryIterationToOnePartInABillion) {
   // An open scene with an emitter, coloured walls and a point light: every shot's power is

@@ -90,12 +90,62 @@ Context::Context(const ContextOptions& options) {
   });
   if (family == families.end()) throw VulkanError(device_name_ + ": no queue family with graphics and compute");
   queue_family_ = static_cast<std::uint32_t>(family - families.begin());
+  if (family->timestampValidBits > 0) timestamp_period_ns_ = properties.limits.timestampPeriod;
+
+  // The visibility pass clips at the shooter's plane (clip distances) and marks the triangles it
+  // sees from the fragment shader (fragment stores and atomics).
+  const vk::PhysicalDeviceFeatures available = physical_.getFeatures();
+  if (!available.shaderClipDistance || !available.fragmentStoresAndAtomics)
+    throw VulkanError(device_name_ + ": needs shaderClipDistance and fragmentStoresAndAtomics");
+  const vk::PhysicalDeviceFeatures features{.fragmentStoresAndAtomics = VK_TRUE, .shaderClipDistance = VK_TRUE};
   const float priority = 1.0f;
   const vk::DeviceQueueCreateInfo queue_info{.queueFamilyIndex = queue_family_, .queueCount = 1, .pQueuePriorities = &priority};
-  device_ = vk::raii::Device(physical_, vk::DeviceCreateInfo{.queueCreateInfoCount = 1, .pQueueCreateInfos = &queue_info});
+  device_ = vk::raii::Device(physical_, vk::DeviceCreateInfo{.queueCreateInfoCount = 1, .pQueueCreateInfos = &queue_info,
+                                                             .pEnabledFeatures = &features});
   queue_ = device_.getQueue(queue_family_, 0);
   pool_ = vk::raii::CommandPool(device_, vk::CommandPoolCreateInfo{.flags = vk::CommandPoolCreateFlagBits::eResetCommandBuffer,
                                                                    .queueFamilyIndex = queue_family_});
+  command_ = std::move(vk::raii::CommandBuffers(device_, vk::CommandBufferAllocateInfo{.commandPool = *pool_,
+                                                                                      .level = vk::CommandBufferLevel::ePrimary,
+                                                                                      .commandBufferCount = 1})[0]);
+  fence_ = vk::raii::Fence(device_, vk::FenceCreateInfo{});
+}
+
+std::string describe_vulkan_failure(const std::exception& error) {
+  if (const auto* system = dynamic_cast<const vk::SystemError*>(&error)) {
+    const auto result = static_cast<vk::Result>(system->code().value());
+    if (result == vk::Result::eErrorDeviceLost) return std::string("the GPU device was lost (") + error.what() + ")";
+    if (result == vk::Result::eErrorOutOfDeviceMemory || result == vk::Result::eErrorOutOfHostMemory)
+      return std::string("the GPU ran out of memory (") + error.what() + "); try a smaller lightmap.resolution or gpu.visibility_resolution";
+  }
+  return error.what();
+}
+
+Context::Image Context::create_image(vk::Format format, std::uint32_t width, std::uint32_t height, std::uint32_t layers,
+                                     vk::ImageUsageFlags usage) const {
+  Image out;
+  out.image = vk::raii::Image(device_, vk::ImageCreateInfo{.imageType = vk::ImageType::e2D,
+                                                           .format = format,
+                                                           .extent = {width, height, 1},
+                                                           .mipLevels = 1,
+                                                           .arrayLayers = layers,
+                                                           .samples = vk::SampleCountFlagBits::e1,
+                                                           .tiling = vk::ImageTiling::eOptimal,
+                                                           .usage = usage,
+                                                           .sharingMode = vk::SharingMode::eExclusive,
+                                                           .initialLayout = vk::ImageLayout::eUndefined});
+  const vk::MemoryRequirements needs = out.image.getMemoryRequirements();
+  const auto memory = physical_.getMemoryProperties();
+  std::uint32_t type = UINT32_MAX;
+  for (std::uint32_t i = 0; i < memory.memoryTypeCount && type == UINT32_MAX; ++i)
+    if ((needs.memoryTypeBits & (1u << i)) && (memory.memoryTypes[i].propertyFlags & vk::MemoryPropertyFlagBits::eDeviceLocal))
+      type = i;
+  for (std::uint32_t i = 0; i < memory.memoryTypeCount && type == UINT32_MAX; ++i)
+    if (needs.memoryTypeBits & (1u << i)) type = i;
+  if (type == UINT32_MAX) throw VulkanError(device_name_ + ": no memory type for an image");
+  out.memory = vk::raii::DeviceMemory(device_, vk::MemoryAllocateInfo{.allocationSize = needs.size, .memoryTypeIndex = type});
+  out.image.bindMemory(*out.memory, 0);
+  return out;
 }
 
 Buffer Context::create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage) const {
@@ -120,17 +170,16 @@ vk::raii::ShaderModule Context::create_shader(std::span<const std::uint32_t> spi
 }
 
 void Context::submit_and_wait(const std::function<void(const vk::raii::CommandBuffer&)>& record) const {
-  vk::raii::CommandBuffers buffers(device_, vk::CommandBufferAllocateInfo{.commandPool = *pool_,
-                                                                          .level = vk::CommandBufferLevel::ePrimary,
-                                                                          .commandBufferCount = 1});
-  const vk::raii::CommandBuffer& cmd = buffers[0];
+  std::lock_guard lock(submit_mutex_);
+  const vk::raii::CommandBuffer& cmd = command_;
+  cmd.reset();
   cmd.begin(vk::CommandBufferBeginInfo{.flags = vk::CommandBufferUsageFlagBits::eOneTimeSubmit});
   record(cmd);
   cmd.end();
-  vk::raii::Fence fence(device_, vk::FenceCreateInfo{});
+  device_.resetFences(*fence_);
   const vk::CommandBuffer handle = *cmd;
-  queue_.submit(vk::SubmitInfo{.commandBufferCount = 1, .pCommandBuffers = &handle}, *fence);
-  if (device_.waitForFences(*fence, VK_TRUE, UINT64_MAX) != vk::Result::eSuccess)
+  queue_.submit(vk::SubmitInfo{.commandBufferCount = 1, .pCommandBuffers = &handle}, *fence_);
+  if (device_.waitForFences(*fence_, VK_TRUE, UINT64_MAX) != vk::Result::eSuccess)
     throw VulkanError("waiting for a submission timed out");
 }
 

@@ -32,6 +32,9 @@ class VulkanError : public std::runtime_error {
                                         __FILE__ + ":" + std::to_string(__LINE__) + ")");               \
   } while (0)
 
+// The result name of a vk::SystemError or VulkanError, for messages: "ErrorDeviceLost", ...
+std::string describe_vulkan_failure(const std::exception& error);
+
 struct ContextOptions {
   // Substring of the device name, or its index in enumeration order; empty: $RADBAKE_DEVICE, then
   // the first discrete GPU, then any GPU, then lavapipe (a CPU device).
@@ -59,10 +62,22 @@ class Context {
   const std::string& device_name() const { return device_name_; }
   bool is_cpu_device() const { return cpu_device_; }
 
+  const vk::raii::PhysicalDevice& physical_device() const { return physical_; }
+  // Nanoseconds per timestamp tick; 0 when the queue has no timestamps.
+  double timestamp_period_ns() const { return timestamp_period_ns_; }
+
   Buffer create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage = vk::BufferUsageFlagBits::eStorageBuffer) const;
   vk::raii::ShaderModule create_shader(std::span<const std::uint32_t> spirv) const;
+  // A device-local 2D image with `layers` array layers, bound to fresh memory.
+  struct Image {
+    vk::raii::Image image = nullptr;
+    vk::raii::DeviceMemory memory = nullptr;
+  };
+  Image create_image(vk::Format format, std::uint32_t width, std::uint32_t height, std::uint32_t layers,
+                     vk::ImageUsageFlags usage) const;
 
-  // Records commands into a fresh command buffer, submits them and waits for the fence.
+  // Records commands into a command buffer, submits them and waits for the fence. One
+  // submission at a time per context (a context serves one bake at a time).
   void submit_and_wait(const std::function<void(const vk::raii::CommandBuffer&)>& record) const;
 
   // Validation-layer messages (warnings and errors) since creation.
@@ -79,7 +94,11 @@ class Context {
   vk::raii::Device device_ = nullptr;
   vk::raii::Queue queue_ = nullptr;
   vk::raii::CommandPool pool_ = nullptr;
+  vk::raii::CommandBuffer command_ = nullptr;
+  vk::raii::Fence fence_ = nullptr;
+  mutable std::mutex submit_mutex_;
   std::uint32_t queue_family_ = 0;
+  double timestamp_period_ns_ = 0;
   std::string device_name_;
   bool cpu_device_ = false;
   mutable std::mutex messages_mutex_;

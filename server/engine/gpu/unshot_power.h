@@ -1,8 +1,12 @@
-// Shooter selection on the GPU (shaders/unshot_power.comp.glsl): the element with the most
-// unshot power, found by a per-workgroup reduction on the GPU and a final pass over the groups.
+// Shooter selection on the GPU (shaders/unshot_power.comp.glsl): per span of consecutive
+// elements the brightest element and the span's total unshot power; the host finishes the
+// reduction. Spans are as long as possible (up to 256) while leaving `candidates` spans.
 #pragma once
 
+#include <vector>
+
 #include "context.h"
+#include "descriptors.h"
 
 namespace radbake::gpu {
 
@@ -13,17 +17,24 @@ struct Brightest {
 
 class UnshotPowerPass {
  public:
-  explicit UnshotPowerPass(const Context& context);
+  // unshot: a vec4 (rgb, unused) per element; area: a float per element. element_count > 0.
+  UnshotPowerPass(const Context& context, const Buffer& unshot, const Buffer& area, std::uint32_t element_count,
+                  std::uint32_t candidates = 1);
 
-  // unshot: 3 floats per element; area: 1 float per element. element_count > 0.
-  Brightest run(const Buffer& unshot, const Buffer& area, std::uint32_t element_count);
+  // Records the dispatch and a barrier that makes its results visible to the host.
+  void record(const vk::raii::CommandBuffer& cmd) const;
+
+  // After the submission: the brightest element of each of the `count` brightest spans,
+  // brightest first (the K shooters of a batch), skipping spans with no unshot power.
+  std::vector<Brightest> brightest_groups(std::size_t count) const;
+  Brightest brightest() const;
+  double total_power() const;  // W, summed in double over the groups
 
  private:
-  const Context& context_;
-  vk::raii::DescriptorSetLayout set_layout_ = nullptr;
+  std::uint32_t element_count_ = 0, span_ = 0, spans_ = 0, groups_ = 0;
+  DescriptorSet set_;
   vk::raii::PipelineLayout pipeline_layout_ = nullptr;
   vk::raii::Pipeline pipeline_ = nullptr;
-  vk::raii::DescriptorPool descriptor_pool_ = nullptr;
   Buffer group_max_;
 };
 

@@ -1,0 +1,45 @@
+#include "patch_power.h"
+
+#include <algorithm>
+#include <cstring>
+
+#include "gpu_shared.h"
+#include "shaders/patch_power.comp.h"
+
+namespace radbake::gpu {
+namespace {
+
+Buffer upload_uints(const Context& context, std::span<const std::uint32_t> values) {
+  Buffer buffer = context.create_buffer(std::max<std::size_t>(values.size_bytes(), 4));
+  if (!values.empty()) std::memcpy(buffer.mapped, values.data(), values.size_bytes());
+  return buffer;
+}
+
+}  // namespace
+
+PatchPowerPass::PatchPowerPass(const Context& context, const Buffer& unshot, const Buffer& area, std::span<const std::uint32_t> first,
+                               std::span<const std::uint32_t> members)
+    : patch_count_(static_cast<std::uint32_t>(first.size() - 1)),
+      set_(context, {Binding{}, Binding{}, Binding{}, Binding{}, Binding{}}) {
+  pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(PatchPowerPush));
+  pipeline_ = make_compute_pipeline(context, pipeline_layout_, patch_power_comp_spv);
+  first_ = upload_uints(context, first);
+  members_ = upload_uints(context, members);
+  patch_power_ = context.create_buffer(std::max<std::uint32_t>(patch_count_, 1) * 4 * sizeof(float));
+  unit_area_ = context.create_buffer(std::max<std::uint32_t>(patch_count_, 1) * sizeof(float));
+  std::fill_n(static_cast<float*>(unit_area_.mapped), patch_count_, 1.0f);
+  const std::array<const Buffer*, 5> buffers = {&unshot, &area, &first_, &members_, &patch_power_};
+  for (std::uint32_t b = 0; b < buffers.size(); ++b) set_.write_buffer(b, *buffers[b]);
+}
+
+void PatchPowerPass::record(const vk::raii::CommandBuffer& cmd) const {
+  const PatchPowerPush push{.patch_count = patch_count_, .pad0 = 0, .pad1 = 0, .pad2 = 0};
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *pipeline_);
+  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
+  cmd.pushConstants<PatchPowerPush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
+  cmd.dispatch((patch_count_ + PATCH_POWER_GROUP_SIZE - 1) / PATCH_POWER_GROUP_SIZE, 1, 1);
+  const vk::MemoryBarrier done{.srcAccessMask = vk::AccessFlagBits::eShaderWrite, .dstAccessMask = vk::AccessFlagBits::eShaderRead};
+  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eComputeShader, {}, done, nullptr, nullptr);
+}
+
+}  // namespace radbake::gpu

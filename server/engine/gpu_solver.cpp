@@ -1,0 +1,453 @@
+#include "gpu_solver.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <map>
+#include <tuple>
+
+#include "gpu/context.h"
+#include "gpu/patch_power.h"
+#include "gpu/receivers.h"
+#include "gpu/unshot_power.h"
+#include "gpu/visibility.h"
+#include "gpu_shared.h"
+
+namespace radbake {
+namespace {
+
+using gpu::Buffer;
+using gpu::Shooter;
+
+constexpr int kMaxSplitsPerEdge = 64;
+
+gpu::vec4 v4(Vec3 v, double w) {
+  return {static_cast<float>(v.x), static_cast<float>(v.y), static_cast<float>(v.z), static_cast<float>(w)};
+}
+
+// Each triangle cut into n x n similar pieces, n = ceil(longest edge / max_edge): the
+// stereographic map bends straight edges, and small pieces keep the bend below a pixel or two.
+std::vector<gpu::VisibilityVertex> tessellate(const Scene& scene, double max_edge) {
+  std::vector<gpu::VisibilityVertex> out;
+  for (std::size_t t = 0; t < scene.triangles.size(); ++t) {
+    const auto& p = scene.triangles[t].position;
+    const double longest = std::max({length(p[1] - p[0]), length(p[2] - p[1]), length(p[0] - p[2])});
+    const int n = std::clamp(static_cast<int>(std::ceil(longest / max_edge)), 1, kMaxSplitsPerEdge);
+    const auto at = [&](int i, int j) {
+      const Vec3 q = p[0] + (p[1] - p[0]) * (double(i) / n) + (p[2] - p[0]) * (double(j) / n);
+      return gpu::VisibilityVertex{static_cast<float>(q.x), static_cast<float>(q.y), static_cast<float>(q.z),
+                                   static_cast<std::uint32_t>(t)};
+    };
+    for (int i = 0; i < n; ++i)
+      for (int j = 0; i + j < n; ++j) {
+        out.push_back(at(i, j)), out.push_back(at(i + 1, j)), out.push_back(at(i, j + 1));
+        if (i + j + 1 < n) out.push_back(at(i + 1, j)), out.push_back(at(i + 1, j + 1)), out.push_back(at(i, j + 1));
+      }
+  }
+  return out;
+}
+
+Buffer upload(const gpu::Context& context, std::size_t count, const std::function<gpu::vec4(std::size_t)>& value) {
+  Buffer buffer = context.create_buffer(std::max<std::size_t>(count, 1) * sizeof(gpu::vec4));
+  auto out = buffer.as<gpu::vec4>();
+  for (std::size_t i = 0; i < count; ++i) out[i] = value(i);
+  return buffer;
+}
+
+}  // namespace
+
+struct GpuSolver::Impl {
+  const Scene& scene;
+  const Elements& elements;
+  Settings settings;
+  std::unique_ptr<gpu::Context> owned_context;
+  gpu::Context& context;
+  std::uint32_t element_count;
+  std::uint32_t batch;
+  double eye_offset, depth_range;
+  std::size_t tessellated_triangles = 0;
+  Buffer shooters;
+  gpu::ElementBuffers buffers;
+  std::unique_ptr<gpu::VisibilityPass> visibility;
+  std::unique_ptr<gpu::ReceiverPass> receivers;
+  std::unique_ptr<gpu::PatchPowerPass> patch_power;  // null when solver.patch_size is 1
+  std::unique_ptr<gpu::UnshotPowerPass> selection;
+  std::vector<std::uint32_t> patch_first, patch_members;  // members of patch p: [first[p], first[p+1])
+  vk::raii::QueryPool timestamps = nullptr;
+  Solution solution;
+  bool lights_shot = false, selection_fresh = false;
+  std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
+
+  static gpu::Context& pick(std::unique_ptr<gpu::Context>& owned, gpu::Context* given, const Settings& settings) {
+    if (given) return *given;
+    owned = std::make_unique<gpu::Context>(gpu::ContextOptions{.device = settings.gpu_device, .validation = false});
+    return *owned;
+  }
+
+  Impl(const Scene& s, const Elements& e, const Settings& st, gpu::Context* given)
+      : scene(s),
+        elements(e),
+        settings(st),
+        context(pick(owned_context, given, st)),
+        element_count(static_cast<std::uint32_t>(e.size())),
+        batch(static_cast<std::uint32_t>(st.gpu_batch)) {
+    if (element_count == 0) throw SceneError("the scene has no surface that covers a lightmap texel");
+    eye_offset = surface_offset(scene);
+    depth_range = 2 * std::max(scene.diagonal(), 1e-6) + 4 * eye_offset;
+
+    const auto& el = elements;
+    buffers.position_area = upload(context, element_count, [&](std::size_t i) { return v4(el.position(i), el.area[i]); });
+    buffers.normal_sided = upload(context, element_count, [&](std::size_t i) { return v4(el.normal(i), el.two_sided[i] ? 1 : 0); });
+    buffers.reflectance = upload(context, element_count, [&](std::size_t i) { return v4(el.reflectance(i), 0); });
+    // Radiosity and unshot start at the emission; irradiance and the compensations at zero.
+    buffers.radiosity = upload(context, element_count, [&](std::size_t i) { return v4(el.emission(i), 0); });
+    buffers.unshot = upload(context, element_count, [&](std::size_t i) { return v4(el.emission(i), 0); });
+    const auto zero = [](std::size_t) { return gpu::vec4{0, 0, 0, 0}; };
+    buffers.irradiance = upload(context, element_count, zero);
+    buffers.irradiance_compensation = upload(context, element_count, zero);
+    buffers.radiosity_compensation = upload(context, element_count, zero);
+    buffers.triangle = context.create_buffer(element_count * sizeof(std::uint32_t));
+    std::memcpy(buffers.triangle.mapped, el.triangle.data(), element_count * sizeof(std::uint32_t));
+    buffers.area = context.create_buffer(element_count * sizeof(float));
+    std::memcpy(buffers.area.mapped, el.area.data(), element_count * sizeof(float));
+    shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter));
+
+    const auto vertices = tessellate(scene, settings.gpu_max_edge * scene.diagonal());
+    tessellated_triangles = vertices.size() / 3;
+    std::vector<float> planes;
+    for (const Triangle& triangle : scene.triangles) {
+      const Vec3 n = normalize(cross(triangle.position[1] - triangle.position[0], triangle.position[2] - triangle.position[0]));
+      const gpu::vec4 plane = v4(n, dot(n, triangle.position[0]));
+      planes.insert(planes.end(), {plane.x, plane.y, plane.z, plane.w});
+    }
+    visibility = std::make_unique<gpu::VisibilityPass>(context, vertices, planes,
+                                                       static_cast<std::uint32_t>(settings.gpu_visibility_resolution), batch, shooters);
+    receivers = std::make_unique<gpu::ReceiverPass>(context, shooters, buffers, element_count, *visibility);
+    if (settings.solver_patch_size > 1) {
+      build_patches();
+      patch_power = std::make_unique<gpu::PatchPowerPass>(context, buffers.unshot, buffers.area, patch_first, patch_members);
+      selection = std::make_unique<gpu::UnshotPowerPass>(context, patch_power->patch_power(), patch_power->unit_area(),
+                                                         patch_power->patch_count(), batch);
+    } else {
+      selection = std::make_unique<gpu::UnshotPowerPass>(context, buffers.unshot, buffers.area, element_count, batch);
+    }
+    if (context.timestamp_period_ns() > 0)
+      timestamps = vk::raii::QueryPool(context.device(), vk::QueryPoolCreateInfo{.queryType = vk::QueryType::eTimestamp, .queryCount = 4});
+
+    solution.backend = "vulkan";
+    solution.device = context.device_name();
+    for (std::size_t i = 0; i < element_count; ++i) solution.energy.emitted += channel_sum(el.emission(i)) * el.area[i];
+    solution.energy.injected = solution.energy.emitted;
+    for (const Light& light : scene.lights)
+      if (light.type != Light::Type::directional)
+        solution.energy.emitted += channel_sum(light.intensity) * light_solid_angle_weight(light);
+  }
+
+  // Patches: the texels of one chart (and one sidedness) inside an aligned p x p atlas block.
+  void build_patches() {
+    const std::uint32_t p = static_cast<std::uint32_t>(settings.solver_patch_size), res = elements.atlas_resolution;
+    std::map<std::tuple<std::uint32_t, std::uint32_t, std::uint32_t>, std::vector<std::uint32_t>> groups;
+    for (std::uint32_t i = 0; i < element_count; ++i) {
+      const std::uint32_t block = (elements.texel[i] / res / p) * ((res + p - 1) / p) + elements.texel[i] % res / p;
+      groups[{block, elements.chart[i], elements.two_sided[i]}].push_back(i);
+    }
+    patch_first.push_back(0);
+    for (const auto& [key, members] : groups) {
+      patch_members.insert(patch_members.end(), members.begin(), members.end());
+      patch_first.push_back(static_cast<std::uint32_t>(patch_members.size()));
+    }
+  }
+
+  // A patch shot as one shooter. Only members that hold unshot power count, weighted by it: the
+  // shooter's area is theirs, its centre and normal their power-weighted means, U = power / area,
+  // and the sub-disks fill the rectangle with their second moments along its principal axes.
+  // (A floor patch half under a box would otherwise shoot from under the box; a strip of texels
+  // at a chart's edge would become a square hanging over the edge, behind the next wall.)
+  // Zeroes the members' unshot radiosity and returns the power shot.
+  double take_patch(std::uint32_t patch, std::vector<Shooter>& slots) {
+    auto unshot = buffers.unshot.as<gpu::vec4>();
+    double area = 0, weight = 0;
+    Vec3 centre{}, normal{}, power{};
+    std::vector<std::pair<std::uint32_t, double>> active;  // member, its unshot power
+    for (std::uint32_t k = patch_first[patch]; k < patch_first[patch + 1]; ++k) {
+      const std::uint32_t i = patch_members[k];
+      const double a = elements.area[i];
+      const Vec3 p = Vec3{unshot[i].x, unshot[i].y, unshot[i].z} * a;
+      unshot[i] = {0, 0, 0, 0};
+      const double w = channel_sum(p);
+      if (!(w > 0)) continue;
+      active.push_back({i, w});
+      area += a, weight += w;
+      centre = centre + elements.position(i) * w;
+      normal = normal + elements.normal(i) * w;
+      power = power + p;
+    }
+    if (active.empty()) return 0;
+    const std::uint32_t first = active.front().first;
+    centre = centre / weight;
+    normal = length(normal) > 1e-12 ? normalize(normal) : elements.normal(first);
+    Vec3 t, b;
+    orthonormal_basis(normal, t, b);
+    double stt = 0, sbb = 0, stb = 0;
+    for (const auto& [i, w] : active) {
+      const double a = elements.area[i];
+      const Vec3 d = elements.position(i) - centre;
+      const double x = dot(d, t), y = dot(d, b);
+      stt += w * (x * x + a / 12), sbb += w * (y * y + a / 12), stb += w * x * y;  // a texel is a square of side sqrt(a)
+    }
+    stt /= weight, sbb /= weight, stb /= weight;
+    const double angle = 0.5 * std::atan2(2 * stb, stt - sbb);
+    const double mean = 0.5 * (stt + sbb), spread = std::sqrt(0.25 * (stt - sbb) * (stt - sbb) + stb * stb);
+    double side_x = std::sqrt(12 * std::max(mean + spread, 0.0)), side_y = std::sqrt(12 * std::max(mean - spread, 0.0));
+    const double keep_area = side_x * side_y > 0 ? std::sqrt(area / (side_x * side_y)) : 0;
+    side_x = keep_area > 0 ? side_x * keep_area : std::sqrt(area);
+    side_y = keep_area > 0 ? side_y * keep_area : std::sqrt(area);
+    const Vec3 axis_x = t * std::cos(angle) + b * std::sin(angle), axis_y = cross(normal, axis_x);
+    const Vec3 u = power / area;
+    const auto make = [&](double side) {
+      Shooter s = element_shooter(first, side, {static_cast<float>(u.x), static_cast<float>(u.y), static_cast<float>(u.z), 0});
+      s.origin = v4(centre, eye_offset);
+      s.axis_z = v4(normal * side, area);
+      s.axis_x = v4(axis_x, 0);
+      s.axis_y = v4(axis_y, s.axis_y.w);
+      s.spot_extra = {0, static_cast<float>(side_x), static_cast<float>(side_y), 0};
+      return s;
+    };
+    slots.push_back(make(1));
+    if (elements.two_sided[first]) slots.push_back(make(-1));
+    return channel_sum(power);
+  }
+
+  Shooter element_shooter(std::uint32_t i, double side_sign, gpu::vec4 unshot) const {
+    const Vec3 n = elements.normal(i) * side_sign;
+    Vec3 t, b;
+    orthonormal_basis(elements.normal(i), t, b);
+    const double area = elements.area[i];
+    return Shooter{.origin = v4(elements.position(i), eye_offset),
+                   .axis_z = v4(n, area),
+                   .axis_x = v4(t, 0),
+                   .axis_y = v4(b, elements.two_sided[i] ? 0.5 : 1.0),
+                   .power = {unshot.x, unshot.y, unshot.z, static_cast<float>(depth_range)},
+                   .spot = {0, 0, 0, 0},
+                   .spot_extra = {0, static_cast<float>(std::sqrt(area)), static_cast<float>(std::sqrt(area)), 0},
+                   .info = {SHOOTER_ELEMENT, i, 0, 0}};
+  }
+
+  std::vector<Shooter> light_shooters(const Light& light) const {
+    const auto make = [&](std::uint32_t type, Vec3 origin, Vec3 axis, double half_extent, double range, bool inclusive) {
+      Vec3 t, b;
+      orthonormal_basis(axis, t, b);
+      return Shooter{.origin = v4(origin, 0),
+                     .axis_z = v4(axis, 0),
+                     .axis_x = v4(t, half_extent),
+                     .axis_y = v4(b, 1),
+                     .power = v4(light.intensity, range),
+                     .spot = v4(light.direction, std::cos(light.outer_cone)),
+                     .spot_extra = {static_cast<float>(std::cos(light.inner_cone)), 0, 0, 0},
+                     .info = {type, 0xffffffffu, inclusive ? 1u : 0u, 0}};
+    };
+    switch (light.type) {
+      case Light::Type::point:
+        return {make(SHOOTER_POINT, light.position, {0, 1, 0}, 0, depth_range + length(light.position - scene.bounds_min), true),
+                make(SHOOTER_POINT, light.position, {0, -1, 0}, 0, depth_range + length(light.position - scene.bounds_min), false)};
+      case Light::Type::spot:
+        // glTF caps the outer cone at 90 degrees: one hemisphere around the direction holds it.
+        return {make(SHOOTER_SPOT, light.position, light.direction, 0, depth_range + length(light.position - scene.bounds_min), true)};
+      case Light::Type::directional: {
+        const Vec3 centre = (scene.bounds_min + scene.bounds_max) * 0.5, towards = -light.direction;
+        const double radius = 0.5 * std::max(scene.diagonal(), 1e-6) * 1.01;
+        return {make(SHOOTER_DIRECTIONAL, centre + towards * (2 * radius), towards, radius, 4 * radius, true)};
+      }
+    }
+    return {};
+  }
+
+  // One submission: visibility maps and receivers for `count` shooters (none: selection only),
+  // then the selection pass for the next batch. Returns the delivered power.
+  double run_batch(std::uint32_t count) {
+    context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
+      if (*timestamps) {
+        cmd.resetQueryPool(*timestamps, 0, 4);
+        cmd.writeTimestamp(vk::PipelineStageFlagBits::eTopOfPipe, *timestamps, 0);
+      }
+      if (count > 0) {
+        visibility->record(cmd, count);
+        if (*timestamps) cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, 1);
+        const gpu::ReceiverPush push{.element_count = element_count,
+                                     .shooter_count = count,
+                                     .map_resolution = visibility->resolution(),
+                                     .subdisks = static_cast<std::uint32_t>(settings.solver_subdisks),
+                                     .near_subdisks = kNearFieldSubdisks,
+                                     .receiver_offset = static_cast<float>(eye_offset),
+                                     .depth_bias = static_cast<float>(settings.gpu_depth_bias),
+                                     .pad0 = 0};
+        receivers->record(cmd, push);
+      } else if (*timestamps) {
+        cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, 1);
+      }
+      if (*timestamps) cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, 2);
+      if (patch_power) patch_power->record(cmd);
+      selection->record(cmd);
+      if (*timestamps) cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, 3);
+    });
+    if (*timestamps) {
+      const auto [result, ticks] = timestamps.getResults<std::uint64_t>(0, 4, 4 * sizeof(std::uint64_t), sizeof(std::uint64_t),
+                                                                         vk::QueryResultFlagBits::e64 | vk::QueryResultFlagBits::eWait);
+      if (result == vk::Result::eSuccess) {
+        const double ms = context.timestamp_period_ns() * 1e-6;
+        solution.gpu_passes.visibility_ms += double(ticks[1] - ticks[0]) * ms;
+        solution.gpu_passes.receivers_ms += double(ticks[2] - ticks[1]) * ms;
+        solution.gpu_passes.selection_ms += double(ticks[3] - ticks[2]) * ms;
+      }
+    }
+    ++solution.gpu_passes.batches;
+    selection_fresh = true;
+    solution.energy.unshot = selection->total_power();
+    return count > 0 ? receivers->delivered_power() : 0.0;
+  }
+
+  void record_progress() {
+    ++solution.last.iteration;
+    solution.last.residual = solution.energy.injected > 0 ? solution.energy.unshot / solution.energy.injected : 0.0;
+    solution.last.elapsed_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    solution.history.push_back(solution.last);
+  }
+
+  void shoot_lights() {
+    if (lights_shot) return;
+    lights_shot = true;
+    for (const Light& light : scene.lights) {
+      const std::vector<Shooter> slots = light_shooters(light);
+      // A point light's two hemispheres need two layers; with gpu.batch=1 they go one at a time.
+      double delivered = 0;
+      for (std::size_t first = 0; first < slots.size(); first += batch) {
+        const std::uint32_t count = static_cast<std::uint32_t>(std::min<std::size_t>(batch, slots.size() - first));
+        std::memcpy(shooters.mapped, slots.data() + first, count * sizeof(Shooter));
+        delivered += run_batch(count);
+      }
+      solution.energy.injected += delivered;
+      if (light.type == Light::Type::directional)
+        solution.energy.emitted += delivered;
+      else
+        solution.energy.escaped += channel_sum(light.intensity) * light_solid_angle_weight(light) - delivered;
+      ++solution.last.shots;
+      record_progress();
+    }
+    if (!selection_fresh) run_batch(0);
+  }
+
+  bool shoot_next_batch() {
+    if (!selection_fresh) run_batch(0);
+    auto unshot = buffers.unshot.as<gpu::vec4>();
+    std::vector<Shooter> slots;
+    double shot = 0;
+    for (const gpu::Brightest& candidate : selection->brightest_groups(batch)) {
+      const std::uint32_t i = candidate.element;  // a patch when patch_power is on
+      const bool two_sided = elements.two_sided[patch_power ? patch_members[patch_first[i]] : i] != 0;
+      if (slots.size() + (two_sided ? 2 : 1) > batch) continue;
+      if (patch_power) {
+        shot += take_patch(i, slots);  // the slots it takes: its active members' sidedness
+        solution.last.shots += patch_first[i + 1] - patch_first[i];
+        continue;
+      }
+      const gpu::vec4 u = unshot[i];
+      slots.push_back(element_shooter(i, 1, u));
+      if (two_sided) slots.push_back(element_shooter(i, -1, u));
+      shot += (double(u.x) + u.y + u.z) * elements.area[i];
+      unshot[i] = {0, 0, 0, 0};  // host-coherent: visible to the next submission
+      ++solution.last.shots;
+    }
+    if (slots.empty()) return false;
+    std::memcpy(shooters.mapped, slots.data(), slots.size() * sizeof(Shooter));
+    const double delivered = run_batch(static_cast<std::uint32_t>(slots.size()));
+    solution.energy.escaped += shot - delivered;
+    record_progress();
+    return true;
+  }
+
+  EnergyBalance energy() const {
+    EnergyBalance e = solution.energy;
+    const auto h = buffers.irradiance.as<const gpu::vec4>(), hc = buffers.irradiance_compensation.as<const gpu::vec4>();
+    const auto u = buffers.unshot.as<const gpu::vec4>();
+    e.absorbed = e.unshot = 0;
+    for (std::size_t j = 0; j < element_count; ++j) {
+      const Vec3 rho = elements.reflectance(j);
+      const double area = elements.area[j];
+      e.absorbed += ((1 - rho.x) * (double(h[j].x) - hc[j].x) + (1 - rho.y) * (double(h[j].y) - hc[j].y) +
+                     (1 - rho.z) * (double(h[j].z) - hc[j].z)) * area;
+      e.unshot += (double(u[j].x) + u[j].y + u[j].z) * area;
+    }
+    return e;
+  }
+
+  Solution snapshot() const {
+    Solution out = solution;
+    out.energy = energy();
+    out.irradiance.resize(3 * element_count);
+    out.radiosity.resize(3 * element_count);
+    out.unshot.resize(3 * element_count);
+    const auto h = buffers.irradiance.as<const gpu::vec4>(), hc = buffers.irradiance_compensation.as<const gpu::vec4>();
+    const auto b = buffers.radiosity.as<const gpu::vec4>(), bc = buffers.radiosity_compensation.as<const gpu::vec4>();
+    const auto u = buffers.unshot.as<const gpu::vec4>();
+    for (std::size_t j = 0; j < element_count; ++j) {
+      // Kahan: the compensation holds the negative of what the running sum lost.
+      const double hv[3] = {double(h[j].x) - hc[j].x, double(h[j].y) - hc[j].y, double(h[j].z) - hc[j].z};
+      const double bv[3] = {double(b[j].x) - bc[j].x, double(b[j].y) - bc[j].y, double(b[j].z) - bc[j].z};
+      const double uv[3] = {u[j].x, u[j].y, u[j].z};
+      for (int c = 0; c < 3; ++c) {
+        out.irradiance[3 * j + c] = std::max(hv[c], 0.0);
+        out.radiosity[3 * j + c] = std::max(bv[c], 0.0);
+        out.unshot[3 * j + c] = uv[c];
+      }
+    }
+    return out;
+  }
+};
+
+GpuSolver::GpuSolver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context) {
+  try {
+    impl_ = std::make_unique<Impl>(scene, elements, settings, context);
+  } catch (const vk::SystemError& e) {
+    throw gpu::VulkanError("GPU solver setup failed: " + gpu::describe_vulkan_failure(e));
+  }
+}
+
+GpuSolver::~GpuSolver() = default;
+
+void GpuSolver::shoot_lights() { impl_->shoot_lights(); }
+bool GpuSolver::shoot_next_batch() { return impl_->shoot_next_batch(); }
+EnergyBalance GpuSolver::energy() const { return impl_->energy(); }
+Solution GpuSolver::state() const { return impl_->snapshot(); }
+std::size_t GpuSolver::tessellated_triangles() const { return impl_->tessellated_triangles; }
+
+Solution GpuSolver::solve(const ProgressCallback& on_progress) {
+  Impl& s = *impl_;
+  try {
+    s.start = std::chrono::steady_clock::now();
+    s.shoot_lights();
+    s.solution.stop_reason = StopReason::converged;
+    while (true) {
+      const double residual = s.solution.energy.injected > 0 ? s.solution.energy.unshot / s.solution.energy.injected : 0.0;
+      if (residual <= s.settings.solver_stop_residual) break;
+      if (s.solution.last.iteration >= s.settings.solver_max_iterations) {
+        s.solution.stop_reason = StopReason::max_iterations;
+        break;
+      }
+      if (s.settings.solver_max_seconds > 0 && s.solution.last.elapsed_ms >= s.settings.solver_max_seconds * 1000) {
+        s.solution.stop_reason = StopReason::max_seconds;
+        break;
+      }
+      if (!s.shoot_next_batch()) break;
+      if (on_progress && !on_progress(s.solution.last)) {
+        s.solution.stop_reason = StopReason::cancelled;
+        break;
+      }
+    }
+    return s.snapshot();
+  } catch (const vk::SystemError& e) {
+    throw gpu::VulkanError("GPU bake on " + s.context.device_name() + " failed: " + gpu::describe_vulkan_failure(e));
+  }
+}
+
+}  // namespace radbake

@@ -1,0 +1,38 @@
+// The GPU solver: the paper's progressive refinement radiosity on Vulkan (lavapipe by default).
+//
+// Radiosity, irradiance and unshot radiosity live in GPU buffers for the whole bake; each
+// iteration reads back only the selection's per-group maxima and the delivered power.
+// One iteration is one batch: the K (gpu.batch) brightest shooters, each the brightest element
+// of one of the K brightest groups of 256 elements, get a stereographic visibility map each
+// (one layer of an array image), then one receiver dispatch gathers all K into every texel, then
+// the selection pass ranks the unshot power for the next batch. Lights are shot first, one per
+// iteration. docs/gpu.md describes the passes, the visibility bias and the tessellation.
+#pragma once
+
+#include <memory>
+
+#include "solver.h"
+
+namespace radbake {
+
+class GpuSolver final : public Solver {
+ public:
+  // `context` null: the solver creates its own (settings gpu.device, else $RADBAKE_DEVICE, else the best device).
+  GpuSolver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context);
+  ~GpuSolver() override;
+
+  Solution solve(const ProgressCallback& on_progress) override;
+
+  // Finer-grained control, for tests.
+  void shoot_lights();
+  bool shoot_next_batch();        // false when no unshot power is left
+  EnergyBalance energy() const;   // absorbed and unshot read back and summed in double
+  Solution state() const;         // everything read back
+  std::size_t tessellated_triangles() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace radbake

@@ -1,0 +1,180 @@
+#version 450
+// Receivers: one invocation per texel element gathers what the batch's shooters send it.
+// For an element shooter i with unshot radiosity U_i, receiver j gets
+//     dH_j = U_i * w_i * sum over sub-disks s of a cos(t_j) cos(t_i) / (pi r^2 + a),  a = A_i / m^2
+// (w_i = 1/2 per face of a two-sided shooter), if it is visible in i's stereographic map;
+// for a light, Lambert's law: I cos(t_j) / r^2 (spot: times the cone falloff), or I cos(t_j) for
+// a directional light. Then H_j += dH, B_j += rho_j dH, U_j += rho_j dH. H and B are kept with
+// Kahan compensation, so a million small additions do not drift in float.
+// The same formulas as the CPU reference (server/engine/reference_solver.cpp), in float.
+#extension GL_GOOGLE_include_directive : require
+#include "gpu_shared.h"
+
+layout(local_size_x = RECEIVER_GROUP_SIZE) in;
+
+layout(std430, binding = 0) readonly buffer Shooters { Shooter shooters[]; };
+layout(std430, binding = 1) readonly buffer PositionArea { vec4 position_area[]; };      // xyz, area
+layout(std430, binding = 2) readonly buffer NormalSided { vec4 normal_sided[]; };        // xyz, 1 if two-sided
+layout(std430, binding = 3) readonly buffer Reflectance { vec4 reflectance[]; };         // rgb
+layout(std430, binding = 4) readonly buffer Triangle { uint element_triangle[]; };
+layout(std430, binding = 5) readonly buffer VisibleMask { uint visible_mask[]; };
+layout(std430, binding = 6) buffer Irradiance { vec4 irradiance[]; };                     // rgb: H, a: unused
+layout(std430, binding = 7) buffer IrradianceCompensation { vec4 irradiance_compensation[]; };
+layout(std430, binding = 8) buffer Radiosity { vec4 radiosity[]; };
+layout(std430, binding = 9) buffer RadiosityCompensation { vec4 radiosity_compensation[]; };
+layout(std430, binding = 10) buffer Unshot { vec4 unshot[]; };
+layout(std430, binding = 11) writeonly buffer GroupDelivered { float group_delivered[]; };  // W per workgroup
+layout(binding = 12) uniform usampler2DArray id_maps;
+layout(std430, binding = 13) readonly buffer Planes { vec4 planes[]; };  // per scene triangle
+
+layout(push_constant) uniform Push { ReceiverPush params; };
+
+#include "stereographic.h"
+
+shared float shared_delivered[RECEIVER_GROUP_SIZE];
+
+const float kPi = 3.14159265358979;
+
+// Which face of the receiver sees direction `to_shooter`: +1 front, -1 back (two-sided only), 0 none.
+float facing(vec3 normal, bool two_sided, vec3 to_shooter) {
+  const float c = dot(normal, to_shooter);
+  return c > 0.0 ? 1.0 : (c < 0.0 && two_sided ? -1.0 : 0.0);
+}
+
+// Is receiver j, at `point` on `triangle`, visible in shooter `slot`'s map? The receiver looks
+// itself up: if the pixel shows its own triangle it is visible; otherwise the pixel shows some
+// other triangle T, and the receiver is hidden when T's plane crosses the receiver's own ray in
+// front of it. Testing against T's plane along the receiver's exact ray, rather than against a
+// depth sampled at the pixel centre, needs no slope bias: a coplanar neighbouring triangle
+// meets the ray at the receiver itself, so a wall cut into many triangles shows no seams, while
+// an occluder even 0.1 mm in front still shadows. Only the pixel's choice of T is quantised.
+bool visible(const Shooter s, uint slot, vec3 point, uint triangle) {
+  const vec3 local = to_shooter_frame(s, point);
+  const float res = float(params.map_resolution);
+  vec2 map_xy;
+  float depth;
+  vec3 ray_origin, ray_direction;
+  if (s.info.x == SHOOTER_DIRECTIONAL) {
+    map_xy = local.xy / s.axis_x.w;
+    depth = -local.z;
+    ray_direction = -s.axis_z.xyz;
+    ray_origin = point - ray_direction * depth;
+  } else {
+    depth = length(local);
+    const vec3 d = local / max(depth, 1e-30);
+    map_xy = d.xy / (1.0 + d.z);
+    ray_origin = shooter_eye(s);
+    ray_direction = (point - ray_origin) / max(depth, 1e-30);
+  }
+  const ivec2 pixel = clamp(ivec2((map_xy * 0.5 + 0.5) * res), ivec2(0), ivec2(params.map_resolution - 1));
+  const uint stored_id = texelFetch(id_maps, ivec3(pixel, slot), 0).r;
+  if (stored_id == triangle || stored_id == 0xffffffffu) return true;
+  const vec4 plane = planes[stored_id];
+  const float tolerance = depth * params.depth_bias + params.receiver_offset;
+  // T hides the receiver only if its plane crosses the ray between eye and receiver: a crossing
+  // behind the eye (t <= 0) hides nothing, and neither does a T seen edge-on, whose plane holds
+  // the ray (falling back to a depth sampled at the pixel centre there lost 0.4% of a closed
+  // box's light at coarse map resolutions).
+  if (abs(dot(plane.xyz, ray_direction)) < 1e-4) return true;
+  const float crossing = plane_distance(plane, ray_origin, ray_direction);
+  return !(crossing > 0.0 && crossing + tolerance < depth);
+}
+
+// Irradiance per unit U (element) or intensity (light) at receiver j from shooter `slot`.
+vec3 gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangle) {
+  const Shooter s = shooters[slot];
+  if (((visible_mask[triangle] >> slot) & 1u) == 0u) return vec3(0.0);  // triangle not in the map
+  const uint type = s.info.x;
+  float factor = 0.0;
+  vec3 facing_normal = nj;
+  if (type == SHOOTER_ELEMENT) {
+    const vec3 ci = s.origin.xyz, ni = s.axis_z.xyz;
+    const vec3 to_shooter = ci - pj;
+    const float side_j = facing(nj, two_sided_j, to_shooter);
+    const bool in_front = dot(ni, to_shooter) < 0.0 && side_j != 0.0 && j != s.info.y;
+    if (!in_front) return vec3(0.0);
+    facing_normal = nj * side_j;
+    const float area_i = s.axis_z.w, side_x = s.spot_extra.y, side_y = s.spot_extra.z;
+    // Near field (within two shooter widths): the disk approximation saturates; split finer, and
+    // for a patch finer still, so no sub-disk is wider than half the receiver's distance to the
+    // nearest point of the shooter's rectangle.
+    const float r2_centre = dot(to_shooter, to_shooter);
+    const uint near = r2_centre < 4.0 * area_i ? max(params.subdisks, params.near_subdisks) : params.subdisks;
+    const vec3 rel = pj - ci;
+    const vec2 outside = max(abs(vec2(dot(rel, s.axis_x.xyz), dot(rel, s.axis_y.xyz))) - 0.5 * vec2(side_x, side_y), vec2(0.0));
+    const float r_near = sqrt(dot(outside, outside) + dot(rel, ni) * dot(rel, ni));
+    const float wanted = 2.0 * max(side_x, side_y) / max(r_near, 1e-30);
+    const uint m = max(near, uint(min(ceil(wanted), float(MAX_SUBDISKS))));
+    const float sub_area = area_i / float(m * m);
+    for (uint a = 0; a < m; ++a)
+      for (uint c = 0; c < m; ++c) {
+        const vec3 sp = ci + s.axis_x.xyz * (((float(a) + 0.5) / float(m) - 0.5) * side_x) +
+                        s.axis_y.xyz * (((float(c) + 0.5) / float(m) - 0.5) * side_y);
+        const vec3 d = sp - pj;
+        const float r2 = dot(d, d), inv_r = inversesqrt(r2);
+        const float cos_j = max(dot(facing_normal, d) * inv_r, 0.0), cos_i = max(-dot(ni, d) * inv_r, 0.0);
+        factor += sub_area * cos_j * cos_i / (kPi * r2 + sub_area);
+      }
+    factor *= s.axis_y.w;
+  } else {
+    vec3 to_light;
+    float scale = 1.0;
+    if (type == SHOOTER_DIRECTIONAL) {
+      to_light = s.axis_z.xyz;
+    } else {
+      const vec3 rel = s.origin.xyz - pj;
+      const float r2 = dot(rel, rel);
+      to_light = rel * inversesqrt(r2);
+      scale = 1.0 / r2;
+      // This shooter is one hemisphere of the light: the receiver must lie in it.
+      const float dz = -dot(to_light, s.axis_z.xyz);
+      if (dz < 0.0 || (dz == 0.0 && s.info.z == 0u)) return vec3(0.0);
+      if (type == SHOOTER_SPOT) {
+        const float cos_outer = s.spot.w, cos_inner = s.spot_extra.x;
+        const float t = clamp((dot(s.spot.xyz, -to_light) - cos_outer) / max(cos_inner - cos_outer, 1e-9), 0.0, 1.0);
+        scale *= t * t;
+      }
+    }
+    const float side_j = facing(nj, two_sided_j, to_light);
+    if (side_j == 0.0 || scale <= 0.0) return vec3(0.0);
+    facing_normal = nj * side_j;
+    factor = scale * dot(facing_normal, to_light);
+  }
+  if (!(factor > 0.0)) return vec3(0.0);
+  if (!visible(s, slot, pj, triangle)) return vec3(0.0);
+  return s.power.rgb * factor;
+}
+
+void main() {
+  const uint j = gl_GlobalInvocationID.x;
+  const uint lane = gl_LocalInvocationID.x;
+  float delivered = 0.0;
+  if (j < params.element_count) {
+    const vec4 pa = position_area[j];
+    const vec4 ns = normal_sided[j];
+    const uint triangle = element_triangle[j];
+    vec3 dh = vec3(0.0);
+    for (uint slot = 0; slot < params.shooter_count; ++slot) dh += gather(slot, j, pa.xyz, ns.xyz, ns.w != 0.0, triangle);
+    if (dh != vec3(0.0)) {
+      const vec3 rho = reflectance[j].rgb;
+      // Kahan: the compensation holds what the last addition lost (precise: no reassociation).
+      precise vec3 y = dh - irradiance_compensation[j].rgb;
+      precise vec3 t = irradiance[j].rgb + y;
+      irradiance_compensation[j].rgb = (t - irradiance[j].rgb) - y;
+      irradiance[j].rgb = t;
+      precise vec3 yb = rho * dh - radiosity_compensation[j].rgb;
+      precise vec3 tb = radiosity[j].rgb + yb;
+      radiosity_compensation[j].rgb = (tb - radiosity[j].rgb) - yb;
+      radiosity[j].rgb = tb;
+      unshot[j].rgb += rho * dh;
+      delivered = (dh.r + dh.g + dh.b) * pa.w;
+    }
+  }
+  shared_delivered[lane] = delivered;
+  barrier();
+  for (uint stride = RECEIVER_GROUP_SIZE / 2; stride > 0; stride >>= 1) {
+    if (lane < stride) shared_delivered[lane] += shared_delivered[lane + stride];
+    barrier();
+  }
+  if (lane == 0) group_delivered[gl_WorkGroupID.x] = shared_delivered[0];
+}

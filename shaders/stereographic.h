@@ -1,0 +1,40 @@
+// GLSL only (included by the visibility and receiver shaders): the one definition of the map
+// from world space to a shooter's visibility map and back.
+//
+// Element and light shooters: with d the unit direction from the eye in the shooter's frame
+// (axis_x, axis_y, axis_z), the stereographic projection d.xy / (1 + d.z) takes the hemisphere
+// around axis_z onto the unit disk, and the map's pixels cover [-1, 1]^2. Directional lights:
+// an orthographic map of half extent axis_x.w along -axis_z.
+#ifndef RADBAKE_STEREOGRAPHIC_H
+#define RADBAKE_STEREOGRAPHIC_H
+
+vec3 shooter_eye(const Shooter s) { return s.origin.xyz + s.axis_z.xyz * s.origin.w; }
+
+vec3 to_shooter_frame(const Shooter s, vec3 world) {
+  const vec3 rel = world - shooter_eye(s);
+  return vec3(dot(rel, s.axis_x.xyz), dot(rel, s.axis_y.xyz), dot(rel, s.axis_z.xyz));
+}
+
+// The ray through map position `map_xy` (the inverse projection).
+void map_ray(const Shooter s, vec2 map_xy, out vec3 origin, out vec3 direction) {
+  if (s.info.x == SHOOTER_DIRECTIONAL) {
+    origin = shooter_eye(s) + (s.axis_x.xyz * map_xy.x + s.axis_y.xyz * map_xy.y) * s.axis_x.w;
+    direction = -s.axis_z.xyz;
+  } else {
+    // (u, v) -> (2u, 2v, 1 - u^2 - v^2) / (1 + u^2 + v^2)
+    const float q = dot(map_xy, map_xy);
+    const vec3 local = vec3(2.0 * map_xy, 1.0 - q) / (1.0 + q);
+    origin = shooter_eye(s);
+    direction = s.axis_x.xyz * local.x + s.axis_y.xyz * local.y + s.axis_z.xyz * local.z;
+  }
+}
+
+// Distance along a ray to a plane (unit normal, n . p); negative or huge when it misses.
+float plane_distance(vec4 plane, vec3 origin, vec3 direction) {
+  return (plane.w - dot(plane.xyz, origin)) / dot(plane.xyz, direction);
+}
+
+// Map position of a pixel centre: pixel (0, 0) covers [-1, -1 + 2/res]^2.
+vec2 pixel_centre(vec2 pixel, float resolution) { return (pixel + 0.5) / resolution * 2.0 - 1.0; }
+
+#endif

@@ -1,0 +1,182 @@
+// The vulkan backend against the CPU reference and against what must hold for any solver.
+// Runs on the default device (lavapipe in CI) with the validation layer on.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+
+#include <OpenImageIO/imageio.h>
+
+#include "gpu_solver.h"
+#include "gpu_support.h"
+
+namespace radbake::test {
+namespace {
+
+class GpuSolverTest : public ValidatedTest<int> {};
+
+struct Difference {
+  double relative_rms = 0, worst_relative = 0;
+};
+
+// Relative RMS of b against a over every channel of every texel, and the worst texel relative
+// to max(a, 10% of the mean), so dark texels do not dominate.
+Difference compare(const BakeResult& a, const BakeResult& b) {
+  Difference d;
+  double sum_sq = 0, sum_ref = 0, mean = 0;
+  for (double v : a.solution.irradiance) mean += v;
+  mean /= static_cast<double>(a.solution.irradiance.size());
+  for (std::size_t i = 0; i < a.solution.irradiance.size(); ++i) {
+    const double diff = b.solution.irradiance[i] - a.solution.irradiance[i];
+    sum_sq += diff * diff;
+    sum_ref += a.solution.irradiance[i] * a.solution.irradiance[i];
+    d.worst_relative = std::max(d.worst_relative, std::abs(diff) / std::max(a.solution.irradiance[i], 0.1 * mean));
+  }
+  d.relative_rms = std::sqrt(sum_sq / sum_ref);
+  return d;
+}
+
+// On failure: the two irradiance atlases and their absolute difference, for a person to look at.
+void write_difference_images(const std::string& name, const BakeResult& a, const BakeResult& b) {
+  const std::filesystem::path dir = std::filesystem::path(RADBAKE_ARTIFACT_DIR);
+  std::filesystem::create_directories(dir);
+  std::vector<double> diff(a.solution.irradiance.size());
+  for (std::size_t i = 0; i < diff.size(); ++i) diff[i] = std::abs(b.solution.irradiance[i] - a.solution.irradiance[i]);
+  const auto write = [&](const std::string& file, const std::vector<double>& values) {
+    const std::vector<float> pixels = atlas_image(a.elements, values);
+    const int res = a.elements.atlas_resolution;
+    auto out = OIIO::ImageOutput::create(file);
+    ASSERT_TRUE(out);
+    out->open((dir / file).string(), OIIO::ImageSpec(res, res, 4, OIIO::TypeDesc::FLOAT));
+    out->write_image(OIIO::TypeDesc::FLOAT, pixels.data());
+    out->close();
+  };
+  write(name + "_reference.exr", a.solution.irradiance);
+  write(name + "_vulkan.exr", b.solution.irradiance);
+  write(name + "_difference.exr", diff);
+  ADD_FAILURE() << "difference images written to " << dir.string() << "/" << name << "_*.exr";
+}
+
+TEST_F(GpuSolverTest, CornellBoxMatchesTheReference) {
+  const Scene scene = load_scene_file(cornell_box_path());
+  const std::vector<std::string> common = {"lightmap.resolution=64", "solver.stop_residual=2e-3"};
+  const auto settings_for = [&](const std::string& backend) {
+    auto s = common;
+    s.push_back("solver.backend=" + backend);
+    return parse_settings(s);
+  };
+  const BakeResult reference = bake(scene, settings_for("reference"));
+  const BakeResult vulkan = bake(scene, settings_for("vulkan"), {}, &validated_context());
+  ASSERT_EQ(vulkan.solution.stop_reason, StopReason::converged);
+  const Difference d = compare(reference, vulkan);
+  const double absorbed = vulkan.solution.energy.absorbed / reference.solution.energy.absorbed - 1;
+  RecordProperty("relative_rms", std::to_string(d.relative_rms));
+  RecordProperty("absorbed_difference", std::to_string(absorbed));
+  EXPECT_LE(d.relative_rms, 0.02);
+  EXPECT_LE(std::abs(absorbed), 0.005);
+  if (HasFailure()) write_difference_images("cornell", reference, vulkan);
+}
+
+TEST_F(GpuSolverTest, FlatFloorCutIntoManyTrianglesShowsNoSeams) {
+  // 512 floor triangles under an emitting square and a point light: every texel gets what the
+  // reference's exact rays give it, so no triangle edge shows as a dark line.
+  SceneBuilder b;
+  const int black = b.add_material({.name = "black", .base_color = {0, 0, 0}});
+  const int lamp = b.add_material({.name = "lamp", .base_color = {0, 0, 0}, .emissive = {1, 1, 1}});
+  b.add_quad({-1, 0, -1}, {0, 0, 2}, {2, 0, 0}, black, 16);
+  b.add_quad({-0.2, 0.6, -0.2}, {0.4, 0, 0}, {0, 0, 0.4}, lamp);
+  b.add_light({.type = "point", .intensity = 0.3, .position = {0.5, 0.4, 0.3}});
+  const std::vector<std::string> settings = {"lightmap.resolution=128", "lightmap.texels_per_meter=30", "solver.stop_residual=1e-4"};
+  const BakeResult reference = bake_on("reference", b, settings);
+  const BakeResult vulkan = bake_on("vulkan", b, settings);
+  int floor_texels = 0;
+  for (std::size_t i = 0; i < reference.elements.size(); ++i) {
+    if (reference.elements.normal_y[i] < 0.99) continue;
+    ++floor_texels;
+    const double expected = reference.solution.irradiance[3 * i], got = vulkan.solution.irradiance[3 * i];
+    ASSERT_GT(expected, 0);
+    EXPECT_NEAR(got / expected, 1, 2e-3) << "floor texel " << reference.elements.texel[i] << " at " << reference.elements.position_x[i]
+                                         << ", " << reference.elements.position_z[i];
+  }
+  EXPECT_GT(floor_texels, 3000);
+}
+
+TEST_F(GpuSolverTest, LampJustBelowTheCeilingShadowsIt) {
+  // A lamp 0.1 mm under the ceiling, facing down, over a white floor: the ceiling right above the
+  // lamp sees nothing of the floor, as the reference's rays say.
+  SceneBuilder b;
+  const int white = b.add_material({.name = "white", .base_color = {0.8, 0.8, 0.8}});
+  const int lamp = b.add_material({.name = "lamp", .base_color = {0, 0, 0}, .emissive = {1, 1, 1}});
+  b.add_quad({0, 0, 0}, {0, 0, 1}, {1, 0, 0}, white);         // floor, facing up
+  b.add_quad({0, 1, 0}, {1, 0, 0}, {0, 0, 1}, white);         // ceiling, facing down
+  b.add_quad({0.3, 0.9999, 0.3}, {0.4, 0, 0}, {0, 0, 0.4}, lamp);  // lamp, facing down
+  const std::vector<std::string> settings = {"lightmap.resolution=128", "lightmap.texels_per_meter=40", "solver.stop_residual=1e-3"};
+  const BakeResult vulkan = bake_on("vulkan", b, settings);
+  int hidden = 0;
+  for (std::size_t i = 0; i < vulkan.elements.size(); ++i) {
+    const Vec3 p = vulkan.elements.position(i);
+    if (vulkan.elements.normal_y[i] > -0.99 || p.y < 0.99995) continue;  // the ceiling only
+    if (std::abs(p.x - 0.5) < 0.17 && std::abs(p.z - 0.5) < 0.17) {
+      EXPECT_EQ(vulkan.solution.irradiance[3 * i], 0) << "ceiling texel above the lamp at " << p.x << ", " << p.z;
+      ++hidden;
+    }
+  }
+  EXPECT_GT(hidden, 30);
+}
+
+TEST_F(GpuSolverTest, EnergyBalancesAtEveryBatch) {
+  SceneBuilder b;
+  const int red = b.add_material({.name = "red", .base_color = {0.63, 0.065, 0.05}});
+  const int white = b.add_material({.name = "white", .base_color = {0.725, 0.71, 0.68}, .double_sided = true});
+  const int lamp = b.add_material({.name = "lamp", .base_color = {0.78, 0.78, 0.78}, .emissive = {1, 12.0 / 17, 4.0 / 17},
+                                   .emissive_strength = 17});
+  b.add_quad({0, 0, 0}, {0, 0, 1}, {1, 0, 0}, white);
+  b.add_quad({1, 0, 0}, {0, 0, 1}, {0, 1, 0}, red);
+  b.add_quad({0.4, 0.99, 0.4}, {0.2, 0, 0}, {0, 0, 0.2}, lamp);
+  b.add_light({.type = "point", .intensity = 0.5, .position = {0.3, 0.5, 0.5}});
+  b.add_light({.type = "directional", .intensity = 0.2, .direction = {0.3, -1, 0.2}});
+  const Scene scene = b.load();
+  const Settings settings = parse_settings({"lightmap.resolution=64", "lightmap.texels_per_meter=20", "solver.backend=vulkan"});
+  const Atlas atlas = build_atlas(scene, settings);
+  const Elements elements = build_elements(scene, atlas);
+  GpuSolver solver(scene, elements, settings, &validated_context());
+  solver.shoot_lights();
+  for (int batch = 0; batch < 200 && solver.shoot_next_batch(); ++batch) {
+    const EnergyBalance e = solver.energy();
+    ASSERT_GT(e.emitted, 0);
+    // Float on the GPU: each batch's delivered power is summed in float per workgroup.
+    ASSERT_LT(std::abs(e.emitted - (e.absorbed + e.unshot + e.escaped)), 1e-5 * e.emitted) << "batch " << batch;
+    ASSERT_GE(e.escaped, -1e-6 * e.emitted) << "energy created at batch " << batch;
+  }
+}
+
+TEST_F(GpuSolverTest, BatchSizeChangesTheOrderNotTheAnswer) {
+  SceneBuilder b;
+  const int white = b.add_material({.name = "white", .base_color = {0.5, 0.5, 0.5}});
+  const int lamp = b.add_material({.name = "lamp", .base_color = {0, 0, 0}, .emissive = {4, 4, 4}});
+  b.add_box_interior({0, 0, 0}, {1, 1, 1}, white);
+  b.add_quad({0.1, 0.3, 0.1}, {0.3, 0, 0}, {0, 0, 0.3}, white);  // a floating shelf facing up
+  b.add_quad({0.4, 0.99, 0.4}, {0.2, 0, 0}, {0, 0, 0.2}, lamp);
+  const std::vector<std::string> common = {"lightmap.resolution=64", "lightmap.texels_per_meter=8", "solver.stop_residual=1e-4",
+                                           "gpu.visibility_resolution=128"};
+  auto one = common, many = common;
+  one.push_back("gpu.batch=1");
+  many.push_back("gpu.batch=32");
+  const BakeResult a = bake_on("vulkan", b, one), c = bake_on("vulkan", b, many);
+  EXPECT_LT(compare(a, c).relative_rms, 2e-3);
+  EXPECT_LT(c.solution.last.iteration * 8, a.solution.last.iteration) << "batches of 32 should need far fewer iterations";
+}
+
+TEST_F(GpuSolverTest, UnknownDeviceFailsTheBakeWithItsName) {
+  SceneBuilder b;
+  b.add_quad({0, 0, 0}, {0, 0, 1}, {1, 0, 0}, b.add_material({.name = "lamp", .emissive = {1, 1, 1}}));
+  try {
+    bake_scene(b, {"solver.backend=vulkan", "gpu.device=no such gpu", "lightmap.resolution=16"});
+    FAIL() << "expected an error";
+  } catch (const gpu::VulkanError& e) {
+    EXPECT_NE(std::string(e.what()).find("no such gpu"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace radbake::test
