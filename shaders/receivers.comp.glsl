@@ -26,6 +26,7 @@ layout(std430, binding = 10) buffer Unshot { vec4 unshot[]; };
 layout(std430, binding = 11) writeonly buffer GroupDelivered { float group_delivered[]; };  // W per workgroup
 layout(binding = 12) uniform usampler2DArray id_maps;
 layout(std430, binding = 13) readonly buffer Planes { vec4 planes[]; };  // per scene triangle
+layout(std430, binding = 14) readonly buffer TriangleWidth { float triangle_width[]; };  // smallest altitude, m
 
 layout(push_constant) uniform Push { ReceiverPush params; };
 
@@ -83,7 +84,12 @@ bool visible(const Shooter s, uint slot, vec3 point, uint triangle) {
 // Irradiance per unit U (element) or intensity (light) at receiver j from shooter `slot`.
 vec3 gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangle) {
   const Shooter s = shooters[slot];
-  if (((visible_mask[triangle] >> slot) & 1u) == 0u) return vec3(0.0);  // triangle not in the map
+  // Culling: skip texels of triangles the map did not show, but only triangles wide enough
+  // (smallest altitude over distance, against four pixels at the map's centre) that showing
+  // nothing means hidden; a sub-pixel triangle may fall between pixel centres.
+  const float reach = length(pj - shooter_eye(s));
+  const bool mask_says_hidden = ((visible_mask[triangle] >> slot) & 1u) == 0u;
+  if (mask_says_hidden && triangle_width[triangle] > reach * 16.0 / float(params.map_resolution)) return vec3(0.0);
   const uint type = s.info.x;
   float factor = 0.0;
   vec3 facing_normal = nj;

@@ -26,8 +26,8 @@ struct BakeResult {
   BakeTimings timings;
 };
 
-// `gpu_context`: the context a vulkan bake runs on (the daemon leases one per bake); null
-// creates one for this bake.
+// `gpu_context`: the context a vulkan bake runs on (the daemon leases one per bake); null uses
+// the process-wide context for settings.gpu_device.
 BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& on_progress = {},
                 gpu::Context* gpu_context = nullptr);
 

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstring>
 #include <map>
+#include <mutex>
 #include <tuple>
 
 #include "gpu/context.h"
@@ -61,7 +62,6 @@ struct GpuSolver::Impl {
   const Scene& scene;
   const Elements& elements;
   Settings settings;
-  std::unique_ptr<gpu::Context> owned_context;
   gpu::Context& context;
   std::uint32_t element_count;
   std::uint32_t batch;
@@ -79,17 +79,25 @@ struct GpuSolver::Impl {
   bool lights_shot = false, selection_fresh = false;
   std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
 
-  static gpu::Context& pick(std::unique_ptr<gpu::Context>& owned, gpu::Context* given, const Settings& settings) {
+  // Without a context from the caller, bakes share one per device for the life of the process:
+  // creating an instance and device per bake costs more than many small bakes, and never
+  // tearing it down keeps the driver loaded until exit (LeakSanitizer then names the driver's
+  // own leftovers, which tests/lsan.supp suppresses, instead of an unknown module).
+  static gpu::Context& pick(gpu::Context* given, const Settings& settings) {
     if (given) return *given;
-    owned = std::make_unique<gpu::Context>(gpu::ContextOptions{.device = settings.gpu_device, .validation = false});
-    return *owned;
+    static std::mutex mutex;
+    static auto* contexts = new std::map<std::string, std::unique_ptr<gpu::Context>>();
+    std::lock_guard lock(mutex);
+    auto& context = (*contexts)[settings.gpu_device];
+    if (!context) context = std::make_unique<gpu::Context>(gpu::ContextOptions{.device = settings.gpu_device, .validation = false});
+    return *context;
   }
 
   Impl(const Scene& s, const Elements& e, const Settings& st, gpu::Context* given)
       : scene(s),
         elements(e),
         settings(st),
-        context(pick(owned_context, given, st)),
+        context(pick(given, st)),
         element_count(static_cast<std::uint32_t>(e.size())),
         batch(static_cast<std::uint32_t>(st.gpu_batch)) {
     if (element_count == 0) throw SceneError("the scene has no surface that covers a lightmap texel");
@@ -116,10 +124,16 @@ struct GpuSolver::Impl {
     const auto vertices = tessellate(scene, settings.gpu_max_edge * scene.diagonal());
     tessellated_triangles = vertices.size() / 3;
     std::vector<float> planes;
-    for (const Triangle& triangle : scene.triangles) {
-      const Vec3 n = normalize(cross(triangle.position[1] - triangle.position[0], triangle.position[2] - triangle.position[0]));
-      const gpu::vec4 plane = v4(n, dot(n, triangle.position[0]));
+    buffers.triangle_width = context.create_buffer(std::max<std::size_t>(scene.triangles.size(), 1) * sizeof(float));
+    auto width = buffers.triangle_width.as<float>();
+    for (std::size_t t = 0; t < scene.triangles.size(); ++t) {
+      const auto& p = scene.triangles[t].position;
+      const Vec3 c = cross(p[1] - p[0], p[2] - p[0]);
+      const Vec3 n = normalize(c);
+      const gpu::vec4 plane = v4(n, dot(n, p[0]));
       planes.insert(planes.end(), {plane.x, plane.y, plane.z, plane.w});
+      const double longest = std::max({length(p[1] - p[0]), length(p[2] - p[1]), length(p[0] - p[2])});
+      width[t] = static_cast<float>(length(c) / longest);  // 2 area / longest edge
     }
     visibility = std::make_unique<gpu::VisibilityPass>(context, vertices, planes,
                                                        static_cast<std::uint32_t>(settings.gpu_visibility_resolution), batch, shooters);

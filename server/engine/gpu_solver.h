@@ -17,7 +17,8 @@ namespace radbake {
 
 class GpuSolver final : public Solver {
  public:
-  // `context` null: the solver creates its own (settings gpu.device, else $RADBAKE_DEVICE, else the best device).
+  // `context` null: a process-wide context for gpu.device (else $RADBAKE_DEVICE, else the best
+  // device), created on first use and shared by later bakes.
   GpuSolver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context);
   ~GpuSolver() override;
 

@@ -29,7 +29,7 @@ struct Settings {
   int lightmap_padding = 2;              // texels between generated charts
   double lightmap_chart_angle_deg = 5;   // neighbours within this angle share a chart
   // solver.*
-  std::string solver_backend = "reference";
+  std::string solver_backend = "vulkan";
   double solver_stop_residual = 1e-3;    // stop when unshot / injected power falls below
   std::int64_t solver_max_iterations = 1'000'000;
   double solver_max_seconds = 0;         // 0 = no time budget
@@ -37,8 +37,8 @@ struct Settings {
   int solver_patch_size = 1;             // shooters are aligned p x p texel blocks
   // gpu.* (the vulkan backend)
   std::string gpu_device;                // name substring or index; empty: $RADBAKE_DEVICE, then the best
-  int gpu_batch = 8;                     // shooters per pass (K)
-  int gpu_visibility_resolution = 512;   // stereographic visibility map, pixels per side
+  int gpu_batch = 32;                    // shooters per pass (K)
+  int gpu_visibility_resolution = 256;   // stereographic visibility map, pixels per side
   double gpu_max_edge = 0.1;             // projected triangles split to edges <= this x scene diagonal
   double gpu_depth_bias = 1e-5;          // visibility depth tolerance, relative to the distance
 };

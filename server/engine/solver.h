@@ -63,7 +63,7 @@ class Solver {
   virtual Solution solve(const ProgressCallback& on_progress) = 0;
 };
 
-// `context`: the GPU context the vulkan backend runs on; null creates one for this solver.
+// `context`: the GPU context the vulkan backend runs on; null uses a process-wide one.
 std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings,
                                     gpu::Context* context = nullptr);
 

@@ -123,8 +123,8 @@ TEST_P(FurnaceReflectance, ClosedBoxReachesEOverOneMinusRho) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Backends, FurnaceReflectance, ::testing::Combine(::testing::ValuesIn(kBackends), ::testing::Values(0.5, 0.9)),
-                         [](const auto& info) {
-                           return std::get<0>(info.param) + "_rho" + std::to_string(int(std::get<1>(info.param) * 10));
+                         [](const auto& param_info) {
+                           return std::get<0>(param_info.param) + "_rho" + std::to_string(int(std::get<1>(param_info.param) * 10));
                          });
 
 class Lights : public BackendTest {};
@@ -192,9 +192,9 @@ TEST_P(Lights, OccluderCastsAShadowAndLitTexelsGetLambert) {
   EXPECT_GT(lit, 1000);
 }
 
-INSTANTIATE_TEST_SUITE_P(Backends, Plates, ::testing::ValuesIn(kBackends), [](const auto& info) { return info.param; });
-INSTANTIATE_TEST_SUITE_P(Backends, Furnace, ::testing::ValuesIn(kBackends), [](const auto& info) { return info.param; });
-INSTANTIATE_TEST_SUITE_P(Backends, Lights, ::testing::ValuesIn(kBackends), [](const auto& info) { return info.param; });
+INSTANTIATE_TEST_SUITE_P(Backends, Plates, ::testing::ValuesIn(kBackends), [](const auto& param_info) { return param_info.param; });
+INSTANTIATE_TEST_SUITE_P(Backends, Furnace, ::testing::ValuesIn(kBackends), [](const auto& param_info) { return param_info.param; });
+INSTANTIATE_TEST_SUITE_P(Backends, Lights, ::testing::ValuesIn(kBackends), [](const auto& param_info) { return param_info.param; });
 
 TEST(Energy, BalancesAtEveryIterationToOnePartInABillion) {
   // An open scene with an emitter, coloured walls and a point light: every shot's power is

@@ -27,7 +27,7 @@ TEST(CornellBox, ConvergesWithoutNaNAndBalancesEnergy) {
   for (double v : r.solution.radiosity) ASSERT_TRUE(std::isfinite(v) && v >= 0);
   for (double v : r.solution.irradiance) ASSERT_TRUE(std::isfinite(v) && v >= 0);
   const EnergyBalance& e = r.solution.energy;
-  EXPECT_NEAR(e.emitted, e.absorbed + e.unshot + e.escaped, 1e-9 * e.emitted);
+  EXPECT_NEAR(e.emitted, e.absorbed + e.unshot + e.escaped, 1e-6 * e.emitted);  // float on the GPU
   // Emitted: pi x radiance (17 + 12 + 4) over the 0.01365 m^2 light.
   EXPECT_NEAR(e.emitted, kPi * 33 * 0.01365, 1e-3 * e.emitted);
   // The box is open at the front: some light leaves, most is absorbed.
@@ -71,7 +71,9 @@ TEST(CornellBox, BakeCommandWritesItsOutputs) {
   const nlohmann::json report = nlohmann::json::parse(report_file);
   EXPECT_GT(report["texels"].get<int>(), 100);
   EXPECT_EQ(report["triangles"], 32);
-  EXPECT_EQ(report["solver"]["backend"], "reference");
+  EXPECT_EQ(report["solver"]["backend"], "vulkan");  // the default
+  EXPECT_FALSE(report["solver"]["device"].get<std::string>().empty());
+  EXPECT_GT(report["gpu_pass_ms"]["batches"].get<int>(), 0);
   EXPECT_EQ(report["settings"]["lightmap.resolution"], 32);
   EXPECT_LE(report["residual"].get<double>(), 0.05);
   EXPECT_FALSE(report["history"].empty());

@@ -59,7 +59,8 @@ void write_difference_images(const std::string& name, const BakeResult& a, const
 
 TEST_F(GpuSolverTest, CornellBoxMatchesTheReference) {
   const Scene scene = load_scene_file(cornell_box_path());
-  const std::vector<std::string> common = {"lightmap.resolution=64", "solver.stop_residual=2e-3"};
+  // Texel shooters on both, the method itself; patch shooting trades accuracy for time (docs/performance.md).
+  const std::vector<std::string> common = {"lightmap.resolution=64", "solver.stop_residual=5e-3", "solver.patch_size=1"};
   const auto settings_for = [&](const std::string& backend) {
     auto s = common;
     s.push_back("solver.backend=" + backend);

@@ -10,7 +10,7 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
     : groups_((element_count + RECEIVER_GROUP_SIZE - 1) / RECEIVER_GROUP_SIZE),
       set_(context, {Binding{}, Binding{}, Binding{}, Binding{}, Binding{}, Binding{}, Binding{}, Binding{}, Binding{}, Binding{},
                      Binding{}, Binding{}, Binding{.type = vk::DescriptorType::eCombinedImageSampler},
-                     Binding{}}) {
+                     Binding{}, Binding{}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ReceiverPush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, receivers_comp_spv);
   group_delivered_ = context.create_buffer(std::max<std::uint32_t>(groups_, 1) * sizeof(float));
@@ -29,6 +29,7 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   for (std::uint32_t b = 0; b < buffers.size(); ++b) set_.write_buffer(b, *buffers[b]);
   set_.write_image(12, visibility.id_view(), visibility.sampler(), vk::ImageLayout::eShaderReadOnlyOptimal);
   set_.write_buffer(13, visibility.planes());
+  set_.write_buffer(14, elements.triangle_width);
 }
 
 void ReceiverPass::record(const vk::raii::CommandBuffer& cmd, const ReceiverPush& push) const {

@@ -17,6 +17,7 @@ struct ElementBuffers {
   Buffer normal_sided;   // xyz, 1 if the material is two-sided
   Buffer reflectance;    // rgb
   Buffer triangle;       // uint: the scene triangle with the texel's largest piece
+  Buffer triangle_width; // float per scene triangle: its smallest altitude, for culling
   Buffer area;           // float, for the selection pass
   Buffer irradiance, irradiance_compensation;  // rgb H and its Kahan compensation
   Buffer radiosity, radiosity_compensation;    // rgb B and its Kahan compensation

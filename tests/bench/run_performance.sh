@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Measures the Cornell box on both backends at four atlas sizes and writes the table to
+# docs/performance.md (between the BEGIN/END markers). Run by hand on the machine to record:
+#   bash tests/bench/run_performance.sh [build/release]
+# Each row runs in its own process, so its peak RSS is its own.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+build=${1:-build/release}
+cmake --preset release >/dev/null
+cmake --build "$build" --target radbake_perf >/dev/null
+perf="$build/tests/bench/radbake_perf"
+table=$(mktemp)
+first=true
+for res in 256 512 1024 2048; do
+  for backend in vulkan reference; do
+    "$perf" scenes/cornell_box.glb --resolutions "$res" --backends "$backend" --header "$first" --cap "${CAP:-120}" >> "$table"
+    first=false
+  done
+done
+machine="$(lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores; device: $(vulkaninfo --summary 2>/dev/null | sed -n 's/^ *deviceName *= *//p' | head -1)"
+python3 - "$table" "$machine" <<'PY'
+import re, sys, datetime
+table = open(sys.argv[1]).read()
+doc = open("docs/performance.md").read()
+block = f"<!-- BEGIN perf table -->\nMachine: {sys.argv[2]}. Measured {datetime.date.today()} by `bash tests/bench/run_performance.sh`.\n\n{table}<!-- END perf table -->"
+doc = re.sub(r"<!-- BEGIN perf table -->.*<!-- END perf table -->", lambda m: block, doc, flags=re.S)
+open("docs/performance.md", "w").write(doc)
+PY
+cat "$table"
