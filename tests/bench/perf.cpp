@@ -61,7 +61,7 @@ double time_to_residual(const radbake::Scene& scene, std::vector<std::string> se
 int main(int argc, char** argv) {
   CLI::App app{"Cornell box performance on both backends"};
   std::string scene_path;
-  std::vector<int> resolutions = {256, 512, 1024, 2048};
+  std::vector<int> resolutions = {320, 640, 1280};
   std::vector<std::string> backends = {"vulkan", "reference"};
   std::vector<std::string> extra;
   double cap_s = 120;

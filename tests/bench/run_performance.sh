@@ -11,13 +11,13 @@ cmake --build "$build" --target radbake_perf >/dev/null
 perf="$build/tests/bench/radbake_perf"
 table=$(mktemp)
 first=true
-for res in 256 512 1024 2048; do
+for res in 320 640 1280; do
   for backend in vulkan reference; do
     "$perf" scenes/cornell_box.glb --resolutions "$res" --backends "$backend" --header "$first" --cap "${CAP:-120}" >> "$table"
     first=false
   done
 done
-machine="$(lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores; device: $(vulkaninfo --summary 2>/dev/null | sed -n 's/^ *deviceName *= *//p' | head -1)"
+machine="$(lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores; device: $(vulkaninfo --summary 2>/dev/null | sed -n 's/^[[:space:]]*deviceName[[:space:]]*=[[:space:]]*//p' | head -1)"
 python3 - "$table" "$machine" <<'PY'
 import re, sys, datetime
 table = open(sys.argv[1]).read()
