@@ -7,6 +7,7 @@ add_library(radbake_engine STATIC
   engine/reference_solver.cpp
   engine/scene_loader.cpp
   engine/settings.cpp
+  engine/solver.cpp
 )
 
 # The GPU side: a headless Vulkan context and one file per pass (shaders/<pass>.*.glsl).

@@ -440,24 +440,10 @@ Solution GpuSolver::solve(const ProgressCallback& on_progress) {
   try {
     s.start = std::chrono::steady_clock::now();
     s.shoot_lights();
-    s.solution.stop_reason = StopReason::converged;
-    while (true) {
-      const double residual = s.solution.energy.injected > 0 ? s.solution.energy.unshot / s.solution.energy.injected : 0.0;
-      if (residual <= s.settings.solver_stop_residual) break;
-      if (s.solution.last.iteration >= s.settings.solver_max_iterations) {
-        s.solution.stop_reason = StopReason::max_iterations;
-        break;
-      }
-      if (s.settings.solver_max_seconds > 0 && s.solution.last.elapsed_ms >= s.settings.solver_max_seconds * 1000) {
-        s.solution.stop_reason = StopReason::max_seconds;
-        break;
-      }
-      if (!s.shoot_next_batch()) break;
-      if (on_progress && !on_progress(s.solution.last)) {
-        s.solution.stop_reason = StopReason::cancelled;
-        break;
-      }
-    }
+    s.solution.stop_reason = run_progressive_refinement(
+        s.settings, s.solution.last,
+        [&] { return s.solution.energy.injected > 0 ? s.solution.energy.unshot / s.solution.energy.injected : 0.0; },
+        [&] { return s.shoot_next_batch(); }, on_progress);
     return s.snapshot();
   } catch (const vk::SystemError& e) {
     throw gpu::VulkanError("GPU bake on " + s.context.device_name() + " failed: " + gpu::describe_vulkan_failure(e));

@@ -7,43 +7,8 @@
 
 #include <embree3/rtcore.h>
 
-#include "gpu_solver.h"
 
 namespace radbake {
-
-double spot_attenuation(const Light& light, double cos_angle) {
-  const double cos_outer = std::cos(light.outer_cone), cos_inner = std::cos(light.inner_cone);
-  const double t = std::clamp((cos_angle - cos_outer) / std::max(cos_inner - cos_outer, 1e-9), 0.0, 1.0);
-  return t * t;
-}
-
-double surface_offset(const Scene& scene) {
-  const double extent = std::max({std::abs(scene.bounds_min.x), std::abs(scene.bounds_min.y), std::abs(scene.bounds_min.z),
-                                  std::abs(scene.bounds_max.x), std::abs(scene.bounds_max.y), std::abs(scene.bounds_max.z)});
-  return std::max(1e-5 * scene.diagonal(), 4e-7 * extent);
-}
-
-double light_solid_angle_weight(const Light& light) {
-  if (light.type == Light::Type::point) return 4 * kPi;
-  // 2 pi integral of the attenuation over the cone, by the midpoint rule (smooth integrand).
-  const int steps = 4096;
-  double sum = 0;
-  for (int i = 0; i < steps; ++i) {
-    const double theta = (i + 0.5) / steps * light.outer_cone;
-    sum += spot_attenuation(light, std::cos(theta)) * std::sin(theta);
-  }
-  return 2 * kPi * sum * light.outer_cone / steps;
-}
-
-const char* to_string(StopReason reason) {
-  switch (reason) {
-    case StopReason::converged: return "converged";
-    case StopReason::max_iterations: return "max_iterations";
-    case StopReason::max_seconds: return "max_seconds";
-    case StopReason::cancelled: return "cancelled";
-  }
-  return "unknown";
-}
 
 struct ReferenceSolver::Impl {
   const Scene& scene;
@@ -326,31 +291,10 @@ Solution ReferenceSolver::solve(const ProgressCallback& on_progress) {
   Impl& s = *impl_;
   s.start = std::chrono::steady_clock::now();
   shoot_lights();
-  s.solution.stop_reason = StopReason::converged;
-  while (true) {
-    if (s.residual() <= s.settings.solver_stop_residual) break;
-    if (s.solution.last.iteration >= s.settings.solver_max_iterations) {
-      s.solution.stop_reason = StopReason::max_iterations;
-      break;
-    }
-    if (s.settings.solver_max_seconds > 0 && s.solution.last.elapsed_ms >= s.settings.solver_max_seconds * 1000) {
-      s.solution.stop_reason = StopReason::max_seconds;
-      break;
-    }
-    if (!shoot_next_patch()) break;
-    if (on_progress && !on_progress(s.solution.last)) {
-      s.solution.stop_reason = StopReason::cancelled;
-      break;
-    }
-  }
+  s.solution.stop_reason = run_progressive_refinement(
+      s.settings, s.solution.last, [&] { return s.residual(); }, [&] { return shoot_next_patch(); }, on_progress);
   s.solution.energy = energy();
   return s.solution;
-}
-
-std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context) {
-  if (settings.solver_backend == "reference") return std::make_unique<ReferenceSolver>(scene, elements, settings);
-  if (settings.solver_backend == "vulkan") return std::make_unique<GpuSolver>(scene, elements, settings, context);
-  throw SettingsError("solver.backend", "unknown backend '" + settings.solver_backend + "'");
 }
 
 }  // namespace radbake

@@ -67,6 +67,12 @@ class Solver {
 std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings,
                                     gpu::Context* context = nullptr);
 
+// The loop every backend runs after shooting its lights: shoot until the residual reaches
+// solver.stop_residual, a budget (solver.max_iterations, solver.max_seconds) runs out, nothing
+// unshot is left, or `on_progress` returns false. `last` is the solver's own progress record.
+StopReason run_progressive_refinement(const Settings& settings, const SolverProgress& last, const std::function<double()>& residual,
+                                      const std::function<bool()>& shoot_next, const ProgressCallback& on_progress);
+
 // Sub-disks per side for receivers closer than two shooter widths (docs/elements.md).
 constexpr int kNearFieldSubdisks = 8;
 

@@ -1,0 +1,62 @@
+#include "solver.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "gpu_solver.h"
+#include "reference_solver.h"
+
+namespace radbake {
+
+double spot_attenuation(const Light& light, double cos_angle) {
+  const double cos_outer = std::cos(light.outer_cone), cos_inner = std::cos(light.inner_cone);
+  const double t = std::clamp((cos_angle - cos_outer) / std::max(cos_inner - cos_outer, 1e-9), 0.0, 1.0);
+  return t * t;
+}
+
+double surface_offset(const Scene& scene) {
+  const double extent = std::max({std::abs(scene.bounds_min.x), std::abs(scene.bounds_min.y), std::abs(scene.bounds_min.z),
+                                  std::abs(scene.bounds_max.x), std::abs(scene.bounds_max.y), std::abs(scene.bounds_max.z)});
+  return std::max(1e-5 * scene.diagonal(), 4e-7 * extent);
+}
+
+double light_solid_angle_weight(const Light& light) {
+  if (light.type == Light::Type::point) return 4 * kPi;
+  // 2 pi integral of the attenuation over the cone, by the midpoint rule (smooth integrand).
+  const int steps = 4096;
+  double sum = 0;
+  for (int i = 0; i < steps; ++i) {
+    const double theta = (i + 0.5) / steps * light.outer_cone;
+    sum += spot_attenuation(light, std::cos(theta)) * std::sin(theta);
+  }
+  return 2 * kPi * sum * light.outer_cone / steps;
+}
+
+const char* to_string(StopReason reason) {
+  switch (reason) {
+    case StopReason::converged: return "converged";
+    case StopReason::max_iterations: return "max_iterations";
+    case StopReason::max_seconds: return "max_seconds";
+    case StopReason::cancelled: return "cancelled";
+  }
+  return "unknown";
+}
+
+StopReason run_progressive_refinement(const Settings& settings, const SolverProgress& last, const std::function<double()>& residual,
+                                      const std::function<bool()>& shoot_next, const ProgressCallback& on_progress) {
+  while (true) {
+    if (residual() <= settings.solver_stop_residual) return StopReason::converged;
+    if (last.iteration >= settings.solver_max_iterations) return StopReason::max_iterations;
+    if (settings.solver_max_seconds > 0 && last.elapsed_ms >= settings.solver_max_seconds * 1000) return StopReason::max_seconds;
+    if (!shoot_next()) return StopReason::converged;  // nothing unshot is left
+    if (on_progress && !on_progress(last)) return StopReason::cancelled;
+  }
+}
+
+std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context) {
+  if (settings.solver_backend == "reference") return std::make_unique<ReferenceSolver>(scene, elements, settings);
+  if (settings.solver_backend == "vulkan") return std::make_unique<GpuSolver>(scene, elements, settings, context);
+  throw SettingsError("solver.backend", "unknown backend '" + settings.solver_backend + "'");
+}
+
+}  // namespace radbake
