@@ -136,7 +136,7 @@ struct GpuSolver::Impl {
       width[t] = static_cast<float>(length(c) / longest);  // 2 area / longest edge
     }
     visibility = std::make_unique<gpu::VisibilityPass>(context, vertices, planes,
-                                                       static_cast<std::uint32_t>(settings.gpu_visibility_resolution), batch, shooters);
+                                                       static_cast<std::uint32_t>(settings.gpu_visibility_resolution), map_layers(), shooters);
     receivers = std::make_unique<gpu::ReceiverPass>(context, shooters, buffers, element_count, *visibility);
     if (settings.solver_patch_size > 1) {
       build_patches();
@@ -232,6 +232,8 @@ struct GpuSolver::Impl {
     if (elements.two_sided[first]) slots.push_back(make(-1));
     return channel_sum(power);
   }
+
+  std::uint32_t map_layers() const { return std::max(batch, 2u); }
 
   Shooter element_shooter(std::uint32_t i, double side_sign, gpu::vec4 unshot) const {
     const Vec3 n = elements.normal(i) * side_sign;
@@ -359,7 +361,8 @@ struct GpuSolver::Impl {
     for (const gpu::Brightest& candidate : selection->brightest_groups(batch)) {
       const std::uint32_t i = candidate.element;  // a patch when patch_power is on
       const bool two_sided = elements.two_sided[patch_power ? patch_members[patch_first[i]] : i] != 0;
-      if (slots.size() + (two_sided ? 2 : 1) > batch) continue;
+      // A two-sided shooter needs two maps: it always fits an empty batch (the maps hold two).
+      if (slots.size() + (two_sided ? 2 : 1) > (slots.empty() ? map_layers() : batch)) continue;
       if (patch_power) {
         shot += take_patch(i, slots);  // the slots it takes: its active members' sidedness
         solution.last.shots += patch_first[i + 1] - patch_first[i];

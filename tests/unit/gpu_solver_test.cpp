@@ -168,6 +168,24 @@ TEST_F(GpuSolverTest, BatchSizeChangesTheOrderNotTheAnswer) {
   EXPECT_LT(c.solution.last.iteration * 8, a.solution.last.iteration) << "batches of 32 should need far fewer iterations";
 }
 
+TEST_F(GpuSolverTest, TwoSidedShootersFitBatchesOfOne) {
+  // A two-sided lamp needs a map per face; with gpu.batch=1 it must still be shot, both faces.
+  SceneBuilder b;
+  const int grey = b.add_material({.name = "grey", .base_color = {0.5, 0.5, 0.5}});
+  const int lamp = b.add_material({.name = "lamp", .base_color = {0.5, 0.5, 0.5}, .emissive = {1, 1, 1}, .double_sided = true});
+  b.add_quad({0, 0, 0}, {0, 0, 1}, {1, 0, 0}, grey);                    // floor, facing up
+  b.add_quad({0, 1, 0}, {1, 0, 0}, {0, 0, 1}, grey);                    // ceiling, facing down
+  b.add_quad({0.3, 0.5, 0.3}, {0.4, 0, 0}, {0, 0, 0.4}, lamp);          // two-sided lamp between them
+  const BakeResult r = bake_on("vulkan", b, {"lightmap.resolution=64", "lightmap.texels_per_meter=16", "gpu.batch=1",
+                                             "solver.stop_residual=1e-3"});
+  EXPECT_EQ(r.solution.stop_reason, StopReason::converged);
+  EXPECT_LE(r.solution.last.residual, 1e-3);
+  const double floor = received_power(r, [&](std::size_t i) { return r.elements.normal_y[i] > 0.99 && r.elements.position_y[i] < 0.01; });
+  const double ceiling = received_power(r, [&](std::size_t i) { return r.elements.normal_y[i] < -0.99 && r.elements.position_y[i] > 0.99; });
+  EXPECT_GT(floor, 0);
+  EXPECT_NEAR(ceiling / floor, 1, 0.02);  // the setup is symmetric about y = 0.5
+}
+
 TEST_F(GpuSolverTest, UnknownDeviceFailsTheBakeWithItsName) {
   SceneBuilder b;
   b.add_quad({0, 0, 0}, {0, 0, 1}, {1, 0, 0}, b.add_material({.name = "lamp", .emissive = {1, 1, 1}}));
