@@ -66,7 +66,6 @@ struct GpuSolver::Impl {
   std::uint32_t element_count;
   std::uint32_t batch;
   double eye_offset, depth_range;
-  std::size_t tessellated_triangles = 0;
   Buffer shooters;
   gpu::ElementBuffers buffers;
   std::unique_ptr<gpu::VisibilityPass> visibility;
@@ -122,7 +121,6 @@ struct GpuSolver::Impl {
     shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter));
 
     const auto vertices = tessellate(scene, settings.gpu_max_edge * scene.diagonal());
-    tessellated_triangles = vertices.size() / 3;
     std::vector<float> planes;
     buffers.triangle_width = context.create_buffer(std::max<std::size_t>(scene.triangles.size(), 1) * sizeof(float));
     auto width = buffers.triangle_width.as<float>();
@@ -436,7 +434,6 @@ void GpuSolver::shoot_lights() { impl_->shoot_lights(); }
 bool GpuSolver::shoot_next_batch() { return impl_->shoot_next_batch(); }
 EnergyBalance GpuSolver::energy() const { return impl_->energy(); }
 Solution GpuSolver::state() const { return impl_->snapshot(); }
-std::size_t GpuSolver::tessellated_triangles() const { return impl_->tessellated_triangles; }
 
 Solution GpuSolver::solve(const ProgressCallback& on_progress) {
   Impl& s = *impl_;

@@ -29,7 +29,6 @@ class GpuSolver final : public Solver {
   bool shoot_next_batch();        // false when no unshot power is left
   EnergyBalance energy() const;   // absorbed and unshot read back and summed in double
   Solution state() const;         // everything read back
-  std::size_t tessellated_triangles() const;
 
  private:
   struct Impl;
