@@ -28,3 +28,18 @@ target_link_libraries(radbake_engine
 
 add_executable(radbake-server main.cpp)
 target_link_libraries(radbake-server PRIVATE radbake_engine CLI11::CLI11)
+
+# The daemon: job service (queue, store, bakes), event fan-out, and the Beast HTTP/WebSocket server.
+find_package(OpenSSL REQUIRED)
+add_library(radbake_service STATIC
+  service/event_hub.cpp
+  service/http_server.cpp
+  service/http_util.cpp
+  service/job_queue.cpp
+  service/job_service.cpp
+  service/job_store.cpp
+  service/metrics.cpp
+)
+target_include_directories(radbake_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/service)
+target_link_libraries(radbake_service PUBLIC radbake_engine radbake_proto Boost::boost Threads::Threads PRIVATE OpenSSL::Crypto)
+target_link_libraries(radbake-server PRIVATE radbake_service)

@@ -1,10 +1,76 @@
-// radbake-server: `bake` runs one bake in-process and writes its outputs.
+// radbake-server: `serve` runs the daemon (docs/api.md); `bake` runs one bake in-process and
+// writes its outputs.
 #include <cstdio>
 #include <iostream>
+#include <thread>
 
 #include <CLI/CLI.hpp>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/signal_set.hpp>
 
 #include "bake.h"
+#include "http_server.h"
+#include "job_service.h"
+
+namespace {
+
+// "HOST:PORT" (or "[v6]:PORT") -> endpoint; throws naming the text.
+boost::asio::ip::tcp::endpoint parse_listen(const std::string& text) {
+  const std::size_t colon = text.rfind(':');
+  if (colon == std::string::npos) throw std::invalid_argument("--listen '" + text + "': expected HOST:PORT");
+  std::string host = text.substr(0, colon);
+  if (host.size() >= 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
+  boost::system::error_code ec;
+  const auto address = boost::asio::ip::make_address(host, ec);
+  if (ec) throw std::invalid_argument("--listen '" + text + "': '" + host + "' is not an IP address");
+  int port = -1;
+  try {
+    port = std::stoi(text.substr(colon + 1));
+  } catch (const std::exception&) {
+  }
+  if (port < 0 || port > 65535) throw std::invalid_argument("--listen '" + text + "': bad port");
+  return {address, static_cast<unsigned short>(port)};
+}
+
+int serve(const std::string& listen, const radbake::service::ServiceOptions& options, const radbake::service::HttpOptions& http,
+          int threads) {
+  using namespace radbake::service;
+  const auto endpoint = parse_listen(listen);
+  Metrics metrics;
+  JobService jobs(options, metrics);
+  std::vector<std::string> log;
+  jobs.start(log);
+  for (const std::string& line : log) std::cerr << line << "\n";
+
+  boost::asio::io_context io(threads);
+  HttpServer server(io, jobs, metrics, http);
+  const auto bound = server.listen(endpoint);
+  std::cout << "listening on http://" << (bound.address().is_v6() ? "[" + bound.address().to_string() + "]" : bound.address().to_string())
+            << ":" << bound.port() << std::endl;
+
+  // SIGTERM/SIGINT drain (docs/api.md): readyz turns 503 at once, running bakes re-queue at
+  // their next iteration; the network keeps serving status until the workers are done.
+  boost::asio::signal_set signals(io, SIGTERM, SIGINT);
+  std::thread drainer;
+  signals.async_wait([&](const boost::system::error_code& ec, int signal) {
+    if (ec) return;
+    std::cerr << "signal " << signal << ": draining" << std::endl;
+    drainer = std::thread([&] {
+      jobs.drain();
+      server.stop_accepting();
+      std::cerr << "drained; exiting" << std::endl;
+      io.stop();
+    });
+  });
+  std::vector<std::thread> pool;
+  for (int i = 1; i < threads; ++i) pool.emplace_back([&] { io.run(); });
+  io.run();
+  for (std::thread& t : pool) t.join();
+  if (drainer.joinable()) drainer.join();
+  return 0;
+}
+
+}  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"radbake-server: lightmap baking by progressive radiosity"};
@@ -19,7 +85,32 @@ int main(int argc, char** argv) {
   bake_cmd->add_option("--set", settings_kv, "Setting key=value (docs/settings.md); repeatable");
   bake_cmd->add_flag("--quiet", quiet, "No progress on stderr");
 
+  std::string listen = "127.0.0.1:8765";
+  radbake::service::ServiceOptions service_options;
+  radbake::service::HttpOptions http_options;
+  int threads = 2;
+  double max_body_mb = 256;
+  CLI::App* serve_cmd = app.add_subcommand("serve", "Run the baking daemon: HTTP + WebSocket job API (docs/api.md)");
+  serve_cmd->add_option("--listen", listen, "HOST:PORT to bind; port 0 picks a free one")->capture_default_str();
+  serve_cmd->add_option("--data-dir", service_options.data_dir, "Job directories (kept across restarts)")->capture_default_str();
+  serve_cmd->add_option("--gpu-contexts", service_options.gpu_contexts, "Bakes that run at once, one GPU context each")
+      ->check(CLI::Range(1, 64))->capture_default_str();
+  serve_cmd->add_option("--threads", threads, "Network threads")->check(CLI::Range(1, 256))->capture_default_str();
+  serve_cmd->add_option("--max-body-mb", max_body_mb, "Largest accepted upload, MiB")->check(CLI::Range(0.001, 65536.0))->capture_default_str();
+  serve_cmd->add_option("--max-queue", service_options.max_queue, "Queued jobs before submissions get 429")->capture_default_str();
+  serve_cmd->add_option("--device", service_options.device, "GPU for every context: name substring or index (default: the best)");
+
   CLI11_PARSE(app, argc, argv);
+
+  if (serve_cmd->parsed()) {
+    try {
+      http_options.max_body_bytes = static_cast<std::size_t>(max_body_mb * 1024 * 1024);
+      return serve(listen, service_options, http_options, threads);
+    } catch (const std::exception& e) {
+      std::cerr << "error: " << e.what() << "\n";
+      return 1;
+    }
+  }
 
   try {
     const radbake::Settings settings = radbake::parse_settings(settings_kv);

@@ -11,7 +11,8 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
 
 }  // namespace
 
-BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& on_progress, gpu::Context* gpu_context) {
+BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& on_progress, gpu::Context* gpu_context,
+                const SolverReadyCallback& on_solver_ready) {
   BakeResult result;
   result.scene = std::move(scene);
   result.settings = settings;
@@ -23,6 +24,7 @@ BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& o
   result.timings.elements_ms = ms_since(t0);
   t0 = std::chrono::steady_clock::now();
   auto solver = make_solver(result.scene, result.elements, settings, gpu_context);
+  if (on_solver_ready) on_solver_ready(*solver, result.elements);
   result.solution = solver->solve(on_progress);
   result.timings.solve_ms = ms_since(t0);
   return result;

@@ -26,15 +26,33 @@ struct BakeResult {
   BakeTimings timings;
 };
 
+// Called once the solver exists, before its first iteration, on the bake's thread: lets a caller
+// read the solution so far from its progress callback (previews). Both references live until
+// bake() returns.
+using SolverReadyCallback = std::function<void(const Solver& solver, const Elements& elements)>;
+
 // `gpu_context`: the context a vulkan bake runs on (the daemon leases one per bake); null uses
 // the process-wide context for settings.gpu_device.
 BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& on_progress = {},
-                gpu::Context* gpu_context = nullptr);
+                gpu::Context* gpu_context = nullptr, const SolverReadyCallback& on_solver_ready = {});
 
 // Atlas images: one RGBA float per texel, alpha 1 where an element covers the texel, 0 elsewhere.
 std::vector<float> atlas_image(const Elements& elements, const std::vector<double>& per_element_rgb);
 
 nlohmann::json make_report(const BakeResult& result);
+
+// A preview of the radiosity atlas: box-filtered to at most `max_size` pixels per side
+// (covered texels only), then either tone-mapped as preview.png and PNG-encoded, or left linear
+// as RGBA half floats (row-major, alpha 1 where covered).
+enum class PreviewEncoding { png, rgba16f };
+struct PreviewImage {
+  int width = 0, height = 0;
+  float exposure = 1;  // the tone mapper's scale (png), 1 for half floats
+  std::string bytes;
+};
+// `texel`: Elements::texel of the bake (the atlas texel of each element).
+PreviewImage encode_preview(int atlas_resolution, const std::vector<std::uint32_t>& texel, const std::vector<double>& radiosity,
+                            int max_size, PreviewEncoding encoding);
 
 // Writes irradiance.exr, radiosity.exr, preview.png, report.json and scene.glb into `dir`
 // (created if missing). Each file is written to a temporary name and renamed, so a reader never

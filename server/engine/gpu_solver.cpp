@@ -396,25 +396,33 @@ struct GpuSolver::Impl {
     return e;
   }
 
+  // Kahan: the compensation buffers hold the negative of what the running sums lost.
+  std::vector<double> radiosity() const {
+    std::vector<double> out(3 * element_count);
+    const auto b = buffers.radiosity.as<const gpu::vec4>(), bc = buffers.radiosity_compensation.as<const gpu::vec4>();
+    for (std::size_t j = 0; j < element_count; ++j) {
+      out[3 * j] = std::max(double(b[j].x) - bc[j].x, 0.0);
+      out[3 * j + 1] = std::max(double(b[j].y) - bc[j].y, 0.0);
+      out[3 * j + 2] = std::max(double(b[j].z) - bc[j].z, 0.0);
+    }
+    return out;
+  }
+
   Solution snapshot() const {
     Solution out = solution;
     out.energy = energy();
+    out.radiosity = radiosity();
     out.irradiance.resize(3 * element_count);
-    out.radiosity.resize(3 * element_count);
     out.unshot.resize(3 * element_count);
     const auto h = buffers.irradiance.as<const gpu::vec4>(), hc = buffers.irradiance_compensation.as<const gpu::vec4>();
-    const auto b = buffers.radiosity.as<const gpu::vec4>(), bc = buffers.radiosity_compensation.as<const gpu::vec4>();
     const auto u = buffers.unshot.as<const gpu::vec4>();
     for (std::size_t j = 0; j < element_count; ++j) {
-      // Kahan: the compensation holds the negative of what the running sum lost.
-      const double hv[3] = {double(h[j].x) - hc[j].x, double(h[j].y) - hc[j].y, double(h[j].z) - hc[j].z};
-      const double bv[3] = {double(b[j].x) - bc[j].x, double(b[j].y) - bc[j].y, double(b[j].z) - bc[j].z};
-      const double uv[3] = {u[j].x, u[j].y, u[j].z};
-      for (int c = 0; c < 3; ++c) {
-        out.irradiance[3 * j + c] = std::max(hv[c], 0.0);
-        out.radiosity[3 * j + c] = std::max(bv[c], 0.0);
-        out.unshot[3 * j + c] = uv[c];
-      }
+      out.irradiance[3 * j] = std::max(double(h[j].x) - hc[j].x, 0.0);
+      out.irradiance[3 * j + 1] = std::max(double(h[j].y) - hc[j].y, 0.0);
+      out.irradiance[3 * j + 2] = std::max(double(h[j].z) - hc[j].z, 0.0);
+      out.unshot[3 * j] = u[j].x;
+      out.unshot[3 * j + 1] = u[j].y;
+      out.unshot[3 * j + 2] = u[j].z;
     }
     return out;
   }
@@ -434,6 +442,7 @@ void GpuSolver::shoot_lights() { impl_->shoot_lights(); }
 bool GpuSolver::shoot_next_batch() { return impl_->shoot_next_batch(); }
 EnergyBalance GpuSolver::energy() const { return impl_->energy(); }
 Solution GpuSolver::state() const { return impl_->snapshot(); }
+std::vector<double> GpuSolver::current_radiosity() const { return impl_->radiosity(); }
 
 Solution GpuSolver::solve(const ProgressCallback& on_progress) {
   Impl& s = *impl_;

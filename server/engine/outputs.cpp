@@ -6,6 +6,7 @@
 #include <fstream>
 #include <sstream>
 
+#include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 #include <tiny_gltf.h>
 
@@ -59,7 +60,7 @@ std::uint8_t encode_srgb(double linear) {
 
 // Exposure from the 99th percentile of covered texels' luminance, then x / (1 + x): bright
 // emitters do not wash out the walls.
-std::vector<std::uint8_t> tonemap(const std::vector<float>& rgba) {
+std::vector<std::uint8_t> tonemap(const std::vector<float>& rgba, float* exposure_used = nullptr) {
   std::vector<double> luminance;
   for (std::size_t p = 0; p < rgba.size() / 4; ++p)
     if (rgba[p * 4 + 3] > 0) luminance.push_back(0.2126 * rgba[p * 4] + 0.7152 * rgba[p * 4 + 1] + 0.0722 * rgba[p * 4 + 2]);
@@ -70,6 +71,7 @@ std::vector<std::uint8_t> tonemap(const std::vector<float>& rgba) {
     if (luminance[k] > 0) white = luminance[k];
   }
   const double exposure = 2.0 / white;  // the 99th percentile lands at 2/(1+2) before sRGB
+  if (exposure_used) *exposure_used = static_cast<float>(exposure);
   std::vector<std::uint8_t> out(rgba.size());
   for (std::size_t p = 0; p < rgba.size() / 4; ++p) {
     for (int c = 0; c < 3; ++c) {
@@ -79,6 +81,44 @@ std::vector<std::uint8_t> tonemap(const std::vector<float>& rgba) {
     out[p * 4 + 3] = rgba[p * 4 + 3] > 0 ? 255 : 0;
   }
   return out;
+}
+
+// PNG bytes in memory (previews, the lightmap embedded in scene.glb).
+std::string encode_png(int width, int height, const std::vector<std::uint8_t>& rgba8) {
+  std::vector<unsigned char> bytes;
+  OIIO::Filesystem::IOVecOutput proxy(bytes);
+  auto out = OIIO::ImageOutput::create("image.png");
+  if (!out) throw std::runtime_error("PNG encoder: " + OIIO::geterror());
+  OIIO::ImageSpec spec(width, height, 4, OIIO::TypeDesc::UINT8);
+  spec.alpha_channel = 3;
+  void* proxy_ptr = &proxy;
+  spec.attribute("oiio:ioproxy", OIIO::TypeDesc::PTR, &proxy_ptr);
+  if (!out->open("image.png", spec) || !out->write_image(OIIO::TypeDesc::UINT8, rgba8.data()) || !out->close())
+    throw std::runtime_error("PNG encoder: " + out->geterror());
+  return std::string(bytes.begin(), bytes.end());
+}
+
+// The lightmap a viewer applies: irradiance H scaled by 1/intensity into [0, 1] (the 99.9th
+// percentile of covered texels lands at 1) and sRGB-encoded for precision in 8 bits. A viewer
+// decodes sRGB and multiplies by `intensity` to get H in W/m^2.
+std::string lightmap_png(const Elements& elements, const std::vector<float>& irradiance_rgba, double* intensity) {
+  std::vector<float> peaks;
+  for (std::size_t p = 0; p < irradiance_rgba.size() / 4; ++p)
+    if (irradiance_rgba[p * 4 + 3] > 0)
+      peaks.push_back(std::max({irradiance_rgba[p * 4], irradiance_rgba[p * 4 + 1], irradiance_rgba[p * 4 + 2]}));
+  double scale = 1;
+  if (!peaks.empty()) {
+    const std::size_t k = std::min(peaks.size() - 1, peaks.size() * 999 / 1000);
+    std::nth_element(peaks.begin(), peaks.begin() + static_cast<long>(k), peaks.end());
+    if (peaks[k] > 0) scale = peaks[k];
+  }
+  *intensity = scale;
+  std::vector<std::uint8_t> rgba8(irradiance_rgba.size());
+  for (std::size_t p = 0; p < irradiance_rgba.size() / 4; ++p) {
+    for (int c = 0; c < 3; ++c) rgba8[p * 4 + c] = encode_srgb(irradiance_rgba[p * 4 + c] / scale);
+    rgba8[p * 4 + 3] = 255;  // opaque: a viewer's filtering must not blend towards transparent black
+  }
+  return encode_png(elements.atlas_resolution, elements.atlas_resolution, rgba8);
 }
 
 template <typename T>
@@ -112,11 +152,40 @@ int add_accessor(tinygltf::Model& model, const std::vector<T>& values, int compo
 
 // The baked triangles in world space, one primitive per material, with the lightmap UVs as
 // TEXCOORD_1: what a viewer needs to apply irradiance.exr as a light map.
-std::string baked_scene_glb(const BakeResult& r) {
+std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irradiance_rgba) {
   tinygltf::Model model;
   model.asset.version = "2.0";
   model.asset.generator = "radbake 0.1.0";
   model.buffers.resize(1);
+  // The lightmap as an embedded PNG, referenced from every material through MOZ_lightmap
+  // (the extension three.js-based viewers read: texture, TEXCOORD_1, intensity).
+  double lightmap_intensity = 1;
+  {
+    const std::string png = lightmap_png(r.elements, irradiance_rgba, &lightmap_intensity);
+    tinygltf::Buffer& buffer = model.buffers[0];
+    tinygltf::BufferView view;
+    view.buffer = 0;
+    view.byteOffset = buffer.data.size();
+    view.byteLength = png.size();
+    buffer.data.insert(buffer.data.end(), png.begin(), png.end());
+    model.bufferViews.push_back(view);
+    tinygltf::Image image;
+    image.name = "lightmap";
+    image.mimeType = "image/png";
+    image.bufferView = static_cast<int>(model.bufferViews.size()) - 1;
+    model.images.push_back(image);
+    tinygltf::Sampler sampler;
+    sampler.magFilter = TINYGLTF_TEXTURE_FILTER_LINEAR;
+    sampler.minFilter = TINYGLTF_TEXTURE_FILTER_LINEAR;
+    sampler.wrapS = sampler.wrapT = TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE;
+    model.samplers.push_back(sampler);
+    tinygltf::Texture texture;
+    texture.name = "lightmap";
+    texture.source = 0;
+    texture.sampler = 0;
+    model.textures.push_back(texture);
+    model.extensionsUsed.push_back("MOZ_lightmap");
+  }
   for (const Material& m : r.scene.materials) {
     tinygltf::Material out;
     out.name = m.name;
@@ -136,6 +205,11 @@ std::string baked_scene_glb(const BakeResult& r) {
       }
     }
     out.doubleSided = m.double_sided;
+    tinygltf::Value::Object lightmap;
+    lightmap["index"] = tinygltf::Value(0);
+    lightmap["texCoord"] = tinygltf::Value(1);
+    lightmap["intensity"] = tinygltf::Value(lightmap_intensity);
+    out.extensions["MOZ_lightmap"] = tinygltf::Value(lightmap);
     model.materials.push_back(out);
   }
   tinygltf::Mesh mesh;
@@ -179,6 +253,39 @@ std::string baked_scene_glb(const BakeResult& r) {
 
 }  // namespace
 
+PreviewImage encode_preview(int atlas_resolution, const std::vector<std::uint32_t>& texel, const std::vector<double>& radiosity,
+                            int max_size, PreviewEncoding encoding) {
+  const int res = atlas_resolution;
+  const int factor = std::max(1, (res + max_size - 1) / std::max(max_size, 1));
+  PreviewImage image;
+  image.width = image.height = (res + factor - 1) / factor;
+  const std::size_t pixels = static_cast<std::size_t>(image.width) * image.height;
+  // Sum of covered texels per output pixel, then their mean: an edge pixel is not darkened by
+  // the empty atlas around its chart.
+  std::vector<float> rgba(pixels * 4, 0.0f);
+  std::vector<int> covered(pixels, 0);
+  for (std::size_t i = 0; i < texel.size(); ++i) {
+    const int t = static_cast<int>(texel[i]);
+    const std::size_t p = static_cast<std::size_t>((t / res) / factor) * image.width + (t % res) / factor;
+    for (int c = 0; c < 3; ++c) rgba[p * 4 + c] += static_cast<float>(radiosity[3 * i + c]);
+    ++covered[p];
+  }
+  for (std::size_t p = 0; p < pixels; ++p)
+    if (covered[p] > 0) {
+      for (int c = 0; c < 3; ++c) rgba[p * 4 + c] /= static_cast<float>(covered[p]);
+      rgba[p * 4 + 3] = 1;
+    }
+  if (encoding == PreviewEncoding::png) {
+    image.bytes = encode_png(image.width, image.height, tonemap(rgba, &image.exposure));
+  } else {
+    image.bytes.resize(pixels * 4 * 2);
+    if (!OIIO::convert_pixel_values(OIIO::TypeDesc::FLOAT, rgba.data(), OIIO::TypeDesc::HALF, image.bytes.data(),
+                                    static_cast<int>(pixels * 4)))
+      throw std::runtime_error("preview: half-float conversion failed");
+  }
+  return image;
+}
+
 void write_outputs(const BakeResult& result, const fs::path& dir) {
   std::error_code ec;
   fs::create_directories(dir, ec);
@@ -190,7 +297,7 @@ void write_outputs(const BakeResult& result, const fs::path& dir) {
   write_image(dir / "radiosity.exr", res, res, 4, OIIO::TypeDesc::FLOAT, radiosity.data());
   const std::vector<std::uint8_t> preview = tonemap(radiosity);
   write_image(dir / "preview.png", res, res, 4, OIIO::TypeDesc::UINT8, preview.data());
-  write_text(dir / "scene.glb", baked_scene_glb(result));
+  write_text(dir / "scene.glb", baked_scene_glb(result, irradiance));
   write_text(dir / "report.json", make_report(result).dump(2) + "\n");
 }
 

@@ -23,6 +23,7 @@ class ReferenceSolver final : public Solver {
   ~ReferenceSolver() override;
 
   Solution solve(const ProgressCallback& on_progress) override;
+  std::vector<double> current_radiosity() const override;
 
   // Finer-grained control, for tests.
   void shoot_lights();

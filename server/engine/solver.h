@@ -61,6 +61,9 @@ class Solver {
  public:
   virtual ~Solver() = default;
   virtual Solution solve(const ProgressCallback& on_progress) = 0;
+  // B so far, per element RGB interleaved; for previews, from a progress callback (the solver's
+  // thread, between iterations).
+  virtual std::vector<double> current_radiosity() const = 0;
 };
 
 // `context`: the GPU context the vulkan backend runs on; null uses a process-wide one.

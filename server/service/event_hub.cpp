@@ -1,0 +1,93 @@
+#include "event_hub.h"
+
+#include <algorithm>
+
+namespace radbake::service {
+
+void EventHub::prune_locked() {
+  std::erase_if(subscriptions_, [](const Subscription& s) { return s.subscriber.expired(); });
+}
+
+void EventHub::subscribe(Subscription subscription) {
+  std::lock_guard lock(mutex_);
+  auto subscriber = subscription.subscriber.lock();
+  if (!subscriber) return;
+  if (latest_status_) subscriber->send_text(latest_status_);
+  if (subscription.wants_preview)
+    for (const auto& [kind, frame] : latest_frames_)
+      if (kind == subscription.kind) {
+        subscriber->send_frame(frame);
+        subscription.last_frame = std::chrono::steady_clock::now();
+      }
+  if (finished_) {
+    subscriber->finish();
+    return;
+  }
+  prune_locked();
+  subscriptions_.push_back(std::move(subscription));
+}
+
+void EventHub::publish_status(const std::string& status_json) {
+  auto text = std::make_shared<const std::string>("{\"status\":" + status_json + "}");
+  std::lock_guard lock(mutex_);
+  latest_status_ = text;
+  for (const Subscription& s : subscriptions_)
+    if (auto subscriber = s.subscriber.lock()) subscriber->send_text(text);
+}
+
+void EventHub::publish_progress(const std::string& event_json) {
+  std::lock_guard lock(mutex_);
+  if (subscriptions_.empty()) return;
+  auto text = std::make_shared<const std::string>(event_json);
+  for (const Subscription& s : subscriptions_)
+    if (auto subscriber = s.subscriber.lock()) subscriber->send_text(text);
+}
+
+std::vector<PreviewKind> EventHub::due_previews(std::chrono::steady_clock::time_point now) {
+  std::lock_guard lock(mutex_);
+  prune_locked();
+  std::vector<PreviewKind> kinds;
+  for (Subscription& s : subscriptions_)
+    if (s.wants_preview && !s.awaiting_frame && now - s.last_frame >= s.interval) {
+      s.awaiting_frame = true;
+      s.last_frame = now;
+      if (std::find(kinds.begin(), kinds.end(), s.kind) == kinds.end()) kinds.push_back(s.kind);
+    }
+  return kinds;
+}
+
+void EventHub::publish_frame(const PreviewKind& kind, std::shared_ptr<const std::string> frame, bool force) {
+  std::lock_guard lock(mutex_);
+  if (finished_) return;
+  auto latest = std::find_if(latest_frames_.begin(), latest_frames_.end(), [&](const auto& f) { return f.first == kind; });
+  if (latest == latest_frames_.end())
+    latest_frames_.emplace_back(kind, frame);
+  else
+    latest->second = frame;
+  for (Subscription& s : subscriptions_) {
+    if (!s.wants_preview || !(s.kind == kind) || !(force || s.awaiting_frame)) continue;
+    s.awaiting_frame = false;
+    if (auto subscriber = s.subscriber.lock()) subscriber->send_frame(frame);
+  }
+}
+
+void EventHub::finish() {
+  std::lock_guard lock(mutex_);
+  finished_ = true;
+  for (const Subscription& s : subscriptions_)
+    if (auto subscriber = s.subscriber.lock()) subscriber->finish();
+  subscriptions_.clear();
+}
+
+bool EventHub::finished() const {
+  std::lock_guard lock(mutex_);
+  return finished_;
+}
+
+std::size_t EventHub::subscriber_count() {
+  std::lock_guard lock(mutex_);
+  prune_locked();
+  return subscriptions_.size();
+}
+
+}  // namespace radbake::service

@@ -1,0 +1,512 @@
+#include "http_server.h"
+
+#include <deque>
+#include <iostream>
+
+#include <boost/asio/post.hpp>
+#include <boost/asio/steady_timer.hpp>
+#include <boost/asio/strand.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+#include <boost/beast/websocket.hpp>
+
+#include "http_util.h"
+#include "wire.h"
+
+namespace radbake::service {
+namespace {
+
+namespace asio = boost::asio;
+namespace beast = boost::beast;
+namespace http = beast::http;
+namespace websocket = beast::websocket;
+using tcp = asio::ip::tcp;
+using StringResponse = http::response<http::string_body>;
+using Request = http::request<http::string_body>;
+
+constexpr const char* kServerName = "radbake/0.1.0";
+
+StringResponse make_response(const Request& req, http::status status, std::string body, const char* content_type) {
+  StringResponse res{status, req.version()};
+  res.set(http::field::server, kServerName);
+  res.set(http::field::content_type, content_type);
+  res.keep_alive(req.keep_alive());
+  res.body() = std::move(body);
+  res.prepare_payload();
+  return res;
+}
+
+StringResponse json_response(const Request& req, http::status status, const google::protobuf::Message& message) {
+  return make_response(req, status, wire::to_json(message) + "\n", "application/json");
+}
+
+StringResponse error_response(const Request& req, const ApiError& e) {
+  v1::ErrorResponse body;
+  body.mutable_error()->set_code(e.code);
+  body.mutable_error()->set_message(e.what());
+  if (!e.field.empty()) body.mutable_error()->set_field(e.field);
+  StringResponse res = json_response(req, static_cast<http::status>(e.http_status), body);
+  if (e.retry_after_s > 0) res.set(http::field::retry_after, std::to_string(e.retry_after_s));
+  return res;
+}
+
+const std::string* query_value(const Target& t, std::string_view key) {
+  for (const auto& [k, v] : t.query)
+    if (k == key) return &v;
+  return nullptr;
+}
+
+double query_number(const Target& t, std::string_view key, double fallback, double lo, double hi) {
+  const std::string* text = query_value(t, key);
+  if (!text) return fallback;
+  std::size_t used = 0;
+  double value = 0;
+  try {
+    value = std::stod(*text, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used != text->size() || !(value >= lo && value <= hi))
+    throw ApiError(400, "bad_request",
+                   std::string(key) + ": must be a number in " + std::to_string(lo) + ".." + std::to_string(hi) + ", got '" + *text + "'",
+                   std::string(key));
+  return value;
+}
+
+const char* content_type_for(const std::string& name) {
+  if (name.ends_with(".exr")) return "image/x-exr";
+  if (name.ends_with(".png")) return "image/png";
+  if (name.ends_with(".json")) return "application/json";
+  if (name.ends_with(".glb")) return "model/gltf-binary";
+  return "application/octet-stream";
+}
+
+bool valid_idempotency_key(std::string_view key) {
+  return !key.empty() && key.size() <= 128 &&
+         key.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789-_.:") == std::string_view::npos;
+}
+
+// ---------------------------------------------------------------------------------------------
+// One event stream. The hub calls send_* from the bake and preview threads; everything else
+// happens on this session's strand.
+class WebSocketSession final : public Subscriber, public std::enable_shared_from_this<WebSocketSession> {
+ public:
+  WebSocketSession(tcp::socket socket, std::shared_ptr<EventHub> hub, Subscription subscription, Metrics& metrics,
+                   const HttpOptions& options)
+      : ws_(std::move(socket)), timer_(ws_.get_executor()), hub_(std::move(hub)), subscription_(std::move(subscription)),
+        metrics_(metrics), max_pending_(options.websocket_max_pending_bytes), idle_ping_(options.websocket_idle_ping) {}
+
+  ~WebSocketSession() override {
+    if (accepted_) --metrics_.websocket_clients;
+  }
+
+  void start(Request req) {
+    beast::get_lowest_layer(ws_).expires_never();  // the websocket's own timeouts take over
+    websocket::stream_base::timeout timeouts{};
+    timeouts.handshake_timeout = std::chrono::seconds(30);
+    timeouts.idle_timeout = idle_ping_ * 2;  // a ping at half of it; no answer at all closes
+    timeouts.keep_alive_pings = true;
+    ws_.set_option(timeouts);
+    ws_.set_option(websocket::stream_base::decorator(
+        [](websocket::response_type& res) { res.set(http::field::server, kServerName); }));
+    ws_.async_accept(req, beast::bind_front_handler(&WebSocketSession::on_accept, shared_from_this()));
+  }
+
+  void send_text(std::shared_ptr<const std::string> json) override {
+    asio::post(ws_.get_executor(), [self = shared_from_this(), json = std::move(json)] { self->enqueue_text(json); });
+  }
+  void send_frame(std::shared_ptr<const std::string> frame) override {
+    asio::post(ws_.get_executor(), [self = shared_from_this(), frame = std::move(frame)] { self->enqueue_frame(frame); });
+  }
+  void finish() override {
+    asio::post(ws_.get_executor(), [self = shared_from_this()] {
+      self->finishing_ = true;
+      self->write_next();
+    });
+  }
+
+ private:
+  void on_accept(beast::error_code ec) {
+    if (ec) return;
+    accepted_ = true;
+    ++metrics_.websocket_clients;
+    subscription_.subscriber = weak_from_this();
+    hub_->subscribe(subscription_);
+    read_next();
+  }
+
+  // Reading keeps pings, pongs and the client's close flowing; what a client sends is ignored.
+  void read_next() {
+    ws_.async_read(incoming_, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+      if (ec) {
+        self->closed_ = true;
+        self->timer_.cancel();
+        return;
+      }
+      self->incoming_.consume(self->incoming_.size());
+      self->read_next();
+    });
+  }
+
+  void enqueue_text(const std::shared_ptr<const std::string>& json) {
+    if (closed_) return;
+    texts_.push_back(json);
+    pending_bytes_ += json->size();
+    if (!check_backlog()) return;
+    write_next();
+  }
+
+  void enqueue_frame(const std::shared_ptr<const std::string>& frame) {
+    if (closed_) return;
+    if (frame_) {
+      // Coalesced: the newer frame replaces one not yet sent.
+      pending_bytes_ -= frame_->size();
+      ++metrics_.preview_frames_dropped;
+    }
+    frame_ = frame;
+    pending_bytes_ += frame->size();
+    if (!check_backlog()) return;
+    write_next();
+  }
+
+  // A subscriber this far behind will not catch up: close it rather than buffer without bound.
+  bool check_backlog() {
+    if (pending_bytes_ <= max_pending_) return true;
+    closed_ = true;
+    ++metrics_.websocket_closed_slow;
+    texts_.clear();
+    frame_.reset();
+    // The close frame waits behind the write in flight, which may never finish for a client
+    // that does not read: the timer drops the connection if the close has not gone out.
+    ws_.async_close(websocket::close_reason(websocket::close_code::policy_error, "subscriber too slow"),
+                    [self = shared_from_this()](beast::error_code) { self->timer_.cancel(); });
+    timer_.expires_after(std::chrono::seconds(5));
+    timer_.async_wait([self = shared_from_this()](beast::error_code ec) {
+      if (!ec) beast::get_lowest_layer(self->ws_).close();
+    });
+    return false;
+  }
+
+  void write_next() {
+    if (writing_ || closed_) return;
+    std::shared_ptr<const std::string> message;
+    if (!texts_.empty()) {
+      message = texts_.front();
+      texts_.pop_front();
+      ws_.text(true);
+    } else if (frame_) {
+      message = std::move(frame_);
+      frame_.reset();
+      ws_.binary(true);
+      ++metrics_.preview_frames_sent;
+    } else if (finishing_) {
+      closed_ = true;
+      ws_.async_close(websocket::close_code::normal, [self = shared_from_this()](beast::error_code) {});
+      return;
+    } else {
+      return;
+    }
+    writing_ = true;
+    ws_.async_write(asio::buffer(*message), [self = shared_from_this(), message](beast::error_code ec, std::size_t) {
+      self->writing_ = false;
+      self->pending_bytes_ -= message->size();
+      if (ec) {
+        self->closed_ = true;
+        return;
+      }
+      self->write_next();
+    });
+  }
+
+  websocket::stream<beast::tcp_stream> ws_;
+  asio::steady_timer timer_;
+  std::shared_ptr<EventHub> hub_;
+  Subscription subscription_;
+  Metrics& metrics_;
+  std::size_t max_pending_;
+  std::chrono::seconds idle_ping_;
+  beast::flat_buffer incoming_;
+  std::deque<std::shared_ptr<const std::string>> texts_;
+  std::shared_ptr<const std::string> frame_;
+  std::size_t pending_bytes_ = 0;
+  bool writing_ = false, finishing_ = false, closed_ = false, accepted_ = false;
+};
+
+// ---------------------------------------------------------------------------------------------
+class HttpSession final : public std::enable_shared_from_this<HttpSession> {
+ public:
+  HttpSession(tcp::socket socket, JobService& jobs, Metrics& metrics, const HttpOptions& options)
+      : stream_(std::move(socket)), jobs_(jobs), metrics_(metrics), options_(options) {}
+
+  void start() {
+    asio::dispatch(stream_.get_executor(), beast::bind_front_handler(&HttpSession::read_next, shared_from_this()));
+  }
+
+ private:
+  void read_next() {
+    parser_.emplace();
+    parser_->body_limit(options_.max_body_bytes);
+    stream_.expires_after(options_.read_timeout);
+    http::async_read(stream_, buffer_, *parser_, beast::bind_front_handler(&HttpSession::on_read, shared_from_this()));
+  }
+
+  void on_read(beast::error_code ec, std::size_t) {
+    if (ec == http::error::end_of_stream || ec == beast::error::timeout || ec == asio::error::connection_reset) return close();
+    if (ec == http::error::body_limit) {
+      // The rest of the body is never read: answer and close the connection.
+      Request req = parser_->release();
+      req.keep_alive(false);
+      return send(error_response(req, ApiError(413, "body_too_large",
+                                               "request body over the limit of " + std::to_string(options_.max_body_bytes) +
+                                                   " bytes (--max-body-mb)")));
+    }
+    if (ec) {
+      Request req;
+      req.version(11);
+      req.keep_alive(false);
+      return send(error_response(req, ApiError(400, "bad_request", "malformed HTTP request: " + ec.message())));
+    }
+    Request req = parser_->release();
+    if (websocket::is_upgrade(req)) return upgrade(std::move(req));
+    send(handle(req));
+  }
+
+  void upgrade(Request req) {
+    try {
+      const Target t = parse_target(std::string_view(req.target().data(), req.target().size()));
+      if (t.segments.size() != 4 || t.segments[0] != "v1" || t.segments[1] != "jobs" || t.segments[3] != "events")
+        throw ApiError(404, "not_found", "no WebSocket endpoint at " + std::string(req.target()));
+      auto hub = jobs_.events(t.segments[2]);
+      Subscription sub;
+      const std::string* preview = query_value(t, "preview");
+      const std::string format = preview ? *preview : "png";
+      if (format != "png" && format != "half" && format != "none")
+        throw ApiError(400, "bad_request", "preview: must be png, half or none, got '" + format + "'", "preview");
+      sub.wants_preview = format != "none";
+      sub.kind.encoding = format == "half" ? PreviewEncoding::rgba16f : PreviewEncoding::png;
+      sub.kind.max_size = static_cast<int>(query_number(t, "preview_size", 256, 16, 1024));
+      sub.interval = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+          std::chrono::duration<double>(1.0 / query_number(t, "preview_hz", 2, 0.1, 30)));
+      metrics_.count_http_response(101);
+      std::make_shared<WebSocketSession>(stream_.release_socket(), std::move(hub), std::move(sub), metrics_, options_)
+          ->start(std::move(req));
+    } catch (const ApiError& e) {
+      send(error_response(req, e));
+    }
+  }
+
+  StringResponse handle(const Request& req) {
+    try {
+      return route(req);
+    } catch (const ApiError& e) {
+      return error_response(req, e);
+    } catch (const std::exception& e) {
+      std::cerr << "error: " << req.method_string() << " " << req.target() << ": " << e.what() << std::endl;
+      return error_response(req, ApiError(500, "internal", std::string("internal error: ") + e.what()));
+    }
+  }
+
+  StringResponse route(const Request& req) {
+    const Target t = parse_target(std::string_view(req.target().data(), req.target().size()));
+    const auto& s = t.segments;
+    const http::verb method = req.method();
+    auto only = [&](std::initializer_list<http::verb> allowed) {
+      for (http::verb v : allowed)
+        if (v == method) return;
+      throw ApiError(405, "method_not_allowed", std::string(req.method_string()) + " is not allowed on " + std::string(req.target()));
+    };
+    if (s.size() == 1 && s[0] == "livez") {
+      only({http::verb::get});
+      return make_response(req, http::status::ok, "ok\n", "text/plain");
+    }
+    if (s.size() == 1 && s[0] == "readyz") {
+      only({http::verb::get});
+      if (auto why = jobs_.not_ready()) throw *why;
+      return make_response(req, http::status::ok, "ready\n", "text/plain");
+    }
+    if (s.size() == 1 && s[0] == "metrics") {
+      only({http::verb::get});
+      return make_response(req, http::status::ok, jobs_.metrics_text(), "text/plain; version=0.0.4");
+    }
+    if (s.size() >= 2 && s[0] == "v1" && s[1] == "jobs") {
+      if (s.size() == 2) {
+        only({http::verb::get, http::verb::post});
+        if (method == http::verb::post) return submit(req, t);
+        const std::string* state = query_value(t, "state");
+        const std::string* token = query_value(t, "page_token");
+        const int page_size = static_cast<int>(query_number(t, "page_size", 50, 1, 500));
+        return json_response(req, http::status::ok, jobs_.list(state ? *state : "", page_size, token ? *token : ""));
+      }
+      const std::string& id = s[2];
+      if (s.size() == 3) {
+        only({http::verb::get, http::verb::delete_});
+        if (method == http::verb::get) return json_response(req, http::status::ok, jobs_.status(id));
+        const JobService::Cancelled c = jobs_.cancel(id);
+        return json_response(req, c.pending ? http::status::accepted : http::status::ok, c.status);
+      }
+      if (s.size() == 4 && s[3] == "events")
+        throw ApiError(400, "bad_request", "/v1/jobs/" + id + "/events is a WebSocket: send an Upgrade request");
+      if (s.size() == 5 && s[3] == "result") {
+        only({http::verb::get});
+        result_path_ = jobs_.result_file(id, s[4]);
+        result_name_ = s[4];
+        return StringResponse{};  // send() streams the file instead
+      }
+    }
+    throw ApiError(404, "not_found", "no endpoint " + std::string(req.method_string()) + " " + std::string(req.target()));
+  }
+
+  StringResponse submit(const Request& req, const Target& t) {
+    if (auto why = jobs_.not_ready(); why && why->code == "draining") throw *why;
+    v1::JobSpec spec;
+    // The query carries the spec of a raw-GLB upload; for multipart it is the default the spec
+    // part overrides.
+    for (const auto& [key, value] : t.query) {
+      if (key == "priority") {
+        spec.set_priority(static_cast<std::int32_t>(query_number(t, "priority", 0, -100, 100)));
+      } else if (key == "name") {
+        spec.set_name(value);
+      } else {
+        (*spec.mutable_settings())[key] = value;
+      }
+    }
+    const std::string content_type(req[http::field::content_type]);
+    std::string scene;
+    if (content_type.starts_with("multipart/form-data")) {
+      bool have_scene = false;
+      for (const MultipartPart& part : parse_multipart(content_type, req.body())) {
+        if (part.name == "scene") {
+          scene.assign(part.body);
+          have_scene = true;
+        } else if (part.name == "spec") {
+          v1::JobSpec from_part;
+          try {
+            wire::from_json(part.body, from_part);
+          } catch (const wire::WireError& e) {
+            throw ApiError(400, "bad_request", std::string("spec part: ") + e.what(), "spec");
+          }
+          for (const auto& [key, value] : from_part.settings()) (*spec.mutable_settings())[key] = value;
+          if (from_part.priority() != 0) spec.set_priority(from_part.priority());
+          if (!from_part.name().empty()) spec.set_name(from_part.name());
+        } else {
+          throw ApiError(400, "bad_request", "multipart: unexpected part '" + part.name + "' (expected 'scene' and 'spec')", part.name);
+        }
+      }
+      if (!have_scene) throw ApiError(400, "bad_request", "multipart: no part named 'scene' (the GLB)", "scene");
+    } else if (content_type.empty() || content_type.starts_with("model/gltf-binary") ||
+               content_type.starts_with("application/octet-stream")) {
+      scene = req.body();
+    } else {
+      throw ApiError(415, "unsupported_media_type",
+                     "Content-Type '" + content_type + "': send the GLB as model/gltf-binary, or multipart/form-data", "Content-Type");
+    }
+    if (scene.empty()) throw ApiError(400, "bad_request", "no scene: the body (or the 'scene' part) is empty", "scene");
+    const std::string key(req["Idempotency-Key"]);
+    if (req.count("Idempotency-Key") && !valid_idempotency_key(key))
+      throw ApiError(400, "bad_request", "Idempotency-Key: 1 to 128 of A-Z a-z 0-9 - _ . :", "Idempotency-Key");
+    const JobService::Submitted submitted = jobs_.submit(std::move(scene), std::move(spec), key);
+    StringResponse res = json_response(req, submitted.replayed ? http::status::ok : http::status::accepted, submitted.status);
+    res.set(http::field::location, submitted.status.links().self());
+    if (submitted.replayed) res.set("Idempotent-Replayed", "true");
+    return res;
+  }
+
+  void send(StringResponse res) {
+    if (result_path_) return send_file(res);
+    metrics_.count_http_response(res.result_int());
+    write(std::make_shared<StringResponse>(std::move(res)));
+  }
+
+  void send_file(const StringResponse& shell) {
+    const std::filesystem::path path = *result_path_;
+    result_path_.reset();
+    beast::error_code ec;
+    http::file_body::value_type file;
+    file.open(path.c_str(), beast::file_mode::scan, ec);
+    if (ec) {
+      Request req;
+      req.version(shell.version());
+      req.keep_alive(shell.keep_alive());
+      return send(error_response(req, ApiError(404, "not_found", result_name_ + ": " + ec.message())));
+    }
+    auto res = std::make_shared<http::response<http::file_body>>(http::status::ok, shell.version());
+    res->set(http::field::server, kServerName);
+    res->set(http::field::content_type, content_type_for(result_name_));
+    res->keep_alive(shell.keep_alive());
+    res->body() = std::move(file);
+    res->prepare_payload();
+    metrics_.count_http_response(200);
+    write(res);
+  }
+
+  template <typename Response>
+  void write(std::shared_ptr<Response> res) {
+    const bool keep_alive = res->keep_alive();
+    http::async_write(stream_, *res, [self = shared_from_this(), res, keep_alive](beast::error_code ec, std::size_t) {
+      if (ec || !keep_alive) return self->close();
+      self->read_next();
+    });
+  }
+
+  void close() {
+    beast::error_code ec;
+    stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
+  }
+
+  beast::tcp_stream stream_;
+  beast::flat_buffer buffer_;
+  std::optional<http::request_parser<http::string_body>> parser_;
+  JobService& jobs_;
+  Metrics& metrics_;
+  const HttpOptions& options_;
+  std::optional<std::filesystem::path> result_path_;
+  std::string result_name_;
+};
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+struct HttpServer::Listener : std::enable_shared_from_this<Listener> {
+  Listener(asio::io_context& io_context, JobService& job_service, Metrics& server_metrics, const HttpOptions& http_options)
+      : io(io_context), acceptor(asio::make_strand(io_context)), jobs(job_service), metrics(server_metrics), options(http_options) {}
+
+  void accept_next() {
+    acceptor.async_accept(asio::make_strand(io), [self = shared_from_this()](beast::error_code ec, tcp::socket socket) {
+      if (ec == asio::error::operation_aborted || !self->acceptor.is_open()) return;
+      if (!ec) std::make_shared<HttpSession>(std::move(socket), self->jobs, self->metrics, self->options)->start();
+      self->accept_next();
+    });
+  }
+
+  asio::io_context& io;
+  tcp::acceptor acceptor;
+  JobService& jobs;
+  Metrics& metrics;
+  const HttpOptions& options;
+};
+
+HttpServer::HttpServer(asio::io_context& io, JobService& jobs, Metrics& metrics, HttpOptions options)
+    : io_(io), jobs_(jobs), metrics_(metrics), options_(options) {}
+
+HttpServer::~HttpServer() = default;
+
+tcp::endpoint HttpServer::listen(const tcp::endpoint& endpoint) {
+  listener_ = std::make_shared<Listener>(io_, jobs_, metrics_, options_);
+  auto& acceptor = listener_->acceptor;
+  acceptor.open(endpoint.protocol());
+  acceptor.set_option(asio::socket_base::reuse_address(true));
+  acceptor.bind(endpoint);
+  acceptor.listen(asio::socket_base::max_listen_connections);
+  listener_->accept_next();
+  return acceptor.local_endpoint();
+}
+
+void HttpServer::stop_accepting() {
+  if (!listener_) return;
+  asio::post(listener_->acceptor.get_executor(), [listener = listener_] {
+    beast::error_code ec;
+    listener->acceptor.close(ec);
+  });
+}
+
+}  // namespace radbake::service

@@ -1,0 +1,42 @@
+// The network side of the daemon: an asynchronous Boost.Beast HTTP/1.1 + WebSocket server on a
+// thread pool, every connection on its own strand. It turns requests into JobService calls and
+// ApiErrors into JSON error responses; it never runs a bake.
+#pragma once
+
+#include <chrono>
+#include <cstddef>
+#include <memory>
+#include <string>
+
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/ip/tcp.hpp>
+
+#include "job_service.h"
+
+namespace radbake::service {
+
+struct HttpOptions {
+  std::size_t max_body_bytes = 256u << 20;
+  std::chrono::seconds read_timeout{60};  // a whole request, headers and body, and keep-alive idle time
+  std::size_t websocket_max_pending_bytes = 4u << 20;  // a subscriber further behind is closed (1008)
+  std::chrono::seconds websocket_idle_ping{15};
+};
+
+class HttpServer {
+ public:
+  HttpServer(boost::asio::io_context& io, JobService& jobs, Metrics& metrics, HttpOptions options);
+  ~HttpServer();
+  // Binds and starts accepting; returns the bound endpoint (port 0 picks a free one).
+  boost::asio::ip::tcp::endpoint listen(const boost::asio::ip::tcp::endpoint& endpoint);
+  void stop_accepting();
+
+ private:
+  struct Listener;
+  boost::asio::io_context& io_;
+  JobService& jobs_;
+  Metrics& metrics_;
+  HttpOptions options_;
+  std::shared_ptr<Listener> listener_;
+};
+
+}  // namespace radbake::service

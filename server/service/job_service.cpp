@@ -1,0 +1,558 @@
+#include "job_service.h"
+
+#include <openssl/evp.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <ctime>
+#include <deque>
+#include <future>
+#include <random>
+
+#include <boost/asio/post.hpp>
+
+#include "bake.h"
+#include "gpu/context.h"
+#include "wire.h"
+
+namespace radbake::service {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using v1::JobStatus;
+
+enum StopRequest : int { keep_going = 0, stop_cancel = 1 };
+
+std::string rfc3339_now() {
+  const std::time_t now = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
+  std::tm utc{};
+  gmtime_r(&now, &utc);
+  char text[32];
+  std::strftime(text, sizeof text, "%Y-%m-%dT%H:%M:%SZ", &utc);
+  return text;
+}
+
+std::string sha256_hex(const std::string& bytes) {
+  unsigned char digest[EVP_MAX_MD_SIZE];
+  unsigned int length = 0;
+  EVP_Digest(bytes.data(), bytes.size(), digest, &length, EVP_sha256(), nullptr);
+  static const char* hex = "0123456789abcdef";
+  std::string out;
+  for (unsigned i = 0; i < length; ++i) {
+    out += hex[digest[i] >> 4];
+    out += hex[digest[i] & 15];
+  }
+  return out;
+}
+
+std::string new_job_id() {
+  static std::mutex mutex;
+  static std::mt19937_64 random{std::random_device{}()};
+  std::lock_guard lock(mutex);
+  static const char* hex = "0123456789abcdef";
+  std::string id = "j-";
+  for (int i = 0; i < 20; ++i) id += hex[random() & 15];
+  return id;
+}
+
+std::vector<std::string> settings_key_values(const v1::JobSpec& spec) {
+  // protobuf maps have no order; sorted keys make the content key and error order stable.
+  std::map<std::string, std::string> sorted(spec.settings().begin(), spec.settings().end());
+  std::vector<std::string> key_values;
+  for (const auto& [key, value] : sorted) key_values.push_back(key + "=" + value);
+  return key_values;
+}
+
+std::string state_name(JobStatus::State state) { return JobStatus::State_Name(state); }
+
+// Estimated time to the stop residual: the fall of log(residual) per second over the last ten
+// seconds, extrapolated. Progressive refinement slows as it converges, so this errs early.
+class EtaEstimator {
+ public:
+  double update(double elapsed_s, double residual, double stop_residual) {
+    if (residual <= 0) return 0;
+    const double log_r = std::log(residual);
+    if (samples_.empty() || elapsed_s - samples_.back().first >= 0.2) samples_.emplace_back(elapsed_s, log_r);
+    while (samples_.size() > 2 && elapsed_s - samples_.front().first > 10) samples_.pop_front();
+    if (samples_.size() < 3 || residual <= stop_residual) return residual <= stop_residual ? 0 : -1;
+    const double dt = elapsed_s - samples_.front().first, fall = samples_.front().second - log_r;
+    if (dt <= 0 || fall <= 0) return -1;
+    return (log_r - std::log(stop_residual)) / (fall / dt);
+  }
+
+ private:
+  std::deque<std::pair<double, double>> samples_;
+};
+
+ApiError not_found(const std::string& what) { return ApiError(404, "not_found", what); }
+
+}  // namespace
+
+struct JobService::Job {
+  mutable std::mutex mutex;
+  v1::StoredJob stored;
+  JobStatus status;
+  std::atomic<int> stop{keep_going};
+  std::shared_ptr<EventHub> hub = std::make_shared<EventHub>();
+  Clock::time_point queued_at = Clock::now();
+};
+
+const std::vector<std::string>& result_names() {
+  static const std::vector<std::string> names = {"irradiance.exr", "radiosity.exr", "preview.png", "report.json", "scene.glb"};
+  return names;
+}
+
+JobService::JobService(ServiceOptions options, Metrics& metrics, std::unique_ptr<JobStore> store, std::unique_ptr<JobQueue> queue)
+    : options_(std::move(options)), metrics_(metrics), store_(std::move(store)), queue_(std::move(queue)) {
+  if (!store_) store_ = std::make_unique<DirectoryJobStore>(options_.data_dir);
+  if (!queue_) queue_ = std::make_unique<PriorityJobQueue>();
+}
+
+JobService::~JobService() {
+  drain();
+  preview_pool_.join();
+}
+
+void JobService::start(std::vector<std::string>& log) {
+  std::vector<std::string> problems;
+  std::vector<StoredState> stored = store_->load_all(problems);
+  for (const std::string& p : problems) log.push_back("warning: " + p);
+  std::sort(stored.begin(), stored.end(), [](const StoredState& a, const StoredState& b) { return a.job.sequence() < b.job.sequence(); });
+  std::size_t requeued = 0;
+  for (StoredState& s : stored) {
+    auto job = std::make_shared<Job>();
+    job->stored = std::move(s.job);
+    job->status = std::move(s.status);
+    next_sequence_ = std::max(next_sequence_, job->stored.sequence() + 1);
+    if (!wire::is_finished(job->status.state())) {
+      // Queued, or running when the daemon died: run it (again).
+      job->status.set_state(JobStatus::QUEUED);
+      job->status.set_iteration(0);
+      job->status.set_shots(0);
+      job->status.set_residual(1);
+      job->status.set_eta_s(-1);
+      store_->save_status(job->status);
+      queue_->push({job->stored.id(), job->stored.spec().priority(), job->stored.sequence()});
+      ++requeued;
+    }
+    job->hub->publish_status(wire::to_json(job->status));
+    if (wire::is_finished(job->status.state())) job->hub->finish();
+    job_by_key_[job->stored.idempotency_key()] = job->stored.id();
+    jobs_by_sequence_[job->stored.sequence()] = job;
+    jobs_[job->stored.id()] = std::move(job);
+  }
+  log.push_back("recovered " + std::to_string(stored.size()) + " jobs from " + options_.data_dir.string() + ", " +
+                std::to_string(requeued) + " queued again");
+
+  for (int i = 0; i < options_.gpu_contexts; ++i) {
+    try {
+      contexts_.push_back(std::make_unique<gpu::Context>(gpu::ContextOptions{.device = options_.device, .validation = false}));
+      context_errors_.emplace_back();
+      log.push_back("GPU context " + std::to_string(i) + ": " + contexts_.back()->device_name());
+      ++usable_contexts_;
+    } catch (const std::exception& e) {
+      contexts_.push_back(nullptr);
+      context_errors_.push_back(e.what());
+      log.push_back("warning: GPU context " + std::to_string(i) + " could not be created: " + e.what());
+    }
+  }
+  metrics_.gpu_contexts_idle = usable_contexts_.load();
+  for (int i = 0; i < options_.gpu_contexts; ++i) workers_.emplace_back([this, i] { worker(i); });
+}
+
+std::unique_ptr<ApiError> JobService::not_ready() const {
+  if (draining_) return std::make_unique<ApiError>(503, "draining", "the daemon is shutting down", "", 5);
+  if (usable_contexts_ == 0)
+    return std::make_unique<ApiError>(503, "no_gpu", "no GPU context could be created: " + context_errors_.front(), "", 30);
+  return nullptr;
+}
+
+JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec spec, const std::string& idempotency_key) {
+  if (draining_) throw ApiError(503, "draining", "the daemon is shutting down; submit to another or retry", "", 5);
+  if (spec.priority() < -100 || spec.priority() > 100)
+    throw ApiError(422, "bad_settings", "priority: must be -100..100, got " + std::to_string(spec.priority()), "priority");
+  const std::vector<std::string> key_values = settings_key_values(spec);
+  Settings settings;
+  try {
+    settings = parse_settings(key_values);
+  } catch (const SettingsError& e) {
+    throw ApiError(422, "bad_settings", std::string("setting ") + e.what(), e.key());
+  }
+  const std::string scene_sha = sha256_hex(scene_bytes);
+  std::string key = idempotency_key;
+  if (key.empty()) {
+    std::string material = scene_sha + "\n" + std::to_string(spec.priority());
+    for (const std::string& kv : key_values) material += "\n" + kv;
+    key = "sha256:" + sha256_hex(material);
+  }
+  {
+    std::lock_guard lock(jobs_mutex_);
+    if (auto it = job_by_key_.find(key); it != job_by_key_.end()) {
+      const auto job = jobs_.at(it->second);
+      const JobStatus existing = snapshot(*job);
+      // A client's own key always names its job; a content key only while that job is good.
+      const bool dead = existing.state() == JobStatus::FAILED || existing.state() == JobStatus::CANCELLED;
+      if (!idempotency_key.empty() || !dead) return {existing, true};
+    }
+  }
+  if (queue_->size() >= options_.max_queue)
+    throw ApiError(429, "queue_full", std::to_string(queue_->size()) + " jobs are queued (--max-queue " +
+                                          std::to_string(options_.max_queue) + "); retry later", "", 10);
+  if (settings.solver_backend == "vulkan" && usable_contexts_ == 0)
+    throw ApiError(503, "no_gpu", "no GPU context could be created: " + context_errors_.front(), "", 30);
+  Scene scene;
+  try {
+    scene = load_scene(std::span(reinterpret_cast<const std::uint8_t*>(scene_bytes.data()), scene_bytes.size()));
+  } catch (const SceneError& e) {
+    throw ApiError(422, "bad_scene", std::string("scene: ") + e.what(), "scene");
+  }
+
+  auto job = std::make_shared<Job>();
+  job->stored.set_id(new_job_id());
+  *job->stored.mutable_spec() = std::move(spec);
+  job->stored.set_idempotency_key(key);
+  job->stored.set_created_at(rfc3339_now());
+  JobStatus& st = job->status;
+  st.set_id(job->stored.id());
+  st.set_state(JobStatus::QUEUED);
+  *st.mutable_spec() = job->stored.spec();
+  st.set_residual(1);
+  st.set_eta_s(-1);
+  st.set_created_at(job->stored.created_at());
+  st.set_scene_sha256(scene_sha);
+  st.set_scene_bytes(static_cast<std::int64_t>(scene_bytes.size()));
+  for (const std::string& w : scene.report.warnings) st.add_warnings(w);
+
+  std::lock_guard lock(jobs_mutex_);
+  // Checked again under the lock: two identical submissions racing get one job.
+  if (auto it = job_by_key_.find(key); it != job_by_key_.end()) {
+    const auto existing = jobs_.at(it->second);
+    const JobStatus existing_status = snapshot(*existing);
+    const bool dead = existing_status.state() == JobStatus::FAILED || existing_status.state() == JobStatus::CANCELLED;
+    if (!idempotency_key.empty() || !dead) return {existing_status, true};
+  }
+  job->stored.set_sequence(next_sequence_++);
+  store_->create(job->stored, scene_bytes, st);
+  job->hub->publish_status(wire::to_json(st));
+  job_by_key_[key] = st.id();
+  jobs_by_sequence_[job->stored.sequence()] = job;
+  jobs_[st.id()] = job;
+  queue_->push({st.id(), job->stored.spec().priority(), job->stored.sequence()});
+  ++metrics_.jobs_submitted;
+  return {snapshot(*job), false};
+}
+
+std::shared_ptr<JobService::Job> JobService::find(const std::string& id) const {
+  std::lock_guard lock(jobs_mutex_);
+  const auto it = jobs_.find(id);
+  if (it == jobs_.end()) throw not_found("no job '" + id + "'");
+  return it->second;
+}
+
+JobStatus JobService::snapshot(const Job& job) const {
+  JobStatus st;
+  {
+    std::lock_guard lock(job.mutex);
+    st = job.status;
+  }
+  if (st.state() == JobStatus::QUEUED) st.set_queue_position(static_cast<std::int32_t>(queue_->position(st.id())));
+  auto* links = st.mutable_links();
+  links->set_self("/v1/jobs/" + st.id());
+  links->set_events("/v1/jobs/" + st.id() + "/events");
+  if (wire::has_results(st))
+    for (const std::string& name : result_names()) (*links->mutable_results())[name] = "/v1/jobs/" + st.id() + "/result/" + name;
+  return st;
+}
+
+JobStatus JobService::status(const std::string& id) const { return snapshot(*find(id)); }
+
+v1::JobList JobService::list(const std::string& state_filter, int page_size, const std::string& page_token) const {
+  JobStatus::State filter = JobStatus::STATE_UNSPECIFIED;
+  if (!state_filter.empty() && !JobStatus::State_Parse(state_filter, &filter))
+    throw ApiError(400, "bad_request", "state: unknown state '" + state_filter + "' (QUEUED, RUNNING, CONVERGED, STOPPED, CANCELLED, FAILED)", "state");
+  if (page_size < 1 || page_size > 500)
+    throw ApiError(400, "bad_request", "page_size: must be 1..500, got " + std::to_string(page_size), "page_size");
+  std::uint64_t before = UINT64_MAX;
+  if (!page_token.empty()) {
+    try {
+      before = std::stoull(page_token);
+    } catch (const std::exception&) {
+      throw ApiError(400, "bad_request", "page_token: not a token from this daemon", "page_token");
+    }
+  }
+  std::vector<std::shared_ptr<Job>> candidates;
+  {
+    std::lock_guard lock(jobs_mutex_);
+    for (auto it = jobs_by_sequence_.lower_bound(before); it != jobs_by_sequence_.begin();) {
+      --it;
+      if (it->first < before) candidates.push_back(it->second);
+    }
+  }
+  v1::JobList out;
+  for (const auto& job : candidates) {
+    JobStatus st = snapshot(*job);
+    if (filter != JobStatus::STATE_UNSPECIFIED && st.state() != filter) continue;
+    if (out.jobs_size() == page_size) {
+      out.set_next_page_token(std::to_string(job->stored.sequence() + 1));
+      break;
+    }
+    *out.add_jobs() = std::move(st);
+  }
+  return out;
+}
+
+JobService::Cancelled JobService::cancel(const std::string& id) {
+  const auto job = find(id);
+  {
+    std::unique_lock lock(job->mutex);
+    switch (job->status.state()) {
+      case JobStatus::QUEUED:
+        if (queue_->remove(id)) {
+          lock.unlock();
+          finish(*job, JobStatus::CANCELLED);
+          return {snapshot(*job), false};
+        }
+        [[fallthrough]];  // a worker has just taken it: it sees the request before it starts
+      case JobStatus::RUNNING:
+        job->stop = stop_cancel;
+        break;
+      case JobStatus::CANCELLED:
+        break;
+      default:
+        throw ApiError(409, "conflict", "job '" + id + "' already finished (" + state_name(job->status.state()) + ")");
+    }
+  }
+  const JobStatus st = snapshot(*job);
+  return {st, st.state() != JobStatus::CANCELLED};
+}
+
+std::shared_ptr<EventHub> JobService::events(const std::string& id) const { return find(id)->hub; }
+
+std::filesystem::path JobService::result_file(const std::string& id, const std::string& name) const {
+  if (std::find(result_names().begin(), result_names().end(), name) == result_names().end())
+    throw not_found("no result named '" + name + "' (irradiance.exr, radiosity.exr, preview.png, report.json, scene.glb)");
+  const JobStatus st = status(id);
+  if (!wire::has_results(st)) throw not_found("job '" + id + "' has no results (" + state_name(st.state()) + ")");
+  auto file = store_->result_file(id, name);
+  if (!file) throw not_found("job '" + id + "': " + name + " is missing from its results");
+  return *file;
+}
+
+void JobService::save_and_publish(Job& job) {
+  store_->save_status(job.status);
+  job.hub->publish_status(wire::to_json(job.status));
+}
+
+void JobService::finish(Job& job, JobStatus::State state) {
+  {
+    std::lock_guard lock(job.mutex);
+    job.status.set_state(state);
+    job.status.set_finished_at(rfc3339_now());
+    job.status.set_eta_s(0);
+    job.status.set_queue_position(0);
+    save_and_publish(job);
+  }
+  job.hub->finish();
+  metrics_.count_finished(state_name(state));
+}
+
+void JobService::worker(int index) {
+  gpu::Context* context = contexts_[static_cast<std::size_t>(index)].get();
+  while (auto next = queue_->pop()) {
+    std::shared_ptr<Job> job;
+    {
+      std::lock_guard lock(jobs_mutex_);
+      const auto it = jobs_.find(next->id);
+      if (it == jobs_.end()) continue;
+      job = it->second;
+    }
+    if (context) {
+      --metrics_.gpu_contexts_idle;
+      ++metrics_.gpu_contexts_busy;
+    }
+    run(*job, context, context_errors_[static_cast<std::size_t>(index)]);
+    if (context) {
+      ++metrics_.gpu_contexts_idle;
+      --metrics_.gpu_contexts_busy;
+    }
+  }
+}
+
+void JobService::run(Job& job, gpu::Context* context, const std::string& context_error) {
+  const auto started = Clock::now();
+  if (job.stop == stop_cancel) {
+    finish(job, JobStatus::CANCELLED);
+    return;
+  }
+  metrics_.queue_wait_seconds.observe(std::chrono::duration<double>(started - job.queued_at).count());
+  std::string id, scene_bytes;
+  v1::JobSpec spec;
+  {
+    std::lock_guard lock(job.mutex);
+    id = job.status.id();
+    spec = job.stored.spec();
+    job.status.set_state(JobStatus::RUNNING);
+    job.status.set_attempts(job.status.attempts() + 1);
+    job.status.set_started_at(rfc3339_now());
+    job.status.set_queue_position(0);
+    save_and_publish(job);
+  }
+  EtaEstimator eta;
+  JobStatus::State final_state = JobStatus::FAILED;
+  try {
+    const Settings settings = parse_settings(settings_key_values(spec));
+    if (!context && settings.solver_backend == "vulkan") throw gpu::VulkanError("no GPU context for this bake: " + context_error);
+    scene_bytes = store_->read_scene(id);
+    Scene scene = load_scene(std::span(reinterpret_cast<const std::uint8_t*>(scene_bytes.data()), scene_bytes.size()));
+    scene_bytes.clear();
+
+    const Solver* solver = nullptr;
+    std::shared_ptr<const std::vector<std::uint32_t>> texels;
+    int atlas_resolution = 0;
+    auto last_iteration = Clock::now();
+    auto on_solver_ready = [&](const Solver& s, const Elements& e) {
+      solver = &s;
+      texels = std::make_shared<const std::vector<std::uint32_t>>(e.texel);
+      atlas_resolution = e.atlas_resolution;
+      std::lock_guard lock(job.mutex);
+      job.status.set_texels(static_cast<std::int64_t>(e.size()));
+    };
+    auto encode_frame = [](int resolution, const std::vector<std::uint32_t>& texel, const std::vector<double>& radiosity,
+                           const PreviewKind& kind, std::uint64_t iteration, double residual) {
+      const PreviewImage image = encode_preview(resolution, texel, radiosity, kind.max_size, kind.encoding);
+      wire::PreviewHeader header;
+      header.format = kind.encoding == PreviewEncoding::png ? wire::PreviewFormat::png : wire::PreviewFormat::rgba16f;
+      header.width = static_cast<std::uint32_t>(image.width);
+      header.height = static_cast<std::uint32_t>(image.height);
+      header.iteration = iteration;
+      header.residual = static_cast<float>(residual);
+      header.exposure = image.exposure;
+      return std::make_shared<const std::string>(wire::encode_preview_header(header) + image.bytes);
+    };
+    auto on_progress = [&](const SolverProgress& p) {
+      const auto now = Clock::now();
+      const double elapsed_s = std::chrono::duration<double>(now - started).count();
+      const double eta_s = eta.update(elapsed_s, p.residual, settings.solver_stop_residual);
+      v1::Event event;
+      v1::Progress* progress = event.mutable_progress();
+      progress->set_iteration(p.iteration);
+      progress->set_shots(p.shots);
+      progress->set_residual(p.residual);
+      progress->set_elapsed_s(elapsed_s);
+      progress->set_eta_s(eta_s);
+      progress->set_iteration_ms(std::chrono::duration<double, std::milli>(now - last_iteration).count());
+      last_iteration = now;
+      {
+        std::lock_guard lock(job.mutex);
+        job.status.set_iteration(p.iteration);
+        job.status.set_shots(p.shots);
+        job.status.set_residual(p.residual);
+        job.status.set_elapsed_s(elapsed_s);
+        job.status.set_eta_s(eta_s);
+      }
+      ++metrics_.iterations;
+      job.hub->publish_progress(wire::to_json(event));
+      const std::vector<PreviewKind> due = job.hub->due_previews(now);
+      if (!due.empty() && solver) {
+        // The read-back happens here, between iterations; the encoding on the preview thread.
+        auto radiosity = std::make_shared<const std::vector<double>>(solver->current_radiosity());
+        auto hub = job.hub;
+        boost::asio::post(preview_pool_, [=] {
+          for (const PreviewKind& kind : due)
+            hub->publish_frame(kind, encode_frame(atlas_resolution, *texels, *radiosity, kind, static_cast<std::uint64_t>(p.iteration), p.residual), false);
+        });
+      }
+      return job.stop == keep_going && !draining_;
+    };
+    BakeResult result = bake(std::move(scene), settings, on_progress, context, on_solver_ready);
+
+    if (result.solution.stop_reason == StopReason::cancelled && job.stop != stop_cancel) {
+      // Not a result: the next start of the daemon bakes it again from the beginning.
+      std::lock_guard lock(job.mutex);
+      job.status.set_state(JobStatus::QUEUED);
+      job.status.set_eta_s(-1);
+      save_and_publish(job);
+      return;
+    }
+    write_outputs(result, store_->begin_results(id));
+    store_->commit_results(id);
+    // The final preview, to every subscriber whatever its rate, and kept for late ones. It goes
+    // through the (one-thread, first-in first-out) preview pool after any frame still being
+    // encoded, so a stale frame can never replace it; the bake waits for it before finishing.
+    std::promise<void> final_frames_sent;
+    boost::asio::post(preview_pool_, [&] {
+      try {
+        for (const PreviewKind kind : {PreviewKind{}, PreviewKind{PreviewEncoding::rgba16f, 256}})
+          job.hub->publish_frame(kind,
+                                 encode_frame(result.elements.atlas_resolution, result.elements.texel, result.solution.radiosity,
+                                              kind, static_cast<std::uint64_t>(result.solution.last.iteration),
+                                              result.solution.last.residual),
+                                 true);
+      } catch (...) {
+        final_frames_sent.set_exception(std::current_exception());
+        return;
+      }
+      final_frames_sent.set_value();
+    });
+    final_frames_sent.get_future().get();
+    {
+      std::lock_guard lock(job.mutex);
+      job.status.set_iteration(result.solution.last.iteration);
+      job.status.set_shots(result.solution.last.shots);
+      job.status.set_residual(result.solution.last.residual);
+      job.status.set_elapsed_s(std::chrono::duration<double>(Clock::now() - started).count());
+      job.status.set_stop_reason(to_string(result.solution.stop_reason));
+      job.status.clear_warnings();
+      for (const std::string& w : result.scene.report.warnings) job.status.add_warnings(w);
+      switch (result.solution.stop_reason) {
+        case StopReason::converged: final_state = JobStatus::CONVERGED; break;
+        case StopReason::max_iterations:
+        case StopReason::max_seconds: final_state = JobStatus::STOPPED; break;
+        case StopReason::cancelled:
+          final_state = JobStatus::CANCELLED;
+          job.status.set_partial(true);
+          break;
+      }
+    }
+  } catch (const std::exception& e) {
+    std::lock_guard lock(job.mutex);
+    auto* error = job.status.mutable_error();
+    error->set_code("bake_failed");
+    error->set_message(e.what());
+    if (const auto* s = dynamic_cast<const SettingsError*>(&e)) error->set_field(s->key());
+    final_state = JobStatus::FAILED;
+  }
+  {
+    std::lock_guard lock(job.mutex);
+    job.status.set_elapsed_s(std::chrono::duration<double>(Clock::now() - started).count());
+  }
+  metrics_.bake_duration_seconds.observe(std::chrono::duration<double>(Clock::now() - started).count());
+  finish(job, final_state);
+}
+
+void JobService::drain() {
+  std::lock_guard lock(drain_mutex_);
+  if (drained_) return;
+  // Running bakes see `draining_` at their next iteration and re-queue themselves.
+  draining_ = true;
+  queue_->close();
+  for (std::thread& w : workers_) w.join();
+  workers_.clear();
+  drained_ = true;
+}
+
+std::string JobService::metrics_text() const {
+  std::map<std::string, std::size_t> by_state;
+  for (int s = JobStatus::QUEUED; s <= JobStatus::FAILED; ++s) by_state[state_name(static_cast<JobStatus::State>(s))] = 0;
+  {
+    std::lock_guard lock(jobs_mutex_);
+    for (const auto& [id, job] : jobs_) {
+      std::lock_guard job_lock(job->mutex);
+      ++by_state[state_name(job->status.state())];
+    }
+  }
+  return metrics_.render(by_state);
+}
+
+}  // namespace radbake::service

@@ -1,0 +1,118 @@
+// The daemon's core, without the network: accepts jobs, orders them, runs each bake on a leased
+// GPU context, publishes its events, stores its results, and survives restarts. The HTTP layer
+// (http_server.h) translates requests into these calls and ApiErrors into responses.
+#pragma once
+
+#include <atomic>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <unordered_map>
+#include <vector>
+
+#include <boost/asio/thread_pool.hpp>
+
+#include "event_hub.h"
+#include "job_queue.h"
+#include "job_store.h"
+#include "metrics.h"
+#include "radbake.pb.h"
+
+namespace radbake::gpu {
+class Context;
+}
+
+namespace radbake::service {
+
+// A refusal the client should see as it is: HTTP status, stable code, message, field at fault.
+class ApiError : public std::runtime_error {
+ public:
+  ApiError(unsigned status, std::string error_code, const std::string& message, std::string field_at_fault = {},
+           int retry_after_seconds = 0)
+      : std::runtime_error(message), http_status(status), code(std::move(error_code)), field(std::move(field_at_fault)),
+        retry_after_s(retry_after_seconds) {}
+  unsigned http_status;
+  std::string code;
+  std::string field;
+  int retry_after_s;
+};
+
+struct ServiceOptions {
+  std::filesystem::path data_dir = "radbake-data";
+  int gpu_contexts = 1;
+  std::size_t max_queue = 64;
+  std::string device;  // gpu.device for every context
+};
+
+// The five files a finished job serves (docs/outputs.md).
+const std::vector<std::string>& result_names();
+
+class JobService {
+ public:
+  JobService(ServiceOptions options, Metrics& metrics, std::unique_ptr<JobStore> store = nullptr,
+             std::unique_ptr<JobQueue> queue = nullptr);
+  ~JobService();  // drains if drain() was not called
+
+  // Re-reads the store (finished jobs served, unfinished ones re-queued), creates the GPU
+  // contexts and starts one bake worker per context. Lines for the log go to `log`.
+  void start(std::vector<std::string>& log);
+
+  struct Submitted {
+    v1::JobStatus status;
+    bool replayed = false;  // an existing job, found by its idempotency key
+  };
+  // Loads the scene and parses the settings before accepting, so bad input is refused at once.
+  Submitted submit(std::string scene_bytes, v1::JobSpec spec, const std::string& idempotency_key);
+  v1::JobStatus status(const std::string& id) const;
+  v1::JobList list(const std::string& state_filter, int page_size, const std::string& page_token) const;
+  struct Cancelled {
+    v1::JobStatus status;
+    bool pending = false;  // a running bake was asked to stop and has not yet
+  };
+  Cancelled cancel(const std::string& id);
+  std::shared_ptr<EventHub> events(const std::string& id) const;
+  std::filesystem::path result_file(const std::string& id, const std::string& name) const;
+
+  // Why the daemon is not ready (draining, no GPU context), or nullptr when it is.
+  std::unique_ptr<ApiError> not_ready() const;
+  // Stops accepting, stops running bakes at their next iteration and re-queues them (persisted),
+  // and joins the workers. Idempotent.
+  void drain();
+  std::string metrics_text() const;
+
+ private:
+  struct Job;
+  void worker(int index);
+  void run(Job& job, gpu::Context* context, const std::string& context_error);
+  void finish(Job& job, v1::JobStatus::State state);
+  void save_and_publish(Job& job);  // with job.mutex held
+  v1::JobStatus snapshot(const Job& job) const;
+  std::shared_ptr<Job> find(const std::string& id) const;
+
+  ServiceOptions options_;
+  Metrics& metrics_;
+  std::unique_ptr<JobStore> store_;
+  std::unique_ptr<JobQueue> queue_;
+
+  mutable std::mutex jobs_mutex_;
+  std::unordered_map<std::string, std::shared_ptr<Job>> jobs_;
+  std::map<std::uint64_t, std::shared_ptr<Job>> jobs_by_sequence_;
+  std::unordered_map<std::string, std::string> job_by_key_;
+  std::uint64_t next_sequence_ = 1;
+
+  std::vector<std::unique_ptr<gpu::Context>> contexts_;
+  std::vector<std::string> context_errors_;
+  std::atomic<int> usable_contexts_{0};
+  std::vector<std::thread> workers_;
+  std::atomic<bool> draining_{false};
+  std::mutex drain_mutex_;
+  bool drained_ = false;
+  // Encodes previews off the bake threads, so a PNG never delays an iteration.
+  boost::asio::thread_pool preview_pool_{1};
+};
+
+}  // namespace radbake::service

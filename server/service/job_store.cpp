@@ -1,0 +1,136 @@
+#include "job_store.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+#include "wire.h"
+
+namespace radbake::service {
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string read_file(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error(path.string() + ": cannot be read");
+  std::ostringstream bytes;
+  bytes << in.rdbuf();
+  return bytes.str();
+}
+
+void fsync_path(const fs::path& path, int flags) {
+  const int fd = ::open(path.c_str(), flags);
+  if (fd < 0) return;
+  ::fsync(fd);
+  ::close(fd);
+}
+
+// Job ids come from the daemon, but a store must never be talked into a path outside itself.
+void check_id(const std::string& id) {
+  if (id.empty() || id.size() > 64 || id.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789-") != std::string::npos)
+    throw std::invalid_argument("bad job id '" + id + "'");
+}
+
+}  // namespace
+
+void write_file_atomically(const fs::path& path, const std::string& bytes) {
+  const fs::path tmp = path.parent_path() / (".tmp-" + path.filename().string());
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+    out.close();
+    if (!out) throw std::runtime_error(path.string() + ": cannot be written");
+  }
+  fsync_path(tmp, O_RDONLY);
+  std::error_code ec;
+  fs::rename(tmp, path, ec);
+  if (ec) throw std::runtime_error(path.string() + ": cannot be written: " + ec.message());
+}
+
+DirectoryJobStore::DirectoryJobStore(fs::path data_dir) : jobs_dir_(std::move(data_dir) / "jobs") {
+  std::error_code ec;
+  fs::create_directories(jobs_dir_, ec);
+  if (ec) throw std::runtime_error(jobs_dir_.string() + ": cannot create: " + ec.message());
+}
+
+fs::path DirectoryJobStore::job_dir(const std::string& id) const {
+  check_id(id);
+  return jobs_dir_ / id;
+}
+
+void DirectoryJobStore::create(const v1::StoredJob& job, const std::string& scene_bytes, const v1::JobStatus& status) {
+  // Everything is written into a hidden directory first; its rename is the moment the job exists.
+  const fs::path final_dir = job_dir(job.id());
+  const fs::path tmp_dir = jobs_dir_ / (".new-" + job.id());
+  fs::remove_all(tmp_dir);
+  fs::create_directories(tmp_dir);
+  write_file_atomically(tmp_dir / "scene.glb", scene_bytes);
+  write_file_atomically(tmp_dir / "spec.json", wire::to_json(job) + "\n");
+  write_file_atomically(tmp_dir / "status.json", wire::to_json(status) + "\n");
+  std::error_code ec;
+  fs::rename(tmp_dir, final_dir, ec);
+  if (ec) throw std::runtime_error(final_dir.string() + ": cannot be created: " + ec.message());
+  fsync_path(jobs_dir_, O_RDONLY | O_DIRECTORY);
+}
+
+void DirectoryJobStore::save_status(const v1::JobStatus& status) {
+  write_file_atomically(job_dir(status.id()) / "status.json", wire::to_json(status) + "\n");
+}
+
+std::string DirectoryJobStore::read_scene(const std::string& id) const { return read_file(job_dir(id) / "scene.glb"); }
+
+std::vector<StoredState> DirectoryJobStore::load_all(std::vector<std::string>& problems) const {
+  std::vector<StoredState> jobs;
+  for (const fs::directory_entry& entry : fs::directory_iterator(jobs_dir_)) {
+    const std::string name = entry.path().filename().string();
+    if (!entry.is_directory()) continue;
+    if (name.starts_with(".new-")) {
+      // A submission that crashed before it was acknowledged: nobody knows its id.
+      fs::remove_all(entry.path());
+      continue;
+    }
+    try {
+      StoredState state;
+      wire::from_json(read_file(entry.path() / "spec.json"), state.job);
+      wire::from_json(read_file(entry.path() / "status.json"), state.status);
+      if (state.job.id() != name || state.status.id() != name) throw std::runtime_error("id does not match the directory");
+      fs::remove_all(entry.path() / "results.tmp");  // results of a bake that did not finish writing
+      jobs.push_back(std::move(state));
+    } catch (const std::exception& e) {
+      problems.push_back(entry.path().string() + ": skipped: " + e.what());
+    }
+  }
+  return jobs;
+}
+
+fs::path DirectoryJobStore::begin_results(const std::string& id) {
+  const fs::path tmp = job_dir(id) / "results.tmp";
+  fs::remove_all(tmp);
+  fs::create_directories(tmp);
+  return tmp;
+}
+
+void DirectoryJobStore::commit_results(const std::string& id) {
+  const fs::path dir = job_dir(id);
+  // rename() cannot replace a non-empty directory: move the old one aside first.
+  if (fs::exists(dir / "results")) {
+    fs::remove_all(dir / "results.old");
+    fs::rename(dir / "results", dir / "results.old");
+  }
+  fs::rename(dir / "results.tmp", dir / "results");
+  fs::remove_all(dir / "results.old");
+  fsync_path(dir, O_RDONLY | O_DIRECTORY);
+}
+
+std::optional<fs::path> DirectoryJobStore::result_file(const std::string& id, const std::string& name) const {
+  const fs::path file = job_dir(id) / "results" / name;
+  std::error_code ec;
+  if (!fs::is_regular_file(file, ec)) return std::nullopt;
+  return file;
+}
+
+}  // namespace radbake::service

@@ -1,0 +1,59 @@
+// Where jobs live between restarts. An interface, so that a farm can keep jobs in a shared store;
+// the daemon's own keeps one directory per job under --data-dir (docs/api.md, "The data directory").
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "radbake.pb.h"
+
+namespace radbake::service {
+
+struct StoredState {
+  v1::StoredJob job;
+  v1::JobStatus status;
+};
+
+class JobStore {
+ public:
+  virtual ~JobStore() = default;
+  // All or nothing: the job exists afterwards with its scene, spec and status, or not at all.
+  virtual void create(const v1::StoredJob& job, const std::string& scene_bytes, const v1::JobStatus& status) = 0;
+  virtual void save_status(const v1::JobStatus& status) = 0;
+  virtual std::string read_scene(const std::string& id) const = 0;
+  // Every job that was completely created, in no particular order. Jobs whose files do not parse
+  // are skipped with a warning in `problems`, never deleted.
+  virtual std::vector<StoredState> load_all(std::vector<std::string>& problems) const = 0;
+  // A fresh, empty directory to write a job's results into; commit_results makes it the served
+  // one in one rename, replacing any earlier results.
+  virtual std::filesystem::path begin_results(const std::string& id) = 0;
+  virtual void commit_results(const std::string& id) = 0;
+  // The file of a committed result, or nullopt.
+  virtual std::optional<std::filesystem::path> result_file(const std::string& id, const std::string& name) const = 0;
+};
+
+class DirectoryJobStore final : public JobStore {
+ public:
+  explicit DirectoryJobStore(std::filesystem::path data_dir);
+
+  void create(const v1::StoredJob& job, const std::string& scene_bytes, const v1::JobStatus& status) override;
+  void save_status(const v1::JobStatus& status) override;
+  std::string read_scene(const std::string& id) const override;
+  std::vector<StoredState> load_all(std::vector<std::string>& problems) const override;
+  std::filesystem::path begin_results(const std::string& id) override;
+  void commit_results(const std::string& id) override;
+  std::optional<std::filesystem::path> result_file(const std::string& id, const std::string& name) const override;
+
+ private:
+  std::filesystem::path job_dir(const std::string& id) const;
+  std::filesystem::path jobs_dir_;
+};
+
+// Writes `bytes` to `path` through a temporary file in the same directory, fsync'd, then renamed:
+// a reader (or a restart after a crash) sees the old file or the new one, never a torn one.
+void write_file_atomically(const std::filesystem::path& path, const std::string& bytes);
+
+}  // namespace radbake::service
