@@ -1,3 +1,12 @@
 # radbake: the thin client. It links the wire schema and Beast, not the engine.
-add_executable(radbake main.cpp)
+add_executable(radbake
+  main.cpp
+  commands.cpp
+  watch.cpp
+  http_client.cpp
+  event_stream.cpp
+  server_url.cpp
+  retry.cpp
+)
 target_link_libraries(radbake PRIVATE radbake_proto CLI11::CLI11 Boost::boost Threads::Threads)
+target_compile_definitions(radbake PRIVATE RADBAKE_VERSION="${PROJECT_VERSION}")

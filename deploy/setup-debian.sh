@@ -13,7 +13,7 @@ packages=(
   libembree-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev
-  protobuf-compiler libprotobuf-dev
+  protobuf-compiler libprotobuf-dev libssl-dev
   python3
 )
 

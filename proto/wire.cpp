@@ -36,9 +36,9 @@ std::string to_json(const google::protobuf::Message& message) {
   return json;
 }
 
-void from_json(std::string_view json, google::protobuf::Message& message) {
+void from_json(std::string_view json, google::protobuf::Message& message, UnknownFields unknown) {
   google::protobuf::util::JsonParseOptions options;
-  options.ignore_unknown_fields = false;
+  options.ignore_unknown_fields = unknown == UnknownFields::ignore;
   message.Clear();
   const auto status = google::protobuf::util::JsonStringToMessage(google::protobuf::StringPiece(json.data(), json.size()),
                                                                   &message, options);

@@ -22,8 +22,12 @@ class WireError : public std::runtime_error {
 
 // Canonical proto3 JSON with the schema's field names (snake_case). One line.
 std::string to_json(const google::protobuf::Message& message);
-// Refuses unknown fields, so a typo in a spec is an error rather than silently ignored.
-void from_json(std::string_view json, google::protobuf::Message& message);
+// What to do with a field the schema does not know.
+enum class UnknownFields {
+  refuse,  // what the daemon does with a client's spec: a typo is an error, not silently ignored
+  ignore,  // what a client does with the daemon's answers: a newer daemon may add fields
+};
+void from_json(std::string_view json, google::protobuf::Message& message, UnknownFields unknown = UnknownFields::refuse);
 
 // "QUEUED" -> true for the states a job leaves only by being re-queued.
 bool is_finished(v1::JobStatus::State state);

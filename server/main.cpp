@@ -1,5 +1,7 @@
 // radbake-server: `serve` runs the daemon (docs/api.md); `bake` runs one bake in-process and
 // writes its outputs.
+#include <dlfcn.h>
+
 #include <cstdio>
 #include <iostream>
 #include <thread>
@@ -41,6 +43,11 @@ int serve(const std::string& listen, const radbake::service::ServiceOptions& opt
   std::vector<std::string> log;
   jobs.start(log);
   for (const std::string& line : log) std::cerr << line << "\n";
+#if defined(__SANITIZE_ADDRESS__)
+  // LeakSanitizer can name lavapipe's own leftovers (tests/lsan.supp suppresses them) only while
+  // the driver is mapped, and destroying the last Vulkan instance at exit unmaps it: pin it.
+  dlopen("libvulkan_lvp.so", RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
+#endif
 
   boost::asio::io_context io(threads);
   HttpServer server(io, jobs, metrics, http);
@@ -99,12 +106,17 @@ int main(int argc, char** argv) {
   serve_cmd->add_option("--max-body-mb", max_body_mb, "Largest accepted upload, MiB")->check(CLI::Range(0.001, 65536.0))->capture_default_str();
   serve_cmd->add_option("--max-queue", service_options.max_queue, "Queued jobs before submissions get 429")->capture_default_str();
   serve_cmd->add_option("--device", service_options.device, "GPU for every context: name substring or index (default: the best)");
+  std::size_t ws_max_pending_kb = http_options.websocket_max_pending_bytes / 1024;
+  serve_cmd->add_option("--ws-max-pending-kb", ws_max_pending_kb, "Unsent events a subscriber may fall behind before it is closed, KiB")
+      ->check(CLI::Range(std::size_t{1}, std::size_t{1} << 30))->capture_default_str();
+  serve_cmd->add_flag("--vulkan-validation", service_options.validation, "Khronos validation layer on (messages to stderr)");
 
   CLI11_PARSE(app, argc, argv);
 
   if (serve_cmd->parsed()) {
     try {
       http_options.max_body_bytes = static_cast<std::size_t>(max_body_mb * 1024 * 1024);
+      http_options.websocket_max_pending_bytes = ws_max_pending_kb * 1024;
       return serve(listen, service_options, http_options, threads);
     } catch (const std::exception& e) {
       std::cerr << "error: " << e.what() << "\n";

@@ -14,8 +14,9 @@ add_executable(radbake_unit_tests
   unit/cornell_test.cpp
   unit/gpu_test.cpp
   unit/gpu_solver_test.cpp
+  unit/service_unit_test.cpp
 )
-target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_engine radbake_gpu GTest::gtest_main
+target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_engine radbake_gpu radbake_service GTest::gtest_main
   PkgConfig::OpenImageIO)
 target_compile_definitions(radbake_unit_tests PRIVATE RADBAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>" RADBAKE_ARTIFACT_DIR="${CMAKE_BINARY_DIR}/test-artifacts")
@@ -23,3 +24,23 @@ add_dependencies(radbake_unit_tests radbake-server)
 gtest_discover_tests(radbake_unit_tests DISCOVERY_TIMEOUT 60
   PROPERTIES ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")
 target_compile_options(radbake_unit_tests PRIVATE -Wno-missing-field-initializers)
+
+# The service end to end: real daemon and client processes on loopback (tests/integration).
+add_library(radbake_daemon_support STATIC support/daemon.cpp)
+target_include_directories(radbake_daemon_support PUBLIC support)
+target_link_libraries(radbake_daemon_support PUBLIC Boost::boost Threads::Threads)
+target_compile_definitions(radbake_daemon_support PRIVATE
+  RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>" RADBAKE_CLIENT_BINARY="$<TARGET_FILE:radbake>")
+
+add_executable(radbake_service_tests integration/service_test.cpp)
+target_link_libraries(radbake_service_tests PRIVATE radbake_daemon_support radbake_proto GTest::gtest_main PkgConfig::OpenImageIO)
+target_compile_definitions(radbake_service_tests PRIVATE RADBAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>")
+add_dependencies(radbake_service_tests radbake-server radbake)
+gtest_discover_tests(radbake_service_tests DISCOVERY_TIMEOUT 60
+  PROPERTIES ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp" TIMEOUT 600)
+# The one test that compares two timings runs with nothing beside it.
+add_test(NAME ServiceTimingTest.StalledSubscriberDoesNotSlowTheBake
+  COMMAND radbake_service_tests --gtest_filter=ServiceTest.StalledSubscriberDoesNotSlowTheBake)
+set_tests_properties(ServiceTimingTest.StalledSubscriberDoesNotSlowTheBake PROPERTIES RUN_SERIAL TRUE TIMEOUT 600
+  ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp;RADBAKE_TIMING_TEST=1")

@@ -113,9 +113,35 @@ std::string lightmap_png(const Elements& elements, const std::vector<float>& irr
     if (peaks[k] > 0) scale = peaks[k];
   }
   *intensity = scale;
-  std::vector<std::uint8_t> rgba8(irradiance_rgba.size());
-  for (std::size_t p = 0; p < irradiance_rgba.size() / 4; ++p) {
-    for (int c = 0; c < 3; ++c) rgba8[p * 4 + c] = encode_srgb(irradiance_rgba[p * 4 + c] / scale);
+  // Two rings of dilation: empty texels beside a chart take their covered neighbours' mean, so
+  // bilinear filtering at a chart's edge does not pull in black.
+  const int res = elements.atlas_resolution;
+  std::vector<float> dilated = irradiance_rgba;
+  for (int ring = 0; ring < 2; ++ring) {
+    const std::vector<float> source = dilated;
+    for (int y = 0; y < res; ++y)
+      for (int x = 0; x < res; ++x) {
+        float* px = &dilated[(static_cast<std::size_t>(y) * res + x) * 4];
+        if (px[3] > 0) continue;
+        float sum[3] = {0, 0, 0};
+        int n = 0;
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx) {
+            const int nx = x + dx, ny = y + dy;
+            if (nx < 0 || ny < 0 || nx >= res || ny >= res) continue;
+            const float* q = &source[(static_cast<std::size_t>(ny) * res + nx) * 4];
+            if (q[3] <= 0) continue;
+            for (int c = 0; c < 3; ++c) sum[c] += q[c];
+            ++n;
+          }
+        if (n == 0) continue;
+        for (int c = 0; c < 3; ++c) px[c] = sum[c] / static_cast<float>(n);
+        px[3] = 1;
+      }
+  }
+  std::vector<std::uint8_t> rgba8(dilated.size());
+  for (std::size_t p = 0; p < dilated.size() / 4; ++p) {
+    for (int c = 0; c < 3; ++c) rgba8[p * 4 + c] = encode_srgb(dilated[p * 4 + c] / scale);
     rgba8[p * 4 + 3] = 255;  // opaque: a viewer's filtering must not blend towards transparent black
   }
   return encode_png(elements.atlas_resolution, elements.atlas_resolution, rgba8);

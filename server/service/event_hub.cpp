@@ -12,7 +12,11 @@ void EventHub::subscribe(Subscription subscription) {
   std::lock_guard lock(mutex_);
   auto subscriber = subscription.subscriber.lock();
   if (!subscriber) return;
-  if (latest_status_) subscriber->send_text(latest_status_);
+  if (!finished_ && subscription.current_status)
+    subscriber->send_text(subscription.current_status);
+  else if (latest_status_)
+    subscriber->send_text(latest_status_);
+  subscription.current_status.reset();
   if (subscription.wants_preview)
     for (const auto& [kind, frame] : latest_frames_)
       if (kind == subscription.kind) {

@@ -37,6 +37,9 @@ struct Subscription {
   std::chrono::steady_clock::duration interval{std::chrono::milliseconds(500)};
   std::chrono::steady_clock::time_point last_frame{};
   bool awaiting_frame = false;  // due_previews() promised it the next frame of its kind
+  // The job's status as of subscribing (with live progress); the hub's own copy changes only
+  // with the state. Ignored once the job has finished: the final status is newer.
+  std::shared_ptr<const std::string> current_status;
 };
 
 class EventHub {

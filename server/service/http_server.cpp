@@ -1,5 +1,6 @@
 #include "http_server.h"
 
+#include <array>
 #include <deque>
 #include <iostream>
 
@@ -151,27 +152,23 @@ class WebSocketSession final : public Subscriber, public std::enable_shared_from
   void enqueue_text(const std::shared_ptr<const std::string>& json) {
     if (closed_) return;
     texts_.push_back(json);
-    pending_bytes_ += json->size();
+    backlog_bytes_ += json->size();
     if (!check_backlog()) return;
     write_next();
   }
 
   void enqueue_frame(const std::shared_ptr<const std::string>& frame) {
     if (closed_) return;
-    if (frame_) {
-      // Coalesced: the newer frame replaces one not yet sent.
-      pending_bytes_ -= frame_->size();
-      ++metrics_.preview_frames_dropped;
-    }
+    // Coalesced: the newer frame replaces one not yet sent, so frames never pile up.
+    if (frame_) ++metrics_.preview_frames_dropped;
     frame_ = frame;
-    pending_bytes_ += frame->size();
-    if (!check_backlog()) return;
     write_next();
   }
 
-  // A subscriber this far behind will not catch up: close it rather than buffer without bound.
+  // Events cannot be coalesced like frames: a subscriber this far behind will not catch up, so it
+  // is closed rather than buffered without bound.
   bool check_backlog() {
-    if (pending_bytes_ <= max_pending_) return true;
+    if (backlog_bytes_ <= max_pending_) return true;
     closed_ = true;
     ++metrics_.websocket_closed_slow;
     texts_.clear();
@@ -193,6 +190,7 @@ class WebSocketSession final : public Subscriber, public std::enable_shared_from
     if (!texts_.empty()) {
       message = texts_.front();
       texts_.pop_front();
+      backlog_bytes_ -= message->size();
       ws_.text(true);
     } else if (frame_) {
       message = std::move(frame_);
@@ -209,7 +207,6 @@ class WebSocketSession final : public Subscriber, public std::enable_shared_from
     writing_ = true;
     ws_.async_write(asio::buffer(*message), [self = shared_from_this(), message](beast::error_code ec, std::size_t) {
       self->writing_ = false;
-      self->pending_bytes_ -= message->size();
       if (ec) {
         self->closed_ = true;
         return;
@@ -228,7 +225,7 @@ class WebSocketSession final : public Subscriber, public std::enable_shared_from
   beast::flat_buffer incoming_;
   std::deque<std::shared_ptr<const std::string>> texts_;
   std::shared_ptr<const std::string> frame_;
-  std::size_t pending_bytes_ = 0;
+  std::size_t backlog_bytes_ = 0;  // text events queued, not yet handed to the socket
   bool writing_ = false, finishing_ = false, closed_ = false, accepted_ = false;
 };
 
@@ -253,9 +250,11 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
   void on_read(beast::error_code ec, std::size_t) {
     if (ec == http::error::end_of_stream || ec == beast::error::timeout || ec == asio::error::connection_reset) return close();
     if (ec == http::error::body_limit) {
-      // The rest of the body is never read: answer and close the connection.
+      // The rest of the body is never parsed: answer, then read and discard what the client is
+      // still sending before closing, so that it sees the 413 rather than a reset.
       Request req = parser_->release();
       req.keep_alive(false);
+      discard_before_close_ = true;
       return send(error_response(req, ApiError(413, "body_too_large",
                                                "request body over the limit of " + std::to_string(options_.max_body_bytes) +
                                                    " bytes (--max-body-mb)")));
@@ -278,6 +277,7 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
         throw ApiError(404, "not_found", "no WebSocket endpoint at " + std::string(req.target()));
       auto hub = jobs_.events(t.segments[2]);
       Subscription sub;
+      sub.current_status = std::make_shared<const std::string>("{\"status\":" + wire::to_json(jobs_.status(t.segments[2])) + "}");
       const std::string* preview = query_value(t, "preview");
       const std::string format = preview ? *preview : "png";
       if (format != "png" && format != "half" && format != "none")
@@ -451,6 +451,17 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
   void close() {
     beast::error_code ec;
     stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
+    if (discard_before_close_) {
+      discard_before_close_ = false;
+      stream_.expires_after(std::chrono::seconds(5));
+      discard_rest();
+    }
+  }
+
+  void discard_rest() {
+    stream_.async_read_some(asio::buffer(scratch_), [self = shared_from_this()](beast::error_code ec, std::size_t) {
+      if (!ec) self->discard_rest();
+    });
   }
 
   beast::tcp_stream stream_;
@@ -461,6 +472,8 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
   const HttpOptions& options_;
   std::optional<std::filesystem::path> result_path_;
   std::string result_name_;
+  bool discard_before_close_ = false;
+  std::array<char, 65536> scratch_{};
 };
 
 }  // namespace

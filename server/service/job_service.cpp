@@ -5,9 +5,11 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <ctime>
 #include <deque>
 #include <future>
+#include <iostream>
 #include <random>
 
 #include <boost/asio/post.hpp>
@@ -24,12 +26,16 @@ using v1::JobStatus;
 
 enum StopRequest : int { keep_going = 0, stop_cancel = 1 };
 
+// Milliseconds, so that the start order of jobs a few ms apart can be read back.
 std::string rfc3339_now() {
-  const std::time_t now = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
+  const auto now = std::chrono::system_clock::now();
+  const std::time_t seconds = std::chrono::system_clock::to_time_t(now);
+  const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count() % 1000;
   std::tm utc{};
-  gmtime_r(&now, &utc);
-  char text[32];
-  std::strftime(text, sizeof text, "%Y-%m-%dT%H:%M:%SZ", &utc);
+  gmtime_r(&seconds, &utc);
+  char text[40];
+  const std::size_t n = std::strftime(text, sizeof text, "%Y-%m-%dT%H:%M:%S", &utc);
+  std::snprintf(text + n, sizeof text - n, ".%03dZ", static_cast<int>(ms));
   return text;
 }
 
@@ -85,6 +91,15 @@ class EtaEstimator {
   std::deque<std::pair<double, double>> samples_;
 };
 
+// Links are derived, not stored: they follow the id and whether results exist.
+void add_links(JobStatus& st) {
+  auto* links = st.mutable_links();
+  links->set_self("/v1/jobs/" + st.id());
+  links->set_events("/v1/jobs/" + st.id() + "/events");
+  if (wire::has_results(st))
+    for (const std::string& name : result_names()) (*links->mutable_results())[name] = "/v1/jobs/" + st.id() + "/result/" + name;
+}
+
 ApiError not_found(const std::string& what) { return ApiError(404, "not_found", what); }
 
 }  // namespace
@@ -136,7 +151,9 @@ void JobService::start(std::vector<std::string>& log) {
       queue_->push({job->stored.id(), job->stored.spec().priority(), job->stored.sequence()});
       ++requeued;
     }
-    job->hub->publish_status(wire::to_json(job->status));
+    JobStatus published = job->status;
+    add_links(published);
+    job->hub->publish_status(wire::to_json(published));
     if (wire::is_finished(job->status.state())) job->hub->finish();
     job_by_key_[job->stored.idempotency_key()] = job->stored.id();
     jobs_by_sequence_[job->stored.sequence()] = job;
@@ -147,7 +164,7 @@ void JobService::start(std::vector<std::string>& log) {
 
   for (int i = 0; i < options_.gpu_contexts; ++i) {
     try {
-      contexts_.push_back(std::make_unique<gpu::Context>(gpu::ContextOptions{.device = options_.device, .validation = false}));
+      contexts_.push_back(std::make_unique<gpu::Context>(gpu::ContextOptions{.device = options_.device, .validation = options_.validation}));
       context_errors_.emplace_back();
       log.push_back("GPU context " + std::to_string(i) + ": " + contexts_.back()->device_name());
       ++usable_contexts_;
@@ -257,11 +274,7 @@ JobStatus JobService::snapshot(const Job& job) const {
     st = job.status;
   }
   if (st.state() == JobStatus::QUEUED) st.set_queue_position(static_cast<std::int32_t>(queue_->position(st.id())));
-  auto* links = st.mutable_links();
-  links->set_self("/v1/jobs/" + st.id());
-  links->set_events("/v1/jobs/" + st.id() + "/events");
-  if (wire::has_results(st))
-    for (const std::string& name : result_names()) (*links->mutable_results())[name] = "/v1/jobs/" + st.id() + "/result/" + name;
+  add_links(st);
   return st;
 }
 
@@ -341,7 +354,9 @@ std::filesystem::path JobService::result_file(const std::string& id, const std::
 
 void JobService::save_and_publish(Job& job) {
   store_->save_status(job.status);
-  job.hub->publish_status(wire::to_json(job.status));
+  JobStatus published = job.status;
+  add_links(published);
+  job.hub->publish_status(wire::to_json(published));
 }
 
 void JobService::finish(Job& job, JobStatus::State state) {
@@ -371,7 +386,13 @@ void JobService::worker(int index) {
       --metrics_.gpu_contexts_idle;
       ++metrics_.gpu_contexts_busy;
     }
+    const std::size_t messages_before = context ? context->validation_messages().size() : 0;
     run(*job, context, context_errors_[static_cast<std::size_t>(index)]);
+    if (context) {
+      const auto messages = context->validation_messages();
+      for (std::size_t m = messages_before; m < messages.size(); ++m)
+        std::cerr << "vulkan validation: job " << next->id << ": " << messages[m] << std::endl;
+    }
     if (context) {
       ++metrics_.gpu_contexts_idle;
       --metrics_.gpu_contexts_busy;

@@ -46,6 +46,9 @@ struct ServiceOptions {
   int gpu_contexts = 1;
   std::size_t max_queue = 64;
   std::string device;  // gpu.device for every context
+  // The Khronos validation layer on every context; each message is printed to stderr as
+  // "vulkan validation: ..." (the service tests fail on any).
+  bool validation = false;
 };
 
 // The five files a finished job serves (docs/outputs.md).

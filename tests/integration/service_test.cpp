@@ -1,0 +1,498 @@
+// The service end to end: the real daemon on an ephemeral loopback port with a temporary data
+// directory, driven by the real `radbake` client binary, raw HTTP and raw WebSocket clients.
+#include <gtest/gtest.h>
+#include <signal.h>
+
+// protobuf's headers first: OpenImageIO's leave bswap_32 undeclared for them.
+#include "wire.h"
+
+#include <OpenImageIO/imageio.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdlib>
+#include <ctime>
+#include <functional>
+#include <iostream>
+#include <sstream>
+#include <thread>
+
+#include "daemon.h"
+
+namespace radbake::test {
+namespace {
+
+namespace fs = std::filesystem;
+using v1::JobStatus;
+using namespace std::chrono_literals;
+
+const fs::path kCornell = fs::path(RADBAKE_SOURCE_DIR) / "scenes" / "cornell_box.glb";
+// Small enough for a debug build with sanitizers: 48 x 48 atlas, 4 x 4 patches, 1% residual.
+const std::string kQuickQuery = "lightmap.resolution=48&solver.patch_size=4&solver.stop_residual=0.01";
+const std::vector<std::string> kQuickSettings = {"lightmap.resolution=48", "solver.patch_size=4", "solver.stop_residual=0.01"};
+// A bake that runs until it is stopped: a tiny residual target and many iterations.
+const std::string kEndlessQuery = "lightmap.resolution=64&solver.stop_residual=1e-12&solver.max_iterations=100000000";
+
+JobStatus parse_status(const std::string& json) {
+  JobStatus status;
+  wire::from_json(json, status);
+  return status;
+}
+
+v1::ErrorResponse parse_error(const HttpReply& reply) {
+  v1::ErrorResponse error;
+  wire::from_json(reply.body, error);
+  return error;
+}
+
+HttpReply submit(const Daemon& d, const std::string& query, const std::string& scene,
+                 const std::map<std::string, std::string>& headers = {}) {
+  std::map<std::string, std::string> all = headers;
+  all.emplace("Content-Type", "model/gltf-binary");
+  return http_request(d.port(), "POST", "/v1/jobs?" + query, scene, all);
+}
+
+std::string submit_ok(const Daemon& d, const std::string& query, const std::string& key = {}) {
+  std::map<std::string, std::string> headers;
+  if (!key.empty()) headers["Idempotency-Key"] = key;
+  const HttpReply reply = submit(d, query, read_file(kCornell), headers);
+  EXPECT_EQ(reply.status, 202u) << reply.body;
+  return parse_status(reply.body).id();
+}
+
+JobStatus status_of(const Daemon& d, const std::string& id) {
+  const HttpReply reply = http_request(d.port(), "GET", "/v1/jobs/" + id);
+  EXPECT_EQ(reply.status, 200u) << reply.body;
+  return parse_status(reply.body);
+}
+
+JobStatus wait_until(const Daemon& d, const std::string& id, const std::function<bool(const JobStatus&)>& done,
+                     std::chrono::seconds timeout = 300s) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  JobStatus st;
+  while (std::chrono::steady_clock::now() < deadline) {
+    st = status_of(d, id);
+    if (done(st)) return st;
+    std::this_thread::sleep_for(50ms);
+  }
+  ADD_FAILURE() << "job " << id << " still " << JobStatus::State_Name(st.state()) << " after " << timeout.count() << " s";
+  return st;
+}
+
+JobStatus wait_finished(const Daemon& d, const std::string& id) {
+  return wait_until(d, id, [](const JobStatus& s) { return wire::is_finished(s.state()); });
+}
+
+// Milliseconds since the epoch of "YYYY-MM-DDTHH:MM:SS.mmmZ".
+std::int64_t epoch_ms(const std::string& rfc3339) {
+  std::tm utc{};
+  std::istringstream in(rfc3339);
+  in >> std::get_time(&utc, "%Y-%m-%dT%H:%M:%S");
+  int ms = 0;
+  if (rfc3339.size() > 20 && rfc3339[19] == '.') ms = std::stoi(rfc3339.substr(20, 3));
+  return static_cast<std::int64_t>(timegm(&utc)) * 1000 + ms;
+}
+
+std::vector<float> read_exr(const fs::path& path, int* resolution) {
+  auto in = OIIO::ImageInput::open(path.string());
+  if (!in) throw std::runtime_error(path.string() + ": " + OIIO::geterror());
+  const OIIO::ImageSpec& spec = in->spec();
+  *resolution = spec.width;
+  std::vector<float> pixels(static_cast<std::size_t>(spec.width) * spec.height * spec.nchannels);
+  in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, pixels.data());
+  return pixels;
+}
+
+class ServiceTest : public ::testing::Test {
+ protected:
+  void TearDown() override {
+    // Every daemon ran with the validation layer: any message is a failure.
+    for (Daemon* d : daemons_)
+      if (d) {
+        EXPECT_EQ(d->stderr_text().find("vulkan validation"), std::string::npos) << d->stderr_text();
+      }
+  }
+  Daemon& start(std::vector<std::string> args = {}, unsigned short port = 0) {
+    owned_.push_back(std::make_unique<Daemon>(data_.path() / "data", std::move(args), port));
+    daemons_.push_back(owned_.back().get());
+    return *owned_.back();
+  }
+  TempDir data_{"radbake-service"};
+  std::vector<std::unique_ptr<Daemon>> owned_;
+  std::vector<Daemon*> daemons_;
+};
+
+// The raw WebSocket stream: the current status first, progress in order with a falling
+// residual, PNG previews with a valid header, the final status, then a normal close.
+TEST_F(ServiceTest, EventStreamShowsProgressInOrderAndEndsWithTheFinalStatus) {
+  Daemon& d = start();
+  // The one context is busy until the subscriber is in place, so it sees the bake from its start.
+  const std::string blocker = submit_ok(d, kEndlessQuery);
+  const std::string id = submit_ok(d, kQuickQuery);
+  WebSocketClient ws(d.port(), "/v1/jobs/" + id + "/events?preview=png&preview_hz=30");
+  EXPECT_EQ(http_request(d.port(), "DELETE", "/v1/jobs/" + blocker).status, 202u);
+  std::vector<v1::Progress> progress;
+  std::vector<JobStatus> statuses;
+  int frames = 0;
+  while (auto message = ws.read()) {
+    if (message->binary) {
+      const auto header = wire::decode_preview_header(message->data);
+      ASSERT_TRUE(header);
+      EXPECT_EQ(header->format, wire::PreviewFormat::png);
+      EXPECT_EQ(header->width, 48u);
+      EXPECT_EQ(message->data.substr(wire::kPreviewHeaderBytes + 1, 3), "PNG");
+      ++frames;
+      continue;
+    }
+    v1::Event event;
+    wire::from_json(message->data, event);
+    if (event.has_progress()) progress.push_back(event.progress());
+    if (event.has_status()) statuses.push_back(event.status());
+  }
+  EXPECT_EQ(ws.close_code(), 1000);
+  ASSERT_FALSE(statuses.empty());
+  EXPECT_EQ(statuses.back().state(), JobStatus::CONVERGED);
+  EXPECT_GE(frames, 1) << "the final preview is sent to every subscriber";
+  ASSERT_GE(progress.size(), 2u);
+  for (std::size_t i = 1; i < progress.size(); ++i) {
+    EXPECT_EQ(progress[i].iteration(), progress[i - 1].iteration() + 1) << "one event per iteration, in order";
+    EXPECT_LE(progress[i].residual(), progress[i - 1].residual() * (1 + 1e-9));
+  }
+  EXPECT_LE(progress.back().residual(), 0.01);
+  EXPECT_EQ(statuses.back().iteration(), progress.back().iteration());
+
+  // A late subscriber to the finished job gets the final status and the final preview, then the close.
+  WebSocketClient late(d.port(), "/v1/jobs/" + id + "/events");
+  auto first = late.read();
+  ASSERT_TRUE(first && !first->binary);
+  v1::Event event;
+  wire::from_json(first->data, event);
+  EXPECT_EQ(event.status().state(), JobStatus::CONVERGED);
+  auto second = late.read();
+  ASSERT_TRUE(second && second->binary);
+  EXPECT_FALSE(late.read());
+  EXPECT_EQ(late.close_code(), 1000);
+}
+
+// The client submits, shows every event as a JSON line, fetches the results; they match a local
+// in-process bake of the same scene and settings.
+TEST_F(ServiceTest, ClientBakeMatchesLocalBake) {
+  Daemon& d = start();
+  TempDir out("radbake-client-out");
+  std::vector<std::string> args = {"submit", kCornell.string(), "--wait", "--out", (out.path() / "served").string(), "--json"};
+  for (const std::string& s : kQuickSettings) args.insert(args.end(), {"--set", s});
+  const CommandResult client = run_client(d.url(), args);
+  ASSERT_EQ(client.exit_code, 0) << client.err;
+  // Every stdout line is one JSON message; progress iterations count up with a falling residual.
+  std::istringstream lines(client.out);
+  std::string line;
+  std::int64_t last_iteration = 0;
+  double last_residual = 2;
+  int progress_events = 0;
+  while (std::getline(lines, line)) {
+    if (line.empty()) continue;
+    v1::Event event;
+    try {
+      wire::from_json(line, event);
+    } catch (const wire::WireError&) {
+      parse_status(line);  // the submission's own status line
+      continue;
+    }
+    if (!event.has_progress()) continue;
+    EXPECT_GT(event.progress().iteration(), last_iteration);
+    EXPECT_LE(event.progress().residual(), last_residual * (1 + 1e-9));
+    last_iteration = event.progress().iteration();
+    last_residual = event.progress().residual();
+    ++progress_events;
+  }
+  EXPECT_GE(progress_events, 2);
+
+  const CommandResult local = run_command({RADBAKE_SERVER_BINARY, "bake", kCornell.string(), "--out", (out.path() / "local").string(),
+                                           "--quiet", "--set", kQuickSettings[0], "--set", kQuickSettings[1], "--set", kQuickSettings[2]});
+  ASSERT_EQ(local.exit_code, 0) << local.err;
+  for (const char* name : {"irradiance.exr", "radiosity.exr"}) {
+    int res_served = 0, res_local = 0;
+    const std::vector<float> served = read_exr(out.path() / "served" / name, &res_served);
+    const std::vector<float> baked = read_exr(out.path() / "local" / name, &res_local);
+    ASSERT_EQ(res_served, 48);
+    ASSERT_EQ(served.size(), baked.size());
+    double peak = 0, worst = 0;
+    for (std::size_t i = 0; i < served.size(); ++i) {
+      peak = std::max(peak, double(baked[i]));
+      worst = std::max(worst, std::abs(double(served[i]) - baked[i]));
+    }
+    EXPECT_GT(peak, 0);
+    // The same solver on the same device: the same numbers.
+    EXPECT_LE(worst, 1e-6 * peak) << name;
+  }
+  for (const char* name : {"preview.png", "report.json", "scene.glb"}) EXPECT_TRUE(fs::exists(out.path() / "served" / name)) << name;
+}
+
+TEST_F(ServiceTest, EightJobsOnTwoContextsAllCompleteInPriorityOrder) {
+  Daemon& d = start({"--gpu-contexts", "2"});
+  // Two first, to occupy both contexts, then six that queue behind them.
+  std::vector<std::string> ids = {submit_ok(d, kQuickQuery, "first-0"), submit_ok(d, kQuickQuery, "first-1")};
+  const std::vector<int> priorities = {0, 3, 0, 3, 1, 0};
+  for (std::size_t i = 0; i < priorities.size(); ++i)
+    ids.push_back(submit_ok(d, kQuickQuery + "&priority=" + std::to_string(priorities[i]), "queued-" + std::to_string(i)));
+  std::vector<JobStatus> finished;
+  for (const std::string& id : ids) finished.push_back(wait_finished(d, id));
+  for (const JobStatus& st : finished) {
+    EXPECT_EQ(st.state(), JobStatus::CONVERGED) << st.id() << " " << st.error().message();
+    EXPECT_EQ(st.attempts(), 1);
+  }
+  const HttpReply list = http_request(d.port(), "GET", "/v1/jobs?page_size=3");
+  v1::JobList page;
+  wire::from_json(list.body, page);
+  EXPECT_EQ(page.jobs_size(), 3);
+  EXPECT_EQ(page.jobs(0).id(), ids.back()) << "newest first";
+  std::size_t listed = 0;
+  std::string token;
+  do {
+    wire::from_json(http_request(d.port(), "GET", "/v1/jobs?page_size=3" + (token.empty() ? "" : "&page_token=" + token)).body, page);
+    listed += static_cast<std::size_t>(page.jobs_size());
+    token = page.next_page_token();
+  } while (!token.empty());
+  EXPECT_EQ(listed, ids.size()) << "paging lists every job once";
+
+  // The six queued ones start by priority, then submission order.
+  std::vector<std::size_t> expected = {0, 1, 2, 3, 4, 5};
+  std::stable_sort(expected.begin(), expected.end(), [&](std::size_t a, std::size_t b) { return priorities[a] > priorities[b]; });
+  for (std::size_t k = 1; k < expected.size(); ++k) {
+    const JobStatus& before = finished[2 + expected[k - 1]];
+    const JobStatus& after = finished[2 + expected[k]];
+    // 50 ms of slack: two workers popping together may stamp their start times either way round.
+    EXPECT_LE(epoch_ms(before.started_at()), epoch_ms(after.started_at()) + 50)
+        << "priority " << priorities[expected[k - 1]] << " job started after a priority " << priorities[expected[k]] << " one";
+  }
+}
+
+TEST_F(ServiceTest, CancelRunningKeepsPartialResultAndCancelQueuedHasNone) {
+  Daemon& d = start();
+  const std::string running = submit_ok(d, kEndlessQuery);
+  const std::string queued = submit_ok(d, kQuickQuery);
+  wait_until(d, running, [](const JobStatus& s) { return s.state() == JobStatus::RUNNING && s.iteration() >= 2; });
+  EXPECT_EQ(status_of(d, queued).queue_position(), 1);
+
+  const HttpReply cancel_queued = http_request(d.port(), "DELETE", "/v1/jobs/" + queued);
+  EXPECT_EQ(cancel_queued.status, 200u) << cancel_queued.body;
+  EXPECT_EQ(parse_status(cancel_queued.body).state(), JobStatus::CANCELLED);
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs/" + queued + "/result/report.json").status, 404u);
+
+  const CommandResult cancel = run_client(d.url(), {"cancel", running});
+  EXPECT_EQ(cancel.exit_code, 0) << cancel.err;
+  const JobStatus st = wait_finished(d, running);
+  EXPECT_EQ(st.state(), JobStatus::CANCELLED);
+  EXPECT_TRUE(st.partial());
+  EXPECT_EQ(st.stop_reason(), "cancelled");
+  const HttpReply report = http_request(d.port(), "GET", "/v1/jobs/" + running + "/result/report.json");
+  ASSERT_EQ(report.status, 200u);
+  EXPECT_NE(report.body.find("\"stop_reason\": \"cancelled\""), std::string::npos);
+  // Watching a cancelled job ends at once with the client's "cancelled" exit status.
+  EXPECT_EQ(run_client(d.url(), {"watch", running}).exit_code, 3);
+  EXPECT_EQ(http_request(d.port(), "DELETE", "/v1/jobs/" + running).status, 200u) << "cancelling again is harmless";
+}
+
+TEST_F(ServiceTest, ResubmissionReturnsTheSameJob) {
+  Daemon& d = start();
+  const std::string scene = read_file(kCornell);
+  const HttpReply first = submit(d, kQuickQuery, scene, {{"Idempotency-Key", "retry-me"}});
+  ASSERT_EQ(first.status, 202u);
+  const HttpReply again = submit(d, kQuickQuery, scene, {{"Idempotency-Key", "retry-me"}});
+  EXPECT_EQ(again.status, 200u);
+  EXPECT_EQ(again.headers.at("idempotent-replayed"), "true");
+  EXPECT_EQ(parse_status(again.body).id(), parse_status(first.body).id());
+  // Without a key the content is the key: the same scene and settings are the same job...
+  const HttpReply by_content_1 = submit(d, kQuickQuery + "&priority=2", scene);
+  const HttpReply by_content_2 = submit(d, kQuickQuery + "&priority=2", scene);
+  EXPECT_EQ(by_content_1.status, 202u);
+  EXPECT_EQ(by_content_2.status, 200u);
+  EXPECT_EQ(parse_status(by_content_1.body).id(), parse_status(by_content_2.body).id());
+  // ...and other settings another job.
+  const HttpReply other = submit(d, kQuickQuery + "&priority=2&solver.subdisks=3", scene);
+  EXPECT_EQ(other.status, 202u);
+  EXPECT_NE(parse_status(other.body).id(), parse_status(by_content_1.body).id());
+  for (const HttpReply* r : {&first, &by_content_1, &other}) EXPECT_EQ(wait_finished(d, parse_status(r->body).id()).state(), JobStatus::CONVERGED);
+}
+
+TEST_F(ServiceTest, KillNineLosesNoJob) {
+  std::string done, running, queued_1, queued_2, done_bytes;
+  unsigned short port = 0;
+  {
+    Daemon& d = start();
+    port = d.port();
+    done = submit_ok(d, kQuickQuery, "done");
+    ASSERT_EQ(wait_finished(d, done).state(), JobStatus::CONVERGED);
+    done_bytes = http_request(d.port(), "GET", "/v1/jobs/" + done + "/result/irradiance.exr").body;
+    running = submit_ok(d, "lightmap.resolution=48&solver.patch_size=2&solver.stop_residual=0.005", "running");
+    queued_1 = submit_ok(d, kQuickQuery, "queued-1");
+    queued_2 = submit_ok(d, kQuickQuery, "queued-2");
+    wait_until(d, running, [](const JobStatus& s) { return s.state() == JobStatus::RUNNING && s.iteration() >= 1; });
+    EXPECT_EQ(d.stop(SIGKILL), 128 + SIGKILL);
+  }
+  Daemon& d = start({}, port);
+  EXPECT_EQ(status_of(d, done).state(), JobStatus::CONVERGED);
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs/" + done + "/result/irradiance.exr").body, done_bytes) << "finished results intact";
+  for (const std::string& id : {running, queued_1, queued_2}) {
+    const JobStatus st = wait_finished(d, id);
+    EXPECT_EQ(st.state(), JobStatus::CONVERGED) << id;
+    EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs/" + id + "/result/scene.glb").status, 200u);
+  }
+  EXPECT_EQ(status_of(d, running).attempts(), 2) << "the interrupted bake ran again";
+  EXPECT_EQ(status_of(d, queued_1).attempts(), 1);
+}
+
+TEST_F(ServiceTest, SigtermDrainsAndRequeuesTheRunningBake) {
+  std::string running;
+  unsigned short port = 0;
+  {
+    Daemon& d = start();
+    port = d.port();
+    running = submit_ok(d, "lightmap.resolution=48&solver.patch_size=2&solver.stop_residual=0.005");
+    wait_until(d, running, [](const JobStatus& s) { return s.state() == JobStatus::RUNNING && s.iteration() >= 1; });
+    EXPECT_EQ(d.stop(SIGTERM), 0) << d.stderr_text();
+  }
+  const std::string saved = read_file(data_.path() / "data" / "jobs" / running / "status.json");
+  EXPECT_EQ(parse_status(saved).state(), JobStatus::QUEUED) << saved;
+  Daemon& d = start({}, port);
+  const JobStatus st = wait_finished(d, running);
+  EXPECT_EQ(st.state(), JobStatus::CONVERGED);
+  EXPECT_EQ(st.attempts(), 2);
+}
+
+// The bake does not wait for a subscriber that never reads: the same bake (a fixed number of
+// iterations) takes about as long with one as without, and the subscriber is cut off or its
+// frames coalesced. A ratio within one run, with a wide margin: a 2-core machine is noisy. ctest
+// runs it on its own (RUN_SERIAL, tests/CMakeLists.txt), so no other test's load falls on one bake
+// and not the other.
+TEST_F(ServiceTest, StalledSubscriberDoesNotSlowTheBake) {
+  if (!std::getenv("RADBAKE_TIMING_TEST")) GTEST_SKIP() << "ctest runs it alone, as ServiceTimingTest";
+  // 128 KiB frames at 30 Hz fill the socket buffers, then 8 KiB of progress events (~30
+  // iterations) is as far behind as the subscriber may fall.
+  Daemon& d = start({"--ws-max-pending-kb", "8"});
+  const std::string fixed = "lightmap.resolution=128&solver.patch_size=4&solver.stop_residual=1e-12&solver.max_iterations=60";
+  const std::string alone = submit_ok(d, fixed, "alone");
+  const JobStatus alone_done = wait_finished(d, alone);
+  ASSERT_EQ(alone_done.state(), JobStatus::STOPPED);
+  const std::string watched = submit_ok(d, fixed, "watched");
+  StalledSubscriber stalled(d.port(), "/v1/jobs/" + watched + "/events?preview=half&preview_hz=30&preview_size=1024");
+  const JobStatus watched_done = wait_finished(d, watched);
+  ASSERT_EQ(watched_done.state(), JobStatus::STOPPED);
+  EXPECT_EQ(watched_done.iteration(), alone_done.iteration());
+  std::cout << "bake alone " << alone_done.elapsed_s() << " s, with a stalled subscriber " << watched_done.elapsed_s() << " s\n";
+  EXPECT_LT(watched_done.elapsed_s(), 1.5 * alone_done.elapsed_s())
+      << "alone " << alone_done.elapsed_s() << " s, with a stalled subscriber " << watched_done.elapsed_s() << " s";
+  const std::string metrics = http_request(d.port(), "GET", "/metrics").body;
+  auto value = [&](const std::string& name) {
+    const std::size_t at = metrics.find("\n" + name + " ");
+    return at == std::string::npos ? -1.0 : std::stod(metrics.substr(at + name.size() + 2));
+  };
+  std::cout << "frames dropped " << value("radbake_preview_frames_dropped_total") << ", subscribers closed as too slow "
+            << value("radbake_websocket_closed_slow_total") << "\n";
+  EXPECT_GE(value("radbake_preview_frames_dropped_total") + value("radbake_websocket_closed_slow_total"), 1) << metrics;
+}
+
+TEST_F(ServiceTest, BadRequestsGetTheirStatusAndTheDaemonKeepsServing) {
+  Daemon& d = start({"--max-body-mb", "1"});
+  const std::string scene = read_file(kCornell);
+  const std::string good = submit_ok(d, kQuickQuery);
+  auto expect_error = [&](const HttpReply& reply, unsigned status, const std::string& code, const std::string& field = {}) {
+    EXPECT_EQ(reply.status, status) << reply.body;
+    const v1::ErrorResponse error = parse_error(reply);
+    EXPECT_EQ(error.error().code(), code) << reply.body;
+    EXPECT_FALSE(error.error().message().empty());
+    if (!field.empty()) {
+      EXPECT_EQ(error.error().field(), field) << reply.body;
+    }
+    EXPECT_EQ(http_request(d.port(), "GET", "/livez").status, 200u) << "the daemon keeps serving";
+  };
+  expect_error(submit(d, "", std::string(2u << 20, 'x')), 413, "body_too_large");
+  expect_error(submit(d, "", "certainly not a GLB"), 422, "bad_scene", "scene");
+  expect_error(submit(d, "", scene.substr(0, scene.size() / 2)), 422, "bad_scene", "scene");
+  expect_error(submit(d, "solver.patch_size=0", scene), 422, "bad_settings", "solver.patch_size");
+  expect_error(submit(d, "no.such.setting=1", scene), 422, "bad_settings", "no.such.setting");
+  expect_error(submit(d, "priority=many", scene), 400, "bad_request", "priority");
+  expect_error(submit(d, "", ""), 400, "bad_request");
+  expect_error(http_request(d.port(), "POST", "/v1/jobs", "x", {{"Content-Type", "multipart/form-data; boundary=b"}}), 400, "bad_request");
+  expect_error(http_request(d.port(), "POST", "/v1/jobs", "--b\r\nContent-Disposition: form-data; name=\"spec\"\r\n\r\n{\"bogus\": 1}\r\n--b--\r\n",
+                            {{"Content-Type", "multipart/form-data; boundary=b"}}),
+               400, "bad_request", "spec");
+  expect_error(http_request(d.port(), "POST", "/v1/jobs", "{}", {{"Content-Type", "application/json"}}), 415, "unsupported_media_type");
+  expect_error(http_request(d.port(), "GET", "/v1/jobs/j-0000"), 404, "not_found");
+  expect_error(http_request(d.port(), "PUT", "/v1/jobs"), 405, "method_not_allowed");
+  expect_error(http_request(d.port(), "GET", "/v1/jobs?page_size=0"), 400, "bad_request", "page_size");
+  ASSERT_EQ(wait_finished(d, good).state(), JobStatus::CONVERGED);
+  for (const std::string& target : {"/v1/jobs/" + good + "/result/../spec.json", "/v1/jobs/" + good + "/result/..%2Fspec.json",
+                                    "/v1/jobs/" + good + "/result/%2e%2e%2f%2e%2e%2f" + good + "%2fspec.json",
+                                    "/v1/jobs/..%2F" + good + "/result/preview.png", "/v1/jobs/" + good + "/result/results"}) {
+    const HttpReply reply = http_request(d.port(), "GET", target);
+    expect_error(reply, 404, "not_found");
+    EXPECT_EQ(reply.body.find("idempotency_key"), std::string::npos) << target;
+  }
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs/" + good + "/result/preview.png").status, 200u);
+  EXPECT_EQ(http_request(d.port(), "GET", "/readyz").status, 200u);
+}
+
+TEST_F(ServiceTest, FullQueueIsA429WithRetryAfter) {
+  Daemon& d = start({"--max-queue", "1"});
+  const std::string running = submit_ok(d, kEndlessQuery, "endless");
+  wait_until(d, running, [](const JobStatus& s) { return s.state() == JobStatus::RUNNING; });
+  submit_ok(d, kQuickQuery, "waits");
+  const HttpReply full = submit(d, kQuickQuery, read_file(kCornell), {{"Idempotency-Key", "one-too-many"}});
+  EXPECT_EQ(full.status, 429u) << full.body;
+  EXPECT_EQ(parse_error(full).error().code(), "queue_full");
+  EXPECT_GT(std::stoi(full.headers.at("retry-after")), 0);
+  // The client retries a 429 with the same key until its budget runs out, then exits 5.
+  const CommandResult client = run_client(d.url(), {"submit", kCornell.string()}, {{"RADBAKE_RETRY_SECONDS", "1"}});
+  EXPECT_EQ(client.exit_code, 5) << client.err;
+  EXPECT_EQ(http_request(d.port(), "DELETE", "/v1/jobs/" + running).status, 202u);
+}
+
+// Without a GPU context the daemon is alive but not ready, refuses vulkan bakes with 503, and
+// still runs reference bakes.
+TEST_F(ServiceTest, NoGpuContextMeansNotReadyButReferenceBakesRun) {
+  Daemon& d = start({"--device", "no-such-gpu"});
+  EXPECT_EQ(http_request(d.port(), "GET", "/livez").status, 200u);
+  const HttpReply ready = http_request(d.port(), "GET", "/readyz");
+  EXPECT_EQ(ready.status, 503u);
+  EXPECT_EQ(parse_error(ready).error().code(), "no_gpu");
+  EXPECT_NE(parse_error(ready).error().message().find("no-such-gpu"), std::string::npos) << ready.body;
+  const HttpReply vulkan = submit(d, kQuickQuery, read_file(kCornell));
+  EXPECT_EQ(vulkan.status, 503u) << vulkan.body;
+  EXPECT_TRUE(vulkan.headers.count("retry-after"));
+  const std::string id = submit_ok(d, "lightmap.resolution=24&solver.stop_residual=0.05&solver.backend=reference");
+  EXPECT_EQ(wait_finished(d, id).state(), JobStatus::CONVERGED);
+}
+
+TEST_F(ServiceTest, ClientExitStatusGatesCi) {
+  Daemon& d = start();
+  // A budget that ends the bake early: "stopped", exit 4.
+  const CommandResult stopped =
+      run_client(d.url(), {"submit", kCornell.string(), "--wait", "--set", "lightmap.resolution=32", "--set", "solver.max_iterations=3"});
+  EXPECT_EQ(stopped.exit_code, 4) << stopped.err;
+  // A refused submission: exit 6 with the server's message.
+  const CommandResult refused = run_client(d.url(), {"submit", kCornell.string(), "--set", "solver.patch_size=0"});
+  EXPECT_EQ(refused.exit_code, 6);
+  EXPECT_NE(refused.err.find("solver.patch_size"), std::string::npos) << refused.err;
+  // Nobody listening: exit 5 once the retries run out.
+  const CommandResult unreachable = run_client("http://127.0.0.1:1", {"status", "j-0"}, {{"RADBAKE_RETRY_SECONDS", "1"}});
+  EXPECT_EQ(unreachable.exit_code, 5) << unreachable.err;
+  // status / list / fetch on a finished job.
+  const CommandResult submitted = run_client(d.url(), {"submit", kCornell.string(), "--set", "lightmap.resolution=32"});
+  ASSERT_EQ(submitted.exit_code, 0) << submitted.err;
+  std::string id = submitted.out.substr(0, submitted.out.find('\n'));
+  EXPECT_EQ(run_client(d.url(), {"watch", id}).exit_code, 0);
+  const CommandResult status = run_client(d.url(), {"status", id, "--json"});
+  EXPECT_EQ(status.exit_code, 0);
+  EXPECT_EQ(parse_status(status.out.substr(0, status.out.find('\n'))).state(), JobStatus::CONVERGED);
+  const CommandResult list = run_client(d.url(), {"list", "--json"});
+  EXPECT_EQ(list.exit_code, 0);
+  EXPECT_NE(list.out.find(id), std::string::npos);
+  TempDir out("radbake-fetch");
+  EXPECT_EQ(run_client(d.url(), {"fetch", id, "--out", out.path().string()}).exit_code, 0);
+  EXPECT_TRUE(fs::exists(out.path() / "irradiance.exr"));
+  EXPECT_EQ(run_client(d.url(), {"status", "j-nope"}).exit_code, 6);
+}
+
+}  // namespace
+}  // namespace radbake::test

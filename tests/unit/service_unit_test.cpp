@@ -1,0 +1,154 @@
+// The daemon's parts that need no process: request parsing, queue order, event fan-out, metrics.
+#include <gtest/gtest.h>
+
+#include "event_hub.h"
+#include "http_util.h"
+#include "job_queue.h"
+#include "job_service.h"
+#include "metrics.h"
+#include "wire.h"
+
+namespace radbake::service {
+namespace {
+
+TEST(HttpUtilTest, TargetSegmentsAndQueryAreDecoded) {
+  const Target t = parse_target("/v1/jobs/j%2D1/result/a%2Fb?x=1&name=two+words&flag&k=%3D");
+  ASSERT_EQ(t.segments.size(), 5u);
+  EXPECT_EQ(t.segments[2], "j-1");
+  EXPECT_EQ(t.segments[4], "a/b") << "a decoded slash stays inside its segment";
+  ASSERT_EQ(t.query.size(), 4u);
+  EXPECT_EQ(t.query[1].second, "two words");
+  EXPECT_EQ(t.query[2].first, "flag");
+  EXPECT_EQ(t.query[3].second, "=");
+  EXPECT_THROW(parse_target("/v1/jobs/%zz"), ApiError);
+  EXPECT_THROW(parse_target("/v1/jobs/%4"), ApiError);
+}
+
+TEST(HttpUtilTest, MultipartPartsKeepBinaryBodies) {
+  const std::string binary("glTF\0\r\n--notboundary\xff", 21);
+  const std::string body = "preamble\r\n--XyZ\r\nContent-Disposition: form-data; name=\"scene\"; filename=\"a;b.glb\"\r\n"
+                           "Content-Type: model/gltf-binary\r\n\r\n" + binary +
+                           "\r\n--XyZ\r\ncontent-disposition: form-data; name=spec\r\n\r\n{\"priority\": 2}\r\n--XyZ--\r\n";
+  const auto parts = parse_multipart("multipart/form-data; boundary=\"XyZ\"", body);
+  ASSERT_EQ(parts.size(), 2u);
+  EXPECT_EQ(parts[0].name, "scene");
+  EXPECT_EQ(parts[0].filename, "a;b.glb");
+  EXPECT_EQ(parts[0].content_type, "model/gltf-binary");
+  EXPECT_EQ(parts[0].body, binary);
+  EXPECT_EQ(parts[1].name, "spec");
+  EXPECT_EQ(parts[1].body, "{\"priority\": 2}");
+}
+
+TEST(HttpUtilTest, MalformedMultipartIsABadRequest) {
+  const char* type = "multipart/form-data; boundary=b";
+  EXPECT_THROW(parse_multipart("multipart/form-data", "--b--"), ApiError);               // no boundary
+  EXPECT_THROW(parse_multipart(type, "no delimiter at all"), ApiError);
+  EXPECT_THROW(parse_multipart(type, "--b\r\nContent-Disposition: form-data; name=x\r\n"), ApiError);  // headers never end
+  EXPECT_THROW(parse_multipart(type, "--b\r\nContent-Disposition: form-data; name=x\r\n\r\ntruncated"), ApiError);
+  try {
+    parse_multipart(type, "--b\r\nContent-Disposition: form-data; name=x\r\n\r\ntruncated");
+  } catch (const ApiError& e) {
+    EXPECT_EQ(e.http_status, 400u);
+    EXPECT_NE(std::string(e.what()).find("'x'"), std::string::npos) << "names the part";
+  }
+}
+
+TEST(JobQueueTest, PriorityThenSubmissionOrder) {
+  PriorityJobQueue queue;
+  queue.push({"a", 0, 1});
+  queue.push({"b", 5, 2});
+  queue.push({"c", 0, 3});
+  queue.push({"d", 5, 4});
+  queue.push({"e", -1, 5});
+  EXPECT_EQ(queue.position("b"), 1u);
+  EXPECT_EQ(queue.position("c"), 4u);
+  EXPECT_EQ(queue.position("zz"), 0u);
+  EXPECT_TRUE(queue.remove("a"));
+  EXPECT_FALSE(queue.remove("a"));
+  std::string order;
+  for (int i = 0; i < 4; ++i) order += queue.pop()->id;
+  EXPECT_EQ(order, "bdce");
+  queue.close();
+  EXPECT_FALSE(queue.pop()) << "a closed queue wakes its workers with nothing";
+}
+
+struct RecordingSubscriber : Subscriber {
+  std::vector<std::string> texts, frames;
+  bool finished = false;
+  void send_text(std::shared_ptr<const std::string> json) override { texts.push_back(*json); }
+  void send_frame(std::shared_ptr<const std::string> frame) override { frames.push_back(*frame); }
+  void finish() override { finished = true; }
+};
+
+TEST(EventHubTest, LateSubscriberStartsFromTheCurrentStateAndFramesAreThrottled) {
+  EventHub hub;
+  hub.publish_status("{\"state\":\"RUNNING\"}");
+  hub.publish_progress("{\"progress\":{}}");  // nobody subscribed: not kept
+  auto early = std::make_shared<RecordingSubscriber>();
+  Subscription sub;
+  sub.subscriber = early;
+  sub.interval = std::chrono::hours(1);
+  hub.subscribe(sub);
+  ASSERT_EQ(early->texts.size(), 1u);
+  EXPECT_EQ(early->texts[0], "{\"status\":{\"state\":\"RUNNING\"}}");
+  const auto now = std::chrono::steady_clock::now();
+  ASSERT_EQ(hub.due_previews(now).size(), 1u) << "never sent a frame: due at once";
+  EXPECT_TRUE(hub.due_previews(now).empty()) << "promised a frame already";
+  hub.publish_frame(PreviewKind{}, std::make_shared<const std::string>("f1"), false);
+  hub.publish_frame(PreviewKind{}, std::make_shared<const std::string>("f2"), false);
+  EXPECT_EQ(early->frames, std::vector<std::string>{"f1"}) << "one frame per promise";
+  EXPECT_TRUE(hub.due_previews(now + std::chrono::minutes(1)).empty()) << "throttled to its interval";
+
+  auto late = std::make_shared<RecordingSubscriber>();
+  sub.subscriber = late;
+  hub.subscribe(sub);
+  EXPECT_EQ(late->frames, std::vector<std::string>{"f2"}) << "the latest frame, at once";
+  hub.publish_frame(PreviewKind{}, std::make_shared<const std::string>("final"), true);
+  EXPECT_EQ(early->frames.back(), "final");
+  EXPECT_EQ(late->frames.back(), "final");
+  hub.finish();
+  EXPECT_TRUE(early->finished && late->finished);
+  auto after = std::make_shared<RecordingSubscriber>();
+  sub.subscriber = after;
+  hub.subscribe(sub);
+  EXPECT_TRUE(after->finished);
+  EXPECT_EQ(after->frames, std::vector<std::string>{"final"});
+}
+
+TEST(WireTest, PreviewHeaderRoundTripsAndRejectsGarbage) {
+  wire::PreviewHeader h;
+  h.format = wire::PreviewFormat::rgba16f;
+  h.width = 640;
+  h.height = 480;
+  h.iteration = 1ull << 40;
+  h.residual = 0.25f;
+  h.exposure = 3;
+  const std::string bytes = wire::encode_preview_header(h);
+  ASSERT_EQ(bytes.size(), wire::kPreviewHeaderBytes);
+  const auto back = wire::decode_preview_header(bytes + "payload");
+  ASSERT_TRUE(back);
+  EXPECT_EQ(back->format, h.format);
+  EXPECT_EQ(back->width, 640u);
+  EXPECT_EQ(back->iteration, h.iteration);
+  EXPECT_EQ(back->residual, 0.25f);
+  EXPECT_FALSE(wire::decode_preview_header(bytes.substr(0, 31)));
+  EXPECT_FALSE(wire::decode_preview_header("XXXX" + bytes.substr(4)));
+  v1::JobSpec spec;
+  EXPECT_THROW(wire::from_json("{\"setings\": {}}", spec), wire::WireError) << "a misspelt field is an error";
+}
+
+TEST(MetricsTest, HistogramBucketsAreCumulative) {
+  Histogram h({1, 10});
+  h.observe(0.5);
+  h.observe(5);
+  h.observe(50);
+  std::string out;
+  h.render(out, "x");
+  EXPECT_NE(out.find("x_bucket{le=\"1\"} 1\n"), std::string::npos) << out;
+  EXPECT_NE(out.find("x_bucket{le=\"10\"} 2\n"), std::string::npos) << out;
+  EXPECT_NE(out.find("x_bucket{le=\"+Inf\"} 3\n"), std::string::npos) << out;
+  EXPECT_NE(out.find("x_sum 55.5\n"), std::string::npos) << out;
+}
+
+}  // namespace
+}  // namespace radbake::service
