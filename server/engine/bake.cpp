@@ -26,6 +26,7 @@ BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& o
   auto solver = make_solver(result.scene, result.elements, settings, gpu_context);
   if (on_solver_ready) on_solver_ready(*solver, result.elements);
   result.solution = solver->solve(on_progress);
+  if (settings.solver_ambient) apply_ambient_correction(result.solution, result.elements);
   result.timings.solve_ms = ms_since(t0);
   return result;
 }
@@ -81,6 +82,7 @@ nlohmann::json make_report(const BakeResult& r) {
         {"unshot", s.energy.unshot},
         {"escaped", s.energy.escaped}}},
       {"solver", {{"backend", s.backend}, {"device", s.device}}},
+      {"ambient_w_m2", {s.ambient.x, s.ambient.y, s.ambient.z}},
       {"gpu_pass_ms",
        {{"visibility", s.gpu_passes.visibility_ms},
         {"receivers", s.gpu_passes.receivers_ms},

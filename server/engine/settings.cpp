@@ -70,6 +70,13 @@ const std::vector<Field>& fields() {
       number_field("solver.max_seconds", &Settings::solver_max_seconds, 0.0, 1e7),
       number_field("solver.subdisks", &Settings::solver_subdisks, 1, 16),
       number_field("solver.patch_size", &Settings::solver_patch_size, 1, 64),
+      Field{"solver.ambient",
+            [](Settings& s, const std::string& k, std::string_view text) {
+              if (text == "on" || text == "true" || text == "1") s.solver_ambient = true;
+              else if (text == "off" || text == "false" || text == "0") s.solver_ambient = false;
+              else throw SettingsError(k, "'" + std::string(text) + "' is not on or off");
+            },
+            [](const Settings& s) { return nlohmann::json(s.solver_ambient ? "on" : "off"); }},
       Field{"gpu.device",
             [](Settings& s, const std::string&, std::string_view text) { s.gpu_device = std::string(text); },
             [](const Settings& s) { return nlohmann::json(s.gpu_device); }},

@@ -35,6 +35,7 @@ struct Settings {
   double solver_max_seconds = 0;         // 0 = no time budget
   int solver_subdisks = 2;               // shooter split into m x m sub-disks
   int solver_patch_size = 1;             // shooters are aligned p x p texel blocks
+  bool solver_ambient = false;           // add Cohen et al.'s ambient term for the unshot power (closed scenes)
   // gpu.* (the vulkan backend)
   std::string gpu_device;                // name substring or index; empty: $RADBAKE_DEVICE, then the best
   int gpu_batch = 32;                    // shooters per pass (K)

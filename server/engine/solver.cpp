@@ -53,6 +53,32 @@ StopReason run_progressive_refinement(const Settings& settings, const SolverProg
   }
 }
 
+void apply_ambient_correction(Solution& s, const Elements& elements) {
+  double area = 0;
+  Vec3 unshot_power{0, 0, 0}, reflected{0, 0, 0};
+  for (std::size_t i = 0; i < elements.size(); ++i) {
+    const Vec3 rho = elements.reflectance(i);
+    area += elements.area[i];
+    for (int c = 0; c < 3; ++c) {
+      unshot_power[c] += s.unshot[3 * i + c] * elements.area[i];
+      reflected[c] += rho[c] * elements.area[i];
+    }
+  }
+  if (area <= 0) return;
+  for (int c = 0; c < 3; ++c) {
+    const double rho_mean = reflected[c] / area;
+    // A scene of perfect mirrors of light (rho = 1) has no finite ambient: leave it out.
+    s.ambient[c] = rho_mean < 1 ? unshot_power[c] / area / (1 - rho_mean) : 0;
+  }
+  for (std::size_t i = 0; i < elements.size(); ++i) {
+    const Vec3 rho = elements.reflectance(i);
+    for (int c = 0; c < 3; ++c) {
+      s.irradiance[3 * i + c] += s.ambient[c];
+      s.radiosity[3 * i + c] += rho[c] * s.ambient[c];
+    }
+  }
+}
+
 std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context) {
   if (settings.solver_backend == "reference") return std::make_unique<ReferenceSolver>(scene, elements, settings);
   if (settings.solver_backend == "vulkan") return std::make_unique<GpuSolver>(scene, elements, settings, context);

@@ -52,7 +52,17 @@ struct Solution {
   } gpu_passes;
   std::string backend;
   std::string device;
+  // The ambient term added to every element's irradiance (W/m^2, RGB) when solver.ambient is on;
+  // zero otherwise. irradiance and radiosity above include it.
+  Vec3 ambient{0, 0, 0};
 };
+
+// Cohen, Chen, Wallace & Greenberg (1988): the light still unshot, spread as if it were evenly
+// distributed over the scene and reflected with the area-weighted mean reflectance, added to
+// every element for display: ambient = (sum U_i A_i / sum A_i) / (1 - rho_mean) per channel, then
+// H_j += ambient, B_j += rho_j ambient. Exact for a uniform closed scene; an overestimate where
+// light escapes (open scenes), so solver.ambient is off by default.
+void apply_ambient_correction(Solution& solution, const Elements& elements);
 
 // Called after every iteration; return false to stop (the partial solution is kept).
 using ProgressCallback = std::function<bool(const SolverProgress&)>;
