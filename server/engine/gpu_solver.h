@@ -24,6 +24,7 @@ class GpuSolver final : public Solver {
 
   Solution solve(const ProgressCallback& on_progress) override;
   std::vector<double> current_radiosity() const override;
+  Solution snapshot() const override { return state(); }
 
   // Finer-grained control, for tests.
   void shoot_lights();

@@ -287,6 +287,11 @@ EnergyBalance ReferenceSolver::energy() const {
 double ReferenceSolver::residual() const { return impl_->residual(); }
 const Solution& ReferenceSolver::state() const { return impl_->solution; }
 std::vector<double> ReferenceSolver::current_radiosity() const { return impl_->solution.radiosity; }
+Solution ReferenceSolver::snapshot() const {
+  Solution out = impl_->solution;
+  out.energy = energy();
+  return out;
+}
 
 Solution ReferenceSolver::solve(const ProgressCallback& on_progress) {
   Impl& s = *impl_;

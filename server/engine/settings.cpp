@@ -49,8 +49,30 @@ Field number_field(const char* key, T Settings::*member, T lo, T hi) {
                [member](const Settings& s) { return nlohmann::json(s.*member); }};
 }
 
+// The presets quality= names, measured on the Cornell box in docs/accuracy.md
+// (tests/bench/run_accuracy.sh): each is a set of the accuracy settings.
+const std::vector<std::pair<std::string, std::vector<std::string>>>& presets() {
+  static const std::vector<std::pair<std::string, std::vector<std::string>>> table = {
+      {"draft", {"solver.patch_size=8", "solver.stop_residual=0.01", "gpu.visibility_resolution=128", "solver.subdisks=1"}},
+      {"preview", {"solver.patch_size=4", "solver.stop_residual=0.003", "gpu.visibility_resolution=256", "solver.subdisks=2"}},
+      {"production", {"solver.patch_size=1", "solver.stop_residual=0.001", "gpu.visibility_resolution=512", "solver.subdisks=2"}},
+  };
+  return table;
+}
+
 const std::vector<Field>& fields() {
   static const std::vector<Field> table = {
+      Field{"quality",
+            [](Settings& s, const std::string& k, std::string_view text) {
+              for (const auto& [name, values] : presets())
+                if (text == name) {
+                  for (const std::string& kv : values) apply_setting(s, kv);
+                  s.quality = name;
+                  return;
+                }
+              throw SettingsError(k, "unknown preset '" + std::string(text) + "' (known: draft, preview, production)");
+            },
+            [](const Settings& s) { return nlohmann::json(s.quality); }},
       number_field("lightmap.resolution", &Settings::lightmap_resolution, 4, 16384),
       number_field("lightmap.texels_per_meter", &Settings::lightmap_texels_per_meter, 0.0, 1e9),
       number_field("lightmap.padding", &Settings::lightmap_padding, 1, 64),
@@ -108,7 +130,11 @@ void apply_setting(Settings& settings, std::string_view key_value) {
 
 Settings parse_settings(const std::vector<std::string>& key_values) {
   Settings settings;
-  for (const std::string& kv : key_values) apply_setting(settings, kv);
+  // A preset first, wherever it is in the list: the keys given with it refine it.
+  for (const std::string& kv : key_values)
+    if (kv.starts_with("quality=")) apply_setting(settings, kv);
+  for (const std::string& kv : key_values)
+    if (!kv.starts_with("quality=")) apply_setting(settings, kv);
   return settings;
 }
 

@@ -23,6 +23,8 @@ class SettingsError : public std::runtime_error {
 };
 
 struct Settings {
+  // quality: the preset the accuracy settings started from (docs/accuracy.md); "custom" when none
+  std::string quality = "custom";
   // lightmap.*
   int lightmap_resolution = 256;         // atlas width = height, texels
   double lightmap_texels_per_meter = 0;  // generated atlases; 0 = densest that fits

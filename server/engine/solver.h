@@ -74,6 +74,8 @@ class Solver {
   // B so far, per element RGB interleaved; for previews, from a progress callback (the solver's
   // thread, between iterations).
   virtual std::vector<double> current_radiosity() const = 0;
+  // Everything so far (H, B, U, energy), read back; for studies of a bake as it converges.
+  virtual Solution snapshot() const = 0;
 };
 
 // `context`: the GPU context the vulkan backend runs on; null uses a process-wide one.

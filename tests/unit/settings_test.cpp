@@ -38,6 +38,20 @@ TEST(Settings, ErrorsNameTheKey) {
   EXPECT_EQ(error_key("novalue"), "novalue");
 }
 
+TEST(Settings, PresetsComeFirstAndExplicitKeysRefineThem) {
+  const Settings draft = parse_settings({"solver.patch_size=2", "quality=draft"});
+  EXPECT_EQ(draft.quality, "draft");
+  EXPECT_EQ(draft.solver_patch_size, 2) << "the explicit key wins wherever it is";
+  EXPECT_EQ(draft.gpu_visibility_resolution, 128);
+  const Settings production = parse_settings({"quality=production"});
+  EXPECT_EQ(production.solver_patch_size, 1);
+  EXPECT_EQ(production.gpu_visibility_resolution, 512);
+  EXPECT_EQ(parse_settings({}).quality, "custom");
+  EXPECT_EQ(error_key("quality=perfect"), "quality");
+  EXPECT_EQ(error_key("solver.ambient=maybe"), "solver.ambient");
+  EXPECT_TRUE(parse_settings({"solver.ambient=on"}).solver_ambient);
+}
+
 TEST(Settings, EveryKeyIsDocumented) {
   std::ifstream in(RADBAKE_SOURCE_DIR "/docs/settings.md");
   ASSERT_TRUE(in) << "docs/settings.md is missing";
