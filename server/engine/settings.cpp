@@ -54,7 +54,7 @@ Field number_field(const char* key, T Settings::*member, T lo, T hi) {
 const std::vector<std::pair<std::string, std::vector<std::string>>>& presets() {
   static const std::vector<std::pair<std::string, std::vector<std::string>>> table = {
       {"draft", {"solver.patch_size=8", "solver.stop_residual=0.01", "gpu.visibility_resolution=128", "solver.subdisks=1"}},
-      {"preview", {"solver.patch_size=4", "solver.stop_residual=0.003", "gpu.visibility_resolution=256", "solver.subdisks=2"}},
+      {"preview", {"solver.patch_size=2", "solver.stop_residual=0.003", "gpu.visibility_resolution=256", "solver.subdisks=2"}},
       {"production", {"solver.patch_size=1", "solver.stop_residual=0.001", "gpu.visibility_resolution=512", "solver.subdisks=2"}},
   };
   return table;

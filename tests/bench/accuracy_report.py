@@ -48,7 +48,7 @@ for scene in scenes:
                 f.write(f"{c['time_s']} {c['residual']} {c['rms']}\n")
 
 # gnuplot: error against time with the front, and one bake's residual and error against time.
-gp = [f'set terminal pngcairo size 1200,900 font ",10"', "set logscale xy", "set grid", "set key bottom left font ',8'"]
+gp = [f"set terminal pngcairo size 1200,900 font \",10\" noenhanced", "set logscale xy", "set grid", "set key top right font ',8'"]
 gp.append(f'set output "{out_dir}/error_vs_time.png"')
 gp.append('set multiplot layout 2,2 title "Irradiance error (relative RMS) against bake time; line: Pareto front"')
 for scene in scenes:
