@@ -44,3 +44,21 @@ add_test(NAME ServiceTimingTest.StalledSubscriberDoesNotSlowTheBake
   COMMAND radbake_service_tests --gtest_filter=ServiceTest.StalledSubscriberDoesNotSlowTheBake)
 set_tests_properties(ServiceTimingTest.StalledSubscriberDoesNotSlowTheBake PROPERTIES RUN_SERIAL TRUE TIMEOUT 600
   ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp;RADBAKE_TIMING_TEST=1")
+
+# Numerical stability: extreme reflectance, scale, emission and geometry on both backends (tests/stability).
+add_executable(radbake_stability_tests
+  stability/furnace_test.cpp
+  stability/contact_test.cpp
+  stability/scale_test.cpp
+  stability/geometry_test.cpp
+  stability/degenerate_test.cpp
+)
+target_link_libraries(radbake_stability_tests PRIVATE radbake_test_support radbake_engine radbake_gpu GTest::gtest_main)
+target_compile_definitions(radbake_stability_tests PRIVATE RADBAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# One OpenMP thread: the scenes are small (at most ~2k elements), so the reference's per-shot
+# parallel loop costs more in barriers than it saves, and far more when ctest -j or another build
+# shares the cores (a 0.5 s furnace took 45 s with two threads on two busy cores). Each receiver
+# is written by one thread and the sums are sequential, so the results do not depend on it.
+gtest_discover_tests(radbake_stability_tests DISCOVERY_TIMEOUT 60
+  PROPERTIES ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp" ENVIRONMENT_MODIFICATION "OMP_NUM_THREADS=set:1")
+target_compile_options(radbake_stability_tests PRIVATE -Wno-missing-field-initializers)
