@@ -205,13 +205,7 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
   }
   {
     std::lock_guard lock(jobs_mutex_);
-    if (auto it = job_by_key_.find(key); it != job_by_key_.end()) {
-      const auto job = jobs_.at(it->second);
-      const JobStatus existing = snapshot(*job);
-      // A client's own key always names its job; a content key only while that job is good.
-      const bool dead = existing.state() == JobStatus::FAILED || existing.state() == JobStatus::CANCELLED;
-      if (!idempotency_key.empty() || !dead) return {existing, true};
-    }
+    if (auto existing = replay_locked(key, !idempotency_key.empty())) return {*existing, true};
   }
   if (queue_->size() >= options_.max_queue)
     throw ApiError(429, "queue_full", std::to_string(queue_->size()) + " jobs are queued (--max-queue " +
@@ -243,12 +237,7 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
 
   std::lock_guard lock(jobs_mutex_);
   // Checked again under the lock: two identical submissions racing get one job.
-  if (auto it = job_by_key_.find(key); it != job_by_key_.end()) {
-    const auto existing = jobs_.at(it->second);
-    const JobStatus existing_status = snapshot(*existing);
-    const bool dead = existing_status.state() == JobStatus::FAILED || existing_status.state() == JobStatus::CANCELLED;
-    if (!idempotency_key.empty() || !dead) return {existing_status, true};
-  }
+  if (auto existing = replay_locked(key, !idempotency_key.empty())) return {*existing, true};
   job->stored.set_sequence(next_sequence_++);
   store_->create(job->stored, scene_bytes, st);
   job->hub->publish_status(wire::to_json(st));
@@ -258,6 +247,16 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
   queue_->push({st.id(), job->stored.spec().priority(), job->stored.sequence()});
   ++metrics_.jobs_submitted;
   return {snapshot(*job), false};
+}
+
+std::optional<JobStatus> JobService::replay_locked(const std::string& key, bool client_key) const {
+  const auto it = job_by_key_.find(key);
+  if (it == job_by_key_.end()) return std::nullopt;
+  JobStatus existing = snapshot(*jobs_.at(it->second));
+  // A client's own key always names its job; a content key only while that job is good.
+  const bool dead = existing.state() == JobStatus::FAILED || existing.state() == JobStatus::CANCELLED;
+  if (client_key || !dead) return existing;
+  return std::nullopt;
 }
 
 std::shared_ptr<JobService::Job> JobService::find(const std::string& id) const {

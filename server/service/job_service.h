@@ -8,6 +8,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -95,6 +96,8 @@ class JobService {
   void save_and_publish(Job& job);  // with job.mutex held
   v1::JobStatus snapshot(const Job& job) const;
   std::shared_ptr<Job> find(const std::string& id) const;
+  // The job an idempotency key already names, if a resubmission should get it (jobs_mutex_ held).
+  std::optional<v1::JobStatus> replay_locked(const std::string& key, bool client_key) const;
 
   ServiceOptions options_;
   Metrics& metrics_;
