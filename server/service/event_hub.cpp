@@ -83,15 +83,10 @@ void EventHub::finish() {
   subscriptions_.clear();
 }
 
-bool EventHub::finished() const {
-  std::lock_guard lock(mutex_);
-  return finished_;
-}
-
-std::size_t EventHub::subscriber_count() {
+bool EventHub::has_subscribers() {
   std::lock_guard lock(mutex_);
   prune_locked();
-  return subscriptions_.size();
+  return !subscriptions_.empty();
 }
 
 }  // namespace radbake::service

@@ -59,8 +59,8 @@ class EventHub {
   void publish_frame(const PreviewKind& kind, std::shared_ptr<const std::string> frame, bool force);
   // Ends every stream after the final status; later subscribers get the final state and finish.
   void finish();
-  bool finished() const;
-  std::size_t subscriber_count();
+  // Lets a publisher skip building events nobody would receive.
+  bool has_subscribers();
 
  private:
   void prune_locked();

@@ -357,7 +357,6 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
   }
 
   StringResponse submit(const Request& req, const Target& t) {
-    if (auto why = jobs_.not_ready(); why && why->code == "draining") throw *why;
     v1::JobSpec spec;
     // The query carries the spec of a raw-GLB upload; for multipart it is the default the spec
     // part overrides.

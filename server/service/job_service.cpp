@@ -454,14 +454,7 @@ void JobService::run(Job& job, gpu::Context* context, const std::string& context
       const auto now = Clock::now();
       const double elapsed_s = std::chrono::duration<double>(now - started).count();
       const double eta_s = eta.update(elapsed_s, p.residual, settings.solver_stop_residual);
-      v1::Event event;
-      v1::Progress* progress = event.mutable_progress();
-      progress->set_iteration(p.iteration);
-      progress->set_shots(p.shots);
-      progress->set_residual(p.residual);
-      progress->set_elapsed_s(elapsed_s);
-      progress->set_eta_s(eta_s);
-      progress->set_iteration_ms(std::chrono::duration<double, std::milli>(now - last_iteration).count());
+      const double iteration_ms = std::chrono::duration<double, std::milli>(now - last_iteration).count();
       last_iteration = now;
       {
         std::lock_guard lock(job.mutex);
@@ -472,7 +465,18 @@ void JobService::run(Job& job, gpu::Context* context, const std::string& context
         job.status.set_eta_s(eta_s);
       }
       ++metrics_.iterations;
-      job.hub->publish_progress(wire::to_json(event));
+      // Built only for someone to send it to: this runs once per iteration.
+      if (job.hub->has_subscribers()) {
+        v1::Event event;
+        v1::Progress* progress = event.mutable_progress();
+        progress->set_iteration(p.iteration);
+        progress->set_shots(p.shots);
+        progress->set_residual(p.residual);
+        progress->set_elapsed_s(elapsed_s);
+        progress->set_eta_s(eta_s);
+        progress->set_iteration_ms(iteration_ms);
+        job.hub->publish_progress(wire::to_json(event));
+      }
       const std::vector<PreviewKind> due = job.hub->due_previews(now);
       if (!due.empty() && solver) {
         // The read-back happens here, between iterations; the encoding on the preview thread.

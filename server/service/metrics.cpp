@@ -15,6 +15,13 @@ void header(std::string& out, const char* name, const char* type, const char* he
   out += std::string("# HELP ") + name + " " + help + "\n# TYPE " + name + " " + type + "\n";
 }
 
+// A metric with one unlabelled sample.
+template <typename T>
+void single(std::string& out, const char* name, const char* type, const char* help, T value) {
+  header(out, name, type, help);
+  out += std::string(name) + " " + std::to_string(value) + "\n";
+}
+
 }  // namespace
 
 Histogram::Histogram(std::vector<double> upper_bounds) : bounds_(std::move(upper_bounds)), counts_(bounds_.size() + 1) {}
@@ -57,8 +64,7 @@ std::string Metrics::render(const std::map<std::string, std::size_t>& jobs_by_st
   out += "radbake_build_info{version=\"0.1.0\"} 1\n";
   header(out, "radbake_jobs", "gauge", "Jobs known to the daemon, by state.");
   for (const auto& [state, count] : jobs_by_state) out += "radbake_jobs{state=\"" + state + "\"} " + std::to_string(count) + "\n";
-  header(out, "radbake_jobs_submitted_total", "counter", "Jobs accepted by POST /v1/jobs (idempotent replays not counted).");
-  out += "radbake_jobs_submitted_total " + std::to_string(jobs_submitted.load()) + "\n";
+  single(out, "radbake_jobs_submitted_total", "counter", "Jobs accepted by POST /v1/jobs (idempotent replays not counted).", jobs_submitted.load());
   header(out, "radbake_jobs_finished_total", "counter", "Bakes that ended, by final state.");
   {
     std::lock_guard lock(labelled_mutex_);
@@ -69,16 +75,11 @@ std::string Metrics::render(const std::map<std::string, std::size_t>& jobs_by_st
   queue_wait_seconds.render(out, "radbake_queue_wait_seconds");
   header(out, "radbake_bake_duration_seconds", "histogram", "Wall time of each bake, loading to results written.");
   bake_duration_seconds.render(out, "radbake_bake_duration_seconds");
-  header(out, "radbake_iterations_total", "counter", "Solver iterations over all bakes.");
-  out += "radbake_iterations_total " + std::to_string(iterations.load()) + "\n";
-  header(out, "radbake_websocket_clients", "gauge", "Open event streams.");
-  out += "radbake_websocket_clients " + std::to_string(websocket_clients.load()) + "\n";
-  header(out, "radbake_preview_frames_sent_total", "counter", "Preview frames written to subscribers.");
-  out += "radbake_preview_frames_sent_total " + std::to_string(preview_frames_sent.load()) + "\n";
-  header(out, "radbake_preview_frames_dropped_total", "counter", "Preview frames replaced by a newer one before they were sent.");
-  out += "radbake_preview_frames_dropped_total " + std::to_string(preview_frames_dropped.load()) + "\n";
-  header(out, "radbake_websocket_closed_slow_total", "counter", "Event streams closed because the subscriber fell too far behind.");
-  out += "radbake_websocket_closed_slow_total " + std::to_string(websocket_closed_slow.load()) + "\n";
+  single(out, "radbake_iterations_total", "counter", "Solver iterations over all bakes.", iterations.load());
+  single(out, "radbake_websocket_clients", "gauge", "Open event streams.", websocket_clients.load());
+  single(out, "radbake_preview_frames_sent_total", "counter", "Preview frames written to subscribers.", preview_frames_sent.load());
+  single(out, "radbake_preview_frames_dropped_total", "counter", "Preview frames replaced by a newer one before they were sent.", preview_frames_dropped.load());
+  single(out, "radbake_websocket_closed_slow_total", "counter", "Event streams closed because the subscriber fell too far behind.", websocket_closed_slow.load());
   header(out, "radbake_gpu_contexts", "gauge", "GPU contexts, idle or leased by a bake.");
   out += "radbake_gpu_contexts{state=\"idle\"} " + std::to_string(gpu_contexts_idle.load()) + "\n";
   out += "radbake_gpu_contexts{state=\"busy\"} " + std::to_string(gpu_contexts_busy.load()) + "\n";
