@@ -2,6 +2,7 @@ add_library(radbake_engine STATIC
   engine/atlas.cpp
   engine/bake.cpp
   engine/elements.cpp
+  engine/error_model.cpp
   engine/gpu_solver.cpp
   engine/outputs.cpp
   engine/reference_solver.cpp
@@ -16,6 +17,8 @@ add_library(radbake_gpu STATIC
   engine/gpu/descriptors.cpp
   engine/gpu/patch_power.cpp
   engine/gpu/receivers.cpp
+  engine/gpu/shot_apply.cpp
+  engine/gpu/shot_scale.cpp
   engine/gpu/unshot_power.cpp
   engine/gpu/visibility.cpp
 )

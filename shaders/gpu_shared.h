@@ -47,15 +47,17 @@ struct Shooter {
   vec4 axis_y;        // w: share of the element's exitance sent through this face (0.5 two-sided, else 1)
   vec4 power;         // rgb: unshot radiosity U (W/m^2) or light intensity (W/sr); w: depth range (m)
   vec4 spot;          // xyz: spot direction; w: cos(outer cone)
-  vec4 spot_extra;    // x: cos(inner cone); y, z: element/patch sides along axis_x, axis_y (m)
+  vec4 spot_extra;    // x: cos(inner cone); y, z: element/patch sides along axis_x, axis_y (m);
+                      // w: lights: the hemisphere's integral of the falloff (sr; 2 pi for a point light)
   uvec4 info;         // x: SHOOTER_*; y: element index (0xffffffff for lights); z: 1 if d.z == 0 counts as inside
 };
 
 // ---- shaders/visibility.{vert,frag}.glsl: the stereographic ID/depth map of one shooter -------
 struct VisibilityPush {
-  uint slot;            // which shooter of the batch, and which layer of the map
-  uint map_resolution;  // pixels per side
-  uint pad0, pad1;
+  uint slot;             // which shooter of the batch, and which layer of the map
+  uint map_resolution;   // pixels per side
+  float max_edge_angle;  // radians: edges are cut until no segment subtends more at the eye
+  uint pad0;
 };
 
 // ---- shaders/receivers.comp.glsl: form factors and visibility for every texel ----------------
@@ -72,12 +74,36 @@ struct ReceiverPush {
 #define RECEIVER_GROUP_SIZE 64
 #define MAX_SUBDISKS 32u  // per side, near a large patch
 
+// ---- shaders/shot_scale.comp.glsl: what each shot may deliver (docs/gpu.md "Conservation") ---
+// One workgroup per shooter: the receivers' gathered sum against the share of the hemisphere
+// its visibility map shows covered. Writes one ShotScale (as a vec4) per slot.
+struct ShotScalePush {
+  uint group_count;     // receiver workgroups, each with one partial sum per slot
+  uint map_resolution;  // pixels per side
+  uint normalize;       // 0: scale 1 (solver.normalize_shots=off); the sums are still reported
+  uint pad0;
+};
+#define SHOT_SCALE_GROUP_SIZE 256
+// x: the factor every receiver's share of this shot is multiplied by; y: gathered, the sum over
+// receivers of factor x area (m^2 for elements: F(A_i -> all) A_i w_i; sr for lights); z: the
+// whole hemisphere in the same unit (w_i A_i; the falloff's integral); w: 1 if the map is closed.
+
+// ---- shaders/shot_apply.comp.glsl: the batch's light added to every receiver --------------
+struct ShotApplyPush {
+  uint element_count;
+  uint shooter_count;
+  uint pad0, pad1;
+};
+#define SHOT_APPLY_GROUP_SIZE 64
+
 #ifdef __cplusplus
 static_assert(sizeof(UnshotPowerPush) == 16);
 static_assert(sizeof(Shooter) == 128);
 static_assert(sizeof(PatchPowerPush) == 16);
 static_assert(sizeof(VisibilityPush) == 16);
 static_assert(sizeof(ReceiverPush) == 32);
+static_assert(sizeof(ShotScalePush) == 16);
+static_assert(sizeof(ShotApplyPush) == 16);
 }  // namespace radbake::gpu
 #endif
 

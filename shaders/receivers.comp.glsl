@@ -1,12 +1,13 @@
 #version 450
-// Receivers: one invocation per texel element gathers what the batch's shooters send it.
-// For an element shooter i with unshot radiosity U_i, receiver j gets
-//     dH_j = U_i * w_i * sum over sub-disks s of a cos(t_j) cos(t_i) / (pi r^2 + a),  a = A_i / m^2
-// (w_i = 1/2 per face of a two-sided shooter), if it is visible in i's stereographic map;
-// for a light, Lambert's law: I cos(t_j) / r^2 (spot: times the cone falloff), or I cos(t_j) for
-// a directional light. Then H_j += dH, B_j += rho_j dH, U_j += rho_j dH. H and B are kept with
-// Kahan compensation, so a million small additions do not drift in float.
-// The same formulas as the CPU reference (server/engine/reference_solver.cpp), in float.
+// Receivers: one invocation per texel element computes what each of the batch's shooters would
+// send it, per unit of the shooter's power. For an element shooter i (w_i = 1/2 per face of a
+// two-sided shooter) receiver j's factor is
+//     f_ij = w_i * sum over sub-disks s of a cos(t_j) cos(t_i) / (pi r^2 + a),  a = A_i / m^2
+// if j is visible in i's stereographic map; for a light, Lambert's law: cos(t_j) / r^2 (spot:
+// times the cone falloff), or cos(t_j) for a directional light. The factors go to shot_factor
+// (slot-major) and each workgroup's sum of f_ij A_j per slot to group_gathered; shot_scale.comp
+// then decides how much of each shot may arrive and shot_apply.comp adds it. The same formulas
+// as the CPU reference (server/engine/reference_solver.cpp), in float.
 #extension GL_GOOGLE_include_directive : require
 #include "gpu_shared.h"
 
@@ -15,24 +16,19 @@ layout(local_size_x = RECEIVER_GROUP_SIZE) in;
 layout(std430, binding = 0) readonly buffer Shooters { Shooter shooters[]; };
 layout(std430, binding = 1) readonly buffer PositionArea { vec4 position_area[]; };      // xyz, area
 layout(std430, binding = 2) readonly buffer NormalSided { vec4 normal_sided[]; };        // xyz, 1 if two-sided
-layout(std430, binding = 3) readonly buffer Reflectance { vec4 reflectance[]; };         // rgb
-layout(std430, binding = 4) readonly buffer Triangle { uint element_triangle[]; };
-layout(std430, binding = 5) readonly buffer VisibleMask { uint visible_mask[]; };
-layout(std430, binding = 6) buffer Irradiance { vec4 irradiance[]; };                     // rgb: H, a: unused
-layout(std430, binding = 7) buffer IrradianceCompensation { vec4 irradiance_compensation[]; };
-layout(std430, binding = 8) buffer Radiosity { vec4 radiosity[]; };
-layout(std430, binding = 9) buffer RadiosityCompensation { vec4 radiosity_compensation[]; };
-layout(std430, binding = 10) buffer Unshot { vec4 unshot[]; };
-layout(std430, binding = 11) writeonly buffer GroupDelivered { float group_delivered[]; };  // W per workgroup
-layout(binding = 12) uniform usampler2DArray id_maps;
-layout(std430, binding = 13) readonly buffer Planes { vec4 planes[]; };  // per scene triangle
-layout(std430, binding = 14) readonly buffer TriangleWidth { float triangle_width[]; };  // smallest altitude, m
+layout(std430, binding = 3) readonly buffer Triangle { uint element_triangle[]; };
+layout(std430, binding = 4) readonly buffer VisibleMask { uint visible_mask[]; };
+layout(binding = 5) uniform usampler2DArray id_maps;
+layout(std430, binding = 6) readonly buffer Planes { vec4 planes[]; };  // per scene triangle
+layout(std430, binding = 7) readonly buffer TriangleWidth { float triangle_width[]; };  // smallest altitude, m
+layout(std430, binding = 8) writeonly buffer ShotFactor { float shot_factor[]; };  // [slot * element_count + j]
+layout(std430, binding = 9) writeonly buffer GroupGathered { float group_gathered[]; };  // [group * GPU_MAX_BATCH + slot]
 
 layout(push_constant) uniform Push { ReceiverPush params; };
 
 #include "stereographic.h"
 
-shared float shared_delivered[RECEIVER_GROUP_SIZE];
+shared float shared_gathered[GPU_MAX_BATCH][RECEIVER_GROUP_SIZE];
 
 const float kPi = 3.14159265358979;
 
@@ -63,7 +59,12 @@ bool visible(const Shooter s, uint slot, vec3 point, uint triangle) {
   } else {
     depth = length(local);
     const vec3 d = local / max(depth, 1e-30);
-    map_xy = d.xy / (1.0 + d.z);
+    map_xy = direction_to_map(d);
+    // The map's rim (d.z = 0) is where triangles are clipped, and the clipped edges are chords
+    // of the unit circle, so the outermost pixels may show nothing although a wall is there.
+    // Look up from at least 1.5 pixels inside the rim: the plane test below is against the
+    // receiver's own ray, so the neighbouring pixel's triangle decides as well.
+    map_xy *= min(1.0, (1.0 - 3.0 / res) / max(length(map_xy), 1e-30));
     ray_origin = shooter_eye(s);
     ray_direction = (point - ray_origin) / max(depth, 1e-30);
   }
@@ -82,14 +83,14 @@ bool visible(const Shooter s, uint slot, vec3 point, uint triangle) {
 }
 
 // Irradiance per unit U (element) or intensity (light) at receiver j from shooter `slot`.
-vec3 gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangle) {
+float gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangle) {
   const Shooter s = shooters[slot];
   // Culling: skip texels of triangles the map did not show, but only triangles wide enough
   // (smallest altitude over distance, against four pixels at the map's centre) that showing
   // nothing means hidden; a sub-pixel triangle may fall between pixel centres.
   const float reach = length(pj - shooter_eye(s));
   const bool mask_says_hidden = ((visible_mask[triangle] >> slot) & 1u) == 0u;
-  if (mask_says_hidden && triangle_width[triangle] > reach * 16.0 / float(params.map_resolution)) return vec3(0.0);
+  if (mask_says_hidden && triangle_width[triangle] > reach * 16.0 / float(params.map_resolution)) return 0.0;
   const uint type = s.info.x;
   float factor = 0.0;
   vec3 facing_normal = nj;
@@ -98,7 +99,7 @@ vec3 gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangle
     const vec3 to_shooter = ci - pj;
     const float side_j = facing(nj, two_sided_j, to_shooter);
     const bool in_front = dot(ni, to_shooter) < 0.0 && side_j != 0.0 && j != s.info.y;
-    if (!in_front) return vec3(0.0);
+    if (!in_front) return 0.0;
     facing_normal = nj * side_j;
     const float area_i = s.axis_z.w, side_x = s.spot_extra.y, side_y = s.spot_extra.z;
     // Near field (within two shooter widths): the disk approximation saturates; split finer, and
@@ -134,53 +135,36 @@ vec3 gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangle
       scale = 1.0 / r2;
       // This shooter is one hemisphere of the light: the receiver must lie in it.
       const float dz = -dot(to_light, s.axis_z.xyz);
-      if (dz < 0.0 || (dz == 0.0 && s.info.z == 0u)) return vec3(0.0);
-      if (type == SHOOTER_SPOT) {
-        const float cos_outer = s.spot.w, cos_inner = s.spot_extra.x;
-        const float t = clamp((dot(s.spot.xyz, -to_light) - cos_outer) / max(cos_inner - cos_outer, 1e-9), 0.0, 1.0);
-        scale *= t * t;
-      }
+      if (dz < 0.0 || (dz == 0.0 && s.info.z == 0u)) return 0.0;
+      if (type == SHOOTER_SPOT) scale *= spot_falloff(s, -to_light);
     }
     const float side_j = facing(nj, two_sided_j, to_light);
-    if (side_j == 0.0 || scale <= 0.0) return vec3(0.0);
+    if (side_j == 0.0 || scale <= 0.0) return 0.0;
     facing_normal = nj * side_j;
     factor = scale * dot(facing_normal, to_light);
   }
-  if (!(factor > 0.0)) return vec3(0.0);
-  if (!visible(s, slot, pj, triangle)) return vec3(0.0);
-  return s.power.rgb * factor;
+  if (!(factor > 0.0)) return 0.0;
+  if (!visible(s, slot, pj, triangle)) return 0.0;
+  return factor;
 }
 
 void main() {
   const uint j = gl_GlobalInvocationID.x;
   const uint lane = gl_LocalInvocationID.x;
-  float delivered = 0.0;
-  if (j < params.element_count) {
-    const vec4 pa = position_area[j];
-    const vec4 ns = normal_sided[j];
-    const uint triangle = element_triangle[j];
-    vec3 dh = vec3(0.0);
-    for (uint slot = 0; slot < params.shooter_count; ++slot) dh += gather(slot, j, pa.xyz, ns.xyz, ns.w != 0.0, triangle);
-    if (dh != vec3(0.0)) {
-      const vec3 rho = reflectance[j].rgb;
-      // Kahan: the compensation holds what the last addition lost (precise: no reassociation).
-      precise vec3 y = dh - irradiance_compensation[j].rgb;
-      precise vec3 t = irradiance[j].rgb + y;
-      irradiance_compensation[j].rgb = (t - irradiance[j].rgb) - y;
-      irradiance[j].rgb = t;
-      precise vec3 yb = rho * dh - radiosity_compensation[j].rgb;
-      precise vec3 tb = radiosity[j].rgb + yb;
-      radiosity_compensation[j].rgb = (tb - radiosity[j].rgb) - yb;
-      radiosity[j].rgb = tb;
-      unshot[j].rgb += rho * dh;
-      delivered = (dh.r + dh.g + dh.b) * pa.w;
-    }
+  const bool live = j < params.element_count;
+  const vec4 pa = live ? position_area[j] : vec4(0.0);
+  const vec4 ns = live ? normal_sided[j] : vec4(0.0, 0.0, 1.0, 0.0);
+  const uint triangle = live ? element_triangle[j] : 0u;
+  for (uint slot = 0; slot < params.shooter_count; ++slot) {
+    const float f = live ? gather(slot, j, pa.xyz, ns.xyz, ns.w != 0.0, triangle) : 0.0;
+    if (live) shot_factor[slot * params.element_count + j] = f;
+    shared_gathered[slot][lane] = f * pa.w;
   }
-  shared_delivered[lane] = delivered;
   barrier();
   for (uint stride = RECEIVER_GROUP_SIZE / 2; stride > 0; stride >>= 1) {
-    if (lane < stride) shared_delivered[lane] += shared_delivered[lane + stride];
+    if (lane < stride)
+      for (uint slot = 0; slot < params.shooter_count; ++slot) shared_gathered[slot][lane] += shared_gathered[slot][lane + stride];
     barrier();
   }
-  if (lane == 0) group_delivered[gl_WorkGroupID.x] = shared_delivered[0];
+  if (lane < params.shooter_count) group_gathered[gl_WorkGroupID.x * GPU_MAX_BATCH + lane] = shared_gathered[lane][0];
 }

@@ -15,6 +15,9 @@ vec3 to_shooter_frame(const Shooter s, vec3 world) {
   return vec3(dot(rel, s.axis_x.xyz), dot(rel, s.axis_y.xyz), dot(rel, s.axis_z.xyz));
 }
 
+// Map position ([-1, 1]^2, the hemisphere its unit disk) of a unit direction in the shooter's frame.
+vec2 direction_to_map(vec3 d) { return d.xy / (1.0 + d.z); }
+
 // The ray through map position `map_xy` (the inverse projection).
 void map_ray(const Shooter s, vec2 map_xy, out vec3 origin, out vec3 direction) {
   if (s.info.x == SHOOTER_DIRECTIONAL) {
@@ -32,6 +35,14 @@ void map_ray(const Shooter s, vec2 map_xy, out vec3 origin, out vec3 direction) 
 // Distance along a ray to a plane (unit normal, n . p); negative or huge when it misses.
 float plane_distance(vec4 plane, vec3 origin, vec3 direction) {
   return (plane.w - dot(plane.xyz, origin)) / dot(plane.xyz, direction);
+}
+
+// A spot light's falloff towards unit direction `from_light`: t^2, t running from 0 at the outer
+// cone to 1 at the inner one, as in the reference (server/engine/solver.cpp spot_attenuation).
+float spot_falloff(const Shooter s, vec3 from_light) {
+  const float cos_outer = s.spot.w, cos_inner = s.spot_extra.x;
+  const float t = clamp((dot(s.spot.xyz, from_light) - cos_outer) / max(cos_inner - cos_outer, 1e-9), 0.0, 1.0);
+  return t * t;
 }
 
 // Map position of a pixel centre: pixel (0, 0) covers [-1, -1 + 2/res]^2.

@@ -1,44 +1,14 @@
 #version 450
-// Visibility, vertex stage: every vertex of the (tessellated) scene through the stereographic
-// projection of the shooter's hemisphere. With the unit direction d in the shooter's frame,
-// the map position is d.xy / (1 + d.z): the hemisphere lands on the unit disk in one pass.
-// Written homogeneously, (d.x, d.y, depth * (1 + d.z), 1 + d.z), so the clipper cuts triangles
-// that cross the shooter's plane (clip distance d.z) in homogeneous space, where the vertices
-// behind the plane are still finite. Depth is the distance from the eye over the depth range.
-// Edges bend under this map, so triangles arrive pre-split (docs/gpu.md bounds the error).
-// A directional light uses an orthographic map instead: xy over the scene's bounding sphere,
-// depth the distance from a plane beyond the scene on the light's side.
-#extension GL_GOOGLE_include_directive : require
-#include "gpu_shared.h"
-
+// Visibility, vertex stage: hands the scene's world-space vertices to the tessellation stages,
+// which split each triangle by the angle it subtends at this batch's shooter and project the
+// pieces (visibility.tesc.glsl, visibility.tese.glsl).
 layout(location = 0) in vec3 position;
 layout(location = 1) in uint triangle;
 
-layout(std430, binding = 0) readonly buffer Shooters { Shooter shooters[]; };
-layout(push_constant) uniform Push { VisibilityPush params; };
-
-layout(location = 0) flat out uint out_triangle;
-
-#include "stereographic.h"
-
-out gl_PerVertex {
-  vec4 gl_Position;
-  float gl_ClipDistance[1];
-};
+layout(location = 0) out vec3 out_position;
+layout(location = 1) flat out uint out_triangle;
 
 void main() {
-  const Shooter s = shooters[params.slot];
-  const vec3 local = to_shooter_frame(s, position);
-  const float depth_range = s.power.w;
-  if (s.info.x == SHOOTER_DIRECTIONAL) {
-    gl_Position = vec4(local.xy / s.axis_x.w, -local.z / depth_range, 1.0);
-    gl_ClipDistance[0] = 1.0;
-  } else {
-    const float r = length(local);
-    const vec3 d = local / max(r, 1e-30);
-    const float w = 1.0 + d.z;
-    gl_Position = vec4(d.x, d.y, (r / depth_range) * w, w);
-    gl_ClipDistance[0] = d.z;
-  }
+  out_position = position;
   out_triangle = triangle;
 }

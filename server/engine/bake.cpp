@@ -2,6 +2,8 @@
 
 #include <chrono>
 
+#include "error_model.h"
+
 namespace radbake {
 namespace {
 
@@ -53,6 +55,8 @@ nlohmann::json make_report(const BakeResult& r) {
       history.push_back({{"iteration", s.history[i].iteration}, {"residual", s.history[i].residual},
                          {"elapsed_ms", s.history[i].elapsed_ms}});
   json warnings = r.scene.report.warnings;
+  if (!r.settings.target_error_warning.empty()) warnings.push_back(r.settings.target_error_warning);
+  const ErrorEstimate estimate = estimate_error(r.settings.solver_patch_size, static_cast<int>(r.elements.atlas_resolution), s.last.residual);
   if (r.elements.clipped_triangles > 0)
     warnings.push_back(std::to_string(r.elements.clipped_triangles) + " triangles lie partly outside the [0,1]^2 atlas; " +
                        std::to_string(r.elements.clipped_area) + " m^2 not baked");
@@ -83,6 +87,20 @@ nlohmann::json make_report(const BakeResult& r) {
         {"escaped", s.energy.escaped}}},
       {"solver", {{"backend", s.backend}, {"device", s.device}}},
       {"ambient_w_m2", {s.ambient.x, s.ambient.y, s.ambient.z}},
+      {"error_estimate",
+       {{"target", r.settings.quality_target_error},
+        {"estimate", estimate.estimate},
+        {"floor", estimate.floor},
+        {"residual_term", estimate.residual_term},
+        {"model", "sqrt((k r)^2 + (c p / resolution)^2), c = " + std::to_string(ErrorModel::kFloorPerPatchTexel) +
+                      ", k = " + std::to_string(ErrorModel::kResidualGain) + " (docs/accuracy.md)"}}},
+      {"conservation",
+       {{"shots", s.conservation.shots},
+        {"closed", s.conservation.closed},
+        {"scaled_down", s.conservation.scaled_down},
+        {"scaled_up", s.conservation.scaled_up},
+        {"highest_ratio", s.conservation.highest_ratio},
+        {"lowest_closed_ratio", s.conservation.lowest_closed_ratio}}},
       {"gpu_pass_ms",
        {{"visibility", s.gpu_passes.visibility_ms},
         {"receivers", s.gpu_passes.receivers_ms},

@@ -6,11 +6,14 @@
 #include <cstring>
 #include <map>
 #include <mutex>
+#include <numbers>
 #include <tuple>
 
 #include "gpu/context.h"
 #include "gpu/patch_power.h"
 #include "gpu/receivers.h"
+#include "gpu/shot_apply.h"
+#include "gpu/shot_scale.h"
 #include "gpu/unshot_power.h"
 #include "gpu/visibility.h"
 #include "gpu_shared.h"
@@ -70,6 +73,8 @@ struct GpuSolver::Impl {
   gpu::ElementBuffers buffers;
   std::unique_ptr<gpu::VisibilityPass> visibility;
   std::unique_ptr<gpu::ReceiverPass> receivers;
+  std::unique_ptr<gpu::ShotScalePass> shot_scale;
+  std::unique_ptr<gpu::ShotApplyPass> shot_apply;
   std::unique_ptr<gpu::PatchPowerPass> patch_power;  // null when solver.patch_size is 1
   std::unique_ptr<gpu::UnshotPowerPass> selection;
   std::vector<std::uint32_t> patch_first, patch_members;  // members of patch p: [first[p], first[p+1])
@@ -124,6 +129,8 @@ struct GpuSolver::Impl {
     std::vector<float> planes;
     buffers.triangle_width = context.create_buffer(std::max<std::size_t>(scene.triangles.size(), 1) * sizeof(float));
     auto width = buffers.triangle_width.as<float>();
+    buffers.triangle_two_sided = context.create_buffer(std::max<std::size_t>(scene.triangles.size(), 1) * sizeof(std::uint32_t));
+    auto two_sided = buffers.triangle_two_sided.as<std::uint32_t>();
     for (std::size_t t = 0; t < scene.triangles.size(); ++t) {
       const auto& p = scene.triangles[t].position;
       const Vec3 c = cross(p[1] - p[0], p[2] - p[0]);
@@ -132,10 +139,15 @@ struct GpuSolver::Impl {
       planes.insert(planes.end(), {plane.x, plane.y, plane.z, plane.w});
       const double longest = std::max({length(p[1] - p[0]), length(p[2] - p[1]), length(p[0] - p[2])});
       width[t] = static_cast<float>(length(c) / longest);  // 2 area / longest edge
+      two_sided[t] = scene.materials[scene.triangles[t].material].double_sided ? 1u : 0u;
     }
     visibility = std::make_unique<gpu::VisibilityPass>(context, vertices, planes,
-                                                       static_cast<std::uint32_t>(settings.gpu_visibility_resolution), map_layers(), shooters);
-    receivers = std::make_unique<gpu::ReceiverPass>(context, shooters, buffers, element_count, *visibility);
+                                                       static_cast<std::uint32_t>(settings.gpu_visibility_resolution), map_layers(), shooters,
+                                                       static_cast<float>(settings.gpu_max_edge_angle_deg * std::numbers::pi / 180));
+    receivers = std::make_unique<gpu::ReceiverPass>(context, shooters, buffers, element_count, map_layers(), *visibility);
+    shot_scale = std::make_unique<gpu::ShotScalePass>(context, shooters, *receivers, *visibility, buffers.triangle_two_sided, map_layers(),
+                                                      settings.solver_normalize_shots);
+    shot_apply = std::make_unique<gpu::ShotApplyPass>(context, shooters, buffers, element_count, *receivers, *shot_scale);
     if (settings.solver_patch_size > 1) {
       build_patches();
       patch_power = std::make_unique<gpu::PatchPowerPass>(context, buffers.unshot, buffers.area, patch_first, patch_members);
@@ -258,7 +270,9 @@ struct GpuSolver::Impl {
                      .axis_y = v4(b, 1),
                      .power = v4(light.intensity, range),
                      .spot = v4(light.direction, std::cos(light.outer_cone)),
-                     .spot_extra = {static_cast<float>(std::cos(light.inner_cone)), 0, 0, 0},
+                     // w: what one hemisphere sends per unit intensity (sr), for shot_scale.comp.glsl.
+                     .spot_extra = {static_cast<float>(std::cos(light.inner_cone)), 0, 0,
+                                    static_cast<float>(light.type == Light::Type::spot ? light_solid_angle_weight(light) : 2 * kPi)},
                      .info = {type, 0xffffffffu, inclusive ? 1u : 0u, 0}};
     };
     switch (light.type) {
@@ -297,6 +311,8 @@ struct GpuSolver::Impl {
                                      .depth_bias = static_cast<float>(settings.gpu_depth_bias),
                                      .pad0 = 0};
         receivers->record(cmd, push);
+        shot_scale->record(cmd, count);
+        shot_apply->record(cmd, count);
       } else if (*timestamps) {
         cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, 1);
       }
@@ -318,7 +334,13 @@ struct GpuSolver::Impl {
     ++solution.gpu_passes.batches;
     selection_fresh = true;
     solution.energy.unshot = selection->total_power();
-    return count > 0 ? receivers->delivered_power() : 0.0;
+    if (count == 0) return 0.0;
+    for (std::uint32_t slot = 0; slot < count; ++slot) record_scale(shot_scale->scale(slot));
+    return shot_apply->delivered_power();
+  }
+
+  void record_scale(const gpu::ShotScale& scale) {
+    solution.conservation.record(scale.gathered, scale.whole, scale.closed != 0, scale.scale);
   }
 
   void record_progress() {

@@ -1,6 +1,7 @@
 #include "reference_solver.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
@@ -22,6 +23,8 @@ struct ReferenceSolver::Impl {
   std::vector<std::vector<std::uint32_t>> patch_members;
   std::vector<std::uint32_t> patch_of;
   std::vector<double> delivered_scratch;            // per receiver, one shot
+  std::vector<double> factor_scratch;               // per receiver, one shot: its factor
+  std::vector<signed char> face_scratch;            // per receiver, one shot: which face (0 front, 1 back) or hemisphere
   bool lights_shot = false;
   std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
 
@@ -57,6 +60,8 @@ struct ReferenceSolver::Impl {
     solution.backend = "reference";
     solution.device = "cpu (Embree " + std::to_string(RTC_VERSION_MAJOR) + "." + std::to_string(RTC_VERSION_MINOR) + ")";
     delivered_scratch.assign(n, 0);
+    factor_scratch.assign(n, 0);
+    face_scratch.assign(n, 0);
     for (std::size_t i = 0; i < n; ++i) {
       const Vec3 emission = elements.emission(i);
       for (int c = 0; c < 3; ++c) solution.radiosity[3 * i + c] = solution.unshot[3 * i + c] = emission[c];
@@ -122,6 +127,82 @@ struct ReferenceSolver::Impl {
     return channel_sum(dh) * elements.area[j];
   }
 
+  // Does the ray from `from` along unit `d` first hit a face that receives light from there: a
+  // double-sided one or the front of a single-sided one (the back of a single-sided face absorbs)?
+  bool receives_along(Vec3 from, Vec3 d, double far) const {
+    RTCIntersectContext context;
+    rtcInitIntersectContext(&context);
+    RTCRayHit hit{};
+    hit.ray.org_x = static_cast<float>(from.x), hit.ray.org_y = static_cast<float>(from.y), hit.ray.org_z = static_cast<float>(from.z);
+    hit.ray.dir_x = static_cast<float>(d.x), hit.ray.dir_y = static_cast<float>(d.y), hit.ray.dir_z = static_cast<float>(d.z);
+    hit.ray.tnear = 0;
+    hit.ray.tfar = static_cast<float>(far);
+    hit.ray.mask = 0xFFFFFFFFu;
+    hit.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+    rtcIntersect1(rtc_scene, &context, &hit);
+    if (hit.hit.geomID == RTC_INVALID_GEOMETRY_ID) return false;
+    const Triangle& triangle = scene.triangles[hit.hit.primID];
+    return scene.materials[triangle.material].double_sided || dot(triangle.normal(), d) < 0;
+  }
+
+  // Whether receiving faces close the hemisphere around `axis` seen from `eye`: on a kCoverageGrid^2
+  // grid of the stereographic map the GPU renders, the cells whose ray hits no such face
+  // (leaving out the disk's outer two cells) weigh at most 1% of the hemisphere, cosine-weighted
+  // for an element, by solid angle for a light, as on the GPU (shaders/shot_scale.comp.glsl,
+  // which also grows every covered pixel by one for the rasteriser's slivers; rays leave none).
+  // `whole` is what the shooter sends through it, in the receivers' unit.
+  struct Coverage {
+    double whole = 0;
+    bool closed = false;
+  };
+  static constexpr int kCoverageGrid = 64;
+  Coverage hemisphere_coverage(Vec3 eye, Vec3 axis, bool cosine, double whole) const {
+    Vec3 t, b;
+    orthonormal_basis(axis, t, b);
+    const int g = kCoverageGrid;
+    const double far = 4 * scene.diagonal() + 1;
+    std::vector<signed char> hit(g * g, 0);
+#pragma omp parallel for schedule(static)
+    for (int p = 0; p < g * g; ++p) {
+      const double x = (p % g + 0.5) / g * 2 - 1, y = (p / g + 0.5) / g * 2 - 1, q = x * x + y * y;
+      if (q >= 1) continue;
+      const Vec3 d = (t * (2 * x) + b * (2 * y) + axis * (1 - q)) / (1 + q);
+      hit[p] = receives_along(eye, d, far);
+    }
+    const double inner_rim = 1 - 4.0 / g;
+    double open = 0, all = 0;
+    for (int p = 0; p < g * g; ++p) {
+      const int px = p % g, py = p / g;
+      const double x = (px + 0.5) / g * 2 - 1, y = (py + 0.5) / g * 2 - 1, q = x * x + y * y;
+      if (q >= 1) continue;
+      const double solid = 1 / ((1 + q) * (1 + q));
+      const double weight = cosine ? solid * (1 - q) / (1 + q) : solid;
+      all += weight;
+      if (q < inner_rim * inner_rim && !hit[p]) open += weight;
+    }
+    return {whole, all > 0 && open <= 1e-2 * all};
+  }
+
+  // Adds factor_scratch[j] x power x scale[face] to every receiver that has a factor, records
+  // the conservation of each face, and returns the power that arrived.
+  double deliver(Vec3 power, const std::array<double, 2>& gathered, const std::array<Coverage, 2>& coverage, int faces) {
+    std::array<double, 2> scale{1, 1};
+    for (int f = 0; f < faces; ++f) {
+      scale[f] = shot_scale(gathered[f], coverage[f].whole, coverage[f].closed, settings.solver_normalize_shots);
+      solution.conservation.record(gathered[f], coverage[f].whole, coverage[f].closed, scale[f]);
+    }
+    const long count = static_cast<long>(elements.size());
+#pragma omp parallel for schedule(static)
+    for (long jl = 0; jl < count; ++jl) {
+      const std::size_t j = static_cast<std::size_t>(jl);
+      const double f = factor_scratch[j];
+      delivered_scratch[j] = f > 0 ? receive(j, power * (f * scale[face_scratch[j]])) : 0;
+    }
+    double delivered = 0;
+    for (double d : delivered_scratch) delivered += d;
+    return delivered;
+  }
+
   // Shoots element i's unshot radiosity to every receiver; returns the power that arrived.
   double shoot_element(std::size_t i) {
     const Vec3 u{solution.unshot[3 * i], solution.unshot[3 * i + 1], solution.unshot[3 * i + 2]};
@@ -137,7 +218,7 @@ struct ReferenceSolver::Impl {
 #pragma omp parallel for schedule(dynamic, 256)
     for (long jl = 0; jl < count; ++jl) {
       const std::size_t j = static_cast<std::size_t>(jl);
-      delivered_scratch[j] = 0;
+      factor_scratch[j] = 0;
       if (j == i) continue;
       const Vec3 cj = elements.position(j);
       const Vec3 to_shooter = ci - cj;
@@ -161,14 +242,28 @@ struct ReferenceSolver::Impl {
       if (two_sided_i) f *= 0.5;  // a two-sided element sends half its exitance out of each face
       if (f <= 0) continue;
       if (!visible(cj + nj * ray_offset, ci + ni_facing * ray_offset)) continue;
-      delivered_scratch[j] = receive(j, u * f);
+      factor_scratch[j] = f;
+      face_scratch[j] = side_i > 0 ? 0 : 1;
     }
-    double delivered = 0;
-    for (std::size_t j = 0; j < n; ++j) delivered += delivered_scratch[j];
-    return delivered;
+    // Conservation per face (docs/gpu.md): what the receivers gathered against what the face's
+    // hemisphere can give.
+    const int faces = two_sided_i ? 2 : 1;
+    const double share = two_sided_i ? 0.5 : 1.0;
+    std::array<double, 2> gathered{0, 0};
+    for (std::size_t j = 0; j < n; ++j)
+      if (factor_scratch[j] > 0) gathered[face_scratch[j]] += factor_scratch[j] * elements.area[j];
+    std::array<Coverage, 2> coverage;
+    for (int face = 0; face < faces; ++face) {
+      const Vec3 axis = face == 0 ? ni : ni * -1.0;
+      coverage[face] = hemisphere_coverage(ci + axis * ray_offset, axis, true, share * area_i);
+    }
+    return deliver(u, gathered, coverage, faces);
   }
 
   // Lambert's law from one light; returns the power that arrived.
+  // A point light is two hemispheres, around +y and -y (a receiver with dz = 0 in the upper
+  // one), and a spot one around its direction, as on the GPU; a directional light has no
+  // hemisphere and is not scaled.
   double shoot_light(const Light& light) {
     const std::size_t n = elements.size();
     const long count = static_cast<long>(n);
@@ -176,7 +271,8 @@ struct ReferenceSolver::Impl {
 #pragma omp parallel for schedule(dynamic, 256)
     for (long jl = 0; jl < count; ++jl) {
       const std::size_t j = static_cast<std::size_t>(jl);
-      delivered_scratch[j] = 0;
+      factor_scratch[j] = 0;
+      face_scratch[j] = 0;
       const Vec3 cj = elements.position(j);
       Vec3 to_light;
       double scale;
@@ -190,6 +286,7 @@ struct ReferenceSolver::Impl {
         scale = 1 / r2;
         to_light = to_light / std::sqrt(r2);
         if (light.type == Light::Type::spot) scale *= spot_attenuation(light, dot(light.direction, -to_light));
+        if (light.type == Light::Type::point && to_light.y > 0) face_scratch[j] = 1;  // below the light: the -y hemisphere
       }
       const int side = facing(j, to_light);
       if (side == 0 || scale <= 0) continue;
@@ -197,11 +294,23 @@ struct ReferenceSolver::Impl {
       const double cos_j = dot(nj, to_light);
       const Vec3 target = light.type == Light::Type::directional ? cj + to_light * far : light.position;
       if (!visible(cj + nj * ray_offset, target)) continue;
-      delivered_scratch[j] = receive(j, light.intensity * (scale * cos_j));
+      factor_scratch[j] = scale * cos_j;
     }
-    double delivered = 0;
-    for (std::size_t j = 0; j < n; ++j) delivered += delivered_scratch[j];
-    return delivered;
+    std::array<double, 2> gathered{0, 0};
+    for (std::size_t j = 0; j < n; ++j)
+      if (factor_scratch[j] > 0) gathered[face_scratch[j]] += factor_scratch[j] * elements.area[j];
+    std::array<Coverage, 2> coverage;
+    int faces = 1;
+    if (light.type == Light::Type::point) {
+      faces = 2;
+      coverage[0] = hemisphere_coverage(light.position, {0, 1, 0}, false, 2 * kPi);
+      coverage[1] = hemisphere_coverage(light.position, {0, -1, 0}, false, 2 * kPi);
+    } else if (light.type == Light::Type::spot) {
+      coverage[0] = hemisphere_coverage(light.position, light.direction, false, light_solid_angle_weight(light));
+    } else {
+      faces = 0;  // directional: scale 1
+    }
+    return deliver(light.intensity, gathered, coverage, faces);
   }
 
   void refresh_patch_power() {

@@ -6,6 +6,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "error_model.h"
+
 namespace radbake {
 namespace {
 
@@ -47,6 +49,16 @@ Field number_field(const char* key, T Settings::*member, T lo, T hi) {
                  s.*member = v;
                },
                [member](const Settings& s) { return nlohmann::json(s.*member); }};
+}
+
+Field switch_field(const char* key, bool Settings::*member) {
+  return Field{key,
+               [member](Settings& s, const std::string& k, std::string_view text) {
+                 if (text == "on" || text == "true" || text == "1") s.*member = true;
+                 else if (text == "off" || text == "false" || text == "0") s.*member = false;
+                 else throw SettingsError(k, "'" + std::string(text) + "' is not on or off");
+               },
+               [member](const Settings& s) { return nlohmann::json(s.*member ? "on" : "off"); }};
 }
 
 // The presets quality= names, measured on the Cornell box in docs/accuracy.md
@@ -92,19 +104,16 @@ const std::vector<Field>& fields() {
       number_field("solver.max_seconds", &Settings::solver_max_seconds, 0.0, 1e7),
       number_field("solver.subdisks", &Settings::solver_subdisks, 1, 16),
       number_field("solver.patch_size", &Settings::solver_patch_size, 1, 64),
-      Field{"solver.ambient",
-            [](Settings& s, const std::string& k, std::string_view text) {
-              if (text == "on" || text == "true" || text == "1") s.solver_ambient = true;
-              else if (text == "off" || text == "false" || text == "0") s.solver_ambient = false;
-              else throw SettingsError(k, "'" + std::string(text) + "' is not on or off");
-            },
-            [](const Settings& s) { return nlohmann::json(s.solver_ambient ? "on" : "off"); }},
+      number_field("quality.target_error", &Settings::quality_target_error, 0.0, 1.0),
+      switch_field("solver.ambient", &Settings::solver_ambient),
+      switch_field("solver.normalize_shots", &Settings::solver_normalize_shots),
       Field{"gpu.device",
             [](Settings& s, const std::string&, std::string_view text) { s.gpu_device = std::string(text); },
             [](const Settings& s) { return nlohmann::json(s.gpu_device); }},
       number_field("gpu.batch", &Settings::gpu_batch, 1, 32),
       number_field("gpu.visibility_resolution", &Settings::gpu_visibility_resolution, 16, 4096),
       number_field("gpu.max_edge", &Settings::gpu_max_edge, 1e-3, 10.0),
+      number_field("gpu.max_edge_angle_deg", &Settings::gpu_max_edge_angle_deg, 0.5, 180.0),
       number_field("gpu.depth_bias", &Settings::gpu_depth_bias, 0.0, 0.1),
   };
   return table;
@@ -133,8 +142,14 @@ Settings parse_settings(const std::vector<std::string>& key_values) {
   // A preset first, wherever it is in the list: the keys given with it refine it.
   for (const std::string& kv : key_values)
     if (kv.starts_with("quality=")) apply_setting(settings, kv);
+  std::vector<std::string> explicit_keys;
   for (const std::string& kv : key_values)
-    if (!kv.starts_with("quality=")) apply_setting(settings, kv);
+    if (!kv.starts_with("quality=")) {
+      apply_setting(settings, kv);
+      explicit_keys.push_back(kv.substr(0, kv.find('=')));
+    }
+  // Then a target error picks the accuracy settings the job did not give (error_model.h).
+  settings.target_error_warning = apply_target_error(settings, explicit_keys);
   return settings;
 }
 

@@ -25,6 +25,10 @@ class SettingsError : public std::runtime_error {
 struct Settings {
   // quality: the preset the accuracy settings started from (docs/accuracy.md); "custom" when none
   std::string quality = "custom";
+  // quality.target_error: 0, or the relative RMS error to reach (server/engine/error_model.h picks
+  // the accuracy settings the job does not give itself)
+  double quality_target_error = 0;
+  std::string target_error_warning;  // set by parse_settings when the target is below the floor
   // lightmap.*
   int lightmap_resolution = 256;         // atlas width = height, texels
   double lightmap_texels_per_meter = 0;  // generated atlases; 0 = densest that fits
@@ -38,11 +42,13 @@ struct Settings {
   int solver_subdisks = 2;               // shooter split into m x m sub-disks
   int solver_patch_size = 1;             // shooters are aligned p x p texel blocks
   bool solver_ambient = false;           // add Cohen et al.'s ambient term for the unshot power (closed scenes)
+  bool solver_normalize_shots = true;    // no shot delivers more than the geometry it sees (docs/gpu.md)
   // gpu.* (the vulkan backend)
   std::string gpu_device;                // name substring or index; empty: $RADBAKE_DEVICE, then the best
   int gpu_batch = 32;                    // shooters per pass (K)
   int gpu_visibility_resolution = 256;   // stereographic visibility map, pixels per side
-  double gpu_max_edge = 0.1;             // projected triangles split to edges <= this x scene diagonal
+  double gpu_max_edge = 0.5;             // projected triangles split to edges <= this x scene diagonal
+  double gpu_max_edge_angle_deg = 8;     // and, per shooter, until no edge segment subtends more (degrees)
   double gpu_depth_bias = 1e-5;          // visibility depth tolerance, relative to the distance
 };
 

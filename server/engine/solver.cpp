@@ -14,6 +14,11 @@ double spot_attenuation(const Light& light, double cos_angle) {
   return t * t;
 }
 
+double shot_scale(double gathered, double whole, bool closed, bool normalize) {
+  if (!normalize || !(gathered > 0)) return 1;
+  return closed ? whole / gathered : std::min(1.0, whole / gathered);
+}
+
 double surface_offset(const Scene& scene) {
   const double extent = std::max({std::abs(scene.bounds_min.x), std::abs(scene.bounds_min.y), std::abs(scene.bounds_min.z),
                                   std::abs(scene.bounds_max.x), std::abs(scene.bounds_max.y), std::abs(scene.bounds_max.z)});
@@ -30,6 +35,17 @@ double light_solid_angle_weight(const Light& light) {
     sum += spot_attenuation(light, std::cos(theta)) * std::sin(theta);
   }
   return 2 * kPi * sum * light.outer_cone / steps;
+}
+
+void Solution::Conservation::record(double gathered, double whole, bool closed_map, double scale) {
+  ++shots;
+  if (closed_map) ++closed;
+  if (scale < 1 - 1e-6) ++scaled_down;
+  if (scale > 1 + 1e-6) ++scaled_up;
+  if (whole > 0 && gathered > 0) {
+    highest_ratio = std::max(highest_ratio, gathered / whole);
+    if (closed_map) lowest_closed_ratio = std::min(lowest_closed_ratio, gathered / whole);
+  }
 }
 
 const char* to_string(StopReason reason) {

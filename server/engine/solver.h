@@ -52,6 +52,15 @@ struct Solution {
   } gpu_passes;
   std::string backend;
   std::string device;
+  // What solver.normalize_shots found and did (docs/gpu.md "Conservation"). Per shot, `gathered`
+  // is the receivers' point-sampled sum and `whole` what the shooter sent through the hemisphere;
+  // a shot is closed when geometry closes its hemisphere.
+  struct Conservation {
+    std::int64_t shots = 0, closed = 0, scaled_down = 0, scaled_up = 0;
+    double highest_ratio = 0;        // the largest gathered / whole over all shots
+    double lowest_closed_ratio = 1;  // the smallest over closed shots
+    void record(double gathered, double whole, bool closed_map, double scale);
+  } conservation;
   // The ambient term added to every element's irradiance (W/m^2, RGB) when solver.ambient is on;
   // zero otherwise. irradiance and radiosity above include it.
   Vec3 ambient{0, 0, 0};
@@ -99,6 +108,10 @@ double surface_offset(const Scene& scene);
 // between the cone angles) and a point or spot light's output per unit intensity (sr).
 // Directional lights have no finite output; theirs is counted as what reaches the scene.
 double spot_attenuation(const Light& light, double cos_angle);
+// solver.normalize_shots (docs/gpu.md "Conservation"): the factor a shot's receivers are scaled
+// by, given what they gathered, what the shooter sends through the hemisphere (`whole`, same
+// unit), and whether geometry closes it. The GPU computes the same in shaders/shot_scale.comp.glsl.
+double shot_scale(double gathered, double whole, bool closed, bool normalize);
 double light_solid_angle_weight(const Light& light);
 
 }  // namespace radbake

@@ -2,9 +2,10 @@
 // then varies one accuracy setting at a time (plus the combinations that matter), and records
 // time, iterations and the irradiance error against a trusted answer: the closed form where there
 // is one (furnace, parallel plates), else a converged reference-solver bake of the same scene.
-//   radbake_accuracy --out DIR [--scenes cornell,furnace,plates,occluder] [--presets]
+//   radbake_accuracy --out DIR [--scenes cornell,furnace,plates,occluder] [--presets] [--targets]
 // Writes DIR/accuracy.csv (one row per bake), DIR/convergence.csv (error and residual against time
-// through one bake of each scene) and, with --presets, DIR/presets.csv. tests/bench/run_accuracy.sh
+// through one bake of each scene), with --presets DIR/presets.csv and with --targets
+// DIR/target.csv (quality.target_error's estimate against the true error). tests/bench/run_accuracy.sh
 // turns them into the plots and tables of docs/accuracy.md.
 #include <algorithm>
 #include <chrono>
@@ -19,6 +20,7 @@
 #include <CLI/CLI.hpp>
 
 #include "bake.h"
+#include "error_model.h"
 #include "gltf_builder.h"
 
 namespace radbake::bench {
@@ -242,6 +244,33 @@ void run_points(const std::vector<Study>& studies, const std::vector<Point>& poi
     }
 }
 
+// quality.target_error: each scene baked with only its atlas given and a target, the model's
+// estimate (report.json error_estimate) against the true error. The ratio true / estimate is
+// how optimistic the estimate was.
+void run_targets(const std::vector<Study>& studies, const fs::path& csv_path) {
+  std::ofstream csv(csv_path);
+  csv << "scene,target,patch_size,stop_residual,time_s,iterations,residual,estimate,rms,max,true_over_estimate\n";
+  for (const Study& s : studies)
+    for (const char* target : {"0.05", "0.02", "0.01"}) {
+      std::vector<std::string> settings;
+      for (const std::string& kv : s.base)
+        if (kv.starts_with("lightmap.")) settings.push_back(kv);
+      settings.push_back(std::string("quality.target_error=") + target);
+      const Settings parsed = parse_settings(settings);
+      const auto t0 = std::chrono::steady_clock::now();
+      const BakeResult r = bake(s.scene, parsed);
+      const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      const Error err = measure(r.elements, r.solution.irradiance, s.truth);
+      const ErrorEstimate e = estimate_error(parsed.solver_patch_size, static_cast<int>(r.elements.atlas_resolution), r.solution.last.residual);
+      csv << s.name << "," << target << "," << parsed.solver_patch_size << "," << parsed.solver_stop_residual << "," << seconds << ","
+          << r.solution.last.iteration << "," << r.solution.last.residual << "," << e.estimate << "," << err.rms << "," << err.max << ","
+          << err.rms / e.estimate << "\n";
+      csv.flush();
+      std::fprintf(stderr, "%-9s target %-5s p %d stop %.2e  %7.2f s  estimate %.4f  true %.4f\n", s.name.c_str(), target,
+                   parsed.solver_patch_size, parsed.solver_stop_residual, seconds, e.estimate, err.rms);
+    }
+}
+
 // Error and residual against time through one bake of each scene (base settings, run to a
 // tighter residual); snapshots are taken at roughly log-spaced iterations and their cost is
 // subtracted from the clock.
@@ -280,11 +309,12 @@ int main(int argc, char** argv) {
   using namespace radbake::bench;
   CLI::App app{"What accuracy costs in time: sweeps of the accuracy settings against trusted answers"};
   std::string out_dir, scene_list = "cornell,furnace,plates,occluder", cornell = "scenes/cornell_box.glb";
-  bool with_presets = false, sweep_points = true;
+  bool with_presets = false, sweep_points = true, with_targets = false;
   app.add_option("--out", out_dir, "Directory for the CSV files")->required();
   app.add_option("--scenes", scene_list, "Comma-separated: cornell, furnace, plates, occluder")->capture_default_str();
   app.add_option("--cornell", cornell, "The Cornell box GLB")->capture_default_str();
   app.add_flag("--presets", with_presets, "Also measure the quality presets");
+  app.add_flag("--targets", with_targets, "Also check quality.target_error's estimate against the true error");
   app.add_flag("!--no-sweep", sweep_points, "Skip the sweep (presets and convergence only)");
   CLI11_PARSE(app, argc, argv);
   try {
@@ -298,6 +328,7 @@ int main(int argc, char** argv) {
     const auto studies = make_studies(names, cornell);
     if (sweep_points) run_points(studies, sweep(), std::filesystem::path(out_dir) / "accuracy.csv");
     if (with_presets) run_points(studies, presets(), std::filesystem::path(out_dir) / "presets.csv");
+    if (with_targets) run_targets(studies, std::filesystem::path(out_dir) / "target.csv");
     run_convergence(studies, std::filesystem::path(out_dir) / "convergence.csv");
   } catch (const std::exception& e) {
     std::fprintf(stderr, "error: %s\n", e.what());

@@ -84,6 +84,18 @@ if presets:
         if p["scene"] == "cornell":
             tables.append(f"| {p['value']} | {float(p['time_s']):.2f} | {p['iterations']} | {float(p['residual']):.1e} | "
                           f"{100 * float(p['rms']):.2f} | {100 * float(p['max']):.1f} |")
+targets_path = os.path.join(out_dir, "target.csv")
+if os.path.exists(targets_path):
+    targets = list(csv.DictReader(open(targets_path)))
+    worst = max(float(t["true_over_estimate"]) for t in targets)
+    tables.append("\n#### `quality.target_error`: the estimate against the true error\n\n"
+                  f"Largest true / estimate: **{worst:.2f}** (above 1: the estimate was optimistic by that factor).\n\n"
+                  "| scene | target | patch | stop residual | time (s) | iterations | residual | estimate (%) | true RMS (%) | true / estimate |\n"
+                  "|---|---|---|---|---|---|---|---|---|---|")
+    for t in targets:
+        tables.append(f"| {t['scene']} | {t['target']} | {t['patch_size']} | {float(t['stop_residual']):.1e} | {float(t['time_s']):.2f} | "
+                      f"{t['iterations']} | {float(t['residual']):.1e} | {100 * float(t['estimate']):.2f} | {100 * float(t['rms']):.2f} | "
+                      f"{float(t['true_over_estimate']):.2f} |")
 block = (f"<!-- BEGIN accuracy tables -->\nMachine: {machine}. Measured {datetime.date.today()} by "
          f"`bash tests/bench/run_accuracy.sh`; bold: on the Pareto front of its scene.\n" + "\n".join(tables) + "\n<!-- END accuracy tables -->")
 doc_path = "docs/accuracy.md"

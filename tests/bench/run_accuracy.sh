@@ -16,7 +16,7 @@ cmake --build "$build" --target radbake_accuracy >/dev/null
 out=docs/accuracy
 mkdir -p "$out"
 if [ -z "${REUSE:-}" ]; then
-  "$build/tests/bench/radbake_accuracy" --out "$out" --presets
+  "$build/tests/bench/radbake_accuracy" --out "$out" --presets --targets
 fi
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT

@@ -55,27 +55,39 @@ ShotSums per_shot_sums(SteppedBake& bake) {
 class Contact : public BackendTest {};
 
 TEST_P(Contact, ClosedBoxPerShotFormFactorSums) {
-  // A black furnace at 4 texels/m: every shot's form factors should sum to at most one (exactly
-  // one, less the discretisation's loss). Measured (both backends alike, the same kernel): 0.898
-  // for corner shooters up to 1.0255 for full interior texels, 54 of 150 shots above one, at 4, 8
-  // and 16 texels/m alike (1.0255, 1.0202, 1.0195): the excess does not shrink with resolution.
-  // For the interior floor texel (0.25, 0, 0.25) the adjacent walls get 0.3013 each against
-  // 0.2909 by fine quadrature (+3.6%), the ceiling 0.2073 against 0.2058, the far walls 0.1078
-  // against 0.1063. The engine's point-sampled receivers over-collect from a near shooter; see
-  // the report. This documents the behaviour; the physical bound is 1.
+  // A black furnace at 4 texels/m: every shot must deliver exactly its power. The point-sampled
+  // receivers alone gather 0.898 (corner shooters) to 1.0255 (interior texels) of a shot, at 4, 8
+  // and 16 texels/m alike (1.0255, 1.0202, 1.0195; for the interior floor texel (0.25, 0, 0.25)
+  // the adjacent walls get 0.3013 each against 0.2909 by fine quadrature), so each closed shot is
+  // scaled to its power (solver.normalize_shots, docs/gpu.md "Conservation"). With it off, the
+  // sums are those of the kernel, as measured here too.
   SceneBuilder b;
   const int wall = b.add_material({.name = "black_emitter", .base_color = {0, 0, 0}, .emissive = {1, 1, 1}});
   b.add_box_interior({0, 0, 0}, {1, 1, 1}, wall);
-  SteppedBake bake(backend(), b, {"lightmap.resolution=64", "lightmap.texels_per_meter=4", "gpu.batch=1", "gpu.visibility_resolution=32",
-                                  "gpu.max_edge=10"});
-  bake.set_allowed_gain(0.03);
+  const std::vector<std::string> settings = {"lightmap.resolution=64", "lightmap.texels_per_meter=4", "gpu.batch=1",
+                                             "gpu.visibility_resolution=32", "gpu.max_edge=10"};
+  {
+    std::vector<std::string> raw = settings;
+    raw.push_back("solver.normalize_shots=off");
+    SteppedBake kernel(backend(), b, raw);
+    kernel.set_allowed_gain(0.03);
+    const ShotSums sums = per_shot_sums(kernel);
+    record("kernel_lowest_sum", sums.lowest);
+    record("kernel_highest_sum", sums.highest);
+    EXPECT_GE(sums.lowest, 0.85);
+    EXPECT_LE(sums.highest, 1.03);
+    EXPECT_GT(sums.above_one, 0);
+  }
+  SteppedBake bake(backend(), b, settings);
   const ShotSums sums = per_shot_sums(bake);
   record("lowest_sum", sums.lowest);
   record("highest_sum", sums.highest);
   record("shots_above_one", sums.above_one);
   EXPECT_EQ(sums.shots, 150);
-  EXPECT_GE(sums.lowest, 0.85);
-  EXPECT_LE(sums.highest, 1.03);
+  EXPECT_NEAR(sums.lowest, 1, balance_tolerance(backend()));
+  EXPECT_NEAR(sums.highest, 1, balance_tolerance(backend()));
+  EXPECT_EQ(sums.above_one, 0);
+  EXPECT_EQ(bake.state().conservation.closed, 150);
 }
 
 TEST_P(Contact, WallMeetingTheFloorGetsNoMoreThanTheEmitterGives) {
@@ -145,12 +157,11 @@ TEST_P(Contact, ClosedBoxLetsNoLightOut) {
   // so the outside must stay dark. Measured, as a fraction of the emitted power:
   // - reference: 2.9e-4 leaks, onto isolated floor texels (H up to 0.17 W/m^2) whose shadow rays
   //   pass along the box's quad diagonals (Embree's default, non-watertight intersection); and
-  //   the point light alone delivers 0.44% more than its 4 pi I output (point-sampled solid
-  //   angle of the ceiling texels 0.2 m above it), so escaped power dips to -0.44%.
-  // - vulkan: 5.6% leaks (6.0% of the point light's output, 1.9% of the lamp's), onto the
-  //   outside wall's texels above the box's top (y 1.40-1.48 at x = 1, H up to 1.77 W/m^2),
-  //   whose rays to the light enter the box through its ceiling next to the x = 0.5 edge. An
-  //   engine bug (see the report); these bounds document it, the physical one is 0.
+  //   the point light's receivers gather 0.44% more than its 4 pi I output (point-sampled
+  //   solid angle of the ceiling texels 0.2 m above it), which conservation now scales away.
+  // - vulkan: 1.6e-4 leaks (H up to 0.035 W/m^2). It was 5.6%, through the rim of the point
+  //   light's maps, where clipped triangles left pixels empty; the edges are now cut by the
+  //   angle they subtend and receivers look up from inside the rim (docs/gpu.md).
   SceneBuilder b;
   const int grey = b.add_material({.name = "grey", .base_color = {0.5, 0.5, 0.5}});
   const int lamp = b.add_material({.name = "lamp", .base_color = {0, 0, 0}, .emissive = {4, 4, 4}, .double_sided = true});
@@ -161,8 +172,7 @@ TEST_P(Contact, ClosedBoxLetsNoLightOut) {
   b.add_quad({-2, 0, -2}, {0, 0, 4}, {4, 0, 0}, outside);                 // the floor under the box, facing up
   b.add_quad({1, 0, -1}, {0, 0, 2}, {0, 1.5, 0}, outside);                // a wall beside it, facing -x
   SteppedBake bake(backend(), b, {"lightmap.resolution=128", "lightmap.texels_per_meter=10", "solver.patch_size=2"});
-  const bool vulkan = backend() == "vulkan";
-  bake.set_allowed_gain(vulkan ? 0.07 : 0.005);
+  bake.set_allowed_gain(balance_tolerance(backend()));
   ASSERT_TRUE(bake.run(1e-3, 2000));
   record("lowest_escaped", bake.lowest_escaped());
   const Solution s = bake.state();
@@ -176,7 +186,7 @@ TEST_P(Contact, ClosedBoxLetsNoLightOut) {
   const double emitted_red = bake.energy().emitted / 3;
   record("leaked_fraction", leaked / emitted_red);
   record("worst_outside_irradiance", worst);
-  EXPECT_LE(leaked, (vulkan ? 0.07 : 5e-4) * emitted_red);
+  EXPECT_LE(leaked, 5e-4 * emitted_red);
 }
 
 INSTANTIATE_TEST_SUITE_P(Backends, Contact, ::testing::ValuesIn(kBackends), param_name);

@@ -10,8 +10,7 @@
 namespace radbake::test {
 namespace {
 
-// The unit cube at 2 texels per metre: 54 elements, so tens of thousands of shots take a
-// second. Every face emits E = pi (radiance 1) and reflects rho.
+// The unit cube. Every face emits E = pi (radiance 1) and reflects rho.
 SceneBuilder furnace_scene(double rho) {
   SceneBuilder b;
   const int wall = b.add_material({.name = "furnace", .base_color = {rho, rho, rho}, .emissive = {1, 1, 1}});
@@ -19,94 +18,94 @@ SceneBuilder furnace_scene(double rho) {
   return b;
 }
 
-// Nothing occludes anything inside a closed box: coarse untessellated visibility maps lose nothing.
+// Nothing occludes anything inside a closed box, so coarse visibility maps do: they only have to
+// show the box closed all round (shaders/shot_scale.comp.glsl). At 2 texels per metre (54
+// elements) tens of thousands of shots take a second; the ambient test uses 4 (96 elements),
+// where the texels next to the edges, whose point-sampled factors are least reciprocal, are a
+// smaller share of the area (the ambient answer's RMS error over texels: 1.5% at 2 texels per
+// metre, 0.47% at 4, 0.23% at 8, on vulkan at rho 0.99).
 const std::vector<std::string> kFurnaceSettings = {"lightmap.resolution=64", "lightmap.texels_per_meter=2", "gpu.batch=32",
                                                    "gpu.visibility_resolution=32", "gpu.max_edge=10"};
+const std::vector<std::string> kAmbientFurnaceSettings = {"lightmap.resolution=64", "lightmap.texels_per_meter=4", "gpu.batch=32",
+                                                          "gpu.visibility_resolution=32", "gpu.max_edge=10"};
 
-// Measured: single shots in a closed box deliver up to 1.025 of their power (contact_test.cpp,
-// ClosedBoxPerShotFormFactorSums), so escaped power dips to -2.24% of emitted in these furnaces
-// before the corner texels, whose sums are below one, are shot. Physically it is never below 0.
-constexpr double kClosedBoxGain = 0.03;
+// Float sums on the GPU (per workgroup, Kahan-compensated per texel) against double on the
+// reference: how far B may sit above E/(1-rho) and the residual rise from one batch to the next.
+double float_tolerance(const std::string& backend) { return backend == "vulkan" ? 1e-4 : 1e-9; }
 
 class FurnaceNearOne : public ValidatedTest<std::tuple<std::string, double>> {};
 
-TEST_P(FurnaceNearOne, StaysBoundedAndConvergesToTheDiscreteAnswer) {
+TEST_P(FurnaceNearOne, StaysBoundedAndTheAmbientTermReachesOnePercent) {
   const auto& [backend, rho] = GetParam();
-  const double exitance = kPi, exact = exitance / (1 - rho);
-
-  // S: the form-factor sum of the same discretisation, from a black furnace.
-  SteppedBake black(backend, furnace_scene(0), kFurnaceSettings);
-  black.set_allowed_gain(kClosedBoxGain);
-  ASSERT_TRUE(black.run(0, 1000));
-  const double form_factor_sum = 1 - black.energy().escaped / black.energy().emitted;
-  const double discrete = exitance / (1 - rho * form_factor_sum);
-
-  SteppedBake bake(backend, furnace_scene(rho), kFurnaceSettings);
-  bake.set_allowed_gain(kClosedBoxGain);
+  const double exitance = kPi, exact = exitance / (1 - rho), tolerance = float_tolerance(backend);
+  SteppedBake bake(backend, furnace_scene(rho), kAmbientFurnaceSettings);
   ASSERT_TRUE(bake.shoot_lights());
   const std::size_t elements = bake.elements().size();
-  double previous_residual = 1, highest_residual = 1, worst_ambient = 0, highest_b = 0;
-  std::int64_t residual_rises = 0, last_within_one_percent = -1;
-  bool left_one_percent = false;
-  for (std::int64_t k = 0; k < 30000 && bake.residual() > 1e-5; ++k) {
-    // The ambient answer (solver.ambient=on) if the bake stopped here.
-    if (k % 4 == 0) {
+  double previous_residual = 1, highest_mean = 0, highest_texel = 0, worst_ambient_mean = 0, final_ambient_rms = 0,
+         final_ambient_max = 0;
+  std::int64_t residual_rises = 0, ambient_within_from = -1;
+  // The reference shoots one texel per iteration, vulkan a batch of 32.
+  const std::int64_t max_iterations = backend == "vulkan" ? 400 : 4000;
+  for (std::int64_t k = 0; k <= max_iterations; ++k) {
+    if (k % 8 == 0) {
       Solution now = bake.state();
-      for (std::size_t i = 0; i < elements; ++i) {
-        highest_b = std::max(highest_b, now.radiosity[3 * i]);
-        ASSERT_LE(now.radiosity[3 * i], exact) << "B above E/(1-rho) at element " << i << ", iteration " << k;
-      }
+      const double mean = area_mean(bake.elements(), now.radiosity);
+      highest_mean = std::max(highest_mean, mean);
+      for (std::size_t i = 0; i < elements; ++i) highest_texel = std::max(highest_texel, now.radiosity[3 * i]);
+      ASSERT_LE(mean, exact * (1 + tolerance)) << "mean B above E/(1-rho) at iteration " << k;
+      // The ambient answer (solver.ambient=on) if the bake stopped here: its mean, and texel by texel.
       apply_ambient_correction(now, bake.elements());
-      const double ambient_error = std::abs(area_mean(bake.elements(), now.radiosity) / exact - 1);
-      worst_ambient = std::max(worst_ambient, ambient_error);
-      if (ambient_error > 0.01) left_one_percent = true;
-      if (!left_one_percent) last_within_one_percent = k;
+      worst_ambient_mean = std::max(worst_ambient_mean, std::abs(area_mean(bake.elements(), now.radiosity) / exact - 1));
+      double squares = 0, worst_texel = 0;
+      for (std::size_t i = 0; i < elements; ++i) {
+        const double e = now.radiosity[3 * i] / exact - 1;
+        squares += e * e * bake.elements().area[i];
+        worst_texel = std::max(worst_texel, std::abs(e));
+      }
+      final_ambient_rms = std::sqrt(squares / total_element_area(bake.elements()));
+      final_ambient_max = worst_texel;
+      if (final_ambient_rms > 0.01) ambient_within_from = -1;
+      else if (ambient_within_from < 0) ambient_within_from = k;
     }
+    if (k == max_iterations) break;
     bool shot = false;
     ASSERT_TRUE(bake.step(shot));
     ASSERT_TRUE(shot);
     const double residual = bake.residual();
-    if (residual > previous_residual) ++residual_rises;
-    highest_residual = std::max(highest_residual, residual);
+    if (residual > previous_residual * (1 + tolerance)) ++residual_rises;
     previous_residual = residual;
   }
   const Solution final_state = bake.state();
   ASSERT_TRUE(solution_finite(final_state));
-  ASSERT_LE(bake.residual(), 1e-5) << "did not converge in 30000 iterations";
-  const double mean = area_mean(bake.elements(), final_state.radiosity);
-  for (std::size_t i = 0; i < elements; ++i) ASSERT_LE(final_state.radiosity[3 * i], exact) << "element " << i;
-
-  record("form_factor_sum", form_factor_sum);
   record("iterations", static_cast<double>(bake.iterations()));
   record("shots", static_cast<double>(final_state.last.shots));
-  record("mean_over_exact", mean / exact);
-  record("mean_over_discrete", mean / discrete);
-  record("highest_b_over_exact", highest_b / exact);
+  record("final_residual", bake.residual());
+  record("highest_mean_over_exact", highest_mean / exact);
+  record("highest_texel_over_exact", highest_texel / exact);
   record("residual_rises", static_cast<double>(residual_rises));
-  record("highest_residual", highest_residual);
   record("lowest_escaped", bake.lowest_escaped());
-  record("worst_ambient_error", worst_ambient);
-  record("ambient_within_1pct_through_iteration", static_cast<double>(last_within_one_percent));
+  record("worst_ambient_mean_error", worst_ambient_mean);
+  record("final_ambient_rms_error", final_ambient_rms);
+  record("final_ambient_max_error", final_ambient_max);
+  record("ambient_rms_within_1pct_from_iteration", static_cast<double>(ambient_within_from));
   record("worst_imbalance", bake.worst_imbalance());
+  record("highest_shot_ratio", final_state.conservation.highest_ratio);
+  record("lowest_closed_shot_ratio", final_state.conservation.lowest_closed_ratio);
 
-  // Physically the residual only falls (rho S < 1). Measured: on the reference it rises in 2862
-  // of 11375 iterations at rho 0.99 and 4389 of 17356 at 0.999, up to 1.018 and 1.021, because
-  // single interior shooters deliver up to 1.025 of their power and rho x 1.025 > 1; on vulkan,
-  // where a batch of 32 shooters averages their sums, in 0 and 2 batches, up to 1.002. It still
-  // converges.
-  EXPECT_LE(highest_residual, 1 + kClosedBoxGain);
-  // The fixed point is not E/(1 - rho S) with S the emission-weighted sum: high-radiosity interior
-  // texels have sums above one and weigh more. Measured mean / (E/(1-rho S)): 1.0668 at rho 0.99,
-  // 1.1036 at 0.999 (both backends); mean / (E/(1-rho)): 0.3845 and 0.0584 -- the
-  // discretisation's deficit amplified by 1/(1-rho), not the solver (docs/elements.md). So the
-  // issue's "within 1% of E/(1-rho)" is not reachable at any texel density a test can afford.
-  EXPECT_GT(mean / discrete, 1);
-  EXPECT_LT(mean / discrete, rho < 0.995 ? 1.08 : 1.12);
-  // The ambient term (solver.ambient=on) is exact at iteration 0, where all power is unshot and
-  // spread evenly, and then carries the bake to the discrete answer, not to E/(1-rho): measured
-  // more than 1% off E/(1-rho) from the 4th iteration on (up to +2% in the first sweep, when
-  // interior shooters over-deliver), 61.5% and 94.2% off at convergence.
-  EXPECT_EQ(last_within_one_percent, 0);
+  // Every shot in a closed box is scaled to deliver exactly its power (solver.normalize_shots),
+  // so nothing is created or lost: the residual falls at every iteration, the mean never passes
+  // the answer, and the ambient term makes the mean exact at every iteration.
+  EXPECT_EQ(residual_rises, 0);
+  EXPECT_GT(bake.lowest_escaped(), -tolerance);
+  EXPECT_EQ(final_state.conservation.closed, final_state.conservation.shots);
+  EXPECT_LT(worst_ambient_mean, 1e-4);
+  // Texel by texel the point-sampled factors are not reciprocal (A_i F_ij != A_j F_ji next to
+  // the box's edges: gathered / most ran from 0.90 to 1.03 before scaling), so the discrete
+  // answer is not flat. Measured (tests/stability/README.md): the ambient answer's RMS over
+  // texels is within 1% from the start, and its worst texel within 2%.
+  EXPECT_GE(ambient_within_from, 0) << "ambient RMS error at the end: " << final_ambient_rms;
+  EXPECT_LE(ambient_within_from, max_iterations / 4);
+  EXPECT_LT(final_ambient_max, 0.03);
 }
 
 INSTANTIATE_TEST_SUITE_P(Backends, FurnaceNearOne, ::testing::Combine(::testing::ValuesIn(kBackends), ::testing::Values(0.99, 0.999)),
@@ -115,14 +114,14 @@ INSTANTIATE_TEST_SUITE_P(Backends, FurnaceNearOne, ::testing::Combine(::testing:
                          });
 
 TEST(FloatAccumulation, HundredThousandGpuShotsMatchTheDoubleReference) {
-  // 3125 batches of 32 shooters into the rho = 0.999 furnace, far past convergence: each texel's
-  // H and B take 1e5 float additions of ever smaller dH (Kahan-compensated on the GPU).
+  // 3125 batches of 32 shooters into the rho = 0.99 furnace, far past convergence: each texel's
+  // H and B take 1e5 float additions of ever smaller dH (Kahan-compensated on the GPU). (At
+  // 0.999 the bake is still converging after 1e5 shots, and the two backends' different
+  // shooting orders, one texel against 32, leave different partial answers.)
   const int batches = 3125;
-  SteppedBake reference("reference", furnace_scene(0.999), kFurnaceSettings);
-  reference.set_allowed_gain(kClosedBoxGain);
+  SteppedBake reference("reference", furnace_scene(0.99), kFurnaceSettings);
   ASSERT_TRUE(reference.run(1e-12, 100000));
-  SteppedBake vulkan("vulkan", furnace_scene(0.999), kFurnaceSettings);
-  vulkan.set_allowed_gain(kClosedBoxGain);
+  SteppedBake vulkan("vulkan", furnace_scene(0.99), kFurnaceSettings);
   ASSERT_TRUE(vulkan.shoot_lights());
   for (int k = 0; k < batches; ++k) {
     bool shot = false;

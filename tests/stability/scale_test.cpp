@@ -93,8 +93,9 @@ TEST_P(Scale, SizeAndPositionDoNotChangeTheAnswer) {
   ASSERT_TRUE(unit.run(1e-2, 2000));
   ASSERT_TRUE(solution_finite(unit.state()));
   // The issue asks for 1% everywhere. Measured worst surface-mean differences (reference,
-  // vulkan): millimetre 0.16%, 3.8%; ten_km 0.16%, 0.014%; far 4.1%, 0.49%; far_ten_km 0.014%,
-  // 4.6%. Where a backend misses 1% the bound below is the measured value with some margin, so
+  // vulkan): millimetre 0.26%, 4.2%; ten_km 0.17%, 0.009%; far 4.2%, 0.55%; far_ten_km 0.011%,
+  // 4.6%. On vulkan the surfaces off are the block's sides facing the green and the back wall
+  // (H 0.072 against 0.076), at residual 1e-2 and 1e-3 alike, so not the shooting order. Where a backend misses 1% the bound below is the measured value with some margin, so
   // the test documents the limitation (see the report) and catches it getting worse.
   // - far, reference: a 1 m box 1e5 m out keeps its element positions in float (7.8 mm steps)
   //   and its ray offset is 4e-7 x the extent = 4 cm (surface_offset in solver.cpp).

@@ -93,15 +93,15 @@ double furnace_form_factor_sum(const std::string& backend) {
 
 class Furnace : public BackendTest {};
 
-TEST_P(Furnace, FormFactorsOfAClosedBoxSumToOne) { EXPECT_NEAR(furnace_form_factor_sum(backend()), 1, 0.01); }
+TEST_P(Furnace, FormFactorsOfAClosedBoxSumToOne) { EXPECT_NEAR(furnace_form_factor_sum(backend()), 1, 1e-5); }
 
 class FurnaceReflectance : public ValidatedTest<std::tuple<std::string, double>> {};
 
 TEST_P(FurnaceReflectance, ClosedBoxReachesEOverOneMinusRho) {
-  // Every face emits E and reflects rho: B = E / (1 - rho) everywhere. The discrete system's own
-  // answer is E / (1 - rho S) with S the form-factor sum measured above; the solver must reach
-  // that closely, and the exact answer within the discretisation error, which 1 / (1 - rho)
-  // amplifies (docs/elements.md).
+  // Every face emits E and reflects rho: B = E / (1 - rho) everywhere. Every shot in the closed
+  // box is scaled to deliver exactly its power (solver.normalize_shots), so S = 1 above and the
+  // mean reaches E / (1 - rho) to the stop residual. Texel by texel the point-sampled factors are
+  // not reciprocal next to the edges, so single texels may sit a little above or below it.
   const auto& [backend, rho] = GetParam();
   const BakeResult r = furnace(backend, rho);
   ASSERT_EQ(r.solution.stop_reason, StopReason::converged);
@@ -109,7 +109,6 @@ TEST_P(FurnaceReflectance, ClosedBoxReachesEOverOneMinusRho) {
   double worst = 0, mean = 0, area = 0;
   for (std::size_t i = 0; i < r.elements.size(); ++i) {
     const double b_i = r.solution.radiosity[3 * i];
-    ASSERT_LE(b_i, exact * (1 + (backend == "vulkan" ? 1e-5 : 1e-9))) << "B above E/(1-rho) at element " << i;
     worst = std::max(worst, std::abs(b_i - exact) / exact);
     mean += b_i * r.elements.area[i];
     area += r.elements.area[i];
@@ -117,9 +116,11 @@ TEST_P(FurnaceReflectance, ClosedBoxReachesEOverOneMinusRho) {
   mean /= area;
   RecordProperty("worst_relative_error", std::to_string(worst));
   RecordProperty("mean_over_exact", std::to_string(mean / exact));
-  EXPECT_NEAR(mean / discrete, 1, 0.01);
-  EXPECT_NEAR(mean / exact, 1, rho < 0.7 ? 0.015 : 0.075);
-  EXPECT_LT(worst, rho < 0.7 ? 0.05 : 0.15);
+  // Measured, identical on both backends: mean / exact 1.000000 at rho 0.5 and 0.999999 at 0.9;
+  // worst texel 0.75% and 1.7% off (it was 5% and 15% before shots were normalised).
+  EXPECT_NEAR(mean / discrete, 1, 1e-4);
+  EXPECT_NEAR(mean / exact, 1, 1e-4);
+  EXPECT_LT(worst, rho < 0.7 ? 0.01 : 0.025);
 }
 
 INSTANTIATE_TEST_SUITE_P(Backends, FurnaceReflectance, ::testing::Combine(::testing::ValuesIn(kBackends), ::testing::Values(0.5, 0.9)),

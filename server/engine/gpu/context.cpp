@@ -92,12 +92,14 @@ Context::Context(const ContextOptions& options) {
   queue_family_ = static_cast<std::uint32_t>(family - families.begin());
   if (family->timestampValidBits > 0) timestamp_period_ns_ = properties.limits.timestampPeriod;
 
-  // The visibility pass clips at the shooter's plane (clip distances) and marks the triangles it
-  // sees from the fragment shader (fragment stores and atomics).
+  // The visibility pass cuts triangles by the angle they subtend (tessellation shaders), clips at
+  // the shooter's plane (clip distances) and marks the triangles it sees from the fragment shader
+  // (fragment stores and atomics).
   const vk::PhysicalDeviceFeatures available = physical_.getFeatures();
-  if (!available.shaderClipDistance || !available.fragmentStoresAndAtomics)
-    throw VulkanError(device_name_ + ": needs shaderClipDistance and fragmentStoresAndAtomics");
-  const vk::PhysicalDeviceFeatures features{.fragmentStoresAndAtomics = VK_TRUE, .shaderClipDistance = VK_TRUE};
+  if (!available.tessellationShader || !available.shaderClipDistance || !available.fragmentStoresAndAtomics)
+    throw VulkanError(device_name_ + ": needs tessellationShader, shaderClipDistance and fragmentStoresAndAtomics");
+  const vk::PhysicalDeviceFeatures features{
+      .tessellationShader = VK_TRUE, .fragmentStoresAndAtomics = VK_TRUE, .shaderClipDistance = VK_TRUE};
   const float priority = 1.0f;
   const vk::DeviceQueueCreateInfo queue_info{.queueFamilyIndex = queue_family_, .queueCount = 1, .pQueuePriorities = &priority};
   device_ = vk::raii::Device(physical_, vk::DeviceCreateInfo{.queueCreateInfoCount = 1, .pQueueCreateInfos = &queue_info,

@@ -1,6 +1,7 @@
-// The receiver pass (shaders/receivers.comp.glsl): every texel element gathers the form factors
-// (or Lambert's law) of the batch's shooters, tests itself against each shooter's visibility map,
-// and adds the light to its irradiance, radiosity and unshot radiosity.
+// The receiver pass (shaders/receivers.comp.glsl): every texel element computes the form factor
+// (or Lambert's law) of each of the batch's shooters and tests itself against the shooter's
+// visibility map. The factors, and per workgroup their area-weighted sums, go to buffers that
+// ShotScalePass and ShotApplyPass read.
 #pragma once
 
 #include "context.h"
@@ -18,6 +19,7 @@ struct ElementBuffers {
   Buffer reflectance;    // rgb
   Buffer triangle;       // uint: the scene triangle with the texel's largest piece
   Buffer triangle_width; // float per scene triangle: its smallest altitude, for culling
+  Buffer triangle_two_sided;  // uint per scene triangle: 1 if its material is double-sided
   Buffer area;           // float, for the selection pass
   Buffer irradiance, irradiance_compensation;  // rgb H and its Kahan compensation
   Buffer radiosity, radiosity_compensation;    // rgb B and its Kahan compensation
@@ -26,21 +28,23 @@ struct ElementBuffers {
 
 class ReceiverPass {
  public:
+  // Room for `max_shooters` factors per element.
   ReceiverPass(const Context& context, const Buffer& shooters, const ElementBuffers& elements, std::uint32_t element_count,
-               const VisibilityPass& visibility);
+               std::uint32_t max_shooters, const VisibilityPass& visibility);
 
-  // Records the dispatch and a barrier making its writes visible to the selection pass and the host.
+  // Records the dispatch and a barrier making its writes visible to the next compute pass.
   void record(const vk::raii::CommandBuffer& cmd, const ReceiverPush& push) const;
 
-  // After the submission: the power the batch delivered to all receivers, W.
-  double delivered_power() const;
+  const Buffer& shot_factor() const { return shot_factor_; }        // float [slot * element_count + j]
+  const Buffer& group_gathered() const { return group_gathered_; }  // float [group * GPU_MAX_BATCH + slot]
+  std::uint32_t group_count() const { return groups_; }
 
  private:
   std::uint32_t groups_;
   DescriptorSet set_;
   vk::raii::PipelineLayout pipeline_layout_ = nullptr;
   vk::raii::Pipeline pipeline_ = nullptr;
-  Buffer group_delivered_;
+  Buffer shot_factor_, group_gathered_;
 };
 
 }  // namespace radbake::gpu

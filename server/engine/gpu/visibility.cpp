@@ -4,6 +4,8 @@
 
 #include "gpu_shared.h"
 #include "shaders/visibility.frag.h"
+#include "shaders/visibility.tesc.h"
+#include "shaders/visibility.tese.h"
 #include "shaders/visibility.vert.h"
 
 namespace radbake::gpu {
@@ -25,11 +27,12 @@ vk::raii::ImageView make_view(const Context& context, vk::Image image, vk::Forma
 }  // namespace
 
 VisibilityPass::VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
-                               std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters)
+                               std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle)
     : resolution_(resolution),
       layers_(layers),
+      max_edge_angle_(max_edge_angle),
       vertex_count_(static_cast<std::uint32_t>(vertices.size())),
-      set_(context, {Binding{.stages = vk::ShaderStageFlagBits::eVertex | vk::ShaderStageFlagBits::eFragment},
+      set_(context, {Binding{.stages = kPushStages},
                      Binding{.stages = vk::ShaderStageFlagBits::eFragment}, Binding{.stages = vk::ShaderStageFlagBits::eFragment}}) {
   if (layers == 0 || layers > GPU_MAX_BATCH) throw VulkanError("visibility: batch must be 1 to 32 shooters");
   const auto& device = context.device();
@@ -94,12 +97,16 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
                                                                  .height = resolution, .layers = 1});
   }
 
-  pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eVertex | vk::ShaderStageFlagBits::eFragment,
-                                          sizeof(VisibilityPush));
+  pipeline_layout_ = make_pipeline_layout(context, set_, kPushStages, sizeof(VisibilityPush));
   const vk::raii::ShaderModule vertex_shader = context.create_shader(visibility_vert_spv);
+  const vk::raii::ShaderModule control_shader = context.create_shader(visibility_tesc_spv);
+  const vk::raii::ShaderModule evaluation_shader = context.create_shader(visibility_tese_spv);
   const vk::raii::ShaderModule fragment_shader = context.create_shader(visibility_frag_spv);
-  const std::array<vk::PipelineShaderStageCreateInfo, 2> stages = {
+  const std::array<vk::PipelineShaderStageCreateInfo, 4> stages = {
       vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eVertex, .module = *vertex_shader, .pName = "main"},
+      vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eTessellationControl, .module = *control_shader, .pName = "main"},
+      vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eTessellationEvaluation, .module = *evaluation_shader,
+                                        .pName = "main"},
       vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eFragment, .module = *fragment_shader, .pName = "main"}};
   const vk::VertexInputBindingDescription binding{.binding = 0, .stride = sizeof(VisibilityVertex), .inputRate = vk::VertexInputRate::eVertex};
   const std::array<vk::VertexInputAttributeDescription, 2> attributes = {
@@ -109,7 +116,9 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   const vk::PipelineVertexInputStateCreateInfo vertex_input{.vertexBindingDescriptionCount = 1, .pVertexBindingDescriptions = &binding,
                                                             .vertexAttributeDescriptionCount = attributes.size(),
                                                             .pVertexAttributeDescriptions = attributes.data()};
-  const vk::PipelineInputAssemblyStateCreateInfo assembly{.topology = vk::PrimitiveTopology::eTriangleList};
+  // Each scene triangle is one 3-point patch, cut per shooter by visibility.tesc.glsl.
+  const vk::PipelineInputAssemblyStateCreateInfo assembly{.topology = vk::PrimitiveTopology::ePatchList};
+  const vk::PipelineTessellationStateCreateInfo tessellation{.patchControlPoints = 3};
   const vk::Viewport viewport{.x = 0, .y = 0, .width = float(resolution), .height = float(resolution), .minDepth = 0, .maxDepth = 1};
   const vk::Rect2D scissor{.offset = {0, 0}, .extent = {resolution, resolution}};
   const vk::PipelineViewportStateCreateInfo viewport_state{.viewportCount = 1, .pViewports = &viewport, .scissorCount = 1,
@@ -125,6 +134,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   pipeline_ = vk::raii::Pipeline(device, nullptr,
                                  vk::GraphicsPipelineCreateInfo{.stageCount = stages.size(), .pStages = stages.data(),
                                                                 .pVertexInputState = &vertex_input, .pInputAssemblyState = &assembly,
+                                                                .pTessellationState = &tessellation,
                                                                 .pViewportState = &viewport_state, .pRasterizationState = &raster,
                                                                 .pMultisampleState = &multisample, .pDepthStencilState = &depth_state,
                                                                 .pColorBlendState = &blend, .layout = *pipeline_layout_,
@@ -169,8 +179,8 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
                         vk::SubpassContents::eInline);
     cmd.bindPipeline(vk::PipelineBindPoint::eGraphics, *pipeline_);
     cmd.bindDescriptorSets(vk::PipelineBindPoint::eGraphics, *pipeline_layout_, 0, set_.set(), nullptr);
-    const VisibilityPush push{.slot = slot, .map_resolution = resolution_, .pad0 = 0, .pad1 = 0};
-    cmd.pushConstants<VisibilityPush>(*pipeline_layout_, vk::ShaderStageFlagBits::eVertex | vk::ShaderStageFlagBits::eFragment, 0, push);
+    const VisibilityPush push{.slot = slot, .map_resolution = resolution_, .max_edge_angle = max_edge_angle_, .pad0 = 0};
+    cmd.pushConstants<VisibilityPush>(*pipeline_layout_, kPushStages, 0, push);
     cmd.bindVertexBuffers(0, *vertices_.buffer, offset);
     if (vertex_count_ > 0) cmd.draw(vertex_count_, 1, 0, 0);
     cmd.endRenderPass();

@@ -19,9 +19,10 @@ struct VisibilityVertex {
 class VisibilityPass {
  public:
   // `shooters` holds up to `layers` Shooter structs; `planes` one vec4 (unit normal, n . p) per
-  // scene triangle, which also sizes the mask.
+  // scene triangle, which also sizes the mask. `vertices` is a triangle list; each triangle is
+  // cut, per shooter, until no edge segment subtends more than `max_edge_angle` radians.
   VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
-                 std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters);
+                 std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle);
 
   // Clears the mask and renders shooters 0 .. shooter_count-1, then makes the maps and the mask
   // visible to compute shaders.
@@ -36,9 +37,15 @@ class VisibilityPass {
 
   static constexpr vk::Format kDepthFormat = vk::Format::eD32Sfloat;
   static constexpr vk::Format kIdFormat = vk::Format::eR32Uint;
+  // Every stage reads the shooter (binding 0) and the push constants.
+  static constexpr vk::ShaderStageFlags kPushStages = vk::ShaderStageFlagBits::eVertex | vk::ShaderStageFlagBits::eTessellationControl |
+                                                      vk::ShaderStageFlagBits::eTessellationEvaluation |
+                                                      vk::ShaderStageFlagBits::eFragment;
 
  private:
-  std::uint32_t resolution_, layers_, vertex_count_;
+  std::uint32_t resolution_, layers_;
+  float max_edge_angle_;
+  std::uint32_t vertex_count_;
   DescriptorSet set_;
   Buffer vertices_, planes_, visible_mask_;
   Context::Image depth_, id_;

@@ -1,0 +1,31 @@
+// The apply pass (shaders/shot_apply.comp.glsl): the batch's scaled light added to every
+// receiver's irradiance, radiosity and unshot radiosity, and the power delivered.
+#pragma once
+
+#include "context.h"
+#include "descriptors.h"
+#include "receivers.h"
+#include "shot_scale.h"
+
+namespace radbake::gpu {
+
+class ShotApplyPass {
+ public:
+  ShotApplyPass(const Context& context, const Buffer& shooters, const ElementBuffers& elements, std::uint32_t element_count,
+                const ReceiverPass& receivers, const ShotScalePass& scales);
+
+  // Records the dispatch and a barrier making its writes visible to the selection pass and the host.
+  void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const;
+
+  // After the submission: the power the batch delivered to all receivers, W.
+  double delivered_power() const;
+
+ private:
+  std::uint32_t element_count_, groups_;
+  DescriptorSet set_;
+  vk::raii::PipelineLayout pipeline_layout_ = nullptr;
+  vk::raii::Pipeline pipeline_ = nullptr;
+  Buffer group_delivered_;
+};
+
+}  // namespace radbake::gpu

@@ -1,0 +1,40 @@
+#include "shot_scale.h"
+
+#include "gpu_shared.h"
+#include "shaders/shot_scale.comp.h"
+
+namespace radbake::gpu {
+
+static_assert(sizeof(ShotScale) == sizeof(vec4));
+
+ShotScalePass::ShotScalePass(const Context& context, const Buffer& shooters, const ReceiverPass& receivers,
+                             const VisibilityPass& visibility, const Buffer& triangle_two_sided, std::uint32_t max_shooters,
+                             bool normalize)
+    : group_count_(receivers.group_count()),
+      resolution_(visibility.resolution()),
+      normalize_(normalize),
+      set_(context, {Binding{}, Binding{}, Binding{.type = vk::DescriptorType::eCombinedImageSampler}, Binding{}, Binding{}, Binding{}}) {
+  pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ShotScalePush));
+  pipeline_ = make_compute_pipeline(context, pipeline_layout_, shot_scale_comp_spv);
+  scales_ = context.create_buffer(std::max<std::uint32_t>(max_shooters, 1) * sizeof(ShotScale));
+  set_.write_buffer(0, shooters);
+  set_.write_buffer(1, receivers.group_gathered());
+  set_.write_image(2, visibility.id_view(), visibility.sampler(), vk::ImageLayout::eShaderReadOnlyOptimal);
+  set_.write_buffer(3, scales_);
+  set_.write_buffer(4, visibility.planes());
+  set_.write_buffer(5, triangle_two_sided);
+}
+
+void ShotScalePass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const {
+  const ShotScalePush push{.group_count = group_count_, .map_resolution = resolution_, .normalize = normalize_ ? 1u : 0u, .pad0 = 0};
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *pipeline_);
+  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
+  cmd.pushConstants<ShotScalePush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
+  cmd.dispatch(shooter_count, 1, 1);
+  const vk::MemoryBarrier done{.srcAccessMask = vk::AccessFlagBits::eShaderWrite,
+                               .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eHostRead};
+  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader,
+                      vk::PipelineStageFlagBits::eComputeShader | vk::PipelineStageFlagBits::eHost, {}, done, nullptr, nullptr);
+}
+
+}  // namespace radbake::gpu

@@ -1,0 +1,43 @@
+// The conservation pass (shaders/shot_scale.comp.glsl): per shooter of a batch, the receivers'
+// gathered sum against the part of its hemisphere its visibility map shows covered, and the
+// factor its shot is scaled by (docs/gpu.md "Conservation").
+#pragma once
+
+#include "context.h"
+#include "descriptors.h"
+#include "receivers.h"
+#include "visibility.h"
+
+namespace radbake::gpu {
+
+// What one shooter's receivers gathered and may take (one vec4 on the GPU, gpu_shared.h).
+struct ShotScale {
+  float scale;     // every receiver's factor is multiplied by this
+  float gathered;  // sum of factor x area over receivers
+  float whole;     // what the shooter sends through this hemisphere, in the same unit
+  float closed;    // 1 if the map showed geometry all round
+};
+
+class ShotScalePass {
+ public:
+  // `triangle_two_sided`: a uint per scene triangle, 1 where its material is double-sided.
+  ShotScalePass(const Context& context, const Buffer& shooters, const ReceiverPass& receivers, const VisibilityPass& visibility,
+                const Buffer& triangle_two_sided, std::uint32_t max_shooters, bool normalize);
+
+  // Records one workgroup per shooter and a barrier to ShotApplyPass (and the host).
+  void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const;
+
+  const Buffer& scales() const { return scales_; }
+  // After the submission: slot `slot`'s result.
+  ShotScale scale(std::uint32_t slot) const { return scales_.as<const ShotScale>()[slot]; }
+
+ private:
+  std::uint32_t group_count_, resolution_;
+  bool normalize_;
+  DescriptorSet set_;
+  vk::raii::PipelineLayout pipeline_layout_ = nullptr;
+  vk::raii::Pipeline pipeline_ = nullptr;
+  Buffer scales_;
+};
+
+}  // namespace radbake::gpu

@@ -1,0 +1,120 @@
+#version 450
+// Conservation: how much of each shot may arrive. One workgroup per shooter of the batch.
+//
+// The receivers point-sample the form factor at texel centres, and next to a shooter (a floor
+// texel in a corner, a lamp under a ceiling) the sampled sum over receivers misses what the
+// shooter sends: a closed box gathered up to 1.025 of some shots and as little as 0.90 of
+// others, so highly reflective scenes gained or lost light with every bounce. So:
+//   - no shot delivers more than the shooter sends through its hemisphere: the factors are
+//     scaled down to that where they exceed it;
+//   - a shot whose visibility map is closed (receiving faces all round) delivers exactly that:
+//     the factors are scaled up or down to it, as a hemicube's pixels always add up to one.
+// Closed means that the pixels with no receiving face in their 3 x 3 neighbourhood (nothing, or
+// the back of a single-sided face, which absorbs what reaches it), leaving out the
+// disk's outer two pixels, weigh at most kOpenTolerance (1%) of the hemisphere by the receivers'
+// kernel (cos theta / pi for elements, solid angle for lights). A wall meeting the shooter's
+// plane 3 cm away leaves slivers of nothing at the horizon, where the rasteriser's straight
+// chords fall short of the wall's bent bottom edge (the edge passes the eye so closely that its
+// equal segments span ~70 degrees): a texel next to a box's edge counted 0.2% of its hemisphere
+// open and lost 5% per shot, a corner texel 0.6%. A real hole that small keeps the light that
+// should have escaped through it: at most 1% of that shot. An open map is not scaled up: what
+// it misses may have escaped, and a sub-pixel receiver may show in no pixel at all.
+// Directional lights (no near field, no hemisphere) keep scale 1.
+#extension GL_GOOGLE_include_directive : require
+#include "gpu_shared.h"
+
+layout(local_size_x = SHOT_SCALE_GROUP_SIZE) in;
+
+layout(std430, binding = 0) readonly buffer Shooters { Shooter shooters[]; };
+layout(std430, binding = 1) readonly buffer GroupGathered { float group_gathered[]; };  // [group * GPU_MAX_BATCH + slot]
+layout(binding = 2) uniform usampler2DArray id_maps;
+layout(std430, binding = 3) writeonly buffer ShotScales { vec4 shot_scale[]; };  // one per slot (gpu_shared.h)
+layout(std430, binding = 4) readonly buffer Planes { vec4 planes[]; };  // per scene triangle: unit normal, n . p
+layout(std430, binding = 5) readonly buffer TriangleTwoSided { uint triangle_two_sided[]; };
+
+layout(push_constant) uniform Push { ShotScalePush params; };
+
+#include "stereographic.h"
+
+shared float shared_gathered[SHOT_SCALE_GROUP_SIZE];
+shared float shared_open[SHOT_SCALE_GROUP_SIZE];
+shared float shared_all[SHOT_SCALE_GROUP_SIZE];
+
+const float kOpenTolerance = 1e-2;
+
+// Does the pixel show a face that receives light from the eye: a double-sided one, or the front
+// of a single-sided one? (The back of a single-sided face blocks light and absorbs it, so light
+// sent there is lost, not redistributed: a floor texel under a box sees only the box's backs.)
+bool shows_receiver(ivec2 pixel, uint slot, vec3 eye) {
+  const uint id = texelFetch(id_maps, ivec3(pixel, slot), 0).r;
+  if (id == 0xffffffffu) return false;
+  return triangle_two_sided[id] != 0u || dot(planes[id].xyz, eye) > planes[id].w;
+}
+
+bool near_receiver(ivec2 pixel, uint slot, int last, vec3 eye) {
+  if (shows_receiver(pixel, slot, eye)) return true;
+  for (int dy = -1; dy <= 1; ++dy)
+    for (int dx = -1; dx <= 1; ++dx)
+      if (shows_receiver(clamp(pixel + ivec2(dx, dy), ivec2(0), ivec2(last)), slot, eye)) return true;
+  return false;
+}
+
+void main() {
+  const uint slot = gl_WorkGroupID.x;
+  const uint lane = gl_LocalInvocationID.x;
+  const Shooter s = shooters[slot];
+  const uint type = s.info.x;
+
+  // The receivers' partial sums, with Kahan compensation: a million texels make 16k of them.
+  float gathered = 0.0, lost = 0.0;
+  for (uint g = lane; g < params.group_count; g += SHOT_SCALE_GROUP_SIZE) {
+    precise float y = group_gathered[g * GPU_MAX_BATCH + slot] - lost;
+    precise float t = gathered + y;
+    lost = (t - gathered) - y;
+    gathered = t;
+  }
+
+  // Open and total weight of the pixels inside the unit disk (the hemisphere), from one pixel in
+  // every step x step block: a 64 x 64 sample of the map is plenty for a 1% tolerance, and
+  // reading all of a 256 x 256 map for 32 shooters cost 8 times the receivers themselves.
+  float open = 0.0, all = 0.0;
+  const uint res = params.map_resolution;
+  const uint step = max(1u, res / 64u), samples = res / step;
+  const float inner_rim = 1.0 - 4.0 / float(res), inner_rim2 = inner_rim * inner_rim;
+  const vec3 eye = shooter_eye(s);
+  if (type != SHOOTER_DIRECTIONAL) {
+    for (uint p = lane; p < samples * samples; p += SHOT_SCALE_GROUP_SIZE) {
+      const ivec2 pixel = ivec2(p % samples, p / samples) * int(step) + int(step / 2u);
+      const vec2 xy = pixel_centre(vec2(pixel), float(res));
+      const float q = dot(xy, xy);
+      if (q >= 1.0) continue;
+      // Per unit of map area: solid angle 4 / (1 + q)^2; cos(theta) = (1 - q) / (1 + q).
+      const float solid = 1.0 / ((1.0 + q) * (1.0 + q));
+      const float weight = type == SHOOTER_ELEMENT ? solid * (1.0 - q) / (1.0 + q) : solid;
+      all += weight;
+      if (q < inner_rim2 && !near_receiver(pixel, slot, int(res) - 1, eye)) open += weight;
+    }
+  }
+  shared_gathered[lane] = gathered;
+  shared_open[lane] = open;
+  shared_all[lane] = all;
+  barrier();
+  for (uint stride = SHOT_SCALE_GROUP_SIZE / 2; stride > 0; stride >>= 1) {
+    if (lane < stride) {
+      shared_gathered[lane] += shared_gathered[lane + stride];
+      shared_open[lane] += shared_open[lane + stride];
+      shared_all[lane] += shared_all[lane + stride];
+    }
+    barrier();
+  }
+  if (lane != 0) return;
+  const float total_gathered = shared_gathered[0];
+  // What the shooter sends through this hemisphere, in the receivers' unit: w_i A_i for an
+  // element (its form factor to everything is 1), the falloff's integral for a light.
+  const float whole = type == SHOOTER_ELEMENT ? s.axis_y.w * s.axis_z.w : s.spot_extra.w;
+  const bool closed = type != SHOOTER_DIRECTIONAL && shared_all[0] > 0.0 && shared_open[0] <= kOpenTolerance * shared_all[0];
+  float scale = 1.0;
+  if (params.normalize != 0u && type != SHOOTER_DIRECTIONAL && total_gathered > 0.0)
+    scale = closed ? whole / total_gathered : min(1.0, whole / total_gathered);
+  shot_scale[slot] = vec4(scale, total_gathered, whole, closed ? 1.0 : 0.0);
+}

@@ -1,0 +1,63 @@
+#version 450
+// Visibility, tessellation control: how finely to cut each triangle for this shooter.
+//
+// The stereographic map bends straight edges into circle arcs, and the rasteriser draws chords:
+// a piece spanning a radians as seen from the eye misplaces its edges by about a^2 / 8 radians.
+// Each edge is cut into ceil(angle it subtends / max_edge_angle) equal segments. The count
+// depends on the edge's two end points only, so two triangles sharing an edge cut it alike and
+// no crack opens between them. Near the shooter (a wall meeting the floor under an element, a
+// lamp 0.3 m from a wall) edges subtend up to pi and are cut finely; far away they stay whole.
+// Equal segments of an edge passing close to the eye still subtend more than the rest (up to
+// ~70 degrees for a texel 3 cm from a wall); where that matters, at the clipped rim, the
+// receivers look up from inside it and the closed-map test leaves it out. Cutting by the edge's
+// distance instead (L / (d max_edge_angle)) made every nearby edge 64 segments: 12 times the time.
+// Triangles wholly behind the clip plane are dropped here (outer level 0).
+#extension GL_GOOGLE_include_directive : require
+#include "gpu_shared.h"
+
+layout(vertices = 3) out;
+
+layout(location = 0) in vec3 in_position[];
+layout(location = 1) flat in uint in_triangle[];
+
+layout(location = 0) out vec3 out_position[];
+layout(location = 1) patch out uint patch_triangle;
+
+layout(std430, binding = 0) readonly buffer Shooters { Shooter shooters[]; };
+layout(push_constant) uniform Push { VisibilityPush params; };
+
+#include "stereographic.h"
+
+// Segments for the edge from a to b (shooter frame, the eye at the origin): by the angle between
+// their directions, computed stably for nearly equal and nearly opposite ones.
+float edge_level(vec3 a, vec3 b) {
+  const vec3 da = a / max(length(a), 1e-30), db = b / max(length(b), 1e-30);
+  const float angle = 2.0 * asin(clamp(0.5 * length(da - db), 0.0, 1.0));
+  return clamp(ceil(angle / params.max_edge_angle), 1.0, 64.0);
+}
+
+void main() {
+  out_position[gl_InvocationID] = in_position[gl_InvocationID];
+  if (gl_InvocationID != 0) return;
+  patch_triangle = in_triangle[0];
+  const Shooter s = shooters[params.slot];
+  vec3 local[3];
+  for (int k = 0; k < 3; ++k) local[k] = to_shooter_frame(s, in_position[k]);
+  const bool directional = s.info.x == SHOOTER_DIRECTIONAL;
+  // Wholly behind the plane through the eye (the shooter's own surface among them): nothing of
+  // it reaches the hemisphere's map.
+  if (!directional && local[0].z < 0.0 && local[1].z < 0.0 && local[2].z < 0.0) {
+    gl_TessLevelOuter[0] = gl_TessLevelOuter[1] = gl_TessLevelOuter[2] = 0.0;
+    gl_TessLevelInner[0] = 0.0;
+    return;
+  }
+  // Outer level i is the edge opposite vertex i. An orthographic map bends nothing.
+  float finest = 1.0;
+  for (int i = 0; i < 3; ++i) {
+    const int a = (i + 1) % 3, b = (i + 2) % 3;
+    const float level = directional ? 1.0 : edge_level(local[a], local[b]);
+    gl_TessLevelOuter[i] = level;
+    finest = max(finest, level);
+  }
+  gl_TessLevelInner[0] = finest;
+}
