@@ -156,31 +156,42 @@ struct ReferenceSolver::Impl {
     bool closed = false;
   };
   static constexpr int kCoverageGrid = 64;
+  // The rays go in kCoverageRounds interleaved rounds, each spread over the whole disk, and stop
+  // as soon as the open weight passes 1%: an open scene (the Cornell box's missing wall) is
+  // decided after the first round. The open weight only grows, so stopping early gives the
+  // answer all the rays would.
+  static constexpr int kCoverageRounds = 8;
   Coverage hemisphere_coverage(Vec3 eye, Vec3 axis, bool cosine, double whole) const {
     Vec3 t, b;
     orthonormal_basis(axis, t, b);
     const int g = kCoverageGrid;
     const double far = 4 * scene.diagonal() + 1;
-    std::vector<signed char> hit(g * g, 0);
-#pragma omp parallel for schedule(static)
-    for (int p = 0; p < g * g; ++p) {
-      const double x = (p % g + 0.5) / g * 2 - 1, y = (p / g + 0.5) / g * 2 - 1, q = x * x + y * y;
-      if (q >= 1) continue;
-      const Vec3 d = (t * (2 * x) + b * (2 * y) + axis * (1 - q)) / (1 + q);
-      hit[p] = receives_along(eye, d, far);
-    }
     const double inner_rim = 1 - 4.0 / g;
-    double open = 0, all = 0;
-    for (int p = 0; p < g * g; ++p) {
-      const int px = p % g, py = p / g;
-      const double x = (px + 0.5) / g * 2 - 1, y = (py + 0.5) / g * 2 - 1, q = x * x + y * y;
-      if (q >= 1) continue;
+    const auto cell = [g](int p) { return std::array<double, 2>{(p % g + 0.5) / g * 2 - 1, (p / g + 0.5) / g * 2 - 1}; };
+    const auto weight_of = [cosine](double q) {
       const double solid = 1 / ((1 + q) * (1 + q));
-      const double weight = cosine ? solid * (1 - q) / (1 + q) : solid;
-      all += weight;
-      if (q < inner_rim * inner_rim && !hit[p]) open += weight;
+      return cosine ? solid * (1 - q) / (1 + q) : solid;
+    };
+    double all = 0;
+    for (int p = 0; p < g * g; ++p) {
+      const auto [x, y] = cell(p);
+      if (const double q = x * x + y * y; q < 1) all += weight_of(q);
     }
-    return {whole, all > 0 && open <= 1e-2 * all};
+    const double open_limit = 1e-2 * all;
+    double open = 0;
+    for (int round = 0; round < kCoverageRounds && open <= open_limit; ++round) {
+      double open_in_round = 0;
+#pragma omp parallel for schedule(static) reduction(+ : open_in_round)
+      for (int p = round; p < g * g; p += kCoverageRounds) {
+        const auto [x, y] = cell(p);
+        const double q = x * x + y * y;
+        if (q >= inner_rim * inner_rim) continue;  // the rim, and outside the disk
+        const Vec3 d = (t * (2 * x) + b * (2 * y) + axis * (1 - q)) / (1 + q);
+        if (!receives_along(eye, d, far)) open_in_round += weight_of(q);
+      }
+      open += open_in_round;
+    }
+    return {whole, all > 0 && open <= open_limit};
   }
 
   // Adds factor_scratch[j] x power x scale[face] to every receiver that has a factor, records

@@ -1,6 +1,8 @@
 #include "visibility.h"
 
+#include <algorithm>
 #include <cstring>
+#include <limits>
 
 #include "gpu_shared.h"
 #include "shaders/visibility.frag.h"
@@ -160,6 +162,17 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   });
 }
 
+// Under AddressSanitizer one lavapipe draw with tessellation costs the square of its triangle
+// count (measured: ManyEmitters' 2080 triangles, 600+ s as one draw, 17 s in draws of 128): the
+// tessellation stage appears to grow its output buffer patch by patch, and ASan's realloc always
+// copies where glibc's remaps. Sanitized builds therefore draw in chunks; other builds draw once,
+// since each extra draw costs lavapipe about 20 us (the same test, 3.3 s against 3.8 s).
+#if defined(__SANITIZE_ADDRESS__)
+constexpr std::uint32_t kVerticesPerDraw = 3 * 128;
+#else
+constexpr std::uint32_t kVerticesPerDraw = std::numeric_limits<std::uint32_t>::max();
+#endif
+
 void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const {
   // The previous batch's receivers read the mask: clear it only after they are done.
   const vk::MemoryBarrier before_clear{.srcAccessMask = vk::AccessFlagBits::eShaderRead, .dstAccessMask = vk::AccessFlagBits::eTransferWrite};
@@ -182,7 +195,8 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
     const VisibilityPush push{.slot = slot, .map_resolution = resolution_, .max_edge_angle = max_edge_angle_, .pad0 = 0};
     cmd.pushConstants<VisibilityPush>(*pipeline_layout_, kPushStages, 0, push);
     cmd.bindVertexBuffers(0, *vertices_.buffer, offset);
-    if (vertex_count_ > 0) cmd.draw(vertex_count_, 1, 0, 0);
+    for (std::uint32_t first = 0; first < vertex_count_; first += kVerticesPerDraw)
+      cmd.draw(std::min(kVerticesPerDraw, vertex_count_ - first), 1, first, 0);
     cmd.endRenderPass();
   }
   // The fragment shader's mask writes, for the receivers.
