@@ -41,7 +41,7 @@ struct PatchPowerPush {
 #define GPU_MAX_BATCH 32        // shooters per pass; the visible-triangle mask holds one bit each
 
 struct Shooter {
-  vec4 origin;        // xyz: element centre or light position (world, metres); w: eye offset along axis_z
+  vec4 origin;        // xyz: element centre or light position (metres, from the scene bounds' centre); w: eye offset along axis_z
   vec4 axis_z;        // hemisphere axis (the facing normal; directional: towards the light); w: element area
   vec4 axis_x;        // tangent frame; w: directional: the map's half extent
   vec4 axis_y;        // w: share of the element's exitance sent through this face (0.5 two-sided, else 1)

@@ -139,6 +139,12 @@ std::vector<Chart> make_charts(const Scene& scene, double max_angle_deg, std::ve
   return charts;
 }
 
+// Texels a chart side of `extent` metres takes: its length in texels, rounded up, plus one for the
+// half texel of margin on either side. A side a hair over a whole number of texels (float vertices
+// of a scaled scene: 0.25 mm x 12000 texels/m = 3.0000001) is not given a column of its own, so
+// the atlas, and the answer, do not change with the scene's units (tests/stability/scale_test.cpp).
+long chart_texels(double extent, double density) { return static_cast<long>(std::ceil(extent * density - 1e-4)) + 1; }
+
 struct Placement {
   int x = 0, y = 0;
 };
@@ -149,8 +155,7 @@ bool pack(const std::vector<Chart>& charts, double density, int resolution, int 
   std::vector<int> order(charts.size());
   std::iota(order.begin(), order.end(), 0);
   auto size_of = [&](const Chart& c) {
-    return std::pair{static_cast<long>(std::ceil((c.hi.x - c.lo.x) * density)) + 1,
-                     static_cast<long>(std::ceil((c.hi.y - c.lo.y) * density)) + 1};
+    return std::pair{chart_texels(c.hi.x - c.lo.x, density), chart_texels(c.hi.y - c.lo.y, density)};
   };
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return size_of(charts[a]).second > size_of(charts[b]).second; });
   placement.assign(charts.size(), {});
@@ -240,7 +245,7 @@ Atlas build_atlas(const Scene& scene, const Settings& settings) {
   double used = 0;
   for (std::size_t c = 0; c < charts.size(); ++c) {
     const Chart& chart = charts[c];
-    used += (std::ceil((chart.hi.x - chart.lo.x) * density) + 1) * (std::ceil((chart.hi.y - chart.lo.y) * density) + 1);
+    used += static_cast<double>(chart_texels(chart.hi.x - chart.lo.x, density) * chart_texels(chart.hi.y - chart.lo.y, density));
     for (int t : chart.triangles)
       for (int k = 0; k < 3; ++k) {
         const Vec3 d = scene.triangles[t].position[k] - chart.origin;

@@ -154,9 +154,9 @@ Elements build_elements(const Scene& scene, const Atlas& atlas) {
     emission = emission / area * (kPi * (two_sided ? 2.0 : 1.0));
 
     out.texel.push_back(texel);
-    out.position_x.push_back(static_cast<float>(position.x));
-    out.position_y.push_back(static_cast<float>(position.y));
-    out.position_z.push_back(static_cast<float>(position.z));
+    out.position_x.push_back(position.x);
+    out.position_y.push_back(position.y);
+    out.position_z.push_back(position.z);
     out.normal_x.push_back(static_cast<float>(normal.x));
     out.normal_y.push_back(static_cast<float>(normal.y));
     out.normal_z.push_back(static_cast<float>(normal.z));

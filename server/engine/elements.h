@@ -22,7 +22,10 @@ namespace radbake {
 struct Elements {
   int atlas_resolution = 0;
   std::vector<std::uint32_t> texel;                 // y * resolution + x, ascending
-  std::vector<float> position_x, position_y, position_z;  // world space, metres
+  // World space, metres; double, so a scene far from the origin keeps its texels where they are
+  // (float's step is 8 mm at 1e5 m); the solvers hand float hardware positions relative to the
+  // scene's centre.
+  std::vector<double> position_x, position_y, position_z;
   std::vector<float> normal_x, normal_y, normal_z;        // unit, front face
   std::vector<float> area;                          // world space, m^2
   std::vector<float> reflectance_r, reflectance_g, reflectance_b;  // rho in [0, 1]

@@ -32,14 +32,15 @@ gpu::vec4 v4(Vec3 v, double w) {
 
 // Each triangle cut into n x n similar pieces, n = ceil(longest edge / max_edge): the
 // stereographic map bends straight edges, and small pieces keep the bend below a pixel or two.
-std::vector<gpu::VisibilityVertex> tessellate(const Scene& scene, double max_edge) {
+// Positions relative to `origin` (see Impl::origin).
+std::vector<gpu::VisibilityVertex> tessellate(const Scene& scene, double max_edge, Vec3 origin) {
   std::vector<gpu::VisibilityVertex> out;
   for (std::size_t t = 0; t < scene.triangles.size(); ++t) {
     const auto& p = scene.triangles[t].position;
     const double longest = std::max({length(p[1] - p[0]), length(p[2] - p[1]), length(p[0] - p[2])});
     const int n = std::clamp(static_cast<int>(std::ceil(longest / max_edge)), 1, kMaxSplitsPerEdge);
     const auto at = [&](int i, int j) {
-      const Vec3 q = p[0] + (p[1] - p[0]) * (double(i) / n) + (p[2] - p[0]) * (double(j) / n);
+      const Vec3 q = p[0] + (p[1] - p[0]) * (double(i) / n) + (p[2] - p[0]) * (double(j) / n) - origin;
       return gpu::VisibilityVertex{static_cast<float>(q.x), static_cast<float>(q.y), static_cast<float>(q.z),
                                    static_cast<std::uint32_t>(t)};
     };
@@ -68,6 +69,10 @@ struct GpuSolver::Impl {
   gpu::Context& context;
   std::uint32_t element_count;
   std::uint32_t batch;
+  // Every position the GPU sees is relative to the centre of the scene's bounds, in float: a
+  // scene 1e5 m from the world origin then keeps the precision it has at the origin (float's
+  // step there is 8 mm), and moving a scene changes nothing the GPU computes.
+  Vec3 origin;
   double eye_offset, depth_range;
   Buffer shooters;
   gpu::ElementBuffers buffers;
@@ -105,11 +110,12 @@ struct GpuSolver::Impl {
         element_count(static_cast<std::uint32_t>(e.size())),
         batch(static_cast<std::uint32_t>(st.gpu_batch)) {
     if (element_count == 0) throw SceneError("the scene has no surface that covers a lightmap texel");
+    origin = (scene.bounds_min + scene.bounds_max) * 0.5;
     eye_offset = surface_offset(scene);
     depth_range = 2 * std::max(scene.diagonal(), 1e-6) + 4 * eye_offset;
 
     const auto& el = elements;
-    buffers.position_area = upload(context, element_count, [&](std::size_t i) { return v4(el.position(i), el.area[i]); });
+    buffers.position_area = upload(context, element_count, [&](std::size_t i) { return v4(el.position(i) - origin, el.area[i]); });
     buffers.normal_sided = upload(context, element_count, [&](std::size_t i) { return v4(el.normal(i), el.two_sided[i] ? 1 : 0); });
     buffers.reflectance = upload(context, element_count, [&](std::size_t i) { return v4(el.reflectance(i), 0); });
     // Radiosity and unshot start at the emission; irradiance and the compensations at zero.
@@ -125,7 +131,7 @@ struct GpuSolver::Impl {
     std::memcpy(buffers.area.mapped, el.area.data(), element_count * sizeof(float));
     shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter));
 
-    const auto vertices = tessellate(scene, settings.gpu_max_edge * scene.diagonal());
+    const auto vertices = tessellate(scene, settings.gpu_max_edge * scene.diagonal(), origin);
     std::vector<float> planes;
     buffers.triangle_width = context.create_buffer(std::max<std::size_t>(scene.triangles.size(), 1) * sizeof(float));
     auto width = buffers.triangle_width.as<float>();
@@ -135,7 +141,7 @@ struct GpuSolver::Impl {
       const auto& p = scene.triangles[t].position;
       const Vec3 c = cross(p[1] - p[0], p[2] - p[0]);
       const Vec3 n = normalize(c);
-      const gpu::vec4 plane = v4(n, dot(n, p[0]));
+      const gpu::vec4 plane = v4(n, dot(n, p[0] - origin));
       planes.insert(planes.end(), {plane.x, plane.y, plane.z, plane.w});
       const double longest = std::max({length(p[1] - p[0]), length(p[2] - p[1]), length(p[0] - p[2])});
       width[t] = static_cast<float>(length(c) / longest);  // 2 area / longest edge
@@ -231,7 +237,7 @@ struct GpuSolver::Impl {
     const Vec3 u = power / area;
     const auto make = [&](double side) {
       Shooter s = element_shooter(first, side, {static_cast<float>(u.x), static_cast<float>(u.y), static_cast<float>(u.z), 0});
-      s.origin = v4(centre, eye_offset);
+      s.origin = v4(centre - origin, eye_offset);
       s.axis_z = v4(normal * side, area);
       s.axis_x = v4(axis_x, 0);
       s.axis_y = v4(axis_y, s.axis_y.w);
@@ -250,7 +256,7 @@ struct GpuSolver::Impl {
     Vec3 t, b;
     orthonormal_basis(elements.normal(i), t, b);
     const double area = elements.area[i];
-    return Shooter{.origin = v4(elements.position(i), eye_offset),
+    return Shooter{.origin = v4(elements.position(i) - origin, eye_offset),
                    .axis_z = v4(n, area),
                    .axis_x = v4(t, 0),
                    .axis_y = v4(b, elements.two_sided[i] ? 0.5 : 1.0),
@@ -261,10 +267,10 @@ struct GpuSolver::Impl {
   }
 
   std::vector<Shooter> light_shooters(const Light& light) const {
-    const auto make = [&](std::uint32_t type, Vec3 origin, Vec3 axis, double half_extent, double range, bool inclusive) {
+    const auto make = [&](std::uint32_t type, Vec3 eye, Vec3 axis, double half_extent, double range, bool inclusive) {
       Vec3 t, b;
       orthonormal_basis(axis, t, b);
-      return Shooter{.origin = v4(origin, 0),
+      return Shooter{.origin = v4(eye - origin, 0),
                      .axis_z = v4(axis, 0),
                      .axis_x = v4(t, half_extent),
                      .axis_y = v4(b, 1),

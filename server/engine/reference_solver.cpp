@@ -15,6 +15,9 @@ struct ReferenceSolver::Impl {
   const Scene& scene;
   const Elements& elements;
   Settings settings;
+  // Embree holds float positions relative to the centre of the scene's bounds, so a scene far
+  // from the world origin keeps the precision it would have at the origin.
+  Vec3 origin;
   RTCDevice device = nullptr;
   RTCScene rtc_scene = nullptr;
   double ray_offset = 0;
@@ -28,7 +31,8 @@ struct ReferenceSolver::Impl {
   bool lights_shot = false;
   std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
 
-  Impl(const Scene& s, const Elements& e, const Settings& st) : scene(s), elements(e), settings(st) {
+  Impl(const Scene& s, const Elements& e, const Settings& st)
+      : scene(s), elements(e), settings(st), origin((s.bounds_min + s.bounds_max) * 0.5) {
     device = rtcNewDevice("threads=0");
     if (!device) throw std::runtime_error("Embree: rtcNewDevice failed");
     rtc_scene = rtcNewScene(device);
@@ -39,7 +43,7 @@ struct ReferenceSolver::Impl {
                                                                    3 * sizeof(unsigned), scene.triangles.size()));
     for (std::size_t t = 0; t < scene.triangles.size(); ++t)
       for (int k = 0; k < 3; ++k) {
-        const Vec3 p = scene.triangles[t].position[k];
+        const Vec3 p = scene.triangles[t].position[k] - origin;
         vertices[(t * 3 + k) * 3 + 0] = static_cast<float>(p.x);
         vertices[(t * 3 + k) * 3 + 1] = static_cast<float>(p.y);
         vertices[(t * 3 + k) * 3 + 2] = static_cast<float>(p.z);
@@ -106,8 +110,8 @@ struct ReferenceSolver::Impl {
     RTCIntersectContext context;
     rtcInitIntersectContext(&context);
     RTCRay ray{};
-    ray.org_x = static_cast<float>(from.x), ray.org_y = static_cast<float>(from.y), ray.org_z = static_cast<float>(from.z);
-    const Vec3 d = to - from;
+    const Vec3 o = from - origin, d = to - from;
+    ray.org_x = static_cast<float>(o.x), ray.org_y = static_cast<float>(o.y), ray.org_z = static_cast<float>(o.z);
     ray.dir_x = static_cast<float>(d.x), ray.dir_y = static_cast<float>(d.y), ray.dir_z = static_cast<float>(d.z);
     ray.tnear = 0;
     ray.tfar = 1.0f - 1e-5f;
@@ -133,7 +137,8 @@ struct ReferenceSolver::Impl {
     RTCIntersectContext context;
     rtcInitIntersectContext(&context);
     RTCRayHit hit{};
-    hit.ray.org_x = static_cast<float>(from.x), hit.ray.org_y = static_cast<float>(from.y), hit.ray.org_z = static_cast<float>(from.z);
+    const Vec3 o = from - origin;
+    hit.ray.org_x = static_cast<float>(o.x), hit.ray.org_y = static_cast<float>(o.y), hit.ray.org_z = static_cast<float>(o.z);
     hit.ray.dir_x = static_cast<float>(d.x), hit.ray.dir_y = static_cast<float>(d.y), hit.ray.dir_z = static_cast<float>(d.z);
     hit.ray.tnear = 0;
     hit.ray.tfar = static_cast<float>(far);

@@ -19,11 +19,7 @@ double shot_scale(double gathered, double whole, bool closed, bool normalize) {
   return closed ? whole / gathered : std::min(1.0, whole / gathered);
 }
 
-double surface_offset(const Scene& scene) {
-  const double extent = std::max({std::abs(scene.bounds_min.x), std::abs(scene.bounds_min.y), std::abs(scene.bounds_min.z),
-                                  std::abs(scene.bounds_max.x), std::abs(scene.bounds_max.y), std::abs(scene.bounds_max.z)});
-  return std::max(1e-5 * scene.diagonal(), 4e-7 * extent);
-}
+double surface_offset(const Scene& scene) { return 1e-5 * scene.diagonal(); }
 
 double light_solid_angle_weight(const Light& light) {
   if (light.type == Light::Type::point) return 4 * kPi;

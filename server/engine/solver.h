@@ -101,7 +101,9 @@ StopReason run_progressive_refinement(const Settings& settings, const SolverProg
 constexpr int kNearFieldSubdisks = 8;
 
 // Visibility is tested this far in front of surfaces, so a surface does not occlude itself:
-// well below a texel, well above float rounding at the scene's coordinates.
+// well below a texel, well above float rounding. Both solvers hand the float hardware (Embree,
+// the GPU) positions relative to the centre of the scene's bounds, so rounding is relative to
+// the scene's size wherever the scene sits, and so is the offset.
 double surface_offset(const Scene& scene);
 
 // Lights, shared by the backends: the glTF spot falloff (smoothstep-free, squared linear ramp

@@ -40,10 +40,11 @@ SceneBuilder cornell_like(double scale, Vec3 offset, double emissive_strength = 
   return b;
 }
 
-// Same atlas at every scale: the density scales inversely.
-std::vector<std::string> cornell_settings(double scale, double texels_per_meter = 12) {
+// Same atlas at every scale: the density scales inversely. 512-pixel maps and 13 texels/m: see
+// SizeAndPositionDoNotChangeTheAnswer.
+std::vector<std::string> cornell_settings(double scale, double texels_per_meter = 13) {
   return {"lightmap.resolution=64", "lightmap.texels_per_meter=" + std::to_string(texels_per_meter / scale), "solver.stop_residual=1e-2",
-          "solver.patch_size=2", "gpu.batch=32"};
+          "solver.patch_size=2", "gpu.batch=32", "gpu.visibility_resolution=512"};
 }
 
 // Area-weighted mean irradiance (red) per surface, a surface being the texels of one
@@ -92,23 +93,28 @@ TEST_P(Scale, SizeAndPositionDoNotChangeTheAnswer) {
   SteppedBake unit(backend(), cornell_like(1, {0, 0, 0}), cornell_settings(1));
   ASSERT_TRUE(unit.run(1e-2, 2000));
   ASSERT_TRUE(solution_finite(unit.state()));
-  // The issue asks for 1% everywhere. Measured worst surface-mean differences (reference,
-  // vulkan): millimetre 0.26%, 4.2%; ten_km 0.17%, 0.009%; far 4.2%, 0.55%; far_ten_km 0.011%,
-  // 4.6%. On vulkan the surfaces off are the block's sides facing the green and the back wall
-  // (H 0.072 against 0.076), at residual 1e-2 and 1e-3 alike, so not the shooting order. Where a backend misses 1% the bound below is the measured value with some margin, so
-  // the test documents the limitation (see the report) and catches it getting worse.
-  // - far, reference: a 1 m box 1e5 m out keeps its element positions in float (7.8 mm steps)
-  //   and its ray offset is 4e-7 x the extent = 4 cm (surface_offset in solver.cpp).
-  // - millimetre and far_ten_km, vulkan: not root-caused; the same scenes agree on the reference.
+  // The issue asks for 1% everywhere; both backends keep it. Measured worst surface-mean
+  // differences (reference, vulkan): millimetre 1.8e-5, 2.0e-4; ten_km 2.0e-6, 2.4e-4; far
+  // 1.8e-11, 7.0e-5; far_ten_km 2.0e-6, 2.1e-4. What it took:
+  // - the atlas gives a side of 3.0000001 texels (float vertices of the millimetre box) 4
+  //   texels, not 5 (chart_texels in atlas.cpp): before, the millimetre box had another atlas,
+  //   another discretisation, 4.2% off on vulkan;
+  // - element positions are double and both solvers hand float hardware positions relative to
+  //   the scene's centre, with a ray offset relative to the scene's size: before, a 1 m box
+  //   1e5 m out had 8 mm float steps and a 4 cm ray offset, 4.2% off on the reference;
+  // - 13 texels/m, not 12: with 12 the texel centres of the floor and the lamp lie exactly in
+  //   the plane of the block's back face, where visibility is a tie the last float bit decides;
+  // - 512-pixel visibility maps: at 256, a receiver within a fraction of a pixel of a
+  //   silhouette (the block's top edge seen from a lamp patch) is decided by where the pixel
+  //   grid falls, and the last-bit differences of a moved box flip a few such penumbra texels
+  //   (far: 1.9% on the block's sides). That is the map's resolution, not a loss of precision.
   struct Case {
     const char* name;
     double scale;
     Vec3 offset;
-    double reference_bound, vulkan_bound;
   };
-  const bool vulkan = backend() == "vulkan";
-  for (const Case& variant : {Case{"millimetre", 1e-3, {0, 0, 0}, 0.01, 0.06}, Case{"ten_km", 1e4, {0, 0, 0}, 0.01, 0.01},
-                              Case{"far", 1, {1e5, 0, 0}, 0.06, 0.01}, Case{"far_ten_km", 1e4, {1e5, 1e5, 1e5}, 0.01, 0.07}}) {
+  for (const Case& variant : {Case{"millimetre", 1e-3, {0, 0, 0}}, Case{"ten_km", 1e4, {0, 0, 0}}, Case{"far", 1, {1e5, 0, 0}},
+                              Case{"far_ten_km", 1e4, {1e5, 1e5, 1e5}}}) {
     SCOPED_TRACE(variant.name);
     SteppedBake moved(backend(), cornell_like(variant.scale, variant.offset), cornell_settings(variant.scale));
     ASSERT_TRUE(moved.run(1e-2, 2000));
@@ -117,7 +123,7 @@ TEST_P(Scale, SizeAndPositionDoNotChangeTheAnswer) {
     const Comparison c = compare(unit, moved, variant.scale);
     record(std::string(variant.name) + "_worst_surface", c.worst_surface);
     record(std::string(variant.name) + "_absorbed_ratio", c.absorbed_ratio);
-    EXPECT_LT(c.worst_surface, vulkan ? variant.vulkan_bound : variant.reference_bound);
+    EXPECT_LT(c.worst_surface, 0.01);
     EXPECT_NEAR(c.absorbed_ratio, 1, 0.01);
   }
 }
