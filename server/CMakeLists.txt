@@ -2,6 +2,7 @@ add_library(radbake_engine STATIC
   engine/atlas.cpp
   engine/bake.cpp
   engine/elements.cpp
+  engine/effect_plan.cpp
   engine/error_model.cpp
   engine/gpu_solver.cpp
   engine/outputs.cpp

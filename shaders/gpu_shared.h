@@ -69,7 +69,7 @@ struct ReceiverPush {
   uint near_subdisks;     // at least this many per side within two shooter widths
   float receiver_offset;  // absolute depth tolerance of the visibility test (m)
   float depth_bias;       // relative depth tolerance of the visibility test (docs/gpu.md)
-  float pad0;
+  uint test_visibility;   // 0: the effect plan skipped the maps, every facing receiver sees the shooter (docs/effects.md)
 };
 #define RECEIVER_GROUP_SIZE 64
 #define MAX_SUBDISKS 32u  // per side, near a large patch
@@ -81,8 +81,11 @@ struct ShotScalePush {
   uint group_count;     // receiver workgroups, each with one partial sum per slot
   uint map_resolution;  // pixels per side
   uint normalize;       // 0: scale 1 (solver.normalize_shots=off); the sums are still reported
-  uint pad0;
+  uint closed_override; // SHOT_CLOSED_FROM_MAP, or with no maps (docs/effects.md) SHOT_CLOSED / SHOT_OPEN
 };
+#define SHOT_CLOSED_FROM_MAP 0u
+#define SHOT_CLOSED 1u
+#define SHOT_OPEN 2u
 #define SHOT_SCALE_GROUP_SIZE 256
 // x: the factor every receiver's share of this shot is multiplied by; y: gathered, the sum over
 // receivers of factor x area (m^2 for elements: F(A_i -> all) A_i w_i; sr for lights); z: the
@@ -92,7 +95,8 @@ struct ShotScalePush {
 struct ShotApplyPush {
   uint element_count;
   uint shooter_count;
-  uint pad0, pad1;
+  uint reflect_onward;  // 0: direct light only (effects.interreflection): U does not grow
+  uint pad0;
 };
 #define SHOT_APPLY_GROUP_SIZE 64
 

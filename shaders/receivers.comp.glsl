@@ -82,6 +82,17 @@ bool visible(const Shooter s, uint slot, vec3 point, uint triangle) {
   return !(crossing > 0.0 && crossing + tolerance < depth);
 }
 
+// Within the band where visible() moves its lookup inside the rim. A triangle whose edge lies in
+// the hemisphere's plane (a wall cut at the light's height) is clipped to nothing, so the map
+// never shows it, yet its receivers on that edge count as inside (info.z): the mask cannot say
+// they are hidden. (Culling them lost a light's brightest row of texels in a closed box; the
+// closed shot then scaled the rest up by 19%.)
+bool near_rim(const Shooter s, vec3 point) {
+  if (s.info.x == SHOOTER_DIRECTIONAL) return false;
+  const vec3 local = to_shooter_frame(s, point);
+  return length(direction_to_map(local / max(length(local), 1e-30))) > 1.0 - 3.0 / float(params.map_resolution);
+}
+
 // Irradiance per unit U (element) or intensity (light) at receiver j from shooter `slot`.
 float gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangle) {
   const Shooter s = shooters[slot];
@@ -89,7 +100,7 @@ float gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangl
   // (smallest altitude over distance, against four pixels at the map's centre) that showing
   // nothing means hidden; a sub-pixel triangle may fall between pixel centres.
   const float reach = length(pj - shooter_eye(s));
-  const bool mask_says_hidden = ((visible_mask[triangle] >> slot) & 1u) == 0u;
+  const bool mask_says_hidden = params.test_visibility != 0u && ((visible_mask[triangle] >> slot) & 1u) == 0u && !near_rim(s, pj);
   if (mask_says_hidden && triangle_width[triangle] > reach * 16.0 / float(params.map_resolution)) return 0.0;
   const uint type = s.info.x;
   float factor = 0.0;
@@ -144,7 +155,7 @@ float gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangl
     factor = scale * dot(facing_normal, to_light);
   }
   if (!(factor > 0.0)) return 0.0;
-  if (!visible(s, slot, pj, triangle)) return 0.0;
+  if (params.test_visibility != 0u && !visible(s, slot, pj, triangle)) return 0.0;
   return factor;
 }
 

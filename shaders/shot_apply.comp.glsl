@@ -44,7 +44,7 @@ void main() {
       precise vec3 tb = radiosity[j].rgb + yb;
       radiosity_compensation[j].rgb = (tb - radiosity[j].rgb) - yb;
       radiosity[j].rgb = tb;
-      unshot[j].rgb += rho * dh;
+      if (params.reflect_onward != 0u) unshot[j].rgb += rho * dh;
       delivered = (dh.r + dh.g + dh.b) * position_area[j].w;
     }
   }

@@ -82,7 +82,7 @@ void main() {
   const uint step = max(1u, res / 64u), samples = res / step;
   const float inner_rim = 1.0 - 4.0 / float(res), inner_rim2 = inner_rim * inner_rim;
   const vec3 eye = shooter_eye(s);
-  if (type != SHOOTER_DIRECTIONAL) {
+  if (type != SHOOTER_DIRECTIONAL && params.closed_override == SHOT_CLOSED_FROM_MAP) {
     for (uint p = lane; p < samples * samples; p += SHOT_SCALE_GROUP_SIZE) {
       const ivec2 pixel = ivec2(p % samples, p / samples) * int(step) + int(step / 2u);
       const vec2 xy = pixel_centre(vec2(pixel), float(res));
@@ -112,7 +112,9 @@ void main() {
   // What the shooter sends through this hemisphere, in the receivers' unit: w_i A_i for an
   // element (its form factor to everything is 1), the falloff's integral for a light.
   const float whole = type == SHOOTER_ELEMENT ? s.axis_y.w * s.axis_z.w : s.spot_extra.w;
-  const bool closed = type != SHOOTER_DIRECTIONAL && shared_all[0] > 0.0 && shared_open[0] <= kOpenTolerance * shared_all[0];
+  const bool closed_map = shared_all[0] > 0.0 && shared_open[0] <= kOpenTolerance * shared_all[0];
+  const bool closed = type != SHOOTER_DIRECTIONAL &&
+                      (params.closed_override == SHOT_CLOSED_FROM_MAP ? closed_map : params.closed_override == SHOT_CLOSED);
   float scale = 1.0;
   if (params.normalize != 0u && type != SHOOTER_DIRECTIONAL && total_gathered > 0.0)
     scale = closed ? whole / total_gathered : min(1.0, whole / total_gathered);

@@ -15,6 +15,7 @@ add_executable(radbake_unit_tests
   unit/gpu_test.cpp
   unit/gpu_solver_test.cpp
   unit/service_unit_test.cpp
+  unit/effects_test.cpp
 )
 target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_engine radbake_gpu radbake_service GTest::gtest_main
   PkgConfig::OpenImageIO)

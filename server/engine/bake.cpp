@@ -2,6 +2,7 @@
 
 #include <chrono>
 
+#include "effect_plan.h"
 #include "error_model.h"
 
 namespace radbake {
@@ -25,10 +26,24 @@ BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& o
   result.elements = build_elements(result.scene, result.atlas);
   result.timings.elements_ms = ms_since(t0);
   t0 = std::chrono::steady_clock::now();
-  auto solver = make_solver(result.scene, result.elements, settings, gpu_context);
-  if (on_solver_ready) on_solver_ready(*solver, result.elements);
-  result.solution = solver->solve(on_progress);
-  if (settings.solver_ambient) apply_ambient_correction(result.solution, result.elements);
+  result.plan = plan_effects(result.scene, result.elements, settings);
+  result.timings.plan_ms = ms_since(t0);
+  t0 = std::chrono::steady_clock::now();
+  if (!result.plan.light) {
+    // Nothing emits: the answer is zero, known without a solver (or a GPU).
+    if (on_solver_ready) on_solver_ready(nullptr, result.elements, result.plan);
+    Solution& s = result.solution;
+    s.irradiance.assign(3 * result.elements.size(), 0.0);
+    s.radiosity = s.unshot = s.irradiance;
+    s.backend = settings.solver_backend;
+    s.device = "none: the effect plan found nothing to light";
+    s.history.push_back(s.last);
+  } else {
+    auto solver = make_solver(result.scene, result.elements, settings, gpu_context, result.plan);
+    if (on_solver_ready) on_solver_ready(solver.get(), result.elements, result.plan);
+    result.solution = solver->solve(on_progress);
+    if (settings.solver_ambient) apply_ambient_correction(result.solution, result.elements);
+  }
   result.timings.solve_ms = ms_since(t0);
   return result;
 }
@@ -77,14 +92,17 @@ nlohmann::json make_report(const BakeResult& r) {
       {"shots", s.last.shots},
       {"residual", s.last.residual},
       {"stop_reason", to_string(s.stop_reason)},
-      {"elapsed_ms", r.timings.atlas_ms + r.timings.elements_ms + r.timings.solve_ms},
-      {"timings_ms", {{"atlas", r.timings.atlas_ms}, {"elements", r.timings.elements_ms}, {"solve", r.timings.solve_ms}}},
+      {"elapsed_ms", r.timings.atlas_ms + r.timings.elements_ms + r.timings.plan_ms + r.timings.solve_ms},
+      {"timings_ms",
+       {{"atlas", r.timings.atlas_ms}, {"elements", r.timings.elements_ms}, {"plan", r.timings.plan_ms}, {"solve", r.timings.solve_ms}}},
+      {"effects", r.plan.to_json()},
       {"energy_w",
        {{"emitted", s.energy.emitted},
         {"injected", s.energy.injected},
         {"absorbed", s.energy.absorbed},
         {"unshot", s.energy.unshot},
-        {"escaped", s.energy.escaped}}},
+        {"escaped", s.energy.escaped},
+        {"unfollowed", s.energy.unfollowed}}},
       {"solver", {{"backend", s.backend}, {"device", s.device}}},
       {"ambient_w_m2", {s.ambient.x, s.ambient.y, s.ambient.z}},
       {"error_estimate",

@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include "atlas.h"
+#include "effect_plan.h"
 #include "elements.h"
 #include "scene.h"
 #include "settings.h"
@@ -14,7 +15,7 @@
 namespace radbake {
 
 struct BakeTimings {
-  double atlas_ms = 0, elements_ms = 0, solve_ms = 0;
+  double atlas_ms = 0, elements_ms = 0, plan_ms = 0, solve_ms = 0;
 };
 
 struct BakeResult {
@@ -22,14 +23,15 @@ struct BakeResult {
   Settings settings;
   Atlas atlas;
   Elements elements;
+  EffectPlan plan;
   Solution solution;
   BakeTimings timings;
 };
 
-// Called once the solver exists, before its first iteration, on the bake's thread: lets a caller
-// read the solution so far from its progress callback (previews). Both references live until
-// bake() returns.
-using SolverReadyCallback = std::function<void(const Solver& solver, const Elements& elements)>;
+// Called once the effect plan is made and the solver exists, before its first iteration, on the
+// bake's thread: lets a caller read the solution so far from its progress callback (previews).
+// `solver` is null when the plan runs none (nothing emits). All three live until bake() returns.
+using SolverReadyCallback = std::function<void(const Solver* solver, const Elements& elements, const EffectPlan& plan)>;
 
 // `gpu_context`: the context a vulkan bake runs on (the daemon leases one per bake); null uses
 // the process-wide context for settings.gpu_device.

@@ -66,6 +66,7 @@ struct GpuSolver::Impl {
   const Scene& scene;
   const Elements& elements;
   Settings settings;
+  EffectPlan plan;
   gpu::Context& context;
   std::uint32_t element_count;
   std::uint32_t batch;
@@ -102,10 +103,11 @@ struct GpuSolver::Impl {
     return *context;
   }
 
-  Impl(const Scene& s, const Elements& e, const Settings& st, gpu::Context* given)
+  Impl(const Scene& s, const Elements& e, const Settings& st, gpu::Context* given, EffectPlan effect_plan)
       : scene(s),
         elements(e),
         settings(st),
+        plan(std::move(effect_plan)),
         context(pick(given, st)),
         element_count(static_cast<std::uint32_t>(e.size())),
         batch(static_cast<std::uint32_t>(st.gpu_batch)) {
@@ -306,7 +308,7 @@ struct GpuSolver::Impl {
         cmd.writeTimestamp(vk::PipelineStageFlagBits::eTopOfPipe, *timestamps, 0);
       }
       if (count > 0) {
-        visibility->record(cmd, count);
+        if (plan.visibility) visibility->record(cmd, count);
         if (*timestamps) cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, 1);
         const gpu::ReceiverPush push{.element_count = element_count,
                                      .shooter_count = count,
@@ -315,10 +317,10 @@ struct GpuSolver::Impl {
                                      .near_subdisks = kNearFieldSubdisks,
                                      .receiver_offset = static_cast<float>(eye_offset),
                                      .depth_bias = static_cast<float>(settings.gpu_depth_bias),
-                                     .pad0 = 0};
+                                     .test_visibility = plan.visibility ? 1u : 0u};
         receivers->record(cmd, push);
-        shot_scale->record(cmd, count);
-        shot_apply->record(cmd, count);
+        shot_scale->record(cmd, count, plan.visibility ? SHOT_CLOSED_FROM_MAP : plan.shots_closed ? SHOT_CLOSED : SHOT_OPEN);
+        shot_apply->record(cmd, count, plan.interreflection);
       } else if (*timestamps) {
         cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, 1);
       }
@@ -413,12 +415,13 @@ struct GpuSolver::Impl {
     EnergyBalance e = solution.energy;
     const auto h = buffers.irradiance.as<const gpu::vec4>(), hc = buffers.irradiance_compensation.as<const gpu::vec4>();
     const auto u = buffers.unshot.as<const gpu::vec4>();
-    e.absorbed = e.unshot = 0;
+    e.absorbed = e.unshot = e.unfollowed = 0;
     for (std::size_t j = 0; j < element_count; ++j) {
       const Vec3 rho = elements.reflectance(j);
       const double area = elements.area[j];
-      e.absorbed += ((1 - rho.x) * (double(h[j].x) - hc[j].x) + (1 - rho.y) * (double(h[j].y) - hc[j].y) +
-                     (1 - rho.z) * (double(h[j].z) - hc[j].z)) * area;
+      const Vec3 hj{double(h[j].x) - hc[j].x, double(h[j].y) - hc[j].y, double(h[j].z) - hc[j].z};
+      e.absorbed += ((1 - rho.x) * hj.x + (1 - rho.y) * hj.y + (1 - rho.z) * hj.z) * area;
+      if (!plan.interreflection) e.unfollowed += (rho.x * hj.x + rho.y * hj.y + rho.z * hj.z) * area;
       e.unshot += (double(u[j].x) + u[j].y + u[j].z) * area;
     }
     return e;
@@ -456,9 +459,9 @@ struct GpuSolver::Impl {
   }
 };
 
-GpuSolver::GpuSolver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context) {
+GpuSolver::GpuSolver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context, EffectPlan plan) {
   try {
-    impl_ = std::make_unique<Impl>(scene, elements, settings, context);
+    impl_ = std::make_unique<Impl>(scene, elements, settings, context, std::move(plan));
   } catch (const vk::SystemError& e) {
     throw gpu::VulkanError("GPU solver setup failed: " + gpu::describe_vulkan_failure(e));
   }

@@ -19,7 +19,9 @@ class GpuSolver final : public Solver {
  public:
   // `context` null: a process-wide context for gpu.device (else $RADBAKE_DEVICE, else the best
   // device), created on first use and shared by later bakes.
-  GpuSolver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context);
+  // `plan`: which effects to simulate (server/engine/effect_plan.h).
+  GpuSolver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context,
+            EffectPlan plan = simulate_everything());
   ~GpuSolver() override;
 
   Solution solve(const ProgressCallback& on_progress) override;

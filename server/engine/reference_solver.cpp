@@ -15,6 +15,7 @@ struct ReferenceSolver::Impl {
   const Scene& scene;
   const Elements& elements;
   Settings settings;
+  EffectPlan plan;
   // Embree holds float positions relative to the centre of the scene's bounds, so a scene far
   // from the world origin keeps the precision it would have at the origin.
   Vec3 origin;
@@ -31,8 +32,8 @@ struct ReferenceSolver::Impl {
   bool lights_shot = false;
   std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
 
-  Impl(const Scene& s, const Elements& e, const Settings& st)
-      : scene(s), elements(e), settings(st), origin((s.bounds_min + s.bounds_max) * 0.5) {
+  Impl(const Scene& s, const Elements& e, const Settings& st, EffectPlan effect_plan)
+      : scene(s), elements(e), settings(st), plan(std::move(effect_plan)), origin((s.bounds_min + s.bounds_max) * 0.5) {
     device = rtcNewDevice("threads=0");
     if (!device) throw std::runtime_error("Embree: rtcNewDevice failed");
     rtc_scene = rtcNewScene(device);
@@ -126,7 +127,7 @@ struct ReferenceSolver::Impl {
     for (int c = 0; c < 3; ++c) {
       solution.irradiance[3 * j + c] += dh[c];
       solution.radiosity[3 * j + c] += rho[c] * dh[c];
-      solution.unshot[3 * j + c] += rho[c] * dh[c];
+      if (plan.interreflection) solution.unshot[3 * j + c] += rho[c] * dh[c];
     }
     return channel_sum(dh) * elements.area[j];
   }
@@ -167,6 +168,7 @@ struct ReferenceSolver::Impl {
   // answer all the rays would.
   static constexpr int kCoverageRounds = 8;
   Coverage hemisphere_coverage(Vec3 eye, Vec3 axis, bool cosine, double whole) const {
+    if (!plan.visibility) return {whole, plan.shots_closed};  // no rays: the effect plan knows
     Vec3 t, b;
     orthonormal_basis(axis, t, b);
     const int g = kCoverageGrid;
@@ -257,7 +259,7 @@ struct ReferenceSolver::Impl {
         }
       if (two_sided_i) f *= 0.5;  // a two-sided element sends half its exitance out of each face
       if (f <= 0) continue;
-      if (!visible(cj + nj * ray_offset, ci + ni_facing * ray_offset)) continue;
+      if (plan.visibility && !visible(cj + nj * ray_offset, ci + ni_facing * ray_offset)) continue;
       factor_scratch[j] = f;
       face_scratch[j] = side_i > 0 ? 0 : 1;
     }
@@ -309,7 +311,7 @@ struct ReferenceSolver::Impl {
       const Vec3 nj = elements.normal(j) * side;
       const double cos_j = dot(nj, to_light);
       const Vec3 target = light.type == Light::Type::directional ? cj + to_light * far : light.position;
-      if (!visible(cj + nj * ray_offset, target)) continue;
+      if (plan.visibility && !visible(cj + nj * ray_offset, target)) continue;
       factor_scratch[j] = scale * cos_j;
     }
     std::array<double, 2> gathered{0, 0};
@@ -352,8 +354,8 @@ struct ReferenceSolver::Impl {
   }
 };
 
-ReferenceSolver::ReferenceSolver(const Scene& scene, const Elements& elements, const Settings& settings)
-    : impl_(std::make_unique<Impl>(scene, elements, settings)) {
+ReferenceSolver::ReferenceSolver(const Scene& scene, const Elements& elements, const Settings& settings, EffectPlan plan)
+    : impl_(std::make_unique<Impl>(scene, elements, settings, std::move(plan))) {
   impl_->solution.energy.unshot = impl_->total_unshot();
 }
 
@@ -400,10 +402,14 @@ bool ReferenceSolver::shoot_next_patch() {
 
 EnergyBalance ReferenceSolver::energy() const {
   EnergyBalance e = impl_->solution.energy;
-  e.absorbed = 0;
+  e.absorbed = e.unfollowed = 0;
   for (std::size_t j = 0; j < impl_->elements.size(); ++j) {
     const Vec3 rho = impl_->elements.reflectance(j);
-    for (int c = 0; c < 3; ++c) e.absorbed += (1 - rho[c]) * impl_->solution.irradiance[3 * j + c] * impl_->elements.area[j];
+    for (int c = 0; c < 3; ++c) {
+      const double power = impl_->solution.irradiance[3 * j + c] * impl_->elements.area[j];
+      e.absorbed += (1 - rho[c]) * power;
+      if (!impl_->plan.interreflection) e.unfollowed += rho[c] * power;
+    }
   }
   e.unshot = impl_->total_unshot();
   return e;

@@ -19,7 +19,8 @@ namespace radbake {
 
 class ReferenceSolver final : public Solver {
  public:
-  ReferenceSolver(const Scene& scene, const Elements& elements, const Settings& settings);
+  // `plan`: which effects to simulate (server/engine/effect_plan.h).
+  ReferenceSolver(const Scene& scene, const Elements& elements, const Settings& settings, EffectPlan plan = simulate_everything());
   ~ReferenceSolver() override;
 
   Solution solve(const ProgressCallback& on_progress) override;

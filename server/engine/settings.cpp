@@ -61,6 +61,20 @@ Field switch_field(const char* key, bool Settings::*member) {
                [member](const Settings& s) { return nlohmann::json(s.*member ? "on" : "off"); }};
 }
 
+Field effect_field(const char* key, EffectSwitch Settings::*member) {
+  return Field{key,
+               [member](Settings& s, const std::string& k, std::string_view text) {
+                 if (text == "auto") s.*member = EffectSwitch::automatic;
+                 else if (text == "on") s.*member = EffectSwitch::on;
+                 else if (text == "off") s.*member = EffectSwitch::off;
+                 else throw SettingsError(k, "'" + std::string(text) + "' is not auto, on or off");
+               },
+               [member](const Settings& s) {
+                 const EffectSwitch v = s.*member;
+                 return nlohmann::json(v == EffectSwitch::automatic ? "auto" : v == EffectSwitch::on ? "on" : "off");
+               }};
+}
+
 // The presets quality= names, measured on the Cornell box in docs/accuracy.md
 // (tests/bench/run_accuracy.sh): each is a set of the accuracy settings.
 const std::vector<std::pair<std::string, std::vector<std::string>>>& presets() {
@@ -107,6 +121,9 @@ const std::vector<Field>& fields() {
       number_field("quality.target_error", &Settings::quality_target_error, 0.0, 1.0),
       switch_field("solver.ambient", &Settings::solver_ambient),
       switch_field("solver.normalize_shots", &Settings::solver_normalize_shots),
+      effect_field("effects.light", &Settings::effects_light),
+      effect_field("effects.visibility", &Settings::effects_visibility),
+      effect_field("effects.interreflection", &Settings::effects_interreflection),
       Field{"gpu.device",
             [](Settings& s, const std::string&, std::string_view text) { s.gpu_device = std::string(text); },
             [](const Settings& s) { return nlohmann::json(s.gpu_device); }},

@@ -22,6 +22,9 @@ class SettingsError : public std::runtime_error {
   std::string key_;
 };
 
+// effects.*: auto (the effect plan decides from the scene, docs/effects.md), on or off.
+enum class EffectSwitch { automatic, on, off };
+
 struct Settings {
   // quality: the preset the accuracy settings started from (docs/accuracy.md); "custom" when none
   std::string quality = "custom";
@@ -43,6 +46,10 @@ struct Settings {
   int solver_patch_size = 1;             // shooters are aligned p x p texel blocks
   bool solver_ambient = false;           // add Cohen et al.'s ambient term for the unshot power (closed scenes)
   bool solver_normalize_shots = true;    // no shot delivers more than the geometry it sees (docs/gpu.md)
+  // effects.* (server/engine/effect_plan.h)
+  EffectSwitch effects_light = EffectSwitch::automatic;            // off: a zero lightmap
+  EffectSwitch effects_visibility = EffectSwitch::automatic;       // off: no shadows
+  EffectSwitch effects_interreflection = EffectSwitch::automatic;  // off: direct light only
   // gpu.* (the vulkan backend)
   std::string gpu_device;                // name substring or index; empty: $RADBAKE_DEVICE, then the best
   int gpu_batch = 32;                    // shooters per pass (K)

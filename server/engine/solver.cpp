@@ -91,9 +91,10 @@ void apply_ambient_correction(Solution& s, const Elements& elements) {
   }
 }
 
-std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context) {
-  if (settings.solver_backend == "reference") return std::make_unique<ReferenceSolver>(scene, elements, settings);
-  if (settings.solver_backend == "vulkan") return std::make_unique<GpuSolver>(scene, elements, settings, context);
+std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context,
+                                    const EffectPlan& plan) {
+  if (settings.solver_backend == "reference") return std::make_unique<ReferenceSolver>(scene, elements, settings, plan);
+  if (settings.solver_backend == "vulkan") return std::make_unique<GpuSolver>(scene, elements, settings, context, plan);
   throw SettingsError("solver.backend", "unknown backend '" + settings.solver_backend + "'");
 }
 

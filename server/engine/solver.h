@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "effect_plan.h"
 #include "elements.h"
 #include "scene.h"
 #include "settings.h"
@@ -24,13 +25,15 @@ struct SolverProgress {
 };
 
 // Power bookkeeping, watts summed over the RGB channels. Invariant at every iteration:
-// emitted = absorbed + unshot + escaped (escaped: shot power that reached no element).
+// emitted = absorbed + unshot + escaped + unfollowed (escaped: shot power that reached no
+// element; unfollowed: light reflected that a direct-only plan does not follow, sum rho H A).
 struct EnergyBalance {
   double emitted = 0;   // emissive surfaces + lights' total output
   double injected = 0;  // emissive surfaces + light that reached an element
   double absorbed = 0;  // sum (1 - rho) H A
   double unshot = 0;    // sum U A
   double escaped = 0;
+  double unfollowed = 0;  // effects.interreflection off (docs/effects.md)
 };
 
 enum class StopReason { converged, max_iterations, max_seconds, cancelled };
@@ -89,7 +92,7 @@ class Solver {
 
 // `context`: the GPU context the vulkan backend runs on; null uses a process-wide one.
 std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings,
-                                    gpu::Context* context = nullptr);
+                                    gpu::Context* context = nullptr, const EffectPlan& plan = simulate_everything());
 
 // The loop every backend runs after shooting its lights: shoot until the residual reaches
 // solver.stop_residual, a budget (solver.max_iterations, solver.max_seconds) runs out, nothing

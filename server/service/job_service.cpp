@@ -431,12 +431,20 @@ void JobService::run(Job& job, gpu::Context* context, const std::string& context
     std::shared_ptr<const std::vector<std::uint32_t>> texels;
     int atlas_resolution = 0;
     auto last_iteration = Clock::now();
-    auto on_solver_ready = [&](const Solver& s, const Elements& e) {
-      solver = &s;
+    auto on_solver_ready = [&](const Solver* s, const Elements& e, const EffectPlan& plan) {
+      solver = s;
       texels = std::make_shared<const std::vector<std::uint32_t>>(e.texel);
       atlas_resolution = e.atlas_resolution;
       std::lock_guard lock(job.mutex);
       job.status.set_texels(static_cast<std::int64_t>(e.size()));
+      job.status.clear_effects();
+      for (const EffectDecision& d : plan.decisions) {
+        v1::EffectDecision* out = job.status.add_effects();
+        out->set_effect(d.name);
+        out->set_simulated(d.simulated);
+        out->set_reason(d.reason);
+      }
+      save_and_publish(job);
     };
     auto encode_frame = [](int resolution, const std::vector<std::uint32_t>& texel, const std::vector<double>& radiosity,
                            const PreviewKind& kind, std::uint64_t iteration, double residual) {

@@ -108,7 +108,7 @@ class SteppedBake {
   ::testing::AssertionResult check_invariants() {
     const EnergyBalance e = energy();
     const double tolerance = balance_tolerance(backend_) * e.emitted;
-    const double imbalance = e.emitted - (e.absorbed + e.unshot + e.escaped);
+    const double imbalance = e.emitted - (e.absorbed + e.unshot + e.escaped + e.unfollowed);
     if (!std::isfinite(e.absorbed) || !std::isfinite(e.unshot) || !std::isfinite(e.escaped))
       return ::testing::AssertionFailure() << "non-finite energy at iteration " << iterations_ << ": absorbed " << e.absorbed
                                            << " unshot " << e.unshot << " escaped " << e.escaped;

@@ -23,8 +23,9 @@ ShotApplyPass::ShotApplyPass(const Context& context, const Buffer& shooters, con
   for (std::uint32_t b = 0; b < buffers.size(); ++b) set_.write_buffer(b, *buffers[b]);
 }
 
-void ShotApplyPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const {
-  const ShotApplyPush push{.element_count = element_count_, .shooter_count = shooter_count, .pad0 = 0, .pad1 = 0};
+void ShotApplyPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, bool reflect_onward) const {
+  const ShotApplyPush push{
+      .element_count = element_count_, .shooter_count = shooter_count, .reflect_onward = reflect_onward ? 1u : 0u, .pad0 = 0};
   cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *pipeline_);
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
   cmd.pushConstants<ShotApplyPush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);

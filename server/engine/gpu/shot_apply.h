@@ -15,7 +15,8 @@ class ShotApplyPass {
                 const ReceiverPass& receivers, const ShotScalePass& scales);
 
   // Records the dispatch and a barrier making its writes visible to the selection pass and the host.
-  void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const;
+  // reflect_onward false: direct light only, U does not grow (docs/effects.md).
+  void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, bool reflect_onward = true) const;
 
   // After the submission: the power the batch delivered to all receivers, W.
   double delivered_power() const;

@@ -25,8 +25,11 @@ ShotScalePass::ShotScalePass(const Context& context, const Buffer& shooters, con
   set_.write_buffer(5, triangle_two_sided);
 }
 
-void ShotScalePass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const {
-  const ShotScalePush push{.group_count = group_count_, .map_resolution = resolution_, .normalize = normalize_ ? 1u : 0u, .pad0 = 0};
+void ShotScalePass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, std::uint32_t closed_override) const {
+  const ShotScalePush push{.group_count = group_count_,
+                           .map_resolution = resolution_,
+                           .normalize = normalize_ ? 1u : 0u,
+                           .closed_override = closed_override};
   cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *pipeline_);
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
   cmd.pushConstants<ShotScalePush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);

@@ -25,7 +25,9 @@ class ShotScalePass {
                 const Buffer& triangle_two_sided, std::uint32_t max_shooters, bool normalize);
 
   // Records one workgroup per shooter and a barrier to ShotApplyPass (and the host).
-  void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const;
+  // closed_override: SHOT_CLOSED_FROM_MAP, or SHOT_CLOSED / SHOT_OPEN when the effect plan
+  // skipped the maps (docs/effects.md).
+  void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, std::uint32_t closed_override = 0) const;
 
   const Buffer& scales() const { return scales_; }
   // After the submission: slot `slot`'s result.

@@ -1,0 +1,49 @@
+// Which effects a bake simulates (issue 6, docs/effects.md). plan_effects() reads the scene, its
+// elements and the job's effects.* settings and decides, per effect, whether the solvers do the
+// work; the solvers obey the plan, and report.json lists every decision with its reason.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <nlohmann/json_fwd.hpp>
+
+#include "elements.h"
+#include "scene.h"
+#include "settings.h"
+
+namespace radbake {
+
+struct EffectDecision {
+  std::string name;    // "light", "visibility", "interreflection"
+  bool simulated = true;
+  std::string reason;  // why, in words, naming what decided it
+};
+
+struct EffectPlan {
+  // false: nothing emits (or effects.light=off); the answer is zero and no solver runs.
+  bool light = true;
+  // false: no surface can come between two others, so every receiver that faces a shooter sees
+  // it: the visibility pass is not run.
+  bool visibility = true;
+  // With visibility off, whether every shot's hemisphere is closed by the scene (a watertight
+  // convex enclosure), which the visibility maps would otherwise tell (docs/gpu.md
+  // "Conservation").
+  bool shots_closed = false;
+  // false: light is not reflected onward (all reflectances zero, or effects.interreflection=off):
+  // emitters and lights shoot once and B = E + rho H is the first bounce.
+  bool interreflection = true;
+  std::vector<EffectDecision> decisions;
+
+  nlohmann::json to_json() const;
+};
+
+// Everything simulated: what a solver does without a plan.
+EffectPlan simulate_everything();
+
+// Above this many plane x vertex tests the convexity test is not run and visibility is kept.
+constexpr double kConvexityTestBudget = 5e7;
+
+EffectPlan plan_effects(const Scene& scene, const Elements& elements, const Settings& settings);
+
+}  // namespace radbake
