@@ -160,6 +160,16 @@ TEST_F(ServiceTest, EventStreamShowsProgressInOrderAndEndsWithTheFinalStatus) {
   }
   EXPECT_LE(progress.back().residual(), 0.01);
   EXPECT_EQ(statuses.back().iteration(), progress.back().iteration());
+  // The effect plan, in the status from the moment the bake has decided it (docs/effects.md).
+  ASSERT_EQ(statuses.back().effects_size(), 3);
+  EXPECT_EQ(statuses.back().effects(0).effect(), "light");
+  EXPECT_TRUE(statuses.back().effects(0).simulated());
+  EXPECT_EQ(statuses.back().effects(1).effect(), "visibility");
+  EXPECT_FALSE(statuses.back().effects(1).reason().empty());
+  const bool planned_before_progress = std::any_of(statuses.begin(), statuses.end(), [](const JobStatus& st) {
+    return st.state() == JobStatus::RUNNING && st.effects_size() == 3 && st.iteration() == 0;
+  });
+  EXPECT_TRUE(planned_before_progress) << "a status with the plan is published before the first iteration";
 
   // A late subscriber to the finished job gets the final status and the final preview, then the close.
   WebSocketClient late(d.port(), "/v1/jobs/" + id + "/events");
