@@ -17,6 +17,11 @@ std::string describe(const Vec3& v) {
   return text;
 }
 
+std::string which_triangle(const Scene& scene, std::size_t t) {
+  const Triangle& tri = scene.triangles[t];
+  return "triangle " + std::to_string(t) + " (glTF mesh " + std::to_string(tri.mesh) + ", primitive " + std::to_string(tri.primitive) + ")";
+}
+
 // How a forced switch reads in the decision.
 EffectDecision forced(const char* name, EffectSwitch value, const char* key) {
   const bool on = value == EffectSwitch::on;
@@ -39,6 +44,25 @@ struct Convexity {
 Convexity test_convexity(const Scene& scene) {
   Convexity out;
   const double eps = 1e-6 * std::max(scene.diagonal(), 1e-30);
+  const auto both_sides_of = [&](const Triangle& plane_of) {
+    const Vec3 n = plane_of.normal();
+    const double d = dot(n, plane_of.position[0]);
+    bool below = false, above = false;
+    for (const Triangle& t : scene.triangles)
+      for (const Vec3& p : t.position) {
+        const double s = dot(n, p) - d;
+        below = below || s < -eps, above = above || s > eps;
+        if (below && above) return true;
+      }
+    return false;
+  };
+  // Most scenes are not convex and show it at their first planes: a few are tested before the
+  // tables of distinct vertices and planes are built.
+  for (std::size_t t = 0; t < std::min<std::size_t>(scene.triangles.size(), 16); ++t)
+    if (both_sides_of(scene.triangles[t])) {
+      out.reason = which_triangle(scene, t) + " has surfaces on both sides of its plane, so surfaces can shadow others";
+      return out;
+    }
   // Distinct vertices and planes: a mesh's shared vertices and a wall's coplanar triangles are
   // tested once.
   const auto grid = [&](double v) { return std::llround(v / eps); };
@@ -84,7 +108,7 @@ Convexity test_convexity(const Scene& scene) {
       if (lowest < -eps && highest > eps) break;
     }
     if (lowest < -eps && highest > eps) {
-      out.reason = "triangle " + std::to_string(plane.triangle) + " has surfaces on both sides of its plane, so surfaces can shadow others";
+      out.reason = which_triangle(scene, plane.triangle) + " has surfaces on both sides of its plane, so surfaces can shadow others";
       return out;
     }
     const int side = highest > eps ? 1 : (lowest < -eps ? -1 : 0);
@@ -163,7 +187,7 @@ EffectPlan plan_effects(const Scene& scene, const Elements& elements, const Sett
     } else {
       // Convex but open (a box without a lid): the maps still tell which shots are closed, which
       // per-shot conservation needs (docs/gpu.md "Conservation").
-      plan.visibility = !settings.solver_normalize_shots ? false : true;
+      plan.visibility = settings.solver_normalize_shots;
       plan.decisions.push_back({"visibility", plan.visibility,
                                 plan.visibility ? "the surfaces are convex but not watertight: the visibility maps still decide "
                                                   "which shots are closed (solver.normalize_shots)"
