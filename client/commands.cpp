@@ -119,6 +119,8 @@ void print_status(const v1::JobStatus& status) {
   }
   std::printf("\n");
   if (status.texels() > 0) std::printf("  texels:    %lld\n", static_cast<long long>(status.texels()));
+  for (const auto& effect : status.effects())  // the bake's effect plan (docs/effects.md)
+    std::printf("  effect:    %s %s: %s\n", effect.effect().c_str(), effect.simulated() ? "simulated" : "skipped", effect.reason().c_str());
   std::printf("  created:   %s\n", status.created_at().c_str());
   if (!status.started_at().empty()) std::printf("  started:   %s\n", status.started_at().c_str());
   if (!status.finished_at().empty()) std::printf("  finished:  %s\n", status.finished_at().c_str());
