@@ -212,6 +212,16 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
                                           std::to_string(options_.max_queue) + "); retry later", "", 10);
   if (settings.solver_backend == "vulkan" && usable_contexts_ == 0)
     throw ApiError(503, "no_gpu", "no GPU context could be created: " + context_errors_.front(), "", 30);
+  // The daemon's contexts are all on one device (--device): a job may name it, not another.
+  if (settings.solver_backend == "vulkan" && !settings.gpu_device.empty() && settings.gpu_device != options_.device) {
+    const auto context = std::find_if(contexts_.begin(), contexts_.end(), [](const auto& c) { return c != nullptr; });
+    const std::string& name = (*context)->device_name();
+    if (name.find(settings.gpu_device) == std::string::npos)
+      throw ApiError(422, "bad_settings",
+                     "setting gpu.device: this daemon bakes on '" + name + "' (its --device); a job cannot choose '" +
+                         settings.gpu_device + "'. Leave gpu.device out, or submit to a daemon on that device",
+                     "gpu.device");
+  }
   Scene scene;
   try {
     scene = load_scene(std::span(reinterpret_cast<const std::uint8_t*>(scene_bytes.data()), scene_bytes.size()));
