@@ -70,6 +70,8 @@ struct ReceiverPush {
   float receiver_offset;  // absolute depth tolerance of the visibility test (m)
   float depth_bias;       // relative depth tolerance of the visibility test (docs/gpu.md)
   uint test_visibility;   // 0: the effect plan skipped the maps, every facing receiver sees the shooter (docs/effects.md)
+  uint receiver_count;    // invocation k computes element receiver_index[k] (the effect plan's receivers)
+  uint pad0, pad1, pad2;
 };
 #define RECEIVER_GROUP_SIZE 64
 #define MAX_SUBDISKS 32u  // per side, near a large patch
@@ -96,7 +98,9 @@ struct ShotApplyPush {
   uint element_count;
   uint shooter_count;
   uint reflect_onward;  // 0: direct light only (effects.interreflection): U does not grow
-  uint pad0;
+  uint receiver_count;  // invocation k updates element receiver_index[k]
+  uint grey;            // 1: every channel is the same (effects.colour): one is computed
+  uint pad0, pad1, pad2;
 };
 #define SHOT_APPLY_GROUP_SIZE 64
 
@@ -105,9 +109,9 @@ static_assert(sizeof(UnshotPowerPush) == 16);
 static_assert(sizeof(Shooter) == 128);
 static_assert(sizeof(PatchPowerPush) == 16);
 static_assert(sizeof(VisibilityPush) == 16);
-static_assert(sizeof(ReceiverPush) == 32);
+static_assert(sizeof(ReceiverPush) == 48);
 static_assert(sizeof(ShotScalePush) == 16);
-static_assert(sizeof(ShotApplyPush) == 16);
+static_assert(sizeof(ShotApplyPush) == 32);
 }  // namespace radbake::gpu
 #endif
 

@@ -23,6 +23,7 @@ layout(std430, binding = 6) readonly buffer Planes { vec4 planes[]; };  // per s
 layout(std430, binding = 7) readonly buffer TriangleWidth { float triangle_width[]; };  // smallest altitude, m
 layout(std430, binding = 8) writeonly buffer ShotFactor { float shot_factor[]; };  // [slot * element_count + j]
 layout(std430, binding = 9) writeonly buffer GroupGathered { float group_gathered[]; };  // [group * GPU_MAX_BATCH + slot]
+layout(std430, binding = 10) readonly buffer ReceiverIndex { uint receiver_index[]; };  // the elements that can receive
 
 layout(push_constant) uniform Push { ReceiverPush params; };
 
@@ -160,9 +161,12 @@ float gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangl
 }
 
 void main() {
-  const uint j = gl_GlobalInvocationID.x;
+  // The effect plan may leave out elements no source can reach (docs/effects.md): their factors
+  // stay zero and are never read.
+  const uint k = gl_GlobalInvocationID.x;
   const uint lane = gl_LocalInvocationID.x;
-  const bool live = j < params.element_count;
+  const bool live = k < params.receiver_count;
+  const uint j = live ? receiver_index[k] : 0u;
   const vec4 pa = live ? position_area[j] : vec4(0.0);
   const vec4 ns = live ? normal_sided[j] : vec4(0.0, 0.0, 1.0, 0.0);
   const uint triangle = live ? element_triangle[j] : 0u;

@@ -20,19 +20,33 @@ layout(std430, binding = 7) buffer Radiosity { vec4 radiosity[]; };
 layout(std430, binding = 8) buffer RadiosityCompensation { vec4 radiosity_compensation[]; };
 layout(std430, binding = 9) buffer Unshot { vec4 unshot[]; };
 layout(std430, binding = 10) writeonly buffer GroupDelivered { float group_delivered[]; };  // W per workgroup
+layout(std430, binding = 11) readonly buffer ReceiverIndex { uint receiver_index[]; };    // the elements that can receive
 
 layout(push_constant) uniform Push { ShotApplyPush params; };
 
 shared float shared_delivered[SHOT_APPLY_GROUP_SIZE];
 
+// Grey scenes (effects.colour): the red channel's sum is every channel's.
+vec3 batch_irradiance(uint j) {
+  if (params.grey != 0u) {
+    float dh = 0.0;
+    for (uint slot = 0; slot < params.shooter_count; ++slot)
+      dh += shooters[slot].power.r * (shot_scale[slot].x * shot_factor[slot * params.element_count + j]);
+    return vec3(dh);
+  }
+  vec3 dh = vec3(0.0);
+  for (uint slot = 0; slot < params.shooter_count; ++slot)
+    dh += shooters[slot].power.rgb * (shot_scale[slot].x * shot_factor[slot * params.element_count + j]);
+  return dh;
+}
+
 void main() {
-  const uint j = gl_GlobalInvocationID.x;
+  const uint k = gl_GlobalInvocationID.x;
   const uint lane = gl_LocalInvocationID.x;
   float delivered = 0.0;
-  if (j < params.element_count) {
-    vec3 dh = vec3(0.0);
-    for (uint slot = 0; slot < params.shooter_count; ++slot)
-      dh += shooters[slot].power.rgb * (shot_scale[slot].x * shot_factor[slot * params.element_count + j]);
+  if (k < params.receiver_count) {
+    const uint j = receiver_index[k];
+    const vec3 dh = batch_irradiance(j);
     if (dh != vec3(0.0)) {
       const vec3 rho = reflectance[j].rgb;
       // Kahan: the compensation holds what the last addition lost (precise: no reassociation).

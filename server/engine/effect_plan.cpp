@@ -131,11 +131,107 @@ Convexity test_convexity(const Scene& scene) {
   return out;
 }
 
+// The receivers rule's pair test: can source element i send light to element j? It is the test
+// the solvers' form factors make at the two elements' centres (receivers.comp.glsl and the
+// reference's shoot_element): j lies in front of a face of i, and i in front of a face of j.
+// Where it fails the factor is zero. A patch shooter's centre and normal are means over its
+// members; within a planar chart the test holds for the mean as well, so a source in a curved
+// chart is trusted only on the receiver's side, which is linear in the centre. Distances within
+// `tolerance` of a plane count as in front, so rounding keeps a pair rather than dropping it,
+// unless each lies in the plane of the other.
+struct Receivability {
+  const Elements& elements;
+  double tolerance;
+  std::vector<std::uint8_t> curved_chart;  // per chart
+
+  Receivability(const Elements& e, double tol) : elements(e), tolerance(tol) {
+    std::uint32_t charts = 0;
+    for (std::uint32_t c : e.chart) charts = std::max(charts, c + 1);
+    curved_chart.assign(charts, 0);
+    std::vector<Vec3> first(charts);
+    std::vector<std::uint8_t> seen(charts, 0);
+    for (std::size_t i = 0; i < e.size(); ++i) {
+      const std::uint32_t c = e.chart[i];
+      const Vec3 n = e.normal(i);
+      if (!seen[c]) seen[c] = 1, first[c] = n;
+      else if (length(n - first[c]) > 1e-5) curved_chart[c] = 1;
+    }
+  }
+
+  // How far `to` lies in front of the face with normal n at `from` (either face when two-sided).
+  static double in_front(Vec3 n, bool two_sided, Vec3 from, Vec3 to) {
+    const double s = dot(n, to - from);
+    return two_sided ? std::abs(s) : s;
+  }
+  bool faces(Vec3 n, bool two_sided, Vec3 from, Vec3 to) const { return in_front(n, two_sided, from, to) > -tolerance; }
+  // Both within the tolerance of the other's plane (coplanar texels) sends nothing worth
+  // keeping: the factor goes with the product of the two cosines.
+  bool reaches(std::size_t i, std::size_t j) const {
+    if (i == j) return false;
+    const Vec3 pi = elements.position(i), pj = elements.position(j);
+    const double towards_i = in_front(elements.normal(j), elements.two_sided[j] != 0, pj, pi);
+    const double towards_j = curved_chart[elements.chart[i]] ? HUGE_VAL : in_front(elements.normal(i), elements.two_sided[i] != 0, pi, pj);
+    return towards_i > -tolerance && towards_j > -tolerance && std::max(towards_i, towards_j) > tolerance;
+  }
+  bool lit_by(const Light& light, std::size_t j) const {
+    const Vec3 pj = elements.position(j), nj = elements.normal(j);
+    const bool two_sided = elements.two_sided[j] != 0;
+    if (light.type == Light::Type::directional) return two_sided || dot(nj, light.direction * -1.0) > -1e-6;
+    if (!faces(nj, two_sided, pj, light.position)) return false;
+    if (light.type != Light::Type::spot) return true;
+    const Vec3 d = pj - light.position;
+    return dot(light.direction, d) > (std::cos(light.outer_cone) - 1e-6) * length(d);
+  }
+};
+
+// Which elements can receive light and which emitters reach anything; false when the tests ran
+// over kReceiverTestBudget (then nothing is left out).
+bool decide_receivers(const Scene& scene, const Elements& elements, bool interreflection, EffectPlan& plan, std::size_t& left_out) {
+  const std::size_t n = elements.size();
+  const Receivability test(elements, 1e-6 * std::max(scene.diagonal(), 1e-30));
+  std::vector<std::uint32_t> sources;  // what can send light: emitters, and with bounces anything that reflects
+  std::vector<std::uint8_t> emits(n, 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    emits[i] = channel_sum(elements.emission(i)) > 0;
+    if (emits[i] || (interreflection && channel_sum(elements.reflectance(i)) > 0)) sources.push_back(static_cast<std::uint32_t>(i));
+  }
+  std::vector<const Light*> lights;
+  for (const Light& light : scene.lights)
+    if (channel_sum(light.intensity) > 0) lights.push_back(&light);
+  double tests = 0;
+  std::vector<std::uint8_t> receives(n, 0);
+  left_out = 0;
+  for (std::size_t j = 0; j < n; ++j) {
+    bool lit = false;
+    for (const Light* light : lights)
+      if ((lit = test.lit_by(*light, j))) break;
+    for (std::size_t k = 0; !lit && k < sources.size(); ++k) lit = test.reaches(sources[k], j);
+    tests += double(lights.size() + sources.size());
+    if (tests > kReceiverTestBudget) return false;
+    receives[j] = lit;
+    left_out += !lit;
+  }
+  std::vector<std::uint32_t> unreaching;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!emits[i]) continue;
+    bool reaches = false;
+    std::size_t j = 0;
+    for (; !reaches && j < n; ++j) reaches = test.reaches(i, j);
+    tests += double(j);
+    if (tests > kReceiverTestBudget) return false;
+    if (!reaches) unreaching.push_back(static_cast<std::uint32_t>(i));
+  }
+  if (left_out > 0) plan.receives = std::move(receives);
+  plan.unreaching_emitters = std::move(unreaching);
+  return true;
+}
+
 }  // namespace
 
 EffectPlan simulate_everything() {
   EffectPlan plan;
-  for (const char* name : {"light", "visibility", "interreflection"}) plan.decisions.push_back({name, true, "no effect plan"});
+  for (const char* name : {"light", "visibility", "interreflection", "colour", "receivers"})
+    plan.decisions.push_back({name, true, "no effect plan"});
   return plan;
 }
 
@@ -205,6 +301,60 @@ EffectPlan plan_effects(const Scene& scene, const Elements& elements, const Sett
                               !plan.light           ? "nothing to light"
                               : plan.interreflection ? std::to_string(reflective) + " texels reflect light"
                                                      : "every reflectance is zero: emitters and lights shoot once"});
+  }
+
+  // Colour: three equal channels are one sum computed three times.
+  if (settings.effects_colour != EffectSwitch::automatic) {
+    plan.decisions.push_back(forced("colour", settings.effects_colour, "effects.colour"));
+  } else if (!plan.light) {
+    plan.colour = false;
+    plan.decisions.push_back({"colour", false, "nothing to light"});
+  } else {
+    const auto grey = [](Vec3 c) { return c.x == c.y && c.y == c.z; };
+    std::string coloured;
+    for (std::size_t i = 0; i < n && coloured.empty(); ++i) {
+      if (!grey(elements.reflectance(i)))
+        coloured = "the reflectance of texel " + std::to_string(i) + " on " + which_triangle(scene, elements.triangle[i]) + " is " +
+                   describe(elements.reflectance(i));
+      else if (!grey(elements.emission(i)))
+        coloured = "the emission of texel " + std::to_string(i) + " on " + which_triangle(scene, elements.triangle[i]) + " is " +
+                   describe(elements.emission(i));
+    }
+    for (std::size_t l = 0; l < scene.lights.size() && coloured.empty(); ++l)
+      if (!grey(scene.lights[l].intensity))
+        coloured = "light " + std::to_string(l) + " ('" + scene.lights[l].name + "') has the colour " + describe(scene.lights[l].intensity);
+    plan.colour = !coloured.empty();
+    plan.decisions.push_back({"colour", plan.colour,
+                              plan.colour ? coloured + ": three channels"
+                                          : "every reflectance, emission and light is grey: one channel is solved and copied to three"});
+  }
+
+  // Receivers: elements no source can reach, and emitters that reach nothing.
+  if (settings.effects_receivers != EffectSwitch::automatic) {
+    plan.decisions.push_back(forced("receivers", settings.effects_receivers, "effects.receivers"));
+  } else if (!plan.light) {
+    plan.decisions.push_back({"receivers", false, "nothing to light"});
+  } else {
+    std::size_t left_out = 0;
+    if (!decide_receivers(scene, elements, plan.interreflection, plan, left_out)) {
+      plan.decisions.push_back({"receivers", true,
+                                "the receiver test would take over its budget of " +
+                                    std::to_string(static_cast<long long>(kReceiverTestBudget)) + " tests: every texel is kept"});
+    } else if (left_out == 0 && plan.unreaching_emitters.empty()) {
+      plan.decisions.push_back({"receivers", true,
+                                std::string("every texel faces a source of light and every emitting texel faces a surface") +
+                                    (plan.interreflection ? "" : " (direct light only)")});
+    } else {
+      std::string reason;
+      if (left_out > 0)
+        reason = std::to_string(left_out) + " of " + std::to_string(n) + " texels face no " +
+                 (plan.interreflection ? "emitter, light or reflecting surface" : "emitter or light (direct light only)") +
+                 " and are left out of the receivers";
+      if (!plan.unreaching_emitters.empty())
+        reason += (reason.empty() ? "" : "; ") + std::to_string(plan.unreaching_emitters.size()) +
+                  " emitting texels face no surface: their light leaves the scene and they are not shot";
+      plan.decisions.push_back({"receivers", false, reason});
+    }
   }
 
   return plan;

@@ -3,6 +3,7 @@
 // work; the solvers obey the plan, and report.json lists every decision with its reason.
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -15,7 +16,7 @@
 namespace radbake {
 
 struct EffectDecision {
-  std::string name;    // "light", "visibility", "interreflection"
+  std::string name;    // "light", "visibility", "interreflection", "colour", "receivers"
   bool simulated = true;
   std::string reason;  // why, in words, naming what decided it
 };
@@ -33,7 +34,19 @@ struct EffectPlan {
   // false: light is not reflected onward (all reflectances zero, or effects.interreflection=off):
   // emitters and lights shoot once and B = E + rho H is the first bounce.
   bool interreflection = true;
+  // false: every reflectance, emission and light is grey (r = g = b exactly), so the three
+  // channels are the same sum: one is computed and copied to the others.
+  bool colour = true;
+  // The receivers rule. Per element, 0 if no source can send it light (facing away from every
+  // emitter and light in a direct-only bake, or from every surface): it is left out of the
+  // receivers and apply passes. Empty: every element receives.
+  std::vector<std::uint8_t> receives;
+  // Emitting elements in front of which no element lies: their light leaves the scene, so they
+  // are not shot; their power counts as escaped from the start.
+  std::vector<std::uint32_t> unreaching_emitters;
   std::vector<EffectDecision> decisions;
+
+  bool receiver(std::size_t element) const { return receives.empty() || receives[element] != 0; }
 
   nlohmann::json to_json() const;
 };
@@ -43,6 +56,8 @@ EffectPlan simulate_everything();
 
 // Above this many plane x vertex tests the convexity test is not run and visibility is kept.
 constexpr double kConvexityTestBudget = 5e7;
+// Above this many source x receiver tests the receivers rule stops and keeps every element.
+constexpr double kReceiverTestBudget = 2e8;
 
 EffectPlan plan_effects(const Scene& scene, const Elements& elements, const Settings& settings);
 

@@ -122,7 +122,10 @@ struct GpuSolver::Impl {
     buffers.reflectance = upload(context, element_count, [&](std::size_t i) { return v4(el.reflectance(i), 0); });
     // Radiosity and unshot start at the emission; irradiance and the compensations at zero.
     buffers.radiosity = upload(context, element_count, [&](std::size_t i) { return v4(el.emission(i), 0); });
-    buffers.unshot = upload(context, element_count, [&](std::size_t i) { return v4(el.emission(i), 0); });
+    // An emitter that reaches nothing (the effect plan's receivers rule) is never shot.
+    std::vector<std::uint8_t> shoots(element_count, 1);
+    for (std::uint32_t i : plan.unreaching_emitters) shoots[i] = 0;
+    buffers.unshot = upload(context, element_count, [&](std::size_t i) { return shoots[i] ? v4(el.emission(i), 0) : gpu::vec4{0, 0, 0, 0}; });
     const auto zero = [](std::size_t) { return gpu::vec4{0, 0, 0, 0}; };
     buffers.irradiance = upload(context, element_count, zero);
     buffers.irradiance_compensation = upload(context, element_count, zero);
@@ -152,7 +155,10 @@ struct GpuSolver::Impl {
     visibility = std::make_unique<gpu::VisibilityPass>(context, vertices, planes,
                                                        static_cast<std::uint32_t>(settings.gpu_visibility_resolution), map_layers(), shooters,
                                                        static_cast<float>(settings.gpu_max_edge_angle_deg * std::numbers::pi / 180));
-    receivers = std::make_unique<gpu::ReceiverPass>(context, shooters, buffers, element_count, map_layers(), *visibility);
+    std::vector<std::uint32_t> receiver_list;
+    for (std::uint32_t j = 0; j < element_count; ++j)
+      if (plan.receiver(j)) receiver_list.push_back(j);
+    receivers = std::make_unique<gpu::ReceiverPass>(context, shooters, buffers, element_count, map_layers(), *visibility, receiver_list);
     shot_scale = std::make_unique<gpu::ShotScalePass>(context, shooters, *receivers, *visibility, buffers.triangle_two_sided, map_layers(),
                                                       settings.solver_normalize_shots);
     shot_apply = std::make_unique<gpu::ShotApplyPass>(context, shooters, buffers, element_count, *receivers, *shot_scale);
@@ -171,6 +177,10 @@ struct GpuSolver::Impl {
     solution.device = context.device_name();
     for (std::size_t i = 0; i < element_count; ++i) solution.energy.emitted += channel_sum(el.emission(i)) * el.area[i];
     solution.energy.injected = solution.energy.emitted;
+    for (std::uint32_t i : plan.unreaching_emitters) {
+      const double power = channel_sum(el.emission(i)) * el.area[i];
+      solution.energy.escaped += power, solution.energy.injected -= power;
+    }
     for (const Light& light : scene.lights)
       if (light.type != Light::Type::directional)
         solution.energy.emitted += channel_sum(light.intensity) * light_solid_angle_weight(light);
@@ -317,10 +327,14 @@ struct GpuSolver::Impl {
                                      .near_subdisks = kNearFieldSubdisks,
                                      .receiver_offset = static_cast<float>(eye_offset),
                                      .depth_bias = static_cast<float>(settings.gpu_depth_bias),
-                                     .test_visibility = plan.visibility ? 1u : 0u};
+                                     .test_visibility = plan.visibility ? 1u : 0u,
+                                     .receiver_count = 0,  // the pass fills it in
+                                     .pad0 = 0,
+                                     .pad1 = 0,
+                                     .pad2 = 0};
         receivers->record(cmd, push);
         shot_scale->record(cmd, count, plan.visibility ? SHOT_CLOSED_FROM_MAP : plan.shots_closed ? SHOT_CLOSED : SHOT_OPEN);
-        shot_apply->record(cmd, count, plan.interreflection);
+        shot_apply->record(cmd, count, plan.interreflection, !plan.colour);
       } else if (*timestamps) {
         cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, 1);
       }

@@ -73,6 +73,12 @@ struct ReferenceSolver::Impl {
       solution.energy.emitted += channel_sum(emission) * elements.area[i];
     }
     solution.energy.injected = solution.energy.emitted;
+    // An emitter that reaches nothing (the effect plan's receivers rule) is never shot.
+    for (std::uint32_t i : plan.unreaching_emitters) {
+      const double power = channel_sum(elements.emission(i)) * elements.area[i];
+      for (int c = 0; c < 3; ++c) solution.unshot[3 * i + c] = 0;
+      solution.energy.escaped += power, solution.energy.injected -= power;
+    }
     for (const Light& light : scene.lights)
       if (light.type != Light::Type::directional)
         solution.energy.emitted += channel_sum(light.intensity) * light_solid_angle_weight(light);
@@ -124,6 +130,7 @@ struct ReferenceSolver::Impl {
   // Adds `dh` (W/m^2 per channel) of irradiance to receiver j and returns the received power.
   double receive(std::size_t j, Vec3 dh) {
     const Vec3 rho = elements.reflectance(j);
+    if (!plan.colour) dh = {dh.x, dh.x, dh.x};  // grey (effects.colour): every channel is the red one
     for (int c = 0; c < 3; ++c) {
       solution.irradiance[3 * j + c] += dh[c];
       solution.radiosity[3 * j + c] += rho[c] * dh[c];
@@ -237,7 +244,7 @@ struct ReferenceSolver::Impl {
     for (long jl = 0; jl < count; ++jl) {
       const std::size_t j = static_cast<std::size_t>(jl);
       factor_scratch[j] = 0;
-      if (j == i) continue;
+      if (j == i || !plan.receiver(j)) continue;
       const Vec3 cj = elements.position(j);
       const Vec3 to_shooter = ci - cj;
       const int side_j = facing(j, to_shooter);
@@ -291,6 +298,7 @@ struct ReferenceSolver::Impl {
       const std::size_t j = static_cast<std::size_t>(jl);
       factor_scratch[j] = 0;
       face_scratch[j] = 0;
+      if (!plan.receiver(j)) continue;
       const Vec3 cj = elements.position(j);
       Vec3 to_light;
       double scale;

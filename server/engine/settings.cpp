@@ -61,12 +61,15 @@ Field switch_field(const char* key, bool Settings::*member) {
                [member](const Settings& s) { return nlohmann::json(s.*member ? "on" : "off"); }};
 }
 
-Field effect_field(const char* key, EffectSwitch Settings::*member) {
+// `can_be_off`: false for the rules that only save work (colour, receivers): turning them off
+// would have no meaning but a different answer.
+Field effect_field(const char* key, EffectSwitch Settings::*member, bool can_be_off = true) {
   return Field{key,
-               [member](Settings& s, const std::string& k, std::string_view text) {
+               [member, can_be_off](Settings& s, const std::string& k, std::string_view text) {
                  if (text == "auto") s.*member = EffectSwitch::automatic;
                  else if (text == "on") s.*member = EffectSwitch::on;
-                 else if (text == "off") s.*member = EffectSwitch::off;
+                 else if (text == "off" && can_be_off) s.*member = EffectSwitch::off;
+                 else if (text == "off") throw SettingsError(k, "'off' is not allowed: this rule only skips work that cannot change the answer; use auto or on");
                  else throw SettingsError(k, "'" + std::string(text) + "' is not auto, on or off");
                },
                [member](const Settings& s) {
@@ -124,6 +127,8 @@ const std::vector<Field>& fields() {
       effect_field("effects.light", &Settings::effects_light),
       effect_field("effects.visibility", &Settings::effects_visibility),
       effect_field("effects.interreflection", &Settings::effects_interreflection),
+      effect_field("effects.colour", &Settings::effects_colour, false),
+      effect_field("effects.receivers", &Settings::effects_receivers, false),
       Field{"gpu.device",
             [](Settings& s, const std::string&, std::string_view text) { s.gpu_device = std::string(text); },
             [](const Settings& s) { return nlohmann::json(s.gpu_device); }},

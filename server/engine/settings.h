@@ -50,6 +50,8 @@ struct Settings {
   EffectSwitch effects_light = EffectSwitch::automatic;            // off: a zero lightmap
   EffectSwitch effects_visibility = EffectSwitch::automatic;       // off: no shadows
   EffectSwitch effects_interreflection = EffectSwitch::automatic;  // off: direct light only
+  EffectSwitch effects_colour = EffectSwitch::automatic;           // auto or on (off is refused)
+  EffectSwitch effects_receivers = EffectSwitch::automatic;        // auto or on (off is refused)
   // gpu.* (the vulkan backend)
   std::string gpu_device;                // name substring or index; empty: $RADBAKE_DEVICE, then the best
   int gpu_batch = 32;                    // shooters per pass (K)

@@ -22,6 +22,7 @@ struct Rule {
   const char* scene;
   SceneBuilder builder;
   std::vector<std::string> forced;  // the setting that makes the bake do the work
+  std::vector<std::string> both = {};  // settings of both bakes
 };
 
 double seconds_for(const SceneBuilder& builder, const std::vector<std::string>& settings, BakeResult& out) {
@@ -70,17 +71,22 @@ int main(int argc, char** argv) {
       {"visibility", "a lit convex box", lit_box(), {"effects.visibility=on"}},
       {"visibility", "a ground plane, sun and lamp", ground_plane(), {"effects.visibility=on"}},
       {"interreflection", "a black box with a lamp", black_box_with_lamp(), {"effects.interreflection=on"}},
+      {"colour", "a grey box with a block", box_with_block(), {"effects.colour=on"}},
+      {"receivers", "a lamp room, direct light only", lamp_room(), {"effects.receivers=on"}, {"effects.interreflection=off"}},
+      {"receivers", "a ground under a lamp facing up", ground_with_sky_lamp(), {"effects.receivers=on"}},
   };
   std::printf("| effect | scene | texels | with the plan (s) | forced on (s) | forced / plan | irradiance RMS difference |\n");
   std::printf("|---|---|---|---|---|---|---|\n");
   for (const Rule& rule : rules) {
-    std::vector<std::string> forced = base;
+    std::vector<std::string> planned_settings = base;
+    planned_settings.insert(planned_settings.end(), rule.both.begin(), rule.both.end());
+    std::vector<std::string> forced = planned_settings;
     forced.insert(forced.end(), rule.forced.begin(), rule.forced.end());
     std::vector<double> planned_s, forced_s, ratios;
     BakeResult planned, full;
-    seconds_for(rule.builder, base, planned);  // warm-up: the GPU context, the shaders
+    seconds_for(rule.builder, planned_settings, planned);  // warm-up: the GPU context, the shaders
     for (int r = 0; r < runs; ++r) {
-      planned_s.push_back(seconds_for(rule.builder, base, planned));
+      planned_s.push_back(seconds_for(rule.builder, planned_settings, planned));
       forced_s.push_back(seconds_for(rule.builder, forced, full));
       ratios.push_back(forced_s.back() / planned_s.back());
     }

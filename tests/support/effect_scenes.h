@@ -52,6 +52,48 @@ inline SceneBuilder black_box_with_lamp() {
   return b;
 }
 
+// The lit box with its +x wall red: one coloured surface keeps three channels.
+inline SceneBuilder box_with_red_wall() {
+  SceneBuilder b;
+  const int grey = b.add_material({.name = "grey", .base_color = {0.5, 0.5, 0.5}});
+  const int red = b.add_material({.name = "red", .base_color = {0.6, 0.1, 0.1}});
+  const Vec3 ex{1, 0, 0}, ey{0, 1, 0}, ez{0, 0, 1};
+  b.add_quad({0, 0, 0}, ez, ex, grey, 2);  // floor
+  b.add_quad(ey, ex, ez, grey, 2);         // ceiling
+  b.add_quad({0, 0, 0}, ex, ey, grey, 2);
+  b.add_quad(ez, ey, ex, grey, 2);
+  b.add_quad({0, 0, 0}, ey, ez, grey, 2);
+  b.add_quad(ex, ez, ey, red, 2);  // x = 1, facing -x
+  b.add_light({.type = "point", .intensity = 2, .position = {0.5, 0.5, 0.5}});
+  return b;
+}
+
+// A box lit by a lamp panel just under its ceiling, facing down, with a shelf (a slab with a top
+// and an underside) at mid height. In a direct-only bake the ceiling and the shelf's underside
+// face away from the lamp, or lie behind it, and can receive nothing.
+inline SceneBuilder lamp_room(double rho = 0.5) {
+  SceneBuilder b;
+  const int grey = b.add_material({.name = "grey", .base_color = {rho, rho, rho}});
+  const int lamp = b.add_material({.name = "lamp", .base_color = {0, 0, 0}, .emissive = {1, 1, 1}, .emissive_strength = 6});
+  b.add_box_interior({0, 0, 0}, {1, 1, 1}, grey, 2);
+  b.add_quad({0.35, 0.99, 0.35}, {0.3, 0, 0}, {0, 0, 0.3}, lamp);  // facing down
+  b.add_quad({0.15, 0.45, 0.2}, {0.5, 0, 0}, {0, 0, 0.6}, grey);   // the shelf's underside, facing down
+  b.add_quad({0.15, 0.5, 0.2}, {0, 0, 0.6}, {0.5, 0, 0}, grey);    // its top, facing up
+  return b;
+}
+
+// A ground plane under two lamp panels: one faces the ground, the other the open sky above it,
+// where its light reaches nothing.
+inline SceneBuilder ground_with_sky_lamp() {
+  SceneBuilder b;
+  const int grey = b.add_material({.name = "ground", .base_color = {0.6, 0.6, 0.6}});
+  const int lamp = b.add_material({.name = "lamp", .base_color = {0, 0, 0}, .emissive = {1, 1, 1}, .emissive_strength = 4});
+  b.add_quad({-2, 0, -2}, {0, 0, 4}, {4, 0, 0}, grey, 2);
+  b.add_quad({-1, 1, -0.5}, {1, 0, 0}, {0, 0, 1}, lamp);    // facing down, at the ground
+  b.add_quad({0.2, 1.2, -0.5}, {0, 0, 1}, {1, 0, 0}, lamp);  // facing up, at the sky
+  return b;
+}
+
 // A box seen from inside with nothing emitting.
 inline SceneBuilder dark_box() {
   SceneBuilder b;

@@ -81,6 +81,83 @@ TEST(EffectPlan, InterreflectionNeedsSomethingThatReflects) {
   EXPECT_TRUE(plan_for(lit_box({0.5, 0.5, 0.5}, 0.0), {"effects.interreflection=on"}).interreflection);
 }
 
+TEST(EffectPlan, ColourIsOneChannelOnlyWhereEverythingIsGrey) {
+  const EffectPlan grey = plan_for(lit_box());
+  EXPECT_FALSE(grey.colour);
+  EXPECT_NE(decision(grey, "colour").reason.find("every reflectance, emission and light is grey"), std::string::npos);
+  // Must not apply: one coloured wall; a coloured light; the job asking for colour.
+  const EffectPlan red = plan_for(box_with_red_wall());
+  EXPECT_TRUE(red.colour);
+  EXPECT_NE(decision(red, "colour").reason.find("reflectance of texel"), std::string::npos) << decision(red, "colour").reason;
+  SceneBuilder warm = lit_box();
+  warm.add_light({.type = "point", .color = {1, 0.8, 0.6}, .intensity = 1, .position = {0.2, 0.2, 0.2}});
+  EXPECT_TRUE(plan_for(warm).colour) << decision(plan_for(warm), "colour").reason;
+  EXPECT_NE(decision(plan_for(warm), "colour").reason.find("light 1"), std::string::npos);
+  EXPECT_TRUE(plan_for(lit_box(), {"effects.colour=on"}).colour);
+  EXPECT_THROW(parse_settings({"effects.colour=off"}), SettingsError);
+}
+
+TEST(EffectPlan, ReceiversAreLeftOutOnlyWhereNothingCanReachThem) {
+  const SceneBuilder room = lamp_room();
+  const Scene scene = room.load();
+  const Settings direct = parse_settings({"lightmap.resolution=64", "lightmap.texels_per_meter=8", "effects.interreflection=off"});
+  const Elements elements = build_elements(scene, build_atlas(scene, direct));
+  const EffectPlan plan = plan_effects(scene, elements, direct);
+  ASSERT_EQ(plan.receives.size(), elements.size()) << decision(plan, "receivers").reason;
+  EXPECT_FALSE(decision(plan, "receivers").simulated);
+  std::size_t ceiling = 0, underside = 0, left_out = 0;
+  for (std::size_t j = 0; j < elements.size(); ++j) {
+    const Vec3 p = elements.position(j), n = elements.normal(j);
+    left_out += !plan.receiver(j);
+    if (n.y < -0.9 && p.y > 0.999) {
+      ++ceiling;
+      EXPECT_FALSE(plan.receiver(j)) << "ceiling texel " << j;
+    }
+    if (n.y < -0.9 && std::abs(p.y - 0.45) < 1e-6) {
+      ++underside;
+      EXPECT_FALSE(plan.receiver(j)) << "shelf underside texel " << j;
+    }
+    if (n.y > 0.9) {
+      EXPECT_TRUE(plan.receiver(j)) << "texel " << j << " faces up, at the lamp";
+    }
+    // Whatever is left out faces down or lies above the lamp.
+    if (!plan.receiver(j)) {
+      EXPECT_TRUE(n.y < -0.9 || p.y > 0.99) << "texel " << j;
+    }
+  }
+  EXPECT_GT(ceiling, 0u);
+  EXPECT_GT(underside, 0u);
+  EXPECT_GE(left_out, ceiling + underside);
+  EXPECT_NE(decision(plan, "receivers").reason.find(std::to_string(left_out) + " of"), std::string::npos) << decision(plan, "receivers").reason;
+  EXPECT_TRUE(plan.unreaching_emitters.empty());
+
+  // Must not apply: with bounces the floor lights the ceiling and the shelf's underside; the job
+  // asking for every receiver.
+  const EffectPlan bounced = plan_for(room);
+  EXPECT_TRUE(bounced.receives.empty());
+  EXPECT_TRUE(decision(bounced, "receivers").simulated) << decision(bounced, "receivers").reason;
+  EXPECT_TRUE(plan_for(room, {"effects.interreflection=off", "effects.receivers=on"}).receives.empty());
+  EXPECT_THROW(parse_settings({"effects.receivers=off"}), SettingsError);
+}
+
+TEST(EffectPlan, AnEmitterFacingNothingIsNotShot) {
+  const SceneBuilder sky = ground_with_sky_lamp();
+  const Scene scene = sky.load();
+  const Settings settings = parse_settings({"lightmap.resolution=64", "lightmap.texels_per_meter=8"});
+  const Elements elements = build_elements(scene, build_atlas(scene, settings));
+  const EffectPlan plan = plan_effects(scene, elements, settings);
+  std::size_t up = 0, down = 0;
+  for (std::size_t i = 0; i < elements.size(); ++i)
+    if (channel_sum(elements.emission(i)) > 0) (elements.normal(i).y > 0.9 ? up : down) += 1;
+  ASSERT_GT(up, 0u);
+  ASSERT_GT(down, 0u);
+  ASSERT_EQ(plan.unreaching_emitters.size(), up) << decision(plan, "receivers").reason;
+  for (std::uint32_t i : plan.unreaching_emitters) EXPECT_GT(elements.normal(i).y, 0.9) << "emitting texel " << i;
+  EXPECT_NE(decision(plan, "receivers").reason.find(std::to_string(up) + " emitting texels face no surface"), std::string::npos);
+  // Must not apply: the lamp over a box's floor.
+  EXPECT_TRUE(plan_for(lamp_room()).unreaching_emitters.empty());
+}
+
 class EffectsAgree : public BackendTest {};
 
 void property(const std::string& key, double value) {
@@ -183,6 +260,50 @@ TEST_P(EffectsAgree, DirectOnlyIsTheFirstBounce) {
       const double b = direct.solution.radiosity[3 * i + c], h = direct.solution.irradiance[3 * i + c];
       ASSERT_NEAR(b, direct.elements.reflectance(i)[c] * h, 1e-5 * std::max(h, 1e-3)) << "texel " << i;
     }
+}
+
+TEST_P(EffectsAgree, GreyIsOneChannel) {
+  const BakeResult grey = bake_scene(lit_box(), kSmall);
+  const BakeResult full = bake_scene(lit_box(), with(kSmall, {"effects.colour=on"}));
+  ASSERT_FALSE(grey.plan.colour);
+  ASSERT_TRUE(full.plan.colour);
+  const Agreement a = compare_irradiance(full, grey);
+  property("relative_rms", a.relative_rms);
+  EXPECT_LT(a.relative_rms, 1e-6);
+  EXPECT_EQ(grey.solution.last.shots, full.solution.last.shots);
+  for (std::size_t i = 0; i < grey.elements.size(); ++i)
+    ASSERT_EQ(grey.solution.irradiance[3 * i], grey.solution.irradiance[3 * i + 2]) << "texel " << i;
+}
+
+TEST_P(EffectsAgree, ReceiversThatNothingReachesAreLeftOut) {
+  const std::vector<std::string> direct = with(kSmall, {"effects.interreflection=off"});
+  const BakeResult planned = bake_scene(lamp_room(), direct);
+  const BakeResult full = bake_scene(lamp_room(), with(direct, {"effects.receivers=on"}));
+  ASSERT_FALSE(planned.plan.receives.empty());
+  ASSERT_TRUE(full.plan.receives.empty());
+  const Agreement a = compare_irradiance(full, planned);
+  property("relative_rms", a.relative_rms);
+  EXPECT_LT(a.relative_rms, 1e-6);  // the factors left out are zero: the same sums
+  for (std::size_t j = 0; j < planned.elements.size(); ++j) {
+    if (!planned.plan.receiver(j)) {
+      ASSERT_EQ(full.solution.irradiance[3 * j], 0.0) << "texel " << j << " was left out but receives";
+    }
+  }
+}
+
+TEST_P(EffectsAgree, AnEmitterFacingNothingIsNotShot) {
+  const std::vector<std::string> settings = with(kSmall, {"solver.stop_residual=1e-5"});
+  const BakeResult planned = bake_scene(ground_with_sky_lamp(), settings);
+  const BakeResult full = bake_scene(ground_with_sky_lamp(), with(settings, {"effects.receivers=on"}));
+  ASSERT_FALSE(planned.plan.unreaching_emitters.empty());
+  const Agreement a = compare_irradiance(full, planned);
+  property("relative_rms", a.relative_rms);
+  EXPECT_LT(a.relative_rms, 1e-5);
+  EXPECT_LT(planned.solution.last.shots, full.solution.last.shots);
+  // Its light leaves the scene either way: counted as escaped from the start.
+  const EnergyBalance &e = planned.solution.energy, &f = full.solution.energy;
+  EXPECT_NEAR(e.emitted, e.absorbed + e.unshot + e.escaped + e.unfollowed, 1e-5 * e.emitted);
+  EXPECT_NEAR(e.escaped, f.escaped, 1e-4 * e.emitted);
 }
 
 std::string backend_name(const ::testing::TestParamInfo<std::string>& param) { return param.param; }

@@ -1,18 +1,26 @@
 #include "receivers.h"
 
+#include <cstring>
+
 #include "gpu_shared.h"
 #include "shaders/receivers.comp.h"
 
 namespace radbake::gpu {
 
 ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const ElementBuffers& elements,
-                           std::uint32_t element_count, std::uint32_t max_shooters, const VisibilityPass& visibility)
-    : groups_((element_count + RECEIVER_GROUP_SIZE - 1) / RECEIVER_GROUP_SIZE),
+                           std::uint32_t element_count, std::uint32_t max_shooters, const VisibilityPass& visibility,
+                           std::span<const std::uint32_t> receivers)
+    : receiver_count_(static_cast<std::uint32_t>(receivers.size())),
+      groups_(std::max<std::uint32_t>((receiver_count_ + RECEIVER_GROUP_SIZE - 1) / RECEIVER_GROUP_SIZE, 1)),
       set_(context, {Binding{}, Binding{}, Binding{}, Binding{}, Binding{}, Binding{.type = vk::DescriptorType::eCombinedImageSampler},
-                     Binding{}, Binding{}, Binding{}, Binding{}}) {
+                     Binding{}, Binding{}, Binding{}, Binding{}, Binding{}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ReceiverPush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, receivers_comp_spv);
+  // Zeroed once: the factors of elements left out are never written.
   shot_factor_ = context.create_buffer(std::max<std::size_t>(std::size_t{element_count} * max_shooters, 1) * sizeof(float));
+  std::memset(shot_factor_.mapped, 0, std::max<std::size_t>(std::size_t{element_count} * max_shooters, 1) * sizeof(float));
+  receiver_index_ = context.create_buffer(std::max<std::size_t>(receivers.size_bytes(), 4));
+  if (!receivers.empty()) std::memcpy(receiver_index_.mapped, receivers.data(), receivers.size_bytes());
   group_gathered_ = context.create_buffer(std::max<std::uint32_t>(groups_, 1) * GPU_MAX_BATCH * sizeof(float));
   set_.write_buffer(0, shooters);
   set_.write_buffer(1, elements.position_area);
@@ -24,9 +32,11 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   set_.write_buffer(7, elements.triangle_width);
   set_.write_buffer(8, shot_factor_);
   set_.write_buffer(9, group_gathered_);
+  set_.write_buffer(10, receiver_index_);
 }
 
-void ReceiverPass::record(const vk::raii::CommandBuffer& cmd, const ReceiverPush& push) const {
+void ReceiverPass::record(const vk::raii::CommandBuffer& cmd, ReceiverPush push) const {
+  push.receiver_count = receiver_count_;
   cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *pipeline_);
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
   cmd.pushConstants<ReceiverPush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);

@@ -4,6 +4,8 @@
 // ShotScalePass and ShotApplyPass read.
 #pragma once
 
+#include <span>
+
 #include "context.h"
 #include "descriptors.h"
 #include "visibility.h"
@@ -28,23 +30,27 @@ struct ElementBuffers {
 
 class ReceiverPass {
  public:
-  // Room for `max_shooters` factors per element.
+  // Room for `max_shooters` factors per element. `receivers`: the elements that compute factors
+  // (the effect plan's receivers rule, docs/effects.md); the others' factors stay zero.
   ReceiverPass(const Context& context, const Buffer& shooters, const ElementBuffers& elements, std::uint32_t element_count,
-               std::uint32_t max_shooters, const VisibilityPass& visibility);
+               std::uint32_t max_shooters, const VisibilityPass& visibility, std::span<const std::uint32_t> receivers);
 
-  // Records the dispatch and a barrier making its writes visible to the next compute pass.
-  void record(const vk::raii::CommandBuffer& cmd, const ReceiverPush& push) const;
+  // Records the dispatch and a barrier making its writes visible to the next compute pass;
+  // fills in push.receiver_count.
+  void record(const vk::raii::CommandBuffer& cmd, ReceiverPush push) const;
 
   const Buffer& shot_factor() const { return shot_factor_; }        // float [slot * element_count + j]
   const Buffer& group_gathered() const { return group_gathered_; }  // float [group * GPU_MAX_BATCH + slot]
+  const Buffer& receiver_index() const { return receiver_index_; }  // uint per receiver: its element
+  std::uint32_t receiver_count() const { return receiver_count_; }
   std::uint32_t group_count() const { return groups_; }
 
  private:
-  std::uint32_t groups_;
+  std::uint32_t receiver_count_, groups_;
   DescriptorSet set_;
   vk::raii::PipelineLayout pipeline_layout_ = nullptr;
   vk::raii::Pipeline pipeline_ = nullptr;
-  Buffer shot_factor_, group_gathered_;
+  Buffer shot_factor_, group_gathered_, receiver_index_;
 };
 
 }  // namespace radbake::gpu

@@ -15,14 +15,15 @@ class ShotApplyPass {
                 const ReceiverPass& receivers, const ShotScalePass& scales);
 
   // Records the dispatch and a barrier making its writes visible to the selection pass and the host.
-  // reflect_onward false: direct light only, U does not grow (docs/effects.md).
-  void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, bool reflect_onward = true) const;
+  // reflect_onward false: direct light only, U does not grow; grey: one channel is computed
+  // and copied to three (docs/effects.md).
+  void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, bool reflect_onward = true, bool grey = false) const;
 
   // After the submission: the power the batch delivered to all receivers, W.
   double delivered_power() const;
 
  private:
-  std::uint32_t element_count_, groups_;
+  std::uint32_t element_count_, receiver_count_, groups_;
   DescriptorSet set_;
   vk::raii::PipelineLayout pipeline_layout_ = nullptr;
   vk::raii::Pipeline pipeline_ = nullptr;
