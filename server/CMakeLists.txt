@@ -32,6 +32,11 @@ target_link_libraries(radbake_engine
 
 add_executable(radbake-server main.cpp)
 target_link_libraries(radbake-server PRIVATE radbake_engine CLI11::CLI11)
+# Where the page was built (empty without Node.js): the daemon's default --web-dir.
+target_compile_definitions(radbake-server PRIVATE RADBAKE_WEB_DIR="${RADBAKE_WEB_DIR}")
+if(TARGET radbake_web)
+  add_dependencies(radbake-server radbake_web)
+endif()
 
 # The daemon: job service (queue, store, bakes), event fan-out, and the Beast HTTP/WebSocket server.
 find_package(OpenSSL REQUIRED)

@@ -3,6 +3,7 @@
 #include <dlfcn.h>
 
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <thread>
 
@@ -52,8 +53,11 @@ int serve(const std::string& listen, const radbake::service::ServiceOptions& opt
   boost::asio::io_context io(threads);
   HttpServer server(io, jobs, metrics, http);
   const auto bound = server.listen(endpoint);
-  std::cout << "listening on http://" << (bound.address().is_v6() ? "[" + bound.address().to_string() + "]" : bound.address().to_string())
-            << ":" << bound.port() << std::endl;
+  const std::string url =
+      "http://" + (bound.address().is_v6() ? "[" + bound.address().to_string() + "]" : bound.address().to_string()) + ":" + std::to_string(bound.port());
+  std::cout << "listening on " << url << std::endl;
+  if (http.web_dir.empty()) std::cout << "web page: none: " << http.web_missing_reason << std::endl;
+  else std::cout << "web page: " << url << "/ (from " << http.web_dir.string() << ")" << std::endl;
 
   // SIGTERM/SIGINT drain (docs/api.md): readyz turns 503 at once, running bakes re-queue at
   // their next iteration; the network keeps serving status until the workers are done.
@@ -110,6 +114,9 @@ int main(int argc, char** argv) {
   serve_cmd->add_option("--ws-max-pending-kb", ws_max_pending_kb, "Unsent events a subscriber may fall behind before it is closed, KiB")
       ->check(CLI::Range(std::size_t{1}, std::size_t{1} << 30))->capture_default_str();
   serve_cmd->add_flag("--vulkan-validation", service_options.validation, "Khronos validation layer on (messages to stderr)");
+  // The page built with the daemon (web/, docs/web.md); a build without Node.js has none.
+  std::string web_dir = RADBAKE_WEB_DIR;
+  serve_cmd->add_option("--web-dir", web_dir, "The built web page served at / (empty: none)")->capture_default_str();
 
   CLI11_PARSE(app, argc, argv);
 
@@ -117,6 +124,16 @@ int main(int argc, char** argv) {
     try {
       http_options.max_body_bytes = static_cast<std::size_t>(max_body_mb * 1024 * 1024);
       http_options.websocket_max_pending_bytes = ws_max_pending_kb * 1024;
+      if (web_dir.empty()) {
+        http_options.web_missing_reason = std::string(RADBAKE_WEB_DIR).empty()
+                                              ? "radbake was built without its page (web/ needs Node.js and npm at build time, and RADBAKE_WEB on)"
+                                              : "--web-dir is empty";
+      } else if (!std::filesystem::is_regular_file(std::filesystem::path(web_dir) / "index.html")) {
+        http_options.web_missing_reason = "no index.html in --web-dir " + web_dir;
+        if (web_dir == RADBAKE_WEB_DIR) http_options.web_missing_reason += " (build the target radbake_web)";
+      } else {
+        http_options.web_dir = web_dir;
+      }
       return serve(listen, service_options, http_options, threads);
     } catch (const std::exception& e) {
       std::cerr << "error: " << e.what() << "\n";

@@ -31,7 +31,7 @@ BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& o
   t0 = std::chrono::steady_clock::now();
   if (!result.plan.light) {
     // Nothing emits: the answer is zero, known without a solver (or a GPU).
-    if (on_solver_ready) on_solver_ready(nullptr, result.elements, result.plan);
+    if (on_solver_ready) on_solver_ready(nullptr, result);
     Solution& s = result.solution;
     s.irradiance.assign(3 * result.elements.size(), 0.0);
     s.radiosity = s.unshot = s.irradiance;
@@ -40,7 +40,7 @@ BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& o
     s.history.push_back(s.last);
   } else {
     auto solver = make_solver(result.scene, result.elements, settings, gpu_context, result.plan);
-    if (on_solver_ready) on_solver_ready(solver.get(), result.elements, result.plan);
+    if (on_solver_ready) on_solver_ready(solver.get(), result);
     result.solution = solver->solve(on_progress);
     if (settings.solver_ambient) apply_ambient_correction(result.solution, result.elements);
   }

@@ -29,9 +29,11 @@ struct BakeResult {
 };
 
 // Called once the effect plan is made and the solver exists, before its first iteration, on the
-// bake's thread: lets a caller read the solution so far from its progress callback (previews).
-// `solver` is null when the plan runs none (nothing emits). All three live until bake() returns.
-using SolverReadyCallback = std::function<void(const Solver* solver, const Elements& elements, const EffectPlan& plan)>;
+// bake's thread: lets a caller read the solution so far from its progress callback (previews)
+// and use the bake's layout (`so_far`: scene, atlas, elements and plan set; no solution yet).
+// `solver` is null when the plan runs none (nothing emits). Both live until bake() returns.
+struct BakeResult;
+using SolverReadyCallback = std::function<void(const Solver* solver, const BakeResult& so_far)>;
 
 // `gpu_context`: the context a vulkan bake runs on (the daemon leases one per bake); null uses
 // the process-wide context for settings.gpu_device.
@@ -60,5 +62,9 @@ PreviewImage encode_preview(int atlas_resolution, const std::vector<std::uint32_
 // (created if missing). Each file is written to a temporary name and renamed, so a reader never
 // sees a half-written output.
 void write_outputs(const BakeResult& result, const std::filesystem::path& dir);
+
+// scene.glb without the lightmap: the triangles, their lightmap UVs (TEXCOORD_1) and the
+// materials' factors, known once the atlas is built. The web page draws the live previews on it.
+std::string layout_glb(const BakeResult& so_far);
 
 }  // namespace radbake

@@ -177,8 +177,10 @@ int add_accessor(tinygltf::Model& model, const std::vector<T>& values, int compo
 }
 
 // The baked triangles in world space, one primitive per material, with the lightmap UVs as
-// TEXCOORD_1: what a viewer needs to apply irradiance.exr as a light map.
+// TEXCOORD_1: what a viewer needs to apply irradiance.exr as a light map. With no irradiance
+// (the layout, before the solve) no lightmap is attached.
 std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irradiance_rgba) {
+  const bool with_lightmap = !irradiance_rgba.empty();
   tinygltf::Model model;
   model.asset.version = "2.0";
   model.asset.generator = "radbake 0.1.0";
@@ -186,7 +188,7 @@ std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irrad
   // The lightmap as an embedded PNG, referenced from every material through MOZ_lightmap
   // (the extension three.js-based viewers read: texture, TEXCOORD_1, intensity).
   double lightmap_intensity = 1;
-  {
+  if (with_lightmap) {
     const std::string png = lightmap_png(r.elements, irradiance_rgba, &lightmap_intensity);
     tinygltf::Buffer& buffer = model.buffers[0];
     tinygltf::BufferView view;
@@ -231,6 +233,10 @@ std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irrad
       }
     }
     out.doubleSided = m.double_sided;
+    if (!with_lightmap) {
+      model.materials.push_back(out);
+      continue;
+    }
     tinygltf::Value::Object lightmap;
     lightmap["index"] = tinygltf::Value(0);
     lightmap["texCoord"] = tinygltf::Value(1);
@@ -326,5 +332,7 @@ void write_outputs(const BakeResult& result, const fs::path& dir) {
   write_text(dir / "scene.glb", baked_scene_glb(result, irradiance));
   write_text(dir / "report.json", make_report(result).dump(2) + "\n");
 }
+
+std::string layout_glb(const BakeResult& so_far) { return baked_scene_glb(so_far, {}); }
 
 }  // namespace radbake

@@ -77,6 +77,11 @@ double query_number(const Target& t, std::string_view key, double fallback, doub
 const char* content_type_for(const std::string& name) {
   if (name.ends_with(".exr")) return "image/x-exr";
   if (name.ends_with(".png")) return "image/png";
+  if (name.ends_with(".html")) return "text/html; charset=utf-8";
+  if (name.ends_with(".js")) return "text/javascript; charset=utf-8";
+  if (name.ends_with(".css")) return "text/css; charset=utf-8";
+  if (name.ends_with(".map")) return "application/json";
+  if (name.ends_with(".svg")) return "image/svg+xml";
   if (name.ends_with(".json")) return "application/json";
   if (name.ends_with(".glb")) return "model/gltf-binary";
   return "application/octet-stream";
@@ -315,6 +320,10 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
         if (v == method) return;
       throw ApiError(405, "method_not_allowed", std::string(req.method_string()) + " is not allowed on " + std::string(req.target()));
     };
+    // The web page: index.html at /, and the bundle's files by name (no directories: nothing
+    // outside the page's folder can be asked for).
+    if (s.empty() || (s.size() == 1 && s[0] == "index.html")) return web_file(req, "index.html");
+    if (s.size() == 1 && s[0] != "livez" && s[0] != "readyz" && s[0] != "metrics" && s[0] != "v1") return web_file(req, s[0]);
     if (s.size() == 1 && s[0] == "livez") {
       only({http::verb::get});
       return make_response(req, http::status::ok, "ok\n", "text/plain");
@@ -344,6 +353,12 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
         const JobService::Cancelled c = jobs_.cancel(id);
         return json_response(req, c.pending ? http::status::accepted : http::status::ok, c.status);
       }
+      if (s.size() == 4 && s[3] == "layout.glb") {
+        only({http::verb::get});
+        result_path_ = jobs_.layout_file(id);
+        result_name_ = "layout.glb";
+        return StringResponse{};  // send() streams the file
+      }
       if (s.size() == 4 && s[3] == "events")
         throw ApiError(400, "bad_request", "/v1/jobs/" + id + "/events is a WebSocket: send an Upgrade request");
       if (s.size() == 5 && s[3] == "result") {
@@ -354,6 +369,24 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
       }
     }
     throw ApiError(404, "not_found", "no endpoint " + std::string(req.method_string()) + " " + std::string(req.target()));
+  }
+
+  StringResponse web_file(const Request& req, const std::string& name) {
+    if (req.method() != http::verb::get && req.method() != http::verb::head)
+      throw ApiError(405, "method_not_allowed", std::string(req.method_string()) + " is not allowed on " + std::string(req.target()));
+    if (options_.web_dir.empty()) {
+      if (name != "index.html") throw ApiError(404, "not_found", "no endpoint GET " + std::string(req.target()));
+      return make_response(req, http::status::not_found,
+                           "radbake: no web page here: " + options_.web_missing_reason + ".\nThe job API is at /v1/jobs (docs/api.md).\n",
+                           "text/plain; charset=utf-8");
+    }
+    const bool plain = !name.empty() && name[0] != '.' && name.find_first_of("/\\") == std::string::npos;
+    std::error_code ec;
+    if (!plain || !std::filesystem::is_regular_file(options_.web_dir / name, ec))
+      throw ApiError(404, "not_found", "no endpoint GET " + std::string(req.target()));
+    result_path_ = options_.web_dir / name;
+    result_name_ = name;
+    return StringResponse{};  // send() streams the file
   }
 
   StringResponse submit(const Request& req, const Target& t) {

@@ -4,6 +4,8 @@
 #pragma once
 
 #include <chrono>
+#include <filesystem>
+#include <string>
 #include <cstddef>
 #include <memory>
 #include <string>
@@ -20,6 +22,9 @@ struct HttpOptions {
   std::chrono::seconds read_timeout{60};  // a whole request, headers and body, and keep-alive idle time
   std::size_t websocket_max_pending_bytes = 4u << 20;  // a subscriber further behind is closed (1008)
   std::chrono::seconds websocket_idle_ping{15};
+  // The built web page (web/, docs/web.md) served at /; empty: the page is absent and / says why.
+  std::filesystem::path web_dir;
+  std::string web_missing_reason = "the daemon was started without a web page";
 };
 
 class HttpServer {

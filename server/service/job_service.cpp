@@ -96,6 +96,7 @@ void add_links(JobStatus& st) {
   auto* links = st.mutable_links();
   links->set_self("/v1/jobs/" + st.id());
   links->set_events("/v1/jobs/" + st.id() + "/events");
+  if (st.texels() > 0) links->set_layout("/v1/jobs/" + st.id() + "/layout.glb");
   if (wire::has_results(st))
     for (const std::string& name : result_names()) (*links->mutable_results())[name] = "/v1/jobs/" + st.id() + "/result/" + name;
 }
@@ -361,6 +362,13 @@ std::filesystem::path JobService::result_file(const std::string& id, const std::
   return *file;
 }
 
+std::filesystem::path JobService::layout_file(const std::string& id) const {
+  const JobStatus st = status(id);
+  auto file = store_->layout_file(id);
+  if (!file) throw not_found("job '" + id + "' has no layout yet (" + state_name(st.state()) + "): it is written once the bake has built its atlas");
+  return *file;
+}
+
 void JobService::save_and_publish(Job& job) {
   store_->save_status(job.status);
   JobStatus published = job.status;
@@ -441,8 +449,16 @@ void JobService::run(Job& job, gpu::Context* context, const std::string& context
     std::shared_ptr<const std::vector<std::uint32_t>> texels;
     int atlas_resolution = 0;
     auto last_iteration = Clock::now();
-    auto on_solver_ready = [&](const Solver* s, const Elements& e, const EffectPlan& plan) {
+    auto on_solver_ready = [&](const Solver* s, const BakeResult& so_far) {
+      const Elements& e = so_far.elements;
+      const EffectPlan& plan = so_far.plan;
       solver = s;
+      // Before the status says the layout exists: a viewer that sees `texels` may fetch it.
+      try {
+        store_->save_layout(id, layout_glb(so_far));
+      } catch (const std::exception& error) {
+        std::cerr << "warning: job " << id << ": layout.glb not written: " << error.what() << std::endl;
+      }
       texels = std::make_shared<const std::vector<std::uint32_t>>(e.texel);
       atlas_resolution = e.atlas_resolution;
       std::lock_guard lock(job.mutex);

@@ -80,6 +80,8 @@ class JobService {
   Cancelled cancel(const std::string& id);
   std::shared_ptr<EventHub> events(const std::string& id) const;
   std::filesystem::path result_file(const std::string& id, const std::string& name) const;
+  // layout.glb (JobStore::save_layout); 404 until the bake has built its atlas.
+  std::filesystem::path layout_file(const std::string& id) const;
 
   // Why the daemon is not ready (draining, no GPU context), or nullptr when it is.
   std::unique_ptr<ApiError> not_ready() const;

@@ -133,4 +133,13 @@ std::optional<fs::path> DirectoryJobStore::result_file(const std::string& id, co
   return file;
 }
 
+void DirectoryJobStore::save_layout(const std::string& id, const std::string& glb) { write_file_atomically(job_dir(id) / "layout.glb", glb); }
+
+std::optional<fs::path> DirectoryJobStore::layout_file(const std::string& id) const {
+  const fs::path file = job_dir(id) / "layout.glb";
+  std::error_code ec;
+  if (!fs::is_regular_file(file, ec)) return std::nullopt;
+  return file;
+}
+
 }  // namespace radbake::service

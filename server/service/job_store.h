@@ -33,6 +33,10 @@ class JobStore {
   virtual void commit_results(const std::string& id) = 0;
   // The file of a committed result, or nullopt.
   virtual std::optional<std::filesystem::path> result_file(const std::string& id, const std::string& name) const = 0;
+  // The bake's layout (geometry and lightmap UVs, engine/bake.h layout_glb), written when the bake
+  // has built its atlas, so that a viewer can show previews on the scene while it runs.
+  virtual void save_layout(const std::string& id, const std::string& glb) = 0;
+  virtual std::optional<std::filesystem::path> layout_file(const std::string& id) const = 0;
 };
 
 class DirectoryJobStore final : public JobStore {
@@ -46,6 +50,8 @@ class DirectoryJobStore final : public JobStore {
   std::filesystem::path begin_results(const std::string& id) override;
   void commit_results(const std::string& id) override;
   std::optional<std::filesystem::path> result_file(const std::string& id, const std::string& name) const override;
+  void save_layout(const std::string& id, const std::string& glb) override;
+  std::optional<std::filesystem::path> layout_file(const std::string& id) const override;
 
  private:
   std::filesystem::path job_dir(const std::string& id) const;

@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstring>
 #include <cstdlib>
 #include <ctime>
 #include <functional>
@@ -442,6 +443,51 @@ TEST_F(ServiceTest, BadRequestsGetTheirStatusAndTheDaemonKeepsServing) {
   }
   EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs/" + good + "/result/preview.png").status, 200u);
   EXPECT_EQ(http_request(d.port(), "GET", "/readyz").status, 200u);
+}
+
+TEST_F(ServiceTest, ServesThePageAndTheLayoutForIt) {
+  // The page's files by name from --web-dir, and nothing outside it.
+  TempDir root("radbake-web");
+  const fs::path page = root.path() / "page";
+  fs::create_directory(page);
+  write_file(page / "index.html", "<!doctype html><title>radbake</title>");
+  write_file(page / "app.js", "console.log('radbake');");
+  write_file(root.path() / "outside.js", "secret");
+  Daemon& d = start({"--web-dir", page.string()});
+  const HttpReply index = http_request(d.port(), "GET", "/");
+  EXPECT_EQ(index.status, 200u);
+  EXPECT_EQ(index.body, "<!doctype html><title>radbake</title>");
+  EXPECT_EQ(index.headers.at("content-type"), "text/html; charset=utf-8");
+  const HttpReply app = http_request(d.port(), "GET", "/app.js");
+  EXPECT_EQ(app.status, 200u);
+  EXPECT_EQ(app.headers.at("content-type"), "text/javascript; charset=utf-8");
+  for (const char* target : {"/missing.js", "/..%2Foutside.js", "/%2e%2e/outside.js", "/.hidden", "/v1"})
+    EXPECT_EQ(http_request(d.port(), "GET", target).status, 404u) << target;
+  EXPECT_EQ(http_request(d.port(), "POST", "/app.js", "x").status, 405u);
+
+  // The layout: geometry and lightmap UVs, from when the bake has its atlas until after it ends.
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs/j-0000/layout.glb").status, 404u);
+  const std::string id = submit_ok(d, kQuickQuery);
+  const JobStatus done = wait_finished(d, id);
+  ASSERT_EQ(done.state(), JobStatus::CONVERGED);
+  EXPECT_EQ(done.links().layout(), "/v1/jobs/" + id + "/layout.glb");
+  const HttpReply layout = http_request(d.port(), "GET", done.links().layout());
+  ASSERT_EQ(layout.status, 200u) << layout.body;
+  EXPECT_EQ(layout.headers.at("content-type"), "model/gltf-binary");
+  ASSERT_GT(layout.body.size(), 20u);
+  EXPECT_EQ(layout.body.substr(0, 4), "glTF");
+  std::uint32_t json_length = 0;
+  std::memcpy(&json_length, layout.body.data() + 12, 4);
+  const std::string json = layout.body.substr(20, json_length);
+  EXPECT_NE(json.find("TEXCOORD_1"), std::string::npos) << json;
+  EXPECT_EQ(json.find("MOZ_lightmap"), std::string::npos) << "the layout carries no lightmap";
+
+  // Without a page, / says why and the API is unchanged.
+  Daemon& bare = start({"--web-dir", ""});
+  const HttpReply none = http_request(bare.port(), "GET", "/");
+  EXPECT_EQ(none.status, 404u);
+  EXPECT_NE(none.body.find("no web page here"), std::string::npos) << none.body;
+  EXPECT_EQ(http_request(bare.port(), "GET", "/v1/jobs").status, 200u);
 }
 
 TEST_F(ServiceTest, FullQueueIsA429WithRetryAfter) {

@@ -43,6 +43,12 @@ std::string read_file(const fs::path& path) {
   return bytes.str();
 }
 
+void write_file(const fs::path& path, const std::string& bytes) {
+  std::ofstream out(path, std::ios::binary);
+  out << bytes;
+  if (!out) throw std::runtime_error("cannot write " + path.string());
+}
+
 TempDir::TempDir(const std::string& prefix) {
   std::random_device random;
   path_ = fs::temp_directory_path() / (prefix + "-" + std::to_string(::getpid()) + "-" + std::to_string(random()));

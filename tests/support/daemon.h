@@ -101,5 +101,6 @@ CommandResult run_client(const std::string& server_url, const std::vector<std::s
 CommandResult run_command(const std::vector<std::string>& argv, const std::map<std::string, std::string>& env = {});
 
 std::string read_file(const std::filesystem::path& path);
+void write_file(const std::filesystem::path& path, const std::string& bytes);
 
 }  // namespace radbake::test
