@@ -29,6 +29,21 @@ find_package(Vulkan REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(Boost 1.74 REQUIRED)
 
+# The web page (web/, docs/web.md): its npm packages installed from web/package-lock.json and
+# bundled with esbuild at build time. Without Node.js and npm the C++ builds as before and the
+# daemon serves no page (it says so at / and on start-up).
+option(RADBAKE_WEB "Build the web page (needs Node.js and npm)" ON)
+set(RADBAKE_WEB_DIR "")
+if(RADBAKE_WEB)
+  find_program(NODE_EXECUTABLE node)
+  find_program(NPM_EXECUTABLE npm)
+  if(NODE_EXECUTABLE AND NPM_EXECUTABLE)
+    add_subdirectory(web)
+  else()
+    message(STATUS "radbake: Node.js or npm not found: the web page is not built")
+  endif()
+endif()
+
 add_subdirectory(proto)
 add_subdirectory(shaders)
 add_subdirectory(server)

@@ -2,7 +2,9 @@
 # The main job: installs what radbake needs, builds the release preset, starts the daemon on
 # loopback, submits the Cornell box with the client (live progress on the terminal), writes the
 # lightmaps, preview, report and lit scene into out/cornell_box/, and stops the daemon.
-# Extra arguments go to `radbake submit` (e.g. --set lightmap.resolution=512).
+# Extra arguments go to `radbake submit` (e.g. --set lightmap.resolution=512). The daemon also
+# serves the web page (docs/web.md): its URL is printed; open it to watch the bake converge.
+# RADBAKE_KEEP_SERVING=1 keeps the daemon (and the page) up after the bake until Ctrl-C.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash deploy/setup-debian.sh
@@ -25,6 +27,8 @@ for _ in $(seq 1 600); do
 done
 [ -n "$url" ] || { echo "main-job: the daemon did not start; see $log" >&2; exit 1; }
 echo "daemon:    $url (log: $log, jobs: $data)"
+page=$(sed -n 's/^web page: //p' "$log")
+echo "web page:  $page"
 out=out/cornell_box
 # 4 x 4 texel patches as shooters: ~2% from texel shooting at a fifteenth of the time (docs/performance.md).
 ./build/release/client/radbake submit scenes/cornell_box.glb --server "$url" --name cornell_box \
@@ -32,3 +36,7 @@ out=out/cornell_box
 echo "lightmaps: $out/irradiance.exr $out/radiosity.exr"
 echo "preview:   $out/preview.png"
 echo "report:    $out/report.json   lit scene: $out/scene.glb"
+if [ "${RADBAKE_KEEP_SERVING:-0}" = 1 ]; then
+  echo "serving $url/ until Ctrl-C (RADBAKE_KEEP_SERVING=1)"
+  wait "$daemon"
+fi

@@ -15,7 +15,12 @@ packages=(
   libcli11-dev
   protobuf-compiler libprotobuf-dev libssl-dev
   python3
+  chromium
 )
+# Node.js (18 or newer) and npm build and test the web page (web/). A machine
+# that already has them, e.g. from NodeSource, keeps its own: Debian's npm would conflict with it.
+command -v node >/dev/null || packages+=(nodejs)
+command -v npm >/dev/null || packages+=(npm)
 
 missing=()
 for p in "${packages[@]}"; do

@@ -63,3 +63,17 @@ target_compile_definitions(radbake_stability_tests PRIVATE RADBAKE_SOURCE_DIR="$
 gtest_discover_tests(radbake_stability_tests DISCOVERY_TIMEOUT 60
   PROPERTIES ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp" ENVIRONMENT_MODIFICATION "OMP_NUM_THREADS=set:1")
 target_compile_options(radbake_stability_tests PRIVATE -Wno-missing-field-initializers)
+
+# The web page in a real browser (web/test/page.test.mjs): Playwright (playwright-core) driving
+# Debian's chromium, headless, against the real daemon on loopback. Needs the page built and
+# chromium installed (deploy/setup-debian.sh installs it).
+if(TARGET radbake_web)
+  find_program(CHROMIUM_EXECUTABLE NAMES chromium chromium-browser)
+  if(CHROMIUM_EXECUTABLE)
+    add_test(NAME BrowserTest.WatchABakeInThePage COMMAND ${NODE_EXECUTABLE} ${PROJECT_SOURCE_DIR}/web/test/page.test.mjs)
+    set_tests_properties(BrowserTest.WatchABakeInThePage PROPERTIES TIMEOUT 900
+      ENVIRONMENT "RADBAKE_SERVER_BIN=$<TARGET_FILE:radbake-server>;RADBAKE_WEB_DIR=${RADBAKE_WEB_DIR};RADBAKE_SCENE=${PROJECT_SOURCE_DIR}/scenes/cornell_box.glb;CHROMIUM=${CHROMIUM_EXECUTABLE};RADBAKE_ARTIFACTS=${CMAKE_BINARY_DIR}/test-artifacts/browser;LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")
+  else()
+    message(WARNING "radbake: chromium not found: the browser test (BrowserTest.WatchABakeInThePage) is not run; deploy/setup-debian.sh installs it")
+  endif()
+endif()

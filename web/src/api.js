@@ -1,0 +1,152 @@
+// Thin wrappers over the daemon's JSON job API (docs/api.md).
+//
+// The daemon speaks protobuf's canonical JSON mapping, so two things matter
+// everywhere in the page:
+//   * 64-bit integers (iteration, shots, texels, ...) arrive as strings;
+//     `num()` turns them into numbers for display and arithmetic.
+//   * fields at their default value are left out: a missing `residual` is 0,
+//     a missing `partial` is false. Callers must never assume a field exists.
+
+/** States after which a job never changes again. */
+export const TERMINAL_STATES = new Set(['CONVERGED', 'STOPPED', 'CANCELLED', 'FAILED']);
+
+/** Result files the daemon serves under /v1/jobs/{id}/result/{name}. */
+export const RESULT_NAMES = ['preview.png', 'report.json', 'irradiance.exr', 'radiosity.exr', 'scene.glb'];
+
+/** An error answer of the API, carrying the ErrorResponse fields. */
+export class ApiError extends Error {
+  constructor(status, code, message, field) {
+    super(message);
+    this.name = 'ApiError';
+    this.status = status;
+    this.code = code;
+    this.field = field;
+  }
+
+  /** One line for the user: the daemon's message is the useful part, so it leads. */
+  describe() {
+    let s = this.message || `HTTP ${this.status}`;
+    if (this.field) s += ` (field: ${this.field})`;
+    if (this.code) s += ` [${this.code}, HTTP ${this.status}]`;
+    return s;
+  }
+}
+
+/** Number from a JSON number, an int64-as-string, or an omitted (default 0) field. */
+export function num(v, dflt = 0) {
+  if (v === undefined || v === null || v === '') return dflt;
+  const n = typeof v === 'number' ? v : Number(v);
+  return Number.isFinite(n) ? n : dflt;
+}
+
+/** Whether a job in this status has results to download. */
+export function hasResults(job) {
+  if (!job) return false;
+  return job.state === 'CONVERGED' || job.state === 'STOPPED' ||
+    (job.state === 'CANCELLED' && job.partial === true);
+}
+
+export function jobUrl(id) {
+  return `/v1/jobs/${encodeURIComponent(id)}`;
+}
+
+export function resultUrl(id, name) {
+  return `${jobUrl(id)}/result/${encodeURIComponent(name)}`;
+}
+
+export function layoutUrl(id) {
+  return `${jobUrl(id)}/layout.glb`;
+}
+
+/**
+ * Reads an error body. Every 4xx/5xx should be an ErrorResponse, but a proxy
+ * in between may answer with HTML or nothing, so fall back to the status text.
+ */
+async function errorFrom(resp) {
+  let body = null;
+  try {
+    body = await resp.json();
+  } catch {
+    // not JSON: keep the HTTP status as the message
+  }
+  const e = body && body.error ? body.error : {};
+  return new ApiError(resp.status, e.code || '', e.message || `${resp.status} ${resp.statusText}`, e.field || '');
+}
+
+async function request(url, init) {
+  const resp = await fetch(url, init);
+  if (!resp.ok) throw await errorFrom(resp);
+  return resp;
+}
+
+/** GET /v1/jobs: the newest page of jobs, newest first. */
+export async function listJobs(pageSize = 50) {
+  const resp = await request(`/v1/jobs?page_size=${pageSize}`, { cache: 'no-store' });
+  const body = await resp.json();
+  return body.jobs || [];
+}
+
+export async function getJob(id) {
+  const resp = await request(jobUrl(id), { cache: 'no-store' });
+  return resp.json();
+}
+
+/** DELETE /v1/jobs/{id}; 409 (already finished) comes back as an ApiError. */
+export async function cancelJob(id) {
+  const resp = await request(jobUrl(id), { method: 'DELETE' });
+  return resp.json();
+}
+
+/**
+ * A fresh Idempotency-Key for one press of "Bake", as the client sends one per
+ * `submit`: pressing it again is a new job, not the same scene's old one (the
+ * daemon's content key would hand that back). getRandomValues, not
+ * randomUUID: the latter exists only in secure contexts, and a farm's daemon
+ * may be reached over plain http on another host.
+ */
+function freshIdempotencyKey() {
+  const bytes = crypto.getRandomValues(new Uint8Array(16));
+  return 'web-' + Array.from(bytes, (b) => b.toString(16).padStart(2, '0')).join('');
+}
+
+/**
+ * POST /v1/jobs as multipart: part `scene` is the GLB, part `spec` the JobSpec
+ * JSON. Settings values must all be strings (the proto map is string->string).
+ */
+export async function submitJob(file, spec) {
+  const form = new FormData();
+  form.append('scene', file, file.name || 'scene.glb');
+  form.append('spec', new Blob([JSON.stringify(spec)], { type: 'application/json' }), 'spec.json');
+  const resp = await request('/v1/jobs', { method: 'POST', body: form, headers: { 'Idempotency-Key': freshIdempotencyKey() } });
+  return resp.json();
+}
+
+/**
+ * Fetches a binary resource that may not exist yet. Returns null on 404
+ * (layout.glb before the atlas is built, results before the end), throws on
+ * anything else so real failures are not mistaken for "not yet".
+ */
+export async function fetchOptional(url) {
+  const resp = await fetch(url, { cache: 'no-store' });
+  if (resp.status === 404) return null;
+  if (!resp.ok) throw await errorFrom(resp);
+  return resp;
+}
+
+/**
+ * Parses the free-form settings box: one `key=value` per line, blank lines and
+ * `#` comments ignored. Throws with the line number so the user can fix it
+ * before the daemon has to refuse it.
+ */
+export function parseSettingsText(text) {
+  const settings = {};
+  const lines = text.split(/\r?\n/);
+  lines.forEach((raw, i) => {
+    const line = raw.trim();
+    if (!line || line.startsWith('#')) return;
+    const eq = line.indexOf('=');
+    if (eq <= 0) throw new Error(`settings line ${i + 1}: expected key=value, got "${line}"`);
+    settings[line.slice(0, eq).trim()] = line.slice(eq + 1).trim();
+  });
+  return settings;
+}
