@@ -295,9 +295,9 @@ void run_convergence(const std::vector<Study>& studies, const fs::path& csv_path
       snapshot_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       return true;
     };
-    bake(s.scene, parse_settings(settings), on_progress, nullptr, [&](const Solver* sv, const Elements& e, const EffectPlan&) {
+    bake(s.scene, parse_settings(settings), on_progress, nullptr, [&](const Solver* sv, const BakeResult& so_far) {
       solver = sv;
-      elements = &e;
+      elements = &so_far.elements;
     });
   }
 }
