@@ -158,8 +158,10 @@ class WebSocketSession final : public Subscriber, public std::enable_shared_from
     if (closed_) return;
     texts_.push_back(json);
     backlog_bytes_ += json->size();
-    if (!check_backlog()) return;
+    // What goes out at once is not behind: only events queued behind a write in flight count
+    // (else an event larger than --ws-max-pending-kb could never be sent).
     write_next();
+    check_backlog();
   }
 
   void enqueue_frame(const std::shared_ptr<const std::string>& frame) {

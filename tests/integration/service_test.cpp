@@ -162,13 +162,16 @@ TEST_F(ServiceTest, EventStreamShowsProgressInOrderAndEndsWithTheFinalStatus) {
   EXPECT_LE(progress.back().residual(), 0.01);
   EXPECT_EQ(statuses.back().iteration(), progress.back().iteration());
   // The effect plan, in the status from the moment the bake has decided it (docs/effects.md).
-  ASSERT_EQ(statuses.back().effects_size(), 3);
-  EXPECT_EQ(statuses.back().effects(0).effect(), "light");
+  const std::vector<std::string> kEffects = {"light", "visibility", "interreflection", "colour", "receivers"};
+  ASSERT_EQ(statuses.back().effects_size(), static_cast<int>(kEffects.size()));
+  for (int e = 0; e < statuses.back().effects_size(); ++e) {
+    EXPECT_EQ(statuses.back().effects(e).effect(), kEffects[static_cast<std::size_t>(e)]);
+    EXPECT_FALSE(statuses.back().effects(e).reason().empty()) << kEffects[static_cast<std::size_t>(e)];
+  }
   EXPECT_TRUE(statuses.back().effects(0).simulated());
-  EXPECT_EQ(statuses.back().effects(1).effect(), "visibility");
-  EXPECT_FALSE(statuses.back().effects(1).reason().empty());
-  const bool planned_before_progress = std::any_of(statuses.begin(), statuses.end(), [](const JobStatus& st) {
-    return st.state() == JobStatus::RUNNING && st.effects_size() == 3 && st.iteration() == 0;
+  EXPECT_TRUE(statuses.back().effects(3).simulated()) << "the Cornell box has red and green walls";
+  const bool planned_before_progress = std::any_of(statuses.begin(), statuses.end(), [&](const JobStatus& st) {
+    return st.state() == JobStatus::RUNNING && st.effects_size() == static_cast<int>(kEffects.size()) && st.iteration() == 0;
   });
   EXPECT_TRUE(planned_before_progress) << "a status with the plan is published before the first iteration";
 
@@ -401,6 +404,35 @@ TEST_F(ServiceTest, StalledSubscriberDoesNotSlowTheBake) {
   std::cout << "frames dropped " << value("radbake_preview_frames_dropped_total") << ", subscribers closed as too slow "
             << value("radbake_websocket_closed_slow_total") << "\n";
   EXPECT_GE(value("radbake_preview_frames_dropped_total") + value("radbake_websocket_closed_slow_total"), 1) << metrics;
+}
+
+// A subscriber that falls too far behind is told so: once it reads again it gets what was
+// already on its way and then a close with 1008 (policy violation), while the bake goes on.
+TEST_F(ServiceTest, ASlowSubscriberIsClosedWith1008) {
+  Daemon& d = start({"--ws-max-pending-kb", "1"});
+  const std::string id = submit_ok(d, kEndlessQuery);
+  wait_until(d, id, [](const JobStatus& s) { return s.state() == JobStatus::RUNNING && s.iteration() > 0; });
+  // Half-float previews at 30 Hz fill the kernel's socket buffers within seconds (the small
+  // window keeps them small); then 1 KiB of events piles up in the daemon and it decides to close.
+  WebSocketClient slow(d.port(), "/v1/jobs/" + id + "/events?preview=half&preview_hz=30&preview_size=1024", 4096);
+  auto closed_as_slow = [&] {
+    const std::string metrics = http_request(d.port(), "GET", "/metrics").body;
+    const std::string name = "\nradbake_websocket_closed_slow_total ";
+    const std::size_t at = metrics.find(name);
+    return at != std::string::npos && std::stod(metrics.substr(at + name.size())) >= 1;
+  };
+  // Not reading until then; the daemon drops the connection if the close frame has not gone out
+  // 5 s after that, so reading starts at once.
+  const auto deadline = std::chrono::steady_clock::now() + 120s;
+  while (!closed_as_slow() && std::chrono::steady_clock::now() < deadline) std::this_thread::sleep_for(20ms);
+  ASSERT_TRUE(closed_as_slow()) << "the daemon never found the subscriber too slow";
+  std::size_t messages = 0;
+  while (slow.read(10s)) ++messages;
+  EXPECT_EQ(slow.close_code(), 1008) << "after " << messages << " messages";
+  EXPECT_GT(messages, 0u);
+  const JobStatus still = status_of(d, id);
+  EXPECT_EQ(still.state(), JobStatus::RUNNING) << "the bake goes on without its subscriber";
+  EXPECT_EQ(http_request(d.port(), "DELETE", "/v1/jobs/" + id).status, 202u);
 }
 
 TEST_F(ServiceTest, BadRequestsGetTheirStatusAndTheDaemonKeepsServing) {

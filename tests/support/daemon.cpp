@@ -198,7 +198,12 @@ struct WebSocketClient::Impl {
   beast::flat_buffer buffer;
 };
 
-WebSocketClient::WebSocketClient(unsigned short port, const std::string& target) : impl_(new Impl) {
+WebSocketClient::WebSocketClient(unsigned short port, const std::string& target, int receive_buffer_bytes) : impl_(new Impl) {
+  if (receive_buffer_bytes > 0) {
+    auto& socket = beast::get_lowest_layer(impl_->ws).socket();
+    socket.open(tcp::v4());
+    socket.set_option(asio::socket_base::receive_buffer_size(receive_buffer_bytes));
+  }
   beast::get_lowest_layer(impl_->ws).connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), port));
   impl_->ws.handshake("127.0.0.1", target);
   impl_->ws.read_message_max(64u << 20);

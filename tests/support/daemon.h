@@ -63,7 +63,9 @@ HttpReply http_request(unsigned short port, const std::string& method, const std
 // A raw WebSocket subscriber.
 class WebSocketClient {
  public:
-  WebSocketClient(unsigned short port, const std::string& target);
+  // `receive_buffer_bytes` > 0: the socket's SO_RCVBUF, set before connecting, so that a client
+  // that stops reading fills the TCP window after a few KiB instead of megabytes.
+  WebSocketClient(unsigned short port, const std::string& target, int receive_buffer_bytes = 0);
   ~WebSocketClient();
   struct Message {
     bool binary = false;
