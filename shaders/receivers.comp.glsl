@@ -9,6 +9,7 @@
 // then decides how much of each shot may arrive and shot_apply.comp adds it. The same formulas
 // as the CPU reference (server/engine/reference_solver.cpp), in float.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
 #include "gpu_shared.h"
 
 layout(local_size_x = RECEIVER_GROUP_SIZE) in;
@@ -29,6 +30,7 @@ layout(push_constant) uniform Push { ReceiverPush params; };
 
 #include "stereographic.h"
 
+// Per slot, one partial sum per subgroup (at most one subgroup per invocation).
 shared float shared_gathered[GPU_MAX_BATCH][RECEIVER_GROUP_SIZE];
 
 const float kPi = 3.14159265358979;
@@ -170,16 +172,19 @@ void main() {
   const vec4 pa = live ? position_area[j] : vec4(0.0);
   const vec4 ns = live ? normal_sided[j] : vec4(0.0, 0.0, 1.0, 0.0);
   const uint triangle = live ? element_triangle[j] : 0u;
+  // The workgroup's sum of f A per slot: within each subgroup by subgroupAdd, then across the
+  // subgroups through shared memory, behind one barrier (a tree over shared memory took six,
+  // and each barrier costs llvmpipe a switch of every invocation).
   for (uint slot = 0; slot < params.shooter_count; ++slot) {
     const float f = live ? gather(slot, j, pa.xyz, ns.xyz, ns.w != 0.0, triangle) : 0.0;
     if (live) shot_factor[slot * params.element_count + j] = f;
-    shared_gathered[slot][lane] = f * pa.w;
+    const float subgroup_sum = subgroupAdd(f * pa.w);
+    if (subgroupElect()) shared_gathered[slot][gl_SubgroupID] = subgroup_sum;
   }
   barrier();
-  for (uint stride = RECEIVER_GROUP_SIZE / 2; stride > 0; stride >>= 1) {
-    if (lane < stride)
-      for (uint slot = 0; slot < params.shooter_count; ++slot) shared_gathered[slot][lane] += shared_gathered[slot][lane + stride];
-    barrier();
+  if (lane < params.shooter_count) {
+    float sum = 0.0;
+    for (uint s = 0; s < gl_NumSubgroups; ++s) sum += shared_gathered[lane][s];
+    group_gathered[gl_WorkGroupID.x * GPU_MAX_BATCH + lane] = sum;
   }
-  if (lane < params.shooter_count) group_gathered[gl_WorkGroupID.x * GPU_MAX_BATCH + lane] = shared_gathered[lane][0];
 }

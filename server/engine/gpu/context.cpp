@@ -98,6 +98,12 @@ Context::Context(const ContextOptions& options) {
   const vk::PhysicalDeviceFeatures available = physical_.getFeatures();
   if (!available.tessellationShader || !available.shaderClipDistance || !available.fragmentStoresAndAtomics)
     throw VulkanError(device_name_ + ": needs tessellationShader, shaderClipDistance and fragmentStoresAndAtomics");
+  // The receivers pass sums each workgroup's factors with subgroupAdd (shaders/receivers.comp.glsl).
+  const auto subgroups = physical_.getProperties2<vk::PhysicalDeviceProperties2, vk::PhysicalDeviceSubgroupProperties>()
+                             .get<vk::PhysicalDeviceSubgroupProperties>();
+  if (!(subgroups.supportedStages & vk::ShaderStageFlagBits::eCompute) ||
+      !(subgroups.supportedOperations & vk::SubgroupFeatureFlagBits::eArithmetic))
+    throw VulkanError(device_name_ + ": needs subgroup arithmetic in compute shaders (Vulkan 1.1 subgroup operations)");
   const vk::PhysicalDeviceFeatures features{
       .tessellationShader = VK_TRUE, .fragmentStoresAndAtomics = VK_TRUE, .shaderClipDistance = VK_TRUE};
   const float priority = 1.0f;
