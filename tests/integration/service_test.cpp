@@ -410,10 +410,12 @@ TEST_F(ServiceTest, StalledSubscriberDoesNotSlowTheBake) {
 // already on its way and then a close with 1008 (policy violation), while the bake goes on.
 TEST_F(ServiceTest, ASlowSubscriberIsClosedWith1008) {
   Daemon& d = start({"--ws-max-pending-kb", "1"});
-  const std::string id = submit_ok(d, kEndlessQuery);
+  // A 256^2 atlas: each half-float preview is 512 KiB, so a few fill the kernel's socket buffers
+  // even from a sanitizer build's slow iterations.
+  const std::string id = submit_ok(d, "lightmap.resolution=256&solver.stop_residual=1e-12&solver.max_iterations=100000000");
   wait_until(d, id, [](const JobStatus& s) { return s.state() == JobStatus::RUNNING && s.iteration() > 0; });
-  // Half-float previews at 30 Hz fill the kernel's socket buffers within seconds (the small
-  // window keeps them small); then 1 KiB of events piles up in the daemon and it decides to close.
+  // Half-float previews at 30 Hz fill the kernel's socket buffers (the small window keeps the
+  // client's small); then 1 KiB of events piles up in the daemon and it decides to close.
   WebSocketClient slow(d.port(), "/v1/jobs/" + id + "/events?preview=half&preview_hz=30&preview_size=1024", 4096);
   auto closed_as_slow = [&] {
     const std::string metrics = http_request(d.port(), "GET", "/metrics").body;
@@ -423,7 +425,7 @@ TEST_F(ServiceTest, ASlowSubscriberIsClosedWith1008) {
   };
   // Not reading until then; the daemon drops the connection if the close frame has not gone out
   // 5 s after that, so reading starts at once.
-  const auto deadline = std::chrono::steady_clock::now() + 120s;
+  const auto deadline = std::chrono::steady_clock::now() + 180s;
   while (!closed_as_slow() && std::chrono::steady_clock::now() < deadline) std::this_thread::sleep_for(20ms);
   ASSERT_TRUE(closed_as_slow()) << "the daemon never found the subscriber too slow";
   std::size_t messages = 0;
