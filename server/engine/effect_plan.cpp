@@ -113,9 +113,9 @@ Convexity test_convexity(const Scene& scene) {
     }
     const int side = highest > eps ? 1 : (lowest < -eps ? -1 : 0);
     if (side != 0) out.flat = false;
-    for (std::size_t l = 0; l < scene.lights.size(); ++l) {
+    // In the plane (side 0) everything lies on it: every light sees it from one side.
+    for (std::size_t l = 0; side != 0 && l < scene.lights.size(); ++l) {
       const Light& light = scene.lights[l];
-      if (side == 0) continue;  // a flat scene: every light sees it from one side
       const bool inside = light.type == Light::Type::directional ? false : side * (dot(plane.n, light.position) - plane.d) >= -eps;
       if (!inside) {
         out.reason = "light " + std::to_string(l) + " ('" + light.name + "') lies outside the convex surface the scene forms" +

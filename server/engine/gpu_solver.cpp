@@ -175,15 +175,7 @@ struct GpuSolver::Impl {
 
     solution.backend = "vulkan";
     solution.device = context.device_name();
-    for (std::size_t i = 0; i < element_count; ++i) solution.energy.emitted += channel_sum(el.emission(i)) * el.area[i];
-    solution.energy.injected = solution.energy.emitted;
-    for (std::uint32_t i : plan.unreaching_emitters) {
-      const double power = channel_sum(el.emission(i)) * el.area[i];
-      solution.energy.escaped += power, solution.energy.injected -= power;
-    }
-    for (const Light& light : scene.lights)
-      if (light.type != Light::Type::directional)
-        solution.energy.emitted += channel_sum(light.intensity) * light_solid_angle_weight(light);
+    solution.energy = starting_energy(scene, elements, plan);
   }
 
   // Patches: the texels of one chart (and one sidedness) inside an aligned p x p atlas block.

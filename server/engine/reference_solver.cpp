@@ -70,18 +70,11 @@ struct ReferenceSolver::Impl {
     for (std::size_t i = 0; i < n; ++i) {
       const Vec3 emission = elements.emission(i);
       for (int c = 0; c < 3; ++c) solution.radiosity[3 * i + c] = solution.unshot[3 * i + c] = emission[c];
-      solution.energy.emitted += channel_sum(emission) * elements.area[i];
     }
-    solution.energy.injected = solution.energy.emitted;
     // An emitter that reaches nothing (the effect plan's receivers rule) is never shot.
-    for (std::uint32_t i : plan.unreaching_emitters) {
-      const double power = channel_sum(elements.emission(i)) * elements.area[i];
+    for (std::uint32_t i : plan.unreaching_emitters)
       for (int c = 0; c < 3; ++c) solution.unshot[3 * i + c] = 0;
-      solution.energy.escaped += power, solution.energy.injected -= power;
-    }
-    for (const Light& light : scene.lights)
-      if (light.type != Light::Type::directional)
-        solution.energy.emitted += channel_sum(light.intensity) * light_solid_angle_weight(light);
+    solution.energy = starting_energy(scene, elements, plan);
 
     const int p = settings.solver_patch_size, res = elements.atlas_resolution;
     const int patches_per_row = (res + p - 1) / p;

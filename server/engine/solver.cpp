@@ -21,6 +21,19 @@ double shot_scale(double gathered, double whole, bool closed, bool normalize) {
 
 double surface_offset(const Scene& scene) { return 1e-5 * scene.diagonal(); }
 
+EnergyBalance starting_energy(const Scene& scene, const Elements& elements, const EffectPlan& plan) {
+  EnergyBalance e;
+  for (std::size_t i = 0; i < elements.size(); ++i) e.emitted += channel_sum(elements.emission(i)) * elements.area[i];
+  e.injected = e.emitted;
+  for (std::uint32_t i : plan.unreaching_emitters) {
+    const double power = channel_sum(elements.emission(i)) * elements.area[i];
+    e.escaped += power, e.injected -= power;
+  }
+  for (const Light& light : scene.lights)
+    if (light.type != Light::Type::directional) e.emitted += channel_sum(light.intensity) * light_solid_angle_weight(light);
+  return e;
+}
+
 double light_solid_angle_weight(const Light& light) {
   if (light.type == Light::Type::point) return 4 * kPi;
   // 2 pi integral of the attenuation over the cone, by the midpoint rule (smooth integrand).

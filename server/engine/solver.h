@@ -119,4 +119,9 @@ double spot_attenuation(const Light& light, double cos_angle);
 double shot_scale(double gathered, double whole, bool closed, bool normalize);
 double light_solid_angle_weight(const Light& light);
 
+// The balance before anything is shot, the same for every backend: emitted is the surfaces'
+// exitance plus the point and spot lights' output; injected the surfaces' exitance, less that of
+// the emitters the effect plan does not shoot (it escapes at once).
+EnergyBalance starting_energy(const Scene& scene, const Elements& elements, const EffectPlan& plan);
+
 }  // namespace radbake

@@ -322,10 +322,6 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
         if (v == method) return;
       throw ApiError(405, "method_not_allowed", std::string(req.method_string()) + " is not allowed on " + std::string(req.target()));
     };
-    // The web page: index.html at /, and the bundle's files by name (no directories: nothing
-    // outside the page's folder can be asked for).
-    if (s.empty() || (s.size() == 1 && s[0] == "index.html")) return web_file(req, "index.html");
-    if (s.size() == 1 && s[0] != "livez" && s[0] != "readyz" && s[0] != "metrics" && s[0] != "v1") return web_file(req, s[0]);
     if (s.size() == 1 && s[0] == "livez") {
       only({http::verb::get});
       return make_response(req, http::status::ok, "ok\n", "text/plain");
@@ -370,6 +366,10 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
         return StringResponse{};  // send() streams the file instead
       }
     }
+    // The web page: index.html at /, and the bundle's files by name (no directories: nothing
+    // outside the page's folder can be asked for).
+    if (s.empty()) return web_file(req, "index.html");
+    if (s.size() == 1 && s[0] != "v1") return web_file(req, s[0]);
     throw ApiError(404, "not_found", "no endpoint " + std::string(req.method_string()) + " " + std::string(req.target()));
   }
 

@@ -17,8 +17,9 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ReceiverPush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, receivers_comp_spv);
   // Zeroed once: the factors of elements left out are never written.
-  shot_factor_ = context.create_buffer(std::max<std::size_t>(std::size_t{element_count} * max_shooters, 1) * sizeof(float));
-  std::memset(shot_factor_.mapped, 0, std::max<std::size_t>(std::size_t{element_count} * max_shooters, 1) * sizeof(float));
+  const std::size_t factor_bytes = std::max<std::size_t>(std::size_t{element_count} * max_shooters, 1) * sizeof(float);
+  shot_factor_ = context.create_buffer(factor_bytes);
+  std::memset(shot_factor_.mapped, 0, factor_bytes);
   receiver_index_ = context.create_buffer(std::max<std::size_t>(receivers.size_bytes(), 4));
   if (!receivers.empty()) std::memcpy(receiver_index_.mapped, receivers.data(), receivers.size_bytes());
   group_gathered_ = context.create_buffer(std::max<std::uint32_t>(groups_, 1) * GPU_MAX_BATCH * sizeof(float));
