@@ -14,7 +14,9 @@
 
 layout(local_size_x = RECEIVER_GROUP_SIZE) in;
 
-layout(std430, binding = 0) readonly buffer Shooters { Shooter shooters[]; };
+// A uniform block: every invocation reads the same shooter, and a uniform read is one load for
+// all of them (lavapipe reads a storage buffer lane by lane).
+layout(std140, binding = 0) uniform Shooters { Shooter shooters[GPU_MAX_BATCH]; };
 layout(std430, binding = 1) readonly buffer PositionArea { vec4 position_area[]; };      // xyz, area
 layout(std430, binding = 2) readonly buffer NormalSided { vec4 normal_sided[]; };        // xyz, 1 if two-sided
 layout(std430, binding = 3) readonly buffer Triangle { uint element_triangle[]; };
@@ -25,6 +27,7 @@ layout(std430, binding = 7) readonly buffer TriangleWidth { float triangle_width
 layout(std430, binding = 8) writeonly buffer ShotFactor { float shot_factor[]; };  // [slot * element_count + j]
 layout(std430, binding = 9) writeonly buffer GroupGathered { float group_gathered[]; };  // [group * GPU_MAX_BATCH + slot]
 layout(std430, binding = 10) readonly buffer ReceiverIndex { uint receiver_index[]; };  // the elements that can receive
+layout(std430, binding = 11) writeonly buffer ReceiverSlots { uint receiver_slots[]; };  // [k]: bit slot set where shot_factor was written
 
 layout(push_constant) uniform Push { ReceiverPush params; };
 
@@ -32,6 +35,8 @@ layout(push_constant) uniform Push { ReceiverPush params; };
 
 // Per slot, one partial sum per subgroup (at most one subgroup per invocation).
 shared float shared_gathered[GPU_MAX_BATCH][RECEIVER_GROUP_SIZE];
+// Per subgroup: the slots it computed (the others' sums are zero and were not written).
+shared uint shared_slots[RECEIVER_GROUP_SIZE];
 
 const float kPi = 3.14159265358979;
 
@@ -41,102 +46,114 @@ float facing(vec3 normal, bool two_sided, vec3 to_shooter) {
   return c > 0.0 ? 1.0 : (c < 0.0 && two_sided ? -1.0 : 0.0);
 }
 
-// Is receiver j, at `point` on `triangle`, visible in shooter `slot`'s map? The receiver looks
+// Where a receiver lies as seen from one shooter, for the visibility test.
+struct View {
+  vec3 ray_origin, ray_direction;  // the receiver's own ray (directional: from beyond the scene)
+  float depth;                     // along that ray, m
+  vec2 map_xy;                     // where it looks itself up: its map position, moved inside the rim
+};
+
+View view_from(const Shooter s, vec3 point) {
+  View v;
+  const vec3 local = to_shooter_frame(s, point);
+  if (s.info.x == SHOOTER_DIRECTIONAL) {
+    v.map_xy = local.xy / s.axis_x.w;
+    v.depth = -local.z;
+    v.ray_direction = -s.axis_z.xyz;
+    v.ray_origin = point - v.ray_direction * v.depth;
+    return v;
+  }
+  v.depth = length(local);
+  const float inv_depth = 1.0 / max(v.depth, 1e-30);
+  const vec2 xy = direction_to_map(local * inv_depth);
+  // The map's rim (d.z = 0) is where triangles are clipped, and the clipped edges are chords of
+  // the unit circle, so the outermost pixels may show nothing although a wall is there. Look up
+  // from at least 1.5 pixels inside the rim: the plane test in visible() is along the receiver's
+  // own ray, so the neighbouring pixel's triangle decides as well.
+  const float radius = length(xy), inner = 1.0 - 3.0 / float(params.map_resolution);
+  v.map_xy = xy * min(1.0, inner / max(radius, 1e-30));
+  v.ray_origin = shooter_eye(s);
+  v.ray_direction = (point - v.ray_origin) * inv_depth;
+  return v;
+}
+
+// Is the receiver on `triangle`, seen as `v`, visible in shooter `slot`'s map? The receiver looks
 // itself up: if the pixel shows its own triangle it is visible; otherwise the pixel shows some
 // other triangle T, and the receiver is hidden when T's plane crosses the receiver's own ray in
 // front of it. Testing against T's plane along the receiver's exact ray, rather than against a
 // depth sampled at the pixel centre, needs no slope bias: a coplanar neighbouring triangle
 // meets the ray at the receiver itself, so a wall cut into many triangles shows no seams, while
 // an occluder even 0.1 mm in front still shadows. Only the pixel's choice of T is quantised.
-bool visible(const Shooter s, uint slot, vec3 point, uint triangle) {
-  const vec3 local = to_shooter_frame(s, point);
+bool visible(const View v, uint slot, uint triangle) {
   const float res = float(params.map_resolution);
-  vec2 map_xy;
-  float depth;
-  vec3 ray_origin, ray_direction;
-  if (s.info.x == SHOOTER_DIRECTIONAL) {
-    map_xy = local.xy / s.axis_x.w;
-    depth = -local.z;
-    ray_direction = -s.axis_z.xyz;
-    ray_origin = point - ray_direction * depth;
-  } else {
-    depth = length(local);
-    const vec3 d = local / max(depth, 1e-30);
-    map_xy = direction_to_map(d);
-    // The map's rim (d.z = 0) is where triangles are clipped, and the clipped edges are chords
-    // of the unit circle, so the outermost pixels may show nothing although a wall is there.
-    // Look up from at least 1.5 pixels inside the rim: the plane test below is against the
-    // receiver's own ray, so the neighbouring pixel's triangle decides as well.
-    map_xy *= min(1.0, (1.0 - 3.0 / res) / max(length(map_xy), 1e-30));
-    ray_origin = shooter_eye(s);
-    ray_direction = (point - ray_origin) / max(depth, 1e-30);
-  }
-  const ivec2 pixel = clamp(ivec2((map_xy * 0.5 + 0.5) * res), ivec2(0), ivec2(params.map_resolution - 1));
+  const ivec2 pixel = clamp(ivec2((v.map_xy * 0.5 + 0.5) * res), ivec2(0), ivec2(params.map_resolution - 1));
   const uint stored_id = texelFetch(id_maps, ivec3(pixel, slot), 0).r;
   if (stored_id == triangle || stored_id == 0xffffffffu) return true;
   const vec4 plane = planes[stored_id];
-  const float tolerance = depth * params.depth_bias + params.receiver_offset;
+  const float tolerance = v.depth * params.depth_bias + params.receiver_offset;
   // T hides the receiver only if its plane crosses the ray between eye and receiver: a crossing
   // behind the eye (t <= 0) hides nothing, and neither does a T seen edge-on, whose plane holds
   // the ray (falling back to a depth sampled at the pixel centre there lost 0.4% of a closed
   // box's light at coarse map resolutions).
-  if (abs(dot(plane.xyz, ray_direction)) < 1e-4) return true;
-  const float crossing = plane_distance(plane, ray_origin, ray_direction);
-  return !(crossing > 0.0 && crossing + tolerance < depth);
+  if (abs(dot(plane.xyz, v.ray_direction)) < 1e-4) return true;
+  const float crossing = plane_distance(plane, v.ray_origin, v.ray_direction);
+  return !(crossing > 0.0 && crossing + tolerance < v.depth);
 }
 
-// Within the band where visible() moves its lookup inside the rim. A triangle whose edge lies in
-// the hemisphere's plane (a wall cut at the light's height) is clipped to nothing, so the map
-// never shows it, yet its receivers on that edge count as inside (info.z): the mask cannot say
-// they are hidden. (Culling them lost a light's brightest row of texels in a closed box; the
-// closed shot then scaled the rest up by 19%.)
-bool near_rim(const Shooter s, vec3 point) {
-  if (s.info.x == SHOOTER_DIRECTIONAL) return false;
-  const vec3 local = to_shooter_frame(s, point);
-  return length(direction_to_map(local / max(length(local), 1e-30))) > 1.0 - 3.0 / float(params.map_resolution);
+// The point-to-disk sum over the m x m sub-disks of element shooter s, seen from receiver point
+// pj with (facing) normal nj. Sub-disk (a, c) sits at d(a, c) = d0 + a du + c dv from the receiver,
+// with du, dv the sub-disk steps along the shooter's tangent axes, so everything a sub-disk needs
+// is a polynomial in (a, c): r^2 is quadratic (du and dv are orthogonal), the receiver's cosine
+// numerator linear, and the shooter's constant (du and dv lie in its plane). Per sub-disk
+// that leaves a few multiply-adds and one division:
+//   a_s cos(t_j) cos(t_i) / (pi r^2 + a_s) = a_s (nj . d) (-ni . d) / (r^2 (pi r^2 + a_s)).
+float subdisk_sum(const Shooter s, vec3 pj, vec3 nj, uint m) {
+  const vec3 ni = s.axis_z.xyz;
+  const float fm = float(m), sub_area = s.axis_z.w / (fm * fm);
+  const vec3 du = s.axis_x.xyz * (s.spot_extra.y / fm), dv = s.axis_y.xyz * (s.spot_extra.z / fm);
+  // d0: from the receiver to the centre of sub-disk (0, 0).
+  const vec3 d0 = s.origin.xyz - pj - (du + dv) * (0.5 * (fm - 1.0));
+  const float cos_i_numerator = -dot(ni, d0);  // the shooter's cosine times r, the same for every sub-disk
+  const float uu = dot(du, du), vv = dot(dv, dv), d0u = 2.0 * dot(d0, du), d0v = 2.0 * dot(d0, dv);
+  const float nd0 = dot(nj, d0), ndu = dot(nj, du), ndv = dot(nj, dv);
+  float sum = 0.0;
+  for (uint a = 0; a < m; ++a) {
+    const float fa = float(a);
+    const float r2_a = dot(d0, d0) + fa * (d0u + fa * uu);
+    const float cos_j_a = nd0 + fa * ndu;
+    for (uint c = 0; c < m; ++c) {
+      const float fc = float(c);
+      const float r2 = r2_a + fc * (d0v + fc * vv);
+      const float cos_j_numerator = max(cos_j_a + fc * ndv, 0.0);
+      sum += cos_j_numerator / (r2 * (kPi * r2 + sub_area));
+    }
+  }
+  return sum * sub_area * max(cos_i_numerator, 0.0);
 }
 
 // Irradiance per unit U (element) or intensity (light) at receiver j from shooter `slot`.
 float gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangle) {
   const Shooter s = shooters[slot];
-  // Culling: skip texels of triangles the map did not show, but only triangles wide enough
-  // (smallest altitude over distance, against four pixels at the map's centre) that showing
-  // nothing means hidden; a sub-pixel triangle may fall between pixel centres.
-  const float reach = length(pj - shooter_eye(s));
-  const bool mask_says_hidden = params.test_visibility != 0u && ((visible_mask[triangle] >> slot) & 1u) == 0u && !near_rim(s, pj);
-  if (mask_says_hidden && triangle_width[triangle] > reach * 16.0 / float(params.map_resolution)) return 0.0;
   const uint type = s.info.x;
   float factor = 0.0;
-  vec3 facing_normal = nj;
   if (type == SHOOTER_ELEMENT) {
     const vec3 ci = s.origin.xyz, ni = s.axis_z.xyz;
     const vec3 to_shooter = ci - pj;
     const float side_j = facing(nj, two_sided_j, to_shooter);
     const bool in_front = dot(ni, to_shooter) < 0.0 && side_j != 0.0 && j != s.info.y;
     if (!in_front) return 0.0;
-    facing_normal = nj * side_j;
     const float area_i = s.axis_z.w, side_x = s.spot_extra.y, side_y = s.spot_extra.z;
     // Near field (within two shooter widths): the disk approximation saturates; split finer, and
     // for a patch finer still, so no sub-disk is wider than half the receiver's distance to the
     // nearest point of the shooter's rectangle.
     const float r2_centre = dot(to_shooter, to_shooter);
     const uint near = r2_centre < 4.0 * area_i ? max(params.subdisks, params.near_subdisks) : params.subdisks;
-    const vec3 rel = pj - ci;
+    const vec3 rel = -to_shooter;
     const vec2 outside = max(abs(vec2(dot(rel, s.axis_x.xyz), dot(rel, s.axis_y.xyz))) - 0.5 * vec2(side_x, side_y), vec2(0.0));
     const float r_near = sqrt(dot(outside, outside) + dot(rel, ni) * dot(rel, ni));
     const float wanted = 2.0 * max(side_x, side_y) / max(r_near, 1e-30);
     const uint m = max(near, uint(min(ceil(wanted), float(MAX_SUBDISKS))));
-    const float sub_area = area_i / float(m * m);
-    for (uint a = 0; a < m; ++a)
-      for (uint c = 0; c < m; ++c) {
-        const vec3 sp = ci + s.axis_x.xyz * (((float(a) + 0.5) / float(m) - 0.5) * side_x) +
-                        s.axis_y.xyz * (((float(c) + 0.5) / float(m) - 0.5) * side_y);
-        const vec3 d = sp - pj;
-        const float r2 = dot(d, d), inv_r = inversesqrt(r2);
-        const float cos_j = max(dot(facing_normal, d) * inv_r, 0.0), cos_i = max(-dot(ni, d) * inv_r, 0.0);
-        factor += sub_area * cos_j * cos_i / (kPi * r2 + sub_area);
-      }
-    factor *= s.axis_y.w;
+    factor = subdisk_sum(s, pj, nj * side_j, m) * s.axis_y.w;
   } else {
     vec3 to_light;
     float scale = 1.0;
@@ -154,12 +171,56 @@ float gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangl
     }
     const float side_j = facing(nj, two_sided_j, to_light);
     if (side_j == 0.0 || scale <= 0.0) return 0.0;
-    facing_normal = nj * side_j;
-    factor = scale * dot(facing_normal, to_light);
+    factor = scale * dot(nj * side_j, to_light);
   }
   if (!(factor > 0.0)) return 0.0;
-  if (params.test_visibility != 0u && !visible(s, slot, pj, triangle)) return 0.0;
+  if (params.test_visibility != 0u && !visible(view_from(s, pj), slot, triangle)) return 0.0;
   return factor;
+}
+
+// Can shooter `slot` send receiver j anything? A few operations per shooter, against the full
+// form factor and visibility test, and false only where gather() would return 0:
+//   - facing: the receiver lies behind an element shooter's plane, is the shooter itself, lies
+//     outside a light's hemisphere, or shows the shooter a face that does not receive;
+//   - culling: the map did not show the receiver's triangle, and the triangle is wide enough
+//     (smallest altitude over distance, against four pixels at the map's centre) that showing
+//     nothing means hidden: a sub-pixel triangle may fall between pixel centres. Never within
+//     the rim band where visible() moves its lookup inside the rim: a triangle whose edge lies
+//     in the hemisphere's plane (a wall cut at the light's height) is clipped to nothing, so
+//     the map never shows it, yet its receivers on that edge count as inside (info.z). (Culling
+//     them lost a light's brightest row of texels in a closed box; the closed shot then scaled
+//     the rest up by 19%.)
+// Distances are compared squared, so no square root is taken.
+bool could_reach(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, bool seen, float width) {
+  const Shooter s = shooters[slot];
+  const uint type = s.info.x;
+  const vec3 to_shooter = s.origin.xyz - pj;  // directional: unused
+  if (type == SHOOTER_ELEMENT) {
+    if (!(dot(s.axis_z.xyz, to_shooter) < 0.0) || j == s.info.y || facing(nj, two_sided_j, to_shooter) == 0.0) return false;
+  } else if (type == SHOOTER_DIRECTIONAL) {
+    if (facing(nj, two_sided_j, s.axis_z.xyz) == 0.0) return false;
+  } else {
+    const float dz = dot(to_shooter, s.axis_z.xyz);  // minus the receiver's height over the hemisphere's plane
+    if (dz > 0.0 || (dz == 0.0 && s.info.z == 0u) || facing(nj, two_sided_j, to_shooter) == 0.0) return false;
+    // Outside a spot's outer cone its falloff is zero (glTF caps the cone at 90 degrees, so the
+    // cosine is not negative): cos(angle) <= cos_outer, squared.
+    if (type == SHOOTER_SPOT) {
+      const float along = -dot(s.spot.xyz, to_shooter);
+      if (along <= 0.0 || along * along <= s.spot.w * s.spot.w * dot(to_shooter, to_shooter)) return false;
+    }
+  }
+  if (params.test_visibility == 0u || seen) return true;
+  const vec3 rel = pj - shooter_eye(s);
+  const float height = dot(rel, s.axis_z.xyz);
+  const float res = float(params.map_resolution);
+  if (type == SHOOTER_DIRECTIONAL) return !(width > -height * 16.0 / res);
+  // Within the rim band: the map radius of direction d, sqrt((1 - d.z) / (1 + d.z)), exceeds
+  // 1 - 3 / res exactly when d.z < (1 - inner^2) / (1 + inner^2).
+  const float inner = 1.0 - 3.0 / res, rim_dz = (1.0 - inner * inner) / (1.0 + inner * inner);
+  const float depth2 = dot(rel, rel);
+  const bool near_rim = height < 0.0 || height * height < rim_dz * rim_dz * depth2;
+  const float wide = 16.0 / res;
+  return near_rim || !(width * width > depth2 * wide * wide);
 }
 
 void main() {
@@ -172,19 +233,36 @@ void main() {
   const vec4 pa = live ? position_area[j] : vec4(0.0);
   const vec4 ns = live ? normal_sided[j] : vec4(0.0, 0.0, 1.0, 0.0);
   const uint triangle = live ? element_triangle[j] : 0u;
+  // One load each for the whole batch (the mask holds a bit per slot), not one per shooter.
+  const uint seen_bits = live ? visible_mask[triangle] : 0u;
+  const float width = live ? triangle_width[triangle] : 0.0;
+  // The shooters that can reach this texel, then those any invocation of the subgroup needs:
+  // only they get the full form factor and visibility test. lavapipe executes both sides of
+  // every branch, so skipping work needs a loop whose trip count shrinks: the loop below runs
+  // once per shooter that some texel of the subgroup can receive from. Only the factors of the
+  // shooters in `reachable` are written, and receiver_slots tells shot_apply.comp which.
+  uint reachable = 0u;
+  for (uint slot = 0; slot < params.shooter_count; ++slot)
+    if (live && could_reach(slot, j, pa.xyz, ns.xyz, ns.w != 0.0, ((seen_bits >> slot) & 1u) != 0u, width)) reachable |= 1u << slot;
+  if (live) receiver_slots[k] = reachable;
+  const uint subgroup_slots = subgroupOr(reachable);
+  if (subgroupElect()) shared_slots[gl_SubgroupID] = subgroup_slots;
   // The workgroup's sum of f A per slot: within each subgroup by subgroupAdd, then across the
   // subgroups through shared memory, behind one barrier (a tree over shared memory took six,
   // and each barrier costs llvmpipe a switch of every invocation).
-  for (uint slot = 0; slot < params.shooter_count; ++slot) {
-    const float f = live ? gather(slot, j, pa.xyz, ns.xyz, ns.w != 0.0, triangle) : 0.0;
-    if (live) shot_factor[slot * params.element_count + j] = f;
+  for (uint todo = subgroup_slots; todo != 0u; todo &= todo - 1u) {
+    const uint slot = findLSB(todo);
+    const bool mine = ((reachable >> slot) & 1u) != 0u;
+    const float f = mine ? gather(slot, j, pa.xyz, ns.xyz, ns.w != 0.0, triangle) : 0.0;
+    if (mine) shot_factor[slot * params.element_count + j] = f;
     const float subgroup_sum = subgroupAdd(f * pa.w);
     if (subgroupElect()) shared_gathered[slot][gl_SubgroupID] = subgroup_sum;
   }
   barrier();
   if (lane < params.shooter_count) {
     float sum = 0.0;
-    for (uint s = 0; s < gl_NumSubgroups; ++s) sum += shared_gathered[lane][s];
+    for (uint g = 0; g < gl_NumSubgroups; ++g)
+      if (((shared_slots[g] >> lane) & 1u) != 0u) sum += shared_gathered[lane][g];
     group_gathered[gl_WorkGroupID.x * GPU_MAX_BATCH + lane] = sum;
   }
 }

@@ -5,11 +5,14 @@
 // additions do not drift in float. Each workgroup also sums the power it delivered, for the
 // energy balance.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
 #include "gpu_shared.h"
 
 layout(local_size_x = SHOT_APPLY_GROUP_SIZE) in;
 
-layout(std430, binding = 0) readonly buffer Shooters { Shooter shooters[]; };
+// A uniform block: every invocation reads the same shooter, and a uniform read is one load for
+// all of them (lavapipe reads a storage buffer lane by lane).
+layout(std140, binding = 0) uniform Shooters { Shooter shooters[GPU_MAX_BATCH]; };
 layout(std430, binding = 1) readonly buffer ShotScales { vec4 shot_scale[]; };
 layout(std430, binding = 2) readonly buffer ShotFactor { float shot_factor[]; };  // [slot * element_count + j]
 layout(std430, binding = 3) readonly buffer PositionArea { vec4 position_area[]; };  // xyz, area
@@ -21,33 +24,42 @@ layout(std430, binding = 8) buffer RadiosityCompensation { vec4 radiosity_compen
 layout(std430, binding = 9) buffer Unshot { vec4 unshot[]; };
 layout(std430, binding = 10) writeonly buffer GroupDelivered { float group_delivered[]; };  // W per workgroup
 layout(std430, binding = 11) readonly buffer ReceiverIndex { uint receiver_index[]; };    // the elements that can receive
+layout(std430, binding = 12) readonly buffer ReceiverSlots { uint receiver_slots[]; };    // [k]: the slots whose factor was written
 
 layout(push_constant) uniform Push { ShotApplyPush params; };
 
+// Per subgroup (at most one per invocation): the delivered power, added up behind one barrier.
 shared float shared_delivered[SHOT_APPLY_GROUP_SIZE];
 
-// Grey scenes (effects.colour): the red channel's sum is every channel's.
-vec3 batch_irradiance(uint j) {
-  if (params.grey != 0u) {
-    float dh = 0.0;
-    for (uint slot = 0; slot < params.shooter_count; ++slot)
-      dh += shooters[slot].power.r * (shot_scale[slot].x * shot_factor[slot * params.element_count + j]);
-    return vec3(dh);
-  }
+// The batch's irradiance at receiver k (element j): the sum over the shooters it can receive
+// from (receiver_slots, written by receivers.comp.glsl; the other factors are zero and may be
+// stale). Like the receivers pass, the loop runs over the subgroup's shooters only, since
+// lavapipe executes both sides of every branch. Grey scenes (effects.colour): the red channel's
+// sum is every channel's.
+vec3 batch_irradiance(uint k, uint j, bool live) {
+  const uint mine = live ? receiver_slots[k] : 0u;
   vec3 dh = vec3(0.0);
-  for (uint slot = 0; slot < params.shooter_count; ++slot)
-    dh += shooters[slot].power.rgb * (shot_scale[slot].x * shot_factor[slot * params.element_count + j]);
-  return dh;
+  for (uint todo = subgroupOr(mine); todo != 0u; todo &= todo - 1u) {
+    const uint slot = findLSB(todo);
+    if (((mine >> slot) & 1u) == 0u) continue;
+    const float f = shot_scale[slot].x * shot_factor[slot * params.element_count + j];
+    if (params.grey != 0u)
+      dh.r += shooters[slot].power.r * f;
+    else
+      dh += shooters[slot].power.rgb * f;
+  }
+  return params.grey != 0u ? vec3(dh.r) : dh;
 }
 
 void main() {
   const uint k = gl_GlobalInvocationID.x;
   const uint lane = gl_LocalInvocationID.x;
   float delivered = 0.0;
-  if (k < params.receiver_count) {
-    const uint j = receiver_index[k];
-    const vec3 dh = batch_irradiance(j);
-    if (dh != vec3(0.0)) {
+  const bool live = k < params.receiver_count;
+  const uint j = live ? receiver_index[k] : 0u;
+  const vec3 dh = batch_irradiance(k, j, live);
+  {
+    if (live && dh != vec3(0.0)) {
       const vec3 rho = reflectance[j].rgb;
       // Kahan: the compensation holds what the last addition lost (precise: no reassociation).
       precise vec3 y = dh - irradiance_compensation[j].rgb;
@@ -62,11 +74,14 @@ void main() {
       delivered = (dh.r + dh.g + dh.b) * position_area[j].w;
     }
   }
-  shared_delivered[lane] = delivered;
+  // Within each subgroup by subgroupAdd, then across the subgroups behind one barrier (a tree
+  // over shared memory took seven, and lavapipe switches every invocation at each).
+  const float subgroup_delivered = subgroupAdd(delivered);
+  if (subgroupElect()) shared_delivered[gl_SubgroupID] = subgroup_delivered;
   barrier();
-  for (uint stride = SHOT_APPLY_GROUP_SIZE / 2; stride > 0; stride >>= 1) {
-    if (lane < stride) shared_delivered[lane] += shared_delivered[lane + stride];
-    barrier();
+  if (lane == 0) {
+    float sum = 0.0;
+    for (uint g = 0; g < gl_NumSubgroups; ++g) sum += shared_delivered[g];
+    group_delivered[gl_WorkGroupID.x] = sum;
   }
-  if (lane == 0) group_delivered[gl_WorkGroupID.x] = shared_delivered[0];
 }

@@ -21,11 +21,14 @@
 // it misses may have escaped, and a sub-pixel receiver may show in no pixel at all.
 // Directional lights (no near field, no hemisphere) keep scale 1.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
 #include "gpu_shared.h"
 
 layout(local_size_x = SHOT_SCALE_GROUP_SIZE) in;
 
-layout(std430, binding = 0) readonly buffer Shooters { Shooter shooters[]; };
+// A uniform block: every invocation reads the same shooter, and a uniform read is one load for
+// all of them (lavapipe reads a storage buffer lane by lane).
+layout(std140, binding = 0) uniform Shooters { Shooter shooters[GPU_MAX_BATCH]; };
 layout(std430, binding = 1) readonly buffer GroupGathered { float group_gathered[]; };  // [group * GPU_MAX_BATCH + slot]
 layout(binding = 2) uniform usampler2DArray id_maps;
 layout(std430, binding = 3) writeonly buffer ShotScales { vec4 shot_scale[]; };  // one per slot (gpu_shared.h)
@@ -36,9 +39,8 @@ layout(push_constant) uniform Push { ShotScalePush params; };
 
 #include "stereographic.h"
 
-shared float shared_gathered[SHOT_SCALE_GROUP_SIZE];
-shared float shared_open[SHOT_SCALE_GROUP_SIZE];
-shared float shared_all[SHOT_SCALE_GROUP_SIZE];
+// Per subgroup (at most one per invocation): the partial sums, added up behind one barrier.
+shared vec3 shared_sums[SHOT_SCALE_GROUP_SIZE];
 
 const float kOpenTolerance = 1e-2;
 
@@ -51,12 +53,17 @@ bool shows_receiver(ivec2 pixel, uint slot, vec3 eye) {
   return triangle_two_sided[id] != 0u || dot(planes[id].xyz, eye) > planes[id].w;
 }
 
+// The pixel or one of its eight neighbours shows a receiving face. One loop, the pixel itself
+// first, that ends as soon as every invocation has found one: most pixels show a receiver, and
+// lavapipe executes both sides of every branch, so an early return before a loop still ran it.
 bool near_receiver(ivec2 pixel, uint slot, int last, vec3 eye) {
-  if (shows_receiver(pixel, slot, eye)) return true;
-  for (int dy = -1; dy <= 1; ++dy)
-    for (int dx = -1; dx <= 1; ++dx)
-      if (shows_receiver(clamp(pixel + ivec2(dx, dy), ivec2(0), ivec2(last)), slot, eye)) return true;
-  return false;
+  bool found = false;
+  for (int n = 0; n < 9 && !found; ++n) {
+    // n = 0: the pixel; 1 to 8: its neighbours, row by row, skipping the pixel itself.
+    const int k = n == 0 ? 4 : n - (n <= 4 ? 1 : 0);
+    found = shows_receiver(clamp(pixel + ivec2(k % 3 - 1, k / 3 - 1), ivec2(0), ivec2(last)), slot, eye);
+  }
+  return found;
 }
 
 void main() {
@@ -95,24 +102,19 @@ void main() {
       if (q < inner_rim2 && !near_receiver(pixel, slot, int(res) - 1, eye)) open += weight;
     }
   }
-  shared_gathered[lane] = gathered;
-  shared_open[lane] = open;
-  shared_all[lane] = all;
+  // Within each subgroup by subgroupAdd, then across the subgroups behind one barrier: a tree
+  // over shared memory took eight, and lavapipe switches every invocation at each.
+  const vec3 subgroup_sums = subgroupAdd(vec3(gathered, open, all));
+  if (subgroupElect()) shared_sums[gl_SubgroupID] = subgroup_sums;
   barrier();
-  for (uint stride = SHOT_SCALE_GROUP_SIZE / 2; stride > 0; stride >>= 1) {
-    if (lane < stride) {
-      shared_gathered[lane] += shared_gathered[lane + stride];
-      shared_open[lane] += shared_open[lane + stride];
-      shared_all[lane] += shared_all[lane + stride];
-    }
-    barrier();
-  }
   if (lane != 0) return;
-  const float total_gathered = shared_gathered[0];
+  vec3 sums = vec3(0.0);
+  for (uint g = 0; g < gl_NumSubgroups; ++g) sums += shared_sums[g];
+  const float total_gathered = sums.x;
   // What the shooter sends through this hemisphere, in the receivers' unit: w_i A_i for an
   // element (its form factor to everything is 1), the falloff's integral for a light.
   const float whole = type == SHOOTER_ELEMENT ? s.axis_y.w * s.axis_z.w : s.spot_extra.w;
-  const bool closed_map = shared_all[0] > 0.0 && shared_open[0] <= kOpenTolerance * shared_all[0];
+  const bool closed_map = sums.z > 0.0 && sums.y <= kOpenTolerance * sums.z;
   const bool closed = type != SHOOTER_DIRECTIONAL &&
                       (params.closed_override == SHOT_CLOSED_FROM_MAP ? closed_map : params.closed_override == SHOT_CLOSED);
   float scale = 1.0;

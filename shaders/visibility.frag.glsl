@@ -16,7 +16,9 @@
 layout(location = 0) flat in uint in_triangle;
 layout(location = 0) out uint out_id;
 
-layout(std430, binding = 0) readonly buffer Shooters { Shooter shooters[]; };
+// A uniform block: every invocation reads the same shooter, and a uniform read is one load for
+// all of them (lavapipe reads a storage buffer lane by lane).
+layout(std140, binding = 0) uniform Shooters { Shooter shooters[GPU_MAX_BATCH]; };
 layout(std430, binding = 1) buffer VisibleMask { uint visible_mask[]; };
 layout(std430, binding = 2) readonly buffer Planes { vec4 planes[]; };  // unit normal n, n . p
 layout(push_constant) uniform Push { VisibilityPush params; };

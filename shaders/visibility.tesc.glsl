@@ -23,7 +23,9 @@ layout(location = 1) flat in uint in_triangle[];
 layout(location = 0) out vec3 out_position[];
 layout(location = 1) patch out uint patch_triangle;
 
-layout(std430, binding = 0) readonly buffer Shooters { Shooter shooters[]; };
+// A uniform block: every invocation reads the same shooter, and a uniform read is one load for
+// all of them (lavapipe reads a storage buffer lane by lane).
+layout(std140, binding = 0) uniform Shooters { Shooter shooters[GPU_MAX_BATCH]; };
 layout(push_constant) uniform Push { VisibilityPush params; };
 
 #include "stereographic.h"
@@ -59,5 +61,15 @@ void main() {
     gl_TessLevelOuter[i] = level;
     finest = max(finest, level);
   }
-  gl_TessLevelInner[0] = finest;
+  // Only the triangle's outline decides which pixels it covers: the fragment stage computes each
+  // pixel's exact depth from the triangle's plane, so the pieces inside it need no fineness of
+  // their own. Half the finest edge's level keeps the band between the outer ring and the first
+  // inner ring two edge segments wide, where the bend of the outline (a^2 / 8 per segment) is far
+  // too small to fold a piece outside the triangle, and makes about a quarter as many pieces as
+  // the full level (lavapipe rasterises every piece on one thread). Not for a triangle that
+  // crosses the shooter's plane: the clipper cuts each piece along a chord, so there the inner
+  // pieces do make the outline, and coarse ones opened gaps at the map's rim (a closed box let
+  // 1.6% of a lamp's light out).
+  const bool crosses = !directional && min(min(local[0].z, local[1].z), local[2].z) <= 0.0;
+  gl_TessLevelInner[0] = crosses ? finest : max(ceil(0.5 * finest), 1.0);
 }

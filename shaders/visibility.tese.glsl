@@ -20,7 +20,9 @@ layout(location = 1) patch in uint patch_triangle;
 
 layout(location = 0) flat out uint out_triangle;
 
-layout(std430, binding = 0) readonly buffer Shooters { Shooter shooters[]; };
+// A uniform block: every invocation reads the same shooter, and a uniform read is one load for
+// all of them (lavapipe reads a storage buffer lane by lane).
+layout(std140, binding = 0) uniform Shooters { Shooter shooters[GPU_MAX_BATCH]; };
 layout(push_constant) uniform Push { VisibilityPush params; };
 
 #include "stereographic.h"

@@ -17,7 +17,7 @@ add_executable(radbake_unit_tests
   unit/service_unit_test.cpp
   unit/effects_test.cpp
 )
-target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_engine radbake_gpu radbake_service GTest::gtest_main
+target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_engine radbake_gpu radbake_shader_headers radbake_service GTest::gtest_main
   PkgConfig::OpenImageIO)
 target_compile_definitions(radbake_unit_tests PRIVATE RADBAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>" RADBAKE_ARTIFACT_DIR="${CMAKE_BINARY_DIR}/test-artifacts")

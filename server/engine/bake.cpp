@@ -122,6 +122,8 @@ nlohmann::json make_report(const BakeResult& r) {
       {"gpu_pass_ms",
        {{"visibility", s.gpu_passes.visibility_ms},
         {"receivers", s.gpu_passes.receivers_ms},
+        {"conservation", s.gpu_passes.conservation_ms},
+        {"apply", s.gpu_passes.apply_ms},
         {"selection", s.gpu_passes.selection_ms},
         {"batches", s.gpu_passes.batches}}},
       {"settings", settings_to_json(r.settings)},

@@ -25,6 +25,7 @@ using gpu::Buffer;
 using gpu::Shooter;
 
 constexpr int kMaxSplitsPerEdge = 64;
+constexpr std::uint32_t kTimestamps = 6;  // per batch: start and the end of each of five passes
 
 gpu::vec4 v4(Vec3 v, double w) {
   return {static_cast<float>(v.x), static_cast<float>(v.y), static_cast<float>(v.z), static_cast<float>(w)};
@@ -134,7 +135,7 @@ struct GpuSolver::Impl {
     std::memcpy(buffers.triangle.mapped, el.triangle.data(), element_count * sizeof(std::uint32_t));
     buffers.area = context.create_buffer(element_count * sizeof(float));
     std::memcpy(buffers.area.mapped, el.area.data(), element_count * sizeof(float));
-    shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter));
+    shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter), vk::BufferUsageFlagBits::eUniformBuffer);
 
     const auto vertices = tessellate(scene, settings.gpu_max_edge * scene.diagonal(), origin);
     std::vector<float> planes;
@@ -171,7 +172,7 @@ struct GpuSolver::Impl {
       selection = std::make_unique<gpu::UnshotPowerPass>(context, buffers.unshot, buffers.area, element_count, batch);
     }
     if (context.timestamp_period_ns() > 0)
-      timestamps = vk::raii::QueryPool(context.device(), vk::QueryPoolCreateInfo{.queryType = vk::QueryType::eTimestamp, .queryCount = 4});
+      timestamps = vk::raii::QueryPool(context.device(), vk::QueryPoolCreateInfo{.queryType = vk::QueryType::eTimestamp, .queryCount = kTimestamps});
 
     solution.backend = "vulkan";
     solution.device = context.device_name();
@@ -304,14 +305,18 @@ struct GpuSolver::Impl {
   // One submission: visibility maps and receivers for `count` shooters (none: selection only),
   // then the selection pass for the next batch. Returns the delivered power.
   double run_batch(std::uint32_t count) {
+    // Timestamps: 0 start, 1 after visibility, 2 receivers, 3 conservation, 4 apply, 5 selection.
+    const auto stamp = [&](const vk::raii::CommandBuffer& cmd, std::uint32_t query) {
+      if (*timestamps) cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, query);
+    };
     context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
       if (*timestamps) {
-        cmd.resetQueryPool(*timestamps, 0, 4);
+        cmd.resetQueryPool(*timestamps, 0, kTimestamps);
         cmd.writeTimestamp(vk::PipelineStageFlagBits::eTopOfPipe, *timestamps, 0);
       }
       if (count > 0) {
         if (plan.visibility) visibility->record(cmd, count);
-        if (*timestamps) cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, 1);
+        stamp(cmd, 1);
         const gpu::ReceiverPush push{.element_count = element_count,
                                      .shooter_count = count,
                                      .map_resolution = visibility->resolution(),
@@ -325,24 +330,29 @@ struct GpuSolver::Impl {
                                      .pad1 = 0,
                                      .pad2 = 0};
         receivers->record(cmd, push);
+        stamp(cmd, 2);
         shot_scale->record(cmd, count, plan.visibility ? SHOT_CLOSED_FROM_MAP : plan.shots_closed ? SHOT_CLOSED : SHOT_OPEN);
+        stamp(cmd, 3);
         shot_apply->record(cmd, count, plan.interreflection, !plan.colour);
-      } else if (*timestamps) {
-        cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, 1);
+        stamp(cmd, 4);
+      } else {
+        for (std::uint32_t query = 1; query <= 4; ++query) stamp(cmd, query);
       }
-      if (*timestamps) cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, 2);
       if (patch_power) patch_power->record(cmd);
       selection->record(cmd);
-      if (*timestamps) cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, 3);
+      stamp(cmd, 5);
     });
     if (*timestamps) {
-      const auto [result, ticks] = timestamps.getResults<std::uint64_t>(0, 4, 4 * sizeof(std::uint64_t), sizeof(std::uint64_t),
+      const auto [result, ticks] = timestamps.getResults<std::uint64_t>(0, kTimestamps, kTimestamps * sizeof(std::uint64_t), sizeof(std::uint64_t),
                                                                          vk::QueryResultFlagBits::e64 | vk::QueryResultFlagBits::eWait);
       if (result == vk::Result::eSuccess) {
         const double ms = context.timestamp_period_ns() * 1e-6;
-        solution.gpu_passes.visibility_ms += double(ticks[1] - ticks[0]) * ms;
-        solution.gpu_passes.receivers_ms += double(ticks[2] - ticks[1]) * ms;
-        solution.gpu_passes.selection_ms += double(ticks[3] - ticks[2]) * ms;
+        const auto span = [&](std::uint32_t from) { return double(ticks[from + 1] - ticks[from]) * ms; };
+        solution.gpu_passes.visibility_ms += span(0);
+        solution.gpu_passes.receivers_ms += span(1);
+        solution.gpu_passes.conservation_ms += span(2);
+        solution.gpu_passes.apply_ms += span(3);
+        solution.gpu_passes.selection_ms += span(4);
       }
     }
     ++solution.gpu_passes.batches;

@@ -50,7 +50,8 @@ struct Solution {
   std::vector<SolverProgress> history;  // one entry per iteration
   // GPU time per pass, summed over the bake, from timestamp queries (vulkan backend only).
   struct PassTimes {
-    double visibility_ms = 0, receivers_ms = 0, selection_ms = 0;
+    // receivers: the form factors and visibility tests; conservation: shot_scale.comp; apply: shot_apply.comp.
+    double visibility_ms = 0, receivers_ms = 0, conservation_ms = 0, apply_ms = 0, selection_ms = 0;
     std::int64_t batches = 0;
   } gpu_passes;
   std::string backend;

@@ -23,7 +23,7 @@ double peak_rss_mib() {
 
 struct Row {
   std::size_t texels = 0;
-  double ms_per_shot = 0, visibility = 0, receivers = 0, selection = 0;
+  double ms_per_shot = 0, visibility = 0, receivers = 0, conservation = 0, apply = 0, selection = 0;
   std::int64_t shots = 0;
 };
 
@@ -44,6 +44,8 @@ Row measure(const radbake::Scene& scene, std::vector<std::string> settings, std:
   const double shots = static_cast<double>(std::max<std::int64_t>(r.solution.last.shots, 1));
   row.visibility = r.solution.gpu_passes.visibility_ms / shots;
   row.receivers = r.solution.gpu_passes.receivers_ms / shots;
+  row.conservation = r.solution.gpu_passes.conservation_ms / shots;
+  row.apply = r.solution.gpu_passes.apply_ms / shots;
   row.selection = r.solution.gpu_passes.selection_ms / shots;
   return row;
 }
@@ -77,23 +79,27 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   try {
     const radbake::Scene scene = radbake::load_scene_file(scene_path);
-    if (header) std::printf("| backend | atlas | texels | ms / shot | texel-shots / s | visibility ms / shot | receivers ms / shot | selection ms / shot | to 1%% residual | peak RSS MiB |\n");
-    if (header) std::printf("|---|---|---|---|---|---|---|---|---|---|\n");
+    if (header) std::printf("| backend | atlas | texels | ms / shot | texel-shots / s | visibility ms / shot | receivers ms / shot | conservation ms / shot | apply ms / shot | receivers ns / texel-shot | selection ms / shot | to 1%% residual | peak RSS MiB |\n");
+    if (header) std::printf("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for (int res : resolutions)
       for (const std::string& backend : backends) {
         std::vector<std::string> settings = extra;
         settings.insert(settings.begin(), {"solver.backend=" + backend, "lightmap.resolution=" + std::to_string(res)});
         // The reference shoots one element at a time: measure it over fewer iterations.
+        const bool gpu = backend == "vulkan";
         const Row row = measure(scene, settings, backend == "reference" ? std::max<std::int64_t>(iterations / 8, 4) : iterations);
         const double to_1 = time_to_residual(scene, settings, 1e-2, cap_s);
         char reached[64];
         if (to_1 >= 0) std::snprintf(reached, sizeof reached, "%.1f s", to_1);
         else std::snprintf(reached, sizeof reached, "> %.0f s", cap_s);
-        const bool gpu = backend == "vulkan";
-        std::printf("| %s | %d^2 | %zu | %.3f | %.3g | %s | %s | %s | %s | %.0f |\n", backend.c_str(), res, row.texels, row.ms_per_shot,
-                    static_cast<double>(row.texels) / (row.ms_per_shot * 1e-3), gpu ? std::to_string(row.visibility).substr(0, 5).c_str() : "-",
-                    gpu ? std::to_string(row.receivers).substr(0, 5).c_str() : "-",
-                    gpu ? std::to_string(row.selection).substr(0, 5).c_str() : "-", reached, peak_rss_mib());
+        const auto cell = [&](double ms) { return gpu ? std::to_string(ms).substr(0, 5) : std::string("-"); };
+        // All three per-texel passes over every texel and shot: the "ns per texel-shot".
+        const double ns_per_texel_shot = (row.receivers + row.conservation + row.apply) * 1e6 / static_cast<double>(row.texels);
+        std::printf("| %s | %d^2 | %zu | %.3f | %.3g | %s | %s | %s | %s | %s | %s | %s | %.0f |\n", backend.c_str(), res, row.texels,
+                    row.ms_per_shot, static_cast<double>(row.texels) / (row.ms_per_shot * 1e-3), cell(row.visibility).c_str(),
+                    cell(row.receivers).c_str(), cell(row.conservation).c_str(), cell(row.apply).c_str(),
+                    gpu ? std::to_string(ns_per_texel_shot).substr(0, 5).c_str() : "-", cell(row.selection).c_str(), reached,
+                    peak_rss_mib());
         std::fflush(stdout);
       }
     return 0;

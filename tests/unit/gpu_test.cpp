@@ -5,7 +5,12 @@
 #include <random>
 
 #include "context.h"
+#include "descriptors.h"
 #include "gpu_support.h"
+#include "reflection.h"
+#include "shaders/receivers.comp.h"
+#include "shaders/visibility.frag.h"
+#include "shaders/visibility.vert.h"
 #include "unshot_power.h"
 
 namespace radbake::gpu {
@@ -19,6 +24,48 @@ class GpuTest : public test::ValidatedTest<int> {};
 TEST_F(GpuTest, ContextIsHeadlessAndNamesItsDevice) {
   EXPECT_FALSE(validated_context().device_name().empty());
   EXPECT_THROW(Context(ContextOptions{.device = "no such device anywhere", .validation = false}), VulkanError);
+}
+
+// The passes' layouts come from their SPIR-V (descriptors.h): what the GLSL declares is what the
+// layout gets, and a broken module or an unwritten binding fails with the pass's name.
+TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
+  const auto receivers = reflect_bindings(receivers_comp_spv, "receivers.comp");
+  ASSERT_EQ(receivers.size(), 12u) << "receivers.comp.glsl declares bindings 0 to 11";
+  for (std::uint32_t b = 0; b < receivers.size(); ++b) {
+    EXPECT_EQ(receivers[b].binding, b);
+    const vk::DescriptorType expected = b == 0   ? vk::DescriptorType::eUniformBuffer          // the shooters
+                                        : b == 5 ? vk::DescriptorType::eCombinedImageSampler  // the id maps
+                                                 : vk::DescriptorType::eStorageBuffer;
+    EXPECT_EQ(receivers[b].type, expected) << "binding " << b;
+  }
+  EXPECT_TRUE(reflect_bindings(visibility_vert_spv, "visibility.vert").empty()) << "the vertex stage reads no resources";
+  const auto fragment = reflect_bindings(visibility_frag_spv, "visibility.frag");
+  ASSERT_EQ(fragment.size(), 3u);
+  EXPECT_EQ(fragment[0].type, vk::DescriptorType::eUniformBuffer);
+
+  const std::vector<std::uint32_t> truncated(receivers_comp_spv, receivers_comp_spv + 40);
+  try {
+    reflect_bindings(truncated, "receivers.comp");
+    ADD_FAILURE() << "a truncated module was accepted";
+  } catch (const VulkanError& e) {
+    EXPECT_NE(std::string(e.what()).find("receivers.comp"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(reflect_bindings(std::vector<std::uint32_t>{1, 2, 3, 4, 5}, "garbage"), VulkanError);
+}
+
+TEST_F(GpuTest, AnUnwrittenBindingFailsWithThePassAndBindingNamed) {
+  Context& context = validated_context();
+  const DescriptorSet set(context, "receivers.comp", {{vk::ShaderStageFlagBits::eCompute, receivers_comp_spv}});
+  Buffer buffer = context.create_buffer(256, vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eUniformBuffer);
+  for (std::uint32_t b : {0u, 1u, 2u, 3u, 4u, 6u, 8u, 9u, 10u, 11u}) set.write_buffer(b, buffer);
+  try {
+    (void)set.set();
+    ADD_FAILURE() << "a set with bindings 5 and 7 unwritten was handed out";
+  } catch (const VulkanError& e) {
+    EXPECT_NE(std::string(e.what()).find("receivers.comp: binding 5"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(set.write_buffer(5, buffer), VulkanError) << "binding 5 is an image";
+  EXPECT_THROW(set.write_buffer(12, buffer), VulkanError) << "no stage declares binding 12";
 }
 
 TEST_F(GpuTest, UnshotPowerPassFindsTheSameShooterAsTheCpu) {

@@ -2,16 +2,34 @@
 
 #include <map>
 
+#include "reflection.h"
+
 namespace radbake::gpu {
 
-DescriptorSet::DescriptorSet(const Context& context, std::initializer_list<Binding> bindings)
-    : context_(context), bindings_(bindings) {
+namespace {
+
+std::string type_name(vk::DescriptorType type) { return vk::to_string(type); }
+
+}  // namespace
+
+DescriptorSet::DescriptorSet(const Context& context, std::string pass_name, std::initializer_list<ShaderStage> stages)
+    : context_(context), pass_name_(std::move(pass_name)) {
+  for (const ShaderStage& stage : stages) {
+    const std::string module_name = pass_name_ + " (" + vk::to_string(stage.stage) + ")";
+    for (const ReflectedBinding& reflected : reflect_bindings(stage.spirv, module_name)) {
+      const auto [it, fresh] = bindings_.try_emplace(reflected.binding, Binding{.type = reflected.type, .stages = stage.stage});
+      if (fresh) continue;
+      if (it->second.type != reflected.type)
+        throw VulkanError(module_name + ": binding " + std::to_string(reflected.binding) + " is a " + type_name(reflected.type) +
+                          " here and a " + type_name(it->second.type) + " in another stage");
+      it->second.stages |= stage.stage;
+    }
+  }
   std::vector<vk::DescriptorSetLayoutBinding> layout_bindings;
   std::map<vk::DescriptorType, std::uint32_t> counts;
-  for (std::uint32_t b = 0; b < bindings_.size(); ++b) {
-    layout_bindings.push_back({.binding = b, .descriptorType = bindings_[b].type, .descriptorCount = 1,
-                               .stageFlags = bindings_[b].stages});
-    ++counts[bindings_[b].type];
+  for (const auto& [number, binding] : bindings_) {
+    layout_bindings.push_back({.binding = number, .descriptorType = binding.type, .descriptorCount = 1, .stageFlags = binding.stages});
+    ++counts[binding.type];
   }
   const auto& device = context.device();
   layout_ = vk::raii::DescriptorSetLayout(
@@ -19,6 +37,7 @@ DescriptorSet::DescriptorSet(const Context& context, std::initializer_list<Bindi
                                                 .pBindings = layout_bindings.data()});
   std::vector<vk::DescriptorPoolSize> sizes;
   for (const auto& [type, count] : counts) sizes.push_back({.type = type, .descriptorCount = count});
+  if (sizes.empty()) sizes.push_back({.type = vk::DescriptorType::eStorageBuffer, .descriptorCount = 1});
   pool_ = vk::raii::DescriptorPool(device, vk::DescriptorPoolCreateInfo{.flags = vk::DescriptorPoolCreateFlagBits::eFreeDescriptorSet,
                                                                         .maxSets = 1,
                                                                         .poolSizeCount = static_cast<std::uint32_t>(sizes.size()),
@@ -29,19 +48,38 @@ DescriptorSet::DescriptorSet(const Context& context, std::initializer_list<Bindi
                                                                                   .pSetLayouts = &handle})[0]);
 }
 
+const DescriptorSet::Binding& DescriptorSet::binding_for(std::uint32_t binding, bool image) const {
+  const auto it = bindings_.find(binding);
+  if (it == bindings_.end())
+    throw VulkanError(pass_name_ + ": binding " + std::to_string(binding) + " is written but no shader stage declares it");
+  const bool is_image = it->second.type == vk::DescriptorType::eCombinedImageSampler;
+  if (is_image != image)
+    throw VulkanError(pass_name_ + ": binding " + std::to_string(binding) + " is a " + type_name(it->second.type) + ", written as " +
+                      (image ? "an image" : "a buffer"));
+  it->second.written = true;
+  return it->second;
+}
+
+vk::DescriptorSet DescriptorSet::set() const {
+  for (const auto& [number, binding] : bindings_)
+    if (!binding.written)
+      throw VulkanError(pass_name_ + ": binding " + std::to_string(number) + " (" + type_name(binding.type) + ") is never written");
+  return *set_;
+}
+
 void DescriptorSet::write_buffer(std::uint32_t binding, const Buffer& buffer) const {
+  const Binding& declared = binding_for(binding, false);
   const vk::DescriptorBufferInfo info{.buffer = *buffer.buffer, .offset = 0, .range = VK_WHOLE_SIZE};
   context_.device().updateDescriptorSets(vk::WriteDescriptorSet{.dstSet = *set_, .dstBinding = binding, .descriptorCount = 1,
-                                                                .descriptorType = bindings_.at(binding).type,
-                                                                .pBufferInfo = &info},
+                                                                .descriptorType = declared.type, .pBufferInfo = &info},
                                          nullptr);
 }
 
 void DescriptorSet::write_image(std::uint32_t binding, vk::ImageView view, vk::Sampler sampler, vk::ImageLayout layout) const {
+  const Binding& declared = binding_for(binding, true);
   const vk::DescriptorImageInfo info{.sampler = sampler, .imageView = view, .imageLayout = layout};
   context_.device().updateDescriptorSets(vk::WriteDescriptorSet{.dstSet = *set_, .dstBinding = binding, .descriptorCount = 1,
-                                                                .descriptorType = bindings_.at(binding).type,
-                                                                .pImageInfo = &info},
+                                                                .descriptorType = declared.type, .pImageInfo = &info},
                                          nullptr);
 }
 

@@ -1,32 +1,48 @@
-// Small helpers for descriptor sets: a pass lists its bindings once (type and stages, numbered
-// from 0) and gets its layout, a pool for one set, and the set; then writes buffers and images.
+// Small helpers for descriptor sets: a pass names its shader stages, and its layout (each
+// binding's type and stages) is reflected from their SPIR-V, so a binding is declared once, in
+// the GLSL. The pass gets the layout, a pool for one set, and the set; then writes buffers and
+// images by binding number.
 #pragma once
 
 #include <initializer_list>
+#include <map>
+#include <span>
+#include <string>
 
 #include "context.h"
 
 namespace radbake::gpu {
 
-struct Binding {
-  vk::DescriptorType type = vk::DescriptorType::eStorageBuffer;
-  vk::ShaderStageFlags stages = vk::ShaderStageFlagBits::eCompute;
+// One shader stage of a pass: its stage and embedded SPIR-V.
+struct ShaderStage {
+  vk::ShaderStageFlagBits stage;
+  std::span<const std::uint32_t> spirv;
 };
 
-// One descriptor set with its own layout and pool; bindings are numbered in list order.
+// One descriptor set with its own layout and pool. A binding the stages declare alike is one
+// binding seen by all of them; declared with different types it is an error. A binding left
+// unwritten makes set() throw, naming the pass and the binding.
 class DescriptorSet {
  public:
-  DescriptorSet(const Context& context, std::initializer_list<Binding> bindings);
+  DescriptorSet(const Context& context, std::string pass_name, std::initializer_list<ShaderStage> stages);
 
   const vk::raii::DescriptorSetLayout& layout() const { return layout_; }
-  vk::DescriptorSet set() const { return *set_; }
+  vk::DescriptorSet set() const;
 
   void write_buffer(std::uint32_t binding, const Buffer& buffer) const;
   void write_image(std::uint32_t binding, vk::ImageView view, vk::Sampler sampler, vk::ImageLayout layout) const;
 
  private:
+  struct Binding {
+    vk::DescriptorType type;
+    vk::ShaderStageFlags stages;
+    bool written = false;
+  };
+  const Binding& binding_for(std::uint32_t binding, bool image) const;
+
   const Context& context_;
-  std::vector<Binding> bindings_;
+  std::string pass_name_;
+  mutable std::map<std::uint32_t, Binding> bindings_;
   vk::raii::DescriptorSetLayout layout_ = nullptr;
   vk::raii::DescriptorPool pool_ = nullptr;
   vk::raii::DescriptorSet set_ = nullptr;

@@ -20,7 +20,7 @@ Buffer upload_uints(const Context& context, std::span<const std::uint32_t> value
 PatchPowerPass::PatchPowerPass(const Context& context, const Buffer& unshot, const Buffer& area, std::span<const std::uint32_t> first,
                                std::span<const std::uint32_t> members)
     : patch_count_(static_cast<std::uint32_t>(first.size() - 1)),
-      set_(context, {Binding{}, Binding{}, Binding{}, Binding{}, Binding{}}) {
+      set_(context, "patch_power.comp", {{vk::ShaderStageFlagBits::eCompute, patch_power_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(PatchPowerPush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, patch_power_comp_spv);
   first_ = upload_uints(context, first);

@@ -12,11 +12,11 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
                            std::span<const std::uint32_t> receivers)
     : receiver_count_(static_cast<std::uint32_t>(receivers.size())),
       groups_(std::max<std::uint32_t>((receiver_count_ + RECEIVER_GROUP_SIZE - 1) / RECEIVER_GROUP_SIZE, 1)),
-      set_(context, {Binding{}, Binding{}, Binding{}, Binding{}, Binding{}, Binding{.type = vk::DescriptorType::eCombinedImageSampler},
-                     Binding{}, Binding{}, Binding{}, Binding{}, Binding{}}) {
+      set_(context, "receivers.comp", {{vk::ShaderStageFlagBits::eCompute, receivers_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ReceiverPush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, receivers_comp_spv);
-  // Zeroed once: the factors of elements left out are never written.
+  // Zeroed once: the factors of elements left out are never written. (Those of shooters an
+  // element cannot receive from are not written either; receiver_slots says which they are.)
   const std::size_t factor_bytes = std::max<std::size_t>(std::size_t{element_count} * max_shooters, 1) * sizeof(float);
   shot_factor_ = context.create_buffer(factor_bytes);
   std::memset(shot_factor_.mapped, 0, factor_bytes);
@@ -34,6 +34,8 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   set_.write_buffer(8, shot_factor_);
   set_.write_buffer(9, group_gathered_);
   set_.write_buffer(10, receiver_index_);
+  receiver_slots_ = context.create_buffer(std::max<std::size_t>(receivers.size(), 1) * sizeof(std::uint32_t));
+  set_.write_buffer(11, receiver_slots_);
 }
 
 void ReceiverPass::record(const vk::raii::CommandBuffer& cmd, ReceiverPush push) const {

@@ -42,6 +42,9 @@ class ReceiverPass {
   const Buffer& shot_factor() const { return shot_factor_; }        // float [slot * element_count + j]
   const Buffer& group_gathered() const { return group_gathered_; }  // float [group * GPU_MAX_BATCH + slot]
   const Buffer& receiver_index() const { return receiver_index_; }  // uint per receiver: its element
+  // uint per receiver: bit `slot` set when shot_factor holds this batch's factor from that shooter
+  // (the others were not written and are zero).
+  const Buffer& receiver_slots() const { return receiver_slots_; }
   std::uint32_t receiver_count() const { return receiver_count_; }
   std::uint32_t group_count() const { return groups_; }
 
@@ -50,7 +53,7 @@ class ReceiverPass {
   DescriptorSet set_;
   vk::raii::PipelineLayout pipeline_layout_ = nullptr;
   vk::raii::Pipeline pipeline_ = nullptr;
-  Buffer shot_factor_, group_gathered_, receiver_index_;
+  Buffer shot_factor_, group_gathered_, receiver_index_, receiver_slots_;
 };
 
 }  // namespace radbake::gpu

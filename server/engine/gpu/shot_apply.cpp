@@ -13,16 +13,15 @@ ShotApplyPass::ShotApplyPass(const Context& context, const Buffer& shooters, con
     : element_count_(element_count),
       receiver_count_(receivers.receiver_count()),
       groups_(std::max<std::uint32_t>((receiver_count_ + SHOT_APPLY_GROUP_SIZE - 1) / SHOT_APPLY_GROUP_SIZE, 1)),
-      set_(context, {Binding{}, Binding{}, Binding{}, Binding{}, Binding{}, Binding{}, Binding{}, Binding{}, Binding{}, Binding{},
-                     Binding{}, Binding{}}) {
+      set_(context, "shot_apply.comp", {{vk::ShaderStageFlagBits::eCompute, shot_apply_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ShotApplyPush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, shot_apply_comp_spv);
   group_delivered_ = context.create_buffer(std::max<std::uint32_t>(groups_, 1) * sizeof(float));
-  const std::array<const Buffer*, 12> buffers = {&shooters,          &scales.scales(),      &receivers.shot_factor(),
+  const std::array<const Buffer*, 13> buffers = {&shooters,          &scales.scales(),      &receivers.shot_factor(),
                                                  &elements.position_area, &elements.reflectance, &elements.irradiance,
                                                  &elements.irradiance_compensation, &elements.radiosity,
                                                  &elements.radiosity_compensation, &elements.unshot, &group_delivered_,
-                                                 &receivers.receiver_index()};
+                                                 &receivers.receiver_index(), &receivers.receiver_slots()};
   for (std::uint32_t b = 0; b < buffers.size(); ++b) set_.write_buffer(b, *buffers[b]);
 }
 

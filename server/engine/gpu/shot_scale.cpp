@@ -13,7 +13,7 @@ ShotScalePass::ShotScalePass(const Context& context, const Buffer& shooters, con
     : group_count_(receivers.group_count()),
       resolution_(visibility.resolution()),
       normalize_(normalize),
-      set_(context, {Binding{}, Binding{}, Binding{.type = vk::DescriptorType::eCombinedImageSampler}, Binding{}, Binding{}, Binding{}}) {
+      set_(context, "shot_scale.comp", {{vk::ShaderStageFlagBits::eCompute, shot_scale_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ShotScalePush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, shot_scale_comp_spv);
   scales_ = context.create_buffer(std::max<std::uint32_t>(max_shooters, 1) * sizeof(ShotScale));

@@ -12,7 +12,7 @@ UnshotPowerPass::UnshotPowerPass(const Context& context, const Buffer& unshot, c
                                  std::uint32_t candidates)
     : element_count_(element_count),
       groups_((element_count + UNSHOT_POWER_GROUP_SIZE - 1) / UNSHOT_POWER_GROUP_SIZE),
-      set_(context, {Binding{}, Binding{}, Binding{}}) {
+      set_(context, "unshot_power.comp", {{vk::ShaderStageFlagBits::eCompute, unshot_power_comp_spv}}) {
   if (element_count == 0) throw VulkanError("unshot_power: no elements");
   // Four candidates per wanted shooter, so a batch rarely runs short.
   span_ = UNSHOT_POWER_GROUP_SIZE;

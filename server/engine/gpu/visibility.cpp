@@ -34,8 +34,11 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
       layers_(layers),
       max_edge_angle_(max_edge_angle),
       vertex_count_(static_cast<std::uint32_t>(vertices.size())),
-      set_(context, {Binding{.stages = kPushStages},
-                     Binding{.stages = vk::ShaderStageFlagBits::eFragment}, Binding{.stages = vk::ShaderStageFlagBits::eFragment}}) {
+      set_(context, "visibility",
+           {{vk::ShaderStageFlagBits::eVertex, visibility_vert_spv},
+            {vk::ShaderStageFlagBits::eTessellationControl, visibility_tesc_spv},
+            {vk::ShaderStageFlagBits::eTessellationEvaluation, visibility_tese_spv},
+            {vk::ShaderStageFlagBits::eFragment, visibility_frag_spv}}) {
   if (layers == 0 || layers > GPU_MAX_BATCH) throw VulkanError("visibility: batch must be 1 to 32 shooters");
   const auto& device = context.device();
   vertices_ = context.create_buffer(std::max<std::size_t>(vertices.size_bytes(), 16), vk::BufferUsageFlagBits::eVertexBuffer);
