@@ -22,10 +22,12 @@ layout(location = 1) flat in uint in_triangle[];
 
 layout(location = 0) out vec3 out_position[];
 layout(location = 1) patch out uint patch_triangle;
+layout(location = 2) patch out vec4 patch_plane;  // the triangle's plane, read once per patch instead of per fragment
 
 // A uniform block: every invocation reads the same shooter, and a uniform read is one load for
 // all of them (lavapipe reads a storage buffer lane by lane).
 layout(std140, binding = 0) uniform Shooters { Shooter shooters[GPU_MAX_BATCH]; };
+layout(std430, binding = 2) readonly buffer Planes { vec4 planes[]; };  // unit normal n, n . p
 layout(push_constant) uniform Push { VisibilityPush params; };
 
 #include "stereographic.h"
@@ -42,6 +44,7 @@ void main() {
   out_position[gl_InvocationID] = in_position[gl_InvocationID];
   if (gl_InvocationID != 0) return;
   patch_triangle = in_triangle[0];
+  patch_plane = planes[in_triangle[0]];
   const Shooter s = shooters[params.slot];
   vec3 local[3];
   for (int k = 0; k < 3; ++k) local[k] = to_shooter_frame(s, in_position[k]);

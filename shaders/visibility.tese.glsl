@@ -17,8 +17,10 @@ layout(triangles, equal_spacing, ccw) in;
 
 layout(location = 0) in vec3 in_position[];
 layout(location = 1) patch in uint patch_triangle;
+layout(location = 2) patch in vec4 patch_plane;
 
 layout(location = 0) flat out uint out_triangle;
+layout(location = 1) flat out vec4 out_plane;
 
 // A uniform block: every invocation reads the same shooter, and a uniform read is one load for
 // all of them (lavapipe reads a storage buffer lane by lane).
@@ -48,4 +50,5 @@ void main() {
     gl_ClipDistance[0] = d.z;
   }
   out_triangle = patch_triangle;
+  out_plane = patch_plane;
 }
