@@ -56,6 +56,13 @@ Vec3 material_value(const Scene& scene, const TextureRef& ref, Vec3 factor, cons
 
 }  // namespace
 
+void clip_to_texel(std::vector<Vec2>& poly, int x, int y, std::vector<Vec2>& scratch) {
+  clip(poly, 0, x, true, scratch);
+  if (poly.size() >= 3) clip(poly, 0, x + 1, false, scratch);
+  if (poly.size() >= 3) clip(poly, 1, y, true, scratch);
+  if (poly.size() >= 3) clip(poly, 1, y + 1, false, scratch);
+}
+
 Elements build_elements(const Scene& scene, const Atlas& atlas) {
   const int res = atlas.resolution;
   std::vector<Piece> pieces;
@@ -112,10 +119,7 @@ Elements build_elements(const Scene& scene, const Atlas& atlas) {
     for (int y = y0; y <= y1; ++y)
       for (int x = x0; x <= x1; ++x) {
         poly.assign(p.begin(), p.end());
-        clip(poly, 0, x, true, scratch);
-        if (poly.size() >= 3) clip(poly, 0, x + 1, false, scratch);
-        if (poly.size() >= 3) clip(poly, 1, y, true, scratch);
-        if (poly.size() >= 3) clip(poly, 1, y + 1, false, scratch);
+        clip_to_texel(poly, x, y, scratch);
         if (poly.size() < 3) continue;
         const auto [a, c] = area_centroid(poly);
         if (!(a > 0)) continue;

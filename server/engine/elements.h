@@ -46,4 +46,9 @@ struct Elements {
 
 Elements build_elements(const Scene& scene, const Atlas& atlas);
 
+// The part of convex polygon `poly` (atlas texel units: texel (x, y) is [x, x+1] x [y, y+1])
+// inside texel (x, y), in place: fewer than three points when they do not overlap. `scratch`
+// is working space. The clipping build_elements does, for tools that check an atlas the same way.
+void clip_to_texel(std::vector<Vec2>& poly, int x, int y, std::vector<Vec2>& scratch);
+
 }  // namespace radbake

@@ -31,6 +31,7 @@
 #include <CLI/CLI.hpp>
 
 #include "atlas.h"
+#include "elements.h"
 #include "gltf_builder.h"
 #include "settings.h"
 
@@ -549,18 +550,6 @@ Layout lay_out(std::vector<Chart>& charts, int resolution) {
 
 // Sutherland-Hodgman against one side of a texel: keep where coordinate `axis` is >= bound
 // (keep_above) or <= bound.
-void clip(std::vector<Vec2>& poly, int axis, double bound, bool keep_above, std::vector<Vec2>& scratch) {
-  scratch.clear();
-  auto value = [axis](Vec2 p) { return axis == 0 ? p.x : p.y; };
-  auto inside = [&](Vec2 p) { return keep_above ? value(p) >= bound : value(p) <= bound; };
-  for (std::size_t i = 0; i < poly.size(); ++i) {
-    const Vec2 a = poly[i], b = poly[(i + 1) % poly.size()];
-    if (inside(a)) scratch.push_back(a);
-    if (inside(a) != inside(b)) scratch.push_back(a + (b - a) * ((bound - value(a)) / (value(b) - value(a))));
-  }
-  poly.swap(scratch);
-}
-
 double polygon_area(const std::vector<Vec2>& poly) {
   double twice = 0;
   for (std::size_t i = 0; i < poly.size(); ++i) twice += cross(poly[i], poly[(i + 1) % poly.size()]);
@@ -648,10 +637,7 @@ void check_atlas(const std::vector<Chart>& charts, const Layout& layout, int res
       for (int y = y0; y <= y1; ++y)
         for (int x = x0; x <= x1; ++x) {
           poly.assign(p.begin(), p.end());
-          clip(poly, 0, x, true, scratch);
-          if (poly.size() >= 3) clip(poly, 0, x + 1, false, scratch);
-          if (poly.size() >= 3) clip(poly, 1, y, true, scratch);
-          if (poly.size() >= 3) clip(poly, 1, y + 1, false, scratch);
+          clip_to_texel(poly, x, y, scratch);  // as build_elements clips
           if (poly.size() < 3 || !(polygon_area(poly) > 1e-12)) continue;
           int& o = owner[static_cast<std::size_t>(y) * static_cast<std::size_t>(resolution) + static_cast<std::size_t>(x)];
           if (o < 0) o = static_cast<int>(c), ++report.covered_texels;
