@@ -10,6 +10,7 @@
 #include <tuple>
 
 #include "gpu/context.h"
+#include "gpu/element_buffers.h"
 #include "gpu/patch_power.h"
 #include "gpu/receivers.h"
 #include "gpu/shot_apply.h"

@@ -89,13 +89,11 @@ TEST_F(GpuTest, UnshotPowerPassFindsTheSameShooterAsTheCpu) {
     }
     UnshotPowerPass pass(context, unshot, area, count, 8);
     context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) { pass.record(cmd); });
-    const Brightest found = pass.brightest();
-    EXPECT_EQ(found.element, expected) << count << " elements";
-    EXPECT_FLOAT_EQ(found.power, best);
     EXPECT_NEAR(pass.total_power(), total, 1e-5 * total);
     const auto top = pass.brightest_groups(8);
     ASSERT_EQ(top.size(), std::min<std::size_t>(count, 8));  // spans shrink so there are 8 candidates
-    EXPECT_EQ(top[0].element, expected);
+    EXPECT_EQ(top[0].element, expected) << count << " elements";
+    EXPECT_FLOAT_EQ(top[0].power, best);
     for (std::size_t k = 1; k < top.size(); ++k) EXPECT_GE(top[k - 1].power, top[k].power);
   }
 }

@@ -82,7 +82,6 @@ Context::Context(const ContextOptions& options) {
   physical_ = std::move(devices[static_cast<std::size_t>(chosen)]);
   const auto properties = physical_.getProperties();
   device_name_ = properties.deviceName.data();
-  cpu_device_ = properties.deviceType == vk::PhysicalDeviceType::eCpu;
 
   const auto families = physical_.getQueueFamilyProperties();
   const auto family = std::find_if(families.begin(), families.end(), [](const vk::QueueFamilyProperties& f) {

@@ -60,7 +60,6 @@ class Context {
 
   const vk::raii::Device& device() const { return device_; }
   const std::string& device_name() const { return device_name_; }
-  bool is_cpu_device() const { return cpu_device_; }
 
   const vk::raii::PhysicalDevice& physical_device() const { return physical_; }
   // Nanoseconds per timestamp tick; 0 when the queue has no timestamps.
@@ -100,7 +99,6 @@ class Context {
   std::uint32_t queue_family_ = 0;
   double timestamp_period_ns_ = 0;
   std::string device_name_;
-  bool cpu_device_ = false;
   mutable std::mutex messages_mutex_;
   std::vector<std::string> messages_;
 };

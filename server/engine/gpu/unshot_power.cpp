@@ -54,16 +54,6 @@ std::vector<Brightest> UnshotPowerPass::brightest_groups(std::size_t count) cons
   return best;
 }
 
-Brightest UnshotPowerPass::brightest() const {
-  const auto groups = group_max_.as<const uvec4>();
-  Brightest best{groups[0].y, std::bit_cast<float>(groups[0].x)};
-  for (std::uint32_t g = 1; g < spans_; ++g) {
-    const float power = std::bit_cast<float>(groups[g].x);
-    if (power > best.power) best = {groups[g].y, power};
-  }
-  return best;
-}
-
 double UnshotPowerPass::total_power() const {
   const auto groups = group_max_.as<const uvec4>();
   double sum = 0;

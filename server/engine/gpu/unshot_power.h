@@ -27,7 +27,6 @@ class UnshotPowerPass {
   // After the submission: the brightest element of each of the `count` brightest spans,
   // brightest first (the K shooters of a batch), skipping spans with no unshot power.
   std::vector<Brightest> brightest_groups(std::size_t count) const;
-  Brightest brightest() const;
   double total_power() const;  // W, summed in double over the groups
 
  private:
