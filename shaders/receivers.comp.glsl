@@ -14,9 +14,7 @@
 
 layout(local_size_x = RECEIVER_GROUP_SIZE) in;
 
-// A uniform block: every invocation reads the same shooter, and a uniform read is one load for
-// all of them (lavapipe reads a storage buffer lane by lane).
-layout(std140, binding = 0) uniform Shooters { Shooter shooters[GPU_MAX_BATCH]; };
+#include "shooters.h"
 layout(std430, binding = 1) readonly buffer PositionArea { vec4 position_area[]; };      // xyz, area
 layout(std430, binding = 2) readonly buffer NormalSided { vec4 normal_sided[]; };        // xyz, 1 if two-sided
 layout(std430, binding = 3) readonly buffer Triangle { uint element_triangle[]; };

@@ -10,9 +10,7 @@
 
 layout(local_size_x = SHOT_APPLY_GROUP_SIZE) in;
 
-// A uniform block: every invocation reads the same shooter, and a uniform read is one load for
-// all of them (lavapipe reads a storage buffer lane by lane).
-layout(std140, binding = 0) uniform Shooters { Shooter shooters[GPU_MAX_BATCH]; };
+#include "shooters.h"
 layout(std430, binding = 1) readonly buffer ShotScales { vec4 shot_scale[]; };
 layout(std430, binding = 2) readonly buffer ShotFactor { float shot_factor[]; };  // [slot * element_count + j]
 layout(std430, binding = 3) readonly buffer PositionArea { vec4 position_area[]; };  // xyz, area
@@ -58,21 +56,19 @@ void main() {
   const bool live = k < params.receiver_count;
   const uint j = live ? receiver_index[k] : 0u;
   const vec3 dh = batch_irradiance(k, j, live);
-  {
-    if (live && dh != vec3(0.0)) {
-      const vec3 rho = reflectance[j].rgb;
-      // Kahan: the compensation holds what the last addition lost (precise: no reassociation).
-      precise vec3 y = dh - irradiance_compensation[j].rgb;
-      precise vec3 t = irradiance[j].rgb + y;
-      irradiance_compensation[j].rgb = (t - irradiance[j].rgb) - y;
-      irradiance[j].rgb = t;
-      precise vec3 yb = rho * dh - radiosity_compensation[j].rgb;
-      precise vec3 tb = radiosity[j].rgb + yb;
-      radiosity_compensation[j].rgb = (tb - radiosity[j].rgb) - yb;
-      radiosity[j].rgb = tb;
-      if (params.reflect_onward != 0u) unshot[j].rgb += rho * dh;
-      delivered = (dh.r + dh.g + dh.b) * position_area[j].w;
-    }
+  if (live && dh != vec3(0.0)) {
+    const vec3 rho = reflectance[j].rgb;
+    // Kahan: the compensation holds what the last addition lost (precise: no reassociation).
+    precise vec3 y = dh - irradiance_compensation[j].rgb;
+    precise vec3 t = irradiance[j].rgb + y;
+    irradiance_compensation[j].rgb = (t - irradiance[j].rgb) - y;
+    irradiance[j].rgb = t;
+    precise vec3 yb = rho * dh - radiosity_compensation[j].rgb;
+    precise vec3 tb = radiosity[j].rgb + yb;
+    radiosity_compensation[j].rgb = (tb - radiosity[j].rgb) - yb;
+    radiosity[j].rgb = tb;
+    if (params.reflect_onward != 0u) unshot[j].rgb += rho * dh;
+    delivered = (dh.r + dh.g + dh.b) * position_area[j].w;
   }
   // Within each subgroup by subgroupAdd, then across the subgroups behind one barrier (a tree
   // over shared memory took seven, and lavapipe switches every invocation at each).

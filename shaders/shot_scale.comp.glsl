@@ -26,9 +26,7 @@
 
 layout(local_size_x = SHOT_SCALE_GROUP_SIZE) in;
 
-// A uniform block: every invocation reads the same shooter, and a uniform read is one load for
-// all of them (lavapipe reads a storage buffer lane by lane).
-layout(std140, binding = 0) uniform Shooters { Shooter shooters[GPU_MAX_BATCH]; };
+#include "shooters.h"
 layout(std430, binding = 1) readonly buffer GroupGathered { float group_gathered[]; };  // [group * GPU_MAX_BATCH + slot]
 layout(binding = 2) uniform usampler2DArray id_maps;
 layout(std430, binding = 3) writeonly buffer ShotScales { vec4 shot_scale[]; };  // one per slot (gpu_shared.h)
@@ -53,17 +51,12 @@ bool shows_receiver(ivec2 pixel, uint slot, vec3 eye) {
   return triangle_two_sided[id] != 0u || dot(planes[id].xyz, eye) > planes[id].w;
 }
 
-// The pixel or one of its eight neighbours shows a receiving face. One loop, the pixel itself
-// first, that ends as soon as every invocation has found one: most pixels show a receiver, and
-// lavapipe executes both sides of every branch, so an early return before a loop still ran it.
 bool near_receiver(ivec2 pixel, uint slot, int last, vec3 eye) {
-  bool found = false;
-  for (int n = 0; n < 9 && !found; ++n) {
-    // n = 0: the pixel; 1 to 8: its neighbours, row by row, skipping the pixel itself.
-    const int k = n == 0 ? 4 : n - (n <= 4 ? 1 : 0);
-    found = shows_receiver(clamp(pixel + ivec2(k % 3 - 1, k / 3 - 1), ivec2(0), ivec2(last)), slot, eye);
-  }
-  return found;
+  if (shows_receiver(pixel, slot, eye)) return true;
+  for (int dy = -1; dy <= 1; ++dy)
+    for (int dx = -1; dx <= 1; ++dx)
+      if (shows_receiver(clamp(pixel + ivec2(dx, dy), ivec2(0), ivec2(last)), slot, eye)) return true;
+  return false;
 }
 
 void main() {

@@ -17,9 +17,7 @@ layout(location = 0) flat in uint in_triangle;
 layout(location = 1) flat in vec4 in_plane;  // the triangle's plane (unit normal n, n . p), from the control stage
 layout(location = 0) out uint out_id;
 
-// A uniform block: every invocation reads the same shooter, and a uniform read is one load for
-// all of them (lavapipe reads a storage buffer lane by lane).
-layout(std140, binding = 0) uniform Shooters { Shooter shooters[GPU_MAX_BATCH]; };
+#include "shooters.h"
 layout(std430, binding = 1) buffer VisibleMask { uint visible_mask[]; };
 layout(push_constant) uniform Push { VisibilityPush params; };
 

@@ -24,9 +24,7 @@ layout(location = 0) out vec3 out_position[];
 layout(location = 1) patch out uint patch_triangle;
 layout(location = 2) patch out vec4 patch_plane;  // the triangle's plane, read once per patch instead of per fragment
 
-// A uniform block: every invocation reads the same shooter, and a uniform read is one load for
-// all of them (lavapipe reads a storage buffer lane by lane).
-layout(std140, binding = 0) uniform Shooters { Shooter shooters[GPU_MAX_BATCH]; };
+#include "shooters.h"
 layout(std430, binding = 2) readonly buffer Planes { vec4 planes[]; };  // unit normal n, n . p
 layout(push_constant) uniform Push { VisibilityPush params; };
 

@@ -22,9 +22,7 @@ layout(location = 2) patch in vec4 patch_plane;
 layout(location = 0) flat out uint out_triangle;
 layout(location = 1) flat out vec4 out_plane;
 
-// A uniform block: every invocation reads the same shooter, and a uniform read is one load for
-// all of them (lavapipe reads a storage buffer lane by lane).
-layout(std140, binding = 0) uniform Shooters { Shooter shooters[GPU_MAX_BATCH]; };
+#include "shooters.h"
 layout(push_constant) uniform Push { VisibilityPush params; };
 
 #include "stereographic.h"

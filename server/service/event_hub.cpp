@@ -52,9 +52,7 @@ std::vector<PreviewKind> EventHub::due_previews(std::chrono::steady_clock::time_
   prune_locked();
   std::vector<PreviewKind> kinds;
   for (Subscription& s : subscriptions_)
-    // Never sent a frame: due at once. (Comparing against the clock's epoch instead made the
-    // first frame wait until the machine had been up for one interval.)
-    if (s.wants_preview && !s.awaiting_frame && (s.last_frame == std::chrono::steady_clock::time_point{} || now - s.last_frame >= s.interval)) {
+    if (s.wants_preview && !s.awaiting_frame && (!s.last_frame || now - *s.last_frame >= s.interval)) {
       s.awaiting_frame = true;
       s.last_frame = now;
       if (std::find(kinds.begin(), kinds.end(), s.kind) == kinds.end()) kinds.push_back(s.kind);

@@ -7,6 +7,7 @@
 #include <chrono>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -35,7 +36,7 @@ struct Subscription {
   bool wants_preview = true;
   PreviewKind kind;
   std::chrono::steady_clock::duration interval{std::chrono::milliseconds(500)};
-  std::chrono::steady_clock::time_point last_frame{};
+  std::optional<std::chrono::steady_clock::time_point> last_frame;  // none: never sent a frame, one is due at once
   bool awaiting_frame = false;  // due_previews() promised it the next frame of its kind
   // The job's status as of subscribing (with live progress); the hub's own copy changes only
   // with the state. Ignored once the job has finished: the final status is newer.

@@ -6,12 +6,6 @@
 
 namespace radbake::gpu {
 
-namespace {
-
-std::string type_name(vk::DescriptorType type) { return vk::to_string(type); }
-
-}  // namespace
-
 DescriptorSet::DescriptorSet(const Context& context, std::string pass_name, std::initializer_list<ShaderStage> stages)
     : context_(context), pass_name_(std::move(pass_name)) {
   for (const ShaderStage& stage : stages) {
@@ -20,8 +14,8 @@ DescriptorSet::DescriptorSet(const Context& context, std::string pass_name, std:
       const auto [it, fresh] = bindings_.try_emplace(reflected.binding, Binding{.type = reflected.type, .stages = stage.stage});
       if (fresh) continue;
       if (it->second.type != reflected.type)
-        throw VulkanError(module_name + ": binding " + std::to_string(reflected.binding) + " is a " + type_name(reflected.type) +
-                          " here and a " + type_name(it->second.type) + " in another stage");
+        throw VulkanError(module_name + ": binding " + std::to_string(reflected.binding) + " is a " + vk::to_string(reflected.type) +
+                          " here and a " + vk::to_string(it->second.type) + " in another stage");
       it->second.stages |= stage.stage;
     }
   }
@@ -54,7 +48,7 @@ const DescriptorSet::Binding& DescriptorSet::binding_for(std::uint32_t binding, 
     throw VulkanError(pass_name_ + ": binding " + std::to_string(binding) + " is written but no shader stage declares it");
   const bool is_image = it->second.type == vk::DescriptorType::eCombinedImageSampler;
   if (is_image != image)
-    throw VulkanError(pass_name_ + ": binding " + std::to_string(binding) + " is a " + type_name(it->second.type) + ", written as " +
+    throw VulkanError(pass_name_ + ": binding " + std::to_string(binding) + " is a " + vk::to_string(it->second.type) + ", written as " +
                       (image ? "an image" : "a buffer"));
   it->second.written = true;
   return it->second;
@@ -63,7 +57,7 @@ const DescriptorSet::Binding& DescriptorSet::binding_for(std::uint32_t binding, 
 vk::DescriptorSet DescriptorSet::set() const {
   for (const auto& [number, binding] : bindings_)
     if (!binding.written)
-      throw VulkanError(pass_name_ + ": binding " + std::to_string(number) + " (" + type_name(binding.type) + ") is never written");
+      throw VulkanError(pass_name_ + ": binding " + std::to_string(number) + " (" + vk::to_string(binding.type) + ") is never written");
   return *set_;
 }
 
