@@ -14,10 +14,10 @@
 #include "gpu_shared.h"
 
 layout(location = 0) flat in uint in_triangle;
-layout(location = 1) flat in vec4 in_plane;  // the triangle's plane (unit normal n, n . p), from the control stage
 layout(location = 0) out uint out_id;
 
 #include "shooters.h"
+layout(std430, binding = 2) readonly buffer Planes { vec4 planes[]; };  // unit normal n, n . p
 layout(std430, binding = 1) buffer VisibleMask { uint visible_mask[]; };
 layout(push_constant) uniform Push { VisibilityPush params; };
 
@@ -27,7 +27,7 @@ void main() {
   const Shooter s = shooters[params.slot];
   vec3 ray_origin, ray_direction;
   map_ray(s, gl_FragCoord.xy / float(params.map_resolution) * 2.0 - 1.0, ray_origin, ray_direction);
-  const vec4 plane = in_plane;
+  const vec4 plane = planes[in_triangle];
   const float exact = plane_distance(plane, ray_origin, ray_direction) / s.power.w;
   // Edge-on planes (or a pixel ray that misses the plane): keep the rasteriser's estimate.
   const bool usable = abs(dot(plane.xyz, ray_direction)) > 1e-4 && exact >= 0.0 &&

@@ -22,10 +22,8 @@ layout(location = 1) flat in uint in_triangle[];
 
 layout(location = 0) out vec3 out_position[];
 layout(location = 1) patch out uint patch_triangle;
-layout(location = 2) patch out vec4 patch_plane;  // the triangle's plane, read once per patch instead of per fragment
 
 #include "shooters.h"
-layout(std430, binding = 2) readonly buffer Planes { vec4 planes[]; };  // unit normal n, n . p
 layout(push_constant) uniform Push { VisibilityPush params; };
 
 #include "stereographic.h"
@@ -42,7 +40,6 @@ void main() {
   out_position[gl_InvocationID] = in_position[gl_InvocationID];
   if (gl_InvocationID != 0) return;
   patch_triangle = in_triangle[0];
-  patch_plane = planes[in_triangle[0]];
   const Shooter s = shooters[params.slot];
   vec3 local[3];
   for (int k = 0; k < 3; ++k) local[k] = to_shooter_frame(s, in_position[k]);

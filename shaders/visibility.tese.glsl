@@ -17,10 +17,8 @@ layout(triangles, equal_spacing, ccw) in;
 
 layout(location = 0) in vec3 in_position[];
 layout(location = 1) patch in uint patch_triangle;
-layout(location = 2) patch in vec4 patch_plane;
 
 layout(location = 0) flat out uint out_triangle;
-layout(location = 1) flat out vec4 out_plane;
 
 #include "shooters.h"
 layout(push_constant) uniform Push { VisibilityPush params; };
@@ -48,5 +46,4 @@ void main() {
     gl_ClipDistance[0] = d.z;
   }
   out_triangle = patch_triangle;
-  out_plane = patch_plane;
 }
