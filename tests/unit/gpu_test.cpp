@@ -40,7 +40,7 @@ TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
   }
   EXPECT_TRUE(reflect_bindings(visibility_vert_spv, "visibility.vert").empty()) << "the vertex stage reads no resources";
   const auto fragment = reflect_bindings(visibility_frag_spv, "visibility.frag");
-  ASSERT_EQ(fragment.size(), 2u) << "the shooters and the visible-triangle mask";
+  ASSERT_EQ(fragment.size(), 3u) << "the shooters, the visible-triangle mask and the planes";
   EXPECT_EQ(fragment[0].type, vk::DescriptorType::eUniformBuffer);
 
   const std::vector<std::uint32_t> truncated(receivers_comp_spv, receivers_comp_spv + 40);
