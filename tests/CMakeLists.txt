@@ -16,6 +16,7 @@ add_executable(radbake_unit_tests
   unit/gpu_solver_test.cpp
   unit/service_unit_test.cpp
   unit/effects_test.cpp
+  unit/stop_test.cpp
 )
 target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_engine radbake_gpu radbake_shader_headers radbake_service GTest::gtest_main
   PkgConfig::OpenImageIO)
@@ -53,6 +54,7 @@ add_executable(radbake_stability_tests
   stability/scale_test.cpp
   stability/geometry_test.cpp
   stability/degenerate_test.cpp
+  stability/tail_test.cpp
 )
 target_link_libraries(radbake_stability_tests PRIVATE radbake_test_support radbake_engine radbake_gpu GTest::gtest_main)
 target_compile_definitions(radbake_stability_tests PRIVATE RADBAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -43,6 +43,7 @@ BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& o
     if (on_solver_ready) on_solver_ready(solver.get(), result);
     result.solution = solver->solve(on_progress);
     if (settings.solver_ambient) apply_ambient_correction(result.solution, result.elements);
+    if (settings.solver_extrapolate) apply_extrapolated_tail(result.solution, result.elements);
   }
   result.timings.solve_ms = ms_since(t0);
   return result;
@@ -92,6 +93,8 @@ nlohmann::json make_report(const BakeResult& r) {
       {"shots", s.last.shots},
       {"residual", s.last.residual},
       {"stop_reason", to_string(s.stop_reason)},
+      {"converged_by", s.converged_by},
+      {"texel_residual", s.texel_residual},
       {"elapsed_ms", r.timings.atlas_ms + r.timings.elements_ms + r.timings.plan_ms + r.timings.solve_ms},
       {"timings_ms",
        {{"atlas", r.timings.atlas_ms}, {"elements", r.timings.elements_ms}, {"plan", r.timings.plan_ms}, {"solve", r.timings.solve_ms}}},
@@ -105,6 +108,8 @@ nlohmann::json make_report(const BakeResult& r) {
         {"unfollowed", s.energy.unfollowed}}},
       {"solver", {{"backend", s.backend}, {"device", s.device}}},
       {"ambient_w_m2", {s.ambient.x, s.ambient.y, s.ambient.z}},
+      // The extrapolated tail (solver.extrapolate): the power it adds, or would add when off.
+      {"tail", {{"applied", r.settings.solver_extrapolate && !s.tail.empty()}, {"power_w", s.tail_power}}},
       {"error_estimate",
        {{"target", r.settings.quality_target_error},
         {"estimate", estimate.estimate},

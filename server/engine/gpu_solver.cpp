@@ -88,6 +88,7 @@ struct GpuSolver::Impl {
   std::vector<std::uint32_t> patch_first, patch_members;  // members of patch p: [first[p], first[p+1])
   vk::raii::QueryPool timestamps = nullptr;
   Solution solution;
+  TailEstimator tail;
   bool lights_shot = false, selection_fresh = false;
   std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
 
@@ -373,6 +374,7 @@ struct GpuSolver::Impl {
     solution.last.residual = solution.energy.injected > 0 ? solution.energy.unshot / solution.energy.injected : 0.0;
     solution.last.elapsed_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
     solution.history.push_back(solution.last);
+    tail.observe(solution.energy.unshot, [&] { return irradiance(); });
   }
 
   void shoot_lights() {
@@ -456,22 +458,36 @@ struct GpuSolver::Impl {
     return out;
   }
 
+  // H, less what the Kahan sums lost, per element RGB.
+  std::vector<double> irradiance() const {
+    std::vector<double> out(3 * element_count);
+    const auto h = buffers.irradiance.as<const gpu::vec4>(), hc = buffers.irradiance_compensation.as<const gpu::vec4>();
+    for (std::size_t j = 0; j < element_count; ++j) {
+      out[3 * j] = std::max(double(h[j].x) - hc[j].x, 0.0);
+      out[3 * j + 1] = std::max(double(h[j].y) - hc[j].y, 0.0);
+      out[3 * j + 2] = std::max(double(h[j].z) - hc[j].z, 0.0);
+    }
+    return out;
+  }
+
+  std::vector<double> unshot_radiosity() const {
+    std::vector<double> out(3 * element_count);
+    const auto u = buffers.unshot.as<const gpu::vec4>();
+    for (std::size_t j = 0; j < element_count; ++j) {
+      out[3 * j] = u[j].x;
+      out[3 * j + 1] = u[j].y;
+      out[3 * j + 2] = u[j].z;
+    }
+    return out;
+  }
+
   Solution snapshot() const {
     Solution out = solution;
     out.energy = energy();
     out.radiosity = radiosity();
-    out.irradiance.resize(3 * element_count);
-    out.unshot.resize(3 * element_count);
-    const auto h = buffers.irradiance.as<const gpu::vec4>(), hc = buffers.irradiance_compensation.as<const gpu::vec4>();
-    const auto u = buffers.unshot.as<const gpu::vec4>();
-    for (std::size_t j = 0; j < element_count; ++j) {
-      out.irradiance[3 * j] = std::max(double(h[j].x) - hc[j].x, 0.0);
-      out.irradiance[3 * j + 1] = std::max(double(h[j].y) - hc[j].y, 0.0);
-      out.irradiance[3 * j + 2] = std::max(double(h[j].z) - hc[j].z, 0.0);
-      out.unshot[3 * j] = u[j].x;
-      out.unshot[3 * j + 1] = u[j].y;
-      out.unshot[3 * j + 2] = u[j].z;
-    }
+    out.irradiance = irradiance();
+    out.unshot = unshot_radiosity();
+    tail.estimate(out, elements, solution.energy.unshot);
     return out;
   }
 };
@@ -497,9 +513,9 @@ Solution GpuSolver::solve(const ProgressCallback& on_progress) {
   try {
     s.start = std::chrono::steady_clock::now();
     s.shoot_lights();
-    s.solution.stop_reason = run_progressive_refinement(
-        s.settings, s.solution.last,
-        [&] { return s.solution.energy.injected > 0 ? s.solution.energy.unshot / s.solution.energy.injected : 0.0; },
+    run_progressive_refinement(
+        s.settings, s.solution, [&] { return s.solution.energy.injected > 0 ? s.solution.energy.unshot / s.solution.energy.injected : 0.0; },
+        [&] { return texel_residual(s.elements, s.unshot_radiosity(), s.radiosity()); },
         [&] { return s.shoot_next_batch(); }, on_progress);
     return s.snapshot();
   } catch (const vk::SystemError& e) {

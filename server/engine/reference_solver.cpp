@@ -23,6 +23,7 @@ struct ReferenceSolver::Impl {
   RTCScene rtc_scene = nullptr;
   double ray_offset = 0;
   Solution solution;
+  TailEstimator tail;
   std::vector<double> patch_power;                  // unshot power per patch, for selection
   std::vector<std::vector<std::uint32_t>> patch_members;
   std::vector<std::uint32_t> patch_of;
@@ -342,6 +343,7 @@ struct ReferenceSolver::Impl {
     solution.last.residual = residual();
     solution.last.elapsed_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
     solution.history.push_back(solution.last);
+    tail.observe(solution.energy.unshot, [&] { return solution.irradiance; });
   }
 
   double total_unshot() const {
@@ -422,6 +424,7 @@ std::vector<double> ReferenceSolver::current_radiosity() const { return impl_->s
 Solution ReferenceSolver::snapshot() const {
   Solution out = impl_->solution;
   out.energy = energy();
+  impl_->tail.estimate(out, impl_->elements, impl_->solution.energy.unshot);
   return out;
 }
 
@@ -429,10 +432,12 @@ Solution ReferenceSolver::solve(const ProgressCallback& on_progress) {
   Impl& s = *impl_;
   s.start = std::chrono::steady_clock::now();
   shoot_lights();
-  s.solution.stop_reason = run_progressive_refinement(
-      s.settings, s.solution.last, [&] { return s.residual(); }, [&] { return shoot_next_patch(); }, on_progress);
+  run_progressive_refinement(
+      s.settings, s.solution, [&] { return s.residual(); },
+      [&] { return texel_residual(s.elements, s.solution.unshot, s.solution.radiosity); },
+      [&] { return shoot_next_patch(); }, on_progress);
   s.solution.energy = energy();
-  return s.solution;
+  return snapshot();
 }
 
 }  // namespace radbake

@@ -116,6 +116,7 @@ const std::vector<Field>& fields() {
             },
             [](const Settings& s) { return nlohmann::json(s.solver_backend); }},
       number_field("solver.stop_residual", &Settings::solver_stop_residual, 0.0, 1.0),
+      number_field("solver.stop_texel_residual", &Settings::solver_stop_texel_residual, 0.0, 1.0),
       number_field("solver.max_iterations", &Settings::solver_max_iterations, std::int64_t{0},
                    std::int64_t{1} << 40),
       number_field("solver.max_seconds", &Settings::solver_max_seconds, 0.0, 1e7),
@@ -123,6 +124,7 @@ const std::vector<Field>& fields() {
       number_field("solver.patch_size", &Settings::solver_patch_size, 1, 64),
       number_field("quality.target_error", &Settings::quality_target_error, 0.0, 1.0),
       switch_field("solver.ambient", &Settings::solver_ambient),
+      switch_field("solver.extrapolate", &Settings::solver_extrapolate),
       switch_field("solver.normalize_shots", &Settings::solver_normalize_shots),
       effect_field("effects.light", &Settings::effects_light),
       effect_field("effects.visibility", &Settings::effects_visibility),
@@ -170,6 +172,8 @@ Settings parse_settings(const std::vector<std::string>& key_values) {
       apply_setting(settings, kv);
       explicit_keys.push_back(kv.substr(0, kv.find('=')));
     }
+  if (settings.solver_ambient && settings.solver_extrapolate)
+    throw SettingsError("solver.extrapolate", "solver.ambient and solver.extrapolate both estimate the light still unshot; turn one off");
   // Then a target error picks the accuracy settings the job did not give (error_model.h).
   settings.target_error_warning = apply_target_error(settings, explicit_keys);
   return settings;

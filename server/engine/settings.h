@@ -40,11 +40,13 @@ struct Settings {
   // solver.*
   std::string solver_backend = "vulkan";
   double solver_stop_residual = 1e-3;    // stop when unshot / injected power falls below
+  double solver_stop_texel_residual = 0;          // > 0: stop on the texels' own residuals instead (texel_residual, solver.h)
   std::int64_t solver_max_iterations = 1'000'000;
   double solver_max_seconds = 0;         // 0 = no time budget
   int solver_subdisks = 2;               // shooter split into m x m sub-disks
   int solver_patch_size = 1;             // shooters are aligned p x p texel blocks
   bool solver_ambient = false;           // add Cohen et al.'s ambient term for the unshot power (closed scenes)
+  bool solver_extrapolate = false;       // add the extrapolated tail of light still unshot (TailEstimator, solver.h)
   bool solver_normalize_shots = true;    // no shot delivers more than the geometry it sees (docs/gpu.md)
   // effects.* (server/engine/effect_plan.h)
   EffectSwitch effects_light = EffectSwitch::automatic;            // off: a zero lightmap

@@ -67,14 +67,46 @@ const char* to_string(StopReason reason) {
   return "unknown";
 }
 
-StopReason run_progressive_refinement(const Settings& settings, const SolverProgress& last, const std::function<double()>& residual,
-                                      const std::function<bool()>& shoot_next, const ProgressCallback& on_progress) {
+double texel_residual(const Elements& elements, const std::vector<double>& unshot, const std::vector<double>& radiosity) {
+  double squares = 0, area = 0;
+  for (std::size_t i = 0; i < elements.size(); ++i) {
+    const double b = radiosity[3 * i] + radiosity[3 * i + 1] + radiosity[3 * i + 2];
+    if (!(b > 0)) continue;
+    const double u = unshot[3 * i] + unshot[3 * i + 1] + unshot[3 * i + 2];
+    const double rho = channel_sum(elements.reflectance(i)) / 3;
+    const double r = std::min(std::max(u, 0.0) / b / std::max(1 - rho, 1e-6), 1.0);
+    squares += r * r * elements.area[i];
+    area += elements.area[i];
+  }
+  return area > 0 ? std::sqrt(squares / area) : 0;
+}
+
+void run_progressive_refinement(const Settings& settings, Solution& solution, const std::function<double()>& residual,
+                                const std::function<double()>& texel_residual_now, const std::function<bool()>& shoot_next,
+                                const ProgressCallback& on_progress) {
+  const SolverProgress& last = solution.last;
+  const bool by_texels = settings.solver_stop_texel_residual > 0;
+  double evaluated_residual = -1;
+  std::int64_t evaluated_iteration = 0;
+  const auto stop = [&](StopReason reason, const char* by) {
+    solution.stop_reason = reason;
+    solution.converged_by = by;
+  };
   while (true) {
-    if (residual() <= settings.solver_stop_residual) return StopReason::converged;
-    if (last.iteration >= settings.solver_max_iterations) return StopReason::max_iterations;
-    if (settings.solver_max_seconds > 0 && last.elapsed_ms >= settings.solver_max_seconds * 1000) return StopReason::max_seconds;
-    if (!shoot_next()) return StopReason::converged;  // nothing unshot is left
-    if (on_progress && !on_progress(last)) return StopReason::cancelled;
+    const double r = residual();
+    if (by_texels) {
+      if (evaluated_residual < 0 || r <= 0.9 * evaluated_residual || last.iteration >= evaluated_iteration + 16) {
+        solution.texel_residual = texel_residual_now();
+        evaluated_residual = r, evaluated_iteration = last.iteration;
+      }
+      if (solution.texel_residual <= settings.solver_stop_texel_residual) return stop(StopReason::converged, "texel_residual");
+    } else if (r <= settings.solver_stop_residual) {
+      return stop(StopReason::converged, "residual");
+    }
+    if (last.iteration >= settings.solver_max_iterations) return stop(StopReason::max_iterations, "");
+    if (settings.solver_max_seconds > 0 && last.elapsed_ms >= settings.solver_max_seconds * 1000) return stop(StopReason::max_seconds, "");
+    if (!shoot_next()) return stop(StopReason::converged, "nothing_unshot");
+    if (on_progress && !on_progress(last)) return stop(StopReason::cancelled, "");
   }
 }
 
@@ -100,6 +132,38 @@ void apply_ambient_correction(Solution& s, const Elements& elements) {
     for (int c = 0; c < 3; ++c) {
       s.irradiance[3 * i + c] += s.ambient[c];
       s.radiosity[3 * i + c] += rho[c] * s.ambient[c];
+    }
+  }
+}
+
+void TailEstimator::observe(double unshot, const std::function<std::vector<double>()>& read_irradiance) {
+  if (!checkpoints_.empty() && !(unshot <= 0.5 * checkpoints_.back().unshot)) return;
+  checkpoints_.push_back({unshot, read_irradiance()});
+  if (checkpoints_.size() > 2) checkpoints_.erase(checkpoints_.begin());
+}
+
+void TailEstimator::estimate(Solution& solution, const Elements& elements, double unshot) const {
+  solution.tail.clear();
+  solution.tail_power = 0;
+  for (auto c = checkpoints_.rbegin(); c != checkpoints_.rend(); ++c) {
+    if (!(c->unshot >= 1.5 * unshot) || c->irradiance.size() != solution.irradiance.size()) continue;
+    const double gain = unshot / (c->unshot - unshot);
+    solution.tail.resize(solution.irradiance.size());
+    for (std::size_t k = 0; k < solution.tail.size(); ++k) {
+      solution.tail[k] = std::max(solution.irradiance[k] - c->irradiance[k], 0.0) * gain;
+      solution.tail_power += solution.tail[k] * elements.area[k / 3];
+    }
+    return;
+  }
+}
+
+void apply_extrapolated_tail(Solution& s, const Elements& elements) {
+  if (s.tail.size() != s.irradiance.size()) return;
+  for (std::size_t i = 0; i < elements.size(); ++i) {
+    const Vec3 rho = elements.reflectance(i);
+    for (int c = 0; c < 3; ++c) {
+      s.irradiance[3 * i + c] += s.tail[3 * i + c];
+      s.radiosity[3 * i + c] += rho[c] * s.tail[3 * i + c];
     }
   }
 }

@@ -46,6 +46,11 @@ struct Solution {
   std::vector<double> unshot;      // U, W/m^2
   SolverProgress last;
   StopReason stop_reason = StopReason::converged;
+  // What ended a converged bake: "texel_residual" (solver.stop_texel_residual), "residual"
+  // (solver.stop_residual) or "nothing_unshot"; empty for the other stop reasons.
+  std::string converged_by;
+  // The stop test's last texel residual (texel_residual()); -1 when the stop test did not use it.
+  double texel_residual = -1;
   EnergyBalance energy;
   std::vector<SolverProgress> history;  // one entry per iteration
   // GPU time per pass, summed over the bake, from timestamp queries (vulkan backend only).
@@ -68,6 +73,11 @@ struct Solution {
   // The ambient term added to every element's irradiance (W/m^2, RGB) when solver.ambient is on;
   // zero otherwise. irradiance and radiosity above include it.
   Vec3 ambient{0, 0, 0};
+  // The irradiance still to come (W/m^2, RGB per element, 3 x Elements::size()), extrapolated by
+  // TailEstimator; empty until the bake has a window to extrapolate from. Not in `irradiance`:
+  // apply_extrapolated_tail adds it for the outputs when solver.extrapolate is on.
+  std::vector<double> tail;
+  double tail_power = 0;  // sum over elements of tail x area, W (the three channels summed)
 };
 
 // Cohen, Chen, Wallace & Greenberg (1988): the light still unshot, spread as if it were evenly
@@ -76,6 +86,35 @@ struct Solution {
 // H_j += ambient, B_j += rho_j ambient. Exact for a uniform closed scene; an overestimate where
 // light escapes (open scenes), so solver.ambient is off by default.
 void apply_ambient_correction(Solution& solution, const Elements& elements);
+
+// The light a bake has not yet delivered, extrapolated from how the last part of the bake
+// delivered it (docs/accuracy.md "Extrapolated tail"). Late in a progressive-refinement bake each
+// unit of unshot power that is shot lands in much the same place as the last one did (the
+// bounces converge to the transport's dominant mode, as a power iteration does), so over a
+// window in which the total unshot power fell from U_a to U_b while the irradiance grew by dH,
+// the U_now still unshot is taken to deliver dH U_now / (U_a - U_b). Unlike the ambient term this
+// adds light only where the bake's own recent shots reached, so it cannot light a room the
+// light never entered, and it needs no assumption of a closed scene: what escaped in the window
+// is already missing from dH. Exact for the uniform closed furnace (it gives U / (1 - rho)).
+class TailEstimator {
+ public:
+  // After every iteration, with the total unshot power (W) and a way to read H (3 per element):
+  // keeps a checkpoint of H each time the unshot power halves (and at the first call).
+  void observe(double unshot, const std::function<std::vector<double>()>& read_irradiance);
+  // Fills solution.tail and tail_power from H now, its unshot power `unshot`, and the newest
+  // checkpoint whose unshot power is at least 1.5 times `unshot`; leaves them empty without one.
+  void estimate(Solution& solution, const Elements& elements, double unshot) const;
+
+ private:
+  struct Checkpoint {
+    double unshot;
+    std::vector<double> irradiance;
+  };
+  std::vector<Checkpoint> checkpoints_;  // the last two, oldest first
+};
+
+// H += tail and B += rho tail for the outputs (solver.extrapolate); no-op without a tail.
+void apply_extrapolated_tail(Solution& solution, const Elements& elements);
 
 // Called after every iteration; return false to stop (the partial solution is kept).
 using ProgressCallback = std::function<bool(const SolverProgress&)>;
@@ -95,11 +134,24 @@ class Solver {
 std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings,
                                     gpu::Context* context = nullptr, const EffectPlan& plan = simulate_everything());
 
-// The loop every backend runs after shooting its lights: shoot until the residual reaches
-// solver.stop_residual, a budget (solver.max_iterations, solver.max_seconds) runs out, nothing
-// unshot is left, or `on_progress` returns false. `last` is the solver's own progress record.
-StopReason run_progressive_refinement(const Settings& settings, const SolverProgress& last, const std::function<double()>& residual,
-                                      const std::function<bool()>& shoot_next, const ProgressCallback& on_progress);
+// The stop test of solver.stop_texel_residual: each texel's own residual, the share of its
+// radiosity it has not shot yet over 1 - rho (the bounces that share will still make, so a
+// furnace of rho 0.999 is not called done early), U / B / (1 - rho) with the channels summed and
+// at most 1, RMS over the texels with any radiosity, weighted by area. Every texel counts alike
+// however dim, so a sunlit roof that dominates the injected power cannot hide an under-bounced
+// interior, as it does from the residual. `unshot` and `radiosity`: 3 per element.
+double texel_residual(const Elements& elements, const std::vector<double>& unshot, const std::vector<double>& radiosity);
+
+// The loop every backend runs after shooting its lights: shoot until the bake has converged, a
+// budget (solver.max_iterations, solver.max_seconds) runs out, nothing unshot is left, or
+// `on_progress` returns false. Converged means: with solver.stop_texel_residual > 0, the texel
+// residual (`texel_residual_now`, which reads the GPU's buffers: evaluated when the residual has
+// fallen by a tenth since the last time, or 16 iterations on) has fallen to it; else the residual
+// to solver.stop_residual. Sets solution.stop_reason, converged_by and texel_residual;
+// solution.last is the solver's own progress record.
+void run_progressive_refinement(const Settings& settings, Solution& solution, const std::function<double()>& residual,
+                                const std::function<double()>& texel_residual_now, const std::function<bool()>& shoot_next,
+                                const ProgressCallback& on_progress);
 
 // Sub-disks per side for receivers closer than two shooter widths (docs/elements.md).
 constexpr int kNearFieldSubdisks = 8;

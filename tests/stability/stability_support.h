@@ -68,7 +68,7 @@ class SteppedBake {
 
   EnergyBalance energy() const { return gpu_ ? gpu_->energy() : reference_->energy(); }
   // Everything read back; on the vulkan backend a copy of the GPU buffers (O(elements)).
-  Solution state() const { return gpu_ ? gpu_->state() : reference_->state(); }
+  Solution state() const { return gpu_ ? gpu_->state() : reference_->snapshot(); }
   double residual() const {
     const EnergyBalance e = energy();
     return e.injected > 0 ? e.unshot / e.injected : 0;

@@ -1,0 +1,104 @@
+// radbake_converge: one bake's true error as it converges, against a stored converged reference
+// (tests/bench/reference/, each with the command that made it). At roughly log-spaced iterations
+// it reads the bake back and compares the irradiance, texel for texel, with the reference's
+// irradiance.exr: as it stands and with the extrapolated tail added (TailEstimator, solver.h).
+//   radbake_converge SCENE --reference DIR/irradiance.exr [--set k=v ...] [--csv FILE] [--label L] [--step 1.25]
+// The time column leaves out the read-backs' own cost. The last line printed is the finished bake
+// as bake() returns it (with its settings' tail or ambient, if any), with its time.
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <memory>
+
+#include <CLI/CLI.hpp>
+#include <OpenImageIO/imageio.h>
+
+#include "bake.h"
+
+namespace {
+
+// RGBA float texels of an EXR, row by row.
+std::vector<float> read_exr(const std::string& path, int& resolution) {
+  auto in = OIIO::ImageInput::open(path);
+  if (!in) throw std::runtime_error(path + ": " + OIIO::geterror());
+  const OIIO::ImageSpec& spec = in->spec();
+  if (spec.width != spec.height || spec.nchannels < 3) throw std::runtime_error(path + ": not a square RGB(A) lightmap");
+  resolution = spec.width;
+  std::vector<float> pixels(static_cast<std::size_t>(spec.width) * spec.height * 4, 0.0f);
+  if (!in->read_image(0, 0, 0, std::min(spec.nchannels, 4), OIIO::TypeDesc::FLOAT, pixels.data(), 4 * sizeof(float)))
+    throw std::runtime_error(path + ": " + in->geterror());
+  return pixels;
+}
+
+// Relative RMS of the channel-summed irradiance (area-weighted), the measure of docs/accuracy.md.
+double relative_rms(const radbake::Elements& e, const std::vector<float>& reference, const std::vector<double>& irradiance,
+                    const std::vector<double>* tail) {
+  double diff = 0, truth = 0;
+  for (std::size_t i = 0; i < e.size(); ++i) {
+    const float* px = &reference[static_cast<std::size_t>(e.texel[i]) * 4];
+    const double t = double(px[0]) + px[1] + px[2];
+    double h = irradiance[3 * i] + irradiance[3 * i + 1] + irradiance[3 * i + 2];
+    if (tail && tail->size() == irradiance.size()) h += (*tail)[3 * i] + (*tail)[3 * i + 1] + (*tail)[3 * i + 2];
+    diff += (h - t) * (h - t) * e.area[i];
+    truth += t * t * e.area[i];
+  }
+  if (!(truth > 0)) throw std::runtime_error("the reference is black over this bake's texels");
+  return std::sqrt(diff / truth);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"One bake's true error as it converges, against a stored reference lightmap"};
+  std::string scene_path, reference_path, csv_path, label = "bake";
+  std::vector<std::string> settings;
+  double step = 1.25;
+  app.add_option("scene", scene_path, "glTF 2.0 or GLB scene")->required();
+  app.add_option("--reference", reference_path, "irradiance.exr of a converged bake at the same atlas")->required();
+  app.add_option("--set", settings, "Setting key=value (docs/settings.md); repeatable");
+  app.add_option("--csv", csv_path, "Append label,iteration,seconds,residual,rms,rms_with_tail rows here");
+  app.add_option("--label", label, "The first column of the CSV rows");
+  app.add_option("--step", step, "Ratio between the iterations read back (> 1)")->check(CLI::Range(1.01, 100.0));
+  CLI11_PARSE(app, argc, argv);
+  try {
+    int reference_resolution = 0;
+    const std::vector<float> reference = read_exr(reference_path, reference_resolution);
+    const radbake::Settings parsed = radbake::parse_settings(settings);
+    if (parsed.lightmap_resolution != reference_resolution)
+      throw std::runtime_error("the reference is " + std::to_string(reference_resolution) + " texels wide, the bake's atlas " +
+                               std::to_string(parsed.lightmap_resolution));
+    std::unique_ptr<std::ofstream> csv;
+    if (!csv_path.empty()) csv = std::make_unique<std::ofstream>(csv_path, std::ios::app);
+    const radbake::Solver* solver = nullptr;
+    const radbake::Elements* elements = nullptr;
+    double next = 1, readback_ms = 0;
+    const auto on_ready = [&](const radbake::Solver* s, const radbake::BakeResult& so_far) { solver = s, elements = &so_far.elements; };
+    const auto on_progress = [&](const radbake::SolverProgress& p) {
+      if (!solver || double(p.iteration) < next) return true;
+      next = std::max(next * step, next + 1);
+      const auto t0 = std::chrono::steady_clock::now();
+      const radbake::Solution now = solver->snapshot();
+      const double raw = relative_rms(*elements, reference, now.irradiance, nullptr);
+      const double with_tail = relative_rms(*elements, reference, now.irradiance, &now.tail);
+      const double seconds = (p.elapsed_ms - readback_ms) / 1000;
+      std::printf("iteration %6lld  %8.2f s  residual %.2e  rms %.4f  with tail %.4f\n", static_cast<long long>(p.iteration), seconds,
+                  p.residual, raw, with_tail);
+      if (csv) *csv << label << "," << p.iteration << "," << seconds << "," << p.residual << "," << raw << "," << with_tail << "\n";
+      readback_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      return true;
+    };
+    const radbake::BakeResult result = radbake::bake(radbake::load_scene_file(scene_path), parsed, on_progress, nullptr, on_ready);
+    const double rms = relative_rms(result.elements, reference, result.solution.irradiance, nullptr);
+    std::printf("finished: %lld iterations, %lld shots, residual %.2e, solve %.2f s (%.2f s less read-backs), rms %.4f\n",
+                static_cast<long long>(result.solution.last.iteration), static_cast<long long>(result.solution.last.shots),
+                result.solution.last.residual, result.timings.solve_ms / 1000, (result.timings.solve_ms - readback_ms) / 1000, rms);
+    if (csv)
+      *csv << label << ",final," << (result.timings.solve_ms - readback_ms) / 1000 << "," << result.solution.last.residual << "," << rms
+           << "," << rms << "\n";
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "radbake_converge: %s\n", e.what());
+    return 1;
+  }
+}

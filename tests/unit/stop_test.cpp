@@ -1,0 +1,73 @@
+// The stop test (run_progressive_refinement; solver.stop_error, docs/settings.md): a bake must not
+// end with a lamp-lit interior under-bounced because sun on a roof dominates the injected power.
+// The residual (unshot over injected power) falls below 1e-3 once the roof's reflection has been
+// shot into the sky, while the room's own light is still bouncing; the texel residual counts
+// every texel alike and keeps the bake going until the room is done too.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "bake.h"
+#include "gltf_builder.h"
+#include "gpu_support.h"
+
+namespace radbake::test {
+namespace {
+
+// A closed 4 x 3 x 4 m room (reflectance 0.7) with a lamp in it, under a 10 x 10 m roof in 100
+// W/m^2 of sun: the roof takes 10 kW, the lamp sends 126 W.
+SceneBuilder sunlit_house() {
+  SceneBuilder b;
+  const int wall = b.add_material({.name = "room", .base_color = {0.7, 0.7, 0.7}});
+  const int roof = b.add_material({.name = "roof", .base_color = {0.5, 0.5, 0.5}});
+  b.add_box_interior({0, 0, 0}, {4, 3, 4}, wall);
+  b.add_quad({-3, 3.1, -3}, {0, 0, 10}, {10, 0, 0}, roof);  // facing up
+  b.add_light({.type = "directional", .intensity = 100, .direction = {0, -1, 0}});
+  b.add_light({.type = "point", .intensity = 10, .position = {2, 1.5, 2}});
+  return b;
+}
+
+bool in_room(const Elements& e, std::size_t i) { return e.position_y[i] < 3.05; }
+
+// Relative RMS of the room's irradiance (channels summed, area-weighted) against `truth`.
+double room_error(const BakeResult& bake, const BakeResult& truth) {
+  double diff = 0, sum = 0;
+  for (std::size_t i = 0; i < bake.elements.size(); ++i) {
+    if (!in_room(bake.elements, i)) continue;
+    double h = 0, t = 0;
+    for (int c = 0; c < 3; ++c) h += bake.solution.irradiance[3 * i + c], t += truth.solution.irradiance[3 * i + c];
+    diff += (h - t) * (h - t) * bake.elements.area[i];
+    sum += t * t * bake.elements.area[i];
+  }
+  return std::sqrt(diff / sum);
+}
+
+class StopTest : public ValidatedTest<int> {};
+
+TEST_F(StopTest, SunOnARoofDoesNotEndTheBakeBeforeTheRoomIsLit) {
+  const SceneBuilder house = sunlit_house();
+  const std::vector<std::string> common = {"lightmap.resolution=48", "solver.patch_size=4"};
+  const auto run = [&](std::vector<std::string> settings) {
+    settings.insert(settings.end(), common.begin(), common.end());
+    return bake(house.load(), parse_settings(settings), {}, &validated_context());
+  };
+  const BakeResult truth = run({"solver.stop_residual=1e-5"});
+  const BakeResult by_residual = run({"solver.stop_residual=1e-3"});
+  const BakeResult by_error = run({"solver.stop_texel_residual=0.01"});
+  ASSERT_EQ(truth.solution.converged_by, "residual");
+  ASSERT_EQ(by_error.solution.converged_by, "texel_residual");
+  std::size_t room_texels = 0;
+  for (std::size_t i = 0; i < truth.elements.size(); ++i) room_texels += in_room(truth.elements, i);
+  ASSERT_GT(room_texels, truth.elements.size() / 4);
+  const double residual_error = room_error(by_residual, truth), texel_error = room_error(by_error, truth);
+  RecordProperty("room_error_residual_stop_percent", std::to_string(100 * residual_error));
+  RecordProperty("room_error_texel_stop_percent", std::to_string(100 * texel_error));
+  RecordProperty("texel_residual_at_stop", std::to_string(by_error.solution.texel_residual));
+  // Measured: 7.4% off with the residual stop, 0.55% with the texel residual's.
+  EXPECT_GT(residual_error, 0.05) << "the residual stop was meant to end this bake early";
+  EXPECT_LT(texel_error, 0.02);
+  EXPECT_LE(by_error.solution.texel_residual, 0.01);
+}
+
+}  // namespace
+}  // namespace radbake::test
