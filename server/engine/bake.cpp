@@ -72,7 +72,7 @@ nlohmann::json make_report(const BakeResult& r) {
                          {"elapsed_ms", s.history[i].elapsed_ms}});
   json warnings = r.scene.report.warnings;
   if (!r.settings.target_error_warning.empty()) warnings.push_back(r.settings.target_error_warning);
-  const ErrorEstimate estimate = estimate_error(r.settings.solver_patch_size, static_cast<int>(r.elements.atlas_resolution), s.last.residual);
+  const ErrorEstimate estimate = estimate_error(r.settings, static_cast<int>(r.elements.atlas_resolution), s);
   if (r.elements.clipped_triangles > 0)
     warnings.push_back(std::to_string(r.elements.clipped_triangles) + " triangles lie partly outside the [0,1]^2 atlas; " +
                        std::to_string(r.elements.clipped_area) + " m^2 not baked");
@@ -94,7 +94,7 @@ nlohmann::json make_report(const BakeResult& r) {
       {"residual", s.last.residual},
       {"stop_reason", to_string(s.stop_reason)},
       {"converged_by", s.converged_by},
-      {"texel_residual", s.texel_residual},
+      {"chart_residual", s.chart_residual},
       {"elapsed_ms", r.timings.atlas_ms + r.timings.elements_ms + r.timings.plan_ms + r.timings.solve_ms},
       {"timings_ms",
        {{"atlas", r.timings.atlas_ms}, {"elements", r.timings.elements_ms}, {"plan", r.timings.plan_ms}, {"solve", r.timings.solve_ms}}},
@@ -115,8 +115,7 @@ nlohmann::json make_report(const BakeResult& r) {
         {"estimate", estimate.estimate},
         {"floor", estimate.floor},
         {"residual_term", estimate.residual_term},
-        {"model", "sqrt((k r)^2 + (c p / resolution)^2), c = " + std::to_string(ErrorModel::kFloorPerPatchTexel) +
-                      ", k = " + std::to_string(ErrorModel::kResidualGain) + " (docs/accuracy.md)"}}},
+        {"model", describe_error_model(r.settings)}}},
       {"conservation",
        {{"shots", s.conservation.shots},
         {"closed", s.conservation.closed},

@@ -6,15 +6,32 @@
 #include <vector>
 
 #include "settings.h"
+#include "solver.h"
 
 namespace radbake {
 
-ErrorEstimate estimate_error(int patch_size, int atlas_resolution, double residual) {
+ErrorEstimate estimate_error(int patch_size, int atlas_resolution, double measure, double gain) {
   ErrorEstimate e;
   e.floor = ErrorModel::kFloorPerPatchTexel * patch_size / std::max(atlas_resolution, 1);
-  e.residual_term = ErrorModel::kResidualGain * std::max(residual, 0.0);
+  e.residual_term = gain * std::max(measure, 0.0);
   e.estimate = std::hypot(e.floor, e.residual_term);
   return e;
+}
+
+ErrorEstimate estimate_error(const Settings& settings, int atlas_resolution, const Solution& solution) {
+  const bool by_charts = settings.solver_stop_chart_residual > 0 && solution.chart_residual >= 0;
+  const bool tail = settings.solver_extrapolate && !solution.tail.empty();
+  return estimate_error(settings.solver_patch_size, atlas_resolution, by_charts ? solution.chart_residual : solution.last.residual,
+                        ErrorModel::gain(by_charts, tail));
+}
+
+std::string describe_error_model(const Settings& settings) {
+  const bool by_charts = settings.solver_stop_chart_residual > 0;
+  char text[256];
+  std::snprintf(text, sizeof text, "sqrt((k r)^2 + (c p / resolution)^2), c = %g, r the %s, k = %g%s (docs/accuracy.md)",
+                ErrorModel::kFloorPerPatchTexel, by_charts ? "chart residual" : "residual",
+                ErrorModel::gain(by_charts, settings.solver_extrapolate), settings.solver_extrapolate ? " with the extrapolated tail" : "");
+  return text;
 }
 
 std::string apply_target_error(Settings& settings, const std::vector<std::string>& explicit_keys) {
@@ -24,16 +41,22 @@ std::string apply_target_error(Settings& settings, const std::vector<std::string
   const int res = settings.lightmap_resolution;
   if (!given("solver.patch_size")) {
     int patch = 1;
-    while (patch < 8 && estimate_error(patch * 2, res, 0).floor <= target / std::sqrt(2.0)) patch *= 2;
+    while (patch < 8 && estimate_error(patch * 2, res, 0, 0).floor <= target / std::sqrt(2.0)) patch *= 2;
     settings.solver_patch_size = patch;
   }
-  const double floor = estimate_error(settings.solver_patch_size, res, 0).floor;
-  if (!given("solver.stop_residual")) {
-    // What the target leaves for the residual; at least a tenth of the target when the floor
-    // alone exceeds it, so an unreachable target still stops.
-    const double left = std::sqrt(std::max(target * target - floor * floor, 0.01 * target * target));
-    settings.solver_stop_residual = left / ErrorModel::kResidualGain;
+  const double floor = estimate_error(settings.solver_patch_size, res, 0, 0).floor;
+  if (!given("solver.extrapolate") && !settings.solver_ambient) settings.solver_extrapolate = true;
+  // What the target leaves for the residual term; at least a tenth of the target when the floor
+  // alone exceeds it, so an unreachable target still stops.
+  const double left = std::sqrt(std::max(target * target - floor * floor, 0.01 * target * target));
+  if (given("solver.stop_residual")) {
+    settings.solver_stop_chart_residual = 0;
+  } else if (!given("solver.stop_chart_residual")) {
+    settings.solver_stop_chart_residual = std::min(left / ErrorModel::gain(true, settings.solver_extrapolate), 1.0);
   }
+  if (settings.solver_stop_chart_residual <= 0)
+    settings.solver_stop_residual = given("solver.stop_residual") ? settings.solver_stop_residual
+                                                                  : left / ErrorModel::gain(false, settings.solver_extrapolate);
   if (!given("gpu.visibility_resolution")) settings.gpu_visibility_resolution = target < 0.02 ? 512 : 256;
   if (!given("solver.subdisks")) settings.solver_subdisks = 2;
   if (floor <= target) return "";

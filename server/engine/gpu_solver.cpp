@@ -515,7 +515,7 @@ Solution GpuSolver::solve(const ProgressCallback& on_progress) {
     s.shoot_lights();
     run_progressive_refinement(
         s.settings, s.solution, [&] { return s.solution.energy.injected > 0 ? s.solution.energy.unshot / s.solution.energy.injected : 0.0; },
-        [&] { return texel_residual(s.elements, s.unshot_radiosity(), s.radiosity()); },
+        [&] { return chart_residual(s.elements, s.unshot_radiosity(), s.radiosity()); },
         [&] { return s.shoot_next_batch(); }, on_progress);
     return s.snapshot();
   } catch (const vk::SystemError& e) {

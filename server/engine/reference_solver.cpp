@@ -434,7 +434,7 @@ Solution ReferenceSolver::solve(const ProgressCallback& on_progress) {
   shoot_lights();
   run_progressive_refinement(
       s.settings, s.solution, [&] { return s.residual(); },
-      [&] { return texel_residual(s.elements, s.solution.unshot, s.solution.radiosity); },
+      [&] { return chart_residual(s.elements, s.solution.unshot, s.solution.radiosity); },
       [&] { return shoot_next_patch(); }, on_progress);
   s.solution.energy = energy();
   return snapshot();

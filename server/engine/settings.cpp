@@ -116,7 +116,7 @@ const std::vector<Field>& fields() {
             },
             [](const Settings& s) { return nlohmann::json(s.solver_backend); }},
       number_field("solver.stop_residual", &Settings::solver_stop_residual, 0.0, 1.0),
-      number_field("solver.stop_texel_residual", &Settings::solver_stop_texel_residual, 0.0, 1.0),
+      number_field("solver.stop_chart_residual", &Settings::solver_stop_chart_residual, 0.0, 1.0),
       number_field("solver.max_iterations", &Settings::solver_max_iterations, std::int64_t{0},
                    std::int64_t{1} << 40),
       number_field("solver.max_seconds", &Settings::solver_max_seconds, 0.0, 1e7),

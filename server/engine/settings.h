@@ -40,7 +40,7 @@ struct Settings {
   // solver.*
   std::string solver_backend = "vulkan";
   double solver_stop_residual = 1e-3;    // stop when unshot / injected power falls below
-  double solver_stop_texel_residual = 0;          // > 0: stop on the texels' own residuals instead (texel_residual, solver.h)
+  double solver_stop_chart_residual = 0;  // > 0: stop on every chart's own residual instead (chart_residual, solver.h)
   std::int64_t solver_max_iterations = 1'000'000;
   double solver_max_seconds = 0;         // 0 = no time budget
   int solver_subdisks = 2;               // shooter split into m x m sub-disks

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 
 #include "gpu_solver.h"
 #include "reference_solver.h"
@@ -67,25 +68,34 @@ const char* to_string(StopReason reason) {
   return "unknown";
 }
 
-double texel_residual(const Elements& elements, const std::vector<double>& unshot, const std::vector<double>& radiosity) {
-  double squares = 0, area = 0;
+double chart_residual(const Elements& elements, const std::vector<double>& unshot, const std::vector<double>& radiosity) {
+  struct Chart {
+    double unshot = 0, radiosity = 0, reflected = 0, area = 0;
+  };
+  std::map<std::uint32_t, Chart> charts;
   for (std::size_t i = 0; i < elements.size(); ++i) {
-    const double b = radiosity[3 * i] + radiosity[3 * i + 1] + radiosity[3 * i + 2];
-    if (!(b > 0)) continue;
-    const double u = unshot[3 * i] + unshot[3 * i + 1] + unshot[3 * i + 2];
-    const double rho = channel_sum(elements.reflectance(i)) / 3;
-    const double r = std::min(std::max(u, 0.0) / b / std::max(1 - rho, 1e-6), 1.0);
-    squares += r * r * elements.area[i];
-    area += elements.area[i];
+    const double a = elements.area[i];
+    Chart& c = charts[elements.chart[i]];
+    c.unshot += std::max(unshot[3 * i] + unshot[3 * i + 1] + unshot[3 * i + 2], 0.0) * a;
+    c.radiosity += (radiosity[3 * i] + radiosity[3 * i + 1] + radiosity[3 * i + 2]) * a;
+    c.reflected += channel_sum(elements.reflectance(i)) / 3 * a;
+    c.area += a;
+  }
+  double squares = 0, area = 0;
+  for (const auto& [id, c] : charts) {
+    if (!(c.radiosity > 0)) continue;
+    const double r = std::min(c.unshot / c.radiosity / std::max(1 - c.reflected / c.area, 1e-6), 1.0);
+    squares += r * r * c.area;
+    area += c.area;
   }
   return area > 0 ? std::sqrt(squares / area) : 0;
 }
 
 void run_progressive_refinement(const Settings& settings, Solution& solution, const std::function<double()>& residual,
-                                const std::function<double()>& texel_residual_now, const std::function<bool()>& shoot_next,
+                                const std::function<double()>& chart_residual_now, const std::function<bool()>& shoot_next,
                                 const ProgressCallback& on_progress) {
   const SolverProgress& last = solution.last;
-  const bool by_texels = settings.solver_stop_texel_residual > 0;
+  const bool by_charts = settings.solver_stop_chart_residual > 0;
   double evaluated_residual = -1;
   std::int64_t evaluated_iteration = 0;
   const auto stop = [&](StopReason reason, const char* by) {
@@ -94,12 +104,12 @@ void run_progressive_refinement(const Settings& settings, Solution& solution, co
   };
   while (true) {
     const double r = residual();
-    if (by_texels) {
+    if (by_charts) {
       if (evaluated_residual < 0 || r <= 0.9 * evaluated_residual || last.iteration >= evaluated_iteration + 16) {
-        solution.texel_residual = texel_residual_now();
+        solution.chart_residual = chart_residual_now();
         evaluated_residual = r, evaluated_iteration = last.iteration;
       }
-      if (solution.texel_residual <= settings.solver_stop_texel_residual) return stop(StopReason::converged, "texel_residual");
+      if (solution.chart_residual <= settings.solver_stop_chart_residual) return stop(StopReason::converged, "chart_residual");
     } else if (r <= settings.solver_stop_residual) {
       return stop(StopReason::converged, "residual");
     }

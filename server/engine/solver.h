@@ -46,11 +46,11 @@ struct Solution {
   std::vector<double> unshot;      // U, W/m^2
   SolverProgress last;
   StopReason stop_reason = StopReason::converged;
-  // What ended a converged bake: "texel_residual" (solver.stop_texel_residual), "residual"
+  // What ended a converged bake: "chart_residual" (solver.stop_chart_residual), "residual"
   // (solver.stop_residual) or "nothing_unshot"; empty for the other stop reasons.
   std::string converged_by;
-  // The stop test's last texel residual (texel_residual()); -1 when the stop test did not use it.
-  double texel_residual = -1;
+  // The stop test's last chart residual (chart_residual()); -1 when the stop test did not use it.
+  double chart_residual = -1;
   EnergyBalance energy;
   std::vector<SolverProgress> history;  // one entry per iteration
   // GPU time per pass, summed over the bake, from timestamp queries (vulkan backend only).
@@ -134,23 +134,25 @@ class Solver {
 std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings,
                                     gpu::Context* context = nullptr, const EffectPlan& plan = simulate_everything());
 
-// The stop test of solver.stop_texel_residual: each texel's own residual, the share of its
-// radiosity it has not shot yet over 1 - rho (the bounces that share will still make, so a
-// furnace of rho 0.999 is not called done early), U / B / (1 - rho) with the channels summed and
-// at most 1, RMS over the texels with any radiosity, weighted by area. Every texel counts alike
-// however dim, so a sunlit roof that dominates the injected power cannot hide an under-bounced
-// interior, as it does from the residual. `unshot` and `radiosity`: 3 per element.
-double texel_residual(const Elements& elements, const std::vector<double>& unshot, const std::vector<double>& radiosity);
+// The stop test of solver.stop_chart_residual: the residual of each chart (a surface of the atlas)
+// on its own, the share of its radiosity power it has not shot yet over 1 - rho for the bounces
+// that share will still make (so a furnace of rho 0.999 is not called done early), capped at 1,
+// RMS over the charts with any radiosity, weighted by area. Every surface counts alike however
+// dim, so a sunlit roof that dominates the injected power cannot hide an under-bounced room, as
+// it does from the residual. (Texel by texel the measure would not fall: with patches, dim texels
+// under a block are never shot while their neighbours' light is long delivered.) `unshot` and
+// `radiosity`: 3 per element.
+double chart_residual(const Elements& elements, const std::vector<double>& unshot, const std::vector<double>& radiosity);
 
 // The loop every backend runs after shooting its lights: shoot until the bake has converged, a
 // budget (solver.max_iterations, solver.max_seconds) runs out, nothing unshot is left, or
-// `on_progress` returns false. Converged means: with solver.stop_texel_residual > 0, the texel
-// residual (`texel_residual_now`, which reads the GPU's buffers: evaluated when the residual has
+// `on_progress` returns false. Converged means: with solver.stop_chart_residual > 0, the chart
+// residual (`chart_residual_now`, which reads the GPU's buffers: evaluated when the residual has
 // fallen by a tenth since the last time, or 16 iterations on) has fallen to it; else the residual
-// to solver.stop_residual. Sets solution.stop_reason, converged_by and texel_residual;
+// to solver.stop_residual. Sets solution.stop_reason, converged_by and chart_residual;
 // solution.last is the solver's own progress record.
 void run_progressive_refinement(const Settings& settings, Solution& solution, const std::function<double()>& residual,
-                                const std::function<double()>& texel_residual_now, const std::function<bool()>& shoot_next,
+                                const std::function<double()>& chart_residual_now, const std::function<bool()>& shoot_next,
                                 const ProgressCallback& on_progress);
 
 // Sub-disks per side for receivers closer than two shooter widths (docs/elements.md).

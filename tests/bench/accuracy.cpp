@@ -261,7 +261,7 @@ void run_targets(const std::vector<Study>& studies, const fs::path& csv_path) {
       const BakeResult r = bake(s.scene, parsed);
       const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       const Error err = measure(r.elements, r.solution.irradiance, s.truth);
-      const ErrorEstimate e = estimate_error(parsed.solver_patch_size, static_cast<int>(r.elements.atlas_resolution), r.solution.last.residual);
+      const ErrorEstimate e = estimate_error(parsed, static_cast<int>(r.elements.atlas_resolution), r.solution);
       csv << s.name << "," << target << "," << parsed.solver_patch_size << "," << parsed.solver_stop_residual << "," << seconds << ","
           << r.solution.last.iteration << "," << r.solution.last.residual << "," << e.estimate << "," << err.rms << "," << err.max << ","
           << err.rms / e.estimate << "\n";

@@ -57,7 +57,7 @@ int main(int argc, char** argv) {
   app.add_option("scene", scene_path, "glTF 2.0 or GLB scene")->required();
   app.add_option("--reference", reference_path, "irradiance.exr of a converged bake at the same atlas")->required();
   app.add_option("--set", settings, "Setting key=value (docs/settings.md); repeatable");
-  app.add_option("--csv", csv_path, "Append label,iteration,seconds,residual,rms,rms_with_tail rows here");
+  app.add_option("--csv", csv_path, "Append label,iteration,seconds,residual,chart_residual,rms,rms_with_tail rows here");
   app.add_option("--label", label, "The first column of the CSV rows");
   app.add_option("--step", step, "Ratio between the iterations read back (> 1)")->check(CLI::Range(1.01, 100.0));
   CLI11_PARSE(app, argc, argv);
@@ -81,10 +81,12 @@ int main(int argc, char** argv) {
       const radbake::Solution now = solver->snapshot();
       const double raw = relative_rms(*elements, reference, now.irradiance, nullptr);
       const double with_tail = relative_rms(*elements, reference, now.irradiance, &now.tail);
+      const double texels = radbake::chart_residual(*elements, now.unshot, now.radiosity);
       const double seconds = (p.elapsed_ms - readback_ms) / 1000;
-      std::printf("iteration %6lld  %8.2f s  residual %.2e  rms %.4f  with tail %.4f\n", static_cast<long long>(p.iteration), seconds,
-                  p.residual, raw, with_tail);
-      if (csv) *csv << label << "," << p.iteration << "," << seconds << "," << p.residual << "," << raw << "," << with_tail << "\n";
+      std::printf("iteration %6lld  %8.2f s  residual %.2e  chart residual %.2e  rms %.4f  with tail %.4f\n",
+                  static_cast<long long>(p.iteration), seconds, p.residual, texels, raw, with_tail);
+      if (csv)
+        *csv << label << "," << p.iteration << "," << seconds << "," << p.residual << "," << texels << "," << raw << "," << with_tail << "\n";
       readback_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       return true;
     };
@@ -94,8 +96,8 @@ int main(int argc, char** argv) {
                 static_cast<long long>(result.solution.last.iteration), static_cast<long long>(result.solution.last.shots),
                 result.solution.last.residual, result.timings.solve_ms / 1000, (result.timings.solve_ms - readback_ms) / 1000, rms);
     if (csv)
-      *csv << label << ",final," << (result.timings.solve_ms - readback_ms) / 1000 << "," << result.solution.last.residual << "," << rms
-           << "," << rms << "\n";
+      *csv << label << ",final," << (result.timings.solve_ms - readback_ms) / 1000 << "," << result.solution.last.residual << ","
+           << result.solution.chart_residual << "," << rms << "," << rms << "\n";
     return 0;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "radbake_converge: %s\n", e.what());

@@ -1,10 +1,12 @@
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <fstream>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
 
+#include "error_model.h"
 #include "settings.h"
 
 namespace radbake {
@@ -50,6 +52,37 @@ TEST(Settings, PresetsComeFirstAndExplicitKeysRefineThem) {
   EXPECT_EQ(error_key("quality=perfect"), "quality");
   EXPECT_EQ(error_key("solver.ambient=maybe"), "solver.ambient");
   EXPECT_TRUE(parse_settings({"solver.ambient=on"}).solver_ambient);
+}
+
+// quality.target_error (error_model.h): at 256 texels a 5% target takes 8 x 8 patches (floor
+// 0.9 * 8 / 256 = 2.8%, within 5% / sqrt 2), the tail, and stops on the chart residual where the
+// model's residual term takes what the floor leaves, sqrt(0.05^2 - 0.028^2) / 0.1.
+TEST(Settings, TargetErrorPicksPatchesTheTailAndTheChartResidual) {
+  const Settings s = parse_settings({"quality.target_error=0.05"});
+  EXPECT_EQ(s.solver_patch_size, 8);
+  EXPECT_TRUE(s.solver_extrapolate);
+  const double floor = 0.9 * 8 / 256, left = std::sqrt(0.05 * 0.05 - floor * floor);
+  EXPECT_NEAR(s.solver_stop_chart_residual, left / ErrorModel::kChartResidualGainWithTail, 1e-12);
+  EXPECT_EQ(s.gpu_visibility_resolution, 256);
+  EXPECT_TRUE(s.target_error_warning.empty());
+
+  // Keys the job gives are kept: its stop residual keeps the residual stop (with the tail's gain),
+  // its tail switch too; the ambient term rules the tail out.
+  const Settings residual = parse_settings({"quality.target_error=0.05", "solver.stop_residual=0.01"});
+  EXPECT_EQ(residual.solver_stop_chart_residual, 0);
+  EXPECT_EQ(residual.solver_stop_residual, 0.01);
+  const Settings no_tail = parse_settings({"quality.target_error=0.05", "solver.extrapolate=off"});
+  EXPECT_FALSE(no_tail.solver_extrapolate);
+  EXPECT_NEAR(no_tail.solver_stop_chart_residual, left / ErrorModel::kChartResidualGain, 1e-12);
+  const Settings ambient = parse_settings({"quality.target_error=0.05", "solver.ambient=on"});
+  EXPECT_FALSE(ambient.solver_extrapolate);
+  EXPECT_EQ(error_key("solver.extrapolate=on") + error_key("solver.ambient=on"), "(accepted)(accepted)");
+  EXPECT_THROW(parse_settings({"solver.ambient=on", "solver.extrapolate=on"}), SettingsError);
+
+  // A target below the floor of one-texel shooters warns and names the resolution that reaches it.
+  const Settings tight = parse_settings({"quality.target_error=0.001"});
+  EXPECT_EQ(tight.solver_patch_size, 1);
+  EXPECT_NE(tight.target_error_warning.find("lightmap.resolution to at least 900"), std::string::npos) << tight.target_error_warning;
 }
 
 TEST(Settings, EveryKeyIsDocumented) {

@@ -1,7 +1,7 @@
 // The stop test (run_progressive_refinement; solver.stop_error, docs/settings.md): a bake must not
 // end with a lamp-lit interior under-bounced because sun on a roof dominates the injected power.
 // The residual (unshot over injected power) falls below 1e-3 once the roof's reflection has been
-// shot into the sky, while the room's own light is still bouncing; the texel residual counts
+// shot into the sky, while the room's own light is still bouncing; the chart residual counts
 // every texel alike and keeps the bake going until the room is done too.
 #include <gtest/gtest.h>
 
@@ -53,20 +53,20 @@ TEST_F(StopTest, SunOnARoofDoesNotEndTheBakeBeforeTheRoomIsLit) {
   };
   const BakeResult truth = run({"solver.stop_residual=1e-5"});
   const BakeResult by_residual = run({"solver.stop_residual=1e-3"});
-  const BakeResult by_error = run({"solver.stop_texel_residual=0.01"});
+  const BakeResult by_charts = run({"solver.stop_chart_residual=0.01"});
   ASSERT_EQ(truth.solution.converged_by, "residual");
-  ASSERT_EQ(by_error.solution.converged_by, "texel_residual");
+  ASSERT_EQ(by_charts.solution.converged_by, "chart_residual");
   std::size_t room_texels = 0;
   for (std::size_t i = 0; i < truth.elements.size(); ++i) room_texels += in_room(truth.elements, i);
   ASSERT_GT(room_texels, truth.elements.size() / 4);
-  const double residual_error = room_error(by_residual, truth), texel_error = room_error(by_error, truth);
+  const double residual_error = room_error(by_residual, truth), chart_error = room_error(by_charts, truth);
   RecordProperty("room_error_residual_stop_percent", std::to_string(100 * residual_error));
-  RecordProperty("room_error_texel_stop_percent", std::to_string(100 * texel_error));
-  RecordProperty("texel_residual_at_stop", std::to_string(by_error.solution.texel_residual));
-  // Measured: 7.4% off with the residual stop, 0.55% with the texel residual's.
+  RecordProperty("room_error_chart_stop_percent", std::to_string(100 * chart_error));
+  RecordProperty("chart_residual_at_stop", std::to_string(by_charts.solution.chart_residual));
+  // Measured: 7.4% off with the residual stop, 0.74% with the chart residual's.
   EXPECT_GT(residual_error, 0.05) << "the residual stop was meant to end this bake early";
-  EXPECT_LT(texel_error, 0.02);
-  EXPECT_LE(by_error.solution.texel_residual, 0.01);
+  EXPECT_LT(chart_error, 0.02);
+  EXPECT_LE(by_charts.solution.chart_residual, 0.01);
 }
 
 }  // namespace
