@@ -53,10 +53,9 @@ std::string apply_target_error(Settings& settings, const std::vector<std::string
     settings.solver_stop_chart_residual = 0;
   } else if (!given("solver.stop_chart_residual")) {
     settings.solver_stop_chart_residual = std::min(left / ErrorModel::gain(true, settings.solver_extrapolate), 1.0);
+  } else if (settings.solver_stop_chart_residual <= 0) {  // the job turned the chart stop off
+    settings.solver_stop_residual = left / ErrorModel::gain(false, settings.solver_extrapolate);
   }
-  if (settings.solver_stop_chart_residual <= 0)
-    settings.solver_stop_residual = given("solver.stop_residual") ? settings.solver_stop_residual
-                                                                  : left / ErrorModel::gain(false, settings.solver_extrapolate);
   if (!given("gpu.visibility_resolution")) settings.gpu_visibility_resolution = target < 0.02 ? 512 : 256;
   if (!given("solver.subdisks")) settings.solver_subdisks = 2;
   if (floor <= target) return "";

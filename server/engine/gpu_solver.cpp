@@ -7,6 +7,7 @@
 #include <map>
 #include <mutex>
 #include <numbers>
+#include <span>
 #include <tuple>
 
 #include "gpu/context.h"
@@ -446,40 +447,22 @@ struct GpuSolver::Impl {
     return e;
   }
 
-  // Kahan: the compensation buffers hold the negative of what the running sums lost.
-  std::vector<double> radiosity() const {
+  // Per element RGB in double. With a compensation buffer (Kahan: it holds the negative of what
+  // the running sums lost), the sums less it, never below zero.
+  std::vector<double> read_rgb(const Buffer& sums, const Buffer* compensation) const {
     std::vector<double> out(3 * element_count);
-    const auto b = buffers.radiosity.as<const gpu::vec4>(), bc = buffers.radiosity_compensation.as<const gpu::vec4>();
+    const auto v = sums.as<const gpu::vec4>();
+    const auto lost = compensation ? compensation->as<const gpu::vec4>() : std::span<const gpu::vec4>{};
     for (std::size_t j = 0; j < element_count; ++j) {
-      out[3 * j] = std::max(double(b[j].x) - bc[j].x, 0.0);
-      out[3 * j + 1] = std::max(double(b[j].y) - bc[j].y, 0.0);
-      out[3 * j + 2] = std::max(double(b[j].z) - bc[j].z, 0.0);
+      const double rgb[3] = {v[j].x, v[j].y, v[j].z};
+      const float lost_rgb[3] = {lost.empty() ? 0 : lost[j].x, lost.empty() ? 0 : lost[j].y, lost.empty() ? 0 : lost[j].z};
+      for (int c = 0; c < 3; ++c) out[3 * j + c] = compensation ? std::max(rgb[c] - lost_rgb[c], 0.0) : rgb[c];
     }
     return out;
   }
-
-  // H, less what the Kahan sums lost, per element RGB.
-  std::vector<double> irradiance() const {
-    std::vector<double> out(3 * element_count);
-    const auto h = buffers.irradiance.as<const gpu::vec4>(), hc = buffers.irradiance_compensation.as<const gpu::vec4>();
-    for (std::size_t j = 0; j < element_count; ++j) {
-      out[3 * j] = std::max(double(h[j].x) - hc[j].x, 0.0);
-      out[3 * j + 1] = std::max(double(h[j].y) - hc[j].y, 0.0);
-      out[3 * j + 2] = std::max(double(h[j].z) - hc[j].z, 0.0);
-    }
-    return out;
-  }
-
-  std::vector<double> unshot_radiosity() const {
-    std::vector<double> out(3 * element_count);
-    const auto u = buffers.unshot.as<const gpu::vec4>();
-    for (std::size_t j = 0; j < element_count; ++j) {
-      out[3 * j] = u[j].x;
-      out[3 * j + 1] = u[j].y;
-      out[3 * j + 2] = u[j].z;
-    }
-    return out;
-  }
+  std::vector<double> radiosity() const { return read_rgb(buffers.radiosity, &buffers.radiosity_compensation); }
+  std::vector<double> irradiance() const { return read_rgb(buffers.irradiance, &buffers.irradiance_compensation); }
+  std::vector<double> unshot_radiosity() const { return read_rgb(buffers.unshot, nullptr); }
 
   Solution snapshot() const {
     Solution out = solution;

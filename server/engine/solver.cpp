@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <map>
 
 #include "gpu_solver.h"
 #include "reference_solver.h"
@@ -72,7 +71,8 @@ double chart_residual(const Elements& elements, const std::vector<double>& unsho
   struct Chart {
     double unshot = 0, radiosity = 0, reflected = 0, area = 0;
   };
-  std::map<std::uint32_t, Chart> charts;
+  const auto most = std::max_element(elements.chart.begin(), elements.chart.end());
+  std::vector<Chart> charts(most == elements.chart.end() ? 0 : *most + 1);  // ids are the atlas's, 0 up
   for (std::size_t i = 0; i < elements.size(); ++i) {
     const double a = elements.area[i];
     Chart& c = charts[elements.chart[i]];
@@ -82,7 +82,7 @@ double chart_residual(const Elements& elements, const std::vector<double>& unsho
     c.area += a;
   }
   double squares = 0, area = 0;
-  for (const auto& [id, c] : charts) {
+  for (const Chart& c : charts) {
     if (!(c.radiosity > 0)) continue;
     const double r = std::min(c.unshot / c.radiosity / std::max(1 - c.reflected / c.area, 1e-6), 1.0);
     squares += r * r * c.area;
