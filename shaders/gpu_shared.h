@@ -52,12 +52,31 @@ struct Shooter {
   uvec4 info;         // x: SHOOTER_*; y: element index (0xffffffff for lights); z: 1 if d.z == 0 counts as inside
 };
 
-// ---- shaders/visibility.{vert,frag}.glsl: the stereographic ID/depth map of one shooter -------
+// ---- shaders/visibility*.glsl: the stereographic ID/depth map of one shooter ------------------
 struct VisibilityPush {
   uint slot;             // which shooter of the batch, and which layer of the map
   uint map_resolution;   // pixels per side
   float max_edge_angle;  // radians: edges are cut until no segment subtends more at the eye
-  uint pad0;
+  uint piece_count;      // pieces in the scene; slot s's drawn pieces start at s * piece_count
+};
+
+// ---- shaders/visibility_sort.comp.glsl, visibility_scan.comp.glsl: what each map draws --------
+// Per shooter, each piece (triangle of the visibility mesh) is left out (wholly behind the
+// shooter's plane), drawn as it is (no edge subtends more than max_edge_angle: the tessellation
+// stages would leave it whole), or drawn through the tessellation stages to be cut.
+#define PIECE_CULLED 0u
+#define PIECE_WHOLE 1u
+#define PIECE_CUT 2u
+#define VISIBILITY_SORT_GROUP_SIZE 64  // clusters per workgroup
+#define SORT_CLUSTER_PIECES 64u        // consecutive pieces per cluster (one bounding sphere)
+struct VisibilitySortPush {
+  uint piece_count;
+  uint group_count;      // sort workgroups per shooter
+  float max_chord2;      // (2 sin(max_edge_angle / 2))^2: an edge bends where its unit directions' chord is longer
+  float whole_angle;     // max_edge_angle less a margin: a cluster is whole where its longest edge < nearest distance x this
+  uint pieces_per_draw;  // the scan splits each list into draws of at most this many pieces
+  uint draws_per_list;   // ceil(piece_count / pieces_per_draw)
+  uint pad0, pad1;
 };
 
 // ---- shaders/receivers.comp.glsl: form factors and visibility for every texel ----------------
@@ -109,6 +128,7 @@ static_assert(sizeof(UnshotPowerPush) == 16);
 static_assert(sizeof(Shooter) == 128);
 static_assert(sizeof(PatchPowerPush) == 16);
 static_assert(sizeof(VisibilityPush) == 16);
+static_assert(sizeof(VisibilitySortPush) == 32);
 static_assert(sizeof(ReceiverPush) == 48);
 static_assert(sizeof(ShotScalePush) == 16);
 static_assert(sizeof(ShotApplyPush) == 32);

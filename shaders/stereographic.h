@@ -18,6 +18,36 @@ vec3 to_shooter_frame(const Shooter s, vec3 world) {
 // Map position ([-1, 1]^2, the hemisphere its unit disk) of a unit direction in the shooter's frame.
 vec2 direction_to_map(vec3 d) { return d.xy / (1.0 + d.z); }
 
+// Clip-space position of a world-space point in shooter s's map, and its clip distance (the
+// height over the hemisphere's plane, as a direction cosine). Written homogeneously,
+// (d.x, d.y, depth * (1 + d.z), 1 + d.z) for the unit direction d, so the clipper cuts pieces
+// that cross the shooter's plane in homogeneous space, where the vertices behind the plane are
+// still finite. Depth is the distance from the eye over the depth range (power.w). A
+// directional light: xy over the scene's bounding sphere, depth from a plane beyond the scene.
+vec4 map_position(const Shooter s, vec3 world, out float clip_distance) {
+  const vec3 local = to_shooter_frame(s, world);
+  const float depth_range = s.power.w;
+  if (s.info.x == SHOOTER_DIRECTIONAL) {
+    clip_distance = 1.0;
+    return vec4(local.xy / s.axis_x.w, -local.z / depth_range, 1.0);
+  }
+  const float r = length(local);
+  const vec3 d = local / max(r, 1e-30);
+  const float w = 1.0 + d.z;
+  clip_distance = d.z;
+  return vec4(d.x, d.y, (r / depth_range) * w, w);
+}
+
+// Segments for the edge from a to b (shooter frame, the eye at the origin): by the angle between
+// their directions, computed stably for nearly equal and nearly opposite ones. The sort pass
+// and the tessellation control stage both call it, so a piece the sort sends down the plain
+// path is exactly one the tessellation stages would have left whole.
+float edge_level(vec3 a, vec3 b, float max_edge_angle) {
+  const vec3 da = a / max(length(a), 1e-30), db = b / max(length(b), 1e-30);
+  const float angle = 2.0 * asin(clamp(0.5 * length(da - db), 0.0, 1.0));
+  return clamp(ceil(angle / max_edge_angle), 1.0, 64.0);
+}
+
 // The ray through map position `map_xy` (the inverse projection).
 void map_ray(const Shooter s, vec2 map_xy, out vec3 origin, out vec3 direction) {
   if (s.info.x == SHOOTER_DIRECTIONAL) {

@@ -11,7 +11,7 @@
 // ~70 degrees for a texel 3 cm from a wall); where that matters, at the clipped rim, the
 // receivers look up from inside it and the closed-map test leaves it out. Cutting by the edge's
 // distance instead (L / (d max_edge_angle)) made every nearby edge 64 segments: 12 times the time.
-// Triangles wholly behind the clip plane are dropped here (outer level 0).
+// Only the pieces the sort pass (visibility_sort.comp.glsl) found needing a cut come here.
 #extension GL_GOOGLE_include_directive : require
 #include "gpu_shared.h"
 
@@ -28,14 +28,6 @@ layout(push_constant) uniform Push { VisibilityPush params; };
 
 #include "stereographic.h"
 
-// Segments for the edge from a to b (shooter frame, the eye at the origin): by the angle between
-// their directions, computed stably for nearly equal and nearly opposite ones.
-float edge_level(vec3 a, vec3 b) {
-  const vec3 da = a / max(length(a), 1e-30), db = b / max(length(b), 1e-30);
-  const float angle = 2.0 * asin(clamp(0.5 * length(da - db), 0.0, 1.0));
-  return clamp(ceil(angle / params.max_edge_angle), 1.0, 64.0);
-}
-
 void main() {
   out_position[gl_InvocationID] = in_position[gl_InvocationID];
   if (gl_InvocationID != 0) return;
@@ -44,18 +36,12 @@ void main() {
   vec3 local[3];
   for (int k = 0; k < 3; ++k) local[k] = to_shooter_frame(s, in_position[k]);
   const bool directional = s.info.x == SHOOTER_DIRECTIONAL;
-  // Wholly behind the plane through the eye (the shooter's own surface among them): nothing of
-  // it reaches the hemisphere's map.
-  if (!directional && local[0].z < 0.0 && local[1].z < 0.0 && local[2].z < 0.0) {
-    gl_TessLevelOuter[0] = gl_TessLevelOuter[1] = gl_TessLevelOuter[2] = 0.0;
-    gl_TessLevelInner[0] = 0.0;
-    return;
-  }
-  // Outer level i is the edge opposite vertex i. An orthographic map bends nothing.
+  // Outer level i is the edge opposite vertex i. An orthographic map bends nothing (the sort
+  // pass sends no piece of a directional light here, nor any wholly behind the shooter's plane).
   float finest = 1.0;
   for (int i = 0; i < 3; ++i) {
     const int a = (i + 1) % 3, b = (i + 2) % 3;
-    const float level = directional ? 1.0 : edge_level(local[a], local[b]);
+    const float level = directional ? 1.0 : edge_level(local[a], local[b], params.max_edge_angle);
     gl_TessLevelOuter[i] = level;
     finest = max(finest, level);
   }

@@ -2,16 +2,20 @@
 // validation message fails the test.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <random>
 
 #include "context.h"
 #include "descriptors.h"
+#include "gpu_shared.h"
 #include "gpu_support.h"
 #include "reflection.h"
 #include "shaders/receivers.comp.h"
 #include "shaders/visibility.frag.h"
 #include "shaders/visibility.vert.h"
 #include "unshot_power.h"
+#include "visibility.h"
 
 namespace radbake::gpu {
 namespace {
@@ -38,7 +42,10 @@ TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
                                                  : vk::DescriptorType::eStorageBuffer;
     EXPECT_EQ(receivers[b].type, expected) << "binding " << b;
   }
-  EXPECT_TRUE(reflect_bindings(visibility_vert_spv, "visibility.vert").empty()) << "the vertex stage reads no resources";
+  const auto vertex = reflect_bindings(visibility_vert_spv, "visibility.vert");
+  ASSERT_EQ(vertex.size(), 2u) << "the cut path's vertex stage pulls the corners and the sort's lists";
+  EXPECT_EQ(vertex[0].binding, 3u);
+  EXPECT_EQ(vertex[1].type, vk::DescriptorType::eStorageBuffer);
   const auto fragment = reflect_bindings(visibility_frag_spv, "visibility.frag");
   ASSERT_EQ(fragment.size(), 3u) << "the shooters, the visible-triangle mask and the planes";
   EXPECT_EQ(fragment[0].type, vk::DescriptorType::eUniformBuffer);
@@ -96,6 +103,118 @@ TEST_F(GpuTest, UnshotPowerPassFindsTheSameShooterAsTheCpu) {
     EXPECT_FLOAT_EQ(top[0].power, best);
     for (std::size_t k = 1; k < top.size(); ++k) EXPECT_GE(top[k - 1].power, top[k].power);
   }
+}
+
+
+// The visibility sort (visibility_sort.comp.glsl) against the classification it stands for, in
+// double precision on the host: per shooter, every piece reaching in front of its plane is drawn
+// once, every piece with an edge over the angle goes through the tessellation stages, pieces
+// wholly behind are mostly left out and never cut, and the lists keep the mesh's order. The mesh mixes tight
+// clusters (decided whole) with scattered pieces (decided one by one); the shooters stand among
+// them, so both happen, and one is a directional light (every piece whole).
+TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
+  Context& context = validated_context();
+  std::mt19937 random(7);
+  std::uniform_real_distribution<float> unit(-1.0f, 1.0f);
+  const auto random_vec = [&](float scale) { return std::array<float, 3>{scale * unit(random), scale * unit(random), scale * unit(random)}; };
+  std::vector<VisibilityVertex> corners;
+  constexpr std::uint32_t kClusters = 80;
+  for (std::uint32_t c = 0; c < kClusters; ++c) {
+    const bool tight = c % 3 != 0;
+    const auto centre = random_vec(5.0f);
+    for (std::uint32_t k = 0; k < SORT_CLUSTER_PIECES * 3; ++k) {
+      const auto offset = random_vec(tight ? 0.05f : 4.0f);
+      corners.push_back({centre[0] + offset[0], centre[1] + offset[1], centre[2] + offset[2],
+                         static_cast<std::uint32_t>(corners.size() / 3)});
+    }
+  }
+  corners.resize(corners.size() - 3 * 17);  // the last cluster is partial
+  const std::uint32_t pieces = static_cast<std::uint32_t>(corners.size() / 3);
+  std::vector<float> planes(4 * pieces, 0.0f);
+  for (std::uint32_t t = 0; t < pieces; ++t) planes[4 * t + 2] = 1.0f;  // unused by the sort
+
+  constexpr std::uint32_t kShooters = 6;
+  Buffer shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter), vk::BufferUsageFlagBits::eUniformBuffer);
+  auto shooter = shooters.as<Shooter>();
+  std::vector<std::array<std::array<double, 3>, 4>> frames;  // eye, x, y, z
+  for (std::uint32_t s = 0; s < kShooters; ++s) {
+    const auto eye = random_vec(4.0f);
+    auto z = random_vec(1.0f);
+    const double zl = std::sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2]);
+    for (float& v : z) v = static_cast<float>(v / zl);
+    // x: any unit vector normal to z; y = z x x.
+    std::array<float, 3> x = std::abs(z[0]) < 0.9f ? std::array<float, 3>{0, -z[2], z[1]} : std::array<float, 3>{-z[2], 0, z[0]};
+    const double xl = std::sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]);
+    for (float& v : x) v = static_cast<float>(v / xl);
+    const std::array<float, 3> y = {z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]};
+    shooter[s] = Shooter{.origin = {eye[0], eye[1], eye[2], 0.0f}, .axis_z = {z[0], z[1], z[2], 1e-4f},
+                         .axis_x = {x[0], x[1], x[2], 10.0f}, .axis_y = {y[0], y[1], y[2], 1.0f},
+                         .power = {1, 1, 1, 30.0f}, .spot = {}, .spot_extra = {},
+                         .info = {s == kShooters - 1 ? SHOOTER_DIRECTIONAL : SHOOTER_ELEMENT, 0, 0, 0}};
+    frames.push_back({std::array<double, 3>{eye[0], eye[1], eye[2]}, {x[0], x[1], x[2]}, {y[0], y[1], y[2]}, {z[0], z[1], z[2]}});
+  }
+  const float max_edge_angle = static_cast<float>(8.0 * std::numbers::pi / 180);
+  const VisibilityPass pass(context, corners, planes, 64, kShooters, shooters, max_edge_angle);
+  context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) { pass.record(cmd, kShooters); });
+
+  const auto drawn = pass.drawn_pieces().as<std::uint32_t>();
+  const auto draws = pass.draws().as<vk::DrawIndirectCommand>();
+  ASSERT_EQ(pass.draws_per_list(), 1u);
+  std::uint32_t cut_total = 0, whole_total = 0, behind = 0, behind_drawn = 0;
+  for (std::uint32_t s = 0; s < kShooters; ++s) {
+    const vk::DrawIndirectCommand whole_draw = draws[2 * s], cut_draw = draws[2 * s + 1];
+    ASSERT_EQ(whole_draw.firstVertex, 0u);
+    ASSERT_EQ(cut_draw.firstVertex, whole_draw.vertexCount);
+    ASSERT_EQ(whole_draw.vertexCount % 3, 0u);
+    const std::uint32_t whole = whole_draw.vertexCount / 3, cut = cut_draw.vertexCount / 3;
+    ASSERT_LE(whole + cut, pieces);
+    whole_total += whole, cut_total += cut;
+    const auto list = drawn.subspan(std::size_t{s} * pieces, whole + cut);
+    std::vector<int> path(pieces, 0);  // 0 not drawn, 1 whole, 2 cut
+    for (std::uint32_t k = 0; k < whole + cut; ++k) {
+      ASSERT_LT(list[k], pieces);
+      EXPECT_EQ(path[list[k]], 0) << "piece " << list[k] << " listed twice for shooter " << s;
+      path[list[k]] = k < whole ? 1 : 2;
+      if (k > 0 && k != whole) EXPECT_LT(list[k - 1], list[k]) << "shooter " << s << ": the list left the mesh's order";
+    }
+    const auto& [eye, ax, ay, az] = frames[s];
+    for (std::uint32_t t = 0; t < pieces; ++t) {
+      if (s == kShooters - 1) {
+        EXPECT_EQ(path[t], 1) << "a directional light's map bends nothing: piece " << t;
+        continue;
+      }
+      std::array<std::array<double, 3>, 3> d;
+      double lowest = 1e30, highest = -1e30;
+      for (int k = 0; k < 3; ++k) {
+        const VisibilityVertex& v = corners[3 * t + k];
+        const double rel[3] = {v.x - eye[0], v.y - eye[1], v.z - eye[2]};
+        const double local[3] = {rel[0] * ax[0] + rel[1] * ax[1] + rel[2] * ax[2], rel[0] * ay[0] + rel[1] * ay[1] + rel[2] * ay[2],
+                                 rel[0] * az[0] + rel[1] * az[1] + rel[2] * az[2]};
+        const double r = std::sqrt(local[0] * local[0] + local[1] * local[1] + local[2] * local[2]);
+        for (int a = 0; a < 3; ++a) d[k][a] = local[a] / r;
+        lowest = std::min(lowest, local[2]), highest = std::max(highest, local[2]);
+      }
+      double widest = 0;
+      for (int k = 0; k < 3; ++k) {
+        const auto& p = d[k];
+        const auto& q = d[(k + 1) % 3];
+        widest = std::max(widest, std::acos(std::clamp(p[0] * q[0] + p[1] * q[1] + p[2] * q[2], -1.0, 1.0)));
+      }
+      // Wholly behind: left out, or drawn whole in a far cluster that crosses the plane (the
+      // clipper removes it); never sent to be cut.
+      if (highest < -1e-4) EXPECT_NE(path[t], 2) << "shooter " << s << ": piece " << t << " lies wholly behind the plane";
+      behind_drawn += highest < -1e-4 && path[t] != 0;
+      behind += highest < -1e-4;
+      if (highest > 1e-4) EXPECT_NE(path[t], 0) << "shooter " << s << ": piece " << t << " reaches in front and was left out";
+      if (path[t] != 0 && widest > 1.001 * max_edge_angle)
+        EXPECT_EQ(path[t], 2) << "shooter " << s << ": piece " << t << " spans " << widest << " rad and was drawn whole";
+    }
+  }
+  // Both paths and the culling were exercised.
+  EXPECT_GT(cut_total, 100u);
+  EXPECT_GT(whole_total, 1000u);
+  EXPECT_LT(whole_total + cut_total, kShooters * pieces);
+  EXPECT_LT(behind_drawn, behind / 4) << "most pieces behind the shooters' planes are left out";
 }
 
 }  // namespace

@@ -52,8 +52,9 @@ class DescriptorSet {
 vk::raii::PipelineLayout make_pipeline_layout(const Context& context, const DescriptorSet& set, vk::ShaderStageFlags push_stages,
                                               std::uint32_t push_size);
 
-// A compute pipeline from embedded SPIR-V.
+// A compute pipeline from embedded SPIR-V; `specialization` sets its constant_id values.
 vk::raii::Pipeline make_compute_pipeline(const Context& context, const vk::raii::PipelineLayout& layout,
-                                         std::span<const std::uint32_t> spirv);
+                                         std::span<const std::uint32_t> spirv,
+                                         const vk::SpecializationInfo* specialization = nullptr);
 
 }  // namespace radbake::gpu

@@ -1,6 +1,7 @@
 #include "visibility.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <limits>
 
@@ -9,9 +10,25 @@
 #include "shaders/visibility.tesc.h"
 #include "shaders/visibility.tese.h"
 #include "shaders/visibility.vert.h"
+#include "shaders/visibility_scan.comp.h"
+#include "shaders/visibility_sort.comp.h"
+#include "shaders/visibility_whole.vert.h"
 
 namespace radbake::gpu {
 namespace {
+
+// Under AddressSanitizer one lavapipe draw with tessellation costs the square of its triangle
+// count (measured: ManyEmitters' 2080 triangles, 600+ s as one draw, 17 s in draws of 128): the
+// tessellation stage appears to grow its output buffer patch by patch, and ASan's realloc always
+// copies where glibc's remaps. Sanitized builds therefore split each list into draws of 128
+// pieces; other builds draw each list at once, since each extra draw costs lavapipe about 20 us
+// (the same test, 3.3 s against 3.8 s).
+#if defined(__SANITIZE_ADDRESS__)
+constexpr std::uint32_t kPiecesPerDraw = 128;
+#else
+constexpr std::uint32_t kPiecesPerDraw = std::numeric_limits<std::uint32_t>::max();
+#endif
+
 
 vk::raii::ImageView make_view(const Context& context, vk::Image image, vk::Format format, vk::ImageAspectFlags aspect,
                               vk::ImageViewType type, std::uint32_t first_layer, std::uint32_t layer_count) {
@@ -33,24 +50,78 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
     : resolution_(resolution),
       layers_(layers),
       max_edge_angle_(max_edge_angle),
-      vertex_count_(static_cast<std::uint32_t>(vertices.size())),
+      piece_count_(static_cast<std::uint32_t>(vertices.size() / 3)),
+      cluster_count_((piece_count_ + SORT_CLUSTER_PIECES - 1) / SORT_CLUSTER_PIECES),
+      sort_groups_(std::max<std::uint32_t>((cluster_count_ + VISIBILITY_SORT_GROUP_SIZE - 1) / VISIBILITY_SORT_GROUP_SIZE, 1)),
+      pieces_per_draw_(std::clamp<std::uint32_t>(piece_count_, 1, kPiecesPerDraw)),
+      draws_per_list_(std::max<std::uint32_t>((piece_count_ + pieces_per_draw_ - 1) / pieces_per_draw_, 1)),
       set_(context, "visibility",
            {{vk::ShaderStageFlagBits::eVertex, visibility_vert_spv},
+            {vk::ShaderStageFlagBits::eVertex, visibility_whole_vert_spv},
             {vk::ShaderStageFlagBits::eTessellationControl, visibility_tesc_spv},
             {vk::ShaderStageFlagBits::eTessellationEvaluation, visibility_tese_spv},
-            {vk::ShaderStageFlagBits::eFragment, visibility_frag_spv}}) {
+            {vk::ShaderStageFlagBits::eFragment, visibility_frag_spv}}),
+      sort_set_(context, "visibility sort",
+                {{vk::ShaderStageFlagBits::eCompute, visibility_sort_comp_spv}, {vk::ShaderStageFlagBits::eCompute, visibility_scan_comp_spv}}) {
   if (layers == 0 || layers > GPU_MAX_BATCH) throw VulkanError("visibility: batch must be 1 to 32 shooters");
   const auto& device = context.device();
-  vertices_ = context.create_buffer(std::max<std::size_t>(vertices.size_bytes(), 16), vk::BufferUsageFlagBits::eVertexBuffer);
-  if (!vertices.empty()) std::memcpy(vertices_.mapped, vertices.data(), vertices.size_bytes());
+  corners_ = context.create_buffer(std::max<std::size_t>(vertices.size_bytes(), 16));
+  if (!vertices.empty()) std::memcpy(corners_.mapped, vertices.data(), vertices.size_bytes());
   const std::size_t triangle_count = planes.size() / 4;
   planes_ = context.create_buffer(std::max<std::size_t>(planes.size_bytes(), 16));
   if (!planes.empty()) std::memcpy(planes_.mapped, planes.data(), planes.size_bytes());
   visible_mask_ = context.create_buffer(std::max<std::size_t>(triangle_count, 1) * sizeof(std::uint32_t),
                                         vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eTransferDst);
+  // Per layer: a list as long as the mesh, the sort's workgroup counts and offsets, and two lists'
+  // indirect draws.
+  drawn_pieces_ = context.create_buffer(std::size_t{layers} * std::max<std::uint32_t>(piece_count_, 1) * sizeof(std::uint32_t));
+  group_counts_ = context.create_buffer(std::size_t{layers} * sort_groups_ * 2 * sizeof(std::uint32_t));
+  group_offsets_ = context.create_buffer(std::size_t{layers} * sort_groups_ * 2 * sizeof(std::uint32_t));
+  draws_ = context.create_buffer(std::size_t{layers} * 2 * draws_per_list_ * sizeof(vk::DrawIndirectCommand),
+                                 vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eIndirectBuffer);
   set_.write_buffer(0, shooters);
   set_.write_buffer(1, visible_mask_);
   set_.write_buffer(2, planes_);
+  set_.write_buffer(3, corners_);
+  set_.write_buffer(4, drawn_pieces_);
+  // Each cluster's bounding sphere (the box's centre, and the farthest corner from it) and its
+  // longest edge, for the sort's whole-cluster tests.
+  cluster_bounds_ = context.create_buffer(std::max<std::uint32_t>(cluster_count_, 1) * 8 * sizeof(float));
+  auto bounds = cluster_bounds_.as<float>();
+  for (std::uint32_t c = 0; c < cluster_count_; ++c) {
+    const std::size_t first = std::size_t{c} * SORT_CLUSTER_PIECES * 3;
+    const auto corners = vertices.subspan(first, std::min<std::size_t>(SORT_CLUSTER_PIECES * 3, vertices.size() - first));
+    const auto at = [](const VisibilityVertex& v) { return std::array<float, 3>{v.x, v.y, v.z}; };
+    const auto distance = [](const std::array<float, 3>& a, const std::array<float, 3>& b) {
+      return std::sqrt((a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) + (a[2] - b[2]) * (a[2] - b[2]));
+    };
+    std::array<float, 3> low = at(corners[0]), high = low;
+    for (const VisibilityVertex& v : corners)
+      for (int a = 0; a < 3; ++a) low[a] = std::min(low[a], at(v)[a]), high[a] = std::max(high[a], at(v)[a]);
+    const std::array<float, 3> centre = {0.5f * (low[0] + high[0]), 0.5f * (low[1] + high[1]), 0.5f * (low[2] + high[2])};
+    float radius = 0, longest = 0;
+    for (std::size_t k = 0; k < corners.size(); ++k) {
+      radius = std::max(radius, distance(at(corners[k]), centre));
+      longest = std::max(longest, distance(at(corners[k]), at(corners[k - k % 3 + (k + 1) % 3])));
+    }
+    const std::array<float, 8> record = {centre[0], centre[1], centre[2], radius, longest, 0, 0, 0};
+    std::copy(record.begin(), record.end(), bounds.begin() + 8 * c);
+  }
+  sort_set_.write_buffer(8, cluster_bounds_);
+  sort_set_.write_buffer(0, shooters);
+  sort_set_.write_buffer(3, corners_);
+  sort_set_.write_buffer(4, drawn_pieces_);
+  sort_set_.write_buffer(5, group_counts_);
+  sort_set_.write_buffer(6, group_offsets_);
+  sort_set_.write_buffer(7, draws_);
+  sort_layout_ = make_pipeline_layout(context, sort_set_, vk::ShaderStageFlagBits::eCompute, sizeof(VisibilitySortPush));
+  const std::uint32_t write_lists = 1;
+  const vk::SpecializationMapEntry write_entry{.constantID = 0, .offset = 0, .size = sizeof(std::uint32_t)};
+  const vk::SpecializationInfo write_spec{.mapEntryCount = 1, .pMapEntries = &write_entry, .dataSize = sizeof(write_lists),
+                                          .pData = &write_lists};
+  sort_count_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_sort_comp_spv);
+  sort_write_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_sort_comp_spv, &write_spec);
+  scan_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_scan_comp_spv);
 
   // Depth only orders the fragments; the receivers read the id map (and the triangles' planes).
   depth_ = context.create_image(kDepthFormat, resolution, resolution, layers, vk::ImageUsageFlagBits::eDepthStencilAttachment);
@@ -104,25 +175,24 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
 
   pipeline_layout_ = make_pipeline_layout(context, set_, kPushStages, sizeof(VisibilityPush));
   const vk::raii::ShaderModule vertex_shader = context.create_shader(visibility_vert_spv);
+  const vk::raii::ShaderModule whole_vertex_shader = context.create_shader(visibility_whole_vert_spv);
   const vk::raii::ShaderModule control_shader = context.create_shader(visibility_tesc_spv);
   const vk::raii::ShaderModule evaluation_shader = context.create_shader(visibility_tese_spv);
   const vk::raii::ShaderModule fragment_shader = context.create_shader(visibility_frag_spv);
-  const std::array<vk::PipelineShaderStageCreateInfo, 4> stages = {
+  const std::array<vk::PipelineShaderStageCreateInfo, 4> cut_stages = {
       vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eVertex, .module = *vertex_shader, .pName = "main"},
       vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eTessellationControl, .module = *control_shader, .pName = "main"},
       vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eTessellationEvaluation, .module = *evaluation_shader,
                                         .pName = "main"},
       vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eFragment, .module = *fragment_shader, .pName = "main"}};
-  const vk::VertexInputBindingDescription binding{.binding = 0, .stride = sizeof(VisibilityVertex), .inputRate = vk::VertexInputRate::eVertex};
-  const std::array<vk::VertexInputAttributeDescription, 2> attributes = {
-      vk::VertexInputAttributeDescription{.location = 0, .binding = 0, .format = vk::Format::eR32G32B32Sfloat, .offset = 0},
-      vk::VertexInputAttributeDescription{.location = 1, .binding = 0, .format = vk::Format::eR32Uint,
-                                          .offset = offsetof(VisibilityVertex, triangle)}};
-  const vk::PipelineVertexInputStateCreateInfo vertex_input{.vertexBindingDescriptionCount = 1, .pVertexBindingDescriptions = &binding,
-                                                            .vertexAttributeDescriptionCount = attributes.size(),
-                                                            .pVertexAttributeDescriptions = attributes.data()};
-  // Each scene triangle is one 3-point patch, cut per shooter by visibility.tesc.glsl.
-  const vk::PipelineInputAssemblyStateCreateInfo assembly{.topology = vk::PrimitiveTopology::ePatchList};
+  const std::array<vk::PipelineShaderStageCreateInfo, 2> whole_stages = {
+      vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eVertex, .module = *whole_vertex_shader, .pName = "main"},
+      cut_stages[3]};
+  // The vertex shaders pull their corners from storage buffers (visibility_pull.h).
+  const vk::PipelineVertexInputStateCreateInfo vertex_input{};
+  // The cut path: each piece one 3-point patch, cut per shooter by visibility.tesc.glsl.
+  const vk::PipelineInputAssemblyStateCreateInfo patches{.topology = vk::PrimitiveTopology::ePatchList};
+  const vk::PipelineInputAssemblyStateCreateInfo triangles{.topology = vk::PrimitiveTopology::eTriangleList};
   const vk::PipelineTessellationStateCreateInfo tessellation{.patchControlPoints = 3};
   const vk::Viewport viewport{.x = 0, .y = 0, .width = float(resolution), .height = float(resolution), .minDepth = 0, .maxDepth = 1};
   const vk::Rect2D scissor{.offset = {0, 0}, .extent = {resolution, resolution}};
@@ -136,14 +206,19 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
                                                             .depthCompareOp = vk::CompareOp::eLess};
   const vk::PipelineColorBlendAttachmentState blend_attachment{.blendEnable = VK_FALSE, .colorWriteMask = vk::ColorComponentFlagBits::eR};
   const vk::PipelineColorBlendStateCreateInfo blend{.attachmentCount = 1, .pAttachments = &blend_attachment};
-  pipeline_ = vk::raii::Pipeline(device, nullptr,
-                                 vk::GraphicsPipelineCreateInfo{.stageCount = stages.size(), .pStages = stages.data(),
-                                                                .pVertexInputState = &vertex_input, .pInputAssemblyState = &assembly,
-                                                                .pTessellationState = &tessellation,
-                                                                .pViewportState = &viewport_state, .pRasterizationState = &raster,
-                                                                .pMultisampleState = &multisample, .pDepthStencilState = &depth_state,
-                                                                .pColorBlendState = &blend, .layout = *pipeline_layout_,
-                                                                .renderPass = *render_pass_, .subpass = 0});
+  vk::GraphicsPipelineCreateInfo info{.stageCount = cut_stages.size(), .pStages = cut_stages.data(),
+                                      .pVertexInputState = &vertex_input, .pInputAssemblyState = &patches,
+                                      .pTessellationState = &tessellation,
+                                      .pViewportState = &viewport_state, .pRasterizationState = &raster,
+                                      .pMultisampleState = &multisample, .pDepthStencilState = &depth_state,
+                                      .pColorBlendState = &blend, .layout = *pipeline_layout_,
+                                      .renderPass = *render_pass_, .subpass = 0};
+  cut_pipeline_ = vk::raii::Pipeline(device, nullptr, info);
+  info.stageCount = whole_stages.size();
+  info.pStages = whole_stages.data();
+  info.pInputAssemblyState = &triangles;
+  info.pTessellationState = nullptr;
+  whole_pipeline_ = vk::raii::Pipeline(device, nullptr, info);
   sampler_ = vk::raii::Sampler(device, vk::SamplerCreateInfo{.magFilter = vk::Filter::eNearest, .minFilter = vk::Filter::eNearest,
                                                              .mipmapMode = vk::SamplerMipmapMode::eNearest,
                                                              .addressModeU = vk::SamplerAddressMode::eClampToEdge,
@@ -165,18 +240,38 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   });
 }
 
-// Under AddressSanitizer one lavapipe draw with tessellation costs the square of its triangle
-// count (measured: ManyEmitters' 2080 triangles, 600+ s as one draw, 17 s in draws of 128): the
-// tessellation stage appears to grow its output buffer patch by patch, and ASan's realloc always
-// copies where glibc's remaps. Sanitized builds therefore draw in chunks; other builds draw once,
-// since each extra draw costs lavapipe about 20 us (the same test, 3.3 s against 3.8 s).
-#if defined(__SANITIZE_ADDRESS__)
-constexpr std::uint32_t kVerticesPerDraw = 3 * 128;
-#else
-constexpr std::uint32_t kVerticesPerDraw = std::numeric_limits<std::uint32_t>::max();
-#endif
+void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const {
+  // The previous batch's draws read the lists and the draw commands: rewrite them only after.
+  const vk::MemoryBarrier before{.srcAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eIndirectCommandRead,
+                                 .dstAccessMask = vk::AccessFlagBits::eShaderWrite};
+  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eDrawIndirect | vk::PipelineStageFlagBits::eVertexShader,
+                      vk::PipelineStageFlagBits::eComputeShader, {}, before, nullptr, nullptr);
+  // A margin of 1% on a cluster's angle keeps float rounding from calling whole a cluster whose
+  // pieces the tessellation stages would have cut.
+  const VisibilitySortPush push{.piece_count = piece_count_, .group_count = sort_groups_,
+                                .max_chord2 = 4 * std::sin(0.5f * max_edge_angle_) * std::sin(0.5f * max_edge_angle_),
+                                .whole_angle = 0.99f * max_edge_angle_, .pieces_per_draw = pieces_per_draw_,
+                                .draws_per_list = draws_per_list_, .pad0 = 0, .pad1 = 0};
+  const vk::MemoryBarrier step{.srcAccessMask = vk::AccessFlagBits::eShaderWrite, .dstAccessMask = vk::AccessFlagBits::eShaderRead};
+  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *sort_layout_, 0, sort_set_.set(), nullptr);
+  cmd.pushConstants<VisibilitySortPush>(*sort_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *sort_count_pipeline_);
+  cmd.dispatch(sort_groups_, shooter_count, 1);
+  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eComputeShader, {}, step, nullptr, nullptr);
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *scan_pipeline_);
+  cmd.dispatch(shooter_count, 1, 1);
+  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eComputeShader, {}, step, nullptr, nullptr);
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *sort_write_pipeline_);
+  cmd.dispatch(sort_groups_, shooter_count, 1);
+  const vk::MemoryBarrier lists_ready{.srcAccessMask = vk::AccessFlagBits::eShaderWrite,
+                                      .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eIndirectCommandRead};
+  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader,
+                      vk::PipelineStageFlagBits::eDrawIndirect | vk::PipelineStageFlagBits::eVertexShader, {}, lists_ready, nullptr,
+                      nullptr);
+}
 
 void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const {
+  shooter_count = std::min(shooter_count, layers_);
   // The previous batch's receivers read the mask: clear it only after they are done.
   const vk::MemoryBarrier before_clear{.srcAccessMask = vk::AccessFlagBits::eShaderRead, .dstAccessMask = vk::AccessFlagBits::eTransferWrite};
   cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eTransfer, {}, before_clear, nullptr, nullptr);
@@ -184,22 +279,26 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
   const vk::MemoryBarrier after_clear{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
                                       .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
   cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eFragmentShader, {}, after_clear, nullptr, nullptr);
+  if (shooter_count > 0) record_sort(cmd, shooter_count);
 
   const std::array<vk::ClearValue, 2> clears = {vk::ClearValue{.color = {.uint32 = std::array<std::uint32_t, 4>{0xffffffffu, 0, 0, 0}}},
                                                 vk::ClearValue{.depthStencil = {.depth = 1.0f, .stencil = 0}}};
-  const vk::DeviceSize offset = 0;
-  for (std::uint32_t slot = 0; slot < shooter_count && slot < layers_; ++slot) {
+  constexpr vk::DeviceSize kDrawStride = sizeof(vk::DrawIndirectCommand);
+  for (std::uint32_t slot = 0; slot < shooter_count; ++slot) {
     cmd.beginRenderPass(vk::RenderPassBeginInfo{.renderPass = *render_pass_, .framebuffer = *framebuffers_[slot],
                                                 .renderArea = {.offset = {0, 0}, .extent = {resolution_, resolution_}},
                                                 .clearValueCount = clears.size(), .pClearValues = clears.data()},
                         vk::SubpassContents::eInline);
-    cmd.bindPipeline(vk::PipelineBindPoint::eGraphics, *pipeline_);
     cmd.bindDescriptorSets(vk::PipelineBindPoint::eGraphics, *pipeline_layout_, 0, set_.set(), nullptr);
-    const VisibilityPush push{.slot = slot, .map_resolution = resolution_, .max_edge_angle = max_edge_angle_, .pad0 = 0};
+    const VisibilityPush push{.slot = slot, .map_resolution = resolution_, .max_edge_angle = max_edge_angle_, .piece_count = piece_count_};
     cmd.pushConstants<VisibilityPush>(*pipeline_layout_, kPushStages, 0, push);
-    cmd.bindVertexBuffers(0, *vertices_.buffer, offset);
-    for (std::uint32_t first = 0; first < vertex_count_; first += kVerticesPerDraw)
-      cmd.draw(std::min(kVerticesPerDraw, vertex_count_ - first), 1, first, 0);
+    // The whole pieces, then the cut ones: each list's draws as visibility_scan.comp.glsl wrote them.
+    const std::array<const vk::raii::Pipeline*, 2> paths = {&whole_pipeline_, &cut_pipeline_};
+    for (std::uint32_t list = 0; list < 2; ++list) {
+      cmd.bindPipeline(vk::PipelineBindPoint::eGraphics, **paths[list]);
+      for (std::uint32_t d = 0; d < draws_per_list_; ++d)
+        cmd.drawIndirect(*draws_.buffer, ((slot * 2 + list) * draws_per_list_ + d) * kDrawStride, 1, kDrawStride);
+    }
     cmd.endRenderPass();
   }
   // The fragment shader's mask writes, for the receivers.

@@ -1,6 +1,9 @@
-// The visibility pass (shaders/visibility.{vert,frag}.glsl): for each shooter of a batch, the
-// scene rendered through the stereographic projection of the shooter's hemisphere into one layer
-// of a triangle-id + depth array image, and the shooter's bit set in a visible-triangle mask.
+// The visibility pass (shaders/visibility*.glsl): for each shooter of a batch, the scene rendered
+// through the stereographic projection of the shooter's hemisphere into one layer of a
+// triangle-id + depth array image, and the shooter's bit set in a visible-triangle mask. A sort
+// (visibility_sort.comp.glsl, visibility_scan.comp.glsl) first lists per shooter the pieces its
+// map draws: none wholly behind the shooter's plane, and only those with an edge that bends
+// through the tessellation stages; the rest are drawn whole, which costs lavapipe a quarter.
 #pragma once
 
 #include <span>
@@ -19,13 +22,13 @@ struct VisibilityVertex {
 class VisibilityPass {
  public:
   // `shooters` holds up to `layers` Shooter structs; `planes` one vec4 (unit normal, n . p) per
-  // scene triangle, which also sizes the mask. `vertices` is a triangle list; each triangle is
-  // cut, per shooter, until no edge segment subtends more than `max_edge_angle` radians.
+  // scene triangle, which also sizes the mask. `vertices` is a triangle list (its pieces); each
+  // piece is cut, per shooter, until no edge segment subtends more than `max_edge_angle` radians.
   VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
                  std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle);
 
-  // Clears the mask and renders shooters 0 .. shooter_count-1, then makes the maps and the mask
-  // visible to compute shaders.
+  // Clears the mask, sorts the pieces and renders shooters 0 .. shooter_count-1, then makes the
+  // maps and the mask visible to compute shaders.
   void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const;
 
   const Buffer& visible_mask() const { return visible_mask_; }
@@ -33,28 +36,37 @@ class VisibilityPass {
   vk::ImageView id_view() const { return *id_array_view_; }
   vk::Sampler sampler() const { return *sampler_; }
   std::uint32_t resolution() const { return resolution_; }
-  std::uint32_t vertex_count() const { return vertex_count_; }
+  std::uint32_t piece_count() const { return piece_count_; }
+  // What the last batch's sort listed (for tests): per slot, the WHOLE then the CUT pieces, and
+  // per slot and list `draws_per_list()` VkDrawIndirectCommand.
+  const Buffer& drawn_pieces() const { return drawn_pieces_; }
+  const Buffer& draws() const { return draws_; }
+  std::uint32_t draws_per_list() const { return draws_per_list_; }
 
   static constexpr vk::Format kDepthFormat = vk::Format::eD32Sfloat;
   static constexpr vk::Format kIdFormat = vk::Format::eR32Uint;
-  // Every stage reads the shooter (binding 0) and the push constants.
+  // The graphics stages read the shooter (binding 0) and the push constants.
   static constexpr vk::ShaderStageFlags kPushStages = vk::ShaderStageFlagBits::eVertex | vk::ShaderStageFlagBits::eTessellationControl |
                                                       vk::ShaderStageFlagBits::eTessellationEvaluation |
                                                       vk::ShaderStageFlagBits::eFragment;
 
  private:
+  void record_sort(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const;
+
   std::uint32_t resolution_, layers_;
   float max_edge_angle_;
-  std::uint32_t vertex_count_;
-  DescriptorSet set_;
-  Buffer vertices_, planes_, visible_mask_;
+  std::uint32_t piece_count_, cluster_count_, sort_groups_, pieces_per_draw_, draws_per_list_;
+  DescriptorSet set_, sort_set_;
+  Buffer corners_, planes_, visible_mask_;
+  Buffer cluster_bounds_, drawn_pieces_, group_counts_, group_offsets_, draws_;
   Context::Image depth_, id_;
   vk::raii::ImageView id_array_view_ = nullptr;
   std::vector<vk::raii::ImageView> layer_views_;
   std::vector<vk::raii::Framebuffer> framebuffers_;
   vk::raii::RenderPass render_pass_ = nullptr;
-  vk::raii::PipelineLayout pipeline_layout_ = nullptr;
-  vk::raii::Pipeline pipeline_ = nullptr;
+  vk::raii::PipelineLayout pipeline_layout_ = nullptr, sort_layout_ = nullptr;
+  vk::raii::Pipeline whole_pipeline_ = nullptr, cut_pipeline_ = nullptr;
+  vk::raii::Pipeline sort_count_pipeline_ = nullptr, sort_write_pipeline_ = nullptr, scan_pipeline_ = nullptr;
   vk::raii::Sampler sampler_ = nullptr;
 };
 
