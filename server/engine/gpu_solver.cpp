@@ -56,11 +56,26 @@ std::vector<gpu::VisibilityVertex> tessellate(const Scene& scene, double max_edg
   return out;
 }
 
-Buffer upload(const gpu::Context& context, std::size_t count, const std::function<gpu::vec4(std::size_t)>& value) {
-  Buffer buffer = context.create_buffer(std::max<std::size_t>(count, 1) * sizeof(gpu::vec4));
-  auto out = buffer.as<gpu::vec4>();
-  for (std::size_t i = 0; i < count; ++i) out[i] = value(i);
+Buffer upload(const gpu::Context& context, std::size_t count, const std::function<gpu::vec4(std::size_t)>& value, gpu::Memory memory) {
+  Buffer buffer = context.create_buffer(std::max<std::size_t>(count, 1) * sizeof(gpu::vec4), vk::BufferUsageFlagBits::eStorageBuffer, memory);
+  std::vector<gpu::vec4> values(count);
+  for (std::size_t i = 0; i < count; ++i) values[i] = value(i);
+  context.upload(buffer, std::span<const gpu::vec4>(values));
   return buffer;
+}
+
+template <typename T>
+Buffer upload_values(const gpu::Context& context, std::span<const T> values, gpu::Memory memory) {
+  Buffer buffer = context.create_buffer(std::max<std::size_t>(values.size_bytes(), 16), vk::BufferUsageFlagBits::eStorageBuffer, memory);
+  context.upload(buffer, values);
+  return buffer;
+}
+
+// gpu.memory: auto puts the large buffers in device memory on a discrete GPU only.
+gpu::Memory memory_for(const Settings& settings, const gpu::Context& context) {
+  if (settings.gpu_memory == "device") return gpu::Memory::device;
+  if (settings.gpu_memory == "host") return gpu::Memory::host;
+  return context.discrete() ? gpu::Memory::device : gpu::Memory::host;
 }
 
 }  // namespace
@@ -73,6 +88,10 @@ struct GpuSolver::Impl {
   gpu::Context& context;
   std::uint32_t element_count;
   std::uint32_t batch;
+  gpu::Memory memory;  // of the per-element and per-triangle buffers (gpu.memory)
+  // Unshot radiosity the host has taken for the batch being built: zeroed in device memory at the
+  // start of the next submission (in host memory at once).
+  std::vector<std::uint32_t> unshot_to_clear;
   // Every position the GPU sees is relative to the centre of the scene's bounds, in float: a
   // scene 1e5 m from the world origin then keeps the precision it has at the origin (float's
   // step there is 8 mm), and moving a scene changes nothing the GPU computes.
@@ -114,38 +133,35 @@ struct GpuSolver::Impl {
         plan(std::move(effect_plan)),
         context(pick(given, st)),
         element_count(static_cast<std::uint32_t>(e.size())),
-        batch(static_cast<std::uint32_t>(st.gpu_batch)) {
+        batch(static_cast<std::uint32_t>(st.gpu_batch)),
+        memory(memory_for(st, context)) {
     if (element_count == 0) throw SceneError("the scene has no surface that covers a lightmap texel");
     origin = (scene.bounds_min + scene.bounds_max) * 0.5;
     eye_offset = surface_offset(scene);
     depth_range = 2 * std::max(scene.diagonal(), 1e-6) + 4 * eye_offset;
 
     const auto& el = elements;
-    buffers.position_area = upload(context, element_count, [&](std::size_t i) { return v4(el.position(i) - origin, el.area[i]); });
-    buffers.normal_sided = upload(context, element_count, [&](std::size_t i) { return v4(el.normal(i), el.two_sided[i] ? 1 : 0); });
-    buffers.reflectance = upload(context, element_count, [&](std::size_t i) { return v4(el.reflectance(i), 0); });
+    buffers.position_area = upload(context, element_count, [&](std::size_t i) { return v4(el.position(i) - origin, el.area[i]); }, memory);
+    buffers.normal_sided = upload(context, element_count, [&](std::size_t i) { return v4(el.normal(i), el.two_sided[i] ? 1 : 0); }, memory);
+    buffers.reflectance = upload(context, element_count, [&](std::size_t i) { return v4(el.reflectance(i), 0); }, memory);
     // Radiosity and unshot start at the emission; irradiance and the compensations at zero.
-    buffers.radiosity = upload(context, element_count, [&](std::size_t i) { return v4(el.emission(i), 0); });
+    buffers.radiosity = upload(context, element_count, [&](std::size_t i) { return v4(el.emission(i), 0); }, memory);
     // An emitter that reaches nothing (the effect plan's receivers rule) is never shot.
     std::vector<std::uint8_t> shoots(element_count, 1);
     for (std::uint32_t i : plan.unreaching_emitters) shoots[i] = 0;
-    buffers.unshot = upload(context, element_count, [&](std::size_t i) { return shoots[i] ? v4(el.emission(i), 0) : gpu::vec4{0, 0, 0, 0}; });
+    buffers.unshot = upload(context, element_count, [&](std::size_t i) { return shoots[i] ? v4(el.emission(i), 0) : gpu::vec4{0, 0, 0, 0}; }, memory);
     const auto zero = [](std::size_t) { return gpu::vec4{0, 0, 0, 0}; };
-    buffers.irradiance = upload(context, element_count, zero);
-    buffers.irradiance_compensation = upload(context, element_count, zero);
-    buffers.radiosity_compensation = upload(context, element_count, zero);
-    buffers.triangle = context.create_buffer(element_count * sizeof(std::uint32_t));
-    std::memcpy(buffers.triangle.mapped, el.triangle.data(), element_count * sizeof(std::uint32_t));
-    buffers.area = context.create_buffer(element_count * sizeof(float));
-    std::memcpy(buffers.area.mapped, el.area.data(), element_count * sizeof(float));
+    buffers.irradiance = upload(context, element_count, zero, memory);
+    buffers.irradiance_compensation = upload(context, element_count, zero, memory);
+    buffers.radiosity_compensation = upload(context, element_count, zero, memory);
+    buffers.triangle = upload_values(context, std::span<const std::uint32_t>(el.triangle.data(), element_count), memory);
+    buffers.area = upload_values(context, std::span<const float>(el.area.data(), element_count), memory);
     shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter), vk::BufferUsageFlagBits::eUniformBuffer);
 
     const auto vertices = tessellate(scene, settings.gpu_max_edge * scene.diagonal(), origin);
     std::vector<float> planes;
-    buffers.triangle_width = context.create_buffer(std::max<std::size_t>(scene.triangles.size(), 1) * sizeof(float));
-    auto width = buffers.triangle_width.as<float>();
-    buffers.triangle_two_sided = context.create_buffer(std::max<std::size_t>(scene.triangles.size(), 1) * sizeof(std::uint32_t));
-    auto two_sided = buffers.triangle_two_sided.as<std::uint32_t>();
+    std::vector<float> width(scene.triangles.size());
+    std::vector<std::uint32_t> two_sided(scene.triangles.size());
     for (std::size_t t = 0; t < scene.triangles.size(); ++t) {
       const auto& p = scene.triangles[t].position;
       const Vec3 c = cross(p[1] - p[0], p[2] - p[0]);
@@ -156,19 +172,21 @@ struct GpuSolver::Impl {
       width[t] = static_cast<float>(length(c) / longest);  // 2 area / longest edge
       two_sided[t] = scene.materials[scene.triangles[t].material].double_sided ? 1u : 0u;
     }
+    buffers.triangle_width = upload_values(context, std::span<const float>(width), memory);
+    buffers.triangle_two_sided = upload_values(context, std::span<const std::uint32_t>(two_sided), memory);
     visibility = std::make_unique<gpu::VisibilityPass>(context, vertices, planes,
                                                        static_cast<std::uint32_t>(settings.gpu_visibility_resolution), map_layers(), shooters,
-                                                       static_cast<float>(settings.gpu_max_edge_angle_deg * std::numbers::pi / 180));
+                                                       static_cast<float>(settings.gpu_max_edge_angle_deg * std::numbers::pi / 180), memory);
     std::vector<std::uint32_t> receiver_list;
     for (std::uint32_t j = 0; j < element_count; ++j)
       if (plan.receiver(j)) receiver_list.push_back(j);
-    receivers = std::make_unique<gpu::ReceiverPass>(context, shooters, buffers, element_count, map_layers(), *visibility, receiver_list);
+    receivers = std::make_unique<gpu::ReceiverPass>(context, shooters, buffers, element_count, map_layers(), *visibility, receiver_list, memory);
     shot_scale = std::make_unique<gpu::ShotScalePass>(context, shooters, *receivers, *visibility, buffers.triangle_two_sided, map_layers(),
                                                       settings.solver_normalize_shots);
     shot_apply = std::make_unique<gpu::ShotApplyPass>(context, shooters, buffers, element_count, *receivers, *shot_scale);
     if (settings.solver_patch_size > 1) {
       build_patches();
-      patch_power = std::make_unique<gpu::PatchPowerPass>(context, buffers.unshot, buffers.area, patch_first, patch_members);
+      patch_power = std::make_unique<gpu::PatchPowerPass>(context, buffers.unshot, buffers.area, patch_first, patch_members, memory);
       selection = std::make_unique<gpu::UnshotPowerPass>(context, patch_power->patch_power(), patch_power->unit_area(),
                                                          patch_power->patch_count(), batch);
     } else {
@@ -202,17 +220,17 @@ struct GpuSolver::Impl {
   // and the sub-disks fill the rectangle with their second moments along its principal axes.
   // (A floor patch half under a box would otherwise shoot from under the box; a strip of texels
   // at a chart's edge would become a square hanging over the edge, behind the next wall.)
-  // Zeroes the members' unshot radiosity and returns the power shot.
-  double take_patch(std::uint32_t patch, std::vector<Shooter>& slots) {
-    auto unshot = buffers.unshot.as<gpu::vec4>();
+  // Returns the power shot (the caller zeroes the members' unshot radiosity).
+  // `unshot` holds the members' unshot radiosity, in patch_members order.
+  double take_patch(std::uint32_t patch, std::span<const gpu::vec4> unshot, std::vector<Shooter>& slots) {
     double area = 0, weight = 0;
     Vec3 centre{}, normal{}, power{};
     std::vector<std::pair<std::uint32_t, double>> active;  // member, its unshot power
     for (std::uint32_t k = patch_first[patch]; k < patch_first[patch + 1]; ++k) {
       const std::uint32_t i = patch_members[k];
       const double a = elements.area[i];
-      const Vec3 p = Vec3{unshot[i].x, unshot[i].y, unshot[i].z} * a;
-      unshot[i] = {0, 0, 0, 0};
+      const gpu::vec4 u = unshot[k - patch_first[patch]];
+      const Vec3 p = Vec3{u.x, u.y, u.z} * a;
       const double w = channel_sum(p);
       if (!(w > 0)) continue;
       active.push_back({i, w});
@@ -313,6 +331,7 @@ struct GpuSolver::Impl {
       if (*timestamps) cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, query);
     };
     context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
+      record_unshot_clears(cmd);
       if (*timestamps) {
         cmd.resetQueryPool(*timestamps, 0, kTimestamps);
         cmd.writeTimestamp(vk::PipelineStageFlagBits::eTopOfPipe, *timestamps, 0);
@@ -401,26 +420,82 @@ struct GpuSolver::Impl {
     if (!selection_fresh) run_batch(0);
   }
 
+  // The unshot radiosity of `indices` (the host's copy of it), and each one zeroed before the
+  // next submission's passes run.
+  std::vector<gpu::vec4> take_unshot(const std::vector<std::uint32_t>& indices) {
+    std::vector<gpu::Context::Region> regions;
+    for (std::uint32_t i : indices) {
+      if (!regions.empty() && regions.back().offset + regions.back().size == vk::DeviceSize{i} * sizeof(gpu::vec4))
+        regions.back().size += sizeof(gpu::vec4);
+      else
+        regions.push_back({.offset = vk::DeviceSize{i} * sizeof(gpu::vec4), .size = sizeof(gpu::vec4)});
+    }
+    const std::vector<std::byte> bytes = context.download_regions(buffers.unshot, regions);
+    std::vector<gpu::vec4> values(indices.size());
+    std::memcpy(values.data(), bytes.data(), bytes.size());
+    if (buffers.unshot.mapped) {
+      auto unshot = buffers.unshot.as<gpu::vec4>();
+      for (std::uint32_t i : indices) unshot[i] = {0, 0, 0, 0};  // host-coherent: visible to the next submission
+    } else {
+      unshot_to_clear.insert(unshot_to_clear.end(), indices.begin(), indices.end());
+    }
+    return values;
+  }
+
+  // Zeroes what take_unshot took, in device memory: one fill per run of consecutive elements.
+  void record_unshot_clears(const vk::raii::CommandBuffer& cmd) {
+    if (unshot_to_clear.empty()) return;
+    std::sort(unshot_to_clear.begin(), unshot_to_clear.end());
+    // The previous submission's passes are done (it was waited for); the fills go before this one's.
+    for (std::size_t k = 0; k < unshot_to_clear.size();) {
+      std::size_t end = k + 1;
+      while (end < unshot_to_clear.size() && unshot_to_clear[end] <= unshot_to_clear[end - 1] + 1) ++end;
+      const vk::DeviceSize first = unshot_to_clear[k], last = unshot_to_clear[end - 1];
+      cmd.fillBuffer(*buffers.unshot.buffer, first * sizeof(gpu::vec4), (last - first + 1) * sizeof(gpu::vec4), 0);
+      k = end;
+    }
+    unshot_to_clear.clear();
+    const vk::MemoryBarrier cleared{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
+                                    .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
+    cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eComputeShader, {}, cleared, nullptr, nullptr);
+  }
+
   bool shoot_next_batch() {
     if (!selection_fresh) run_batch(0);
-    auto unshot = buffers.unshot.as<gpu::vec4>();
-    std::vector<Shooter> slots;
-    double shot = 0;
+    // The candidates that fit the batch (a two-sided shooter takes two maps; it always fits an
+    // empty batch, since the maps hold two), then their unshot radiosity in one read.
+    std::vector<std::uint32_t> taken, members;
+    std::size_t slots_used = 0;
     for (const gpu::Brightest& candidate : selection->brightest_groups(batch)) {
       const std::uint32_t i = candidate.element;  // a patch when patch_power is on
       const bool two_sided = elements.two_sided[patch_power ? patch_members[patch_first[i]] : i] != 0;
-      // A two-sided shooter needs two maps: it always fits an empty batch (the maps hold two).
-      if (slots.size() + (two_sided ? 2 : 1) > (slots.empty() ? map_layers() : batch)) continue;
+      // A patch with nothing unshot takes no map (take_patch adds no shooter for it).
+      const std::size_t needs = patch_power && !(candidate.power > 0) ? 0 : two_sided ? 2 : 1;
+      if (needs > 0 && slots_used + needs > (slots_used == 0 ? map_layers() : batch)) continue;
+      slots_used += needs;
+      taken.push_back(i);
+      if (patch_power)
+        members.insert(members.end(), patch_members.begin() + patch_first[i], patch_members.begin() + patch_first[i + 1]);
+      else
+        members.push_back(i);
+    }
+    if (taken.empty()) return false;
+    const std::vector<gpu::vec4> unshot = take_unshot(members);
+    std::vector<Shooter> slots;
+    double shot = 0;
+    std::size_t at = 0;
+    for (const std::uint32_t i : taken) {
       if (patch_power) {
-        shot += take_patch(i, slots);  // the slots it takes: its active members' sidedness
-        solution.last.shots += patch_first[i + 1] - patch_first[i];
+        const std::uint32_t size = patch_first[i + 1] - patch_first[i];
+        shot += take_patch(i, std::span(unshot).subspan(at, size), slots);  // the slots it takes: its active members' sidedness
+        at += size;
+        solution.last.shots += size;
         continue;
       }
-      const gpu::vec4 u = unshot[i];
+      const gpu::vec4 u = unshot[at++];
       slots.push_back(element_shooter(i, 1, u));
-      if (two_sided) slots.push_back(element_shooter(i, -1, u));
+      if (elements.two_sided[i]) slots.push_back(element_shooter(i, -1, u));
       shot += (double(u.x) + u.y + u.z) * elements.area[i];
-      unshot[i] = {0, 0, 0, 0};  // host-coherent: visible to the next submission
       ++solution.last.shots;
     }
     if (slots.empty()) return false;
@@ -433,8 +508,8 @@ struct GpuSolver::Impl {
 
   EnergyBalance energy() const {
     EnergyBalance e = solution.energy;
-    const auto h = buffers.irradiance.as<const gpu::vec4>(), hc = buffers.irradiance_compensation.as<const gpu::vec4>();
-    const auto u = buffers.unshot.as<const gpu::vec4>();
+    const auto h = context.download<gpu::vec4>(buffers.irradiance), hc = context.download<gpu::vec4>(buffers.irradiance_compensation);
+    const auto u = context.download<gpu::vec4>(buffers.unshot);
     e.absorbed = e.unshot = e.unfollowed = 0;
     for (std::size_t j = 0; j < element_count; ++j) {
       const Vec3 rho = elements.reflectance(j);
@@ -451,8 +526,8 @@ struct GpuSolver::Impl {
   // the running sums lost), the sums less it, never below zero.
   std::vector<double> read_rgb(const Buffer& sums, const Buffer* compensation) const {
     std::vector<double> out(3 * element_count);
-    const auto v = sums.as<const gpu::vec4>();
-    const auto lost = compensation ? compensation->as<const gpu::vec4>() : std::span<const gpu::vec4>{};
+    const auto v = context.download<gpu::vec4>(sums);
+    const auto lost = compensation ? context.download<gpu::vec4>(*compensation) : std::vector<gpu::vec4>{};
     for (std::size_t j = 0; j < element_count; ++j) {
       const double rgb[3] = {v[j].x, v[j].y, v[j].z};
       const float lost_rgb[3] = {lost.empty() ? 0 : lost[j].x, lost.empty() ? 0 : lost[j].y, lost.empty() ? 0 : lost[j].z};

@@ -134,6 +134,13 @@ const std::vector<Field>& fields() {
       Field{"gpu.device",
             [](Settings& s, const std::string&, std::string_view text) { s.gpu_device = std::string(text); },
             [](const Settings& s) { return nlohmann::json(s.gpu_device); }},
+      Field{"gpu.memory",
+            [](Settings& s, const std::string& k, std::string_view text) {
+              if (text != "auto" && text != "host" && text != "device")
+                throw SettingsError(k, "'" + std::string(text) + "' is not auto, host or device");
+              s.gpu_memory = std::string(text);
+            },
+            [](const Settings& s) { return nlohmann::json(s.gpu_memory); }},
       number_field("gpu.batch", &Settings::gpu_batch, 1, 32),
       number_field("gpu.visibility_resolution", &Settings::gpu_visibility_resolution, 16, 4096),
       number_field("gpu.max_edge", &Settings::gpu_max_edge, 1e-3, 10.0),

@@ -56,6 +56,7 @@ struct Settings {
   EffectSwitch effects_receivers = EffectSwitch::automatic;        // auto or on (off is refused)
   // gpu.* (the vulkan backend)
   std::string gpu_device;                // name substring or index; empty: $RADBAKE_DEVICE, then the best
+  std::string gpu_memory = "auto";       // auto, host or device: where the large buffers live (gpu::Memory)
   int gpu_batch = 32;                    // shooters per pass (K)
   int gpu_visibility_resolution = 256;   // stereographic visibility map, pixels per side
   double gpu_max_edge = 0.5;             // projected triangles split to edges <= this x scene diagonal

@@ -186,6 +186,38 @@ TEST_F(GpuSolverTest, TwoSidedShootersFitBatchesOfOne) {
   EXPECT_NEAR(ceiling / floor, 1, 0.02);  // the setup is symmetric about y = 0.5
 }
 
+TEST_F(GpuSolverTest, DeviceMemoryGivesTheSameAnswerAsHostMemory) {
+  // gpu.memory=device keeps the large buffers out of the host's reach: uploads, read-backs and
+  // the selection's unshot edits all go through staging copies and fills (a discrete GPU's
+  // path, run here on lavapipe under validation). The same passes on the same numbers: the
+  // same answer to the bit, texel and patch shooters, lights of every kind, two-sided shooters.
+  SceneBuilder b;
+  const int white = b.add_material({.name = "white", .base_color = {0.6, 0.55, 0.5}});
+  const int shelf = b.add_material({.name = "shelf", .base_color = {0.4, 0.5, 0.6}, .double_sided = true});
+  const int lamp = b.add_material({.name = "lamp", .base_color = {0, 0, 0}, .emissive = {4, 3, 2}});
+  b.add_box_interior({0, 0, 0}, {1, 1, 1}, white);
+  b.add_quad({0.1, 0.3, 0.1}, {0.5, 0, 0}, {0, 0, 0.4}, shelf);
+  b.add_quad({0.4, 0.99, 0.4}, {0.2, 0, 0}, {0, 0, 0.2}, lamp);
+  b.add_light({.type = "point", .intensity = 0.5, .position = {0.7, 0.6, 0.5}});
+  b.add_light({.type = "spot", .intensity = 0.8, .position = {0.2, 0.8, 0.8}, .direction = normalize(Vec3{0.3, -1, 0})});
+  for (const char* patch : {"solver.patch_size=1", "solver.patch_size=4"}) {
+    const std::vector<std::string> common = {"lightmap.resolution=64", "lightmap.texels_per_meter=10", "solver.stop_residual=3e-2",
+                                             "gpu.visibility_resolution=64", patch};
+    auto host = common, device = common;
+    host.push_back("gpu.memory=host");
+    device.push_back("gpu.memory=device");
+    const BakeResult a = bake_on("vulkan", b, host), c = bake_on("vulkan", b, device);
+    ASSERT_EQ(a.solution.irradiance.size(), c.solution.irradiance.size());
+    EXPECT_EQ(a.solution.last.iteration, c.solution.last.iteration) << patch;
+    EXPECT_EQ(a.solution.last.shots, c.solution.last.shots) << patch;
+    std::size_t differ = 0;
+    for (std::size_t i = 0; i < a.solution.irradiance.size(); ++i) differ += a.solution.irradiance[i] != c.solution.irradiance[i];
+    EXPECT_EQ(differ, 0u) << patch << ": irradiance values differ between host and device memory";
+    for (std::size_t i = 0; i < a.solution.unshot.size(); ++i) ASSERT_EQ(a.solution.unshot[i], c.solution.unshot[i]) << patch << " " << i;
+    EXPECT_GT(a.solution.last.shots, 20) << patch;
+  }
+}
+
 TEST_F(GpuSolverTest, UnknownDeviceFailsTheBakeWithItsName) {
   SceneBuilder b;
   b.add_quad({0, 0, 0}, {0, 0, 1}, {1, 0, 0}, b.add_material({.name = "lamp", .emissive = {1, 1, 1}}));

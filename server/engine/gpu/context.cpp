@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstdlib>
+#include <cstring>
 
 namespace radbake::gpu {
 namespace {
@@ -90,6 +91,7 @@ Context::Context(const ContextOptions& options) {
   if (family == families.end()) throw VulkanError(device_name_ + ": no queue family with graphics and compute");
   queue_family_ = static_cast<std::uint32_t>(family - families.begin());
   if (family->timestampValidBits > 0) timestamp_period_ns_ = properties.limits.timestampPeriod;
+  discrete_ = properties.deviceType == vk::PhysicalDeviceType::eDiscreteGpu;
 
   // The visibility pass cuts triangles by the angle they subtend (tessellation shaders), clips at
   // the shooter's plane (clip distances) and marks the triangles it sees from the fragment shader
@@ -155,21 +157,95 @@ Context::Image Context::create_image(vk::Format format, std::uint32_t width, std
   return out;
 }
 
-Buffer Context::create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage) const {
+Buffer Context::create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage, Memory memory) const {
   Buffer out;
   out.size = size;
+  // Device memory is reached only by transfers (upload, download, fill).
+  if (memory == Memory::device) usage |= vk::BufferUsageFlagBits::eTransferSrc | vk::BufferUsageFlagBits::eTransferDst;
   out.buffer = vk::raii::Buffer(device_, vk::BufferCreateInfo{.size = size, .usage = usage, .sharingMode = vk::SharingMode::eExclusive});
   const vk::MemoryRequirements needs = out.buffer.getMemoryRequirements();
-  const auto memory = physical_.getMemoryProperties();
-  const auto wanted = vk::MemoryPropertyFlagBits::eHostVisible | vk::MemoryPropertyFlagBits::eHostCoherent;
+  const auto properties = physical_.getMemoryProperties();
+  const vk::MemoryPropertyFlags wanted = memory == Memory::device
+                                             ? vk::MemoryPropertyFlags(vk::MemoryPropertyFlagBits::eDeviceLocal)
+                                             : vk::MemoryPropertyFlagBits::eHostVisible | vk::MemoryPropertyFlagBits::eHostCoherent;
   std::uint32_t type = UINT32_MAX;
-  for (std::uint32_t i = 0; i < memory.memoryTypeCount && type == UINT32_MAX; ++i)
-    if ((needs.memoryTypeBits & (1u << i)) && (memory.memoryTypes[i].propertyFlags & wanted) == wanted) type = i;
-  if (type == UINT32_MAX) throw VulkanError(device_name_ + ": no host-visible coherent memory for a buffer");
+  for (std::uint32_t i = 0; i < properties.memoryTypeCount && type == UINT32_MAX; ++i)
+    if ((needs.memoryTypeBits & (1u << i)) && (properties.memoryTypes[i].propertyFlags & wanted) == wanted) type = i;
+  if (type == UINT32_MAX)
+    throw VulkanError(device_name_ + (memory == Memory::device ? ": no device-local memory for a buffer" : ": no host-visible coherent memory for a buffer"));
   out.memory = vk::raii::DeviceMemory(device_, vk::MemoryAllocateInfo{.allocationSize = needs.size, .memoryTypeIndex = type});
   out.buffer.bindMemory(*out.memory, 0);
-  out.mapped = out.memory.mapMemory(0, size);
+  if (memory == Memory::host) out.mapped = out.memory.mapMemory(0, size);
   return out;
+}
+
+void Context::upload(const Buffer& buffer, std::span<const std::byte> bytes, vk::DeviceSize offset) const {
+  if (bytes.empty()) return;
+  if (offset + bytes.size() > buffer.size) throw VulkanError("upload: " + std::to_string(bytes.size()) + " bytes do not fit the buffer");
+  if (buffer.mapped) {
+    std::memcpy(static_cast<std::byte*>(buffer.mapped) + offset, bytes.data(), bytes.size());
+    return;
+  }
+  const Buffer staging = create_buffer(bytes.size(), vk::BufferUsageFlagBits::eTransferSrc);
+  std::memcpy(staging.mapped, bytes.data(), bytes.size());
+  submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
+    cmd.copyBuffer(*staging.buffer, *buffer.buffer, vk::BufferCopy{.srcOffset = 0, .dstOffset = offset, .size = bytes.size()});
+    // Whatever reads the buffer next, in a later submission, sees the copy.
+    const vk::MemoryBarrier done{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
+                                 .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
+    cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eAllCommands, {}, done, nullptr, nullptr);
+  });
+}
+
+std::vector<std::byte> Context::download_regions(const Buffer& buffer, std::span<const Region> regions) const {
+  vk::DeviceSize total = 0;
+  for (const Region& r : regions) {
+    if (r.offset + r.size > buffer.size) throw VulkanError("download: a region lies outside the buffer");
+    total += r.size;
+  }
+  std::vector<std::byte> out(total);
+  if (total == 0) return out;
+  if (buffer.mapped) {
+    std::size_t at = 0;
+    for (const Region& r : regions) std::memcpy(out.data() + at, static_cast<const std::byte*>(buffer.mapped) + r.offset, r.size), at += r.size;
+    return out;
+  }
+  const Buffer staging = create_buffer(total, vk::BufferUsageFlagBits::eTransferDst);
+  std::vector<vk::BufferCopy> copies;
+  vk::DeviceSize at = 0;
+  for (const Region& r : regions)
+    if (r.size > 0) copies.push_back({.srcOffset = r.offset, .dstOffset = at, .size = r.size}), at += r.size;
+  submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
+    // Earlier submissions' shader writes are complete (each waits for its fence) but must be
+    // made available to the transfer.
+    const vk::MemoryBarrier before{.srcAccessMask = vk::AccessFlagBits::eShaderWrite | vk::AccessFlagBits::eTransferWrite,
+                                   .dstAccessMask = vk::AccessFlagBits::eTransferRead};
+    cmd.pipelineBarrier(vk::PipelineStageFlagBits::eAllCommands, vk::PipelineStageFlagBits::eTransfer, {}, before, nullptr, nullptr);
+    cmd.copyBuffer(*buffer.buffer, *staging.buffer, copies);
+    const vk::MemoryBarrier to_host{.srcAccessMask = vk::AccessFlagBits::eTransferWrite, .dstAccessMask = vk::AccessFlagBits::eHostRead};
+    cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eHost, {}, to_host, nullptr, nullptr);
+  });
+  std::memcpy(out.data(), staging.mapped, total);
+  return out;
+}
+
+void Context::download(const Buffer& buffer, std::span<std::byte> bytes, vk::DeviceSize offset) const {
+  const Region region{.offset = offset, .size = bytes.size()};
+  const std::vector<std::byte> got = download_regions(buffer, std::span(&region, 1));
+  std::memcpy(bytes.data(), got.data(), got.size());
+}
+
+void Context::fill(const Buffer& buffer, std::uint32_t value) const {
+  if (buffer.mapped) {
+    std::fill_n(static_cast<std::uint32_t*>(buffer.mapped), buffer.size / sizeof(std::uint32_t), value);
+    return;
+  }
+  submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
+    cmd.fillBuffer(*buffer.buffer, 0, VK_WHOLE_SIZE, value);
+    const vk::MemoryBarrier done{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
+                                 .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
+    cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eAllCommands, {}, done, nullptr, nullptr);
+  });
 }
 
 vk::raii::ShaderModule Context::create_shader(std::span<const std::uint32_t> spirv) const {

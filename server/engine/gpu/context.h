@@ -42,8 +42,14 @@ struct ContextOptions {
   bool validation = false;  // Khronos validation layer; every message is recorded
 };
 
-// A host-visible storage buffer, persistently mapped (lavapipe and every desktop GPU offer
-// host-visible memory; large atlases will move to device-local memory with staging).
+// Where a buffer lives. Host: host-visible and coherent, persistently mapped, read and written
+// by the host in place (lavapipe's memory is all of this kind, and small per-batch buffers stay
+// here everywhere). Device: device-local and never mapped; the host reaches it only through
+// Context::upload / download / fill, which stage through a host buffer. A discrete GPU reads
+// its own memory many times faster than host memory across the bus.
+enum class Memory { host, device };
+
+// A storage buffer (by default); `mapped` is null for device memory.
 struct Buffer {
   vk::raii::Buffer buffer = nullptr;
   vk::raii::DeviceMemory memory = nullptr;
@@ -65,7 +71,31 @@ class Context {
   // Nanoseconds per timestamp tick; 0 when the queue has no timestamps.
   double timestamp_period_ns() const { return timestamp_period_ns_; }
 
-  Buffer create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage = vk::BufferUsageFlagBits::eStorageBuffer) const;
+  Buffer create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage = vk::BufferUsageFlagBits::eStorageBuffer,
+                       Memory memory = Memory::host) const;
+  // Host <-> buffer transfers that work for either memory: a host buffer is copied in place, a
+  // device buffer through a staging buffer and one submission (so not inside a recording).
+  void upload(const Buffer& buffer, std::span<const std::byte> bytes, vk::DeviceSize offset = 0) const;
+  void download(const Buffer& buffer, std::span<std::byte> bytes, vk::DeviceSize offset = 0) const;
+  // The bytes at each (offset, size) region, concatenated: a gather of scattered elements.
+  struct Region {
+    vk::DeviceSize offset, size;
+  };
+  std::vector<std::byte> download_regions(const Buffer& buffer, std::span<const Region> regions) const;
+  void fill(const Buffer& buffer, std::uint32_t value) const;
+  // A discrete GPU: gpu.memory=auto puts the large buffers in device memory there.
+  bool discrete() const { return discrete_; }
+
+  template <typename T>
+  void upload(const Buffer& buffer, std::span<const T> values, vk::DeviceSize offset = 0) const {
+    upload(buffer, std::as_bytes(values), offset);
+  }
+  template <typename T>
+  std::vector<T> download(const Buffer& buffer) const {
+    std::vector<T> out(buffer.size / sizeof(T));
+    download(buffer, std::as_writable_bytes(std::span<T>(out)));
+    return out;
+  }
   vk::raii::ShaderModule create_shader(std::span<const std::uint32_t> spirv) const;
   // A device-local 2D image with `layers` array layers, bound to fresh memory.
   struct Image {
@@ -98,6 +128,7 @@ class Context {
   mutable std::mutex submit_mutex_;
   std::uint32_t queue_family_ = 0;
   double timestamp_period_ns_ = 0;
+  bool discrete_ = false;
   std::string device_name_;
   mutable std::mutex messages_mutex_;
   std::vector<std::string> messages_;

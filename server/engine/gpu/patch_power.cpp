@@ -1,33 +1,27 @@
 #include "patch_power.h"
 
 #include <algorithm>
-#include <cstring>
+#include <vector>
 
 #include "gpu_shared.h"
 #include "shaders/patch_power.comp.h"
 
 namespace radbake::gpu {
-namespace {
-
-Buffer upload_uints(const Context& context, std::span<const std::uint32_t> values) {
-  Buffer buffer = context.create_buffer(std::max<std::size_t>(values.size_bytes(), 4));
-  if (!values.empty()) std::memcpy(buffer.mapped, values.data(), values.size_bytes());
-  return buffer;
-}
-
-}  // namespace
-
 PatchPowerPass::PatchPowerPass(const Context& context, const Buffer& unshot, const Buffer& area, std::span<const std::uint32_t> first,
-                               std::span<const std::uint32_t> members)
+                               std::span<const std::uint32_t> members, Memory memory)
     : patch_count_(static_cast<std::uint32_t>(first.size() - 1)),
       set_(context, "patch_power.comp", {{vk::ShaderStageFlagBits::eCompute, patch_power_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(PatchPowerPush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, patch_power_comp_spv);
-  first_ = upload_uints(context, first);
-  members_ = upload_uints(context, members);
-  patch_power_ = context.create_buffer(std::max<std::uint32_t>(patch_count_, 1) * 4 * sizeof(float));
-  unit_area_ = context.create_buffer(std::max<std::uint32_t>(patch_count_, 1) * sizeof(float));
-  std::fill_n(static_cast<float*>(unit_area_.mapped), patch_count_, 1.0f);
+  const auto storage = vk::BufferUsageFlagBits::eStorageBuffer;
+  first_ = context.create_buffer(std::max<std::size_t>(first.size_bytes(), 4), storage, memory);
+  context.upload(first_, first);
+  members_ = context.create_buffer(std::max<std::size_t>(members.size_bytes(), 4), storage, memory);
+  context.upload(members_, members);
+  patch_power_ = context.create_buffer(std::max<std::uint32_t>(patch_count_, 1) * 4 * sizeof(float), storage, memory);
+  unit_area_ = context.create_buffer(std::max<std::uint32_t>(patch_count_, 1) * sizeof(float), storage, memory);
+  const std::vector<float> ones(patch_count_, 1.0f);
+  context.upload(unit_area_, std::span<const float>(ones));
   const std::array<const Buffer*, 5> buffers = {&unshot, &area, &first_, &members_, &patch_power_};
   for (std::uint32_t b = 0; b < buffers.size(); ++b) set_.write_buffer(b, *buffers[b]);
 }

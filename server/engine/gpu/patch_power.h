@@ -14,7 +14,7 @@ class PatchPowerPass {
  public:
   // first: patch_count + 1 offsets into members (element indices, grouped by patch).
   PatchPowerPass(const Context& context, const Buffer& unshot, const Buffer& area, std::span<const std::uint32_t> first,
-                 std::span<const std::uint32_t> members);
+                 std::span<const std::uint32_t> members, Memory memory = Memory::host);
 
   // Records the dispatch and a barrier to the selection pass that reads patch_power().
   void record(const vk::raii::CommandBuffer& cmd) const;

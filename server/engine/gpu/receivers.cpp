@@ -9,7 +9,7 @@ namespace radbake::gpu {
 
 ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const ElementBuffers& elements,
                            std::uint32_t element_count, std::uint32_t max_shooters, const VisibilityPass& visibility,
-                           std::span<const std::uint32_t> receivers)
+                           std::span<const std::uint32_t> receivers, Memory memory)
     : receiver_count_(static_cast<std::uint32_t>(receivers.size())),
       groups_(std::max<std::uint32_t>((receiver_count_ + RECEIVER_GROUP_SIZE - 1) / RECEIVER_GROUP_SIZE, 1)),
       set_(context, "receivers.comp", {{vk::ShaderStageFlagBits::eCompute, receivers_comp_spv}}) {
@@ -18,11 +18,12 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   // Zeroed once: the factors of elements left out are never written. (Those of shooters an
   // element cannot receive from are not written either; receiver_slots says which they are.)
   const std::size_t factor_bytes = std::max<std::size_t>(std::size_t{element_count} * max_shooters, 1) * sizeof(float);
-  shot_factor_ = context.create_buffer(factor_bytes);
-  std::memset(shot_factor_.mapped, 0, factor_bytes);
-  receiver_index_ = context.create_buffer(std::max<std::size_t>(receivers.size_bytes(), 4));
-  if (!receivers.empty()) std::memcpy(receiver_index_.mapped, receivers.data(), receivers.size_bytes());
-  group_gathered_ = context.create_buffer(std::max<std::uint32_t>(groups_, 1) * GPU_MAX_BATCH * sizeof(float));
+  const auto storage = vk::BufferUsageFlagBits::eStorageBuffer;
+  shot_factor_ = context.create_buffer(factor_bytes, storage, memory);
+  context.fill(shot_factor_, 0);
+  receiver_index_ = context.create_buffer(std::max<std::size_t>(receivers.size_bytes(), 4), storage, memory);
+  context.upload(receiver_index_, receivers);
+  group_gathered_ = context.create_buffer(std::max<std::uint32_t>(groups_, 1) * GPU_MAX_BATCH * sizeof(float), storage, memory);
   set_.write_buffer(0, shooters);
   set_.write_buffer(1, elements.position_area);
   set_.write_buffer(2, elements.normal_sided);
@@ -34,7 +35,7 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   set_.write_buffer(8, shot_factor_);
   set_.write_buffer(9, group_gathered_);
   set_.write_buffer(10, receiver_index_);
-  receiver_slots_ = context.create_buffer(std::max<std::size_t>(receivers.size(), 1) * sizeof(std::uint32_t));
+  receiver_slots_ = context.create_buffer(std::max<std::size_t>(receivers.size(), 1) * sizeof(std::uint32_t), storage, memory);
   set_.write_buffer(11, receiver_slots_);
 }
 

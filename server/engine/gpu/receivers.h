@@ -20,7 +20,8 @@ class ReceiverPass {
   // Room for `max_shooters` factors per element. `receivers`: the elements that compute factors
   // (the effect plan's receivers rule, docs/effects.md); the others' factors stay zero.
   ReceiverPass(const Context& context, const Buffer& shooters, const ElementBuffers& elements, std::uint32_t element_count,
-               std::uint32_t max_shooters, const VisibilityPass& visibility, std::span<const std::uint32_t> receivers);
+               std::uint32_t max_shooters, const VisibilityPass& visibility, std::span<const std::uint32_t> receivers,
+               Memory memory = Memory::host);
 
   // Records the dispatch and a barrier making its writes visible to the next compute pass;
   // fills in push.receiver_count.

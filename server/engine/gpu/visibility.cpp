@@ -46,7 +46,8 @@ vk::raii::ImageView make_view(const Context& context, vk::Image image, vk::Forma
 }  // namespace
 
 VisibilityPass::VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
-                               std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle)
+                               std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle,
+                               Memory memory)
     : resolution_(resolution),
       layers_(layers),
       max_edge_angle_(max_edge_angle),
@@ -65,20 +66,21 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
                 {{vk::ShaderStageFlagBits::eCompute, visibility_sort_comp_spv}, {vk::ShaderStageFlagBits::eCompute, visibility_scan_comp_spv}}) {
   if (layers == 0 || layers > GPU_MAX_BATCH) throw VulkanError("visibility: batch must be 1 to 32 shooters");
   const auto& device = context.device();
-  corners_ = context.create_buffer(std::max<std::size_t>(vertices.size_bytes(), 16));
-  if (!vertices.empty()) std::memcpy(corners_.mapped, vertices.data(), vertices.size_bytes());
+  const auto storage = vk::BufferUsageFlagBits::eStorageBuffer;
+  corners_ = context.create_buffer(std::max<std::size_t>(vertices.size_bytes(), 16), storage, memory);
+  context.upload(corners_, vertices);
   const std::size_t triangle_count = planes.size() / 4;
-  planes_ = context.create_buffer(std::max<std::size_t>(planes.size_bytes(), 16));
-  if (!planes.empty()) std::memcpy(planes_.mapped, planes.data(), planes.size_bytes());
+  planes_ = context.create_buffer(std::max<std::size_t>(planes.size_bytes(), 16), storage, memory);
+  context.upload(planes_, planes);
   visible_mask_ = context.create_buffer(std::max<std::size_t>(triangle_count, 1) * sizeof(std::uint32_t),
-                                        vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eTransferDst);
+                                        storage | vk::BufferUsageFlagBits::eTransferDst, memory);
   // Per layer: a list as long as the mesh, the sort's workgroup counts and offsets, and two lists'
   // indirect draws.
-  drawn_pieces_ = context.create_buffer(std::size_t{layers} * std::max<std::uint32_t>(piece_count_, 1) * sizeof(std::uint32_t));
-  group_counts_ = context.create_buffer(std::size_t{layers} * sort_groups_ * 2 * sizeof(std::uint32_t));
-  group_offsets_ = context.create_buffer(std::size_t{layers} * sort_groups_ * 2 * sizeof(std::uint32_t));
+  drawn_pieces_ = context.create_buffer(std::size_t{layers} * std::max<std::uint32_t>(piece_count_, 1) * sizeof(std::uint32_t), storage, memory);
+  group_counts_ = context.create_buffer(std::size_t{layers} * sort_groups_ * 2 * sizeof(std::uint32_t), storage, memory);
+  group_offsets_ = context.create_buffer(std::size_t{layers} * sort_groups_ * 2 * sizeof(std::uint32_t), storage, memory);
   draws_ = context.create_buffer(std::size_t{layers} * 2 * draws_per_list_ * sizeof(vk::DrawIndirectCommand),
-                                 vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eIndirectBuffer);
+                                 storage | vk::BufferUsageFlagBits::eIndirectBuffer, memory);
   set_.write_buffer(0, shooters);
   set_.write_buffer(1, visible_mask_);
   set_.write_buffer(2, planes_);
@@ -86,8 +88,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   set_.write_buffer(4, drawn_pieces_);
   // Each cluster's bounding sphere (the box's centre, and the farthest corner from it) and its
   // longest edge, for the sort's whole-cluster tests.
-  cluster_bounds_ = context.create_buffer(std::max<std::uint32_t>(cluster_count_, 1) * 8 * sizeof(float));
-  auto bounds = cluster_bounds_.as<float>();
+  std::vector<float> bounds(std::size_t{std::max<std::uint32_t>(cluster_count_, 1)} * 8);
   for (std::uint32_t c = 0; c < cluster_count_; ++c) {
     const std::size_t first = std::size_t{c} * SORT_CLUSTER_PIECES * 3;
     const auto corners = vertices.subspan(first, std::min<std::size_t>(SORT_CLUSTER_PIECES * 3, vertices.size() - first));
@@ -107,6 +108,8 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
     const std::array<float, 8> record = {centre[0], centre[1], centre[2], radius, longest, 0, 0, 0};
     std::copy(record.begin(), record.end(), bounds.begin() + 8 * c);
   }
+  cluster_bounds_ = context.create_buffer(bounds.size() * sizeof(float), storage, memory);
+  context.upload(cluster_bounds_, std::span<const float>(bounds));
   sort_set_.write_buffer(8, cluster_bounds_);
   sort_set_.write_buffer(0, shooters);
   sort_set_.write_buffer(3, corners_);

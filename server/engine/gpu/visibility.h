@@ -25,7 +25,8 @@ class VisibilityPass {
   // scene triangle, which also sizes the mask. `vertices` is a triangle list (its pieces); each
   // piece is cut, per shooter, until no edge segment subtends more than `max_edge_angle` radians.
   VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
-                 std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle);
+                 std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle,
+                 Memory memory = Memory::host);
 
   // Clears the mask, sorts the pieces and renders shooters 0 .. shooter_count-1, then makes the
   // maps and the mask visible to compute shaders.
@@ -37,7 +38,7 @@ class VisibilityPass {
   vk::Sampler sampler() const { return *sampler_; }
   std::uint32_t resolution() const { return resolution_; }
   std::uint32_t piece_count() const { return piece_count_; }
-  // What the last batch's sort listed (for tests): per slot, the WHOLE then the CUT pieces, and
+  // What the last batch's sort listed (for tests, in host memory): per slot, the WHOLE then the CUT pieces, and
   // per slot and list `draws_per_list()` VkDrawIndirectCommand.
   const Buffer& drawn_pieces() const { return drawn_pieces_; }
   const Buffer& draws() const { return draws_; }
