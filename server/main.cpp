@@ -109,6 +109,11 @@ int main(int argc, char** argv) {
   serve_cmd->add_option("--threads", threads, "Network threads")->check(CLI::Range(1, 256))->capture_default_str();
   serve_cmd->add_option("--max-body-mb", max_body_mb, "Largest accepted upload, MiB")->check(CLI::Range(0.001, 65536.0))->capture_default_str();
   serve_cmd->add_option("--max-queue", service_options.max_queue, "Queued jobs before submissions get 429")->capture_default_str();
+  serve_cmd
+      ->add_option("--max-attempts", service_options.max_attempts,
+                   "A job the daemon dies during this many times ends FAILED (crashed) instead of running again")
+      ->check(CLI::Range(1, 1000))
+      ->capture_default_str();
   serve_cmd->add_option("--device", service_options.device, "GPU for every context: name substring or index (default: the best)");
   std::size_t ws_max_pending_kb = http_options.websocket_max_pending_bytes / 1024;
   serve_cmd->add_option("--ws-max-pending-kb", ws_max_pending_kb, "Unsent events a subscriber may fall behind before it is closed, KiB")

@@ -141,7 +141,24 @@ void JobService::start(std::vector<std::string>& log) {
     job->stored = std::move(s.job);
     job->status = std::move(s.status);
     next_sequence_ = std::max(next_sequence_, job->stored.sequence() + 1);
-    if (!wire::is_finished(job->status.state())) {
+    if (job->status.state() == JobStatus::RUNNING) job->status.set_crashed_attempts(job->status.crashed_attempts() + 1);
+    if (job->status.state() == JobStatus::RUNNING && job->status.crashed_attempts() >= options_.max_attempts) {
+      // The daemon died during each of its last bakes: the job may be what kills it.
+      job->status.set_state(JobStatus::FAILED);
+      job->status.set_eta_s(-1);
+      job->status.set_finished_at(rfc3339_now());
+      auto* error = job->status.mutable_error();
+      error->set_code("crashed");
+      error->set_message("the daemon ended " + std::to_string(job->status.crashed_attempts()) +
+                         " times while baking this job (--max-attempts " + std::to_string(options_.max_attempts) +
+                         "), so it is not baked again; its scene or settings may be what ends it");
+      try {
+        store_->save_status(job->status);
+      } catch (const std::exception& e) {
+        log.push_back("warning: job " + job->stored.id() + ": status not saved: " + e.what());
+      }
+      log.push_back("job " + job->stored.id() + " failed: " + error->message());
+    } else if (!wire::is_finished(job->status.state())) {
       // Queued, or running when the daemon died: run it (again).
       job->status.set_state(JobStatus::QUEUED);
       job->status.set_iteration(0);
@@ -156,7 +173,10 @@ void JobService::start(std::vector<std::string>& log) {
     add_links(published);
     job->hub->publish_status(wire::to_json(published));
     if (wire::is_finished(job->status.state())) job->hub->finish();
-    job_by_key_[job->stored.idempotency_key()] = job->stored.id();
+    // Jobs stored before the namespaces (2026-12-17) kept a client's key bare.
+    const std::string& stored_key = job->stored.idempotency_key();
+    const bool namespaced = stored_key.starts_with("client:") || stored_key.starts_with("sha256:");
+    job_by_key_[namespaced ? stored_key : client_key(stored_key)] = job->stored.id();
     jobs_by_sequence_[job->stored.sequence()] = job;
     jobs_[job->stored.id()] = std::move(job);
   }
@@ -186,6 +206,15 @@ std::unique_ptr<ApiError> JobService::not_ready() const {
   return nullptr;
 }
 
+std::string JobService::content_key(const std::string& scene_sha256, int priority, const std::vector<std::string>& key_values) {
+  std::string material;
+  const auto part = [&](const std::string& text) { material += std::to_string(text.size()) + ":" + text + ";"; };
+  part(scene_sha256);
+  part(std::to_string(priority));
+  for (const std::string& kv : key_values) part(kv);
+  return "sha256:" + sha256_hex(material);
+}
+
 JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec spec, const std::string& idempotency_key) {
   if (draining_) throw ApiError(503, "draining", "the daemon is shutting down; submit to another or retry", "", 5);
   if (spec.priority() < -100 || spec.priority() > 100)
@@ -198,12 +227,7 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
     throw ApiError(422, "bad_settings", std::string("setting ") + e.what(), e.key());
   }
   const std::string scene_sha = sha256_hex(scene_bytes);
-  std::string key = idempotency_key;
-  if (key.empty()) {
-    std::string material = scene_sha + "\n" + std::to_string(spec.priority());
-    for (const std::string& kv : key_values) material += "\n" + kv;
-    key = "sha256:" + sha256_hex(material);
-  }
+  const std::string key = idempotency_key.empty() ? content_key(scene_sha, spec.priority(), key_values) : client_key(idempotency_key);
   {
     std::lock_guard lock(jobs_mutex_);
     if (auto existing = replay_locked(key, !idempotency_key.empty())) return {*existing, true};

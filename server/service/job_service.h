@@ -46,6 +46,9 @@ struct ServiceOptions {
   std::filesystem::path data_dir = "radbake-data";
   int gpu_contexts = 1;
   std::size_t max_queue = 64;
+  // A job the daemon died during this many times ends FAILED (code "crashed") at the next start
+  // instead of being baked again: a scene that crashes the daemon cannot crash it for ever.
+  int max_attempts = 3;
   std::string device;  // gpu.device for every context
   // The Khronos validation layer on every context; each message is printed to stderr as
   // "vulkan validation: ..." (the service tests fail on any).
@@ -71,6 +74,12 @@ class JobService {
   };
   // Loads the scene and parses the settings before accepting, so bad input is refused at once.
   Submitted submit(std::string scene_bytes, v1::JobSpec spec, const std::string& idempotency_key);
+  // The two kinds of key a job is found by, in namespaces of their own so that neither can
+  // name the other's job: a client's Idempotency-Key as "client:<key>", and without one the
+  // content key "sha256:<hex>" of the scene, the priority and the settings (each part
+  // length-prefixed, so no value can forge a boundary: a newline in gpu.device once could).
+  static std::string client_key(const std::string& idempotency_key) { return "client:" + idempotency_key; }
+  static std::string content_key(const std::string& scene_sha256, int priority, const std::vector<std::string>& key_values);
   v1::JobStatus status(const std::string& id) const;
   v1::JobList list(const std::string& state_filter, int page_size, const std::string& page_token) const;
   struct Cancelled {

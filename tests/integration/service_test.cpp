@@ -19,6 +19,7 @@
 #include <thread>
 
 #include "daemon.h"
+#include "job_service.h"
 
 namespace radbake::test {
 namespace {
@@ -327,6 +328,79 @@ TEST_F(ServiceTest, ResubmissionReturnsTheSameJob) {
   EXPECT_EQ(other.status, 202u);
   EXPECT_NE(parse_status(other.body).id(), parse_status(by_content_1.body).id());
   for (const HttpReply* r : {&first, &by_content_1, &other}) EXPECT_EQ(wait_finished(d, parse_status(r->body).id()).state(), JobStatus::CONVERGED);
+}
+
+// A client's Idempotency-Key and the daemon's own content key live apart: a key written in the
+// content key's form ("sha256:<hex>" of another submission's scene and settings) names only the
+// job it came with, and cannot capture that later keyless submission (it once replayed the
+// attacker's job, with its settings, to the victim).
+TEST_F(ServiceTest, AClientKeyCannotCaptureAnotherSubmissionsContentKey) {
+  Daemon& d = start();
+  const std::string scene = read_file(kCornell);
+  const std::string attacker_query = kQuickQuery + "&solver.subdisks=3";
+  const HttpReply probe = submit(d, attacker_query, scene);
+  ASSERT_EQ(probe.status, 202u) << probe.body;
+  const std::string scene_sha = parse_status(probe.body).scene_sha256();
+  // The victim's content key: kQuickQuery's settings, sorted, at priority 0.
+  const std::string victims_key = service::JobService::content_key(
+      scene_sha, 0, {"lightmap.resolution=48", "solver.patch_size=4", "solver.stop_residual=0.01"});
+  const HttpReply attack = submit(d, attacker_query + "&priority=1", scene, {{"Idempotency-Key", victims_key}});
+  ASSERT_EQ(attack.status, 202u) << attack.body;
+  const HttpReply victim = submit(d, kQuickQuery, scene);
+  EXPECT_EQ(victim.status, 202u) << "the keyless submission was answered with another job";
+  EXPECT_NE(parse_status(victim.body).id(), parse_status(attack.body).id());
+  EXPECT_EQ(parse_status(victim.body).spec().settings().count("solver.subdisks"), 0u);
+  // The attacker's key still names the attacker's own job.
+  const HttpReply again = submit(d, attacker_query + "&priority=1", scene, {{"Idempotency-Key", victims_key}});
+  EXPECT_EQ(again.status, 200u);
+  EXPECT_EQ(parse_status(again.body).id(), parse_status(attack.body).id());
+  // And the victim's content key is the victim's: a second keyless submission replays it.
+  const HttpReply victim_again = submit(d, kQuickQuery, scene);
+  EXPECT_EQ(victim_again.status, 200u);
+  EXPECT_EQ(parse_status(victim_again.body).id(), parse_status(victim.body).id());
+  for (const HttpReply* r : {&probe, &attack, &victim}) wait_finished(d, parse_status(r->body).id());
+}
+
+// A job during whose bake the daemon dies is baked again at the next start, but only until it
+// has ended the daemon --max-attempts times: then it is FAILED ("crashed") and stays so. A
+// drain (SIGTERM), which re-queues the job itself, is not counted.
+TEST_F(ServiceTest, AJobTheDaemonKeepsDyingDuringEndsFailed) {
+  const std::string slow = "lightmap.resolution=48&solver.patch_size=2&solver.stop_residual=0.005";
+  const std::vector<std::string> args = {"--max-attempts", "2"};
+  std::string doomed;
+  unsigned short port = 0;
+  const auto until_running = [&](const Daemon& d) {
+    return wait_until(d, doomed, [](const JobStatus& s) { return s.state() == JobStatus::RUNNING && s.iteration() >= 1; });
+  };
+  {
+    Daemon& d = start(args);
+    port = d.port();
+    doomed = submit_ok(d, slow, "doomed");
+    until_running(d);
+    EXPECT_EQ(d.stop(SIGKILL), 128 + SIGKILL);
+  }
+  {
+    Daemon& d = start(args, port);
+    EXPECT_EQ(until_running(d).crashed_attempts(), 1);
+    EXPECT_EQ(d.stop(SIGTERM), 0) << "a drain";
+  }
+  {
+    Daemon& d = start(args, port);
+    const JobStatus st = until_running(d);
+    EXPECT_EQ(st.crashed_attempts(), 1) << "the drain was counted as a crash";
+    EXPECT_EQ(st.attempts(), 3);
+    EXPECT_EQ(d.stop(SIGKILL), 128 + SIGKILL);
+  }
+  Daemon& d = start(args, port);
+  const JobStatus st = status_of(d, doomed);
+  EXPECT_EQ(st.state(), JobStatus::FAILED);
+  EXPECT_EQ(st.error().code(), "crashed");
+  EXPECT_NE(st.error().message().find("--max-attempts 2"), std::string::npos) << st.error().message();
+  EXPECT_EQ(st.crashed_attempts(), 2);
+  EXPECT_EQ(st.attempts(), 3) << "not started again";
+  // The daemon goes on serving: a new job bakes.
+  EXPECT_EQ(wait_finished(d, submit_ok(d, kQuickQuery)).state(), JobStatus::CONVERGED);
+  EXPECT_EQ(status_of(d, doomed).state(), JobStatus::FAILED);
 }
 
 TEST_F(ServiceTest, KillNineLosesNoJob) {
