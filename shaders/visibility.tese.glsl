@@ -21,10 +21,7 @@ layout(push_constant) uniform Push { VisibilityPush params; };
 
 #include "stereographic.h"
 
-out gl_PerVertex {
-  vec4 gl_Position;
-  float gl_ClipDistance[1];
-};
+#include "map_vertex.h"
 
 void main() {
   const vec3 position = gl_TessCoord.x * in_position[0] + gl_TessCoord.y * in_position[1] + gl_TessCoord.z * in_position[2];

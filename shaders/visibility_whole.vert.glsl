@@ -14,10 +14,7 @@ layout(push_constant) uniform Push { VisibilityPush params; };
 #include "stereographic.h"
 #include "visibility_pull.h"
 
-out gl_PerVertex {
-  vec4 gl_Position;
-  float gl_ClipDistance[1];
-};
+#include "map_vertex.h"
 
 void main() {
   const vec4 corner = pulled_corner(params.slot, params.piece_count, uint(gl_VertexIndex));

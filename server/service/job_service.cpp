@@ -165,7 +165,11 @@ void JobService::start(std::vector<std::string>& log) {
       job->status.set_shots(0);
       job->status.set_residual(1);
       job->status.set_eta_s(-1);
-      store_->save_status(job->status);
+      try {
+        store_->save_status(job->status);
+      } catch (const std::exception& e) {  // a full disk: start and serve all the same
+        log.push_back("warning: job " + job->stored.id() + ": status.json not saved: " + e.what());
+      }
       queue_->push({job->stored.id(), job->stored.spec().priority(), job->stored.sequence()});
       ++requeued;
     }
@@ -274,7 +278,14 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
   // Checked again under the lock: two identical submissions racing get one job.
   if (auto existing = replay_locked(key, !idempotency_key.empty())) return {*existing, true};
   job->stored.set_sequence(next_sequence_++);
-  store_->create(job->stored, scene_bytes, st);
+  try {
+    store_->create(job->stored, scene_bytes, st);
+  } catch (const StoreError& e) {
+    if (e.disk_full())
+      throw ApiError(507, "disk_full", "the daemon's data disk is full, so the job was not accepted; retry later or submit to another daemon",
+                     "", 60);
+    throw ApiError(500, "storage", std::string("the job could not be stored: ") + e.what());
+  }
   job->hub->publish_status(wire::to_json(st));
   job_by_key_[key] = st.id();
   jobs_by_sequence_[job->stored.sequence()] = job;
@@ -394,10 +405,35 @@ std::filesystem::path JobService::layout_file(const std::string& id) const {
 }
 
 void JobService::save_and_publish(Job& job) {
-  store_->save_status(job.status);
+  // The status in memory is what the API serves; a write that fails (a full disk) is logged and
+  // the job goes on: it must not end the process, and the next state change writes again.
+  try {
+    store_->save_status(job.status);
+  } catch (const std::exception& e) {
+    std::cerr << "warning: job " << job.status.id() << ": status.json not saved: " << e.what() << std::endl;
+  }
   JobStatus published = job.status;
   add_links(published);
   job.hub->publish_status(wire::to_json(published));
+}
+
+void JobService::fail_in_memory(Job& job, const std::string& reason) noexcept {
+  try {
+    {
+      std::lock_guard lock(job.mutex);
+      job.status.set_state(JobStatus::FAILED);
+      job.status.set_finished_at(rfc3339_now());
+      job.status.set_eta_s(0);
+      auto* error = job.status.mutable_error();
+      error->set_code(store_->out_of_space() ? "disk_full" : "internal");
+      error->set_message(reason);
+      save_and_publish(job);
+    }
+    job.hub->finish();
+    metrics_.count_finished(state_name(JobStatus::FAILED));
+  } catch (const std::exception& e) {
+    std::cerr << "error: job " << job.status.id() << ": not even its failure could be recorded: " << e.what() << std::endl;
+  }
 }
 
 void JobService::finish(Job& job, JobStatus::State state) {
@@ -428,7 +464,14 @@ void JobService::worker(int index) {
       ++metrics_.gpu_contexts_busy;
     }
     const std::size_t messages_before = context ? context->validation_messages().size() : 0;
-    run(*job, context, context_errors_[static_cast<std::size_t>(index)]);
+    try {
+      run(*job, context, context_errors_[static_cast<std::size_t>(index)]);
+    } catch (const std::exception& e) {
+      // run() handles the bake's own errors; whatever escapes it (the store, the hub) fails
+      // this job, never the daemon.
+      std::cerr << "error: job " << next->id << ": " << e.what() << std::endl;
+      fail_in_memory(*job, e.what());
+    }
     if (context) {
       const auto messages = context->validation_messages();
       for (std::size_t m = messages_before; m < messages.size(); ++m)
@@ -557,8 +600,13 @@ void JobService::run(Job& job, gpu::Context* context, const std::string& context
       save_and_publish(job);
       return;
     }
-    write_outputs(result, store_->begin_results(id));
-    store_->commit_results(id);
+    try {
+      write_outputs(result, store_->begin_results(id));
+      store_->commit_results(id);
+    } catch (...) {
+      store_->discard_results(id);  // half-written results give their space back
+      throw;
+    }
     // The final preview, to every subscriber whatever its rate, and kept for late ones. It goes
     // through the (one-thread, first-in first-out) preview pool after any frame still being
     // encoded, so a stale frame can never replace it; the bake waits for it before finishing.
@@ -600,8 +648,10 @@ void JobService::run(Job& job, gpu::Context* context, const std::string& context
   } catch (const std::exception& e) {
     std::lock_guard lock(job.mutex);
     auto* error = job.status.mutable_error();
-    error->set_code("bake_failed");
-    error->set_message(e.what());
+    const auto* store_error = dynamic_cast<const StoreError*>(&e);
+    const bool disk_full = (store_error && store_error->disk_full()) || store_->out_of_space();
+    error->set_code(disk_full ? "disk_full" : "bake_failed");
+    error->set_message(disk_full ? std::string("the daemon's data disk is full: ") + e.what() : std::string(e.what()));
     if (const auto* s = dynamic_cast<const SettingsError*>(&e)) error->set_field(s->key());
     final_state = JobStatus::FAILED;
   }

@@ -104,6 +104,8 @@ class JobService {
   void worker(int index);
   void run(Job& job, gpu::Context* context, const std::string& context_error);
   void finish(Job& job, v1::JobStatus::State state);
+  // FAILED with `reason`, for what escapes run(): never throws.
+  void fail_in_memory(Job& job, const std::string& reason) noexcept;
   void save_and_publish(Job& job);  // with job.mutex held
   v1::JobStatus snapshot(const Job& job) const;
   std::shared_ptr<Job> find(const std::string& id) const;

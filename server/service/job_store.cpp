@@ -3,6 +3,8 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <cerrno>
+#include <cstring>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
@@ -35,20 +37,52 @@ void check_id(const std::string& id) {
     throw std::invalid_argument("bad job id '" + id + "'");
 }
 
+bool is_disk_full(int error) { return error == ENOSPC || error == EDQUOT || error == EFBIG; }
+
+// "<job>/<file>": what a message may show of a path in the store.
+std::string store_name(const fs::path& path) { return (path.parent_path().filename() / path.filename()).string(); }
+
+[[noreturn]] void fail_write(const fs::path& path, int error) {
+  throw StoreError(store_name(path) + ": cannot be written: " + std::strerror(error), is_disk_full(error));
+}
+
+// Runs a directory operation of std::filesystem, turning its error into a StoreError.
+template <typename Operation>
+void store_operation(const fs::path& path, Operation operation) {
+  std::error_code ec;
+  operation(ec);
+  if (ec) throw StoreError(store_name(path) + ": " + ec.message(), is_disk_full(ec.value()));
+}
+
 }  // namespace
 
 void write_file_atomically(const fs::path& path, const std::string& bytes) {
   const fs::path tmp = path.parent_path() / (".tmp-" + path.filename().string());
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-    out.close();
-    if (!out) throw std::runtime_error(path.string() + ": cannot be written");
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) fail_write(path, errno);
+  const auto give_up = [&](int error) {
+    ::close(fd);
+    ::unlink(tmp.c_str());
+    fail_write(path, error);
+  };
+  for (std::size_t written = 0; written < bytes.size();) {
+    const ssize_t n = ::write(fd, bytes.data() + written, bytes.size() - written);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) give_up(errno);
+    written += static_cast<std::size_t>(n);
   }
-  fsync_path(tmp, O_RDONLY);
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) throw std::runtime_error(path.string() + ": cannot be written: " + ec.message());
+  // Some file systems report the lack of space only here.
+  if (::fsync(fd) != 0 && errno != EINVAL) give_up(errno);
+  if (::close(fd) != 0) {
+    const int error = errno;
+    ::unlink(tmp.c_str());
+    fail_write(path, error);
+  }
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const int error = errno;
+    ::unlink(tmp.c_str());
+    fail_write(path, error);
+  }
 }
 
 DirectoryJobStore::DirectoryJobStore(fs::path data_dir) : jobs_dir_(std::move(data_dir) / "jobs") {
@@ -66,14 +100,19 @@ void DirectoryJobStore::create(const v1::StoredJob& job, const std::string& scen
   // Everything is written into a hidden directory first; its rename is the moment the job exists.
   const fs::path final_dir = job_dir(job.id());
   const fs::path tmp_dir = jobs_dir_ / (".new-" + job.id());
-  fs::remove_all(tmp_dir);
-  fs::create_directories(tmp_dir);
-  write_file_atomically(tmp_dir / "scene.glb", scene_bytes);
-  write_file_atomically(tmp_dir / "spec.json", wire::to_json(job) + "\n");
-  write_file_atomically(tmp_dir / "status.json", wire::to_json(status) + "\n");
-  std::error_code ec;
-  fs::rename(tmp_dir, final_dir, ec);
-  if (ec) throw std::runtime_error(final_dir.string() + ": cannot be created: " + ec.message());
+  try {
+    store_operation(tmp_dir, [&](std::error_code& ec) { fs::remove_all(tmp_dir, ec); });
+    store_operation(tmp_dir, [&](std::error_code& ec) { fs::create_directories(tmp_dir, ec); });
+    write_file_atomically(tmp_dir / "scene.glb", scene_bytes);
+    write_file_atomically(tmp_dir / "spec.json", wire::to_json(job) + "\n");
+    write_file_atomically(tmp_dir / "status.json", wire::to_json(status) + "\n");
+    store_operation(final_dir, [&](std::error_code& ec) { fs::rename(tmp_dir, final_dir, ec); });
+  } catch (const StoreError&) {
+    // Nothing of a job that was not created stays behind to fill the disk.
+    std::error_code ignored;
+    fs::remove_all(tmp_dir, ignored);
+    throw;
+  }
   fsync_path(jobs_dir_, O_RDONLY | O_DIRECTORY);
 }
 
@@ -109,20 +148,32 @@ std::vector<StoredState> DirectoryJobStore::load_all(std::vector<std::string>& p
 
 fs::path DirectoryJobStore::begin_results(const std::string& id) {
   const fs::path tmp = job_dir(id) / "results.tmp";
-  fs::remove_all(tmp);
-  fs::create_directories(tmp);
+  store_operation(tmp, [&](std::error_code& ec) { fs::remove_all(tmp, ec); });
+  store_operation(tmp, [&](std::error_code& ec) { fs::create_directories(tmp, ec); });
   return tmp;
+}
+
+void DirectoryJobStore::discard_results(const std::string& id) noexcept {
+  std::error_code ignored;
+  fs::remove_all(jobs_dir_ / id / "results.tmp", ignored);
+}
+
+bool DirectoryJobStore::out_of_space() const noexcept {
+  std::error_code ec;
+  const fs::space_info space = fs::space(jobs_dir_, ec);
+  return !ec && space.available < 64 * 1024;
 }
 
 void DirectoryJobStore::commit_results(const std::string& id) {
   const fs::path dir = job_dir(id);
   // rename() cannot replace a non-empty directory: move the old one aside first.
   if (fs::exists(dir / "results")) {
-    fs::remove_all(dir / "results.old");
-    fs::rename(dir / "results", dir / "results.old");
+    store_operation(dir / "results.old", [&](std::error_code& ec) { fs::remove_all(dir / "results.old", ec); });
+    store_operation(dir / "results", [&](std::error_code& ec) { fs::rename(dir / "results", dir / "results.old", ec); });
   }
-  fs::rename(dir / "results.tmp", dir / "results");
-  fs::remove_all(dir / "results.old");
+  store_operation(dir / "results", [&](std::error_code& ec) { fs::rename(dir / "results.tmp", dir / "results", ec); });
+  std::error_code ignored;
+  fs::remove_all(dir / "results.old", ignored);
   fsync_path(dir, O_RDONLY | O_DIRECTORY);
 }
 

@@ -5,12 +5,25 @@
 #include <cstdint>
 #include <filesystem>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "radbake.pb.h"
 
 namespace radbake::service {
+
+// A write to the store failed. `disk_full`: for want of space (ENOSPC, EDQUOT, EFBIG), which
+// the daemon answers with 507 / error code disk_full rather than as a fault of the job. The
+// message names the file relative to the data directory, never the server's own path.
+class StoreError : public std::runtime_error {
+ public:
+  StoreError(const std::string& what, bool disk_full) : std::runtime_error(what), disk_full_(disk_full) {}
+  bool disk_full() const { return disk_full_; }
+
+ private:
+  bool disk_full_;
+};
 
 struct StoredState {
   v1::StoredJob job;
@@ -37,6 +50,10 @@ class JobStore {
   // has built its atlas, so that a viewer can show previews on the scene while it runs.
   virtual void save_layout(const std::string& id, const std::string& glb) = 0;
   virtual std::optional<std::filesystem::path> layout_file(const std::string& id) const = 0;
+  // Removes results begun and not committed (a write that failed), to give the space back.
+  virtual void discard_results(const std::string& id) noexcept = 0;
+  // The store's disk has (almost) no space left: what made a write fail that gave no errno.
+  virtual bool out_of_space() const noexcept = 0;
 };
 
 class DirectoryJobStore final : public JobStore {
@@ -52,6 +69,8 @@ class DirectoryJobStore final : public JobStore {
   std::optional<std::filesystem::path> result_file(const std::string& id, const std::string& name) const override;
   void save_layout(const std::string& id, const std::string& glb) override;
   std::optional<std::filesystem::path> layout_file(const std::string& id) const override;
+  void discard_results(const std::string& id) noexcept override;
+  bool out_of_space() const noexcept override;
 
  private:
   std::filesystem::path job_dir(const std::string& id) const;
@@ -60,6 +79,7 @@ class DirectoryJobStore final : public JobStore {
 
 // Writes `bytes` to `path` through a temporary file in the same directory, fsync'd, then renamed:
 // a reader (or a restart after a crash) sees the old file or the new one, never a torn one.
+// Throws StoreError (the temporary file removed) when any step fails.
 void write_file_atomically(const std::filesystem::path& path, const std::string& bytes);
 
 }  // namespace radbake::service

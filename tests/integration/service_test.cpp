@@ -2,6 +2,7 @@
 // directory, driven by the real `radbake` client binary, raw HTTP and raw WebSocket clients.
 #include <gtest/gtest.h>
 #include <signal.h>
+#include <sys/mount.h>
 
 // protobuf's headers first: OpenImageIO's leave bswap_32 undeclared for them.
 #include "wire.h"
@@ -13,6 +14,7 @@
 #include <cstring>
 #include <cstdlib>
 #include <ctime>
+#include <fstream>
 #include <functional>
 #include <iostream>
 #include <sstream>
@@ -401,6 +403,73 @@ TEST_F(ServiceTest, AJobTheDaemonKeepsDyingDuringEndsFailed) {
   // The daemon goes on serving: a new job bakes.
   EXPECT_EQ(wait_finished(d, submit_ok(d, kQuickQuery)).state(), JobStatus::CONVERGED);
   EXPECT_EQ(status_of(d, doomed).state(), JobStatus::FAILED);
+}
+
+// A small tmpfs as the data disk (the tests run as root; elsewhere this one is skipped).
+class SmallDisk {
+ public:
+  SmallDisk(const std::filesystem::path& at, const std::string& size) : path_(at) {
+    std::filesystem::create_directories(at);
+    mounted_ = ::mount("tmpfs", at.c_str(), "tmpfs", 0, ("size=" + size).c_str()) == 0;
+  }
+  ~SmallDisk() {
+    if (mounted_) ::umount2(path_.c_str(), MNT_DETACH);
+  }
+  bool mounted() const { return mounted_; }
+  // Writes until the disk refuses: nothing more fits.
+  void fill() const {
+    std::ofstream out(path_ / "filler", std::ios::binary | std::ios::app);
+    const std::string block(64 * 1024, 'x');
+    while (out.write(block.data(), static_cast<std::streamsize>(block.size()))) out.flush();
+  }
+  void empty() const { std::filesystem::remove(path_ / "filler"); }
+
+ private:
+  std::filesystem::path path_;
+  bool mounted_ = false;
+};
+
+// A full data disk fails what needs it and nothing else: a submission is answered 507
+// disk_full (with no server path in the message), a running bake whose results cannot be
+// written ends FAILED disk_full, and the daemon keeps serving, starts on a full disk, and takes
+// jobs again once there is room.
+TEST_F(ServiceTest, AFullDiskFailsTheJobNotTheDaemon) {
+  // The data directory is the small disk itself (the daemon's logs go beside it, not on it).
+  const std::filesystem::path data = data_.path() / "small";
+  const SmallDisk disk(data, "6m");
+  if (!disk.mounted()) GTEST_SKIP() << "mounting a tmpfs needs root: " << std::strerror(errno);
+  unsigned short port = 0;
+  std::string doomed;
+  {
+    owned_.push_back(std::make_unique<Daemon>(data));
+    Daemon& d = *owned_.back();
+    daemons_.push_back(&d);
+    port = d.port();
+    disk.fill();
+    const HttpReply refused = submit(d, kQuickQuery, read_file(kCornell));
+    EXPECT_EQ(refused.status, 507u) << refused.body;
+    EXPECT_EQ(parse_error(refused).error().code(), "disk_full");
+    EXPECT_EQ(refused.body.find(data.string()), std::string::npos) << "the server's path in an answer: " << refused.body;
+    EXPECT_EQ(http_request(d.port(), "GET", "/livez").status, 200u);
+    disk.empty();
+    doomed = submit_ok(d, "lightmap.resolution=48&solver.patch_size=2&solver.stop_residual=0.005");
+    wait_until(d, doomed, [](const JobStatus& st) { return st.state() == JobStatus::RUNNING && st.iteration() >= 1; });
+    disk.fill();
+    const JobStatus st = wait_finished(d, doomed);
+    EXPECT_EQ(st.state(), JobStatus::FAILED);
+    EXPECT_EQ(st.error().code(), "disk_full") << st.error().message();
+    EXPECT_EQ(http_request(d.port(), "GET", "/livez").status, 200u) << "the daemon keeps serving";
+    EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs").status, 200u);
+    EXPECT_EQ(d.stop(SIGKILL), 128 + SIGKILL);
+  }
+  // Started again on the full disk: it comes up and answers.
+  owned_.push_back(std::make_unique<Daemon>(data, std::vector<std::string>{}, port));
+  Daemon& d = *owned_.back();
+  daemons_.push_back(&d);
+  EXPECT_EQ(http_request(d.port(), "GET", "/livez").status, 200u);
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs/" + doomed).status, 200u);
+  disk.empty();
+  EXPECT_EQ(wait_finished(d, submit_ok(d, kQuickQuery)).state(), JobStatus::CONVERGED) << "room again: jobs bake";
 }
 
 TEST_F(ServiceTest, KillNineLosesNoJob) {
