@@ -159,14 +159,24 @@ TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
 
   const auto drawn = pass.drawn_pieces().as<std::uint32_t>();
   const auto draws = pass.draws().as<vk::DrawIndirectCommand>();
-  ASSERT_EQ(pass.draws_per_list(), 1u);
+  // Each list is split into draws_per_list draws of at most pieces_per_draw pieces (more than one
+  // only under AddressSanitizer), in order.
+  const std::uint32_t per_list = pass.draws_per_list(), per_draw = pass.pieces_per_draw();
+  const auto list_length = [&](std::uint32_t s, std::uint32_t list, std::uint32_t start) {
+    std::uint32_t length = 0;
+    for (std::uint32_t k = 0; k < per_list; ++k) {
+      const vk::DrawIndirectCommand draw = draws[(2 * s + list) * per_list + k];
+      EXPECT_EQ(draw.vertexCount % 3, 0u);
+      EXPECT_LE(draw.vertexCount / 3, per_draw);
+      EXPECT_EQ(draw.instanceCount, 1u);
+      if (draw.vertexCount > 0) EXPECT_EQ(draw.firstVertex, 3 * (start + k * per_draw)) << "shooter " << s << " list " << list;
+      length += draw.vertexCount / 3;
+    }
+    return length;
+  };
   std::uint32_t cut_total = 0, whole_total = 0, behind = 0, behind_drawn = 0;
   for (std::uint32_t s = 0; s < kShooters; ++s) {
-    const vk::DrawIndirectCommand whole_draw = draws[2 * s], cut_draw = draws[2 * s + 1];
-    ASSERT_EQ(whole_draw.firstVertex, 0u);
-    ASSERT_EQ(cut_draw.firstVertex, whole_draw.vertexCount);
-    ASSERT_EQ(whole_draw.vertexCount % 3, 0u);
-    const std::uint32_t whole = whole_draw.vertexCount / 3, cut = cut_draw.vertexCount / 3;
+    const std::uint32_t whole = list_length(s, 0, 0), cut = list_length(s, 1, whole);
     ASSERT_LE(whole + cut, pieces);
     whole_total += whole, cut_total += cut;
     const auto list = drawn.subspan(std::size_t{s} * pieces, whole + cut);

@@ -43,6 +43,7 @@ class VisibilityPass {
   const Buffer& drawn_pieces() const { return drawn_pieces_; }
   const Buffer& draws() const { return draws_; }
   std::uint32_t draws_per_list() const { return draws_per_list_; }
+  std::uint32_t pieces_per_draw() const { return pieces_per_draw_; }  // 128 under AddressSanitizer, else all
 
   static constexpr vk::Format kDepthFormat = vk::Format::eD32Sfloat;
   static constexpr vk::Format kIdFormat = vk::Format::eR32Uint;
