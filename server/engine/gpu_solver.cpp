@@ -80,6 +80,18 @@ gpu::Memory memory_for(const Settings& settings, const gpu::Context& context) {
 
 }  // namespace
 
+// Runs of consecutive indices, in the order given: (first, count) each.
+std::vector<std::pair<std::uint32_t, std::uint32_t>> index_runs(std::span<const std::uint32_t> indices) {
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> runs;
+  for (std::uint32_t i : indices) {
+    if (!runs.empty() && runs.back().first + runs.back().second == i)
+      ++runs.back().second;
+    else
+      runs.push_back({i, 1});
+  }
+  return runs;
+}
+
 struct GpuSolver::Impl {
   const Scene& scene;
   const Elements& elements;
@@ -424,12 +436,8 @@ struct GpuSolver::Impl {
   // next submission's passes run.
   std::vector<gpu::vec4> take_unshot(const std::vector<std::uint32_t>& indices) {
     std::vector<gpu::Context::Region> regions;
-    for (std::uint32_t i : indices) {
-      if (!regions.empty() && regions.back().offset + regions.back().size == vk::DeviceSize{i} * sizeof(gpu::vec4))
-        regions.back().size += sizeof(gpu::vec4);
-      else
-        regions.push_back({.offset = vk::DeviceSize{i} * sizeof(gpu::vec4), .size = sizeof(gpu::vec4)});
-    }
+    for (const auto& [first, count] : index_runs(indices))
+      regions.push_back({.offset = vk::DeviceSize{first} * sizeof(gpu::vec4), .size = vk::DeviceSize{count} * sizeof(gpu::vec4)});
     const std::vector<std::byte> bytes = context.download_regions(buffers.unshot, regions);
     std::vector<gpu::vec4> values(indices.size());
     std::memcpy(values.data(), bytes.data(), bytes.size());
@@ -447,13 +455,8 @@ struct GpuSolver::Impl {
     if (unshot_to_clear.empty()) return;
     std::sort(unshot_to_clear.begin(), unshot_to_clear.end());
     // The previous submission's passes are done (it was waited for); the fills go before this one's.
-    for (std::size_t k = 0; k < unshot_to_clear.size();) {
-      std::size_t end = k + 1;
-      while (end < unshot_to_clear.size() && unshot_to_clear[end] <= unshot_to_clear[end - 1] + 1) ++end;
-      const vk::DeviceSize first = unshot_to_clear[k], last = unshot_to_clear[end - 1];
-      cmd.fillBuffer(*buffers.unshot.buffer, first * sizeof(gpu::vec4), (last - first + 1) * sizeof(gpu::vec4), 0);
-      k = end;
-    }
+    for (const auto& [first, count] : index_runs(unshot_to_clear))
+      cmd.fillBuffer(*buffers.unshot.buffer, vk::DeviceSize{first} * sizeof(gpu::vec4), vk::DeviceSize{count} * sizeof(gpu::vec4), 0);
     unshot_to_clear.clear();
     const vk::MemoryBarrier cleared{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
                                     .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
@@ -506,10 +509,11 @@ struct GpuSolver::Impl {
     return true;
   }
 
-  EnergyBalance energy() const {
+  std::vector<gpu::vec4> read(const Buffer& buffer) const { return context.download<gpu::vec4>(buffer); }
+
+  // From the irradiance, its compensation and the unshot radiosity as read back.
+  EnergyBalance energy_of(std::span<const gpu::vec4> h, std::span<const gpu::vec4> hc, std::span<const gpu::vec4> u) const {
     EnergyBalance e = solution.energy;
-    const auto h = context.download<gpu::vec4>(buffers.irradiance), hc = context.download<gpu::vec4>(buffers.irradiance_compensation);
-    const auto u = context.download<gpu::vec4>(buffers.unshot);
     e.absorbed = e.unshot = e.unfollowed = 0;
     for (std::size_t j = 0; j < element_count; ++j) {
       const Vec3 rho = elements.reflectance(j);
@@ -521,30 +525,31 @@ struct GpuSolver::Impl {
     }
     return e;
   }
+  EnergyBalance energy() const { return energy_of(read(buffers.irradiance), read(buffers.irradiance_compensation), read(buffers.unshot)); }
 
-  // Per element RGB in double. With a compensation buffer (Kahan: it holds the negative of what
-  // the running sums lost), the sums less it, never below zero.
-  std::vector<double> read_rgb(const Buffer& sums, const Buffer* compensation) const {
+  // Per element RGB in double. With a compensation (Kahan: the negative of what the running sums
+  // lost), the sums less it, never below zero.
+  std::vector<double> rgb_of(std::span<const gpu::vec4> v, std::span<const gpu::vec4> lost) const {
     std::vector<double> out(3 * element_count);
-    const auto v = context.download<gpu::vec4>(sums);
-    const auto lost = compensation ? context.download<gpu::vec4>(*compensation) : std::vector<gpu::vec4>{};
     for (std::size_t j = 0; j < element_count; ++j) {
       const double rgb[3] = {v[j].x, v[j].y, v[j].z};
       const float lost_rgb[3] = {lost.empty() ? 0 : lost[j].x, lost.empty() ? 0 : lost[j].y, lost.empty() ? 0 : lost[j].z};
-      for (int c = 0; c < 3; ++c) out[3 * j + c] = compensation ? std::max(rgb[c] - lost_rgb[c], 0.0) : rgb[c];
+      for (int c = 0; c < 3; ++c) out[3 * j + c] = lost.empty() ? rgb[c] : std::max(rgb[c] - lost_rgb[c], 0.0);
     }
     return out;
   }
-  std::vector<double> radiosity() const { return read_rgb(buffers.radiosity, &buffers.radiosity_compensation); }
-  std::vector<double> irradiance() const { return read_rgb(buffers.irradiance, &buffers.irradiance_compensation); }
-  std::vector<double> unshot_radiosity() const { return read_rgb(buffers.unshot, nullptr); }
+  std::vector<double> radiosity() const { return rgb_of(read(buffers.radiosity), read(buffers.radiosity_compensation)); }
+  std::vector<double> irradiance() const { return rgb_of(read(buffers.irradiance), read(buffers.irradiance_compensation)); }
+  std::vector<double> unshot_radiosity() const { return rgb_of(read(buffers.unshot), {}); }
 
+  // Each buffer read back once (energy and the arrays share the irradiance and unshot).
   Solution snapshot() const {
     Solution out = solution;
-    out.energy = energy();
+    const auto h = read(buffers.irradiance), hc = read(buffers.irradiance_compensation), u = read(buffers.unshot);
+    out.energy = energy_of(h, hc, u);
     out.radiosity = radiosity();
-    out.irradiance = irradiance();
-    out.unshot = unshot_radiosity();
+    out.irradiance = rgb_of(h, hc);
+    out.unshot = rgb_of(u, {});
     tail.estimate(out, elements, solution.energy.unshot);
     return out;
   }
