@@ -1,6 +1,8 @@
 add_library(radbake_engine STATIC
   engine/atlas.cpp
   engine/bake.cpp
+  engine/baker.cpp
+  engine/checkpoint.cpp
   engine/elements.cpp
   engine/effect_plan.cpp
   engine/error_model.cpp
@@ -28,8 +30,10 @@ target_include_directories(radbake_gpu PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/engine
 target_link_libraries(radbake_gpu PUBLIC Vulkan::Vulkan PRIVATE radbake_shader_headers)
 target_include_directories(radbake_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/engine)
 target_link_libraries(radbake_engine
-  PUBLIC nlohmann_json::nlohmann_json radbake_gpu
-  PRIVATE radbake_shader_headers TinyGLTF::TinyGLTF PkgConfig::OpenImageIO embree OpenMP::OpenMP_CXX Threads::Threads)
+  PUBLIC nlohmann_json::nlohmann_json
+  # Private: the engine's callers (the service, the command, the benches) see bake_session.h,
+  # never a GPU context, and compile without Vulkan.
+  PRIVATE radbake_gpu radbake_shader_headers TinyGLTF::TinyGLTF PkgConfig::OpenImageIO embree OpenMP::OpenMP_CXX Threads::Threads)
 
 add_executable(radbake-server main.cpp)
 target_link_libraries(radbake-server PRIVATE radbake_engine CLI11::CLI11)

@@ -11,7 +11,7 @@
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/signal_set.hpp>
 
-#include "bake.h"
+#include "bake_session.h"
 #include "http_server.h"
 #include "job_service.h"
 
@@ -150,16 +150,20 @@ int main(int argc, char** argv) {
     const radbake::Settings settings = radbake::parse_settings(settings_kv);
     radbake::Scene scene = radbake::load_scene_file(scene_path);
     for (const std::string& w : scene.report.warnings) std::cerr << "warning: " << w << "\n";
+    // One slot on gpu.device (a reference bake does not use it, and bakes without one).
+    radbake::Baker baker({.device = settings.gpu_device, .slots = 1});
+    if (const auto refusal = baker.refuse(settings)) throw std::runtime_error(refusal->message);
+    const auto session = baker.begin(0, std::move(scene), settings);
     const bool tty = isatty(fileno(stderr));
-    auto on_progress = [&](const radbake::SolverProgress& p) {
+    session->run([&](const radbake::SolverProgress& p) {
       if (!quiet && tty && (p.iteration % 16 == 0))
         std::fprintf(stderr, "\riteration %lld  residual %.3e  %.1f s   ", static_cast<long long>(p.iteration), p.residual,
                      p.elapsed_ms / 1000);
       return true;
-    };
-    radbake::BakeResult result = radbake::bake(std::move(scene), settings, on_progress);
-    radbake::write_outputs(result, out_dir);
+    });
+    session->write_results(out_dir);
     if (!quiet) {
+      const radbake::BakeResult& result = session->result();
       if (tty) std::fprintf(stderr, "\n");
       std::fprintf(stderr, "%s after %lld iterations (residual %.3e), %zu texels, %.1f s; wrote %s\n",
                    radbake::to_string(result.solution.stop_reason), static_cast<long long>(result.solution.last.iteration),

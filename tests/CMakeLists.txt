@@ -17,6 +17,7 @@ add_executable(radbake_unit_tests
   unit/service_unit_test.cpp
   unit/effects_test.cpp
   unit/stop_test.cpp
+  unit/checkpoint_test.cpp
 )
 target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_engine radbake_gpu radbake_shader_headers radbake_service GTest::gtest_main
   PkgConfig::OpenImageIO)
@@ -47,6 +48,10 @@ add_test(NAME ServiceTimingTest.StalledSubscriberDoesNotSlowTheBake
 set_tests_properties(ServiceTimingTest.StalledSubscriberDoesNotSlowTheBake PROPERTIES RUN_SERIAL TRUE TIMEOUT 600
   ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp;RADBAKE_TIMING_TEST=1")
 
+# The engine/service seam (server/engine/bake_session.h): the service includes no other engine
+# header and nothing of Vulkan, and JobService::run stays on one screen.
+add_test(NAME SeamTest.ServiceSeesOnlyTheBakeSession
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/seam/seam_check.cmake)
 # Numerical stability: extreme reflectance, scale, emission and geometry on both backends (tests/stability).
 add_executable(radbake_stability_tests
   stability/furnace_test.cpp

@@ -1,7 +1,10 @@
 #include "bake.h"
 
 #include <chrono>
+#include <stdexcept>
 
+#include "bake_session.h"
+#include "checkpoint.h"
 #include "effect_plan.h"
 #include "error_model.h"
 
@@ -16,7 +19,14 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
 
 BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& on_progress, gpu::Context* gpu_context,
                 const SolverReadyCallback& on_solver_ready) {
-  BakeResult result;
+  BakeSession session(std::move(scene), settings, gpu_context);
+  if (on_solver_ready) on_solver_ready(session.solver_.get(), session.result_);
+  session.run(on_progress);
+  return std::move(session.result_);
+}
+
+BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* context, std::string_view checkpoint) {
+  BakeResult& result = result_;
   result.scene = std::move(scene);
   result.settings = settings;
   auto t0 = std::chrono::steady_clock::now();
@@ -28,26 +38,83 @@ BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& o
   t0 = std::chrono::steady_clock::now();
   result.plan = plan_effects(result.scene, result.elements, settings);
   result.timings.plan_ms = ms_since(t0);
-  t0 = std::chrono::steady_clock::now();
-  if (!result.plan.light) {
-    // Nothing emits: the answer is zero, known without a solver (or a GPU).
-    if (on_solver_ready) on_solver_ready(nullptr, result);
-    Solution& s = result.solution;
-    s.irradiance.assign(3 * result.elements.size(), 0.0);
+  // Nothing emits: the answer is zero, known without a solver (or a GPU).
+  if (result.plan.light) solver_ = make_solver(result.scene, result.elements, settings, context, result.plan);
+  if (solver_ && !checkpoint.empty()) {
+    try {
+      Checkpoint saved = decode_checkpoint(checkpoint, identity());
+      const std::int64_t from = saved.state.solution.last.iteration;
+      solver_->restore_state(std::move(saved.state));
+      result.resume = {.times = saved.resumes + 1, .from_iteration = from};
+    } catch (const std::exception& e) {  // CheckpointError, or a state the solver refused
+      result.scene.report.warnings.push_back(std::string("not resumed, baked from the start: ") + e.what());
+    }
+  }
+  layout_.texels = static_cast<std::int64_t>(result.elements.size());
+  layout_.atlas_resolution = result.elements.atlas_resolution;
+  layout_.texel = std::make_shared<const std::vector<std::uint32_t>>(result.elements.texel);
+  layout_.effects = result.plan.decisions;
+}
+
+BakeSession::~BakeSession() = default;
+
+std::string BakeSession::layout_glb() const { return radbake::layout_glb(result_); }
+
+// What a checkpoint must match to be restored: the same settings and the same elements.
+nlohmann::json BakeSession::identity() const {
+  return {{"settings", settings_to_json(result_.settings)},
+          {"backend", to_string(result_.settings.solver_backend)},
+          {"triangles", result_.scene.triangles.size()},
+          {"texels", result_.elements.size()},
+          {"atlas_resolution", result_.elements.atlas_resolution}};
+}
+
+std::string BakeSession::checkpoint() const {
+  if (!solver_) return {};
+  return encode_checkpoint(identity(), {.state = solver_->save_state(), .resumes = result_.resume.times});
+}
+
+void BakeSession::run(const ProgressCallback& on_iteration) {
+  if (ran_) throw std::logic_error("BakeSession::run called twice");
+  ran_ = true;
+  const auto t0 = std::chrono::steady_clock::now();
+  Solution& s = result_.solution;
+  if (!solver_) {
+    s.irradiance.assign(3 * result_.elements.size(), 0.0);
     s.radiosity = s.unshot = s.irradiance;
-    s.backend = settings.solver_backend;
+    s.backend = to_string(result_.settings.solver_backend);
     s.device = "none: the effect plan found nothing to light";
     s.history.push_back(s.last);
   } else {
-    auto solver = make_solver(result.scene, result.elements, settings, gpu_context, result.plan);
-    if (on_solver_ready) on_solver_ready(solver.get(), result);
-    result.solution = solver->solve(on_progress);
-    if (settings.solver_ambient) apply_ambient_correction(result.solution, result.elements);
-    if (settings.solver_extrapolate) apply_extrapolated_tail(result.solution, result.elements);
+    // Checkpoints between iterations, every solver.checkpoint_s of this run's time.
+    auto last_checkpoint = std::chrono::steady_clock::now();
+    const double interval_s = result_.settings.solver_checkpoint_s;
+    s = solver_->solve([&](const SolverProgress& progress) {
+      if (on_iteration && !on_iteration(progress)) return false;
+      const auto now = std::chrono::steady_clock::now();
+      if (checkpoint_sink_ && interval_s > 0 && std::chrono::duration<double>(now - last_checkpoint).count() >= interval_s) {
+        checkpoint_sink_(checkpoint());
+        last_checkpoint = std::chrono::steady_clock::now();
+      }
+      return true;
+    });
+    if (result_.settings.solver_ambient) apply_ambient_correction(s, result_.elements);
+    if (result_.settings.solver_extrapolate) apply_extrapolated_tail(s, result_.elements);
   }
-  result.timings.solve_ms = ms_since(t0);
-  return result;
+  result_.timings.solve_ms = ms_since(t0);
+  finished_ = true;
 }
+
+std::vector<double> BakeSession::radiosity_now() const {
+  if (finished_) return result_.solution.radiosity;
+  if (!solver_) return std::vector<double>(3 * result_.elements.size(), 0.0);
+  return solver_->current_radiosity();
+}
+
+StopReason BakeSession::stop_reason() const { return result_.solution.stop_reason; }
+const SolverProgress& BakeSession::last() const { return result_.solution.last; }
+std::vector<std::string> BakeSession::warnings() const { return result_.scene.report.warnings; }
+void BakeSession::write_results(const std::filesystem::path& dir) const { write_outputs(result_, dir); }
 
 std::vector<float> atlas_image(const Elements& elements, const std::vector<double>& per_element_rgb) {
   const std::size_t res = static_cast<std::size_t>(elements.atlas_resolution);
@@ -93,6 +160,7 @@ nlohmann::json make_report(const BakeResult& r) {
       {"shots", s.last.shots},
       {"residual", s.last.residual},
       {"stop_reason", to_string(s.stop_reason)},
+      {"resumed", {{"times", r.resume.times}, {"from_iteration", r.resume.from_iteration}}},
       {"converged_by", s.converged_by},
       {"chart_residual", s.chart_residual},
       {"elapsed_ms", r.timings.atlas_ms + r.timings.elements_ms + r.timings.plan_ms + r.timings.solve_ms},

@@ -26,6 +26,12 @@ struct BakeResult {
   EffectPlan plan;
   Solution solution;
   BakeTimings timings;
+  // A bake resumed from a checkpoint (bake_session.h): how many times, and the iteration it last
+  // went on from (0 when never resumed).
+  struct Resume {
+    int times = 0;
+    std::int64_t from_iteration = 0;
+  } resume;
 };
 
 // Called once the effect plan is made and the solver exists, before its first iteration, on the

@@ -511,6 +511,11 @@ struct GpuSolver::Impl {
 
   std::vector<gpu::vec4> read(const Buffer& buffer) const { return context.download<gpu::vec4>(buffer); }
 
+  // What a checkpoint holds of the GPU (SolverState::buffers, in this order).
+  std::vector<const Buffer*> state_buffers() const {
+    return {&buffers.irradiance, &buffers.irradiance_compensation, &buffers.radiosity, &buffers.radiosity_compensation, &buffers.unshot};
+  }
+
   // From the irradiance, its compensation and the unshot radiosity as read back.
   EnergyBalance energy_of(std::span<const gpu::vec4> h, std::span<const gpu::vec4> hc, std::span<const gpu::vec4> u) const {
     EnergyBalance e = solution.energy;
@@ -571,10 +576,43 @@ EnergyBalance GpuSolver::energy() const { return impl_->energy(); }
 Solution GpuSolver::state() const { return impl_->snapshot(); }
 std::vector<double> GpuSolver::current_radiosity() const { return impl_->radiosity(); }
 
+// The state lives in five per-element buffers; the Kahan compensations are part of it, so a
+// resumed bake adds exactly what the uninterrupted one would.
+SolverState GpuSolver::save_state() const {
+  const Impl& s = *impl_;
+  SolverState state{.solution = s.solution, .tail = s.tail.checkpoints(), .buffers = {}};
+  for (const Buffer* b : s.state_buffers()) {
+    const std::vector<gpu::vec4> values = s.read(*b);
+    state.buffers.emplace_back(reinterpret_cast<const float*>(values.data()), reinterpret_cast<const float*>(values.data() + values.size()));
+  }
+  return state;
+}
+
+void GpuSolver::restore_state(SolverState state) {
+  Impl& s = *impl_;
+  const std::vector<const Buffer*> buffers = s.state_buffers();
+  if (state.buffers.size() != buffers.size())
+    throw std::invalid_argument("GPU solver state: " + std::to_string(state.buffers.size()) + " buffers, expected " + std::to_string(buffers.size()));
+  for (const auto& values : state.buffers)
+    if (values.size() != 4 * std::size_t{s.element_count})
+      throw std::invalid_argument("GPU solver state: a buffer of " + std::to_string(values.size()) + " floats for " +
+                                  std::to_string(s.element_count) + " elements");
+  for (std::size_t b = 0; b < buffers.size(); ++b) s.context.upload(*buffers[b], std::span<const float>(state.buffers[b]));
+  state.solution.backend = s.solution.backend;
+  state.solution.device = s.solution.device;
+  s.solution = std::move(state.solution);
+  s.tail.restore(std::move(state.tail));
+  s.unshot_to_clear.clear();
+  s.lights_shot = true;
+  s.selection_fresh = false;  // the selection runs again on the restored unshot radiosity
+}
+
 Solution GpuSolver::solve(const ProgressCallback& on_progress) {
   Impl& s = *impl_;
   try {
-    s.start = std::chrono::steady_clock::now();
+    // A resumed bake's clock goes on from its checkpoint (solver.max_seconds counts the whole bake).
+    s.start = std::chrono::steady_clock::now() - std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                                     std::chrono::duration<double, std::milli>(s.solution.last.elapsed_ms));
     s.shoot_lights();
     run_progressive_refinement(
         s.settings, s.solution, [&] { return s.solution.energy.injected > 0 ? s.solution.energy.unshot / s.solution.energy.injected : 0.0; },

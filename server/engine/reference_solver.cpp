@@ -428,9 +428,27 @@ Solution ReferenceSolver::snapshot() const {
   return out;
 }
 
+SolverState ReferenceSolver::save_state() const { return {.solution = impl_->solution, .tail = impl_->tail.checkpoints(), .buffers = {}}; }
+
+void ReferenceSolver::restore_state(SolverState state) {
+  Impl& s = *impl_;
+  const std::size_t values = 3 * s.elements.size();
+  if (state.solution.irradiance.size() != values || state.solution.radiosity.size() != values || state.solution.unshot.size() != values)
+    throw std::invalid_argument("reference solver state: " + std::to_string(state.solution.irradiance.size()) + " values for " +
+                                std::to_string(values));
+  state.solution.backend = s.solution.backend;
+  state.solution.device = s.solution.device;
+  s.solution = std::move(state.solution);
+  s.tail.restore(std::move(state.tail));
+  s.lights_shot = true;
+  s.refresh_patch_power();
+}
+
 Solution ReferenceSolver::solve(const ProgressCallback& on_progress) {
   Impl& s = *impl_;
-  s.start = std::chrono::steady_clock::now();
+  // A resumed bake's clock goes on from its checkpoint (solver.max_seconds counts the whole bake).
+  s.start = std::chrono::steady_clock::now() - std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                                   std::chrono::duration<double, std::milli>(s.solution.last.elapsed_ms));
   shoot_lights();
   run_progressive_refinement(
       s.settings, s.solution, [&] { return s.residual(); },

@@ -26,6 +26,8 @@ class ReferenceSolver final : public Solver {
   Solution solve(const ProgressCallback& on_progress) override;
   std::vector<double> current_radiosity() const override;
   Solution snapshot() const override;
+  SolverState save_state() const override;
+  void restore_state(SolverState state) override;
 
   // Finer-grained control, for tests.
   void shoot_lights();

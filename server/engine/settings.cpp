@@ -112,14 +112,15 @@ const std::vector<Field>& fields() {
                 throw SettingsError(k, "unknown backend '" + std::string(text) +
                                            "' (known: vulkan, reference)");
               }
-              s.solver_backend = std::string(text);
+              s.solver_backend = text == "vulkan" ? Backend::vulkan : Backend::reference;
             },
-            [](const Settings& s) { return nlohmann::json(s.solver_backend); }},
+            [](const Settings& s) { return nlohmann::json(to_string(s.solver_backend)); }},
       number_field("solver.stop_residual", &Settings::solver_stop_residual, 0.0, 1.0),
       number_field("solver.stop_chart_residual", &Settings::solver_stop_chart_residual, 0.0, 1.0),
       number_field("solver.max_iterations", &Settings::solver_max_iterations, std::int64_t{0},
                    std::int64_t{1} << 40),
       number_field("solver.max_seconds", &Settings::solver_max_seconds, 0.0, 1e7),
+      number_field("solver.checkpoint_s", &Settings::solver_checkpoint_s, 0.0, 1e7),
       number_field("solver.subdisks", &Settings::solver_subdisks, 1, 16),
       number_field("solver.patch_size", &Settings::solver_patch_size, 1, 64),
       number_field("quality.target_error", &Settings::quality_target_error, 0.0, 1.0),
@@ -167,6 +168,8 @@ void apply_setting(Settings& settings, std::string_view key_value) {
   }
   throw SettingsError(key, "unknown setting (see docs/settings.md)");
 }
+
+const char* to_string(Backend backend) { return backend == Backend::vulkan ? "vulkan" : "reference"; }
 
 Settings parse_settings(const std::vector<std::string>& key_values) {
   Settings settings;

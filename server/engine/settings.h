@@ -25,6 +25,10 @@ class SettingsError : public std::runtime_error {
 // effects.*: auto (the effect plan decides from the scene, docs/effects.md), on or off.
 enum class EffectSwitch { automatic, on, off };
 
+// solver.backend: the GPU solver (Vulkan; lavapipe without a GPU) or the CPU reference (Embree).
+enum class Backend { vulkan, reference };
+const char* to_string(Backend backend);
+
 struct Settings {
   // quality: the preset the accuracy settings started from (docs/accuracy.md); "custom" when none
   std::string quality = "custom";
@@ -38,11 +42,12 @@ struct Settings {
   int lightmap_padding = 2;              // texels between generated charts
   double lightmap_chart_angle_deg = 5;   // neighbours within this angle share a chart
   // solver.*
-  std::string solver_backend = "vulkan";
+  Backend solver_backend = Backend::vulkan;
   double solver_stop_residual = 1e-3;    // stop when unshot / injected power falls below
   double solver_stop_chart_residual = 0;  // > 0: stop on every chart's own residual instead (chart_residual, solver.h)
   std::int64_t solver_max_iterations = 1'000'000;
   double solver_max_seconds = 0;         // 0 = no time budget
+  double solver_checkpoint_s = 30;       // a daemon's bake saves a checkpoint this often (s); 0 = only at a drain
   int solver_subdisks = 2;               // shooter split into m x m sub-disks
   int solver_patch_size = 1;             // shooters are aligned p x p texel blocks
   bool solver_ambient = false;           // add Cohen et al.'s ambient term for the unshot power (closed scenes)

@@ -96,8 +96,9 @@ void run_progressive_refinement(const Settings& settings, Solution& solution, co
                                 const ProgressCallback& on_progress) {
   const SolverProgress& last = solution.last;
   const bool by_charts = settings.solver_stop_chart_residual > 0;
-  double evaluated_residual = -1;
-  std::int64_t evaluated_iteration = 0;
+  // Kept in the solution, so that a bake resumed from a checkpoint evaluates when it would have.
+  double& evaluated_residual = solution.chart_residual_evaluated_residual;
+  std::int64_t& evaluated_iteration = solution.chart_residual_evaluated_iteration;
   const auto stop = [&](StopReason reason, const char* by) {
     solution.stop_reason = reason;
     solution.converged_by = by;
@@ -180,9 +181,11 @@ void apply_extrapolated_tail(Solution& s, const Elements& elements) {
 
 std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context,
                                     const EffectPlan& plan) {
-  if (settings.solver_backend == "reference") return std::make_unique<ReferenceSolver>(scene, elements, settings, plan);
-  if (settings.solver_backend == "vulkan") return std::make_unique<GpuSolver>(scene, elements, settings, context, plan);
-  throw SettingsError("solver.backend", "unknown backend '" + settings.solver_backend + "'");
+  switch (settings.solver_backend) {
+    case Backend::reference: return std::make_unique<ReferenceSolver>(scene, elements, settings, plan);
+    case Backend::vulkan: return std::make_unique<GpuSolver>(scene, elements, settings, context, plan);
+  }
+  throw SettingsError("solver.backend", "unknown backend");
 }
 
 }  // namespace radbake

@@ -51,6 +51,9 @@ struct Solution {
   std::string converged_by;
   // The stop test's last chart residual (chart_residual()); -1 when the stop test did not use it.
   double chart_residual = -1;
+  // When run_progressive_refinement last evaluated it: at this residual and iteration (-1: not yet).
+  double chart_residual_evaluated_residual = -1;
+  std::int64_t chart_residual_evaluated_iteration = 0;
   EnergyBalance energy;
   std::vector<SolverProgress> history;  // one entry per iteration
   // GPU time per pass, summed over the bake, from timestamp queries (vulkan backend only).
@@ -105,12 +108,16 @@ class TailEstimator {
   // checkpoint whose unshot power is at least 1.5 times `unshot`; leaves them empty without one.
   void estimate(Solution& solution, const Elements& elements, double unshot) const;
 
- private:
   struct Checkpoint {
     double unshot;
     std::vector<double> irradiance;
   };
-  std::vector<Checkpoint> checkpoints_;  // the last two, oldest first
+  // For a bake's checkpoint (SolverState): the estimator's own, the last two, oldest first.
+  const std::vector<Checkpoint>& checkpoints() const { return checkpoints_; }
+  void restore(std::vector<Checkpoint> checkpoints) { checkpoints_ = std::move(checkpoints); }
+
+ private:
+  std::vector<Checkpoint> checkpoints_;
 };
 
 // H += tail and B += rho tail for the outputs (solver.extrapolate); no-op without a tail.
@@ -119,9 +126,23 @@ void apply_extrapolated_tail(Solution& solution, const Elements& elements);
 // Called after every iteration; return false to stop (the partial solution is kept).
 using ProgressCallback = std::function<bool(const SolverProgress&)>;
 
+// A solver's whole state between iterations (checkpoint.h writes it to bytes). Restored into a
+// solver made for the same scene and settings, the bake goes on as if it had never stopped.
+struct SolverState {
+  // The solver's own record: progress, energy, history, conservation, the stop test's schedule;
+  // for the reference backend also H, B and U (the GPU backend's live in `buffers`).
+  Solution solution;
+  std::vector<TailEstimator::Checkpoint> tail;
+  std::vector<std::vector<float>> buffers;  // the GPU's per-element buffers, in the backend's own order
+};
+
 class Solver {
  public:
   virtual ~Solver() = default;
+  // Between iterations (from a progress callback, or after solve() returned on a stop).
+  virtual SolverState save_state() const = 0;
+  // Before solve(): solve() then goes on from `state` (its lights are already shot).
+  virtual void restore_state(SolverState state) = 0;
   virtual Solution solve(const ProgressCallback& on_progress) = 0;
   // B so far, per element RGB interleaved; for previews, from a progress callback (the solver's
   // thread, between iterations).

@@ -11,7 +11,7 @@
 #include <string>
 #include <vector>
 
-#include "bake.h"
+#include "bake_session.h"
 
 namespace radbake::service {
 

@@ -14,8 +14,7 @@
 
 #include <boost/asio/post.hpp>
 
-#include "bake.h"
-#include "gpu/context.h"
+#include "bake_session.h"
 #include "wire.h"
 
 namespace radbake::service {
@@ -105,6 +104,13 @@ ApiError not_found(const std::string& what) { return ApiError(404, "not_found", 
 
 }  // namespace
 
+// The clocks of one bake's progress events: since it started, since the last iteration, and the ETA.
+struct JobService::ProgressClock {
+  explicit ProgressClock(Clock::time_point start) : started(start), last_iteration(start) {}
+  Clock::time_point started, last_iteration;
+  EtaEstimator eta;
+};
+
 struct JobService::Job {
   mutable std::mutex mutex;
   v1::StoredJob stored;
@@ -187,26 +193,15 @@ void JobService::start(std::vector<std::string>& log) {
   log.push_back("recovered " + std::to_string(stored.size()) + " jobs from " + options_.data_dir.string() + ", " +
                 std::to_string(requeued) + " queued again");
 
-  for (int i = 0; i < options_.gpu_contexts; ++i) {
-    try {
-      contexts_.push_back(std::make_unique<gpu::Context>(gpu::ContextOptions{.device = options_.device, .validation = options_.validation}));
-      context_errors_.emplace_back();
-      log.push_back("GPU context " + std::to_string(i) + ": " + contexts_.back()->device_name());
-      ++usable_contexts_;
-    } catch (const std::exception& e) {
-      contexts_.push_back(nullptr);
-      context_errors_.push_back(e.what());
-      log.push_back("warning: GPU context " + std::to_string(i) + " could not be created: " + e.what());
-    }
-  }
-  metrics_.gpu_contexts_idle = usable_contexts_.load();
+  baker_ = std::make_unique<Baker>(BakerOptions{.device = options_.device, .validation = options_.validation, .slots = options_.gpu_contexts});
+  for (const std::string& line : baker_->startup_log()) log.push_back(line);
+  metrics_.gpu_contexts_idle = baker_->usable_slots();
   for (int i = 0; i < options_.gpu_contexts; ++i) workers_.emplace_back([this, i] { worker(i); });
 }
 
 std::unique_ptr<ApiError> JobService::not_ready() const {
   if (draining_) return std::make_unique<ApiError>(503, "draining", "the daemon is shutting down", "", 5);
-  if (usable_contexts_ == 0)
-    return std::make_unique<ApiError>(503, "no_gpu", "no GPU context could be created: " + context_errors_.front(), "", 30);
+  if (baker_ && baker_->usable_slots() == 0) return std::make_unique<ApiError>(503, "no_gpu", baker_->unavailable_reason(), "", 30);
   return nullptr;
 }
 
@@ -239,21 +234,14 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
   if (queue_->size() >= options_.max_queue)
     throw ApiError(429, "queue_full", std::to_string(queue_->size()) + " jobs are queued (--max-queue " +
                                           std::to_string(options_.max_queue) + "); retry later", "", 10);
-  if (settings.solver_backend == "vulkan" && usable_contexts_ == 0)
-    throw ApiError(503, "no_gpu", "no GPU context could be created: " + context_errors_.front(), "", 30);
-  // The daemon's contexts are all on one device (--device): a job may name it, not another.
-  if (settings.solver_backend == "vulkan" && !settings.gpu_device.empty() && settings.gpu_device != options_.device) {
-    const auto context = std::find_if(contexts_.begin(), contexts_.end(), [](const auto& c) { return c != nullptr; });
-    const std::string& name = (*context)->device_name();
-    if (name.find(settings.gpu_device) == std::string::npos)
-      throw ApiError(422, "bad_settings",
-                     "setting gpu.device: this daemon bakes on '" + name + "' (its --device); a job cannot choose '" +
-                         settings.gpu_device + "'. Leave gpu.device out, or submit to a daemon on that device",
-                     "gpu.device");
+  if (!baker_) throw ApiError(503, "starting", "the daemon has not started its bake workers yet", "", 1);
+  if (const std::optional<BakeRefusal> refusal = baker_->refuse(settings)) {
+    if (refusal->kind == BakeRefusal::Kind::unavailable) throw ApiError(503, "no_gpu", refusal->message, "", 30);
+    throw ApiError(422, "bad_settings", refusal->message, refusal->field);
   }
   Scene scene;
   try {
-    scene = load_scene(std::span(reinterpret_cast<const std::uint8_t*>(scene_bytes.data()), scene_bytes.size()));
+    scene = Baker::read_scene(std::span(reinterpret_cast<const std::uint8_t*>(scene_bytes.data()), scene_bytes.size()));
   } catch (const SceneError& e) {
     throw ApiError(422, "bad_scene", std::string("scene: ") + e.what(), "scene");
   }
@@ -410,7 +398,7 @@ void JobService::save_and_publish(Job& job) {
   try {
     store_->save_status(job.status);
   } catch (const std::exception& e) {
-    std::cerr << "warning: job " << job.status.id() << ": status.json not saved: " << e.what() << std::endl;
+    std::cerr << "warning: job " << job.stored.id() << ": status.json not saved: " << e.what() << std::endl;
   }
   JobStatus published = job.status;
   add_links(published);
@@ -437,6 +425,7 @@ void JobService::fail_in_memory(Job& job, const std::string& reason) noexcept {
 }
 
 void JobService::finish(Job& job, JobStatus::State state) {
+  store_->discard_checkpoint(job.stored.id());  // finished: nothing to resume
   {
     std::lock_guard lock(job.mutex);
     job.status.set_state(state);
@@ -449,8 +438,8 @@ void JobService::finish(Job& job, JobStatus::State state) {
   metrics_.count_finished(state_name(state));
 }
 
-void JobService::worker(int index) {
-  gpu::Context* context = contexts_[static_cast<std::size_t>(index)].get();
+void JobService::worker(int slot) {
+  const bool usable = baker_->usable(slot);
   while (auto next = queue_->pop()) {
     std::shared_ptr<Job> job;
     {
@@ -459,201 +448,51 @@ void JobService::worker(int index) {
       if (it == jobs_.end()) continue;
       job = it->second;
     }
-    if (context) {
+    if (usable) {
       --metrics_.gpu_contexts_idle;
       ++metrics_.gpu_contexts_busy;
     }
-    const std::size_t messages_before = context ? context->validation_messages().size() : 0;
     try {
-      run(*job, context, context_errors_[static_cast<std::size_t>(index)]);
+      run(*job, slot);
     } catch (const std::exception& e) {
       // run() handles the bake's own errors; whatever escapes it (the store, the hub) fails
       // this job, never the daemon.
       std::cerr << "error: job " << next->id << ": " << e.what() << std::endl;
       fail_in_memory(*job, e.what());
     }
-    if (context) {
-      const auto messages = context->validation_messages();
-      for (std::size_t m = messages_before; m < messages.size(); ++m)
-        std::cerr << "vulkan validation: job " << next->id << ": " << messages[m] << std::endl;
-    }
-    if (context) {
+    for (const std::string& message : baker_->take_validation_messages(slot))
+      std::cerr << "vulkan validation: job " << next->id << ": " << message << std::endl;
+    if (usable) {
       ++metrics_.gpu_contexts_idle;
       --metrics_.gpu_contexts_busy;
     }
   }
 }
 
-void JobService::run(Job& job, gpu::Context* context, const std::string& context_error) {
+// A bake's life as the daemon sees it: the session (bake_session.h) does the work; this loop
+// publishes what it does and stops it when the job is cancelled or the daemon drains.
+void JobService::run(Job& job, int slot) {
   const auto started = Clock::now();
-  if (job.stop == stop_cancel) {
-    finish(job, JobStatus::CANCELLED);
-    return;
-  }
+  if (job.stop == stop_cancel) return finish(job, JobStatus::CANCELLED);
   metrics_.queue_wait_seconds.observe(std::chrono::duration<double>(started - job.queued_at).count());
-  std::string id, scene_bytes;
-  v1::JobSpec spec;
-  {
-    std::lock_guard lock(job.mutex);
-    id = job.status.id();
-    spec = job.stored.spec();
-    job.status.set_state(JobStatus::RUNNING);
-    job.status.set_attempts(job.status.attempts() + 1);
-    job.status.set_started_at(rfc3339_now());
-    job.status.set_queue_position(0);
-    save_and_publish(job);
-  }
-  EtaEstimator eta;
+  const v1::JobSpec spec = mark_running(job);
   JobStatus::State final_state = JobStatus::FAILED;
   try {
     const Settings settings = parse_settings(settings_key_values(spec));
-    if (!context && settings.solver_backend == "vulkan") throw gpu::VulkanError("no GPU context for this bake: " + context_error);
-    scene_bytes = store_->read_scene(id);
-    Scene scene = load_scene(std::span(reinterpret_cast<const std::uint8_t*>(scene_bytes.data()), scene_bytes.size()));
-    scene_bytes.clear();
-
-    const Solver* solver = nullptr;
-    std::shared_ptr<const std::vector<std::uint32_t>> texels;
-    int atlas_resolution = 0;
-    auto last_iteration = Clock::now();
-    auto on_solver_ready = [&](const Solver* s, const BakeResult& so_far) {
-      const Elements& e = so_far.elements;
-      const EffectPlan& plan = so_far.plan;
-      solver = s;
-      // Before the status says the layout exists: a viewer that sees `texels` may fetch it.
-      try {
-        store_->save_layout(id, layout_glb(so_far));
-      } catch (const std::exception& error) {
-        std::cerr << "warning: job " << id << ": layout.glb not written: " << error.what() << std::endl;
-      }
-      texels = std::make_shared<const std::vector<std::uint32_t>>(e.texel);
-      atlas_resolution = e.atlas_resolution;
-      std::lock_guard lock(job.mutex);
-      job.status.set_texels(static_cast<std::int64_t>(e.size()));
-      job.status.clear_effects();
-      for (const EffectDecision& d : plan.decisions) {
-        v1::EffectDecision* out = job.status.add_effects();
-        out->set_effect(d.name);
-        out->set_simulated(d.simulated);
-        out->set_reason(d.reason);
-      }
-      save_and_publish(job);
-    };
-    auto encode_frame = [](int resolution, const std::vector<std::uint32_t>& texel, const std::vector<double>& radiosity,
-                           const PreviewKind& kind, std::uint64_t iteration, double residual) {
-      const PreviewImage image = encode_preview(resolution, texel, radiosity, kind.max_size, kind.encoding);
-      wire::PreviewHeader header;
-      header.format = kind.encoding == PreviewEncoding::png ? wire::PreviewFormat::png : wire::PreviewFormat::rgba16f;
-      header.width = static_cast<std::uint32_t>(image.width);
-      header.height = static_cast<std::uint32_t>(image.height);
-      header.iteration = iteration;
-      header.residual = static_cast<float>(residual);
-      header.exposure = image.exposure;
-      return std::make_shared<const std::string>(wire::encode_preview_header(header) + image.bytes);
-    };
-    auto on_progress = [&](const SolverProgress& p) {
-      const auto now = Clock::now();
-      const double elapsed_s = std::chrono::duration<double>(now - started).count();
-      const double eta_s = eta.update(elapsed_s, p.residual, settings.solver_stop_residual);
-      const double iteration_ms = std::chrono::duration<double, std::milli>(now - last_iteration).count();
-      last_iteration = now;
-      {
-        std::lock_guard lock(job.mutex);
-        job.status.set_iteration(p.iteration);
-        job.status.set_shots(p.shots);
-        job.status.set_residual(p.residual);
-        job.status.set_elapsed_s(elapsed_s);
-        job.status.set_eta_s(eta_s);
-      }
-      ++metrics_.iterations;
-      // Built only for someone to send it to: this runs once per iteration.
-      if (job.hub->has_subscribers()) {
-        v1::Event event;
-        v1::Progress* progress = event.mutable_progress();
-        progress->set_iteration(p.iteration);
-        progress->set_shots(p.shots);
-        progress->set_residual(p.residual);
-        progress->set_elapsed_s(elapsed_s);
-        progress->set_eta_s(eta_s);
-        progress->set_iteration_ms(iteration_ms);
-        job.hub->publish_progress(wire::to_json(event));
-      }
-      const std::vector<PreviewKind> due = job.hub->due_previews(now);
-      if (!due.empty() && solver) {
-        // The read-back happens here, between iterations; the encoding on the preview thread.
-        auto radiosity = std::make_shared<const std::vector<double>>(solver->current_radiosity());
-        auto hub = job.hub;
-        boost::asio::post(preview_pool_, [=] {
-          for (const PreviewKind& kind : due)
-            hub->publish_frame(kind, encode_frame(atlas_resolution, *texels, *radiosity, kind, static_cast<std::uint64_t>(p.iteration), p.residual), false);
-        });
-      }
+    const auto session = baker_->begin(slot, stored_scene(job), settings, store_->read_checkpoint(job.stored.id()));
+    session->set_checkpoint_sink([&](const std::string& bytes) { save_checkpoint(job, bytes); });
+    publish_layout(job, *session);
+    ProgressClock clock(started);
+    session->run([&](const SolverProgress& p) {
+      publish_progress(job, *session, p, settings, clock);
       return job.stop == keep_going && !draining_;
-    };
-    BakeResult result = bake(std::move(scene), settings, on_progress, context, on_solver_ready);
-
-    if (result.solution.stop_reason == StopReason::cancelled && job.stop != stop_cancel) {
-      // Not a result: the next start of the daemon bakes it again from the beginning.
-      std::lock_guard lock(job.mutex);
-      job.status.set_state(JobStatus::QUEUED);
-      job.status.set_eta_s(-1);
-      save_and_publish(job);
-      return;
-    }
-    try {
-      write_outputs(result, store_->begin_results(id));
-      store_->commit_results(id);
-    } catch (...) {
-      store_->discard_results(id);  // half-written results give their space back
-      throw;
-    }
-    // The final preview, to every subscriber whatever its rate, and kept for late ones. It goes
-    // through the (one-thread, first-in first-out) preview pool after any frame still being
-    // encoded, so a stale frame can never replace it; the bake waits for it before finishing.
-    std::promise<void> final_frames_sent;
-    boost::asio::post(preview_pool_, [&] {
-      try {
-        for (const PreviewKind kind : {PreviewKind{}, PreviewKind{PreviewEncoding::rgba16f, 256}})
-          job.hub->publish_frame(kind,
-                                 encode_frame(result.elements.atlas_resolution, result.elements.texel, result.solution.radiosity,
-                                              kind, static_cast<std::uint64_t>(result.solution.last.iteration),
-                                              result.solution.last.residual),
-                                 true);
-      } catch (...) {
-        final_frames_sent.set_exception(std::current_exception());
-        return;
-      }
-      final_frames_sent.set_value();
     });
-    final_frames_sent.get_future().get();
-    {
-      std::lock_guard lock(job.mutex);
-      job.status.set_iteration(result.solution.last.iteration);
-      job.status.set_shots(result.solution.last.shots);
-      job.status.set_residual(result.solution.last.residual);
-      job.status.set_elapsed_s(std::chrono::duration<double>(Clock::now() - started).count());
-      job.status.set_stop_reason(to_string(result.solution.stop_reason));
-      job.status.clear_warnings();
-      for (const std::string& w : result.scene.report.warnings) job.status.add_warnings(w);
-      switch (result.solution.stop_reason) {
-        case StopReason::converged: final_state = JobStatus::CONVERGED; break;
-        case StopReason::max_iterations:
-        case StopReason::max_seconds: final_state = JobStatus::STOPPED; break;
-        case StopReason::cancelled:
-          final_state = JobStatus::CANCELLED;
-          job.status.set_partial(true);
-          break;
-      }
-    }
+    if (session->stop_reason() == StopReason::cancelled && job.stop != stop_cancel) return requeue(job, *session);
+    save_results(job, *session);
+    publish_final_frames(job, *session);
+    final_state = record_outcome(job, *session, started);
   } catch (const std::exception& e) {
-    std::lock_guard lock(job.mutex);
-    auto* error = job.status.mutable_error();
-    const auto* store_error = dynamic_cast<const StoreError*>(&e);
-    const bool disk_full = (store_error && store_error->disk_full()) || store_->out_of_space();
-    error->set_code(disk_full ? "disk_full" : "bake_failed");
-    error->set_message(disk_full ? std::string("the daemon's data disk is full: ") + e.what() : std::string(e.what()));
-    if (const auto* s = dynamic_cast<const SettingsError*>(&e)) error->set_field(s->key());
-    final_state = JobStatus::FAILED;
+    record_failure(job, e);
   }
   {
     std::lock_guard lock(job.mutex);
@@ -661,6 +500,174 @@ void JobService::run(Job& job, gpu::Context* context, const std::string& context
   }
   metrics_.bake_duration_seconds.observe(std::chrono::duration<double>(Clock::now() - started).count());
   finish(job, final_state);
+}
+
+Scene JobService::stored_scene(const Job& job) const {
+  const std::string bytes = store_->read_scene(job.stored.id());
+  return Baker::read_scene(std::span(reinterpret_cast<const std::uint8_t*>(bytes.data()), bytes.size()));
+}
+
+v1::JobSpec JobService::mark_running(Job& job) {
+  std::lock_guard lock(job.mutex);
+  job.status.set_state(JobStatus::RUNNING);
+  job.status.set_attempts(job.status.attempts() + 1);
+  job.status.set_started_at(rfc3339_now());
+  job.status.set_queue_position(0);
+  save_and_publish(job);
+  return job.stored.spec();
+}
+
+void JobService::publish_layout(Job& job, const BakeSession& session) {
+  const BakeLayout& layout = session.layout();
+  // Before the status says the layout exists: a viewer that sees `texels` may fetch it.
+  try {
+    store_->save_layout(job.stored.id(), session.layout_glb());
+  } catch (const std::exception& error) {
+    std::cerr << "warning: job " << job.stored.id() << ": layout.glb not written: " << error.what() << std::endl;
+  }
+  std::lock_guard lock(job.mutex);
+  job.status.set_texels(layout.texels);
+  job.status.clear_effects();
+  for (const EffectDecision& d : layout.effects) {
+    v1::EffectDecision* out = job.status.add_effects();
+    out->set_effect(d.name);
+    out->set_simulated(d.simulated);
+    out->set_reason(d.reason);
+  }
+  save_and_publish(job);
+}
+
+namespace {
+
+std::shared_ptr<const std::string> encode_frame(const BakeLayout& layout, const std::vector<double>& radiosity, const PreviewKind& kind,
+                                                std::uint64_t iteration, double residual) {
+  const PreviewImage image = encode_preview(layout.atlas_resolution, *layout.texel, radiosity, kind.max_size, kind.encoding);
+  wire::PreviewHeader header;
+  header.format = kind.encoding == PreviewEncoding::png ? wire::PreviewFormat::png : wire::PreviewFormat::rgba16f;
+  header.width = static_cast<std::uint32_t>(image.width);
+  header.height = static_cast<std::uint32_t>(image.height);
+  header.iteration = iteration;
+  header.residual = static_cast<float>(residual);
+  header.exposure = image.exposure;
+  return std::make_shared<const std::string>(wire::encode_preview_header(header) + image.bytes);
+}
+
+}  // namespace
+
+void JobService::publish_progress(Job& job, const BakeSession& session, const SolverProgress& p, const Settings& settings,
+                                  ProgressClock& clock) {
+  const auto now = Clock::now();
+  const double elapsed_s = std::chrono::duration<double>(now - clock.started).count();
+  const double eta_s = clock.eta.update(elapsed_s, p.residual, settings.solver_stop_residual);
+  const double iteration_ms = std::chrono::duration<double, std::milli>(now - clock.last_iteration).count();
+  clock.last_iteration = now;
+  {
+    std::lock_guard lock(job.mutex);
+    job.status.set_iteration(p.iteration);
+    job.status.set_shots(p.shots);
+    job.status.set_residual(p.residual);
+    job.status.set_elapsed_s(elapsed_s);
+    job.status.set_eta_s(eta_s);
+  }
+  ++metrics_.iterations;
+  // Built only for someone to send it to: this runs once per iteration.
+  if (job.hub->has_subscribers()) {
+    v1::Event event;
+    v1::Progress* progress = event.mutable_progress();
+    progress->set_iteration(p.iteration);
+    progress->set_shots(p.shots);
+    progress->set_residual(p.residual);
+    progress->set_elapsed_s(elapsed_s);
+    progress->set_eta_s(eta_s);
+    progress->set_iteration_ms(iteration_ms);
+    job.hub->publish_progress(wire::to_json(event));
+  }
+  const std::vector<PreviewKind> due = job.hub->due_previews(now);
+  if (due.empty()) return;
+  // The read-back happens here, between iterations; the encoding on the preview thread.
+  auto radiosity = std::make_shared<const std::vector<double>>(session.radiosity_now());
+  boost::asio::post(preview_pool_, [=, hub = job.hub, layout = session.layout()] {
+    for (const PreviewKind& kind : due)
+      hub->publish_frame(kind, encode_frame(layout, *radiosity, kind, static_cast<std::uint64_t>(p.iteration), p.residual), false);
+  });
+}
+
+void JobService::save_checkpoint(Job& job, const std::string& bytes) {
+  // Without it a later try starts from the beginning: worth a warning, not the bake.
+  try {
+    store_->save_checkpoint(job.stored.id(), bytes);
+  } catch (const std::exception& e) {
+    std::cerr << "warning: job " << job.stored.id() << ": checkpoint not saved: " << e.what() << std::endl;
+  }
+}
+
+void JobService::requeue(Job& job, const BakeSession& session) {
+  // Not a result: the next start of the daemon resumes the bake from this checkpoint.
+  save_checkpoint(job, session.checkpoint());
+  std::lock_guard lock(job.mutex);
+  job.status.set_state(JobStatus::QUEUED);
+  job.status.set_eta_s(-1);
+  save_and_publish(job);
+}
+
+void JobService::save_results(Job& job, const BakeSession& session) {
+  const std::string& id = job.stored.id();
+  try {
+    session.write_results(store_->begin_results(id));
+    store_->commit_results(id);
+  } catch (...) {
+    store_->discard_results(id);  // half-written results give their space back
+    throw;
+  }
+}
+
+void JobService::publish_final_frames(Job& job, const BakeSession& session) {
+  // The final preview, to every subscriber whatever its rate, and kept for late ones. It goes
+  // through the (one-thread, first-in first-out) preview pool after any frame still being
+  // encoded, so a stale frame can never replace it; the bake waits for it before finishing.
+  std::promise<void> final_frames_sent;
+  boost::asio::post(preview_pool_, [&] {
+    try {
+      const std::vector<double> radiosity = session.radiosity_now();
+      for (const PreviewKind kind : {PreviewKind{}, PreviewKind{PreviewEncoding::rgba16f, 256}})
+        job.hub->publish_frame(
+            kind, encode_frame(session.layout(), radiosity, kind, static_cast<std::uint64_t>(session.last().iteration), session.last().residual),
+            true);
+    } catch (...) {
+      final_frames_sent.set_exception(std::current_exception());
+      return;
+    }
+    final_frames_sent.set_value();
+  });
+  final_frames_sent.get_future().get();
+}
+
+JobStatus::State JobService::record_outcome(Job& job, const BakeSession& session, Clock::time_point started) {
+  std::lock_guard lock(job.mutex);
+  job.status.set_iteration(session.last().iteration);
+  job.status.set_shots(session.last().shots);
+  job.status.set_residual(session.last().residual);
+  job.status.set_elapsed_s(std::chrono::duration<double>(Clock::now() - started).count());
+  job.status.set_stop_reason(to_string(session.stop_reason()));
+  job.status.clear_warnings();
+  for (const std::string& w : session.warnings()) job.status.add_warnings(w);
+  switch (session.stop_reason()) {
+    case StopReason::converged: return JobStatus::CONVERGED;
+    case StopReason::max_iterations:
+    case StopReason::max_seconds: return JobStatus::STOPPED;
+    case StopReason::cancelled: job.status.set_partial(true); return JobStatus::CANCELLED;
+  }
+  return JobStatus::FAILED;
+}
+
+void JobService::record_failure(Job& job, const std::exception& e) {
+  std::lock_guard lock(job.mutex);
+  auto* error = job.status.mutable_error();
+  const auto* store_error = dynamic_cast<const StoreError*>(&e);
+  const bool disk_full = (store_error && store_error->disk_full()) || store_->out_of_space();
+  error->set_code(disk_full ? "disk_full" : "bake_failed");
+  error->set_message(disk_full ? std::string("the daemon's data disk is full: ") + e.what() : std::string(e.what()));
+  if (const auto* s = dynamic_cast<const SettingsError*>(&e)) error->set_field(s->key());
 }
 
 void JobService::drain() {

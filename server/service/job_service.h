@@ -23,10 +23,6 @@
 #include "metrics.h"
 #include "radbake.pb.h"
 
-namespace radbake::gpu {
-class Context;
-}
-
 namespace radbake::service {
 
 // A refusal the client should see as it is: HTTP status, stable code, message, field at fault.
@@ -101,8 +97,22 @@ class JobService {
 
  private:
   struct Job;
-  void worker(int index);
-  void run(Job& job, gpu::Context* context, const std::string& context_error);
+  struct ProgressClock;
+  void worker(int slot);
+  // One bake on `slot` of the baker, from RUNNING to its final state (or back to QUEUED at a drain).
+  void run(Job& job, int slot);
+  // run()'s steps, in order.
+  v1::JobSpec mark_running(Job& job);
+  Scene stored_scene(const Job& job) const;
+  void publish_layout(Job& job, const BakeSession& session);
+  void publish_progress(Job& job, const BakeSession& session, const SolverProgress& progress, const Settings& settings,
+                        ProgressClock& clock);
+  void save_checkpoint(Job& job, const std::string& bytes);
+  void requeue(Job& job, const BakeSession& session);
+  void save_results(Job& job, const BakeSession& session);
+  void publish_final_frames(Job& job, const BakeSession& session);
+  v1::JobStatus::State record_outcome(Job& job, const BakeSession& session, std::chrono::steady_clock::time_point started);
+  void record_failure(Job& job, const std::exception& e);
   void finish(Job& job, v1::JobStatus::State state);
   // FAILED with `reason`, for what escapes run(): never throws.
   void fail_in_memory(Job& job, const std::string& reason) noexcept;
@@ -123,9 +133,7 @@ class JobService {
   std::unordered_map<std::string, std::string> job_by_key_;
   std::uint64_t next_sequence_ = 1;
 
-  std::vector<std::unique_ptr<gpu::Context>> contexts_;
-  std::vector<std::string> context_errors_;
-  std::atomic<int> usable_contexts_{0};
+  std::unique_ptr<Baker> baker_;  // made by start(): one slot per --gpu-contexts
   std::vector<std::thread> workers_;
   std::atomic<bool> draining_{false};
   std::mutex drain_mutex_;

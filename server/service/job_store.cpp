@@ -193,4 +193,24 @@ std::optional<fs::path> DirectoryJobStore::layout_file(const std::string& id) co
   return file;
 }
 
+void DirectoryJobStore::save_checkpoint(const std::string& id, const std::string& bytes) {
+  write_file_atomically(job_dir(id) / "checkpoint.bin", bytes);
+}
+
+std::string DirectoryJobStore::read_checkpoint(const std::string& id) const {
+  const fs::path file = job_dir(id) / "checkpoint.bin";
+  std::error_code ec;
+  if (!fs::is_regular_file(file, ec)) return {};
+  try {
+    return read_file(file);
+  } catch (const std::exception&) {
+    return {};  // unreadable: the bake starts afresh
+  }
+}
+
+void DirectoryJobStore::discard_checkpoint(const std::string& id) noexcept {
+  std::error_code ignored;
+  fs::remove(jobs_dir_ / id / "checkpoint.bin", ignored);
+}
+
 }  // namespace radbake::service

@@ -50,6 +50,11 @@ class JobStore {
   // has built its atlas, so that a viewer can show previews on the scene while it runs.
   virtual void save_layout(const std::string& id, const std::string& glb) = 0;
   virtual std::optional<std::filesystem::path> layout_file(const std::string& id) const = 0;
+  // The bake's last checkpoint (engine/bake_session.h), replaced whole each time; removed when
+  // the job finishes. read_checkpoint: empty when there is none (or it cannot be read).
+  virtual void save_checkpoint(const std::string& id, const std::string& bytes) = 0;
+  virtual std::string read_checkpoint(const std::string& id) const = 0;
+  virtual void discard_checkpoint(const std::string& id) noexcept = 0;
   // Removes results begun and not committed (a write that failed), to give the space back.
   virtual void discard_results(const std::string& id) noexcept = 0;
   // The store's disk has (almost) no space left: what made a write fail that gave no errno.
@@ -69,6 +74,9 @@ class DirectoryJobStore final : public JobStore {
   std::optional<std::filesystem::path> result_file(const std::string& id, const std::string& name) const override;
   void save_layout(const std::string& id, const std::string& glb) override;
   std::optional<std::filesystem::path> layout_file(const std::string& id) const override;
+  void save_checkpoint(const std::string& id, const std::string& bytes) override;
+  std::string read_checkpoint(const std::string& id) const override;
+  void discard_checkpoint(const std::string& id) noexcept override;
   void discard_results(const std::string& id) noexcept override;
   bool out_of_space() const noexcept override;
 

@@ -8,6 +8,7 @@
 #include "wire.h"
 
 #include <OpenImageIO/imageio.h>
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <chrono>
@@ -511,10 +512,64 @@ TEST_F(ServiceTest, SigtermDrainsAndRequeuesTheRunningBake) {
   }
   const std::string saved = read_file(data_.path() / "data" / "jobs" / running / "status.json");
   EXPECT_EQ(parse_status(saved).state(), JobStatus::QUEUED) << saved;
+  EXPECT_TRUE(fs::exists(data_.path() / "data" / "jobs" / running / "checkpoint.bin")) << "the drain saved where it was";
   Daemon& d = start({}, port);
   const JobStatus st = wait_finished(d, running);
   EXPECT_EQ(st.state(), JobStatus::CONVERGED);
   EXPECT_EQ(st.attempts(), 2);
+  EXPECT_EQ(st.crashed_attempts(), 0);
+  const auto report = nlohmann::json::parse(http_request(d.port(), "GET", "/v1/jobs/" + running + "/result/report.json").body);
+  EXPECT_EQ(report["resumed"]["times"], 1) << "the drained bake went on from its checkpoint";
+  EXPECT_GE(report["resumed"]["from_iteration"].get<int>(), 1);
+}
+
+// kill -9 after a checkpoint past half the bake: the next start resumes from it (report.json
+// says from which iteration) and ends with exactly the answer of the same job baked without a
+// break, in as many shots; the finished job keeps no checkpoint.
+TEST_F(ServiceTest, AKilledBakeResumesFromItsCheckpointWithTheSameAnswer) {
+  const std::string query = "lightmap.resolution=48&solver.patch_size=2&solver.stop_residual=0.002&solver.checkpoint_s=0.05";
+  unsigned short port = 0;
+  std::string straight, killed;
+  JobStatus whole;
+  {
+    Daemon& d = start();
+    port = d.port();
+    straight = submit_ok(d, query, "straight");
+    whole = wait_finished(d, straight);
+    ASSERT_EQ(whole.state(), JobStatus::CONVERGED);
+    ASSERT_GE(whole.iteration(), 20) << "too short a bake to stop past half way";
+    killed = submit_ok(d, query, "killed");
+    const fs::path file = data_.path() / "data" / "jobs" / killed / "checkpoint.bin";
+    wait_until(d, killed, [&](const JobStatus& s) { return s.state() == JobStatus::RUNNING && s.iteration() >= whole.iteration() * 6 / 10; });
+    // A checkpoint written after that point: past half the bake.
+    const auto reached = fs::file_time_type::clock::now();
+    const auto deadline = std::chrono::steady_clock::now() + 60s;
+    std::error_code ec;
+    while (!(fs::exists(file, ec) && fs::last_write_time(file, ec) > reached) && std::chrono::steady_clock::now() < deadline)
+      std::this_thread::sleep_for(5ms);
+    ASSERT_TRUE(fs::exists(file, ec) && fs::last_write_time(file, ec) > reached) << "no checkpoint after iteration " << whole.iteration() * 6 / 10;
+    EXPECT_EQ(d.stop(SIGKILL), 128 + SIGKILL);
+  }
+  Daemon& d = start({}, port);
+  const JobStatus st = wait_finished(d, killed);
+  EXPECT_EQ(st.state(), JobStatus::CONVERGED);
+  EXPECT_EQ(st.crashed_attempts(), 1);
+  EXPECT_EQ(st.iteration(), whole.iteration());
+  EXPECT_EQ(st.shots(), whole.shots());
+  const auto report_of = [&](const std::string& id) {
+    return nlohmann::json::parse(http_request(d.port(), "GET", "/v1/jobs/" + id + "/result/report.json").body);
+  };
+  const auto report = report_of(killed);
+  EXPECT_EQ(report["resumed"]["times"], 1);
+  EXPECT_GE(report["resumed"]["from_iteration"].get<int>(), whole.iteration() / 2) << report["resumed"];
+  EXPECT_EQ(report_of(straight)["resumed"]["times"], 0);
+  EXPECT_EQ(report["energy_w"], report_of(straight)["energy_w"]);
+  int resolution = 0;
+  const fs::path jobs = data_.path() / "data" / "jobs";
+  EXPECT_EQ(read_exr(jobs / killed / "results" / "irradiance.exr", &resolution),
+            read_exr(jobs / straight / "results" / "irradiance.exr", &resolution))
+      << "the resumed bake's answer differs from the uninterrupted one";
+  EXPECT_FALSE(fs::exists(jobs / killed / "checkpoint.bin")) << "a finished job keeps no checkpoint";
 }
 
 // The bake does not wait for a subscriber that never reads: the same bake (a fixed number of

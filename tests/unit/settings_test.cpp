@@ -26,7 +26,7 @@ TEST(Settings, DefaultsAndOverrides) {
   EXPECT_EQ(s.lightmap_resolution, 512);
   EXPECT_EQ(s.solver_subdisks, 3);
   EXPECT_DOUBLE_EQ(s.solver_stop_residual, 1e-4);
-  EXPECT_EQ(s.solver_backend, "vulkan");
+  EXPECT_EQ(s.solver_backend, Backend::vulkan);
   EXPECT_EQ(settings_to_json(s)["lightmap.resolution"], 512);
 }
 

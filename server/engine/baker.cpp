@@ -1,0 +1,82 @@
+#include <algorithm>
+#include <stdexcept>
+
+#include "bake_session.h"
+#include "gpu/context.h"
+
+namespace radbake {
+
+struct Baker::Slot {
+  std::unique_ptr<gpu::Context> context;  // null: none could be made (error says why)
+  std::string error;
+  std::size_t messages_taken = 0;
+};
+
+Baker::Baker(BakerOptions options) : options_(std::move(options)) {
+  for (int i = 0; i < options_.slots; ++i) {
+    auto slot = std::make_unique<Slot>();
+    try {
+      slot->context = std::make_unique<gpu::Context>(gpu::ContextOptions{.device = options_.device, .validation = options_.validation});
+    } catch (const std::exception& e) {
+      slot->error = e.what();
+    }
+    slots_.push_back(std::move(slot));
+  }
+}
+
+Baker::~Baker() = default;
+
+int Baker::usable_slots() const {
+  int usable = 0;
+  for (const auto& slot : slots_) usable += slot->context ? 1 : 0;
+  return usable;
+}
+
+bool Baker::usable(int slot) const { return slots_.at(static_cast<std::size_t>(slot))->context != nullptr; }
+
+std::vector<std::string> Baker::startup_log() const {
+  std::vector<std::string> lines;
+  for (std::size_t i = 0; i < slots_.size(); ++i) {
+    const Slot& slot = *slots_[i];
+    lines.push_back(slot.context ? "GPU context " + std::to_string(i) + ": " + slot.context->device_name()
+                                 : "warning: GPU context " + std::to_string(i) + " could not be created: " + slot.error);
+  }
+  return lines;
+}
+
+std::string Baker::unavailable_reason() const {
+  if (usable_slots() > 0) return "";
+  return slots_.empty() ? "the daemon was started with no GPU contexts" : "no GPU context could be created: " + slots_.front()->error;
+}
+
+std::optional<BakeRefusal> Baker::refuse(const Settings& settings) const {
+  if (settings.solver_backend != Backend::vulkan) return std::nullopt;
+  if (usable_slots() == 0) return BakeRefusal{BakeRefusal::Kind::unavailable, "", unavailable_reason()};
+  // The slots are all on one device (BakerOptions::device): a job may name it, not another.
+  if (settings.gpu_device.empty() || settings.gpu_device == options_.device) return std::nullopt;
+  const auto usable = std::find_if(slots_.begin(), slots_.end(), [](const auto& s) { return s->context != nullptr; });
+  const std::string& name = (*usable)->context->device_name();
+  if (name.find(settings.gpu_device) != std::string::npos) return std::nullopt;
+  return BakeRefusal{BakeRefusal::Kind::bad_settings, "gpu.device",
+                     "setting gpu.device: this daemon bakes on '" + name + "' (its --device); a job cannot choose '" +
+                         settings.gpu_device + "'. Leave gpu.device out, or submit to a daemon on that device"};
+}
+
+Scene Baker::read_scene(std::span<const std::uint8_t> scene_bytes) { return load_scene(scene_bytes); }
+
+std::unique_ptr<BakeSession> Baker::begin(int slot, Scene scene, const Settings& settings, std::string_view checkpoint) {
+  Slot& s = *slots_.at(static_cast<std::size_t>(slot));
+  if (settings.solver_backend == Backend::vulkan && !s.context) throw std::runtime_error("no GPU context for this bake: " + s.error);
+  return std::unique_ptr<BakeSession>(new BakeSession(std::move(scene), settings, s.context.get(), checkpoint));
+}
+
+std::vector<std::string> Baker::take_validation_messages(int slot) {
+  Slot& s = *slots_.at(static_cast<std::size_t>(slot));
+  if (!s.context) return {};
+  std::vector<std::string> messages = s.context->validation_messages();
+  std::vector<std::string> fresh(messages.begin() + static_cast<std::ptrdiff_t>(std::min(s.messages_taken, messages.size())), messages.end());
+  s.messages_taken = messages.size();
+  return fresh;
+}
+
+}  // namespace radbake

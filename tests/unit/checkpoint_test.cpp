@@ -1,0 +1,106 @@
+// Checkpoints (server/engine/checkpoint.h, bake_session.h): a bake stopped part way, saved, and
+// resumed in a new session ends exactly where one that never stopped ends, on both backends.
+#include <gtest/gtest.h>
+
+#include <string>
+#include <vector>
+
+#include "bake_helpers.h"
+#include "bake_session.h"
+
+namespace radbake::test {
+namespace {
+
+// Never destroyed, like the shared validated context (tests/support/gpu_support.h): unloading the
+// driver at exit would leave LeakSanitizer its internal allocations to report.
+Baker& validated_baker() {
+  static Baker* baker = new Baker({.device = "", .validation = true, .slots = 1});
+  return *baker;
+}
+
+class CheckpointTest : public ::testing::TestWithParam<std::string> {
+ protected:
+  void TearDown() override {
+    for (const std::string& m : validated_baker().take_validation_messages(0)) ADD_FAILURE() << "Vulkan validation: " << m;
+  }
+  // Patches, the chart-residual stop and the extrapolated tail: every piece of state a resume
+  // must carry (the stop test's schedule and the tail's checkpoints among them).
+  Settings settings(std::vector<std::string> extra = {}) const {
+    std::vector<std::string> kv = {"solver.backend=" + GetParam(), "lightmap.resolution=32", "solver.patch_size=2",
+                                   "solver.stop_chart_residual=0.02", "solver.extrapolate=on"};
+    kv.insert(kv.end(), extra.begin(), extra.end());
+    return parse_settings(kv);
+  }
+  std::unique_ptr<BakeSession> begin(const Settings& s, const std::string& checkpoint = {}) {
+    return validated_baker().begin(0, load_scene_file(cornell_box_path()), s, checkpoint);
+  }
+};
+
+TEST_P(CheckpointTest, AResumedBakeEndsWithTheUninterruptedAnswer) {
+  const auto straight = begin(settings());
+  straight->run({});
+  const std::int64_t iterations = straight->last().iteration;
+  ASSERT_GT(iterations, 8) << "too short a bake to stop half way";
+
+  const auto first = begin(settings());
+  first->run([&](const SolverProgress& p) { return p.iteration < iterations / 2; });
+  ASSERT_EQ(first->stop_reason(), StopReason::cancelled);
+  const std::string checkpoint = first->checkpoint();
+
+  const auto resumed = begin(settings(), checkpoint);
+  EXPECT_EQ(resumed->result().resume.times, 1);
+  EXPECT_EQ(resumed->result().resume.from_iteration, iterations / 2);
+  std::int64_t first_iteration_seen = -1;
+  resumed->run([&](const SolverProgress& p) {
+    if (first_iteration_seen < 0) first_iteration_seen = p.iteration;
+    return true;
+  });
+  EXPECT_EQ(first_iteration_seen, iterations / 2 + 1) << "it went on from the checkpoint, not from the start";
+  EXPECT_EQ(resumed->stop_reason(), straight->stop_reason());
+  EXPECT_EQ(resumed->last().iteration, straight->last().iteration);
+  EXPECT_EQ(resumed->last().shots, straight->last().shots);
+  // The same shots in the same order from the same state: the same numbers, to the bit.
+  EXPECT_EQ(resumed->result().solution.irradiance, straight->result().solution.irradiance);
+  EXPECT_EQ(resumed->result().solution.radiosity, straight->result().solution.radiosity);
+  EXPECT_EQ(resumed->result().solution.energy.absorbed, straight->result().solution.energy.absorbed);
+  EXPECT_EQ(resumed->result().solution.tail_power, straight->result().solution.tail_power);
+  EXPECT_EQ(resumed->result().solution.history.size(), straight->result().solution.history.size());
+
+  // A second resume counts on.
+  const auto again = begin(settings(), resumed->checkpoint());
+  EXPECT_EQ(again->result().resume.times, 2);
+}
+
+// A checkpoint that is not this bake's, or is damaged, is not used: the bake starts afresh and
+// says why.
+TEST_P(CheckpointTest, AForeignOrDamagedCheckpointIsRefusedWithAWarning) {
+  const auto first = begin(settings());
+  first->run([](const SolverProgress& p) { return p.iteration < 3; });
+  std::string checkpoint = first->checkpoint();
+  ASSERT_FALSE(checkpoint.empty());
+
+  const auto warning_of = [](const BakeSession& s) {
+    for (const std::string& w : s.warnings())
+      if (w.starts_with("not resumed")) return w;
+    return std::string();
+  };
+  const auto other = begin(settings({"solver.subdisks=3"}), checkpoint);
+  EXPECT_EQ(other->result().resume.times, 0);
+  EXPECT_NE(warning_of(*other).find("another bake"), std::string::npos) << warning_of(*other);
+
+  checkpoint[checkpoint.size() - 5] ^= 0x40;
+  const auto damaged = begin(settings(), checkpoint);
+  EXPECT_EQ(damaged->result().resume.times, 0);
+  EXPECT_NE(warning_of(*damaged).find("damaged"), std::string::npos) << warning_of(*damaged);
+
+  const auto truncated = begin(settings(), checkpoint.substr(0, checkpoint.size() / 2));
+  EXPECT_EQ(truncated->result().resume.times, 0);
+  EXPECT_FALSE(warning_of(*truncated).empty());
+  truncated->run([](const SolverProgress& p) { return p.iteration < 2; });
+  EXPECT_EQ(truncated->last().iteration, 2) << "baked from the start";
+}
+
+INSTANTIATE_TEST_SUITE_P(Backends, CheckpointTest, ::testing::Values("vulkan", "reference"));
+
+}  // namespace
+}  // namespace radbake::test
