@@ -107,6 +107,13 @@ int main(int argc, char** argv) {
   serve_cmd->add_option("--gpu-contexts", service_options.gpu_contexts, "Bakes that run at once, one GPU context each")
       ->check(CLI::Range(1, 64))->capture_default_str();
   serve_cmd->add_option("--threads", threads, "Network threads")->check(CLI::Range(1, 256))->capture_default_str();
+  serve_cmd->add_option("--setup-threads", http_options.setup_threads, "Threads that read submissions (parse the upload and its scene), off the network threads")
+      ->check(CLI::Range(1, 64))
+      ->capture_default_str();
+  serve_cmd->add_option("--max-pending-submissions", http_options.max_pending_submissions,
+                        "Submissions being read at once, beyond which one is answered 503 busy")
+      ->check(CLI::Range(1, 100000))
+      ->capture_default_str();
   serve_cmd->add_option("--max-body-mb", max_body_mb, "Largest accepted upload, MiB")->check(CLI::Range(0.001, 65536.0))->capture_default_str();
   serve_cmd->add_option("--max-queue", service_options.max_queue, "Queued jobs before submissions get 429")->capture_default_str();
   serve_cmd

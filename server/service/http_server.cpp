@@ -1,12 +1,15 @@
 #include "http_server.h"
 
+#include <algorithm>
 #include <array>
+#include <atomic>
 #include <deque>
 #include <iostream>
 
 #include <boost/asio/post.hpp>
 #include <boost/asio/steady_timer.hpp>
 #include <boost/asio/strand.hpp>
+#include <boost/asio/thread_pool.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
@@ -237,10 +240,16 @@ class WebSocketSession final : public Subscriber, public std::enable_shared_from
 };
 
 // ---------------------------------------------------------------------------------------------
+// Where submissions are read, off the network threads (HttpOptions::setup_threads).
+struct SubmissionPool {
+  explicit SubmissionPool(int threads) : pool(static_cast<std::size_t>(std::max(threads, 1))) {}
+  asio::thread_pool pool;  // how many are posted and not yet answered: Metrics::submissions_pending
+};
+
 class HttpSession final : public std::enable_shared_from_this<HttpSession> {
  public:
-  HttpSession(tcp::socket socket, JobService& jobs, Metrics& metrics, const HttpOptions& options)
-      : stream_(std::move(socket)), jobs_(jobs), metrics_(metrics), options_(options) {}
+  HttpSession(tcp::socket socket, JobService& jobs, Metrics& metrics, const HttpOptions& options, std::shared_ptr<SubmissionPool> submissions)
+      : stream_(std::move(socket)), jobs_(jobs), metrics_(metrics), options_(options), submissions_(std::move(submissions)) {}
 
   void start() {
     asio::dispatch(stream_.get_executor(), beast::bind_front_handler(&HttpSession::read_next, shared_from_this()));
@@ -274,7 +283,27 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
     }
     Request req = parser_->release();
     if (websocket::is_upgrade(req)) return upgrade(std::move(req));
+    if (req.method() == http::verb::post && parse_target(std::string_view(req.target().data(), req.target().size())).segments ==
+                                                std::vector<std::string>{"v1", "jobs"})
+      return submit_off_thread(std::move(req));
     send(handle(req));
+  }
+
+  // The submission is handled on the submission pool; its answer is sent from this session's
+  // strand. The session reads nothing more until then, so nothing else touches it meanwhile.
+  void submit_off_thread(Request req) {
+    if (metrics_.submissions_pending.fetch_add(1) >= options_.max_pending_submissions) {
+      --metrics_.submissions_pending;
+      return send(error_response(req, ApiError(503, "busy",
+                                               std::to_string(options_.max_pending_submissions) +
+                                                   " submissions are already being read; retry shortly",
+                                               "", 1)));
+    }
+    asio::post(submissions_->pool, [self = shared_from_this(), req = std::move(req)] {
+      StringResponse res = self->handle(req);
+      --self->metrics_.submissions_pending;
+      asio::post(self->stream_.get_executor(), [self, res = std::move(res)]() mutable { self->send(std::move(res)); });
+    });
   }
 
   void upgrade(Request req) {
@@ -504,6 +533,7 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
   JobService& jobs_;
   Metrics& metrics_;
   const HttpOptions& options_;
+  std::shared_ptr<SubmissionPool> submissions_;
   std::optional<std::filesystem::path> result_path_;
   std::string result_name_;
   bool discard_before_close_ = false;
@@ -515,12 +545,17 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
 // ---------------------------------------------------------------------------------------------
 struct HttpServer::Listener : std::enable_shared_from_this<Listener> {
   Listener(asio::io_context& io_context, JobService& job_service, Metrics& server_metrics, const HttpOptions& http_options)
-      : io(io_context), acceptor(asio::make_strand(io_context)), jobs(job_service), metrics(server_metrics), options(http_options) {}
+      : io(io_context),
+        acceptor(asio::make_strand(io_context)),
+        jobs(job_service),
+        metrics(server_metrics),
+        options(http_options),
+        submissions(std::make_shared<SubmissionPool>(http_options.setup_threads)) {}
 
   void accept_next() {
     acceptor.async_accept(asio::make_strand(io), [self = shared_from_this()](beast::error_code ec, tcp::socket socket) {
       if (ec == asio::error::operation_aborted || !self->acceptor.is_open()) return;
-      if (!ec) std::make_shared<HttpSession>(std::move(socket), self->jobs, self->metrics, self->options)->start();
+      if (!ec) std::make_shared<HttpSession>(std::move(socket), self->jobs, self->metrics, self->options, self->submissions)->start();
       self->accept_next();
     });
   }
@@ -530,12 +565,16 @@ struct HttpServer::Listener : std::enable_shared_from_this<Listener> {
   JobService& jobs;
   Metrics& metrics;
   const HttpOptions& options;
+  // Shared with the sessions; its threads are joined with the server (never from one of them).
+  std::shared_ptr<SubmissionPool> submissions;
 };
 
 HttpServer::HttpServer(asio::io_context& io, JobService& jobs, Metrics& metrics, HttpOptions options)
     : io_(io), jobs_(jobs), metrics_(metrics), options_(options) {}
 
-HttpServer::~HttpServer() = default;
+HttpServer::~HttpServer() {
+  if (listener_) listener_->submissions->pool.join();  // the submissions being read are answered first
+}
 
 tcp::endpoint HttpServer::listen(const tcp::endpoint& endpoint) {
   listener_ = std::make_shared<Listener>(io_, jobs_, metrics_, options_);

@@ -25,6 +25,11 @@ struct HttpOptions {
   // The built web page (web/, docs/web.md) served at /; empty: the page is absent and / says why.
   std::filesystem::path web_dir;
   std::string web_missing_reason = "the daemon was started without a web page";
+  // Submissions are read (multipart, settings, the scene parsed to refuse a bad one with 422) on
+  // a pool of their own, so a large upload never holds a network thread; beyond this many
+  // waiting or being read, a submission is answered 503 with Retry-After.
+  int setup_threads = 2;
+  int max_pending_submissions = 16;
 };
 
 class HttpServer {

@@ -83,6 +83,8 @@ std::string Metrics::render(const std::map<std::string, std::size_t>& jobs_by_st
   header(out, "radbake_gpu_contexts", "gauge", "GPU contexts, idle or leased by a bake.");
   out += "radbake_gpu_contexts{state=\"idle\"} " + std::to_string(gpu_contexts_idle.load()) + "\n";
   out += "radbake_gpu_contexts{state=\"busy\"} " + std::to_string(gpu_contexts_busy.load()) + "\n";
+  header(out, "radbake_submissions_pending", "gauge", "Submissions being read off the network threads, or waiting for a thread.");
+  out += "radbake_submissions_pending " + std::to_string(submissions_pending.load()) + "\n";
   header(out, "radbake_http_requests_total", "counter", "HTTP responses, by status code.");
   {
     std::lock_guard lock(labelled_mutex_);

@@ -36,6 +36,7 @@ struct Metrics {
   std::atomic<std::uint64_t> websocket_closed_slow{0};
   std::atomic<std::int64_t> gpu_contexts_idle{0};
   std::atomic<std::int64_t> gpu_contexts_busy{0};
+  std::atomic<std::int64_t> submissions_pending{0};  // being read on the submission threads, or waiting for one
   Histogram queue_wait_seconds{{0.01, 0.1, 0.5, 1, 5, 15, 60, 300, 900, 3600}};
   Histogram bake_duration_seconds{{0.5, 1, 5, 15, 30, 60, 120, 300, 900, 3600}};
 

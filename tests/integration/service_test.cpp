@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cstring>
 #include <cstdlib>
@@ -22,6 +23,7 @@
 #include <thread>
 
 #include "daemon.h"
+#include "gltf_builder.h"
 #include "job_service.h"
 
 namespace radbake::test {
@@ -404,6 +406,43 @@ TEST_F(ServiceTest, AJobTheDaemonKeepsDyingDuringEndsFailed) {
   // The daemon goes on serving: a new job bakes.
   EXPECT_EQ(wait_finished(d, submit_ok(d, kQuickQuery)).state(), JobStatus::CONVERGED);
   EXPECT_EQ(status_of(d, doomed).state(), JobStatus::FAILED);
+}
+
+// Submissions are read on a thread of their own (--setup-threads): with one network thread, the
+// daemon answers /metrics while it reads a large scene (radbake_submissions_pending 1 is seen),
+// refuses a submission beyond --max-pending-submissions with 503 busy meanwhile, and then accepts
+// the large one as before.
+TEST_F(ServiceTest, ALargeSceneIsReadOffTheNetworkThread) {
+  Daemon& d = start({"--threads", "1", "--setup-threads", "1", "--max-pending-submissions", "1"});
+  SceneBuilder builder;
+  builder.add_quad({0, 0, 0}, {10, 0, 0}, {0, 0, 10}, builder.add_material({}), 400);  // 320k triangles
+  const std::vector<std::uint8_t> glb = builder.glb();
+  const std::string scene(glb.begin(), glb.end());
+  std::atomic<bool> answered{false};
+  HttpReply reply;
+  std::thread submitter([&] {
+    reply = submit(d, "lightmap.resolution=16", scene);
+    answered = true;
+  });
+  bool seen_reading = false;
+  while (!answered) {
+    if (http_request(d.port(), "GET", "/metrics").body.find("\nradbake_submissions_pending 1\n") != std::string::npos && !seen_reading) {
+      seen_reading = true;
+      const bool still_reading = !answered;  // (it takes ~1 s; this request a few ms)
+      const HttpReply busy = submit(d, kQuickQuery, read_file(kCornell));
+      if (still_reading) {
+        EXPECT_EQ(busy.status, 503u) << busy.body;
+        EXPECT_EQ(parse_error(busy).error().code(), "busy");
+        EXPECT_EQ(busy.headers.count("retry-after"), 1u);
+      }
+    }
+    std::this_thread::sleep_for(1ms);
+  }
+  submitter.join();
+  ASSERT_EQ(reply.status, 202u) << reply.body;
+  EXPECT_TRUE(seen_reading) << "the network thread answered nothing while the scene was read";
+  EXPECT_NE(http_request(d.port(), "GET", "/metrics").body.find("\nradbake_submissions_pending 0\n"), std::string::npos);
+  http_request(d.port(), "DELETE", "/v1/jobs/" + parse_status(reply.body).id());
 }
 
 // A small tmpfs as the data disk (the tests run as root; elsewhere this one is skipped).
