@@ -157,8 +157,10 @@ int main(int argc, char** argv) {
     const radbake::Settings settings = radbake::parse_settings(settings_kv);
     radbake::Scene scene = radbake::load_scene_file(scene_path);
     for (const std::string& w : scene.report.warnings) std::cerr << "warning: " << w << "\n";
-    // One slot on gpu.device (a reference bake does not use it, and bakes without one).
-    radbake::Baker baker({.device = settings.gpu_device, .slots = 1});
+    // One slot on gpu.device (a reference bake does not use it, and bakes without one). Never
+    // destroyed: the process ends right after, and tearing the instance down first unloads the
+    // driver, whose last allocations LeakSanitizer would then report from an unknown module.
+    radbake::Baker& baker = *new radbake::Baker({.device = settings.gpu_device, .slots = 1});
     if (const auto refusal = baker.refuse(settings)) throw std::runtime_error(refusal->message);
     const auto session = baker.begin(0, std::move(scene), settings);
     const bool tty = isatty(fileno(stderr));

@@ -33,7 +33,7 @@ class ArrayWriter {
   template <typename T>
   void add(const std::string& name, const std::vector<T>& values) {
     directory_.push_back({{"name", name}, {"type", sizeof(T) == 8 ? "f64" : "f32"}, {"count", values.size()}});
-    data_.append(reinterpret_cast<const char*>(values.data()), values.size() * sizeof(T));
+    if (!values.empty()) data_.append(reinterpret_cast<const char*>(values.data()), values.size() * sizeof(T));
   }
   nlohmann::json directory() const { return directory_; }
   const std::string& data() const { return data_; }
@@ -55,7 +55,7 @@ class ArrayReader {
     const std::size_t count = entry.at("count"), bytes = count * sizeof(T);
     if (bytes > data_.size() - offset_) throw CheckpointError("checkpoint: array '" + name + "' runs past the end of the file");
     std::vector<T> values(count);
-    std::memcpy(values.data(), data_.data() + offset_, bytes);
+    if (bytes > 0) std::memcpy(values.data(), data_.data() + offset_, bytes);  // (an empty vector's data() may be null)
     offset_ += bytes;
     return values;
   }
