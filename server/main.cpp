@@ -160,7 +160,9 @@ int main(int argc, char** argv) {
     // One slot on gpu.device (a reference bake does not use it, and bakes without one). Never
     // destroyed: the process ends right after, and tearing the instance down first unloads the
     // driver, whose last allocations LeakSanitizer would then report from an unknown module.
-    radbake::Baker& baker = *new radbake::Baker({.device = settings.gpu_device, .slots = 1});
+    // Held by a static, so that LeakSanitizer sees it reachable (as the tests' shared context).
+    static radbake::Baker* const kept = new radbake::Baker({.device = settings.gpu_device, .slots = 1});
+    radbake::Baker& baker = *kept;
     if (const auto refusal = baker.refuse(settings)) throw std::runtime_error(refusal->message);
     const auto session = baker.begin(0, std::move(scene), settings);
     const bool tty = isatty(fileno(stderr));
