@@ -610,9 +610,7 @@ void GpuSolver::restore_state(SolverState state) {
 Solution GpuSolver::solve(const ProgressCallback& on_progress) {
   Impl& s = *impl_;
   try {
-    // A resumed bake's clock goes on from its checkpoint (solver.max_seconds counts the whole bake).
-    s.start = std::chrono::steady_clock::now() - std::chrono::duration_cast<std::chrono::steady_clock::duration>(
-                                                     std::chrono::duration<double, std::milli>(s.solution.last.elapsed_ms));
+    s.start = solve_start(s.solution);
     s.shoot_lights();
     run_progressive_refinement(
         s.settings, s.solution, [&] { return s.solution.energy.injected > 0 ? s.solution.energy.unshot / s.solution.energy.injected : 0.0; },

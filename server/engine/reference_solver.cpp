@@ -446,9 +446,7 @@ void ReferenceSolver::restore_state(SolverState state) {
 
 Solution ReferenceSolver::solve(const ProgressCallback& on_progress) {
   Impl& s = *impl_;
-  // A resumed bake's clock goes on from its checkpoint (solver.max_seconds counts the whole bake).
-  s.start = std::chrono::steady_clock::now() - std::chrono::duration_cast<std::chrono::steady_clock::duration>(
-                                                   std::chrono::duration<double, std::milli>(s.solution.last.elapsed_ms));
+  s.start = solve_start(s.solution);
   shoot_lights();
   run_progressive_refinement(
       s.settings, s.solution, [&] { return s.residual(); },

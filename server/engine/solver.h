@@ -1,6 +1,7 @@
 // What every radiosity backend produces, and the interface the bake drives.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -122,6 +123,14 @@ class TailEstimator {
 
 // H += tail and B += rho tail for the outputs (solver.extrapolate); no-op without a tail.
 void apply_extrapolated_tail(Solution& solution, const Elements& elements);
+
+// When solve() is taken to have started: now, less the time a resumed bake had already spent
+// (solution.last.elapsed_ms), so its clock goes on from its checkpoint and solver.max_seconds
+// counts the whole bake.
+inline std::chrono::steady_clock::time_point solve_start(const Solution& solution) {
+  return std::chrono::steady_clock::now() -
+         std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double, std::milli>(solution.last.elapsed_ms));
+}
 
 // Called after every iteration; return false to stop (the partial solution is kept).
 using ProgressCallback = std::function<bool(const SolverProgress&)>;
