@@ -10,6 +10,9 @@ option(RADBAKE_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
 option(RADBAKE_BUILD_TESTS "Build the tests" ON)
 
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
+# The version, declared once (project() above): report.json, scene.glb's generator, the Server
+# header and radbake_build_info all read it.
+add_compile_definitions(RADBAKE_VERSION="${PROJECT_VERSION}")
 if(RADBAKE_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)

@@ -1,3 +1,7 @@
+# Shared by the engine and the service: files that appear whole or not at all.
+add_library(radbake_common STATIC common/atomic_file.cpp)
+target_include_directories(radbake_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/common)
+
 add_library(radbake_engine STATIC
   engine/atlas.cpp
   engine/bake.cpp
@@ -30,7 +34,7 @@ target_include_directories(radbake_gpu PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/engine
 target_link_libraries(radbake_gpu PUBLIC Vulkan::Vulkan PRIVATE radbake_shader_headers)
 target_include_directories(radbake_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/engine)
 target_link_libraries(radbake_engine
-  PUBLIC nlohmann_json::nlohmann_json
+  PUBLIC nlohmann_json::nlohmann_json radbake_common
   # Private: the engine's callers (the service, the command, the benches) see bake_session.h,
   # never a GPU context, and compile without Vulkan.
   PRIVATE radbake_gpu radbake_shader_headers TinyGLTF::TinyGLTF PkgConfig::OpenImageIO embree OpenMP::OpenMP_CXX Threads::Threads)

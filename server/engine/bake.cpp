@@ -144,7 +144,7 @@ nlohmann::json make_report(const BakeResult& r) {
     warnings.push_back(std::to_string(r.elements.clipped_triangles) + " triangles lie partly outside the [0,1]^2 atlas; " +
                        std::to_string(r.elements.clipped_area) + " m^2 not baked");
   return json{
-      {"radbake_version", "0.1.0"},
+      {"radbake_version", RADBAKE_VERSION},
       {"texels", r.elements.size()},
       {"triangles", r.scene.triangles.size()},
       {"degenerate_triangles_dropped", r.scene.report.degenerate_triangles},

@@ -8,6 +8,7 @@
 #include "atlas.h"
 #include "effect_plan.h"
 #include "elements.h"
+#include "outputs.h"
 #include "scene.h"
 #include "settings.h"
 #include "solver.h"
@@ -50,27 +51,5 @@ BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& o
 std::vector<float> atlas_image(const Elements& elements, const std::vector<double>& per_element_rgb);
 
 nlohmann::json make_report(const BakeResult& result);
-
-// A preview of the radiosity atlas: box-filtered to at most `max_size` pixels per side
-// (covered texels only), then either tone-mapped as preview.png and PNG-encoded, or left linear
-// as RGBA half floats (row-major, alpha 1 where covered).
-enum class PreviewEncoding { png, rgba16f };
-struct PreviewImage {
-  int width = 0, height = 0;
-  float exposure = 1;  // the tone mapper's scale (png), 1 for half floats
-  std::string bytes;
-};
-// `texel`: Elements::texel of the bake (the atlas texel of each element).
-PreviewImage encode_preview(int atlas_resolution, const std::vector<std::uint32_t>& texel, const std::vector<double>& radiosity,
-                            int max_size, PreviewEncoding encoding);
-
-// Writes irradiance.exr, radiosity.exr, preview.png, report.json and scene.glb into `dir`
-// (created if missing). Each file is written to a temporary name and renamed, so a reader never
-// sees a half-written output.
-void write_outputs(const BakeResult& result, const std::filesystem::path& dir);
-
-// scene.glb without the lightmap: the triangles, their lightmap UVs (TEXCOORD_1) and the
-// materials' factors, known once the atlas is built. The web page draws the live previews on it.
-std::string layout_glb(const BakeResult& so_far);
 
 }  // namespace radbake

@@ -348,8 +348,13 @@ struct GpuSolver::Impl {
         cmd.resetQueryPool(*timestamps, 0, kTimestamps);
         cmd.writeTimestamp(vk::PipelineStageFlagBits::eTopOfPipe, *timestamps, 0);
       }
+      // Each pass under its own debug label (with validation on): messages name the pass.
+      const auto labelled = [&](const char* name, const auto& record) {
+        const gpu::PassLabel label(context, cmd, name);
+        record();
+      };
       if (count > 0) {
-        if (plan.visibility) visibility->record(cmd, count);
+        if (plan.visibility) labelled("visibility", [&] { visibility->record(cmd, count); });
         stamp(cmd, 1);
         const gpu::ReceiverPush push{.element_count = element_count,
                                      .shooter_count = count,
@@ -363,17 +368,19 @@ struct GpuSolver::Impl {
                                      .pad0 = 0,
                                      .pad1 = 0,
                                      .pad2 = 0};
-        receivers->record(cmd, push);
+        labelled("receivers", [&] { receivers->record(cmd, push); });
         stamp(cmd, 2);
-        shot_scale->record(cmd, count, plan.visibility ? SHOT_CLOSED_FROM_MAP : plan.shots_closed ? SHOT_CLOSED : SHOT_OPEN);
+        labelled("shot_scale", [&] {
+          shot_scale->record(cmd, count, plan.visibility ? SHOT_CLOSED_FROM_MAP : plan.shots_closed ? SHOT_CLOSED : SHOT_OPEN);
+        });
         stamp(cmd, 3);
-        shot_apply->record(cmd, count, plan.interreflection, !plan.colour);
+        labelled("shot_apply", [&] { shot_apply->record(cmd, count, plan.interreflection, !plan.colour); });
         stamp(cmd, 4);
       } else {
         for (std::uint32_t query = 1; query <= 4; ++query) stamp(cmd, query);
       }
-      if (patch_power) patch_power->record(cmd);
-      selection->record(cmd);
+      if (patch_power) labelled("patch_power", [&] { patch_power->record(cmd); });
+      labelled("selection", [&] { selection->record(cmd); });
       stamp(cmd, 5);
     });
     if (*timestamps) {

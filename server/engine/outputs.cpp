@@ -1,15 +1,18 @@
-// The bake's files. Every file is written under a temporary name in the same directory and
-// renamed into place, so a crash never leaves a truncated result behind a final name.
+// The bake's files. Every file is written under a temporary name in the same directory, fsync'd
+// and renamed into place (atomic_file.h), so a crash never leaves a truncated result behind a
+// final name.
+#include "outputs.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
-#include <fstream>
 #include <sstream>
 
 #include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 #include <tiny_gltf.h>
 
+#include "atomic_file.h"
 #include "bake.h"
 
 namespace radbake {
@@ -17,19 +20,8 @@ namespace {
 
 namespace fs = std::filesystem;
 
-void commit(const fs::path& temporary, const fs::path& final_path) {
-  std::error_code ec;
-  fs::rename(temporary, final_path, ec);
-  if (ec) throw std::runtime_error(final_path.string() + ": cannot be written: " + ec.message());
-}
-
-fs::path temporary_for(const fs::path& final_path) {
-  // The extension stays last: OpenImageIO picks the format from it.
-  return final_path.parent_path() / (".tmp-" + final_path.stem().string() + final_path.extension().string());
-}
-
 void write_image(const fs::path& path, int width, int height, int channels, OIIO::TypeDesc type, const void* pixels) {
-  const fs::path tmp = temporary_for(path);
+  const fs::path tmp = temporary_path_for(path);
   auto out = OIIO::ImageOutput::create(tmp.string());
   if (!out) throw std::runtime_error(path.string() + ": " + OIIO::geterror());
   OIIO::ImageSpec spec(width, height, channels, type);
@@ -38,18 +30,7 @@ void write_image(const fs::path& path, int width, int height, int channels, OIIO
   if (type == OIIO::TypeDesc::FLOAT) spec.attribute("compression", "zip");
   if (!out->open(tmp.string(), spec) || !out->write_image(type, pixels) || !out->close())
     throw std::runtime_error(path.string() + ": " + out->geterror());
-  commit(tmp, path);
-}
-
-void write_text(const fs::path& path, const std::string& text) {
-  const fs::path tmp = temporary_for(path);
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    out << text;
-    out.close();
-    if (!out) throw std::runtime_error(path.string() + ": cannot be written");
-  }
-  commit(tmp, path);
+  commit_file(tmp, path);
 }
 
 std::uint8_t encode_srgb(double linear) {
@@ -183,7 +164,7 @@ std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irrad
   const bool with_lightmap = !irradiance_rgba.empty();
   tinygltf::Model model;
   model.asset.version = "2.0";
-  model.asset.generator = "radbake 0.1.0";
+  model.asset.generator = "radbake " RADBAKE_VERSION;
   model.buffers.resize(1);
   // The lightmap as an embedded PNG, referenced from every material through MOZ_lightmap
   // (the extension three.js-based viewers read: texture, TEXCOORD_1, intensity).
@@ -325,12 +306,12 @@ void write_outputs(const BakeResult& result, const fs::path& dir) {
   const int res = result.elements.atlas_resolution;
   const std::vector<float> irradiance = atlas_image(result.elements, result.solution.irradiance);
   const std::vector<float> radiosity = atlas_image(result.elements, result.solution.radiosity);
-  write_image(dir / "irradiance.exr", res, res, 4, OIIO::TypeDesc::FLOAT, irradiance.data());
-  write_image(dir / "radiosity.exr", res, res, 4, OIIO::TypeDesc::FLOAT, radiosity.data());
+  write_image(dir / result_file::irradiance, res, res, 4, OIIO::TypeDesc::FLOAT, irradiance.data());
+  write_image(dir / result_file::radiosity, res, res, 4, OIIO::TypeDesc::FLOAT, radiosity.data());
   const std::vector<std::uint8_t> preview = tonemap(radiosity);
-  write_image(dir / "preview.png", res, res, 4, OIIO::TypeDesc::UINT8, preview.data());
-  write_text(dir / "scene.glb", baked_scene_glb(result, irradiance));
-  write_text(dir / "report.json", make_report(result).dump(2) + "\n");
+  write_image(dir / result_file::preview, res, res, 4, OIIO::TypeDesc::UINT8, preview.data());
+  write_file_atomically(dir / result_file::scene, baked_scene_glb(result, irradiance));
+  write_file_atomically(dir / result_file::report, make_report(result).dump(2) + "\n");
 }
 
 std::string layout_glb(const BakeResult& so_far) { return baked_scene_glb(so_far, {}); }

@@ -28,7 +28,7 @@ using tcp = asio::ip::tcp;
 using StringResponse = http::response<http::string_body>;
 using Request = http::request<http::string_body>;
 
-constexpr const char* kServerName = "radbake/0.1.0";
+constexpr const char* kServerName = "radbake/" RADBAKE_VERSION;
 
 StringResponse make_response(const Request& req, http::status status, std::string body, const char* content_type) {
   StringResponse res{status, req.version()};

@@ -4,8 +4,10 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <ctime>
 #include <deque>
 #include <future>
@@ -14,6 +16,7 @@
 
 #include <boost/asio/post.hpp>
 
+#include "atomic_file.h"
 #include "bake_session.h"
 #include "wire.h"
 
@@ -121,7 +124,7 @@ struct JobService::Job {
 };
 
 const std::vector<std::string>& result_names() {
-  static const std::vector<std::string> names = {"irradiance.exr", "radiosity.exr", "preview.png", "report.json", "scene.glb"};
+  static const std::vector<std::string> names(result_file::all.begin(), result_file::all.end());
   return names;
 }
 
@@ -615,9 +618,15 @@ void JobService::save_results(Job& job, const BakeSession& session) {
   try {
     session.write_results(store_->begin_results(id));
     store_->commit_results(id);
-  } catch (...) {
+  } catch (const std::exception& e) {
     store_->discard_results(id);  // half-written results give their space back
-    throw;
+    // The job's error names the file as the store does, never the server's own path (the log has it).
+    std::cerr << "error: job " << id << ": results not written: " << e.what() << std::endl;
+    const auto* file_error = dynamic_cast<const FileWriteError*>(&e);
+    const bool full = (file_error && file_error->disk_full()) || store_->out_of_space();
+    const std::string file = file_error ? file_error->path().filename().string() : "results";
+    const std::string why = file_error ? std::strerror(file_error->error()) : full ? std::strerror(ENOSPC) : "see the daemon's log";
+    throw StoreError(id + "/" + file + ": cannot be written: " + why, full);
   }
 }
 

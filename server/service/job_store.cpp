@@ -1,14 +1,12 @@
 #include "job_store.h"
 
-#include <fcntl.h>
-#include <unistd.h>
-
 #include <cerrno>
 #include <cstring>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
 
+#include "atomic_file.h"
 #include "wire.h"
 
 namespace radbake::service {
@@ -24,12 +22,6 @@ std::string read_file(const fs::path& path) {
   return bytes.str();
 }
 
-void fsync_path(const fs::path& path, int flags) {
-  const int fd = ::open(path.c_str(), flags);
-  if (fd < 0) return;
-  ::fsync(fd);
-  ::close(fd);
-}
 
 // Job ids come from the daemon, but a store must never be talked into a path outside itself.
 void check_id(const std::string& id) {
@@ -57,31 +49,10 @@ void store_operation(const fs::path& path, Operation operation) {
 }  // namespace
 
 void write_file_atomically(const fs::path& path, const std::string& bytes) {
-  const fs::path tmp = path.parent_path() / (".tmp-" + path.filename().string());
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) fail_write(path, errno);
-  const auto give_up = [&](int error) {
-    ::close(fd);
-    ::unlink(tmp.c_str());
-    fail_write(path, error);
-  };
-  for (std::size_t written = 0; written < bytes.size();) {
-    const ssize_t n = ::write(fd, bytes.data() + written, bytes.size() - written);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) give_up(errno);
-    written += static_cast<std::size_t>(n);
-  }
-  // Some file systems report the lack of space only here.
-  if (::fsync(fd) != 0 && errno != EINVAL) give_up(errno);
-  if (::close(fd) != 0) {
-    const int error = errno;
-    ::unlink(tmp.c_str());
-    fail_write(path, error);
-  }
-  if (::rename(tmp.c_str(), path.c_str()) != 0) {
-    const int error = errno;
-    ::unlink(tmp.c_str());
-    fail_write(path, error);
+  try {
+    radbake::write_file_atomically(path, bytes);
+  } catch (const FileWriteError& e) {
+    fail_write(path, e.error());
   }
 }
 
@@ -113,7 +84,7 @@ void DirectoryJobStore::create(const v1::StoredJob& job, const std::string& scen
     fs::remove_all(tmp_dir, ignored);
     throw;
   }
-  fsync_path(jobs_dir_, O_RDONLY | O_DIRECTORY);
+  fsync_directory(jobs_dir_);
 }
 
 void DirectoryJobStore::save_status(const v1::JobStatus& status) {
@@ -174,7 +145,7 @@ void DirectoryJobStore::commit_results(const std::string& id) {
   store_operation(dir / "results", [&](std::error_code& ec) { fs::rename(dir / "results.tmp", dir / "results", ec); });
   std::error_code ignored;
   fs::remove_all(dir / "results.old", ignored);
-  fsync_path(dir, O_RDONLY | O_DIRECTORY);
+  fsync_directory(dir);
 }
 
 std::optional<fs::path> DirectoryJobStore::result_file(const std::string& id, const std::string& name) const {

@@ -61,7 +61,7 @@ void Metrics::count_http_response(unsigned status) {
 std::string Metrics::render(const std::map<std::string, std::size_t>& jobs_by_state) const {
   std::string out;
   header(out, "radbake_build_info", "gauge", "Build of the running daemon.");
-  out += "radbake_build_info{version=\"0.1.0\"} 1\n";
+  out += "radbake_build_info{version=\"" RADBAKE_VERSION "\"} 1\n";
   header(out, "radbake_jobs", "gauge", "Jobs known to the daemon, by state.");
   for (const auto& [state, count] : jobs_by_state) out += "radbake_jobs{state=\"" + state + "\"} " + std::to_string(count) + "\n";
   single(out, "radbake_jobs_submitted_total", "counter", "Jobs accepted by POST /v1/jobs (idempotent replays not counted).", jobs_submitted.load());

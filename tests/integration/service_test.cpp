@@ -498,6 +498,7 @@ TEST_F(ServiceTest, AFullDiskFailsTheJobNotTheDaemon) {
     const JobStatus st = wait_finished(d, doomed);
     EXPECT_EQ(st.state(), JobStatus::FAILED);
     EXPECT_EQ(st.error().code(), "disk_full") << st.error().message();
+    EXPECT_EQ(st.error().message().find(data.string()), std::string::npos) << "the server's path in a job's error: " << st.error().message();
     EXPECT_EQ(http_request(d.port(), "GET", "/livez").status, 200u) << "the daemon keeps serving";
     EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs").status, 200u);
     EXPECT_EQ(d.stop(SIGKILL), 128 + SIGKILL);

@@ -20,11 +20,27 @@ bool has_layer(const vk::raii::Context& loader, const char* name) {
 VkBool32 VKAPI_PTR Context::on_message(VkDebugUtilsMessageSeverityFlagBitsEXT severity, VkDebugUtilsMessageTypeFlagsEXT,
                                        const VkDebugUtilsMessengerCallbackDataEXT* data, void* user) {
   auto* self = static_cast<Context*>(user);
-  const std::string text = std::string(severity >= VK_DEBUG_UTILS_MESSAGE_SEVERITY_ERROR_BIT_EXT ? "error: " : "warning: ") +
-                           (data && data->pMessage ? data->pMessage : "(no message)");
+  std::string text = std::string(severity >= VK_DEBUG_UTILS_MESSAGE_SEVERITY_ERROR_BIT_EXT ? "error: " : "warning: ") +
+                     (data && data->pMessage ? data->pMessage : "(no message)");
+  // The pass it happened in (PassLabel), innermost label last.
+  if (data && data->cmdBufLabelCount > 0) {
+    text += " [pass:";
+    for (std::uint32_t i = 0; i < data->cmdBufLabelCount; ++i) text += std::string(" ") + data->pCmdBufLabels[i].pLabelName;
+    text += "]";
+  }
   std::lock_guard lock(self->messages_mutex_);
   self->messages_.push_back(text);
   return VK_FALSE;
+}
+
+PassLabel::PassLabel(const Context& context, const vk::raii::CommandBuffer& cmd, const char* name) {
+  if (!context.labels()) return;
+  cmd.beginDebugUtilsLabelEXT(vk::DebugUtilsLabelEXT{.pLabelName = name});
+  cmd_ = &cmd;
+}
+
+PassLabel::~PassLabel() {
+  if (cmd_) cmd_->endDebugUtilsLabelEXT();
 }
 
 Context::Context(const ContextOptions& options) {
@@ -52,6 +68,7 @@ Context::Context(const ContextOptions& options) {
                                              .ppEnabledExtensionNames = extensions.data()};
   instance_ = vk::raii::Instance(loader_, instance_info);
   if (options.validation) messenger_ = vk::raii::DebugUtilsMessengerEXT(instance_, messenger_info);
+  labels_ = options.validation;
 
   vk::raii::PhysicalDevices devices(instance_);
   if (devices.empty()) throw VulkanError("no Vulkan device (install mesa-vulkan-drivers for lavapipe)");

@@ -21,6 +21,21 @@ class VulkanError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+class Context;
+
+// A debug label around one pass's commands, while it lives: validation messages and capture
+// tools (RenderDoc, Nsight) then name the pass. Nothing without VK_EXT_debug_utils.
+class PassLabel {
+ public:
+  PassLabel(const Context& context, const vk::raii::CommandBuffer& cmd, const char* name);
+  ~PassLabel();
+  PassLabel(const PassLabel&) = delete;
+  PassLabel& operator=(const PassLabel&) = delete;
+
+ private:
+  const vk::raii::CommandBuffer* cmd_ = nullptr;
+};
+
 // For the C entry points vulkan.hpp does not wrap: throws with the call's text, the result's
 // name, file and line.
 #define VK_CHECK(call)                                                                                  \
@@ -111,6 +126,8 @@ class Context {
 
   // Validation-layer messages (warnings and errors) since creation.
   std::vector<std::string> validation_messages() const;
+  // Whether command buffers can carry debug labels (VK_EXT_debug_utils, enabled with validation).
+  bool labels() const { return labels_; }
 
  private:
   static VkBool32 VKAPI_PTR on_message(VkDebugUtilsMessageSeverityFlagBitsEXT, VkDebugUtilsMessageTypeFlagsEXT,
@@ -129,6 +146,7 @@ class Context {
   std::uint32_t queue_family_ = 0;
   double timestamp_period_ns_ = 0;
   bool discrete_ = false;
+  bool labels_ = false;
   std::string device_name_;
   mutable std::mutex messages_mutex_;
   std::vector<std::string> messages_;
