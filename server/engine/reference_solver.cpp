@@ -24,9 +24,9 @@ struct ReferenceSolver::Impl {
   double ray_offset = 0;
   Solution solution;
   TailEstimator tail;
-  std::vector<double> patch_power;                  // unshot power per patch, for selection
-  std::vector<std::vector<std::uint32_t>> patch_members;
-  std::vector<std::uint32_t> patch_of;
+  std::vector<double> block_power;                  // unshot power per selection block (solver.patch_size^2 texels), for selection
+  std::vector<std::vector<std::uint32_t>> block_members;
+  std::vector<std::uint32_t> block_of;
   std::vector<double> delivered_scratch;            // per receiver, one shot
   std::vector<double> factor_scratch;               // per receiver, one shot: its factor
   std::vector<signed char> face_scratch;            // per receiver, one shot: which face (0 front, 1 back) or hemisphere
@@ -78,15 +78,15 @@ struct ReferenceSolver::Impl {
     solution.energy = starting_energy(scene, elements, plan);
 
     const int p = settings.solver_patch_size, res = elements.atlas_resolution;
-    const int patches_per_row = (res + p - 1) / p;
-    patch_of.resize(n);
-    patch_power.assign(static_cast<std::size_t>(patches_per_row) * patches_per_row, 0);
-    patch_members.resize(patch_power.size());
+    const int blocks_per_row = (res + p - 1) / p;
+    block_of.resize(n);
+    block_power.assign(static_cast<std::size_t>(blocks_per_row) * blocks_per_row, 0);
+    block_members.resize(block_power.size());
     for (std::size_t i = 0; i < n; ++i) {
       const std::uint32_t x = elements.texel[i] % res, y = elements.texel[i] / res;
-      patch_of[i] = (y / p) * patches_per_row + x / p;
-      patch_members[patch_of[i]].push_back(static_cast<std::uint32_t>(i));
-      patch_power[patch_of[i]] += unshot_power(i);
+      block_of[i] = (y / p) * blocks_per_row + x / p;
+      block_members[block_of[i]].push_back(static_cast<std::uint32_t>(i));
+      block_power[block_of[i]] += unshot_power(i);
     }
   }
 
@@ -333,9 +333,9 @@ struct ReferenceSolver::Impl {
     return deliver(light.intensity, gathered, coverage, faces);
   }
 
-  void refresh_patch_power() {
-    std::fill(patch_power.begin(), patch_power.end(), 0.0);
-    for (std::size_t i = 0; i < elements.size(); ++i) patch_power[patch_of[i]] += unshot_power(i);
+  void refresh_block_power() {
+    std::fill(block_power.begin(), block_power.end(), 0.0);
+    for (std::size_t i = 0; i < elements.size(); ++i) block_power[block_of[i]] += unshot_power(i);
   }
 
   void record(std::int64_t iterations_done) {
@@ -380,15 +380,15 @@ void ReferenceSolver::shoot_lights() {
     s.solution.energy.unshot = s.total_unshot();
     s.record(s.solution.last.iteration + 1);
   }
-  s.refresh_patch_power();
+  s.refresh_block_power();
 }
 
-bool ReferenceSolver::shoot_next_patch() {
+bool ReferenceSolver::shoot_next_block() {
   Impl& s = *impl_;
-  const auto best = std::max_element(s.patch_power.begin(), s.patch_power.end());
-  if (best == s.patch_power.end() || !(*best > 0)) return false;
-  const std::size_t patch = static_cast<std::size_t>(best - s.patch_power.begin());
-  for (std::uint32_t i : s.patch_members[patch]) {
+  const auto best = std::max_element(s.block_power.begin(), s.block_power.end());
+  if (best == s.block_power.end() || !(*best > 0)) return false;
+  const std::size_t block = static_cast<std::size_t>(best - s.block_power.begin());
+  for (std::uint32_t i : s.block_members[block]) {
     const double shot = s.unshot_power(i);
     if (!(shot > 0)) continue;
     const double delivered = s.shoot_element(i);
@@ -397,7 +397,7 @@ bool ReferenceSolver::shoot_next_patch() {
     ++s.solution.last.shots;
   }
   // Receivers anywhere may have gained unshot power: recompute the selection table.
-  s.refresh_patch_power();
+  s.refresh_block_power();
   s.solution.energy.unshot = s.total_unshot();
   s.record(s.solution.last.iteration + 1);
   return true;
@@ -441,7 +441,7 @@ void ReferenceSolver::restore_state(SolverState state) {
   s.solution = std::move(state.solution);
   s.tail.restore(std::move(state.tail));
   s.lights_shot = true;
-  s.refresh_patch_power();
+  s.refresh_block_power();
 }
 
 Solution ReferenceSolver::solve(const ProgressCallback& on_progress) {
@@ -451,7 +451,7 @@ Solution ReferenceSolver::solve(const ProgressCallback& on_progress) {
   run_progressive_refinement(
       s.settings, s.solution, [&] { return s.residual(); },
       [&] { return chart_residual(s.elements, s.solution.unshot, s.solution.radiosity); },
-      [&] { return shoot_next_patch(); }, on_progress);
+      [&] { return shoot_next_block(); }, on_progress);
   s.solution.energy = energy();
   return snapshot();
 }

@@ -3,7 +3,8 @@
 // benchmarks; it favours being simple and exact over being fast.
 //
 // Each iteration takes the aligned solver.patch_size^2 block of atlas texels with the most unshot
-// power and shoots every element in it. Shooting element i (unshot radiosity U_i, area A_i) adds
+// power (its "selection block") and shoots every element in it, each as itself; the vulkan
+// backend's patch, by contrast, is one shooter standing for a chart's texels in the block. Shooting element i (unshot radiosity U_i, area A_i) adds
 // to each receiver j
 //     dH_j = U_i F(dA_j -> A_i),  F = sum over m x m sub-disks s of a cos(t_j) cos(t_i) / (pi r^2 + a)
 // with a = A_i / m^2, when the segment from j to the centre of i is unoccluded; then
@@ -31,7 +32,7 @@ class ReferenceSolver final : public Solver {
 
   // Finer-grained control, for tests.
   void shoot_lights();
-  bool shoot_next_patch();  // false when no unshot power is left
+  bool shoot_next_block();  // false when no unshot power is left
   EnergyBalance energy() const;  // recomputed from the element arrays
   double residual() const;
   const Solution& state() const;

@@ -115,7 +115,10 @@ struct JobService::ProgressClock {
 };
 
 struct JobService::Job {
-  mutable std::mutex mutex;
+  mutable std::mutex mutex;  // guards status
+  std::uint64_t status_version = 0;  // changes made to status (under mutex)
+  std::mutex status_write_mutex;     // held while status.json is written and the change published
+  std::uint64_t status_written = 0;  // the newest change written (under status_write_mutex)
   v1::StoredJob stored;
   JobStatus status;
   std::atomic<int> stop{keep_going};
@@ -395,30 +398,46 @@ std::filesystem::path JobService::layout_file(const std::string& id) const {
   return *file;
 }
 
-void JobService::save_and_publish(Job& job) {
+void JobService::update_status(Job& job, const std::function<void(JobStatus&)>& change) {
+  JobStatus changed;
+  std::uint64_t version = 0;
+  {
+    std::lock_guard lock(job.mutex);
+    change(job.status);
+    changed = job.status;
+    version = ++job.status_version;
+  }
+  // The write (an fsync) happens outside job.mutex, so status reads never wait on the disk. Two
+  // writers keep their order: a change older than the one already written is neither written
+  // nor published.
+  std::lock_guard write_lock(job.status_write_mutex);
+  if (version <= job.status_written) return;
+  job.status_written = version;
   // The status in memory is what the API serves; a write that fails (a full disk) is logged and
   // the job goes on: it must not end the process, and the next state change writes again.
   try {
-    store_->save_status(job.status);
+    store_->save_status(changed);
   } catch (const std::exception& e) {
     std::cerr << "warning: job " << job.stored.id() << ": status.json not saved: " << e.what() << std::endl;
   }
-  JobStatus published = job.status;
-  add_links(published);
-  job.hub->publish_status(wire::to_json(published));
+  add_links(changed);
+  job.hub->publish_status(wire::to_json(changed));
 }
 
 void JobService::fail_in_memory(Job& job, const std::string& reason) noexcept {
   try {
-    {
-      std::lock_guard lock(job.mutex);
-      job.status.set_state(JobStatus::FAILED);
-      job.status.set_finished_at(rfc3339_now());
-      job.status.set_eta_s(0);
-      auto* error = job.status.mutable_error();
-      error->set_code(store_->out_of_space() ? "disk_full" : "internal");
-      error->set_message(reason);
-      save_and_publish(job);
+    const std::string code = store_->out_of_space() ? "disk_full" : "internal";
+    update_status(job, [&](JobStatus& status) {
+      status.set_state(JobStatus::FAILED);
+      status.set_finished_at(rfc3339_now());
+      status.set_eta_s(0);
+      status.mutable_error()->set_code(code);
+      status.mutable_error()->set_message(reason);
+    });
+    try {
+      store_->discard_checkpoint(job.stored.id());  // FAILED is final: nothing will resume from it
+    } catch (const std::exception& e) {
+      std::cerr << "warning: job " << job.stored.id() << ": checkpoint not removed: " << e.what() << std::endl;
     }
     job.hub->finish();
     metrics_.count_finished(state_name(JobStatus::FAILED));
@@ -429,14 +448,12 @@ void JobService::fail_in_memory(Job& job, const std::string& reason) noexcept {
 
 void JobService::finish(Job& job, JobStatus::State state) {
   store_->discard_checkpoint(job.stored.id());  // finished: nothing to resume
-  {
-    std::lock_guard lock(job.mutex);
-    job.status.set_state(state);
-    job.status.set_finished_at(rfc3339_now());
-    job.status.set_eta_s(0);
-    job.status.set_queue_position(0);
-    save_and_publish(job);
-  }
+  update_status(job, [&](JobStatus& status) {
+    status.set_state(state);
+    status.set_finished_at(rfc3339_now());
+    status.set_eta_s(0);
+    status.set_queue_position(0);
+  });
   job.hub->finish();
   metrics_.count_finished(state_name(state));
 }
@@ -511,12 +528,12 @@ Scene JobService::stored_scene(const Job& job) const {
 }
 
 v1::JobSpec JobService::mark_running(Job& job) {
-  std::lock_guard lock(job.mutex);
-  job.status.set_state(JobStatus::RUNNING);
-  job.status.set_attempts(job.status.attempts() + 1);
-  job.status.set_started_at(rfc3339_now());
-  job.status.set_queue_position(0);
-  save_and_publish(job);
+  update_status(job, [&](JobStatus& status) {
+    status.set_state(JobStatus::RUNNING);
+    status.set_attempts(status.attempts() + 1);
+    status.set_started_at(rfc3339_now());
+    status.set_queue_position(0);
+  });
   return job.stored.spec();
 }
 
@@ -528,16 +545,16 @@ void JobService::publish_layout(Job& job, const BakeSession& session) {
   } catch (const std::exception& error) {
     std::cerr << "warning: job " << job.stored.id() << ": layout.glb not written: " << error.what() << std::endl;
   }
-  std::lock_guard lock(job.mutex);
-  job.status.set_texels(layout.texels);
-  job.status.clear_effects();
-  for (const EffectDecision& d : layout.effects) {
-    v1::EffectDecision* out = job.status.add_effects();
-    out->set_effect(d.name);
-    out->set_simulated(d.simulated);
-    out->set_reason(d.reason);
-  }
-  save_and_publish(job);
+  update_status(job, [&](JobStatus& status) {
+    status.set_texels(layout.texels);
+    status.clear_effects();
+    for (const EffectDecision& d : layout.effects) {
+      v1::EffectDecision* out = status.add_effects();
+      out->set_effect(d.name);
+      out->set_simulated(d.simulated);
+      out->set_reason(d.reason);
+    }
+  });
 }
 
 namespace {
@@ -607,10 +624,10 @@ void JobService::save_checkpoint(Job& job, const std::string& bytes) {
 void JobService::requeue(Job& job, const BakeSession& session) {
   // Not a result: the next start of the daemon resumes the bake from this checkpoint.
   save_checkpoint(job, session.checkpoint());
-  std::lock_guard lock(job.mutex);
-  job.status.set_state(JobStatus::QUEUED);
-  job.status.set_eta_s(-1);
-  save_and_publish(job);
+  update_status(job, [](JobStatus& status) {
+    status.set_state(JobStatus::QUEUED);
+    status.set_eta_s(-1);
+  });
 }
 
 void JobService::save_results(Job& job, const BakeSession& session) {

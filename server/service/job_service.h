@@ -5,6 +5,7 @@
 
 #include <atomic>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -116,7 +117,9 @@ class JobService {
   void finish(Job& job, v1::JobStatus::State state);
   // FAILED with `reason`, for what escapes run(): never throws.
   void fail_in_memory(Job& job, const std::string& reason) noexcept;
-  void save_and_publish(Job& job);  // with job.mutex held
+  // Applies `change` to the job's status under its mutex, then saves status.json and publishes
+  // the change with the mutex released (never throws for a failed write; the log says so).
+  void update_status(Job& job, const std::function<void(v1::JobStatus&)>& change);
   v1::JobStatus snapshot(const Job& job) const;
   std::shared_ptr<Job> find(const std::string& id) const;
   // The job an idempotency key already names, if a resubmission should get it (jobs_mutex_ held).

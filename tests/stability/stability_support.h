@@ -84,7 +84,7 @@ class SteppedBake {
   // One iteration (a patch on the reference, a batch on vulkan), then the invariants. `shot` is
   // false when nothing unshot was left.
   ::testing::AssertionResult step(bool& shot) {
-    shot = gpu_ ? gpu_->shoot_next_batch() : reference_->shoot_next_patch();
+    shot = gpu_ ? gpu_->shoot_next_batch() : reference_->shoot_next_block();
     if (shot) ++iterations_;
     return check_invariants();
   }

@@ -215,7 +215,7 @@ TEST(Energy, BalancesAtEveryIterationToOnePartInABillion) {
   const Elements elements = build_elements(scene, atlas);
   ReferenceSolver solver(scene, elements, settings);
   solver.shoot_lights();
-  for (int iteration = 0; iteration < 300 && solver.shoot_next_patch(); ++iteration) {
+  for (int iteration = 0; iteration < 300 && solver.shoot_next_block(); ++iteration) {
     const EnergyBalance e = solver.energy();
     ASSERT_GT(e.emitted, 0);
     const double imbalance = e.emitted - (e.absorbed + e.unshot + e.escaped);
