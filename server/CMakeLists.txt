@@ -22,7 +22,8 @@ add_library(radbake_engine STATIC
 add_library(radbake_gpu STATIC
   engine/gpu/context.cpp
   engine/gpu/descriptors.cpp
-  engine/gpu/reflection.cpp
+  engine/gpu/spirv_reflect.cpp
+  engine/gpu/pass_sequence.cpp
   engine/gpu/patch_power.cpp
   engine/gpu/receivers.cpp
   engine/gpu/shot_apply.cpp

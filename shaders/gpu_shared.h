@@ -47,8 +47,9 @@ struct Shooter {
   vec4 axis_y;        // w: share of the element's exitance sent through this face (0.5 two-sided, else 1)
   vec4 power;         // rgb: unshot radiosity U (W/m^2) or light intensity (W/sr); w: depth range (m)
   vec4 spot;          // xyz: spot direction; w: cos(outer cone)
-  vec4 spot_extra;    // x: cos(inner cone); y, z: element/patch sides along axis_x, axis_y (m);
-                      // w: lights: the hemisphere's integral of the falloff (sr; 2 pi for a point light)
+  vec4 shape;         // the emitter's shape, by type: x: spot: cos(inner cone); y, z: element
+                      // (texel or patch): its sides along axis_x, axis_y (m); w: lights: the
+                      // hemisphere's integral of the falloff (sr; 2 pi for a point light)
   uvec4 info;         // x: SHOOTER_*; y: element index (0xffffffff for lights); z: 1 if d.z == 0 counts as inside
 };
 

@@ -108,7 +108,7 @@ bool visible(const View v, uint slot, uint triangle) {
 float subdisk_sum(const Shooter s, vec3 pj, vec3 nj, uint m) {
   const vec3 ni = s.axis_z.xyz;
   const float fm = float(m), sub_area = s.axis_z.w / (fm * fm);
-  const vec3 du = s.axis_x.xyz * (s.spot_extra.y / fm), dv = s.axis_y.xyz * (s.spot_extra.z / fm);
+  const vec3 du = s.axis_x.xyz * (s.shape.y / fm), dv = s.axis_y.xyz * (s.shape.z / fm);
   // d0: from the receiver to the centre of sub-disk (0, 0).
   const vec3 d0 = s.origin.xyz - pj - (du + dv) * (0.5 * (fm - 1.0));
   const float cos_i_numerator = -dot(ni, d0);  // the shooter's cosine times r, the same for every sub-disk
@@ -140,7 +140,7 @@ float gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangl
     const float side_j = facing(nj, two_sided_j, to_shooter);
     const bool in_front = dot(ni, to_shooter) < 0.0 && side_j != 0.0 && j != s.info.y;
     if (!in_front) return 0.0;
-    const float area_i = s.axis_z.w, side_x = s.spot_extra.y, side_y = s.spot_extra.z;
+    const float area_i = s.axis_z.w, side_x = s.shape.y, side_y = s.shape.z;
     // Near field (within two shooter widths): the disk approximation saturates; split finer, and
     // for a patch finer still, so no sub-disk is wider than half the receiver's distance to the
     // nearest point of the shooter's rectangle.

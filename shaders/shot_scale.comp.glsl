@@ -106,7 +106,7 @@ void main() {
   const float total_gathered = sums.x;
   // What the shooter sends through this hemisphere, in the receivers' unit: w_i A_i for an
   // element (its form factor to everything is 1), the falloff's integral for a light.
-  const float whole = type == SHOOTER_ELEMENT ? s.axis_y.w * s.axis_z.w : s.spot_extra.w;
+  const float whole = type == SHOOTER_ELEMENT ? s.axis_y.w * s.axis_z.w : s.shape.w;
   const bool closed_map = sums.z > 0.0 && sums.y <= kOpenTolerance * sums.z;
   const bool closed = type != SHOOTER_DIRECTIONAL &&
                       (params.closed_override == SHOT_CLOSED_FROM_MAP ? closed_map : params.closed_override == SHOT_CLOSED);

@@ -70,7 +70,7 @@ float plane_distance(vec4 plane, vec3 origin, vec3 direction) {
 // A spot light's falloff towards unit direction `from_light`: t^2, t running from 0 at the outer
 // cone to 1 at the inner one, as in the reference (server/engine/solver.cpp spot_attenuation).
 float spot_falloff(const Shooter s, vec3 from_light) {
-  const float cos_outer = s.spot.w, cos_inner = s.spot_extra.x;
+  const float cos_outer = s.spot.w, cos_inner = s.shape.x;
   const float t = clamp((dot(s.spot.xyz, from_light) - cos_outer) / max(cos_inner - cos_outer, 1e-9), 0.0, 1.0);
   return t * t;
 }

@@ -3,8 +3,12 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <map>
+#include <optional>
 #include <mutex>
 #include <numbers>
 #include <span>
@@ -12,6 +16,7 @@
 
 #include "gpu/context.h"
 #include "gpu/element_buffers.h"
+#include "gpu/pass_sequence.h"
 #include "gpu/patch_power.h"
 #include "gpu/receivers.h"
 #include "gpu/shot_apply.h"
@@ -22,6 +27,20 @@
 
 namespace radbake {
 namespace {
+
+std::string env_or(const char* name, const char* fallback) {
+  const char* value = std::getenv(name);
+  return value && *value ? value : fallback;
+}
+
+std::int64_t env_count(const char* name, std::int64_t fallback) {
+  const std::string text = env_or(name, "");
+  if (text.empty()) return fallback;
+  char* end = nullptr;
+  const long long value = std::strtoll(text.c_str(), &end, 10);
+  if (*end != 0 || value < 0) throw std::runtime_error(std::string(name) + ": expected a count, got '" + text + "'");
+  return value;
+}
 
 using gpu::Buffer;
 using gpu::Shooter;
@@ -119,6 +138,10 @@ struct GpuSolver::Impl {
   std::unique_ptr<gpu::UnshotPowerPass> selection;
   std::vector<std::uint32_t> patch_first, patch_members;  // members of patch p: [first[p], first[p+1])
   vk::raii::QueryPool timestamps = nullptr;
+  // RADBAKE_GPU_DUMP=<dir> (a developer's switch, docs/gpu.md): the buffers each pass of the first
+  // RADBAKE_GPU_DUMP_BATCHES (default 2) batches wrote, as the pass left them.
+  std::filesystem::path dump_dir = env_or("RADBAKE_GPU_DUMP", "");
+  std::int64_t dump_batches = env_count("RADBAKE_GPU_DUMP_BATCHES", 2);
   Solution solution;
   TailEstimator tail;
   bool lights_shot = false, selection_fresh = false;
@@ -279,7 +302,7 @@ struct GpuSolver::Impl {
       s.axis_z = v4(normal * side, area);
       s.axis_x = v4(axis_x, 0);
       s.axis_y = v4(axis_y, s.axis_y.w);
-      s.spot_extra = {0, static_cast<float>(side_x), static_cast<float>(side_y), 0};
+      s.shape = {0, static_cast<float>(side_x), static_cast<float>(side_y), 0};
       return s;
     };
     slots.push_back(make(1));
@@ -300,7 +323,7 @@ struct GpuSolver::Impl {
                    .axis_y = v4(b, elements.two_sided[i] ? 0.5 : 1.0),
                    .power = {unshot.x, unshot.y, unshot.z, static_cast<float>(depth_range)},
                    .spot = {0, 0, 0, 0},
-                   .spot_extra = {0, static_cast<float>(std::sqrt(area)), static_cast<float>(std::sqrt(area)), 0},
+                   .shape = {0, static_cast<float>(std::sqrt(area)), static_cast<float>(std::sqrt(area)), 0},
                    .info = {SHOOTER_ELEMENT, i, 0, 0}};
   }
 
@@ -315,7 +338,7 @@ struct GpuSolver::Impl {
                      .power = v4(light.intensity, range),
                      .spot = v4(light.direction, std::cos(light.outer_cone)),
                      // w: what one hemisphere sends per unit intensity (sr), for shot_scale.comp.glsl.
-                     .spot_extra = {static_cast<float>(std::cos(light.inner_cone)), 0, 0,
+                     .shape = {static_cast<float>(std::cos(light.inner_cone)), 0, 0,
                                     static_cast<float>(light.type == Light::Type::spot ? light_solid_angle_weight(light) : 2 * kPi)},
                      .info = {type, 0xffffffffu, inclusive ? 1u : 0u, 0}};
     };
@@ -342,19 +365,23 @@ struct GpuSolver::Impl {
     const auto stamp = [&](const vk::raii::CommandBuffer& cmd, std::uint32_t query) {
       if (*timestamps) cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *timestamps, query);
     };
+    // The opt-in dump (RADBAKE_GPU_DUMP): every buffer each pass of the first batches wrote.
+    std::optional<gpu::BufferDump> dump;
+    if (!dump_dir.empty() && solution.gpu_passes.batches < dump_batches) dump.emplace(context);
     context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
-      record_unshot_clears(cmd);
+      // The barriers between the passes come from what each reads and writes (pass_sequence.h).
+      gpu::PassSequence passes(context, cmd, dump ? &*dump : nullptr);
+      if (!unshot_to_clear.empty())
+        passes.run("unshot_clears",
+                   {{.buffer = &buffers.unshot, .name = "Unshot", .stages = vk::PipelineStageFlagBits::eTransfer,
+                     .reads = {}, .writes = vk::AccessFlagBits::eTransferWrite}},
+                   [&] { record_unshot_clears(cmd); });
       if (*timestamps) {
         cmd.resetQueryPool(*timestamps, 0, kTimestamps);
         cmd.writeTimestamp(vk::PipelineStageFlagBits::eTopOfPipe, *timestamps, 0);
       }
-      // Each pass under its own debug label (with validation on): messages name the pass.
-      const auto labelled = [&](const char* name, const auto& record) {
-        const gpu::PassLabel label(context, cmd, name);
-        record();
-      };
       if (count > 0) {
-        if (plan.visibility) labelled("visibility", [&] { visibility->record(cmd, count); });
+        if (plan.visibility) passes.run("visibility", visibility->uses(), [&] { visibility->record(cmd, count); });
         stamp(cmd, 1);
         const gpu::ReceiverPush push{.element_count = element_count,
                                      .shooter_count = count,
@@ -368,21 +395,27 @@ struct GpuSolver::Impl {
                                      .pad0 = 0,
                                      .pad1 = 0,
                                      .pad2 = 0};
-        labelled("receivers", [&] { receivers->record(cmd, push); });
+        passes.run("receivers", receivers->uses(), [&] { receivers->record(cmd, push); });
         stamp(cmd, 2);
-        labelled("shot_scale", [&] {
+        passes.run("shot_scale", shot_scale->uses(), [&] {
           shot_scale->record(cmd, count, plan.visibility ? SHOT_CLOSED_FROM_MAP : plan.shots_closed ? SHOT_CLOSED : SHOT_OPEN);
         });
         stamp(cmd, 3);
-        labelled("shot_apply", [&] { shot_apply->record(cmd, count, plan.interreflection, !plan.colour); });
+        passes.run("shot_apply", shot_apply->uses(), [&] { shot_apply->record(cmd, count, plan.interreflection, !plan.colour); });
         stamp(cmd, 4);
       } else {
         for (std::uint32_t query = 1; query <= 4; ++query) stamp(cmd, query);
       }
-      if (patch_power) labelled("patch_power", [&] { patch_power->record(cmd); });
-      labelled("selection", [&] { selection->record(cmd); });
+      if (patch_power) passes.run("patch_power", patch_power->uses(), [&] { patch_power->record(cmd); });
+      passes.run("selection", selection->uses(), [&] { selection->record(cmd); });
       stamp(cmd, 5);
+      passes.finish_for_host();
     });
+    if (dump) {
+      char name[32];
+      std::snprintf(name, sizeof name, "batch-%04lld", static_cast<long long>(solution.gpu_passes.batches));
+      dump->write(dump_dir / name);
+    }
     if (*timestamps) {
       const auto [result, ticks] = timestamps.getResults<std::uint64_t>(0, kTimestamps, kTimestamps * sizeof(std::uint64_t), sizeof(std::uint64_t),
                                                                          vk::QueryResultFlagBits::e64 | vk::QueryResultFlagBits::eWait);
@@ -457,7 +490,8 @@ struct GpuSolver::Impl {
     return values;
   }
 
-  // Zeroes what take_unshot took, in device memory: one fill per run of consecutive elements.
+  // Zeroes what take_unshot took, in device memory: one fill per run of consecutive elements (a
+  // pass of its own, so the passes after it wait for the fills).
   void record_unshot_clears(const vk::raii::CommandBuffer& cmd) {
     if (unshot_to_clear.empty()) return;
     std::sort(unshot_to_clear.begin(), unshot_to_clear.end());
@@ -465,9 +499,6 @@ struct GpuSolver::Impl {
     for (const auto& [first, count] : index_runs(unshot_to_clear))
       cmd.fillBuffer(*buffers.unshot.buffer, vk::DeviceSize{first} * sizeof(gpu::vec4), vk::DeviceSize{count} * sizeof(gpu::vec4), 0);
     unshot_to_clear.clear();
-    const vk::MemoryBarrier cleared{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
-                                    .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
-    cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eComputeShader, {}, cleared, nullptr, nullptr);
   }
 
   bool shoot_next_batch() {

@@ -4,6 +4,10 @@
 
 #include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <map>
+
+#include <unistd.h>
 
 #include <OpenImageIO/imageio.h>
 
@@ -216,6 +220,38 @@ TEST_F(GpuSolverTest, DeviceMemoryGivesTheSameAnswerAsHostMemory) {
     for (std::size_t i = 0; i < a.solution.unshot.size(); ++i) ASSERT_EQ(a.solution.unshot[i], c.solution.unshot[i]) << patch << " " << i;
     EXPECT_GT(a.solution.last.shots, 20) << patch;
   }
+}
+
+// RADBAKE_GPU_DUMP (docs/gpu.md): each pass's written buffers, copied as the pass left them. After
+// one batch, the irradiance shot_apply wrote is the bake's answer.
+TEST_F(GpuSolverTest, TheBufferDumpHoldsWhatEachPassWrote) {
+  const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("radbake_dump_" + std::to_string(::getpid()));
+  std::filesystem::remove_all(dir);
+  ::setenv("RADBAKE_GPU_DUMP", dir.c_str(), 1);
+  SceneBuilder b;
+  const int grey = b.add_material({.name = "grey", .base_color = {0.5, 0.5, 0.5}});
+  const int lamp = b.add_material({.name = "lamp", .base_color = {0, 0, 0}, .emissive = {1, 1, 1}});
+  b.add_quad({0, 0, 0}, {0, 0, 1}, {1, 0, 0}, grey);            // floor, facing up
+  b.add_quad({0.3, 0.5, 0.3}, {0.4, 0, 0}, {0, 0, 0.4}, lamp);  // lamp above it, facing down
+  const BakeResult r = bake_on("vulkan", b, {"lightmap.resolution=32", "lightmap.texels_per_meter=16", "solver.max_iterations=1"});
+  ::unsetenv("RADBAKE_GPU_DUMP");
+  ASSERT_TRUE(std::filesystem::exists(dir / "batch-0000" / "01-selection-SpanMax.bin")) << "the first submission only selects";
+  std::map<std::string, std::uintmax_t> files;
+  for (const auto& entry : std::filesystem::directory_iterator(dir / "batch-0001")) files[entry.path().filename().string()] = entry.file_size();
+  for (const char* expected : {"01-visibility-VisibleMask.bin", "02-receivers-ShotFactor.bin", "03-shot_scale-ShotScales.bin",
+                               "04-shot_apply-Irradiance.bin", "05-selection-SpanMax.bin"})
+    EXPECT_TRUE(files.count(expected)) << expected << " missing";
+  const std::size_t elements = r.solution.irradiance.size() / 3;
+  ASSERT_EQ(files["04-shot_apply-Irradiance.bin"], elements * 4 * sizeof(float));
+  std::ifstream in(dir / "batch-0001" / "04-shot_apply-Irradiance.bin", std::ios::binary);
+  std::vector<float> h(elements * 4);
+  in.read(reinterpret_cast<char*>(h.data()), static_cast<std::streamsize>(h.size() * sizeof(float)));
+  double dumped = 0, baked = 0;
+  for (std::size_t i = 0; i < elements; ++i) dumped += double(h[4 * i]) + h[4 * i + 1] + h[4 * i + 2];
+  for (double v : r.solution.irradiance) baked += v;
+  EXPECT_GT(baked, 0);
+  EXPECT_NEAR(dumped / baked, 1, 1e-5);
+  std::filesystem::remove_all(dir);
 }
 
 TEST_F(GpuSolverTest, UnknownDeviceFailsTheBakeWithItsName) {

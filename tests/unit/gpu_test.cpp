@@ -10,7 +10,8 @@
 #include "descriptors.h"
 #include "gpu_shared.h"
 #include "gpu_support.h"
-#include "reflection.h"
+#include "pass_sequence.h"
+#include "spirv_reflect.h"
 #include "shaders/receivers.comp.h"
 #include "shaders/visibility.frag.h"
 #include "shaders/visibility.vert.h"
@@ -31,40 +32,110 @@ TEST_F(GpuTest, ContextIsHeadlessAndNamesItsDevice) {
 }
 
 // The passes' layouts come from their SPIR-V (descriptors.h): what the GLSL declares is what the
-// layout gets, and a broken module or an unwritten binding fails with the pass's name.
+// layout gets, with each binding's name and whether the shader writes it; the build names the
+// same bindings as constants (shaders/tools/spirv_bindings.cpp); and a broken module fails with
+// the pass's name.
 TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
-  const auto receivers = reflect_bindings(receivers_comp_spv, "receivers.comp");
+  using spirv::ResourceKind;
+  const auto receivers = spirv::reflect(receivers_comp_spv, "receivers.comp");
   ASSERT_EQ(receivers.size(), 12u) << "receivers.comp.glsl declares bindings 0 to 11";
   for (std::uint32_t b = 0; b < receivers.size(); ++b) {
     EXPECT_EQ(receivers[b].binding, b);
-    const vk::DescriptorType expected = b == 0   ? vk::DescriptorType::eUniformBuffer          // the shooters
-                                        : b == 5 ? vk::DescriptorType::eCombinedImageSampler  // the id maps
-                                                 : vk::DescriptorType::eStorageBuffer;
-    EXPECT_EQ(receivers[b].type, expected) << "binding " << b;
+    const ResourceKind expected = b == 0   ? ResourceKind::uniform_buffer  // the shooters
+                                  : b == 5 ? ResourceKind::sampled_image   // the id maps
+                                           : ResourceKind::storage_buffer;
+    EXPECT_EQ(receivers[b].kind, expected) << "binding " << b;
   }
-  const auto vertex = reflect_bindings(visibility_vert_spv, "visibility.vert");
+  EXPECT_EQ(receivers[0].name, "Shooters");
+  EXPECT_EQ(receivers[5].name, "id_maps");
+  EXPECT_EQ(receivers[8].name, "ShotFactor");
+  EXPECT_TRUE(receivers[8].writes) << "writeonly buffer ShotFactor";
+  EXPECT_FALSE(receivers[8].reads);
+  EXPECT_TRUE(receivers[1].reads) << "readonly buffer PositionArea";
+  EXPECT_FALSE(receivers[1].writes);
+  // The generated constants are the reflected numbers.
+  EXPECT_EQ(receivers_comp_binding::ShotFactor, 8u);
+  EXPECT_EQ(receivers_comp_binding::id_maps, 5u);
+  EXPECT_EQ(visibility_frag_binding::VisibleMask, 1u);
+
+  const auto vertex = spirv::reflect(visibility_vert_spv, "visibility.vert");
   ASSERT_EQ(vertex.size(), 2u) << "the cut path's vertex stage pulls the corners and the sort's lists";
   EXPECT_EQ(vertex[0].binding, 3u);
-  EXPECT_EQ(vertex[1].type, vk::DescriptorType::eStorageBuffer);
-  const auto fragment = reflect_bindings(visibility_frag_spv, "visibility.frag");
+  EXPECT_EQ(vertex[1].kind, ResourceKind::storage_buffer);
+  const auto fragment = spirv::reflect(visibility_frag_spv, "visibility.frag");
   ASSERT_EQ(fragment.size(), 3u) << "the shooters, the visible-triangle mask and the planes";
-  EXPECT_EQ(fragment[0].type, vk::DescriptorType::eUniformBuffer);
+  EXPECT_EQ(fragment[0].kind, ResourceKind::uniform_buffer);
+  EXPECT_TRUE(fragment[1].reads && fragment[1].writes) << "the mask is read and written (atomicOr)";
 
   const std::vector<std::uint32_t> truncated(receivers_comp_spv, receivers_comp_spv + 40);
   try {
-    reflect_bindings(truncated, "receivers.comp");
+    spirv::reflect(truncated, "receivers.comp");
     ADD_FAILURE() << "a truncated module was accepted";
-  } catch (const VulkanError& e) {
+  } catch (const spirv::ReflectError& e) {
     EXPECT_NE(std::string(e.what()).find("receivers.comp"), std::string::npos) << e.what();
   }
-  EXPECT_THROW(reflect_bindings(std::vector<std::uint32_t>{1, 2, 3, 4, 5}, "garbage"), VulkanError);
+  EXPECT_THROW(spirv::reflect(std::vector<std::uint32_t>{1, 2, 3, 4, 5}, "garbage"), spirv::ReflectError);
+  EXPECT_THROW(DescriptorSet(validated_context(), "garbage", {{vk::ShaderStageFlagBits::eCompute, truncated}}), VulkanError)
+      << "the context's reflection reports a broken module as a VulkanError";
+}
+
+// The orchestrator's barriers (pass_sequence.h) come from what the passes read and write: one
+// where a pass reads what an earlier one wrote, an execution dependency where one overwrites
+// what an earlier one read, and none between passes that share nothing.
+TEST_F(GpuTest, BarriersFollowWhatThePassesReadAndWrite) {
+  Context& context = validated_context();
+  const Buffer a = context.create_buffer(64), b = context.create_buffer(64);
+  const auto compute = vk::PipelineStageFlags(vk::PipelineStageFlagBits::eComputeShader);
+  const auto read = [&](const Buffer& buffer) {
+    return BufferUse{.buffer = &buffer, .name = "r", .stages = compute, .reads = vk::AccessFlagBits::eShaderRead, .writes = {}};
+  };
+  const auto write = [&](const Buffer& buffer) {
+    return BufferUse{.buffer = &buffer, .name = "w", .stages = compute, .reads = {}, .writes = vk::AccessFlagBits::eShaderWrite};
+  };
+  std::vector<PassSequence::Emitted> emitted;
+  context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
+    PassSequence passes(context, cmd);
+    passes.run("writes a", {write(a)}, [] {});
+    passes.run("reads b", {read(b)}, [] {});         // shares nothing with "writes a": no barrier
+    passes.run("reads a", {read(a)}, [] {});         // read after write
+    passes.run("reads a again", {read(a)}, [] {});   // read after read: none
+    passes.run("writes b", {write(b)}, [] {});      // write after read
+    passes.finish_for_host();
+    emitted = passes.emitted();
+  });
+  ASSERT_EQ(emitted.size(), 3u);
+  EXPECT_EQ(emitted[0].before_pass, "reads a");
+  EXPECT_EQ(emitted[0].src_access, vk::AccessFlags(vk::AccessFlagBits::eShaderWrite));
+  EXPECT_EQ(emitted[0].dst_access, vk::AccessFlags(vk::AccessFlagBits::eShaderRead));
+  EXPECT_EQ(emitted[1].before_pass, "writes b");
+  EXPECT_EQ(emitted[1].src_stages, compute) << "waits on the readers";
+  EXPECT_EQ(emitted[1].src_access, vk::AccessFlags{}) << "after reads only an execution dependency is needed";
+  EXPECT_EQ(emitted[2].before_pass, "host");
+  EXPECT_EQ(emitted[2].dst_access, vk::AccessFlags(vk::AccessFlagBits::eHostRead));
+}
+
+// Validation includes synchronization validation, so a barrier the orchestrator failed to place
+// fails the tests: two writes of one buffer with nothing between them are reported.
+TEST_F(GpuTest, AMissingBarrierIsAValidationError) {
+  Context context(ContextOptions{.validation = true});
+  const Buffer buffer = context.create_buffer(64, vk::BufferUsageFlagBits::eTransferDst);
+  context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
+    cmd.fillBuffer(*buffer.buffer, 0, VK_WHOLE_SIZE, 1);
+    cmd.fillBuffer(*buffer.buffer, 0, VK_WHOLE_SIZE, 2);
+  });
+  const auto messages = context.validation_messages();
+  ASSERT_FALSE(messages.empty()) << "two unordered writes went unreported";
+  EXPECT_NE(messages.front().find("SYNC-HAZARD-WRITE-AFTER-WRITE"), std::string::npos) << messages.front();
 }
 
 TEST_F(GpuTest, AnUnwrittenBindingFailsWithThePassAndBindingNamed) {
   Context& context = validated_context();
   const DescriptorSet set(context, "receivers.comp", {{vk::ShaderStageFlagBits::eCompute, receivers_comp_spv}});
   Buffer buffer = context.create_buffer(256, vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eUniformBuffer);
-  for (std::uint32_t b : {0u, 1u, 2u, 3u, 4u, 6u, 8u, 9u, 10u, 11u}) set.write_buffer(b, buffer);
+  namespace binding = receivers_comp_binding;
+  for (std::uint32_t b : {binding::Shooters, binding::PositionArea, binding::NormalSided, binding::Triangle, binding::VisibleMask,
+                          binding::Planes, binding::ShotFactor, binding::GroupGathered, binding::ReceiverIndex, binding::ReceiverSlots})
+    set.write_buffer(b, buffer);
   try {
     (void)set.set();
     ADD_FAILURE() << "a set with bindings 5 and 7 unwritten was handed out";
@@ -95,7 +166,11 @@ TEST_F(GpuTest, UnshotPowerPassFindsTheSameShooterAsTheCpu) {
       if (power > best) best = power, expected = i;
     }
     UnshotPowerPass pass(context, unshot, area, count, 8);
-    context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) { pass.record(cmd); });
+    context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
+      PassSequence passes(context, cmd);
+      passes.run("selection", pass.uses(), [&] { pass.record(cmd); });
+      passes.finish_for_host();
+    });
     EXPECT_NEAR(pass.total_power(), total, 1e-5 * total);
     const auto top = pass.brightest_groups(8);
     ASSERT_EQ(top.size(), std::min<std::size_t>(count, 8));  // spans shrink so there are 8 candidates
@@ -149,13 +224,17 @@ TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
     const std::array<float, 3> y = {z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]};
     shooter[s] = Shooter{.origin = {eye[0], eye[1], eye[2], 0.0f}, .axis_z = {z[0], z[1], z[2], 1e-4f},
                          .axis_x = {x[0], x[1], x[2], 10.0f}, .axis_y = {y[0], y[1], y[2], 1.0f},
-                         .power = {1, 1, 1, 30.0f}, .spot = {}, .spot_extra = {},
+                         .power = {1, 1, 1, 30.0f}, .spot = {}, .shape = {},
                          .info = {s == kShooters - 1 ? SHOOTER_DIRECTIONAL : SHOOTER_ELEMENT, 0, 0, 0}};
     frames.push_back({std::array<double, 3>{eye[0], eye[1], eye[2]}, {x[0], x[1], x[2]}, {y[0], y[1], y[2]}, {z[0], z[1], z[2]}});
   }
   const float max_edge_angle = static_cast<float>(8.0 * std::numbers::pi / 180);
   const VisibilityPass pass(context, corners, planes, 64, kShooters, shooters, max_edge_angle);
-  context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) { pass.record(cmd, kShooters); });
+  context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
+    PassSequence passes(context, cmd);
+    passes.run("visibility", pass.uses(), [&] { pass.record(cmd, kShooters); });
+    passes.finish_for_host();
+  });
 
   const auto drawn = pass.drawn_pieces().as<std::uint32_t>();
   const auto draws = pass.draws().as<vk::DrawIndirectCommand>();

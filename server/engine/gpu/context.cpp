@@ -1,6 +1,7 @@
 #include "context.h"
 
 #include <algorithm>
+#include <array>
 #include <cstdlib>
 #include <cstring>
 
@@ -52,6 +53,7 @@ Context::Context(const ContextOptions& options) {
       throw VulkanError("validation requested but VK_LAYER_KHRONOS_validation is not installed (vulkan-validationlayers)");
     layers.push_back(kValidationLayer);
     extensions.push_back(VK_EXT_DEBUG_UTILS_EXTENSION_NAME);
+    extensions.push_back(VK_EXT_VALIDATION_FEATURES_EXTENSION_NAME);  // provided by the layer
   }
   const vk::DebugUtilsMessengerCreateInfoEXT messenger_info{
       .messageSeverity = vk::DebugUtilsMessageSeverityFlagBitsEXT::eWarning | vk::DebugUtilsMessageSeverityFlagBitsEXT::eError,
@@ -59,8 +61,14 @@ Context::Context(const ContextOptions& options) {
                      vk::DebugUtilsMessageTypeFlagBitsEXT::ePerformance,
       .pfnUserCallback = &Context::on_message,
       .pUserData = this};
+  // With validation, synchronization validation too: a missing barrier between passes (the
+  // orchestrator derives them, pass_sequence.h) is reported like any other error.
+  const std::array<vk::ValidationFeatureEnableEXT, 1> enabled_checks = {vk::ValidationFeatureEnableEXT::eSynchronizationValidation};
+  const vk::ValidationFeaturesEXT validation_features{.pNext = &messenger_info,
+                                           .enabledValidationFeatureCount = enabled_checks.size(),
+                                           .pEnabledValidationFeatures = enabled_checks.data()};
   // Chained into instance creation so messages from vkCreateInstance itself are caught too.
-  const vk::InstanceCreateInfo instance_info{.pNext = options.validation ? &messenger_info : nullptr,
+  const vk::InstanceCreateInfo instance_info{.pNext = options.validation ? &validation_features : nullptr,
                                              .pApplicationInfo = &app,
                                              .enabledLayerCount = static_cast<std::uint32_t>(layers.size()),
                                              .ppEnabledLayerNames = layers.data(),
@@ -177,8 +185,10 @@ Context::Image Context::create_image(vk::Format format, std::uint32_t width, std
 Buffer Context::create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage, Memory memory) const {
   Buffer out;
   out.size = size;
-  // Device memory is reached only by transfers (upload, download, fill).
-  if (memory == Memory::device) usage |= vk::BufferUsageFlagBits::eTransferSrc | vk::BufferUsageFlagBits::eTransferDst;
+  // Device memory is reached only by transfers (upload, download, fill); any buffer may be copied
+  // out by the opt-in dump (pass_sequence.h).
+  usage |= vk::BufferUsageFlagBits::eTransferSrc;
+  if (memory == Memory::device) usage |= vk::BufferUsageFlagBits::eTransferDst;
   out.buffer = vk::raii::Buffer(device_, vk::BufferCreateInfo{.size = size, .usage = usage, .sharingMode = vk::SharingMode::eExclusive});
   const vk::MemoryRequirements needs = out.buffer.getMemoryRequirements();
   const auto properties = physical_.getMemoryProperties();
@@ -279,8 +289,7 @@ void Context::submit_and_wait(const std::function<void(const vk::raii::CommandBu
   device_.resetFences(*fence_);
   const vk::CommandBuffer handle = *cmd;
   queue_.submit(vk::SubmitInfo{.commandBufferCount = 1, .pCommandBuffers = &handle}, *fence_);
-  if (device_.waitForFences(*fence_, VK_TRUE, UINT64_MAX) != vk::Result::eSuccess)
-    throw VulkanError("waiting for a submission timed out");
+  VK_CHECK(device_.waitForFences(*fence_, VK_TRUE, UINT64_MAX));
 }
 
 std::vector<std::string> Context::validation_messages() const {

@@ -36,15 +36,15 @@ class PassLabel {
   const vk::raii::CommandBuffer* cmd_ = nullptr;
 };
 
-// For the C entry points vulkan.hpp does not wrap: throws with the call's text, the result's
-// name, file and line.
-#define VK_CHECK(call)                                                                                  \
-  do {                                                                                                  \
-    const VkResult vk_check_result = (call);                                                            \
-    if (vk_check_result < 0)                                                                            \
-      throw ::radbake::gpu::VulkanError(std::string(#call) + " failed: " +                              \
-                                        vk::to_string(static_cast<vk::Result>(vk_check_result)) + " (" + \
-                                        __FILE__ + ":" + std::to_string(__LINE__) + ")");               \
+// vulkan.hpp throws vk::SystemError for every error code. VK_CHECK is for the calls whose other
+// results matter too (a wait that timed out, a raw C entry point): anything but success throws
+// VulkanError with the call's text, the result's name, file and line.
+#define VK_CHECK(call)                                                                                     \
+  do {                                                                                                     \
+    const auto vk_check_result = static_cast<vk::Result>(call);                                            \
+    if (vk_check_result != vk::Result::eSuccess)                                                           \
+      throw ::radbake::gpu::VulkanError(std::string(#call) + " returned " + vk::to_string(vk_check_result) + \
+                                        " (" + __FILE__ + ":" + std::to_string(__LINE__) + ")");          \
   } while (0)
 
 // The result name of a vk::SystemError or VulkanError, for messages: "ErrorDeviceLost", ...

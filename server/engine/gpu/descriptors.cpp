@@ -2,21 +2,54 @@
 
 #include <map>
 
-#include "reflection.h"
+#include "spirv_reflect.h"
 
 namespace radbake::gpu {
+namespace {
+
+vk::DescriptorType descriptor_type(spirv::ResourceKind kind) {
+  switch (kind) {
+    case spirv::ResourceKind::storage_buffer: return vk::DescriptorType::eStorageBuffer;
+    case spirv::ResourceKind::uniform_buffer: return vk::DescriptorType::eUniformBuffer;
+    case spirv::ResourceKind::sampled_image: return vk::DescriptorType::eCombinedImageSampler;
+  }
+  return vk::DescriptorType::eStorageBuffer;
+}
+
+// The pipeline stages where shader stages run.
+vk::PipelineStageFlags pipeline_stages(vk::ShaderStageFlags stages) {
+  vk::PipelineStageFlags out;
+  if (stages & vk::ShaderStageFlagBits::eCompute) out |= vk::PipelineStageFlagBits::eComputeShader;
+  if (stages & vk::ShaderStageFlagBits::eVertex) out |= vk::PipelineStageFlagBits::eVertexShader;
+  if (stages & vk::ShaderStageFlagBits::eTessellationControl) out |= vk::PipelineStageFlagBits::eTessellationControlShader;
+  if (stages & vk::ShaderStageFlagBits::eTessellationEvaluation) out |= vk::PipelineStageFlagBits::eTessellationEvaluationShader;
+  if (stages & vk::ShaderStageFlagBits::eFragment) out |= vk::PipelineStageFlagBits::eFragmentShader;
+  return out;
+}
+
+}  // namespace
 
 DescriptorSet::DescriptorSet(const Context& context, std::string pass_name, std::initializer_list<ShaderStage> stages)
     : context_(context), pass_name_(std::move(pass_name)) {
   for (const ShaderStage& stage : stages) {
     const std::string module_name = pass_name_ + " (" + vk::to_string(stage.stage) + ")";
-    for (const ReflectedBinding& reflected : reflect_bindings(stage.spirv, module_name)) {
-      const auto [it, fresh] = bindings_.try_emplace(reflected.binding, Binding{.type = reflected.type, .stages = stage.stage});
+    std::vector<spirv::Binding> reflected;
+    try {
+      reflected = spirv::reflect(stage.spirv, module_name);
+    } catch (const spirv::ReflectError& e) {
+      throw VulkanError(e.what());
+    }
+    for (const spirv::Binding& b : reflected) {
+      const vk::DescriptorType type = descriptor_type(b.kind);
+      const auto [it, fresh] = bindings_.try_emplace(
+          b.binding, Binding{.type = type, .stages = stage.stage, .name = b.name, .reads = b.reads, .writes = b.writes});
       if (fresh) continue;
-      if (it->second.type != reflected.type)
-        throw VulkanError(module_name + ": binding " + std::to_string(reflected.binding) + " is a " + vk::to_string(reflected.type) +
+      if (it->second.type != type)
+        throw VulkanError(module_name + ": binding " + std::to_string(b.binding) + " is a " + vk::to_string(type) +
                           " here and a " + vk::to_string(it->second.type) + " in another stage");
       it->second.stages |= stage.stage;
+      it->second.reads = it->second.reads || b.reads;
+      it->second.writes = it->second.writes || b.writes;
     }
   }
   std::vector<vk::DescriptorSetLayoutBinding> layout_bindings;
@@ -54,6 +87,20 @@ const DescriptorSet::Binding& DescriptorSet::binding_for(std::uint32_t binding, 
   return it->second;
 }
 
+std::vector<BufferUse> DescriptorSet::buffer_uses() const {
+  std::vector<BufferUse> uses;
+  for (const auto& [number, binding] : bindings_) {
+    if (binding.type == vk::DescriptorType::eCombinedImageSampler || !binding.buffer) continue;
+    const bool uniform = binding.type == vk::DescriptorType::eUniformBuffer;
+    uses.push_back({.buffer = binding.buffer,
+                    .name = binding.name,
+                    .stages = pipeline_stages(binding.stages),
+                    .reads = binding.reads ? (uniform ? vk::AccessFlagBits::eUniformRead : vk::AccessFlagBits::eShaderRead) : vk::AccessFlags{},
+                    .writes = binding.writes ? vk::AccessFlags{vk::AccessFlagBits::eShaderWrite} : vk::AccessFlags{}});
+  }
+  return uses;
+}
+
 vk::DescriptorSet DescriptorSet::set() const {
   for (const auto& [number, binding] : bindings_)
     if (!binding.written)
@@ -63,6 +110,7 @@ vk::DescriptorSet DescriptorSet::set() const {
 
 void DescriptorSet::write_buffer(std::uint32_t binding, const Buffer& buffer) const {
   const Binding& declared = binding_for(binding, false);
+  bindings_.at(binding).buffer = &buffer;
   const vk::DescriptorBufferInfo info{.buffer = *buffer.buffer, .offset = 0, .range = VK_WHOLE_SIZE};
   context_.device().updateDescriptorSets(vk::WriteDescriptorSet{.dstSet = *set_, .dstBinding = binding, .descriptorCount = 1,
                                                                 .descriptorType = declared.type, .pBufferInfo = &info},

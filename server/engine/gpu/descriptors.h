@@ -1,13 +1,17 @@
 // Small helpers for descriptor sets: a pass names its shader stages, and its layout (each
-// binding's type and stages) is reflected from their SPIR-V, so a binding is declared once, in
-// the GLSL. The pass gets the layout, a pool for one set, and the set; then writes buffers and
-// images by binding number.
+// binding's type, stages and whether the shader reads or writes it) is reflected from their
+// SPIR-V, so a binding is declared once, in the GLSL. The C++ writes buffers and images by the
+// binding constants the build generates from the same SPIR-V (shaders/CMakeLists.txt):
+//     set_.write_buffer(receivers_comp_binding::ShotFactor, shot_factor_);
+// and the set knows what it holds, so that the orchestrator can place the barriers between passes
+// (pass_sequence.h) from what each one reads and writes.
 #pragma once
 
 #include <initializer_list>
 #include <map>
 #include <span>
 #include <string>
+#include <vector>
 
 #include "context.h"
 
@@ -17,6 +21,14 @@ namespace radbake::gpu {
 struct ShaderStage {
   vk::ShaderStageFlagBits stage;
   std::span<const std::uint32_t> spirv;
+};
+
+// One buffer a pass touches, as a barrier needs it: at which stages, reading, writing or both.
+struct BufferUse {
+  const Buffer* buffer = nullptr;
+  std::string name;  // the GLSL block's name (ShotFactor), for messages and dumps
+  vk::PipelineStageFlags stages;
+  vk::AccessFlags reads, writes;  // empty where it does not
 };
 
 // One descriptor set with its own layout and pool. A binding the stages declare alike is one
@@ -32,10 +44,17 @@ class DescriptorSet {
   void write_buffer(std::uint32_t binding, const Buffer& buffer) const;
   void write_image(std::uint32_t binding, vk::ImageView view, vk::Sampler sampler, vk::ImageLayout layout) const;
 
+  // The buffers bound, with how the shaders use them. (Images are left out: the id maps are the
+  // only ones, and the visibility render pass's subpass dependencies order them.)
+  std::vector<BufferUse> buffer_uses() const;
+
  private:
   struct Binding {
     vk::DescriptorType type;
     vk::ShaderStageFlags stages;
+    std::string name;
+    bool reads = true, writes = false;
+    const Buffer* buffer = nullptr;
     bool written = false;
   };
   const Binding& binding_for(std::uint32_t binding, bool image) const;

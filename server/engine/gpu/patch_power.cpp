@@ -22,8 +22,12 @@ PatchPowerPass::PatchPowerPass(const Context& context, const Buffer& unshot, con
   unit_area_ = context.create_buffer(std::max<std::uint32_t>(patch_count_, 1) * sizeof(float), storage, memory);
   const std::vector<float> ones(patch_count_, 1.0f);
   context.upload(unit_area_, std::span<const float>(ones));
-  const std::array<const Buffer*, 5> buffers = {&unshot, &area, &first_, &members_, &patch_power_};
-  for (std::uint32_t b = 0; b < buffers.size(); ++b) set_.write_buffer(b, *buffers[b]);
+  namespace binding = patch_power_comp_binding;
+  set_.write_buffer(binding::Unshot, unshot);
+  set_.write_buffer(binding::Area, area);
+  set_.write_buffer(binding::PatchFirst, first_);
+  set_.write_buffer(binding::PatchMembers, members_);
+  set_.write_buffer(binding::PatchPower, patch_power_);
 }
 
 void PatchPowerPass::record(const vk::raii::CommandBuffer& cmd) const {
@@ -32,8 +36,6 @@ void PatchPowerPass::record(const vk::raii::CommandBuffer& cmd) const {
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
   cmd.pushConstants<PatchPowerPush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
   cmd.dispatch((patch_count_ + PATCH_POWER_GROUP_SIZE - 1) / PATCH_POWER_GROUP_SIZE, 1, 1);
-  const vk::MemoryBarrier done{.srcAccessMask = vk::AccessFlagBits::eShaderWrite, .dstAccessMask = vk::AccessFlagBits::eShaderRead};
-  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eComputeShader, {}, done, nullptr, nullptr);
 }
 
 }  // namespace radbake::gpu

@@ -18,6 +18,8 @@ class PatchPowerPass {
 
   // Records the dispatch and a barrier to the selection pass that reads patch_power().
   void record(const vk::raii::CommandBuffer& cmd) const;
+  // What record() reads and writes, for the barriers the orchestrator places (pass_sequence.h).
+  std::vector<BufferUse> uses() const { return set_.buffer_uses(); }
 
   const Buffer& patch_power() const { return patch_power_; }  // vec4 per patch, power in x
   const Buffer& unit_area() const { return unit_area_; }      // 1 per patch, the selection's "area"

@@ -24,19 +24,20 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   receiver_index_ = context.create_buffer(std::max<std::size_t>(receivers.size_bytes(), 4), storage, memory);
   context.upload(receiver_index_, receivers);
   group_gathered_ = context.create_buffer(std::max<std::uint32_t>(groups_, 1) * GPU_MAX_BATCH * sizeof(float), storage, memory);
-  set_.write_buffer(0, shooters);
-  set_.write_buffer(1, elements.position_area);
-  set_.write_buffer(2, elements.normal_sided);
-  set_.write_buffer(3, elements.triangle);
-  set_.write_buffer(4, visibility.visible_mask());
-  set_.write_image(5, visibility.id_view(), visibility.sampler(), vk::ImageLayout::eShaderReadOnlyOptimal);
-  set_.write_buffer(6, visibility.planes());
-  set_.write_buffer(7, elements.triangle_width);
-  set_.write_buffer(8, shot_factor_);
-  set_.write_buffer(9, group_gathered_);
-  set_.write_buffer(10, receiver_index_);
+  namespace binding = receivers_comp_binding;
+  set_.write_buffer(binding::Shooters, shooters);
+  set_.write_buffer(binding::PositionArea, elements.position_area);
+  set_.write_buffer(binding::NormalSided, elements.normal_sided);
+  set_.write_buffer(binding::Triangle, elements.triangle);
+  set_.write_buffer(binding::VisibleMask, visibility.visible_mask());
+  set_.write_image(binding::id_maps, visibility.id_view(), visibility.sampler(), vk::ImageLayout::eShaderReadOnlyOptimal);
+  set_.write_buffer(binding::Planes, visibility.planes());
+  set_.write_buffer(binding::TriangleWidth, elements.triangle_width);
+  set_.write_buffer(binding::ShotFactor, shot_factor_);
+  set_.write_buffer(binding::GroupGathered, group_gathered_);
+  set_.write_buffer(binding::ReceiverIndex, receiver_index_);
   receiver_slots_ = context.create_buffer(std::max<std::size_t>(receivers.size(), 1) * sizeof(std::uint32_t), storage, memory);
-  set_.write_buffer(11, receiver_slots_);
+  set_.write_buffer(binding::ReceiverSlots, receiver_slots_);
 }
 
 void ReceiverPass::record(const vk::raii::CommandBuffer& cmd, ReceiverPush push) const {
@@ -45,8 +46,6 @@ void ReceiverPass::record(const vk::raii::CommandBuffer& cmd, ReceiverPush push)
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
   cmd.pushConstants<ReceiverPush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
   cmd.dispatch(groups_, 1, 1);
-  const vk::MemoryBarrier done{.srcAccessMask = vk::AccessFlagBits::eShaderWrite, .dstAccessMask = vk::AccessFlagBits::eShaderRead};
-  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eComputeShader, {}, done, nullptr, nullptr);
 }
 
 }  // namespace radbake::gpu

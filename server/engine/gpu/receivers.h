@@ -26,6 +26,8 @@ class ReceiverPass {
   // Records the dispatch and a barrier making its writes visible to the next compute pass;
   // fills in push.receiver_count.
   void record(const vk::raii::CommandBuffer& cmd, ReceiverPush push) const;
+  // What record() reads and writes, for the barriers the orchestrator places (pass_sequence.h).
+  std::vector<BufferUse> uses() const { return set_.buffer_uses(); }
 
   const Buffer& shot_factor() const { return shot_factor_; }        // float [slot * element_count + j]
   const Buffer& group_gathered() const { return group_gathered_; }  // float [group * GPU_MAX_BATCH + slot]

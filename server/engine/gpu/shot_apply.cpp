@@ -17,12 +17,20 @@ ShotApplyPass::ShotApplyPass(const Context& context, const Buffer& shooters, con
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ShotApplyPush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, shot_apply_comp_spv);
   group_delivered_ = context.create_buffer(std::max<std::uint32_t>(groups_, 1) * sizeof(float));
-  const std::array<const Buffer*, 13> buffers = {&shooters,          &scales.scales(),      &receivers.shot_factor(),
-                                                 &elements.position_area, &elements.reflectance, &elements.irradiance,
-                                                 &elements.irradiance_compensation, &elements.radiosity,
-                                                 &elements.radiosity_compensation, &elements.unshot, &group_delivered_,
-                                                 &receivers.receiver_index(), &receivers.receiver_slots()};
-  for (std::uint32_t b = 0; b < buffers.size(); ++b) set_.write_buffer(b, *buffers[b]);
+  namespace binding = shot_apply_comp_binding;
+  set_.write_buffer(binding::Shooters, shooters);
+  set_.write_buffer(binding::ShotScales, scales.scales());
+  set_.write_buffer(binding::ShotFactor, receivers.shot_factor());
+  set_.write_buffer(binding::PositionArea, elements.position_area);
+  set_.write_buffer(binding::Reflectance, elements.reflectance);
+  set_.write_buffer(binding::Irradiance, elements.irradiance);
+  set_.write_buffer(binding::IrradianceCompensation, elements.irradiance_compensation);
+  set_.write_buffer(binding::Radiosity, elements.radiosity);
+  set_.write_buffer(binding::RadiosityCompensation, elements.radiosity_compensation);
+  set_.write_buffer(binding::Unshot, elements.unshot);
+  set_.write_buffer(binding::GroupDelivered, group_delivered_);
+  set_.write_buffer(binding::ReceiverIndex, receivers.receiver_index());
+  set_.write_buffer(binding::ReceiverSlots, receivers.receiver_slots());
 }
 
 void ShotApplyPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, bool reflect_onward, bool grey) const {
@@ -38,10 +46,6 @@ void ShotApplyPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sho
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
   cmd.pushConstants<ShotApplyPush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
   cmd.dispatch(groups_, 1, 1);
-  const vk::MemoryBarrier done{.srcAccessMask = vk::AccessFlagBits::eShaderWrite,
-                               .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eHostRead};
-  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader,
-                      vk::PipelineStageFlagBits::eComputeShader | vk::PipelineStageFlagBits::eHost, {}, done, nullptr, nullptr);
 }
 
 double ShotApplyPass::delivered_power() const {

@@ -18,6 +18,8 @@ class ShotApplyPass {
   // reflect_onward false: direct light only, U does not grow; grey: one channel is computed
   // and copied to three (docs/effects.md).
   void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, bool reflect_onward = true, bool grey = false) const;
+  // What record() reads and writes, for the barriers the orchestrator places (pass_sequence.h).
+  std::vector<BufferUse> uses() const { return set_.buffer_uses(); }
 
   // After the submission: the power the batch delivered to all receivers, W.
   double delivered_power() const;

@@ -17,12 +17,13 @@ ShotScalePass::ShotScalePass(const Context& context, const Buffer& shooters, con
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ShotScalePush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, shot_scale_comp_spv);
   scales_ = context.create_buffer(std::max<std::uint32_t>(max_shooters, 1) * sizeof(ShotScale));
-  set_.write_buffer(0, shooters);
-  set_.write_buffer(1, receivers.group_gathered());
-  set_.write_image(2, visibility.id_view(), visibility.sampler(), vk::ImageLayout::eShaderReadOnlyOptimal);
-  set_.write_buffer(3, scales_);
-  set_.write_buffer(4, visibility.planes());
-  set_.write_buffer(5, triangle_two_sided);
+  namespace binding = shot_scale_comp_binding;
+  set_.write_buffer(binding::Shooters, shooters);
+  set_.write_buffer(binding::GroupGathered, receivers.group_gathered());
+  set_.write_image(binding::id_maps, visibility.id_view(), visibility.sampler(), vk::ImageLayout::eShaderReadOnlyOptimal);
+  set_.write_buffer(binding::ShotScales, scales_);
+  set_.write_buffer(binding::Planes, visibility.planes());
+  set_.write_buffer(binding::TriangleTwoSided, triangle_two_sided);
 }
 
 void ShotScalePass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, std::uint32_t closed_override) const {
@@ -34,10 +35,6 @@ void ShotScalePass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sho
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
   cmd.pushConstants<ShotScalePush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
   cmd.dispatch(shooter_count, 1, 1);
-  const vk::MemoryBarrier done{.srcAccessMask = vk::AccessFlagBits::eShaderWrite,
-                               .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eHostRead};
-  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader,
-                      vk::PipelineStageFlagBits::eComputeShader | vk::PipelineStageFlagBits::eHost, {}, done, nullptr, nullptr);
 }
 
 }  // namespace radbake::gpu

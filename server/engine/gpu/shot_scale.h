@@ -28,6 +28,8 @@ class ShotScalePass {
   // closed_override: SHOT_CLOSED_FROM_MAP, or SHOT_CLOSED / SHOT_OPEN when the effect plan
   // skipped the maps (docs/effects.md).
   void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, std::uint32_t closed_override = 0) const;
+  // What record() reads and writes, for the barriers the orchestrator places (pass_sequence.h).
+  std::vector<BufferUse> uses() const { return set_.buffer_uses(); }
 
   const Buffer& scales() const { return scales_; }
   // After the submission: slot `slot`'s result.

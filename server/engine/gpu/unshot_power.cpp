@@ -21,9 +21,10 @@ UnshotPowerPass::UnshotPowerPass(const Context& context, const Buffer& unshot, c
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(UnshotPowerPush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, unshot_power_comp_spv);
   group_max_ = context.create_buffer(spans_ * sizeof(uvec4));
-  set_.write_buffer(0, unshot);
-  set_.write_buffer(1, area);
-  set_.write_buffer(2, group_max_);
+  namespace binding = unshot_power_comp_binding;
+  set_.write_buffer(binding::Unshot, unshot);
+  set_.write_buffer(binding::Area, area);
+  set_.write_buffer(binding::SpanMax, group_max_);
 }
 
 void UnshotPowerPass::record(const vk::raii::CommandBuffer& cmd) const {
@@ -32,8 +33,6 @@ void UnshotPowerPass::record(const vk::raii::CommandBuffer& cmd) const {
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
   cmd.pushConstants<UnshotPowerPush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
   cmd.dispatch(groups_, 1, 1);
-  const vk::MemoryBarrier to_host{.srcAccessMask = vk::AccessFlagBits::eShaderWrite, .dstAccessMask = vk::AccessFlagBits::eHostRead};
-  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eHost, {}, to_host, nullptr, nullptr);
 }
 
 std::vector<Brightest> UnshotPowerPass::brightest_groups(std::size_t count) const {

@@ -23,6 +23,8 @@ class UnshotPowerPass {
 
   // Records the dispatch and a barrier that makes its results visible to the host.
   void record(const vk::raii::CommandBuffer& cmd) const;
+  // What record() reads and writes, for the barriers the orchestrator places (pass_sequence.h).
+  std::vector<BufferUse> uses() const { return set_.buffer_uses(); }
 
   // After the submission: the brightest element of each of the `count` brightest spans,
   // brightest first (the K shooters of a batch), skipping spans with no unshot power.

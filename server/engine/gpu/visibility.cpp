@@ -81,11 +81,12 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   group_offsets_ = context.create_buffer(std::size_t{layers} * sort_groups_ * 2 * sizeof(std::uint32_t), storage, memory);
   draws_ = context.create_buffer(std::size_t{layers} * 2 * draws_per_list_ * sizeof(vk::DrawIndirectCommand),
                                  storage | vk::BufferUsageFlagBits::eIndirectBuffer, memory);
-  set_.write_buffer(0, shooters);
-  set_.write_buffer(1, visible_mask_);
-  set_.write_buffer(2, planes_);
-  set_.write_buffer(3, corners_);
-  set_.write_buffer(4, drawn_pieces_);
+  // The draw's stages share one set: each binding by the stage that declares it.
+  set_.write_buffer(visibility_frag_binding::Shooters, shooters);
+  set_.write_buffer(visibility_frag_binding::VisibleMask, visible_mask_);
+  set_.write_buffer(visibility_frag_binding::Planes, planes_);
+  set_.write_buffer(visibility_vert_binding::Corners, corners_);
+  set_.write_buffer(visibility_vert_binding::DrawnPieces, drawn_pieces_);
   // Each cluster's bounding sphere (the box's centre, and the farthest corner from it) and its
   // longest edge, for the sort's whole-cluster tests.
   std::vector<float> bounds(std::size_t{std::max<std::uint32_t>(cluster_count_, 1)} * 8);
@@ -110,13 +111,14 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   }
   cluster_bounds_ = context.create_buffer(bounds.size() * sizeof(float), storage, memory);
   context.upload(cluster_bounds_, std::span<const float>(bounds));
-  sort_set_.write_buffer(8, cluster_bounds_);
-  sort_set_.write_buffer(0, shooters);
-  sort_set_.write_buffer(3, corners_);
-  sort_set_.write_buffer(4, drawn_pieces_);
-  sort_set_.write_buffer(5, group_counts_);
-  sort_set_.write_buffer(6, group_offsets_);
-  sort_set_.write_buffer(7, draws_);
+  namespace sort = visibility_sort_comp_binding;
+  sort_set_.write_buffer(sort::ClusterBounds, cluster_bounds_);
+  sort_set_.write_buffer(sort::Shooters, shooters);
+  sort_set_.write_buffer(sort::Corners, corners_);
+  sort_set_.write_buffer(sort::DrawnPieces, drawn_pieces_);
+  sort_set_.write_buffer(sort::GroupCounts, group_counts_);
+  sort_set_.write_buffer(sort::GroupOffsets, group_offsets_);
+  sort_set_.write_buffer(visibility_scan_comp_binding::Draws, draws_);
   sort_layout_ = make_pipeline_layout(context, sort_set_, vk::ShaderStageFlagBits::eCompute, sizeof(VisibilitySortPush));
   const std::uint32_t write_lists = 1;
   const vk::SpecializationMapEntry write_entry{.constantID = 0, .offset = 0, .size = sizeof(std::uint32_t)};
@@ -244,11 +246,8 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
 }
 
 void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const {
-  // The previous batch's draws read the lists and the draw commands: rewrite them only after.
-  const vk::MemoryBarrier before{.srcAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eIndirectCommandRead,
-                                 .dstAccessMask = vk::AccessFlagBits::eShaderWrite};
-  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eDrawIndirect | vk::PipelineStageFlagBits::eVertexShader,
-                      vk::PipelineStageFlagBits::eComputeShader, {}, before, nullptr, nullptr);
+  // (The previous batch's draws, which read the lists, are ordered by the barrier that starts the
+  // submission: pass_sequence.h.)
   // A margin of 1% on a cluster's angle keeps float rounding from calling whole a cluster whose
   // pieces the tessellation stages would have cut.
   const VisibilitySortPush push{.piece_count = piece_count_, .group_count = sort_groups_,
@@ -275,9 +274,8 @@ void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32
 
 void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const {
   shooter_count = std::min(shooter_count, layers_);
-  // The previous batch's receivers read the mask: clear it only after they are done.
-  const vk::MemoryBarrier before_clear{.srcAccessMask = vk::AccessFlagBits::eShaderRead, .dstAccessMask = vk::AccessFlagBits::eTransferWrite};
-  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eTransfer, {}, before_clear, nullptr, nullptr);
+  // The previous batch's receivers read the mask; the barrier that starts the submission puts the
+  // clear after them. The steps below depend on each other, inside the pass.
   cmd.fillBuffer(*visible_mask_.buffer, 0, VK_WHOLE_SIZE, 0);
   const vk::MemoryBarrier after_clear{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
                                       .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
@@ -304,10 +302,26 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
     }
     cmd.endRenderPass();
   }
-  // The fragment shader's mask writes, for the receivers.
-  const vk::MemoryBarrier mask_ready{.srcAccessMask = vk::AccessFlagBits::eShaderWrite, .dstAccessMask = vk::AccessFlagBits::eShaderRead};
-  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eFragmentShader, vk::PipelineStageFlagBits::eComputeShader, {}, mask_ready, nullptr,
-                      nullptr);
+}
+
+std::vector<BufferUse> VisibilityPass::uses() const {
+  // One use per buffer: the two sets share some (the shooters, the corners, the lists).
+  std::vector<BufferUse> merged;
+  const auto add = [&](const BufferUse& use) {
+    for (BufferUse& m : merged)
+      if (m.buffer == use.buffer) {
+        m.stages |= use.stages, m.reads |= use.reads, m.writes |= use.writes;
+        return;
+      }
+    merged.push_back(use);
+  };
+  for (const BufferUse& use : set_.buffer_uses()) add(use);
+  for (const BufferUse& use : sort_set_.buffer_uses()) add(use);
+  add({.buffer = &visible_mask_, .name = "VisibleMask", .stages = vk::PipelineStageFlagBits::eTransfer,
+       .reads = {}, .writes = vk::AccessFlagBits::eTransferWrite});  // the clear
+  add({.buffer = &draws_, .name = "Draws", .stages = vk::PipelineStageFlagBits::eDrawIndirect,
+       .reads = vk::AccessFlagBits::eIndirectCommandRead, .writes = {}});
+  return merged;
 }
 
 }  // namespace radbake::gpu

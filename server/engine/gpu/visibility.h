@@ -31,6 +31,9 @@ class VisibilityPass {
   // Clears the mask, sorts the pieces and renders shooters 0 .. shooter_count-1, then makes the
   // maps and the mask visible to compute shaders.
   void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const;
+  // What record() reads and writes (both descriptor sets, and the mask's clear), for the barriers
+  // the orchestrator places (pass_sequence.h). The id maps are ordered by the render pass.
+  std::vector<BufferUse> uses() const;
 
   const Buffer& visible_mask() const { return visible_mask_; }
   const Buffer& planes() const { return planes_; }

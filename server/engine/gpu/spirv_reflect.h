@@ -1,0 +1,34 @@
+// The descriptor bindings a SPIR-V module declares, read from the module itself (niagara
+// reflects its layouts the same way). Plain C++ with no Vulkan: it runs at build time too, where
+// shaders/tools/spirv_bindings.cpp turns each module's bindings into named constants, so that a
+// binding is declared once, in its GLSL, and one the C++ names but the shader lost fails the build.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace radbake::spirv {
+
+enum class ResourceKind { storage_buffer, uniform_buffer, sampled_image };
+
+struct Binding {
+  std::uint32_t binding = 0;
+  ResourceKind kind = ResourceKind::storage_buffer;
+  std::string name;       // the block's type name (ShotFactor) or the variable's (id_maps)
+  bool reads = true;      // false: every member is writeonly (NonReadable)
+  bool writes = false;    // true: a storage buffer not declared readonly (NonWritable)
+};
+
+struct ReflectError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+// Every resource variable of descriptor set 0 in `spirv`, by binding number. Throws ReflectError
+// naming `module_name` for a malformed module, another descriptor set, an array of descriptors or
+// a resource kind the passes do not use (storage and uniform buffers, combined image samplers).
+std::vector<Binding> reflect(std::span<const std::uint32_t> spirv, const std::string& module_name);
+
+}  // namespace radbake::spirv
