@@ -16,7 +16,8 @@ namespace radbake::test {
 // Never destroyed: destroying the instance at exit unloads the driver, and LeakSanitizer then
 // reports the driver's internal allocations from an unknown module.
 inline gpu::Context& validated_context() {
-  static gpu::Context* context = new gpu::Context(gpu::ContextOptions{.device = "", .validation = true});
+  static gpu::Context* context =
+      new gpu::Context(gpu::ContextOptions{.device = "", .validation = true, .synchronization_validation = true});
   return *context;
 }
 

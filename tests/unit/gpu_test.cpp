@@ -117,7 +117,9 @@ TEST_F(GpuTest, BarriersFollowWhatThePassesReadAndWrite) {
 // Validation includes synchronization validation, so a barrier the orchestrator failed to place
 // fails the tests: two writes of one buffer with nothing between them are reported.
 TEST_F(GpuTest, AMissingBarrierIsAValidationError) {
-  Context context(ContextOptions{.validation = true});
+  // Its own context, so the messages are its own; never destroyed, like the shared one.
+  static Context* own = new Context(ContextOptions{.validation = true, .synchronization_validation = true});
+  Context& context = *own;
   const Buffer buffer = context.create_buffer(64, vk::BufferUsageFlagBits::eTransferDst);
   context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
     cmd.fillBuffer(*buffer.buffer, 0, VK_WHOLE_SIZE, 1);

@@ -61,14 +61,16 @@ Context::Context(const ContextOptions& options) {
                      vk::DebugUtilsMessageTypeFlagBitsEXT::ePerformance,
       .pfnUserCallback = &Context::on_message,
       .pUserData = this};
-  // With validation, synchronization validation too: a missing barrier between passes (the
-  // orchestrator derives them, pass_sequence.h) is reported like any other error.
+  // Synchronization validation on request: a missing barrier between passes (the orchestrator
+  // derives them, pass_sequence.h) is reported like any other error.
   const std::array<vk::ValidationFeatureEnableEXT, 1> enabled_checks = {vk::ValidationFeatureEnableEXT::eSynchronizationValidation};
   const vk::ValidationFeaturesEXT validation_features{.pNext = &messenger_info,
                                            .enabledValidationFeatureCount = enabled_checks.size(),
                                            .pEnabledValidationFeatures = enabled_checks.data()};
   // Chained into instance creation so messages from vkCreateInstance itself are caught too.
-  const vk::InstanceCreateInfo instance_info{.pNext = options.validation ? &validation_features : nullptr,
+  const void* instance_next = nullptr;
+  if (options.validation) instance_next = options.synchronization_validation ? static_cast<const void*>(&validation_features) : &messenger_info;
+  const vk::InstanceCreateInfo instance_info{.pNext = instance_next,
                                              .pApplicationInfo = &app,
                                              .enabledLayerCount = static_cast<std::uint32_t>(layers.size()),
                                              .ppEnabledLayerNames = layers.data(),

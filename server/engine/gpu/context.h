@@ -55,6 +55,11 @@ struct ContextOptions {
   // the first discrete GPU, then any GPU, then lavapipe (a CPU device).
   std::string device;
   bool validation = false;  // Khronos validation layer; every message is recorded
+  // With validation: the layer's synchronization validation too, so a missing barrier is an
+  // error. For contexts that live as long as the process (the tests' shared one): the layer
+  // leaks a few KB when an instance with it is destroyed, and unloads itself, so LeakSanitizer
+  // cannot even name it.
+  bool synchronization_validation = false;
 };
 
 // Where a buffer lives. Host: host-visible and coherent, persistently mapped, read and written
