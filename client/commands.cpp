@@ -1,7 +1,6 @@
 #include "commands.h"
 
 #include <algorithm>
-#include <array>
 #include <cerrno>
 #include <cstdio>
 #include <fstream>
@@ -17,10 +16,6 @@ namespace radbake::client {
 namespace {
 
 namespace http = boost::beast::http;
-
-// docs/api.md, "GET /v1/jobs/{id}/result/{name}": what to fetch when a status lists no links.
-constexpr std::array<std::string_view, 5> kResultNames = {"irradiance.exr", "radiosity.exr", "preview.png",
-                                                          "report.json", "scene.glb"};
 
 std::string random_hex(std::size_t digits) {
   static constexpr char kHex[] = "0123456789abcdef";
@@ -94,10 +89,11 @@ bool is_plain_file_name(std::string_view name) {
 
 // Sorted, so the output does not depend on the map's order; the documented five when the
 // status lists no links.
+// The result files as the daemon lists them in the status (links.results), so the client keeps
+// no list of its own.
 std::set<std::string> result_names(const v1::JobStatus& status) {
   std::set<std::string> names;
   for (const auto& [name, link] : status.links().results()) names.insert(name);
-  if (names.empty()) names.insert(kResultNames.begin(), kResultNames.end());
   return names;
 }
 
@@ -167,6 +163,9 @@ int exit_code_for(const v1::JobStatus& status) {
 void fetch_results(const HttpClient& http, const v1::JobStatus& status, const std::filesystem::path& out_dir,
                    std::FILE* paths_out) {
   const auto names = result_names(status);
+  if (names.empty())
+    throw ClientError(kExitUnreachable, "radbake: job " + status.id() + " has results (" + state_name(status.state()) +
+                                            ") but its status links none; is the daemon older than this client?");
   for (const auto& name : names)
     if (!is_plain_file_name(name))
       throw ClientError(kExitUnreachable, "radbake: job " + status.id() + " lists a result named '" + name +

@@ -10,8 +10,15 @@
 /** States after which a job never changes again. */
 export const TERMINAL_STATES = new Set(['CONVERGED', 'STOPPED', 'CANCELLED', 'FAILED']);
 
-/** Result files the daemon serves under /v1/jobs/{id}/result/{name}. */
-export const RESULT_NAMES = ['preview.png', 'report.json', 'irradiance.exr', 'radiosity.exr', 'scene.glb'];
+/**
+ * The result files a job has, as the daemon lists them (`links.results`: name -> URL), so
+ * the page never keeps its own list; images first, then the rest by name.
+ */
+export function resultNames(job) {
+  const names = Object.keys(job?.links?.results ?? {});
+  const rank = (n) => (n.endsWith('.png') ? 0 : 1);
+  return names.sort((a, b) => rank(a) - rank(b) || a.localeCompare(b));
+}
 
 /** An error answer of the API, carrying the ErrorResponse fields. */
 export class ApiError extends Error {

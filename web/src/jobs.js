@@ -2,7 +2,7 @@
 // updated in place, keyed by job id, so a click on a row or its cancel
 // button is never lost to the table being rebuilt under the pointer.
 
-import { listJobs, hasResults, num, resultUrl, RESULT_NAMES, TERMINAL_STATES } from './api.js';
+import { listJobs, hasResults, num, resultUrl, resultNames, TERMINAL_STATES } from './api.js';
 import { el, fmtResidual, fmtSeconds, fmtInt } from './format.js';
 
 export class JobList {
@@ -148,7 +148,7 @@ export class JobList {
     const results = hasResults(job);
     row.sub.hidden = !results;
     row.tr.classList.toggle('has-sub', results);
-    cells.downloads.replaceChildren(...(results ? [el('span', { class: 'muted' }, 'results:'), ...RESULT_NAMES.map((n) =>
+    cells.downloads.replaceChildren(...(results ? [el('span', { class: 'muted' }, 'results:'), ...resultNames(job).map((n) =>
       el('a', { href: resultUrl(job.id, n), download: `${job.id}-${n}`, class: 'result-link', dataset: { result: n } }, n))] : []));
   }
 }

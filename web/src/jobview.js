@@ -8,7 +8,7 @@
 
 import {
   getJob, cancelJob, fetchOptional, hasResults, num, layoutUrl, resultUrl, jobUrl,
-  RESULT_NAMES, TERMINAL_STATES, ApiError,
+  resultNames, TERMINAL_STATES, ApiError,
 } from './api.js';
 import { JobStream, PREVIEW_FORMAT_PNG } from './stream.js';
 import { ResidualChart } from './residual-chart.js';
@@ -379,7 +379,7 @@ export class JobView {
       box.replaceChildren(el('span', { class: 'muted' }, TERMINAL_STATES.has(s.state) ? 'no results' : 'results when the bake finishes'));
       return;
     }
-    box.replaceChildren(...RESULT_NAMES.map((n) =>
+    box.replaceChildren(...resultNames(s).map((n) =>
       el('a', { href: resultUrl(this.id, n), download: `${this.id}-${n}`, class: 'result-link', dataset: { result: n } }, n)));
   }
 
