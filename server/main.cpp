@@ -121,6 +121,15 @@ int main(int argc, char** argv) {
                    "A job the daemon dies during this many times ends FAILED (crashed) instead of running again")
       ->check(CLI::Range(1, 1000))
       ->capture_default_str();
+  serve_cmd->add_option("--max-connections", http_options.max_connections,
+                        "Open HTTP and WebSocket connections beyond which a new one is answered 503 and closed (keep it under ulimit -n)")
+      ->check(CLI::Range(1, 1000000))
+      ->capture_default_str();
+  serve_cmd->add_option("--allow-origin", http_options.cross_site.allowed_origins,
+                        "A web origin (scheme://host[:port], or *) whose pages may submit, cancel and subscribe; "
+                        "the daemon's own page always may (repeatable)");
+  serve_cmd->add_option("--allow-host", http_options.cross_site.allowed_hosts,
+                        "Bound to loopback: another Host name to answer to besides localhost, 127.0.0.1 and [::1] (repeatable)");
   serve_cmd->add_option("--device", service_options.device, "GPU for every context: name substring or index (default: the best)");
   std::size_t ws_max_pending_kb = http_options.websocket_max_pending_bytes / 1024;
   serve_cmd->add_option("--ws-max-pending-kb", ws_max_pending_kb, "Unsent events a subscriber may fall behind before it is closed, KiB")

@@ -6,6 +6,13 @@ namespace radbake::service {
 
 void EventHub::prune_locked() {
   std::erase_if(subscriptions_, [](const Subscription& s) { return s.subscriber.expired(); });
+  // A frame of a kind nobody subscribes to any more is kept only for the default kind: 400
+  // subscribers asking for distinct sizes once left 148 MB behind them.
+  std::erase_if(latest_frames_, [&](const auto& latest) {
+    return !(latest.first == PreviewKind{}) && std::none_of(subscriptions_.begin(), subscriptions_.end(), [&](const Subscription& s) {
+      return s.wants_preview && s.kind == latest.first;
+    });
+  });
 }
 
 void EventHub::subscribe(Subscription subscription) {
@@ -81,6 +88,13 @@ void EventHub::finish() {
   for (const Subscription& s : subscriptions_)
     if (auto subscriber = s.subscriber.lock()) subscriber->finish();
   subscriptions_.clear();
+  prune_locked();
+}
+
+std::size_t EventHub::frames_kept() {
+  std::lock_guard lock(mutex_);
+  prune_locked();
+  return latest_frames_.size();
 }
 
 bool EventHub::has_subscribers() {

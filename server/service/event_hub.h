@@ -1,7 +1,8 @@
 // Fan-out of one job's events to its WebSocket subscribers. The bake thread publishes and never
 // waits: each subscriber queues what it is given on its own strand and writes at its own pace.
-// The hub keeps the latest status and the latest preview of each kind, so a late subscriber
-// starts from the current state.
+// The hub keeps the latest status and the latest preview of each kind some subscriber holds
+// (and of the default kind, which a finished job's late subscribers get), so a late subscriber
+// starts from the current state; a kind's frame goes with its last subscriber.
 #pragma once
 
 #include <chrono>
@@ -62,6 +63,8 @@ class EventHub {
   void finish();
   // Lets a publisher skip building events nobody would receive.
   bool has_subscribers();
+  // Latest frames held, one per kind (for tests and the metrics of memory held).
+  std::size_t frames_kept();
 
  private:
   void prune_locked();

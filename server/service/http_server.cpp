@@ -10,6 +10,7 @@
 #include <boost/asio/steady_timer.hpp>
 #include <boost/asio/strand.hpp>
 #include <boost/asio/thread_pool.hpp>
+#include <boost/asio/write.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
@@ -37,6 +38,7 @@ StringResponse make_response(const Request& req, http::status status, std::strin
   res.keep_alive(req.keep_alive());
   res.body() = std::move(body);
   res.prepare_payload();
+  if (req.method() == http::verb::head) res.body().clear();  // the length of the GET's body, and no body
   return res;
 }
 
@@ -108,6 +110,9 @@ class WebSocketSession final : public Subscriber, public std::enable_shared_from
   ~WebSocketSession() override {
     if (accepted_) --metrics_.websocket_clients;
   }
+
+  // The connection's place under --max-connections, kept until this session ends.
+  void hold(std::shared_ptr<void> connection_slot) { connection_slot_ = std::move(connection_slot); }
 
   void start(Request req) {
     beast::get_lowest_layer(ws_).expires_never();  // the websocket's own timeouts take over
@@ -237,6 +242,7 @@ class WebSocketSession final : public Subscriber, public std::enable_shared_from
   std::shared_ptr<const std::string> frame_;
   std::size_t backlog_bytes_ = 0;  // text events queued, not yet handed to the socket
   bool writing_ = false, finishing_ = false, closed_ = false, accepted_ = false;
+  std::shared_ptr<void> connection_slot_;  // counts this connection open (--max-connections)
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -248,8 +254,14 @@ struct SubmissionPool {
 
 class HttpSession final : public std::enable_shared_from_this<HttpSession> {
  public:
-  HttpSession(tcp::socket socket, JobService& jobs, Metrics& metrics, const HttpOptions& options, std::shared_ptr<SubmissionPool> submissions)
-      : stream_(std::move(socket)), jobs_(jobs), metrics_(metrics), options_(options), submissions_(std::move(submissions)) {}
+  HttpSession(tcp::socket socket, JobService& jobs, Metrics& metrics, const HttpOptions& options, std::shared_ptr<SubmissionPool> submissions,
+              std::shared_ptr<void> connection_slot)
+      : stream_(std::move(socket)),
+        jobs_(jobs),
+        metrics_(metrics),
+        options_(options),
+        submissions_(std::move(submissions)),
+        connection_slot_(std::move(connection_slot)) {}
 
   void start() {
     asio::dispatch(stream_.get_executor(), beast::bind_front_handler(&HttpSession::read_next, shared_from_this()));
@@ -282,6 +294,16 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
       return send(error_response(req, ApiError(400, "bad_request", "malformed HTTP request: " + ec.message())));
     }
     Request req = parser_->release();
+    const http::verb method = req.method();
+    const bool state_changing = websocket::is_upgrade(req) || method == http::verb::post || method == http::verb::put ||
+                                method == http::verb::patch || method == http::verb::delete_;
+    const auto header = [&](http::field field) {
+      const auto value = req[field];
+      return std::string_view(value.data(), value.size());
+    };
+    const std::string refusal = cross_site_refusal(options_.cross_site, header(http::field::host), header(http::field::origin), state_changing);
+    if (!refusal.empty())
+      return send(error_response(req, ApiError(403, "forbidden", refusal, refusal.starts_with("Host") ? "Host" : "Origin")));
     if (websocket::is_upgrade(req)) return upgrade(std::move(req));
     if (req.method() == http::verb::post && parse_target(std::string_view(req.target().data(), req.target().size())).segments ==
                                                 std::vector<std::string>{"v1", "jobs"})
@@ -324,8 +346,9 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
       sub.interval = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
           std::chrono::duration<double>(1.0 / query_number(t, "preview_hz", 2, 0.1, 30)));
       metrics_.count_http_response(101);
-      std::make_shared<WebSocketSession>(stream_.release_socket(), std::move(hub), std::move(sub), metrics_, options_)
-          ->start(std::move(req));
+      auto ws = std::make_shared<WebSocketSession>(stream_.release_socket(), std::move(hub), std::move(sub), metrics_, options_);
+      ws->hold(std::move(connection_slot_));
+      ws->start(std::move(req));
     } catch (const ApiError& e) {
       send(error_response(req, e));
     }
@@ -381,18 +404,14 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
         return json_response(req, c.pending ? http::status::accepted : http::status::ok, c.status);
       }
       if (s.size() == 4 && s[3] == "layout.glb") {
-        only({http::verb::get});
-        result_path_ = jobs_.layout_file(id);
-        result_name_ = "layout.glb";
-        return StringResponse{};  // send() streams the file
+        only({http::verb::get, http::verb::head});
+        return file_response(req, jobs_.layout_file(id), "layout.glb");
       }
       if (s.size() == 4 && s[3] == "events")
         throw ApiError(400, "bad_request", "/v1/jobs/" + id + "/events is a WebSocket: send an Upgrade request");
       if (s.size() == 5 && s[3] == "result") {
-        only({http::verb::get});
-        result_path_ = jobs_.result_file(id, s[4]);
-        result_name_ = s[4];
-        return StringResponse{};  // send() streams the file instead
+        only({http::verb::get, http::verb::head});
+        return file_response(req, jobs_.result_file(id, s[4]), s[4]);
       }
     }
     // The web page: index.html at /, and the bundle's files by name (no directories: nothing
@@ -415,9 +434,18 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
     std::error_code ec;
     if (!plain || !std::filesystem::is_regular_file(options_.web_dir / name, ec))
       throw ApiError(404, "not_found", "no endpoint GET " + std::string(req.target()));
-    result_path_ = options_.web_dir / name;
+    return file_response(req, options_.web_dir / name, name);
+  }
+
+  // A file answer: send() streams `path` in a response shaped like `req` asks (its HTTP version,
+  // Connection: close or keep-alive, and for HEAD the headers alone).
+  StringResponse file_response(const Request& req, std::filesystem::path path, const std::string& name) {
+    result_path_ = std::move(path);
     result_name_ = name;
-    return StringResponse{};  // send() streams the file
+    head_only_ = req.method() == http::verb::head;
+    StringResponse shell{http::status::ok, req.version()};
+    shell.keep_alive(req.keep_alive());
+    return shell;
   }
 
   StringResponse submit(const Request& req, const Target& t) {
@@ -492,13 +520,21 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
       req.keep_alive(shell.keep_alive());
       return send(error_response(req, ApiError(404, "not_found", result_name_ + ": " + ec.message())));
     }
+    metrics_.count_http_response(200);
+    if (head_only_) {
+      auto res = std::make_shared<http::response<http::empty_body>>(http::status::ok, shell.version());
+      res->set(http::field::server, kServerName);
+      res->set(http::field::content_type, content_type_for(result_name_));
+      res->keep_alive(shell.keep_alive());
+      res->content_length(file.size());
+      return write(res);
+    }
     auto res = std::make_shared<http::response<http::file_body>>(http::status::ok, shell.version());
     res->set(http::field::server, kServerName);
     res->set(http::field::content_type, content_type_for(result_name_));
     res->keep_alive(shell.keep_alive());
     res->body() = std::move(file);
     res->prepare_payload();
-    metrics_.count_http_response(200);
     write(res);
   }
 
@@ -536,8 +572,10 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
   std::shared_ptr<SubmissionPool> submissions_;
   std::optional<std::filesystem::path> result_path_;
   std::string result_name_;
+  bool head_only_ = false;  // the file answer is to a HEAD: headers only
   bool discard_before_close_ = false;
   std::array<char, 65536> scratch_{};
+  std::shared_ptr<void> connection_slot_;  // counts this connection open while held (passed on to a WebSocket)
 };
 
 }  // namespace
@@ -555,10 +593,51 @@ struct HttpServer::Listener : std::enable_shared_from_this<Listener> {
   void accept_next() {
     acceptor.async_accept(asio::make_strand(io), [self = shared_from_this()](beast::error_code ec, tcp::socket socket) {
       if (ec == asio::error::operation_aborted || !self->acceptor.is_open()) return;
-      if (!ec) std::make_shared<HttpSession>(std::move(socket), self->jobs, self->metrics, self->options, self->submissions)->start();
+      if (ec) return self->back_off(ec);
+      self->backoff = kFirstBackoff;
+      if (self->metrics.connections_open.load() >= self->options.max_connections) {
+        self->refuse(std::move(socket));
+      } else {
+        ++self->metrics.connections_open;
+        std::shared_ptr<void> slot(nullptr, [metrics = &self->metrics](void*) { --metrics->connections_open; });
+        std::make_shared<HttpSession>(std::move(socket), self->jobs, self->metrics, self->options, self->submissions, std::move(slot))
+            ->start();
+      }
       self->accept_next();
     });
   }
+
+  // accept() failed: out of descriptors (EMFILE, ENFILE) or memory. Retrying at once spins a core
+  // and starves every other connection (it did: 99% CPU, /livez unanswered); wait instead,
+  // doubling to a second, while open connections finish and free theirs.
+  void back_off(const beast::error_code& ec) {
+    ++metrics.accept_errors;
+    if (backoff == kFirstBackoff) std::cerr << "warning: accepting a connection failed (" << ec.message() << "); backing off" << std::endl;
+    timer.expires_after(backoff);
+    backoff = std::min(backoff * 2, kLastBackoff);
+    timer.async_wait([self = shared_from_this()](beast::error_code wait_ec) {
+      if (!wait_ec && self->acceptor.is_open()) self->accept_next();
+    });
+  }
+
+  // At --max-connections: a short 503 written at once (it fits any socket's send buffer) and the
+  // connection closed, so the client knows to retry rather than hang.
+  void refuse(tcp::socket socket) {
+    ++metrics.connections_refused;
+    const std::string body = "{\"error\": {\"code\": \"busy\", \"message\": \"" + std::to_string(options.max_connections) +
+                             " connections are open (--max-connections); retry shortly\"}}\n";
+    const std::string answer = "HTTP/1.1 503 Service Unavailable\r\nServer: " + std::string(kServerName) +
+                               "\r\nContent-Type: application/json\r\nRetry-After: 1\r\nConnection: close\r\nContent-Length: " +
+                               std::to_string(body.size()) + "\r\n\r\n" + body;
+    beast::error_code ignored;
+    socket.non_blocking(true, ignored);
+    asio::write(socket, asio::buffer(answer), ignored);
+    socket.shutdown(tcp::socket::shutdown_both, ignored);
+    socket.close(ignored);
+    metrics.count_http_response(503);
+  }
+
+  static constexpr std::chrono::milliseconds kFirstBackoff{10}, kLastBackoff{1000};
 
   asio::io_context& io;
   tcp::acceptor acceptor;
@@ -567,6 +646,8 @@ struct HttpServer::Listener : std::enable_shared_from_this<Listener> {
   const HttpOptions& options;
   // Shared with the sessions; its threads are joined with the server (never from one of them).
   std::shared_ptr<SubmissionPool> submissions;
+  asio::steady_timer timer{acceptor.get_executor()};
+  std::chrono::milliseconds backoff = kFirstBackoff;
 };
 
 HttpServer::HttpServer(asio::io_context& io, JobService& jobs, Metrics& metrics, HttpOptions options)
@@ -577,6 +658,7 @@ HttpServer::~HttpServer() {
 }
 
 tcp::endpoint HttpServer::listen(const tcp::endpoint& endpoint) {
+  options_.cross_site.loopback = endpoint.address().is_loopback();
   listener_ = std::make_shared<Listener>(io_, jobs_, metrics_, options_);
   auto& acceptor = listener_->acceptor;
   acceptor.open(endpoint.protocol());

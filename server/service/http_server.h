@@ -13,6 +13,7 @@
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
 
+#include "http_util.h"
 #include "job_service.h"
 
 namespace radbake::service {
@@ -30,6 +31,11 @@ struct HttpOptions {
   // waiting or being read, a submission is answered 503 with Retry-After.
   int setup_threads = 2;
   int max_pending_submissions = 16;
+  // Open connections (HTTP and WebSocket) beyond which a new one is answered 503 and closed, so
+  // idle clients cannot take every file descriptor; keep it under the descriptor limit.
+  int max_connections = 512;
+  // Origin and Host checks (http_util.h); `loopback` is set by listen() from the address bound.
+  CrossSitePolicy cross_site;
 };
 
 class HttpServer {

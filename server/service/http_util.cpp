@@ -146,4 +146,35 @@ std::vector<MultipartPart> parse_multipart(std::string_view content_type, std::s
   }
 }
 
+namespace {
+
+// "[::1]:8080" -> "[::1]", "localhost:8080" -> "localhost", "127.0.0.1" -> "127.0.0.1".
+std::string host_name(std::string_view host) {
+  if (!host.empty() && host.front() == '[') {
+    const auto close = host.find(']');
+    return lower(host.substr(0, close == std::string_view::npos ? host.size() : close + 1));
+  }
+  return lower(host.substr(0, host.find(':')));
+}
+
+}  // namespace
+
+std::string cross_site_refusal(const CrossSitePolicy& policy, std::string_view host, std::string_view origin, bool state_changing) {
+  if (policy.loopback && !host.empty()) {
+    const std::string name = host_name(host);
+    const bool local = name == "localhost" || name == "127.0.0.1" || name == "[::1]";
+    const bool allowed = std::any_of(policy.allowed_hosts.begin(), policy.allowed_hosts.end(),
+                                     [&](const std::string& h) { return lower(h) == name; });
+    if (!local && !allowed)
+      return "Host: '" + std::string(host) + "' is not this machine; a daemon on loopback answers to localhost, 127.0.0.1 and [::1] " +
+             "(more with --allow-host)";
+  }
+  if (!state_changing || origin.empty()) return "";
+  const std::string from = lower(origin);
+  for (const std::string& allowed : policy.allowed_origins)
+    if (allowed == "*" || lower(allowed) == from) return "";
+  if (!host.empty() && (from == "http://" + lower(host) || from == "https://" + lower(host))) return "";
+  return "Origin: '" + std::string(origin) + "' may not change jobs here: only the daemon's own page may (more with --allow-origin)";
+}
+
 }  // namespace radbake::service

@@ -24,4 +24,22 @@ struct MultipartPart {
 // `content_type`: the request's header, which carries the boundary.
 std::vector<MultipartPart> parse_multipart(std::string_view content_type, std::string_view body);
 
+// Which browsers may drive the daemon. A page on another site must not submit or cancel jobs on a
+// developer's local daemon, nor open its event streams, and a name that resolves to 127.0.0.1
+// (DNS rebinding) must not make a foreign page same-origin with it.
+struct CrossSitePolicy {
+  bool loopback = false;                     // the listener is bound to a loopback address
+  std::vector<std::string> allowed_origins;  // --allow-origin: "scheme://host[:port]", or "*"
+  std::vector<std::string> allowed_hosts;    // --allow-host: more Host names a loopback daemon answers to
+};
+
+// Why a request must be refused, or "" to serve it. `host` and `origin` are the headers (empty:
+// absent); `state_changing`: POST, PUT, PATCH, DELETE or a WebSocket upgrade.
+//   - Bound to loopback, the Host must name this machine (localhost, 127.0.0.1, [::1]) or an
+//     allowed host; a request without Host (HTTP/1.0) is served.
+//   - A state-changing request that carries an Origin (browsers always send one for these) must
+//     come from the page's own origin (http:// or https:// plus the Host) or an allowed one.
+//     Clients that send no Origin (radbake, curl) are not browsers and are served.
+std::string cross_site_refusal(const CrossSitePolicy& policy, std::string_view host, std::string_view origin, bool state_changing);
+
 }  // namespace radbake::service

@@ -220,10 +220,41 @@ std::string JobService::content_key(const std::string& scene_sha256, int priorit
   return "sha256:" + sha256_hex(material);
 }
 
+namespace {
+
+// The spec's strings are stored in status.json, rewritten at every state change and returned in
+// every list: bounded, and free of control characters (a newline in a value once let two specs
+// share a content key).
+constexpr std::size_t kMaxNameBytes = 256, kMaxSettings = 64, kMaxSettingKeyBytes = 64, kMaxSettingValueBytes = 1024;
+
+bool has_control_character(std::string_view text) {
+  return std::any_of(text.begin(), text.end(), [](char c) { return static_cast<unsigned char>(c) < 0x20 || c == 0x7f; });
+}
+
+void check_spec_strings(const v1::JobSpec& spec) {
+  if (spec.name().size() > kMaxNameBytes)
+    throw ApiError(400, "bad_request", "name: " + std::to_string(spec.name().size()) + " bytes, more than " + std::to_string(kMaxNameBytes), "name");
+  if (has_control_character(spec.name())) throw ApiError(400, "bad_request", "name: holds a control character", "name");
+  if (static_cast<std::size_t>(spec.settings_size()) > kMaxSettings)
+    throw ApiError(422, "bad_settings", std::to_string(spec.settings_size()) + " settings, more than " + std::to_string(kMaxSettings));
+  for (const auto& [key, value] : spec.settings()) {
+    const std::string shown = key.size() > kMaxSettingKeyBytes ? key.substr(0, kMaxSettingKeyBytes) + "..." : key;
+    if (key.size() > kMaxSettingKeyBytes || has_control_character(key))
+      throw ApiError(422, "bad_settings", "setting key '" + shown + "': at most " + std::to_string(kMaxSettingKeyBytes) +
+                                              " bytes, no control characters", shown);
+    if (value.size() > kMaxSettingValueBytes)
+      throw ApiError(422, "bad_settings", key + ": " + std::to_string(value.size()) + " bytes, more than " + std::to_string(kMaxSettingValueBytes), key);
+    if (has_control_character(value)) throw ApiError(422, "bad_settings", key + ": holds a control character", key);
+  }
+}
+
+}  // namespace
+
 JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec spec, const std::string& idempotency_key) {
   if (draining_) throw ApiError(503, "draining", "the daemon is shutting down; submit to another or retry", "", 5);
   if (spec.priority() < -100 || spec.priority() > 100)
     throw ApiError(422, "bad_settings", "priority: must be -100..100, got " + std::to_string(spec.priority()), "priority");
+  check_spec_strings(spec);
   const std::vector<std::string> key_values = settings_key_values(spec);
   Settings settings;
   try {

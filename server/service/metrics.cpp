@@ -85,6 +85,12 @@ std::string Metrics::render(const std::map<std::string, std::size_t>& jobs_by_st
   out += "radbake_gpu_contexts{state=\"busy\"} " + std::to_string(gpu_contexts_busy.load()) + "\n";
   header(out, "radbake_submissions_pending", "gauge", "Submissions being read off the network threads, or waiting for a thread.");
   out += "radbake_submissions_pending " + std::to_string(submissions_pending.load()) + "\n";
+  header(out, "radbake_connections_open", "gauge", "Open HTTP and WebSocket connections.");
+  out += "radbake_connections_open " + std::to_string(connections_open.load()) + "\n";
+  single(out, "radbake_connections_refused_total", "counter", "Connections answered 503 because --max-connections were open.",
+         connections_refused.load());
+  single(out, "radbake_accept_errors_total", "counter", "accept() failures (out of file descriptors or memory); the daemon backs off.",
+         accept_errors.load());
   header(out, "radbake_http_requests_total", "counter", "HTTP responses, by status code.");
   {
     std::lock_guard lock(labelled_mutex_);

@@ -3,6 +3,11 @@
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/mount.h>
+#include <sys/resource.h>
+#include <sys/socket.h>
+#include <netinet/in.h>
+#include <arpa/inet.h>
+#include <unistd.h>
 
 // protobuf's headers first: OpenImageIO's leave bswap_32 undeclared for them.
 #include "wire.h"
@@ -18,9 +23,13 @@
 #include <ctime>
 #include <fstream>
 #include <functional>
+#include <future>
 #include <iostream>
+#include <iterator>
+#include <memory>
 #include <sstream>
 #include <thread>
+#include <vector>
 
 #include "daemon.h"
 #include "gltf_builder.h"
@@ -311,6 +320,135 @@ TEST_F(ServiceTest, CancelRunningKeepsPartialResultAndCancelQueuedHasNone) {
   // Watching a cancelled job ends at once with the client's "cancelled" exit status.
   EXPECT_EQ(run_client(d.url(), {"watch", running}).exit_code, 3);
   EXPECT_EQ(http_request(d.port(), "DELETE", "/v1/jobs/" + running).status, 200u) << "cancelling again is harmless";
+}
+
+// Issue 19: any web page could POST a job to a developer's local daemon or open its event stream,
+// and a DNS name rebound to 127.0.0.1 made a foreign page same-origin with it. Refused with 403,
+// nothing changed; the daemon's own page and clients without an Origin are served as before.
+TEST_F(ServiceTest, ForeignPagesCannotDriveALocalDaemon) {
+  Daemon& d = start();
+  const std::string own = "127.0.0.1:" + std::to_string(d.port());
+  const std::string scene = read_file(kCornell);
+  const HttpReply foreign = submit(d, kQuickQuery, scene, {{"Origin", "https://evil.example"}});
+  EXPECT_EQ(foreign.status, 403u) << foreign.body;
+  EXPECT_NE(foreign.body.find("Origin: 'https://evil.example'"), std::string::npos) << foreign.body;
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs").body.find("\"id\""), std::string::npos) << "no job was made";
+
+  const HttpReply same = submit(d, kQuickQuery, scene, {{"Host", own}, {"Origin", "http://" + own}});
+  ASSERT_EQ(same.status, 202u) << "the daemon's own page: " << same.body;
+  const std::string id = parse_status(same.body).id();
+  const HttpReply cancel = http_request(d.port(), "DELETE", "/v1/jobs/" + id, {}, {{"Origin", "http://localhost:1"}});
+  EXPECT_EQ(cancel.status, 403u) << cancel.body;
+  const HttpReply upgrade = http_request(d.port(), "GET", "/v1/jobs/" + id + "/events", {},
+                                         {{"Origin", "https://evil.example"}, {"Connection", "Upgrade"}, {"Upgrade", "websocket"},
+                                          {"Sec-WebSocket-Key", "dGhlIHNhbXBsZSBub25jZQ=="}, {"Sec-WebSocket-Version", "13"}});
+  EXPECT_EQ(upgrade.status, 403u) << "a foreign page's WebSocket: " << upgrade.body;
+  const HttpReply rebound = http_request(d.port(), "GET", "/v1/jobs/" + id, {}, {{"Host", "evil.example:" + std::to_string(d.port())}});
+  EXPECT_EQ(rebound.status, 403u) << rebound.body;
+  EXPECT_NE(rebound.body.find("Host"), std::string::npos) << rebound.body;
+  // Untouched by all of it: the job bakes to the end.
+  EXPECT_EQ(wait_finished(d, id).state(), JobStatus::CONVERGED);
+}
+
+// Issue 19: a 30 MB name was stored, rewritten at every status change and returned in every list;
+// a newline in a value could forge a content key's boundary. Spec strings are bounded and plain.
+TEST_F(ServiceTest, SpecStringsAreBoundedAndPlain) {
+  Daemon& d = start();
+  const std::string scene = read_file(kCornell);
+  const HttpReply long_name = submit(d, kQuickQuery + "&name=" + std::string(300, 'n'), scene);
+  EXPECT_EQ(long_name.status, 400u) << long_name.body;
+  EXPECT_NE(long_name.body.find("\"field\":\"name\""), std::string::npos) << long_name.body;
+  const HttpReply newline = submit(d, kQuickQuery + "&gpu.device=llvmpipe%0Asolver.subdisks%3D3", scene);
+  EXPECT_EQ(newline.status, 422u) << newline.body;
+  EXPECT_NE(newline.body.find("gpu.device: holds a control character"), std::string::npos) << newline.body;
+  const HttpReply huge_value = submit(d, kQuickQuery + "&gpu.device=" + std::string(2000, 'x'), scene);
+  EXPECT_EQ(huge_value.status, 422u) << huge_value.body;
+  EXPECT_NE(huge_value.body.find("more than 1024"), std::string::npos) << huge_value.body;
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs").body.find("\"id\""), std::string::npos) << "nothing was kept";
+}
+
+// A TCP connection to the daemon that sends nothing (closed with the object).
+class IdleConnection {
+ public:
+  explicit IdleConnection(unsigned short port) : fd_(::socket(AF_INET, SOCK_STREAM, 0)) {
+    sockaddr_in address{};
+    address.sin_family = AF_INET;
+    address.sin_port = htons(port);
+    address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    if (fd_ < 0 || ::connect(fd_, reinterpret_cast<sockaddr*>(&address), sizeof address) != 0)
+      throw std::runtime_error(std::string("connect: ") + std::strerror(errno));
+  }
+  ~IdleConnection() { ::close(fd_); }
+  IdleConnection(const IdleConnection&) = delete;
+  IdleConnection& operator=(const IdleConnection&) = delete;
+
+ private:
+  int fd_;
+};
+
+// The daemon's CPU time so far (user + system), from /proc.
+double cpu_seconds(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/stat");
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::istringstream fields(text.substr(text.rfind(')') + 2));  // after "pid (comm) "
+  std::vector<std::string> f((std::istream_iterator<std::string>(fields)), std::istream_iterator<std::string>());
+  return (std::stod(f.at(11)) + std::stod(f.at(12))) / static_cast<double>(::sysconf(_SC_CLK_TCK));  // utime, stime
+}
+
+// Issue 19: 1,100 idle connections under `ulimit -n 1024` made the accept loop spin at 99% CPU and
+// /livez stop answering. Beyond --max-connections a connection is answered 503 and closed, and
+// when accept() fails for want of descriptors the loop backs off; the daemon serves again as soon
+// as connections go.
+TEST_F(ServiceTest, IdleConnectionsCannotTakeTheDaemon) {
+  {
+    Daemon& d = start({"--max-connections", "8"});
+    std::vector<std::unique_ptr<IdleConnection>> idle;
+    for (int i = 0; i < 8; ++i) idle.push_back(std::make_unique<IdleConnection>(d.port()));
+    // The daemon accepts them in its own time: once it holds all eight, a ninth is refused.
+    HttpReply refused;
+    for (int tries = 0; tries < 100 && refused.status != 503; ++tries, std::this_thread::sleep_for(50ms))
+      refused = http_request(d.port(), "GET", "/livez");
+    EXPECT_EQ(refused.status, 503u) << refused.body;
+    EXPECT_NE(refused.body.find("--max-connections"), std::string::npos) << refused.body;
+    EXPECT_EQ(refused.headers["retry-after"], "1");
+    idle.clear();
+    HttpReply live;
+    for (int tries = 0; tries < 100 && live.status != 200; ++tries, std::this_thread::sleep_for(50ms)) live = http_request(d.port(), "GET", "/livez");
+    EXPECT_EQ(live.status, 200u) << "the daemon serves again once they go";
+    const std::string metrics = http_request(d.port(), "GET", "/metrics").body;
+    EXPECT_NE(metrics.find("radbake_connections_refused_total "), std::string::npos) << metrics;
+    EXPECT_EQ(metrics.find("radbake_connections_refused_total 0\n"), std::string::npos) << metrics;
+  }
+  // Out of descriptors: the daemon inherits a limit of 256 and is sent more idle connections
+  // than that; the ones it cannot accept wait in the kernel's backlog.
+  rlimit saved{};
+  ASSERT_EQ(::getrlimit(RLIMIT_NOFILE, &saved), 0);
+  rlimit low = saved;
+  low.rlim_cur = 256;
+  ASSERT_EQ(::setrlimit(RLIMIT_NOFILE, &low), 0);
+  Daemon* started = nullptr;
+  try {
+    started = &start();
+  } catch (...) {
+    ::setrlimit(RLIMIT_NOFILE, &saved);
+    throw;
+  }
+  ASSERT_EQ(::setrlimit(RLIMIT_NOFILE, &saved), 0);
+  Daemon& d = *started;
+  std::vector<std::unique_ptr<IdleConnection>> idle;
+  for (int i = 0; i < 300; ++i) idle.push_back(std::make_unique<IdleConnection>(d.port()));
+  std::this_thread::sleep_for(1s);  // it has accepted what it can and hit the limit
+  const double before = cpu_seconds(d.pid());
+  std::this_thread::sleep_for(2s);
+  const double busy = cpu_seconds(d.pid()) - before;
+  EXPECT_LT(busy, 0.5) << "seconds of CPU in 2 s with accept() failing: the loop spins";
+  idle.clear();
+  HttpReply live;
+  for (int tries = 0; tries < 100 && live.status != 200; ++tries, std::this_thread::sleep_for(50ms)) live = http_request(d.port(), "GET", "/livez");
+  EXPECT_EQ(live.status, 200u) << "the daemon serves again once the idle connections go";
+  const std::string metrics = http_request(d.port(), "GET", "/metrics").body;
+  EXPECT_EQ(metrics.find("radbake_accept_errors_total 0\n"), std::string::npos) << "accept() never failed: the test did not reach the limit";
+  EXPECT_TRUE(d.running());
 }
 
 TEST_F(ServiceTest, ResubmissionReturnsTheSameJob) {
@@ -791,6 +929,75 @@ TEST_F(ServiceTest, NoGpuContextMeansNotReadyButReferenceBakesRun) {
   EXPECT_TRUE(vulkan.headers.count("retry-after"));
   const std::string id = submit_ok(d, "lightmap.resolution=24&solver.stop_residual=0.05&solver.backend=reference");
   EXPECT_EQ(wait_finished(d, id).state(), JobStatus::CONVERGED);
+}
+
+// Issue 19 item 6: `radbake watch` (and `submit --wait`) whose daemon goes away reconnects with
+// a backoff, then gives up with exit 5 once the retry budget is spent, saying why.
+TEST_F(ServiceTest, AWatchWhoseDaemonDiesGivesUpWithExitFive) {
+  Daemon& d = start();
+  const std::string id = submit_ok(d, "lightmap.resolution=48&solver.stop_residual=1e-9&solver.max_seconds=120");
+  wait_until(d, id, [](const JobStatus& s) { return s.state() == JobStatus::RUNNING && s.iteration() >= 1; });
+  auto watch = std::async(std::launch::async, [&] { return run_client(d.url(), {"watch", id}, {{"RADBAKE_RETRY_SECONDS", "2"}}); });
+  std::this_thread::sleep_for(1500ms);  // the client is following the stream
+  EXPECT_EQ(d.stop(SIGKILL), 128 + SIGKILL);
+  const CommandResult given_up = watch.get();
+  EXPECT_EQ(given_up.exit_code, 5) << given_up.err;
+  EXPECT_NE(given_up.err.find("giving up"), std::string::npos) << given_up.err;
+}
+
+// `request` sent as it is on a fresh connection; everything the daemon sends until it closes
+// the connection. `closed` is false when it kept the connection open for 10 s instead.
+struct RawExchange {
+  std::string bytes;
+  bool closed = false;
+};
+RawExchange raw_exchange(unsigned short port, const std::string& request) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in address{};
+  address.sin_family = AF_INET;
+  address.sin_port = htons(port);
+  address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  timeval timeout{.tv_sec = 10, .tv_usec = 0};
+  ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &timeout, sizeof timeout);
+  RawExchange out;
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&address), sizeof address) == 0 &&
+      ::send(fd, request.data(), request.size(), 0) == static_cast<ssize_t>(request.size())) {
+    char chunk[65536];
+    for (;;) {
+      const ssize_t n = ::recv(fd, chunk, sizeof chunk, 0);
+      if (n > 0) out.bytes.append(chunk, static_cast<std::size_t>(n));
+      if (n == 0) out.closed = true;
+      if (n <= 0) break;
+    }
+  }
+  ::close(fd);
+  return out;
+}
+
+// Issue 19: file responses ignored `Connection: close` and HTTP/1.0 (the connection stayed open),
+// and HEAD sent the body. Now they answer as the request asks.
+TEST_F(ServiceTest, FileResponsesHonourHttp10CloseAndHead) {
+  Daemon& d = start();
+  const std::string id = submit_ok(d, kQuickQuery);
+  ASSERT_EQ(wait_finished(d, id).state(), JobStatus::CONVERGED);
+  const std::string target = "/v1/jobs/" + id + "/result/report.json";
+  const std::string report = http_request(d.port(), "GET", target).body;
+  ASSERT_FALSE(report.empty());
+  const std::string length = "Content-Length: " + std::to_string(report.size()) + "\r\n";
+
+  const RawExchange http10 = raw_exchange(d.port(), "GET " + target + " HTTP/1.0\r\n\r\n");
+  EXPECT_TRUE(http10.closed) << "an HTTP/1.0 request without keep-alive left open";
+  EXPECT_TRUE(http10.bytes.starts_with("HTTP/1.0 200")) << http10.bytes.substr(0, 200);
+  EXPECT_TRUE(http10.bytes.ends_with("\r\n\r\n" + report)) << "the whole file, then the end";
+
+  const RawExchange close = raw_exchange(d.port(), "GET " + target + " HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n");
+  EXPECT_TRUE(close.closed) << "Connection: close left open";
+  EXPECT_NE(close.bytes.find(length), std::string::npos) << close.bytes.substr(0, 300);
+
+  const RawExchange head = raw_exchange(d.port(), "HEAD " + target + " HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n");
+  EXPECT_TRUE(head.bytes.starts_with("HTTP/1.1 200")) << head.bytes.substr(0, 200);
+  EXPECT_NE(head.bytes.find(length), std::string::npos) << "the GET's length: " << head.bytes;
+  EXPECT_TRUE(head.bytes.ends_with("\r\n\r\n")) << "HEAD sent a body: " << head.bytes.size() << " bytes";
 }
 
 TEST_F(ServiceTest, ClientExitStatusGatesCi) {

@@ -53,6 +53,35 @@ TEST(HttpUtilTest, MalformedMultipartIsABadRequest) {
   }
 }
 
+// Issue 19: a foreign page may not drive a developer's daemon, and a rebound DNS name may not
+// reach one on loopback; clients without an Origin (radbake, curl) are served as before.
+TEST(HttpUtilTest, CrossSiteRequestsAreRefusedAndTheOwnPageIsNot) {
+  CrossSitePolicy local{.loopback = true};
+  EXPECT_EQ(cross_site_refusal(local, "127.0.0.1:8080", "", true), "") << "no Origin: not a browser";
+  EXPECT_EQ(cross_site_refusal(local, "127.0.0.1:8080", "http://127.0.0.1:8080", true), "") << "the daemon's own page";
+  EXPECT_EQ(cross_site_refusal(local, "localhost:8080", "http://LOCALHOST:8080", true), "");
+  EXPECT_EQ(cross_site_refusal(local, "[::1]:8080", "", true), "");
+  EXPECT_EQ(cross_site_refusal(local, "", "", true), "") << "HTTP/1.0 sends no Host";
+  EXPECT_EQ(cross_site_refusal(local, "127.0.0.1:8080", "https://evil.example", false), "") << "a GET is readable only with CORS, never sent";
+
+  const std::string foreign = cross_site_refusal(local, "127.0.0.1:8080", "https://evil.example", true);
+  EXPECT_NE(foreign.find("Origin: 'https://evil.example'"), std::string::npos) << foreign;
+  EXPECT_NE(cross_site_refusal(local, "127.0.0.1:8080", "http://127.0.0.1:9999", true), "") << "another port is another origin";
+  EXPECT_NE(cross_site_refusal(local, "127.0.0.1:8080", "null", true), "") << "a sandboxed or file: page";
+
+  const std::string rebound = cross_site_refusal(local, "evil.example:8080", "http://evil.example:8080", true);
+  EXPECT_NE(rebound.find("Host: 'evil.example:8080'"), std::string::npos) << "DNS rebinding: same-origin, wrong host";
+  EXPECT_NE(cross_site_refusal(local, "evil.example", "", false), "") << "the Host check holds for reads too";
+  EXPECT_NE(cross_site_refusal(local, "127.0.0.1.evil.example", "", false), "");
+
+  CrossSitePolicy farm{.loopback = false, .allowed_origins = {"https://bake.example.com"}, .allowed_hosts = {}};
+  EXPECT_EQ(cross_site_refusal(farm, "baker-3:8080", "", false), "") << "not on loopback: any Host";
+  EXPECT_EQ(cross_site_refusal(farm, "baker-3:8080", "https://bake.example.com", true), "");
+  EXPECT_NE(cross_site_refusal(farm, "baker-3:8080", "https://other.example.com", true), "");
+  CrossSitePolicy dev{.loopback = true, .allowed_origins = {"*"}, .allowed_hosts = {"radbake.test"}};
+  EXPECT_EQ(cross_site_refusal(dev, "radbake.test:8080", "http://localhost:5173", true), "");
+}
+
 TEST(JobQueueTest, PriorityThenSubmissionOrder) {
   PriorityJobQueue queue;
   queue.push({"a", 0, 1});
@@ -113,6 +142,37 @@ TEST(EventHubTest, LateSubscriberStartsFromTheCurrentStateAndFramesAreThrottled)
   hub.subscribe(sub);
   EXPECT_TRUE(after->finished);
   EXPECT_EQ(after->frames, std::vector<std::string>{"final"});
+}
+
+// Issue 19: 400 subscribers asking for distinct preview sizes left their frames behind (148 MB)
+// after they went and after the job ended. A kind's frame now goes with its last subscriber; the
+// default kind's stays, for a finished job's late subscribers.
+TEST(EventHubTest, AKindsFrameGoesWithItsLastSubscriber) {
+  EventHub hub;
+  std::vector<std::shared_ptr<RecordingSubscriber>> subscribers;
+  for (int size = 16; size < 16 + 40; ++size) {
+    subscribers.push_back(std::make_shared<RecordingSubscriber>());
+    Subscription sub;
+    sub.subscriber = subscribers.back();
+    sub.kind.max_size = size;
+    hub.subscribe(sub);
+  }
+  Subscription standard;
+  auto watcher = std::make_shared<RecordingSubscriber>();
+  standard.subscriber = watcher;
+  hub.subscribe(standard);
+  for (const PreviewKind& kind : hub.due_previews(std::chrono::steady_clock::now()))
+    hub.publish_frame(kind, std::make_shared<const std::string>(std::string(1000, 'x')), false);
+  EXPECT_EQ(hub.frames_kept(), 41u);
+  subscribers.resize(10);  // 30 go
+  EXPECT_EQ(hub.frames_kept(), 11u);
+  subscribers.clear();
+  EXPECT_EQ(hub.frames_kept(), 1u) << "the default kind's, which one subscriber still watches";
+  hub.publish_frame(PreviewKind{.encoding = PreviewEncoding::rgba16f, .max_size = 512}, std::make_shared<const std::string>("f"), true);
+  EXPECT_EQ(hub.frames_kept(), 1u) << "a frame nobody asked for is not kept";
+  hub.finish();
+  watcher.reset();
+  EXPECT_EQ(hub.frames_kept(), 1u) << "kept for the late subscribers of the finished job";
 }
 
 TEST(WireTest, PreviewHeaderRoundTripsAndRejectsGarbage) {
