@@ -1,7 +1,9 @@
 // radbake-server: `serve` runs the daemon (docs/api.md); `bake` runs one bake in-process and
 // writes its outputs.
 #include <dlfcn.h>
+#include <unistd.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -95,6 +97,10 @@ int main(int argc, char** argv) {
   bake_cmd->add_option("--out", out_dir, "Output directory")->required();
   bake_cmd->add_option("--set", settings_kv, "Setting key=value (docs/settings.md); repeatable");
   bake_cmd->add_flag("--quiet", quiet, "No progress on stderr");
+  CLI::App* estimate_cmd =
+      app.add_subcommand("estimate", "Print what a bake of the scene would cost at most (the daemon's budgets, docs/api.md), as JSON");
+  estimate_cmd->add_option("scene", scene_path, "glTF 2.0 or GLB scene")->required();
+  estimate_cmd->add_option("--set", settings_kv, "Setting key=value (docs/settings.md); repeatable");
 
   std::string listen = "127.0.0.1:8765";
   radbake::service::ServiceOptions service_options;
@@ -121,6 +127,15 @@ int main(int argc, char** argv) {
                    "A job the daemon dies during this many times ends FAILED (crashed) instead of running again")
       ->check(CLI::Range(1, 1000))
       ->capture_default_str();
+  serve_cmd->add_option("--max-texels", service_options.max_texels,
+                        "Budget: a job's lightmap.resolution^2 at most (refused at submission with 422 over_budget; 0: none)")
+      ->capture_default_str();
+  serve_cmd->add_option("--max-triangles", service_options.max_triangles, "Budget: a scene's triangles at most (0: none)")
+      ->capture_default_str();
+  serve_cmd->add_option("--max-job-memory-mb", service_options.max_job_memory_mb,
+                        "Budget: a bake's estimated peak memory, MiB (default: 3/4 of this machine's memory over --gpu-contexts; 0: none)");
+  serve_cmd->add_option("--max-output-mb", service_options.max_output_mb, "Budget: a job's estimated result files, MiB (0: none)")
+      ->capture_default_str();
   serve_cmd->add_option("--max-connections", http_options.max_connections,
                         "Open HTTP and WebSocket connections beyond which a new one is answered 503 and closed (keep it under ulimit -n)")
       ->check(CLI::Range(1, 1000000))
@@ -141,9 +156,30 @@ int main(int argc, char** argv) {
 
   CLI11_PARSE(app, argc, argv);
 
+  if (estimate_cmd->parsed()) {
+    try {
+      const radbake::Settings settings = radbake::parse_settings(settings_kv);
+      const radbake::Scene scene = radbake::load_scene_file(scene_path);
+      const radbake::BakeCost cost = radbake::Baker::estimate(scene, settings, std::filesystem::file_size(scene_path));
+      std::printf("{\"texels\": %lld, \"triangles\": %lld, \"memory_bytes\": %lld, \"output_bytes\": %lld}\n",
+                  static_cast<long long>(cost.texels), static_cast<long long>(cost.triangles), static_cast<long long>(cost.memory_bytes),
+                  static_cast<long long>(cost.output_bytes));
+      return 0;
+    } catch (const std::exception& e) {
+      std::cerr << "error: " << e.what() << "\n";
+      return 1;
+    }
+  }
+
   if (serve_cmd->parsed()) {
     try {
       http_options.max_body_bytes = static_cast<std::size_t>(max_body_mb * 1024 * 1024);
+      if (serve_cmd->count("--max-job-memory-mb") == 0) {
+        // Every context may bake at once: each gets its share of three quarters of the memory.
+        const long long pages = ::sysconf(_SC_PHYS_PAGES), page = ::sysconf(_SC_PAGESIZE);
+        if (pages > 0 && page > 0)
+          service_options.max_job_memory_mb = pages * page / (1 << 20) * 3 / 4 / std::max(service_options.gpu_contexts, 1);
+      }
       http_options.websocket_max_pending_bytes = ws_max_pending_kb * 1024;
       if (web_dir.empty()) {
         http_options.web_missing_reason = std::string(RADBAKE_WEB_DIR).empty()

@@ -45,6 +45,17 @@ struct BakeRefusal {
   std::string message;
 };
 
+// What a bake will cost at most, from its scene and settings alone, before any work: the daemon
+// refuses a job over its budgets at submission (docs/api.md "Budgets"). The memory figure is a
+// model fitted to measured peak resident sets (docs/reliability.md "Budgets"): the bake's peak
+// lies between half of it and all of it.
+struct BakeCost {
+  std::int64_t texels = 0;        // at most: the atlas holds no more than lightmap.resolution^2
+  std::int64_t triangles = 0;     // the scene's, after loading
+  std::int64_t memory_bytes = 0;  // peak resident set of the bake (host, and device memory on lavapipe)
+  std::int64_t output_bytes = 0;  // the result files together
+};
+
 // What a viewer needs before the first shot.
 struct BakeLayout {
   std::int64_t texels = 0;
@@ -127,6 +138,9 @@ class Baker {
   // Reads the scene (throws SceneError naming what is wrong and where); for a refusal at
   // submission, before the job is queued.
   static Scene read_scene(std::span<const std::uint8_t> scene_bytes);
+  // The bake's cost at most (BakeCost), for budgets checked before it is queued; `scene_bytes`:
+  // the size of the file it was read from.
+  static BakeCost estimate(const Scene& scene, const Settings& settings, std::size_t scene_bytes);
 
   // Prepares a bake on `slot` (0 .. slots() - 1; each slot runs one bake at a time). Throws
   // SceneError, SettingsError, or std::runtime_error (no device for a vulkan bake, a device

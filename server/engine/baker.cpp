@@ -64,6 +64,26 @@ std::optional<BakeRefusal> Baker::refuse(const Settings& settings) const {
 
 Scene Baker::read_scene(std::span<const std::uint8_t> scene_bytes) { return load_scene(scene_bytes); }
 
+BakeCost Baker::estimate(const Scene& scene, const Settings& settings, std::size_t scene_bytes) {
+  // Fitted to the peak resident sets of `radbake-server bake` (2 iterations; docs/reliability.md
+  // "Budgets"): the Cornell box at 256^2 to 2048^2 atlases and the 138k-triangle atrium at 512^2.
+  // Per atlas texel about 550 B where a texel is filled (the atlas, the elements, the solver's
+  // double arrays and the GPU buffers, which lavapipe keeps in host memory); counted for every
+  // texel of the square, filled or not, so that the estimate is a bound. The visibility maps: an
+  // id and a depth per pixel, one layer per shooter of a batch.
+  constexpr std::int64_t kBase = 256ll << 20;  // the process, the Vulkan driver, fixed buffers
+  constexpr std::int64_t kPerTexel = 560, kPerTriangle = 1000, kPerMapPixel = 8, kPerSceneByte = 3;
+  constexpr std::int64_t kOutputPerTexel = 16, kOutputPerSceneByte = 2;  // two EXRs and a PNG; scene.glb
+  const std::int64_t side = settings.lightmap_resolution, map = settings.gpu_visibility_resolution;
+  BakeCost cost;
+  cost.texels = side * side;
+  cost.triangles = static_cast<std::int64_t>(scene.triangles.size());
+  cost.memory_bytes = kBase + kPerTexel * cost.texels + kPerTriangle * cost.triangles +
+                      kPerMapPixel * std::int64_t{settings.gpu_batch} * map * map + kPerSceneByte * static_cast<std::int64_t>(scene_bytes);
+  cost.output_bytes = kOutputPerTexel * cost.texels + kOutputPerSceneByte * static_cast<std::int64_t>(scene_bytes);
+  return cost;
+}
+
 std::unique_ptr<BakeSession> Baker::begin(int slot, Scene scene, const Settings& settings, std::string_view checkpoint) {
   Slot& s = *slots_.at(static_cast<std::size_t>(slot));
   if (settings.solver_backend == Backend::vulkan && !s.context) throw std::runtime_error("no GPU context for this bake: " + s.error);

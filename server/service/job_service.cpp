@@ -250,6 +250,24 @@ void check_spec_strings(const v1::JobSpec& spec) {
 
 }  // namespace
 
+void JobService::check_budgets(const BakeCost& cost) const {
+  const auto over = [](const std::string& what, std::int64_t value, std::int64_t limit, const std::string& flag, const std::string& field) {
+    return ApiError(422, "over_budget",
+                    what + ": " + std::to_string(value) + ", over this daemon's limit of " + std::to_string(limit) + " (" + flag + ")", field);
+  };
+  constexpr std::int64_t kMiB = 1 << 20;
+  if (options_.max_texels > 0 && cost.texels > options_.max_texels)
+    throw over("lightmap.resolution: texels at most", cost.texels, options_.max_texels, "--max-texels", "lightmap.resolution");
+  if (options_.max_job_memory_mb > 0 && cost.memory_bytes > options_.max_job_memory_mb * kMiB)
+    throw over("estimated memory of the bake, MiB", (cost.memory_bytes + kMiB - 1) / kMiB, options_.max_job_memory_mb,
+               "--max-job-memory-mb; lightmap.resolution, gpu.visibility_resolution and gpu.batch set it", "lightmap.resolution");
+  if (options_.max_output_mb > 0 && cost.output_bytes > options_.max_output_mb * kMiB)
+    throw over("estimated size of the results, MiB", (cost.output_bytes + kMiB - 1) / kMiB, options_.max_output_mb, "--max-output-mb",
+               "lightmap.resolution");
+  if (options_.max_triangles > 0 && cost.triangles > options_.max_triangles)
+    throw over("scene: triangles", cost.triangles, options_.max_triangles, "--max-triangles", "scene");
+}
+
 JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec spec, const std::string& idempotency_key) {
   if (draining_) throw ApiError(503, "draining", "the daemon is shutting down; submit to another or retry", "", 5);
   if (spec.priority() < -100 || spec.priority() > 100)
@@ -282,6 +300,7 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
   } catch (const SceneError& e) {
     throw ApiError(422, "bad_scene", std::string("scene: ") + e.what(), "scene");
   }
+  check_budgets(Baker::estimate(scene, settings, scene_bytes.size()));
 
   auto job = std::make_shared<Job>();
   job->stored.set_id(new_job_id());

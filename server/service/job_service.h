@@ -46,6 +46,12 @@ struct ServiceOptions {
   // A job the daemon died during this many times ends FAILED (code "crashed") at the next start
   // instead of being baked again: a scene that crashes the daemon cannot crash it for ever.
   int max_attempts = 3;
+  // Budgets per job, checked at submission against Baker::estimate (422 naming the number and
+  // the limit). 0: the default, set by the daemon from the machine (main.cpp).
+  std::int64_t max_texels = 4096ll * 4096;
+  std::int64_t max_triangles = 4'000'000;
+  std::int64_t max_job_memory_mb = 0;  // 0: no limit (the daemon sets 3/4 of RAM over --gpu-contexts)
+  std::int64_t max_output_mb = 4096;
   std::string device;  // gpu.device for every context
   // The Khronos validation layer on every context; each message is printed to stderr as
   // "vulkan validation: ..." (the service tests fail on any).
@@ -114,6 +120,8 @@ class JobService {
   void publish_final_frames(Job& job, const BakeSession& session);
   v1::JobStatus::State record_outcome(Job& job, const BakeSession& session, std::chrono::steady_clock::time_point started);
   void record_failure(Job& job, const std::exception& e);
+  // Throws 422 over_budget when the estimate passes a --max-* limit.
+  void check_budgets(const BakeCost& cost) const;
   void finish(Job& job, v1::JobStatus::State state);
   // FAILED with `reason`, for what escapes run(): never throws.
   void fail_in_memory(Job& job, const std::string& reason) noexcept;

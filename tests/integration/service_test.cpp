@@ -451,6 +451,28 @@ TEST_F(ServiceTest, IdleConnectionsCannotTakeTheDaemon) {
   EXPECT_TRUE(d.running());
 }
 
+// Issue 19: `lightmap.resolution=16384` in an 8 KB request was accepted and took 5 GB of set-up
+// before anything could refuse it. The budgets are checked at submission, from the scene and the
+// settings, and a refusal names the number and the limit.
+TEST_F(ServiceTest, BudgetsRefuseAJobBeforeAnyWork) {
+  Daemon& d = start({"--max-job-memory-mb", "600", "--max-triangles", "20"});
+  const std::string scene = read_file(kCornell);
+  const HttpReply huge = submit(d, "lightmap.resolution=16384", scene);
+  EXPECT_EQ(huge.status, 422u) << huge.body;
+  EXPECT_EQ(parse_error(huge).error().code(), "over_budget");
+  EXPECT_NE(huge.body.find("268435456"), std::string::npos) << "the texels it may take: " << huge.body;
+  EXPECT_NE(huge.body.find("--max-texels"), std::string::npos) << huge.body;
+  const HttpReply memory = submit(d, "lightmap.resolution=1024", scene);
+  EXPECT_EQ(memory.status, 422u) << memory.body;
+  EXPECT_NE(memory.body.find("--max-job-memory-mb"), std::string::npos) << memory.body;
+  EXPECT_NE(memory.body.find("limit of 600"), std::string::npos) << memory.body;
+  EXPECT_EQ(parse_error(memory).error().field(), "lightmap.resolution");
+  const HttpReply triangles = submit(d, "lightmap.resolution=64", scene);
+  EXPECT_EQ(triangles.status, 422u) << "the Cornell box's 32 triangles, over 20: " << triangles.body;
+  EXPECT_NE(triangles.body.find("triangles: 32"), std::string::npos) << triangles.body;
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs").body.find("\"id\""), std::string::npos) << "nothing was kept";
+}
+
 TEST_F(ServiceTest, ResubmissionReturnsTheSameJob) {
   Daemon& d = start();
   const std::string scene = read_file(kCornell);
