@@ -432,11 +432,20 @@ JobService::Cancelled JobService::cancel(const std::string& id) {
 std::shared_ptr<EventHub> JobService::events(const std::string& id) const { return find(id)->hub; }
 
 std::filesystem::path JobService::result_file(const std::string& id, const std::string& name) const {
-  if (std::find(result_names().begin(), result_names().end(), name) == result_names().end())
-    throw not_found("no result named '" + name + "' (irradiance.exr, radiosity.exr, preview.png, report.json, scene.glb)");
+  if (std::find(result_names().begin(), result_names().end(), name) == result_names().end()) {
+    std::string names;
+    for (const std::string& n : result_names()) names += (names.empty() ? "" : ", ") + n;
+    throw not_found("no result named '" + name + "' (" + names + ")");
+  }
   const JobStatus st = status(id);
   if (!wire::has_results(st)) throw not_found("job '" + id + "' has no results (" + state_name(st.state()) + ")");
-  auto file = store_->result_file(id, name);
+  std::optional<std::filesystem::path> file;
+  try {
+    file = store_->result_file(id, name);
+  } catch (const StoreError& e) {
+    std::cerr << "error: " << e.what() << std::endl;
+    throw ApiError(500, "result_damaged", std::string("job ") + e.what() + "; bake the job again");
+  }
   if (!file) throw not_found("job '" + id + "': " + name + " is missing from its results");
   return *file;
 }

@@ -135,8 +135,20 @@ bool DirectoryJobStore::out_of_space() const noexcept {
   return !ec && space.available < 64 * 1024;
 }
 
+namespace {
+
+// results/sizes.txt: "<size> <name>" per result file as written, so that a file truncated or
+// replaced later is found before it is served.
+constexpr const char* kSizesFile = "sizes.txt";
+
+}  // namespace
+
 void DirectoryJobStore::commit_results(const std::string& id) {
   const fs::path dir = job_dir(id);
+  std::string sizes;
+  for (const fs::directory_entry& entry : fs::directory_iterator(dir / "results.tmp"))
+    if (entry.is_regular_file()) sizes += std::to_string(entry.file_size()) + " " + entry.path().filename().string() + "\n";
+  write_file_atomically(dir / "results.tmp" / kSizesFile, sizes);
   // rename() cannot replace a non-empty directory: move the old one aside first.
   if (fs::exists(dir / "results")) {
     store_operation(dir / "results.old", [&](std::error_code& ec) { fs::remove_all(dir / "results.old", ec); });
@@ -152,6 +164,19 @@ std::optional<fs::path> DirectoryJobStore::result_file(const std::string& id, co
   const fs::path file = job_dir(id) / "results" / name;
   std::error_code ec;
   if (!fs::is_regular_file(file, ec)) return std::nullopt;
+  // Results committed before sizes.txt existed are served unchecked.
+  std::ifstream sizes(job_dir(id) / "results" / kSizesFile);
+  std::uintmax_t size = 0;
+  std::string listed;
+  while (sizes >> size >> listed) {
+    if (listed != name) continue;
+    const std::uintmax_t now = fs::file_size(file, ec);
+    if (ec || now != size)
+      throw StoreError(id + "/" + name + ": " + (ec ? ec.message() : std::to_string(now) + " bytes on disk") + ", " + std::to_string(size) +
+                           " when it was written: the file is damaged",
+                       false);
+    return file;
+  }
   return file;
 }
 

@@ -997,8 +997,9 @@ RawExchange raw_exchange(unsigned short port, const std::string& request) {
 }
 
 // Issue 19: file responses ignored `Connection: close` and HTTP/1.0 (the connection stayed open),
-// and HEAD sent the body. Now they answer as the request asks.
-TEST_F(ServiceTest, FileResponsesHonourHttp10CloseAndHead) {
+// HEAD sent the body, and a truncated result was served with 200. Now they answer as the request
+// asks, and a result whose size is not the one written is refused.
+TEST_F(ServiceTest, FileResponsesHonourHttp10CloseAndHeadAndAreChecked) {
   Daemon& d = start();
   const std::string id = submit_ok(d, kQuickQuery);
   ASSERT_EQ(wait_finished(d, id).state(), JobStatus::CONVERGED);
@@ -1020,6 +1021,16 @@ TEST_F(ServiceTest, FileResponsesHonourHttp10CloseAndHead) {
   EXPECT_TRUE(head.bytes.starts_with("HTTP/1.1 200")) << head.bytes.substr(0, 200);
   EXPECT_NE(head.bytes.find(length), std::string::npos) << "the GET's length: " << head.bytes;
   EXPECT_TRUE(head.bytes.ends_with("\r\n\r\n")) << "HEAD sent a body: " << head.bytes.size() << " bytes";
+
+  // A result truncated on disk after it was written (was: served with 200) is refused, naming
+  // the file and not the server's path; the intact ones are still served.
+  fs::resize_file(data_.path() / "data" / "jobs" / id / "results" / "report.json", report.size() / 2);
+  const HttpReply damaged = http_request(d.port(), "GET", target);
+  EXPECT_EQ(damaged.status, 500u) << damaged.body;
+  EXPECT_EQ(parse_error(damaged).error().code(), "result_damaged");
+  EXPECT_NE(damaged.body.find(id + "/report.json"), std::string::npos) << damaged.body;
+  EXPECT_EQ(damaged.body.find(data_.path().string()), std::string::npos) << "the server's path: " << damaged.body;
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs/" + id + "/result/irradiance.exr").status, 200u);
 }
 
 TEST_F(ServiceTest, ClientExitStatusGatesCi) {
