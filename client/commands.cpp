@@ -153,7 +153,8 @@ v1::JobStatus get_status(const HttpClient& http, std::string_view job_id) {
 
 int exit_code_for(const v1::JobStatus& status) {
   switch (status.state()) {
-    case v1::JobStatus::FAILED: return kExitBakeFailed;
+    case v1::JobStatus::FAILED:
+    case v1::JobStatus::CORRUPT: return kExitBakeFailed;
     case v1::JobStatus::CANCELLED: return kExitCancelled;
     case v1::JobStatus::STOPPED: return kExitStopped;
     default: return kExitOk;

@@ -47,11 +47,13 @@ void from_json(std::string_view json, google::protobuf::Message& message, Unknow
 
 bool is_finished(v1::JobStatus::State state) {
   return state == v1::JobStatus::CONVERGED || state == v1::JobStatus::STOPPED || state == v1::JobStatus::CANCELLED ||
-         state == v1::JobStatus::FAILED;
+         state == v1::JobStatus::FAILED || state == v1::JobStatus::CORRUPT;
 }
 
 bool has_results(const v1::JobStatus& status) {
+  // A corrupt job's results are served where they are intact (each is checked before it is).
   return status.state() == v1::JobStatus::CONVERGED || status.state() == v1::JobStatus::STOPPED ||
+         status.state() == v1::JobStatus::CORRUPT ||
          (status.state() == v1::JobStatus::CANCELLED && status.partial());
 }
 

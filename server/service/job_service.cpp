@@ -146,12 +146,17 @@ void JobService::start(std::vector<std::string>& log) {
   std::vector<std::string> problems;
   std::vector<StoredState> stored = store_->load_all(problems);
   for (const std::string& p : problems) log.push_back("warning: " + p);
-  std::sort(stored.begin(), stored.end(), [](const StoredState& a, const StoredState& b) { return a.job.sequence() < b.job.sequence(); });
+  // Corrupt ones last: their sequence, where it did not survive, is made up after the others'.
+  std::sort(stored.begin(), stored.end(), [](const StoredState& a, const StoredState& b) {
+    return std::pair(a.corrupt, a.job.sequence()) < std::pair(b.corrupt, b.job.sequence());
+  });
   std::size_t requeued = 0;
   for (StoredState& s : stored) {
     auto job = std::make_shared<Job>();
     job->stored = std::move(s.job);
     job->status = std::move(s.status);
+    if (s.corrupt && (job->stored.sequence() == 0 || jobs_by_sequence_.count(job->stored.sequence())))
+      job->stored.set_sequence(next_sequence_);
     next_sequence_ = std::max(next_sequence_, job->stored.sequence() + 1);
     if (job->status.state() == JobStatus::RUNNING) job->status.set_crashed_attempts(job->status.crashed_attempts() + 1);
     if (job->status.state() == JobStatus::RUNNING && job->status.crashed_attempts() >= options_.max_attempts) {
@@ -192,7 +197,7 @@ void JobService::start(std::vector<std::string>& log) {
     // Jobs stored before the namespaces (2026-12-17) kept a client's key bare.
     const std::string& stored_key = job->stored.idempotency_key();
     const bool namespaced = stored_key.starts_with("client:") || stored_key.starts_with("sha256:");
-    job_by_key_[namespaced ? stored_key : client_key(stored_key)] = job->stored.id();
+    if (!stored_key.empty()) job_by_key_[namespaced ? stored_key : client_key(stored_key)] = job->stored.id();
     jobs_by_sequence_[job->stored.sequence()] = job;
     jobs_[job->stored.id()] = std::move(job);
   }
@@ -372,7 +377,7 @@ JobStatus JobService::status(const std::string& id) const { return snapshot(*fin
 v1::JobList JobService::list(const std::string& state_filter, int page_size, const std::string& page_token) const {
   JobStatus::State filter = JobStatus::STATE_UNSPECIFIED;
   if (!state_filter.empty() && !JobStatus::State_Parse(state_filter, &filter))
-    throw ApiError(400, "bad_request", "state: unknown state '" + state_filter + "' (QUEUED, RUNNING, CONVERGED, STOPPED, CANCELLED, FAILED)", "state");
+    throw ApiError(400, "bad_request", "state: unknown state '" + state_filter + "' (QUEUED, RUNNING, CONVERGED, STOPPED, CANCELLED, FAILED, CORRUPT)", "state");
   if (page_size < 1 || page_size > 500)
     throw ApiError(400, "bad_request", "page_size: must be 1..500, got " + std::to_string(page_size), "page_size");
   std::uint64_t before = UINT64_MAX;
@@ -768,7 +773,7 @@ void JobService::drain() {
 
 std::string JobService::metrics_text() const {
   std::map<std::string, std::size_t> by_state;
-  for (int s = JobStatus::QUEUED; s <= JobStatus::FAILED; ++s) by_state[state_name(static_cast<JobStatus::State>(s))] = 0;
+  for (int s = JobStatus::QUEUED; s <= JobStatus::CORRUPT; ++s) by_state[state_name(static_cast<JobStatus::State>(s))] = 0;
   {
     std::lock_guard lock(jobs_mutex_);
     for (const auto& [id, job] : jobs_) {

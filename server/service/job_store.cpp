@@ -103,16 +103,44 @@ std::vector<StoredState> DirectoryJobStore::load_all(std::vector<std::string>& p
       fs::remove_all(entry.path());
       continue;
     }
-    try {
-      StoredState state;
-      wire::from_json(read_file(entry.path() / "spec.json"), state.job);
-      wire::from_json(read_file(entry.path() / "status.json"), state.status);
-      if (state.job.id() != name || state.status.id() != name) throw std::runtime_error("id does not match the directory");
+    // Each file read on its own, so that a damaged one is named (without the server's path).
+    StoredState state;
+    std::string damage;
+    const auto load = [&](const char* file, google::protobuf::Message& into) {
+      std::string bytes;
+      try {
+        bytes = read_file(entry.path() / file);
+      } catch (const std::exception&) {
+        damage += std::string(damage.empty() ? "" : "; ") + file + " is missing or unreadable";
+        return;
+      }
+      try {
+        wire::from_json(bytes, into);
+      } catch (const std::exception& e) {
+        damage += std::string(damage.empty() ? "" : "; ") + file + " does not parse (" + e.what() + ")";
+      }
+    };
+    load("spec.json", state.job);
+    load("status.json", state.status);
+    if (damage.empty() && (state.job.id() != name || state.status.id() != name)) damage = "the ids in spec.json and status.json are not the directory's";
+    if (damage.empty()) {
       fs::remove_all(entry.path() / "results.tmp");  // results of a bake that did not finish writing
       jobs.push_back(std::move(state));
-    } catch (const std::exception& e) {
-      problems.push_back(entry.path().string() + ": skipped: " + e.what());
+      continue;
     }
+    // Kept, never deleted, and reported as what it is: the results it holds may be intact.
+    problems.push_back(entry.path().string() + ": corrupt: " + damage);
+    state.corrupt = true;
+    state.job.set_id(name);
+    v1::JobStatus corrupt;
+    corrupt.set_id(name);
+    corrupt.set_state(v1::JobStatus::CORRUPT);
+    *corrupt.mutable_spec() = state.job.spec();
+    corrupt.set_created_at(state.job.created_at());
+    corrupt.mutable_error()->set_code("corrupt");
+    corrupt.mutable_error()->set_message("the job's directory is damaged: " + damage + "; its results are served where they are intact");
+    state.status = std::move(corrupt);
+    jobs.push_back(std::move(state));
   }
   return jobs;
 }

@@ -28,6 +28,7 @@ class StoreError : public std::runtime_error {
 struct StoredState {
   v1::StoredJob job;
   v1::JobStatus status;
+  bool corrupt = false;  // spec.json or status.json did not parse: status is CORRUPT, made up
 };
 
 class JobStore {

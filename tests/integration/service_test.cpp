@@ -473,6 +473,38 @@ TEST_F(ServiceTest, BudgetsRefuseAJobBeforeAnyWork) {
   EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs").body.find("\"id\""), std::string::npos) << "nothing was kept";
 }
 
+// Issue 19: a job directory whose status.json or spec.json no longer parses was skipped at start,
+// so its intact results became a bare 404. It is listed as CORRUPT, saying which file is
+// damaged, its results are served, and it is never run again; the other jobs are untouched.
+TEST_F(ServiceTest, ACorruptJobDirectoryIsReportedAndItsResultsServed) {
+  std::string damaged, intact;
+  unsigned short port = 0;
+  {
+    Daemon& d = start();
+    port = d.port();
+    damaged = submit_ok(d, kQuickQuery, "damaged");
+    intact = submit_ok(d, kQuickQuery + "&solver.subdisks=3", "intact");
+    ASSERT_EQ(wait_finished(d, damaged).state(), JobStatus::CONVERGED);
+    ASSERT_EQ(wait_finished(d, intact).state(), JobStatus::CONVERGED);
+    EXPECT_EQ(d.stop(SIGTERM), 0) << d.stderr_text();
+  }
+  {
+    std::ofstream garbage(data_.path() / "data" / "jobs" / damaged / "status.json", std::ios::trunc);
+    garbage << "{\"id\": \"" << damaged << "\", \"state\": ";  // cut off mid-write
+  }
+  Daemon& d = start({}, port);
+  const JobStatus st = status_of(d, damaged);
+  EXPECT_EQ(st.state(), JobStatus::CORRUPT);
+  EXPECT_EQ(st.error().code(), "corrupt");
+  EXPECT_NE(st.error().message().find("status.json does not parse"), std::string::npos) << st.error().message();
+  EXPECT_EQ(st.error().message().find(data_.path().string()), std::string::npos) << "the server's path: " << st.error().message();
+  EXPECT_EQ(st.spec().settings().at("lightmap.resolution"), "48") << "the spec survived in spec.json";
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs/" + damaged + "/result/irradiance.exr").status, 200u) << "its intact results";
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs?state=CORRUPT").body.find(damaged) != std::string::npos, true);
+  EXPECT_EQ(status_of(d, intact).state(), JobStatus::CONVERGED);
+  EXPECT_EQ(run_client(d.url(), {"watch", damaged}).exit_code, 2) << "the client reports it as failed";
+}
+
 TEST_F(ServiceTest, ResubmissionReturnsTheSameJob) {
   Daemon& d = start();
   const std::string scene = read_file(kCornell);

@@ -8,7 +8,7 @@
 //     a missing `partial` is false. Callers must never assume a field exists.
 
 /** States after which a job never changes again. */
-export const TERMINAL_STATES = new Set(['CONVERGED', 'STOPPED', 'CANCELLED', 'FAILED']);
+export const TERMINAL_STATES = new Set(['CONVERGED', 'STOPPED', 'CANCELLED', 'FAILED', 'CORRUPT']);
 
 /**
  * The result files a job has, as the daemon lists them (`links.results`: name -> URL), so

@@ -355,9 +355,10 @@ export class JobView {
       const when = i.delayMs !== undefined ? `, retrying in ${(i.delayMs / 1000).toFixed(1)} s` : '';
       banners.push(['warn', `stream dropped, reconnecting…${why}${when}`]);
     }
-    if (s.state === 'FAILED') {
+    if (s.state === 'FAILED' || s.state === 'CORRUPT') {
       const e = s.error || {};
-      banners.push(['error', `Bake failed: ${e.message || 'no message'}${e.code ? ` [${e.code}]` : ''}`]);
+      const what = s.state === 'FAILED' ? 'Bake failed' : 'Job damaged on the daemon\'s disk';
+      banners.push(['error', `${what}: ${e.message || 'no message'}${e.code ? ` [${e.code}]` : ''}`]);
     } else if (s.state === 'CANCELLED') {
       banners.push(['info', s.partial ? 'Cancelled: the partial results below are what the bake had reached.' : 'Cancelled before it produced results.']);
     } else if (s.state === 'STOPPED') {
