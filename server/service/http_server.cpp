@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <atomic>
+#include <cstdio>
 #include <deque>
 #include <iostream>
 
@@ -612,7 +613,9 @@ struct HttpServer::Listener : std::enable_shared_from_this<Listener> {
   // doubling to a second, while open connections finish and free theirs.
   void back_off(const beast::error_code& ec) {
     ++metrics.accept_errors;
-    if (backoff == kFirstBackoff) std::cerr << "warning: accepting a connection failed (" << ec.message() << "); backing off" << std::endl;
+    // stdio, not iostreams: out of descriptors, a sanitizer build cannot check a virtual call
+    // (its memory probe needs a pipe) and would stop the daemon over it.
+    if (backoff == kFirstBackoff) std::fprintf(stderr, "warning: accepting a connection failed (%s); backing off\n", ec.message().c_str());
     timer.expires_after(backoff);
     backoff = std::min(backoff * 2, kLastBackoff);
     timer.async_wait([self = shared_from_this()](beast::error_code wait_ec) {

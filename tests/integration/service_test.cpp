@@ -421,6 +421,13 @@ TEST_F(ServiceTest, IdleConnectionsCannotTakeTheDaemon) {
   }
   // Out of descriptors: the daemon inherits a limit of 256 and is sent more idle connections
   // than that; the ones it cannot accept wait in the kernel's backlog.
+#if defined(__SANITIZE_ADDRESS__)
+  // Not in a sanitizer build: out of descriptors, UBSan's vptr check cannot probe memory (it
+  // needs a pipe) and stops the daemon on a false report at its first virtual call. The release
+  // suite runs this half (docs/reliability.md).
+  std::cout << "out-of-descriptors half skipped in the sanitizer build\n";
+  return;
+#endif
   rlimit saved{};
   ASSERT_EQ(::getrlimit(RLIMIT_NOFILE, &saved), 0);
   rlimit low = saved;
