@@ -627,14 +627,14 @@ struct HttpServer::Listener : std::enable_shared_from_this<Listener> {
   // connection closed, so the client knows to retry rather than hang.
   void refuse(tcp::socket socket) {
     ++metrics.connections_refused;
-    const std::string body = "{\"error\": {\"code\": \"busy\", \"message\": \"" + std::to_string(options.max_connections) +
-                             " connections are open (--max-connections); retry shortly\"}}\n";
-    const std::string answer = "HTTP/1.1 503 Service Unavailable\r\nServer: " + std::string(kServerName) +
-                               "\r\nContent-Type: application/json\r\nRetry-After: 1\r\nConnection: close\r\nContent-Length: " +
-                               std::to_string(body.size()) + "\r\n\r\n" + body;
+    Request req;  // nothing was read: an HTTP/1.1 answer, and the connection closed after it
+    req.version(11);
+    req.keep_alive(false);
+    const StringResponse res = error_response(
+        req, ApiError(503, "busy", std::to_string(options.max_connections) + " connections are open (--max-connections); retry shortly", "", 1));
     beast::error_code ignored;
     socket.non_blocking(true, ignored);
-    asio::write(socket, asio::buffer(answer), ignored);
+    http::write(socket, res, ignored);
     socket.shutdown(tcp::socket::shutdown_both, ignored);
     socket.close(ignored);
     metrics.count_http_response(503);

@@ -367,17 +367,25 @@ TEST_F(ServiceTest, SpecStringsAreBoundedAndPlain) {
   EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs").body.find("\"id\""), std::string::npos) << "nothing was kept";
 }
 
+// A socket connected to the daemon on loopback; throws naming the error.
+int connect_loopback(unsigned short port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in address{};
+  address.sin_family = AF_INET;
+  address.sin_port = htons(port);
+  address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (fd < 0 || ::connect(fd, reinterpret_cast<sockaddr*>(&address), sizeof address) != 0) {
+    const std::string why = std::strerror(errno);
+    if (fd >= 0) ::close(fd);
+    throw std::runtime_error("connect: " + why);
+  }
+  return fd;
+}
+
 // A TCP connection to the daemon that sends nothing (closed with the object).
 class IdleConnection {
  public:
-  explicit IdleConnection(unsigned short port) : fd_(::socket(AF_INET, SOCK_STREAM, 0)) {
-    sockaddr_in address{};
-    address.sin_family = AF_INET;
-    address.sin_port = htons(port);
-    address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    if (fd_ < 0 || ::connect(fd_, reinterpret_cast<sockaddr*>(&address), sizeof address) != 0)
-      throw std::runtime_error(std::string("connect: ") + std::strerror(errno));
-  }
+  explicit IdleConnection(unsigned short port) : fd_(connect_loopback(port)) {}
   ~IdleConnection() { ::close(fd_); }
   IdleConnection(const IdleConnection&) = delete;
   IdleConnection& operator=(const IdleConnection&) = delete;
@@ -1013,16 +1021,11 @@ struct RawExchange {
   bool closed = false;
 };
 RawExchange raw_exchange(unsigned short port, const std::string& request) {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in address{};
-  address.sin_family = AF_INET;
-  address.sin_port = htons(port);
-  address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  const int fd = connect_loopback(port);
   timeval timeout{.tv_sec = 10, .tv_usec = 0};
   ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &timeout, sizeof timeout);
   RawExchange out;
-  if (::connect(fd, reinterpret_cast<sockaddr*>(&address), sizeof address) == 0 &&
-      ::send(fd, request.data(), request.size(), 0) == static_cast<ssize_t>(request.size())) {
+  if (::send(fd, request.data(), request.size(), 0) == static_cast<ssize_t>(request.size())) {
     char chunk[65536];
     for (;;) {
       const ssize_t n = ::recv(fd, chunk, sizeof chunk, 0);

@@ -75,7 +75,7 @@ DescriptorSet::DescriptorSet(const Context& context, std::string pass_name, std:
                                                                                   .pSetLayouts = &handle})[0]);
 }
 
-const DescriptorSet::Binding& DescriptorSet::binding_for(std::uint32_t binding, bool image) const {
+DescriptorSet::Binding& DescriptorSet::binding_for(std::uint32_t binding, bool image) const {
   const auto it = bindings_.find(binding);
   if (it == bindings_.end())
     throw VulkanError(pass_name_ + ": binding " + std::to_string(binding) + " is written but no shader stage declares it");
@@ -109,8 +109,8 @@ vk::DescriptorSet DescriptorSet::set() const {
 }
 
 void DescriptorSet::write_buffer(std::uint32_t binding, const Buffer& buffer) const {
-  const Binding& declared = binding_for(binding, false);
-  bindings_.at(binding).buffer = &buffer;
+  Binding& declared = binding_for(binding, false);
+  declared.buffer = &buffer;
   const vk::DescriptorBufferInfo info{.buffer = *buffer.buffer, .offset = 0, .range = VK_WHOLE_SIZE};
   context_.device().updateDescriptorSets(vk::WriteDescriptorSet{.dstSet = *set_, .dstBinding = binding, .descriptorCount = 1,
                                                                 .descriptorType = declared.type, .pBufferInfo = &info},

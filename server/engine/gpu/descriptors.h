@@ -57,7 +57,7 @@ class DescriptorSet {
     const Buffer* buffer = nullptr;
     bool written = false;
   };
-  const Binding& binding_for(std::uint32_t binding, bool image) const;
+  Binding& binding_for(std::uint32_t binding, bool image) const;  // marks it written
 
   const Context& context_;
   std::string pass_name_;
