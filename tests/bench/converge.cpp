@@ -3,6 +3,10 @@
 // it reads the bake back and compares the irradiance, texel for texel, with the reference's
 // irradiance.exr: as it stands and with the extrapolated tail added (TailEstimator, solver.h).
 //   radbake_converge SCENE --reference DIR/irradiance.exr [--set k=v ...] [--csv FILE] [--label L] [--step 1.25]
+//   radbake_converge SCENE --reference REF.exr --compare A.exr [B.exr ...] [--set k=v ...]
+// --compare bakes nothing: it measures other lightmaps of the same atlas (a peer baker's, an
+// earlier bake's) against the reference by the same measure, over the texels this scene's atlas
+// covers, and prints one line each.
 // The time column leaves out the read-backs' own cost. The last line printed is the finished bake
 // as bake() returns it (with its settings' tail or ambient, if any), with its time.
 #include <chrono>
@@ -53,6 +57,7 @@ int main(int argc, char** argv) {
   CLI::App app{"One bake's true error as it converges, against a stored reference lightmap"};
   std::string scene_path, reference_path, csv_path, label = "bake";
   std::vector<std::string> settings;
+  std::vector<std::string> compare_paths;
   double step = 1.25;
   app.add_option("scene", scene_path, "glTF 2.0 or GLB scene")->required();
   app.add_option("--reference", reference_path, "irradiance.exr of a converged bake at the same atlas")->required();
@@ -60,6 +65,7 @@ int main(int argc, char** argv) {
   app.add_option("--csv", csv_path, "Append label,iteration,seconds,residual,chart_residual,rms,rms_with_tail rows here");
   app.add_option("--label", label, "The first column of the CSV rows");
   app.add_option("--step", step, "Ratio between the iterations read back (> 1)")->check(CLI::Range(1.01, 100.0));
+  app.add_option("--compare", compare_paths, "Lightmaps (irradiance EXR, same atlas) to measure against the reference; no bake");
   CLI11_PARSE(app, argc, argv);
   try {
     int reference_resolution = 0;
@@ -68,6 +74,20 @@ int main(int argc, char** argv) {
     if (parsed.lightmap_resolution != reference_resolution)
       throw std::runtime_error("the reference is " + std::to_string(reference_resolution) + " texels wide, the bake's atlas " +
                                std::to_string(parsed.lightmap_resolution));
+    if (!compare_paths.empty()) {
+      const radbake::Scene scene = radbake::load_scene_file(scene_path);
+      const radbake::Elements elements = radbake::build_elements(scene, radbake::build_atlas(scene, parsed));
+      for (const std::string& path : compare_paths) {
+        int resolution = 0;
+        const std::vector<float> pixels = read_exr(path, resolution);
+        if (resolution != reference_resolution) throw std::runtime_error(path + ": not the reference's resolution");
+        std::vector<double> irradiance(3 * elements.size());
+        for (std::size_t i = 0; i < elements.size(); ++i)
+          for (std::size_t c = 0; c < 3; ++c) irradiance[3 * i + c] = pixels[static_cast<std::size_t>(elements.texel[i]) * 4 + c];
+        std::printf("%s rms %.5f\n", path.c_str(), relative_rms(elements, reference, irradiance, nullptr));
+      }
+      return 0;
+    }
     std::unique_ptr<std::ofstream> csv;
     if (!csv_path.empty()) csv = std::make_unique<std::ofstream>(csv_path, std::ios::app);
     const radbake::Solver* solver = nullptr;
