@@ -50,13 +50,14 @@ struct Shooter {
   vec4 shape;         // the emitter's shape, by type: x: spot: cos(inner cone); y, z: element
                       // (texel or patch): its sides along axis_x, axis_y (m); w: lights: the
                       // hemisphere's integral of the falloff (sr; 2 pi for a point light)
-  uvec4 info;         // x: SHOOTER_*; y: element index (0xffffffff for lights); z: 1 if d.z == 0 counts as inside
+  uvec4 info;         // x: SHOOTER_*; y: element index (0xffffffff for lights); z: 1 if d.z == 0 counts as inside;
+                      // w: its visibility map's side, pixels (at most the maps' allocated side; gpu_solver.cpp map_side)
 };
 
 // ---- shaders/visibility*.glsl: the stereographic ID/depth map of one shooter ------------------
 struct VisibilityPush {
   uint slot;             // which shooter of the batch, and which layer of the map
-  uint map_resolution;   // pixels per side
+  uint map_resolution;   // pixels per side: the shooter's info.w (the map fills that corner of its layer)
   float max_edge_angle;  // radians: edges are cut until no segment subtends more at the eye
   uint piece_count;      // pieces in the scene; slot s's drawn pieces start at s * piece_count
 };
@@ -84,14 +85,13 @@ struct VisibilitySortPush {
 struct ReceiverPush {
   uint element_count;
   uint shooter_count;
-  uint map_resolution;
   uint subdisks;          // m: the shooter is split into m x m sub-disks
   uint near_subdisks;     // at least this many per side within two shooter widths
   float receiver_offset;  // absolute depth tolerance of the visibility test (m)
   float depth_bias;       // relative depth tolerance of the visibility test (docs/gpu.md)
   uint test_visibility;   // 0: the effect plan skipped the maps, every facing receiver sees the shooter (docs/effects.md)
   uint receiver_count;    // invocation k computes element receiver_index[k] (the effect plan's receivers)
-  uint pad0, pad1, pad2;
+  uint pad0, pad1, pad2, pad3;
 };
 #define RECEIVER_GROUP_SIZE 64
 #define MAX_SUBDISKS 32u  // per side, near a large patch
@@ -101,9 +101,9 @@ struct ReceiverPush {
 // its visibility map shows covered. Writes one ShotScale (as a vec4) per slot.
 struct ShotScalePush {
   uint group_count;     // receiver workgroups, each with one partial sum per slot
-  uint map_resolution;  // pixels per side
   uint normalize;       // 0: scale 1 (solver.normalize_shots=off); the sums are still reported
   uint closed_override; // SHOT_CLOSED_FROM_MAP, or with no maps (docs/effects.md) SHOT_CLOSED / SHOT_OPEN
+  uint pad0;
 };
 #define SHOT_CLOSED_FROM_MAP 0u
 #define SHOT_CLOSED 1u

@@ -68,7 +68,7 @@ View view_from(const Shooter s, vec3 point) {
   // the unit circle, so the outermost pixels may show nothing although a wall is there. Look up
   // from at least 1.5 pixels inside the rim: the plane test in visible() is along the receiver's
   // own ray, so the neighbouring pixel's triangle decides as well.
-  const float radius = length(xy), inner = 1.0 - 3.0 / float(params.map_resolution);
+  const float radius = length(xy), inner = 1.0 - 3.0 / float(s.info.w);
   v.map_xy = xy * min(1.0, inner / max(radius, 1e-30));
   v.ray_origin = shooter_eye(s);
   v.ray_direction = (point - v.ray_origin) * inv_depth;
@@ -82,9 +82,8 @@ View view_from(const Shooter s, vec3 point) {
 // depth sampled at the pixel centre, needs no slope bias: a coplanar neighbouring triangle
 // meets the ray at the receiver itself, so a wall cut into many triangles shows no seams, while
 // an occluder even 0.1 mm in front still shadows. Only the pixel's choice of T is quantised.
-bool visible(const View v, uint slot, uint triangle) {
-  const float res = float(params.map_resolution);
-  const ivec2 pixel = clamp(ivec2((v.map_xy * 0.5 + 0.5) * res), ivec2(0), ivec2(params.map_resolution - 1));
+bool visible(const View v, uint slot, uint map_side, uint triangle) {
+  const ivec2 pixel = clamp(ivec2((v.map_xy * 0.5 + 0.5) * float(map_side)), ivec2(0), ivec2(map_side - 1u));
   const uint stored_id = texelFetch(id_maps, ivec3(pixel, slot), 0).r;
   if (stored_id == triangle || stored_id == 0xffffffffu) return true;
   const vec4 plane = planes[stored_id];
@@ -172,7 +171,7 @@ float gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangl
     factor = scale * dot(nj * side_j, to_light);
   }
   if (!(factor > 0.0)) return 0.0;
-  if (params.test_visibility != 0u && !visible(view_from(s, pj), slot, triangle)) return 0.0;
+  if (params.test_visibility != 0u && !visible(view_from(s, pj), slot, s.info.w, triangle)) return 0.0;
   return factor;
 }
 
@@ -210,7 +209,7 @@ bool could_reach(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, bool see
   if (params.test_visibility == 0u || seen) return true;
   const vec3 rel = pj - shooter_eye(s);
   const float height = dot(rel, s.axis_z.xyz);
-  const float res = float(params.map_resolution);
+  const float res = float(s.info.w);
   if (type == SHOOTER_DIRECTIONAL) return !(width > -height * 16.0 / res);
   // Within the rim band: the map radius of direction d, sqrt((1 - d.z) / (1 + d.z)), exceeds
   // 1 - 3 / res exactly when d.z < (1 - inner^2) / (1 + inner^2).

@@ -78,7 +78,7 @@ void main() {
   // every step x step block: a 64 x 64 sample of the map is plenty for a 1% tolerance, and
   // reading all of a 256 x 256 map for 32 shooters cost 8 times the receivers themselves.
   float open = 0.0, all = 0.0;
-  const uint res = params.map_resolution;
+  const uint res = s.info.w;
   const uint step = max(1u, res / 64u), samples = res / step;
   const float inner_rim = 1.0 - 4.0 / float(res), inner_rim2 = inner_rim * inner_rim;
   const vec3 eye = shooter_eye(s);

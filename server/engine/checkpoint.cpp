@@ -99,6 +99,7 @@ std::string encode_checkpoint(const nlohmann::json& identity, const Checkpoint& 
       {"energy", {e.emitted, e.injected, e.absorbed, e.unshot, e.escaped, e.unfollowed}},
       {"conservation", {c.shots, c.closed, c.scaled_down, c.scaled_up, c.highest_ratio, c.lowest_closed_ratio}},
       {"gpu_passes", {g.visibility_ms, g.receivers_ms, g.conservation_ms, g.apply_ms, g.selection_ms, g.batches}},
+      {"map_sides", {s.map_sides.largest_element_shot_w, s.map_sides.maps, s.map_sides.side_sum, s.map_sides.smallest}},
       {"buffers", state.buffers.size()},
       {"arrays", arrays.directory()},
       {"hash", fnv1a(arrays.data())},
@@ -159,6 +160,8 @@ Checkpoint decode_checkpoint(std::string_view bytes, const nlohmann::json& ident
     const auto& g = meta.at("gpu_passes");
     s.gpu_passes.visibility_ms = g.at(0), s.gpu_passes.receivers_ms = g.at(1), s.gpu_passes.conservation_ms = g.at(2);
     s.gpu_passes.apply_ms = g.at(3), s.gpu_passes.selection_ms = g.at(4), s.gpu_passes.batches = g.at(5);
+    const auto& m = meta.at("map_sides");
+    s.map_sides = {.largest_element_shot_w = m.at(0), .maps = m.at(1), .side_sum = m.at(2), .smallest = m.at(3)};
     return out;
   } catch (const nlohmann::json::exception& e) {
     throw CheckpointError(std::string("checkpoint: incomplete metadata: ") + e.what());

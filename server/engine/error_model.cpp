@@ -57,6 +57,11 @@ std::string apply_target_error(Settings& settings, const std::vector<std::string
     settings.solver_stop_residual = left / ErrorModel::gain(false, settings.solver_extrapolate);
   }
   if (!given("gpu.visibility_resolution")) settings.gpu_visibility_resolution = target < 0.02 ? 512 : 256;
+  // Dim shots on half-side maps: on the Cornell box 0.3 points of error for 40% less time at
+  // 2 and 5% (docs/performance.md "Maps sized by their shot's power"). Not the default outside
+  // target mode: small maps let light out of a box floating over a floor (docs/gpu.md "Map sides").
+  if (!given("gpu.visibility_min_resolution"))
+    settings.gpu_visibility_min_resolution = std::max(settings.gpu_visibility_resolution / 2, std::min(64, settings.gpu_visibility_resolution));
   if (!given("solver.subdisks")) settings.solver_subdisks = 2;
   if (floor <= target) return "";
   char text[256];

@@ -99,6 +99,13 @@ gpu::Memory memory_for(const Settings& settings, const gpu::Context& context) {
 
 }  // namespace
 
+std::uint32_t map_side(double power, double largest, std::uint32_t full, std::uint32_t least) {
+  least = std::min(least, full);
+  if (!(largest > 0) || !(power < largest)) return full;
+  const double side = std::ceil(double(full) * std::cbrt(std::max(power, 0.0) / largest) / 8) * 8;
+  return static_cast<std::uint32_t>(std::clamp(side, double(least), double(full)));
+}
+
 // Runs of consecutive indices, in the order given: (first, count) each.
 std::vector<std::pair<std::uint32_t, std::uint32_t>> index_runs(std::span<const std::uint32_t> indices) {
   std::vector<std::pair<std::uint32_t, std::uint32_t>> runs;
@@ -123,6 +130,7 @@ struct GpuSolver::Impl {
   // Unshot radiosity the host has taken for the batch being built: zeroed in device memory at the
   // start of the next submission (in host memory at once).
   std::vector<std::uint32_t> unshot_to_clear;
+  std::vector<std::uint32_t> slot_sides;  // the batch's map sides, as its shooters' info.w
   // Every position the GPU sees is relative to the centre of the scene's bounds, in float: a
   // scene 1e5 m from the world origin then keeps the precision it has at the origin (float's
   // step there is 8 mm), and moving a scene changes nothing the GPU computes.
@@ -358,6 +366,32 @@ struct GpuSolver::Impl {
     return {};
   }
 
+  // Gives each shooter of the batch its map's side (info.w) and puts the batch where the passes
+  // read it. Lights get the full side; element shots by map_side, against the largest element
+  // shot so far, this batch's included.
+  void place_batch(std::span<Shooter> slots) {
+    const auto element_power = [](const Shooter& s) {
+      return (double(s.power.x) + s.power.y + s.power.z) * s.axis_z.w * s.axis_y.w;  // U x area x this face's share
+    };
+    Solution::MapSides& sides = solution.map_sides;
+    for (const Shooter& s : slots)
+      if (s.info.x == SHOOTER_ELEMENT) sides.largest_element_shot_w = std::max(sides.largest_element_shot_w, element_power(s));
+    const std::uint32_t full = visibility->resolution();
+    // 0: every map full (the default; quality.target_error sets half the side).
+    const std::uint32_t least = settings.gpu_visibility_min_resolution > 0 ? static_cast<std::uint32_t>(settings.gpu_visibility_min_resolution)
+                                                                           : full;
+    slot_sides.clear();
+    for (Shooter& s : slots) {
+      s.info.w = s.info.x == SHOOTER_ELEMENT ? map_side(element_power(s), sides.largest_element_shot_w, full, least) : full;
+      slot_sides.push_back(s.info.w);
+      if (!plan.visibility) continue;
+      ++sides.maps;
+      sides.side_sum += s.info.w;
+      sides.smallest = sides.smallest == 0 ? s.info.w : std::min<std::int64_t>(sides.smallest, s.info.w);
+    }
+    std::memcpy(shooters.mapped, slots.data(), slots.size() * sizeof(Shooter));
+  }
+
   // One submission: visibility maps and receivers for `count` shooters (none: selection only),
   // then the selection pass for the next batch. Returns the delivered power.
   double run_batch(std::uint32_t count) {
@@ -381,11 +415,10 @@ struct GpuSolver::Impl {
         cmd.writeTimestamp(vk::PipelineStageFlagBits::eTopOfPipe, *timestamps, 0);
       }
       if (count > 0) {
-        if (plan.visibility) passes.run("visibility", visibility->uses(), [&] { visibility->record(cmd, count); });
+        if (plan.visibility) passes.run("visibility", visibility->uses(), [&] { visibility->record(cmd, count, slot_sides); });
         stamp(cmd, 1);
         const gpu::ReceiverPush push{.element_count = element_count,
                                      .shooter_count = count,
-                                     .map_resolution = visibility->resolution(),
                                      .subdisks = static_cast<std::uint32_t>(settings.solver_subdisks),
                                      .near_subdisks = kNearFieldSubdisks,
                                      .receiver_offset = static_cast<float>(eye_offset),
@@ -394,7 +427,8 @@ struct GpuSolver::Impl {
                                      .receiver_count = 0,  // the pass fills it in
                                      .pad0 = 0,
                                      .pad1 = 0,
-                                     .pad2 = 0};
+                                     .pad2 = 0,
+                                     .pad3 = 0};
         passes.run("receivers", receivers->uses(), [&] { receivers->record(cmd, push); });
         stamp(cmd, 2);
         passes.run("shot_scale", shot_scale->uses(), [&] {
@@ -453,12 +487,12 @@ struct GpuSolver::Impl {
     if (lights_shot) return;
     lights_shot = true;
     for (const Light& light : scene.lights) {
-      const std::vector<Shooter> slots = light_shooters(light);
+      std::vector<Shooter> slots = light_shooters(light);
       // A point light's two hemispheres need two layers; with gpu.batch=1 they go one at a time.
       double delivered = 0;
       for (std::size_t first = 0; first < slots.size(); first += batch) {
         const std::uint32_t count = static_cast<std::uint32_t>(std::min<std::size_t>(batch, slots.size() - first));
-        std::memcpy(shooters.mapped, slots.data() + first, count * sizeof(Shooter));
+        place_batch(std::span(slots).subspan(first, count));
         delivered += run_batch(count);
       }
       solution.energy.injected += delivered;
@@ -540,7 +574,7 @@ struct GpuSolver::Impl {
       ++solution.last.shots;
     }
     if (slots.empty()) return false;
-    std::memcpy(shooters.mapped, slots.data(), slots.size() * sizeof(Shooter));
+    place_batch(slots);
     const double delivered = run_batch(static_cast<std::uint32_t>(slots.size()));
     solution.energy.escaped += shot - delivered;
     record_progress();

@@ -15,6 +15,13 @@
 
 namespace radbake {
 
+// The side (pixels) of an element shot's visibility map, from its power against the largest
+// element shot so far: `full` for the largest, shrinking as the cube root of the ratio down to
+// `least` (at most `full`), in steps of 8. A map's visibility error grows like the shot's power
+// over its side, its cost like the side squared; for a given sum of errors the cheapest sides
+// therefore go as power^(1/3) (docs/performance.md "Maps sized by their shot's power").
+std::uint32_t map_side(double power, double largest, std::uint32_t full, std::uint32_t least);
+
 class GpuSolver final : public Solver {
  public:
   // `context` null: a process-wide context for gpu.device (else $RADBAKE_DEVICE, else the best

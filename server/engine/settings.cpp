@@ -144,6 +144,7 @@ const std::vector<Field>& fields() {
             [](const Settings& s) { return nlohmann::json(s.gpu_memory); }},
       number_field("gpu.batch", &Settings::gpu_batch, 1, 32),
       number_field("gpu.visibility_resolution", &Settings::gpu_visibility_resolution, 16, 4096),
+      number_field("gpu.visibility_min_resolution", &Settings::gpu_visibility_min_resolution, 0, 4096),
       number_field("gpu.max_edge", &Settings::gpu_max_edge, 1e-3, 10.0),
       number_field("gpu.max_edge_angle_deg", &Settings::gpu_max_edge_angle_deg, 0.5, 180.0),
       number_field("gpu.depth_bias", &Settings::gpu_depth_bias, 0.0, 0.1),

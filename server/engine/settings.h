@@ -63,7 +63,8 @@ struct Settings {
   std::string gpu_device;                // name substring or index; empty: $RADBAKE_DEVICE, then the best
   std::string gpu_memory = "auto";       // auto, host or device: where the large buffers live (gpu::Memory)
   int gpu_batch = 32;                    // shooters per pass (K)
-  int gpu_visibility_resolution = 256;   // stereographic visibility map, pixels per side
+  int gpu_visibility_resolution = 256;   // stereographic visibility map, pixels per side (lights, the brightest shots)
+  int gpu_visibility_min_resolution = 0;  // the side dimmer shots' maps may shrink to (gpu_solver.cpp map_side); 0: none, all full
   double gpu_max_edge = 0.5;             // projected triangles split to edges <= this x scene diagonal
   double gpu_max_edge_angle_deg = 8;     // and, per shooter, until no edge segment subtends more (degrees)
   double gpu_depth_bias = 1e-5;          // visibility depth tolerance, relative to the distance

@@ -63,6 +63,14 @@ struct Solution {
     double visibility_ms = 0, receivers_ms = 0, conservation_ms = 0, apply_ms = 0, selection_ms = 0;
     std::int64_t batches = 0;
   } gpu_passes;
+  // The visibility maps' sides (gpu_solver.cpp map_side; vulkan backend only): each element
+  // shot's map shrinks with its power against the largest element shot so far.
+  struct MapSides {
+    double largest_element_shot_w = 0;  // the reference power, kept so a resumed bake chooses alike
+    std::int64_t maps = 0;              // maps rendered
+    double side_sum = 0;                // for the mean side
+    std::int64_t smallest = 0;          // 0 before any map
+  } map_sides;
   std::string backend;
   std::string device;
   // What solver.normalize_shots found and did (docs/gpu.md "Conservation"). Per shot, `gathered`

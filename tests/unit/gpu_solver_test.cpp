@@ -172,6 +172,51 @@ TEST_F(GpuSolverTest, BatchSizeChangesTheOrderNotTheAnswer) {
   EXPECT_LT(c.solution.last.iteration * 8, a.solution.last.iteration) << "batches of 32 should need far fewer iterations";
 }
 
+TEST(MapSideTest, TheCubeRootOfTheShotsShareWithinTheLimits) {
+  EXPECT_EQ(map_side(10, 10, 256, 64), 256u) << "the largest shot gets the full map";
+  EXPECT_EQ(map_side(20, 10, 256, 64), 256u) << "a shot above the reference too";
+  EXPECT_EQ(map_side(10.0 / 8, 10, 256, 16), 128u) << "an eighth of the power, half the side";
+  EXPECT_EQ(map_side(10.0 / 64, 10, 256, 16), 64u);
+  EXPECT_EQ(map_side(10.0 / 7, 10, 256, 16), 136u) << "rounded up to a multiple of 8 (256 / 7^(1/3) = 133.9)";
+  EXPECT_EQ(map_side(1e-9, 10, 256, 96), 96u) << "never below the least side";
+  EXPECT_EQ(map_side(0, 10, 256, 96), 96u);
+  EXPECT_EQ(map_side(1, 10, 128, 512), 128u) << "a least side above the full one leaves every map full";
+  EXPECT_EQ(map_side(1, 0, 256, 64), 256u) << "no reference yet: full";
+}
+
+TEST_F(GpuSolverTest, DimShotsOnSmallerMapsKeepTheAnswer) {
+  // Dim shots' maps shrink (gpu.visibility_min_resolution, map_side): the lamp's own shots keep
+  // the full map, so its shadows stay sharp, and the indirect light moves by far less than the
+  // bake's own error. An occluder hangs between the lamp and the floor, so visibility matters.
+  SceneBuilder b;
+  const int white = b.add_material({.name = "white", .base_color = {0.7, 0.7, 0.7}});
+  const int lamp = b.add_material({.name = "lamp", .base_color = {0, 0, 0}, .emissive = {4, 4, 4}});
+  b.add_box_interior({0, 0, 0}, {1, 1, 1}, white);
+  b.add_quad({0.3, 0.5, 0.3}, {0, 0, 0.4}, {0.4, 0, 0}, white);   // a shelf facing down, at half height
+  b.add_quad({0.3, 0.5, 0.3}, {0.4, 0, 0}, {0, 0, 0.4}, white);   // and its top, facing up
+  b.add_quad({0.4, 0.99, 0.4}, {0.2, 0, 0}, {0, 0, 0.2}, lamp);
+  const std::vector<std::string> common = {"lightmap.resolution=64", "lightmap.texels_per_meter=16", "solver.stop_residual=3e-3",
+                                           "solver.patch_size=2", "gpu.visibility_resolution=256"};
+  auto shrinking = common;
+  shrinking.push_back("gpu.visibility_min_resolution=128");
+  const BakeResult a = bake_on("vulkan", b, common), c = bake_on("vulkan", b, shrinking);
+  EXPECT_EQ(a.solution.map_sides.smallest, 256) << "by default every map is full";
+  EXPECT_EQ(c.solution.map_sides.smallest, 128);
+  EXPECT_LT(c.solution.map_sides.side_sum / double(c.solution.map_sides.maps), 0.8 * 256) << "most shots are dim";
+  const Difference d = compare(a, c);
+  EXPECT_LT(d.relative_rms, 0.006);  // measured 0.0024
+  EXPECT_NEAR(c.solution.energy.absorbed / a.solution.energy.absorbed, 1, 1.5e-3);  // measured 0.9994
+  // Under the shelf only indirect light arrives: it is what the small maps decide.
+  const auto under = [&](const BakeResult& r) {
+    return received_power(r, [&](std::size_t i) {
+      return r.elements.normal_y[i] > 0.99 && r.elements.position_y[i] < 0.01 && std::abs(r.elements.position_x[i] - 0.5) < 0.1 &&
+             std::abs(r.elements.position_z[i] - 0.5) < 0.1;
+    });
+  };
+  ASSERT_GT(under(a), 0);
+  EXPECT_NEAR(under(c) / under(a), 1, 0.01);  // measured 0.9977
+}
+
 TEST_F(GpuSolverTest, TwoSidedShootersFitBatchesOfOne) {
   // A two-sided lamp needs a map per face; with gpu.batch=1 it must still be shot, both faces.
   SceneBuilder b;

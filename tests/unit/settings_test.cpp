@@ -64,6 +64,9 @@ TEST(Settings, TargetErrorPicksPatchesTheTailAndTheChartResidual) {
   const double floor = 0.9 * 8 / 256, left = std::sqrt(0.05 * 0.05 - floor * floor);
   EXPECT_NEAR(s.solver_stop_chart_residual, left / ErrorModel::kChartResidualGainWithTail, 1e-12);
   EXPECT_EQ(s.gpu_visibility_resolution, 256);
+  EXPECT_EQ(s.gpu_visibility_min_resolution, 128) << "dim shots on half-side maps";
+  EXPECT_EQ(parse_settings({}).gpu_visibility_min_resolution, 0) << "outside target mode every map is full";
+  EXPECT_EQ(parse_settings({"quality.target_error=0.05", "gpu.visibility_min_resolution=256"}).gpu_visibility_min_resolution, 256);
   EXPECT_TRUE(s.target_error_warning.empty());
 
   // Keys the job gives are kept: its stop residual keeps the residual stop (with the tail's gain),

@@ -11,7 +11,6 @@ ShotScalePass::ShotScalePass(const Context& context, const Buffer& shooters, con
                              const VisibilityPass& visibility, const Buffer& triangle_two_sided, std::uint32_t max_shooters,
                              bool normalize)
     : group_count_(receivers.group_count()),
-      resolution_(visibility.resolution()),
       normalize_(normalize),
       set_(context, "shot_scale.comp", {{vk::ShaderStageFlagBits::eCompute, shot_scale_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ShotScalePush));
@@ -28,9 +27,9 @@ ShotScalePass::ShotScalePass(const Context& context, const Buffer& shooters, con
 
 void ShotScalePass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, std::uint32_t closed_override) const {
   const ShotScalePush push{.group_count = group_count_,
-                           .map_resolution = resolution_,
                            .normalize = normalize_ ? 1u : 0u,
-                           .closed_override = closed_override};
+                           .closed_override = closed_override,
+                           .pad0 = 0};
   cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *pipeline_);
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
   cmd.pushConstants<ShotScalePush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);

@@ -36,7 +36,7 @@ class ShotScalePass {
   ShotScale scale(std::uint32_t slot) const { return scales_.as<const ShotScale>()[slot]; }
 
  private:
-  std::uint32_t group_count_, resolution_;
+  std::uint32_t group_count_;
   bool normalize_;
   DescriptorSet set_;
   vk::raii::PipelineLayout pipeline_layout_ = nullptr;

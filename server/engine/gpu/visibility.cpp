@@ -199,10 +199,10 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   const vk::PipelineInputAssemblyStateCreateInfo patches{.topology = vk::PrimitiveTopology::ePatchList};
   const vk::PipelineInputAssemblyStateCreateInfo triangles{.topology = vk::PrimitiveTopology::eTriangleList};
   const vk::PipelineTessellationStateCreateInfo tessellation{.patchControlPoints = 3};
-  const vk::Viewport viewport{.x = 0, .y = 0, .width = float(resolution), .height = float(resolution), .minDepth = 0, .maxDepth = 1};
-  const vk::Rect2D scissor{.offset = {0, 0}, .extent = {resolution, resolution}};
-  const vk::PipelineViewportStateCreateInfo viewport_state{.viewportCount = 1, .pViewports = &viewport, .scissorCount = 1,
-                                                           .pScissors = &scissor};
+  // Each map is drawn at its shooter's own side (info.w), in that corner of its layer.
+  const vk::PipelineViewportStateCreateInfo viewport_state{.viewportCount = 1, .scissorCount = 1};
+  const std::array<vk::DynamicState, 2> dynamic_states = {vk::DynamicState::eViewport, vk::DynamicState::eScissor};
+  const vk::PipelineDynamicStateCreateInfo dynamic{.dynamicStateCount = dynamic_states.size(), .pDynamicStates = dynamic_states.data()};
   // No culling: a one-sided surface still blocks light from behind (as in the reference).
   const vk::PipelineRasterizationStateCreateInfo raster{.polygonMode = vk::PolygonMode::eFill, .cullMode = vk::CullModeFlagBits::eNone,
                                                         .frontFace = vk::FrontFace::eCounterClockwise, .lineWidth = 1.0f};
@@ -216,7 +216,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
                                       .pTessellationState = &tessellation,
                                       .pViewportState = &viewport_state, .pRasterizationState = &raster,
                                       .pMultisampleState = &multisample, .pDepthStencilState = &depth_state,
-                                      .pColorBlendState = &blend, .layout = *pipeline_layout_,
+                                      .pColorBlendState = &blend, .pDynamicState = &dynamic, .layout = *pipeline_layout_,
                                       .renderPass = *render_pass_, .subpass = 0};
   cut_pipeline_ = vk::raii::Pipeline(device, nullptr, info);
   info.stageCount = whole_stages.size();
@@ -272,7 +272,8 @@ void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32
                       nullptr);
 }
 
-void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const {
+void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count,
+                            std::span<const std::uint32_t> sides) const {
   shooter_count = std::min(shooter_count, layers_);
   // The previous batch's receivers read the mask; the barrier that starts the submission puts the
   // clear after them. The steps below depend on each other, inside the pass.
@@ -286,12 +287,20 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
                                                 vk::ClearValue{.depthStencil = {.depth = 1.0f, .stencil = 0}}};
   constexpr vk::DeviceSize kDrawStride = sizeof(vk::DrawIndirectCommand);
   for (std::uint32_t slot = 0; slot < shooter_count; ++slot) {
-    cmd.beginRenderPass(vk::RenderPassBeginInfo{.renderPass = *render_pass_, .framebuffer = *framebuffers_[slot],
-                                                .renderArea = {.offset = {0, 0}, .extent = {resolution_, resolution_}},
+    // Only the map's own corner is cleared and drawn: a smaller map costs what its pixels cost.
+    const std::uint32_t side = slot < sides.size() ? std::clamp(sides[slot], 1u, resolution_) : resolution_;
+    const vk::Rect2D area{.offset = {0, 0}, .extent = {side, side}};
+    cmd.beginRenderPass(vk::RenderPassBeginInfo{.renderPass = *render_pass_, .framebuffer = *framebuffers_[slot], .renderArea = area,
                                                 .clearValueCount = clears.size(), .pClearValues = clears.data()},
                         vk::SubpassContents::eInline);
+    cmd.setViewport(0, vk::Viewport{.x = 0, .y = 0, .width = float(side), .height = float(side), .minDepth = 0, .maxDepth = 1});
+    cmd.setScissor(0, area);
     cmd.bindDescriptorSets(vk::PipelineBindPoint::eGraphics, *pipeline_layout_, 0, set_.set(), nullptr);
-    const VisibilityPush push{.slot = slot, .map_resolution = resolution_, .max_edge_angle = max_edge_angle_, .piece_count = piece_count_};
+    // An edge cut into segments of angle a misplaces its outline by about side x a^2 pixels, so a
+    // smaller map keeps the same error in pixels with segments sqrt(resolution / side) as wide. (The
+    // sort's whole-or-cut choice keeps the full map's angle, which only cuts more.)
+    const float edge_angle = max_edge_angle_ * std::sqrt(float(resolution_) / float(side));
+    const VisibilityPush push{.slot = slot, .map_resolution = side, .max_edge_angle = edge_angle, .piece_count = piece_count_};
     cmd.pushConstants<VisibilityPush>(*pipeline_layout_, kPushStages, 0, push);
     // The whole pieces, then the cut ones: each list's draws as visibility_scan.comp.glsl wrote them.
     const std::array<const vk::raii::Pipeline*, 2> paths = {&whole_pipeline_, &cut_pipeline_};

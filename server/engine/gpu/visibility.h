@@ -28,9 +28,10 @@ class VisibilityPass {
                  std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle,
                  Memory memory = Memory::host);
 
-  // Clears the mask, sorts the pieces and renders shooters 0 .. shooter_count-1, then makes the
-  // maps and the mask visible to compute shaders.
-  void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const;
+  // Clears the mask, sorts the pieces and renders shooters 0 .. shooter_count-1, each map at its
+  // side in `sides` (pixels, at most resolution(); the shooters' info.w, which the receivers read;
+  // missing: resolution()), in that corner of its layer.
+  void record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, std::span<const std::uint32_t> sides = {}) const;
   // What record() reads and writes (both descriptor sets, and the mask's clear), for the barriers
   // the orchestrator places (pass_sequence.h). The id maps are ordered by the render pass.
   std::vector<BufferUse> uses() const;
@@ -39,7 +40,7 @@ class VisibilityPass {
   const Buffer& planes() const { return planes_; }
   vk::ImageView id_view() const { return *id_array_view_; }
   vk::Sampler sampler() const { return *sampler_; }
-  std::uint32_t resolution() const { return resolution_; }
+  std::uint32_t resolution() const { return resolution_; }  // the maps' allocated side, the largest a map may use
   std::uint32_t piece_count() const { return piece_count_; }
   // What the last batch's sort listed (for tests, in host memory): per slot, the WHOLE then the CUT pieces, and
   // per slot and list `draws_per_list()` VkDrawIndirectCommand.
