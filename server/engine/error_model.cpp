@@ -52,7 +52,8 @@ std::string apply_target_error(Settings& settings, const std::vector<std::string
   if (given("solver.stop_residual")) {
     settings.solver_stop_chart_residual = 0;
   } else if (!given("solver.stop_chart_residual")) {
-    settings.solver_stop_chart_residual = std::min(left / ErrorModel::gain(true, settings.solver_extrapolate), 1.0);
+    settings.solver_stop_chart_residual =
+        std::min(left / ErrorModel::gain(true, settings.solver_extrapolate), ErrorModel::kLargestChartResidualStop);
   } else if (settings.solver_stop_chart_residual <= 0) {  // the job turned the chart stop off
     settings.solver_stop_residual = left / ErrorModel::gain(false, settings.solver_extrapolate);
   }

@@ -28,6 +28,11 @@ struct ErrorModel {
   static constexpr double kResidualGainWithTail = 0.45;
   static constexpr double kChartResidualGain = 0.25;
   static constexpr double kChartResidualGainWithTail = 0.1;
+  // The model holds for chart residuals up to about 0.7: stopped at 0.7 the Cornell box at 256
+  // was 5.2% off (estimate 7.0%), but at 0.96, where a 10% target put the stop, 15.9% (estimate
+  // 10%): early on nearly every chart still holds all it received, and the measure saturates
+  // at 1. A target's chart-residual stop is therefore never set above this.
+  static constexpr double kLargestChartResidualStop = 0.7;
   static double gain(bool chart_residual, bool tail) {
     return chart_residual ? (tail ? kChartResidualGainWithTail : kChartResidualGain) : (tail ? kResidualGainWithTail : kResidualGain);
   }

@@ -82,6 +82,9 @@ TEST(Settings, TargetErrorPicksPatchesTheTailAndTheChartResidual) {
   EXPECT_EQ(error_key("solver.extrapolate=on") + error_key("solver.ambient=on"), "(accepted)(accepted)");
   EXPECT_THROW(parse_settings({"solver.ambient=on", "solver.extrapolate=on"}), SettingsError);
 
+  // A loose target stops no later than where the model was measured to hold.
+  EXPECT_EQ(parse_settings({"quality.target_error=0.1"}).solver_stop_chart_residual, ErrorModel::kLargestChartResidualStop);
+
   // A target below the floor of one-texel shooters warns and names the resolution that reaches it.
   const Settings tight = parse_settings({"quality.target_error=0.001"});
   EXPECT_EQ(tight.solver_patch_size, 1);
