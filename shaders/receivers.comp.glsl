@@ -94,16 +94,7 @@ bool visible(const View v, uint slot, uint map_side, uint triangle) {
   // box's light at coarse map resolutions).
   if (abs(dot(plane.xyz, v.ray_direction)) < 1e-4) return true;
   const float crossing = plane_distance(plane, v.ray_origin, v.ray_direction);
-  if (crossing > 0.0 && crossing + tolerance < v.depth) return false;
-  // The ray meets T's plane at the receiver itself (within the tolerance). A coplanar neighbour
-  // does so everywhere and must not shadow (no seams). A receiver on another plane can only lie
-  // in T's plane by where it sits, not by touching T: a floor texel centred exactly under a
-  // wall of a box standing above it, where a coarse pixel shows that wall rather than the box's
-  // floor in front. Counting it visible let 1.1% of a closed box's light out at 128-pixel maps
-  // (docs/gpu.md "Map sides"), so it is hidden.
-  const vec4 own = planes[triangle];
-  const bool coplanar = dot(own.xyz, plane.xyz) > 0.9999 && abs(own.w - plane.w) <= tolerance;
-  return coplanar || !(crossing > 0.0 && crossing < v.depth + tolerance);
+  return !(crossing > 0.0 && crossing + tolerance < v.depth);
 }
 
 // The point-to-disk sum over the m x m sub-disks of element shooter s, seen from receiver point

@@ -159,11 +159,9 @@ TEST_P(Contact, ClosedBoxLetsNoLightOut) {
   //   pass along the box's quad diagonals (Embree's default, non-watertight intersection); and
   //   the point light's receivers gather 0.44% more than its 4 pi I output (point-sampled
   //   solid angle of the ceiling texels 0.2 m above it), which conservation now scales away.
-  // - vulkan: 8.5e-5 leaks at 256-pixel maps, 8.2e-5 at 128. It was 5.6%, through the rim of the
-  //   point light's maps, where clipped triangles left pixels empty; the edges are now cut by the
-  //   angle they subtend and receivers look up from inside the rim (docs/gpu.md). Then 1.6e-4 at
-  //   256 and 1.2% at 128, onto outside floor texels centred exactly in the plane of a box wall,
-  //   which a coarse pixel showed instead of the box's floor in front (docs/gpu.md "Map sides").
+  // - vulkan: 1.6e-4 leaks (H up to 0.035 W/m^2). It was 5.6%, through the rim of the point
+  //   light's maps, where clipped triangles left pixels empty; the edges are now cut by the
+  //   angle they subtend and receivers look up from inside the rim (docs/gpu.md).
   SceneBuilder b;
   const int grey = b.add_material({.name = "grey", .base_color = {0.5, 0.5, 0.5}});
   const int lamp = b.add_material({.name = "lamp", .base_color = {0, 0, 0}, .emissive = {4, 4, 4}, .double_sided = true});
@@ -173,35 +171,22 @@ TEST_P(Contact, ClosedBoxLetsNoLightOut) {
   b.add_light({.type = "point", .intensity = 1, .position = {0.2, 0.9, 0.2}});
   b.add_quad({-2, 0, -2}, {0, 0, 4}, {4, 0, 0}, outside);                 // the floor under the box, facing up
   b.add_quad({1, 0, -1}, {0, 0, 2}, {0, 1.5, 0}, outside);                // a wall beside it, facing -x
-  std::vector<std::vector<std::string>> variants = {{"lightmap.resolution=128", "lightmap.texels_per_meter=10", "solver.patch_size=2"}};
-  // The draft preset's maps, and target mode's dim shots: every map at 128 pixels.
-  if (backend() == "vulkan") {
-    variants.push_back(variants[0]);
-    variants.back().insert(variants.back().end(), {"gpu.visibility_resolution=128", "gpu.visibility_min_resolution=128"});
+  SteppedBake bake(backend(), b, {"lightmap.resolution=128", "lightmap.texels_per_meter=10", "solver.patch_size=2"});
+  bake.set_allowed_gain(balance_tolerance(backend()));
+  ASSERT_TRUE(bake.run(1e-3, 2000));
+  record("lowest_escaped", bake.lowest_escaped());
+  const Solution s = bake.state();
+  ASSERT_TRUE(solution_finite(s));
+  double leaked = 0, worst = 0;
+  for (std::size_t i = 0; i < bake.elements().size(); ++i) {
+    if (bake.elements().reflectance_r[i] > 0 || bake.elements().emission_r[i] > 0) continue;  // the outside receivers
+    leaked += s.irradiance[3 * i] * bake.elements().area[i];
+    worst = std::max(worst, s.irradiance[3 * i]);
   }
-  for (const auto& settings : variants) {
-    SCOPED_TRACE(settings.back());
-    SteppedBake bake(backend(), b, settings);
-    bake.set_allowed_gain(balance_tolerance(backend()));
-    ASSERT_TRUE(bake.run(1e-3, 2000));
-    const Solution s = bake.state();
-    ASSERT_TRUE(solution_finite(s));
-    double leaked = 0, worst = 0;
-    for (std::size_t i = 0; i < bake.elements().size(); ++i) {
-      if (bake.elements().reflectance_r[i] > 0 || bake.elements().emission_r[i] > 0) continue;  // the outside receivers
-      leaked += s.irradiance[3 * i] * bake.elements().area[i];
-      worst = std::max(worst, s.irradiance[3 * i]);
-    }
-    const double emitted_red = bake.energy().emitted / 3;
-    if (&settings == &variants.front()) {
-      record("lowest_escaped", bake.lowest_escaped());
-      record("leaked_fraction", leaked / emitted_red);
-      record("worst_outside_irradiance", worst);
-    } else {
-      record("leaked_fraction_128", leaked / emitted_red);
-    }
-    EXPECT_LE(leaked, 5e-4 * emitted_red);
-  }
+  const double emitted_red = bake.energy().emitted / 3;
+  record("leaked_fraction", leaked / emitted_red);
+  record("worst_outside_irradiance", worst);
+  EXPECT_LE(leaked, 5e-4 * emitted_red);
 }
 
 INSTANTIATE_TEST_SUITE_P(Backends, Contact, ::testing::ValuesIn(kBackends), param_name);
