@@ -130,7 +130,6 @@ struct GpuSolver::Impl {
   // Unshot radiosity the host has taken for the batch being built: zeroed in device memory at the
   // start of the next submission (in host memory at once).
   std::vector<std::uint32_t> unshot_to_clear;
-  std::vector<std::uint32_t> slot_sides;  // the batch's map sides, as its shooters' info.w
   // Every position the GPU sees is relative to the centre of the scene's bounds, in float: a
   // scene 1e5 m from the world origin then keeps the precision it has at the origin (float's
   // step there is 8 mm), and moving a scene changes nothing the GPU computes.
@@ -380,10 +379,8 @@ struct GpuSolver::Impl {
     // 0: every map full (the default; quality.target_error sets half the side).
     const std::uint32_t least = settings.gpu_visibility_min_resolution > 0 ? static_cast<std::uint32_t>(settings.gpu_visibility_min_resolution)
                                                                            : full;
-    slot_sides.clear();
     for (Shooter& s : slots) {
       s.info.w = s.info.x == SHOOTER_ELEMENT ? map_side(element_power(s), sides.largest_element_shot_w, full, least) : full;
-      slot_sides.push_back(s.info.w);
       if (!plan.visibility) continue;
       ++sides.maps;
       sides.side_sum += s.info.w;
@@ -415,7 +412,12 @@ struct GpuSolver::Impl {
         cmd.writeTimestamp(vk::PipelineStageFlagBits::eTopOfPipe, *timestamps, 0);
       }
       if (count > 0) {
-        if (plan.visibility) passes.run("visibility", visibility->uses(), [&] { visibility->record(cmd, count, slot_sides); });
+        if (plan.visibility) {
+          // The maps' sides are the placed shooters' own (place_batch).
+          std::vector<std::uint32_t> sides;
+          for (const Shooter& s : shooters.as<const Shooter>().first(count)) sides.push_back(s.info.w);
+          passes.run("visibility", visibility->uses(), [&] { visibility->record(cmd, count, sides); });
+        }
         stamp(cmd, 1);
         const gpu::ReceiverPush push{.element_count = element_count,
                                      .shooter_count = count,

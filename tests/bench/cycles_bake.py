@@ -154,9 +154,6 @@ def set_up_cycles(samples, seed, threads, direct_only):
     world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
     scene.world = world
     bake = scene.render.bake
-    bake.use_pass_direct = True
-    bake.use_pass_indirect = not direct_only
-    bake.use_pass_color = False
     bake.margin = 2
     bake.use_clear = True
 
@@ -170,7 +167,7 @@ def flat_shading(obj):
         poly.use_smooth = False
 
 
-def bake_irradiance(obj, resolution):
+def bake_irradiance(obj, resolution, direct_only):
     """Bakes the Diffuse pass of obj (its materials each get the target image) and returns H, rows top first."""
     image = bpy.data.images.new("lightmap", resolution, resolution, alpha=True, float_buffer=True)
     image.colorspace_settings.name = "Non-Color"
@@ -182,7 +179,7 @@ def bake_irradiance(obj, resolution):
     bpy.ops.object.select_all(action="DESELECT")
     obj.select_set(True)
     bpy.context.view_layer.objects.active = obj
-    passes = {"DIRECT"} if not bpy.context.scene.render.bake.use_pass_indirect else {"DIRECT", "INDIRECT"}
+    passes = {"DIRECT"} if direct_only else {"DIRECT", "INDIRECT"}  # no COLOR: the light, not the albedo times it
     start = time.perf_counter()
     bpy.ops.object.bake(type="DIFFUSE", pass_filter=passes, target="IMAGE_TEXTURES")
     seconds = time.perf_counter() - start
@@ -235,7 +232,7 @@ def bake_scene(a):
     if len(meshes) > 1:
         bpy.ops.object.join()
     set_up_cycles(a.samples, a.seed, a.threads, a.direct_only)
-    pixels, bake_s, image = bake_irradiance(bpy.context.view_layer.objects.active, a.resolution)
+    pixels, bake_s, image = bake_irradiance(bpy.context.view_layer.objects.active, a.resolution, a.direct_only)
     save_exr(image, pixels, a.out)
     print(json.dumps({"scene": a.scene, "samples": a.samples, "seed": a.seed, "threads": a.threads, "resolution": a.resolution,
                       "import_s": round(import_s, 3), "bake_s": round(bake_s, 3), "out": a.out}), flush=True)
@@ -259,7 +256,7 @@ def self_check():
     n, half = 32, 1.0
     failures = []
     cases = {
-        "square emitter": dict(kind="emitter", radiance=10.0, size=0.5, height=1.0, expect=None),
+        "square emitter": dict(kind="emitter", radiance=10.0, size=0.5, height=1.0),
         "sun": dict(kind="SUN", strength=3.0, tilt_deg=30.0),
         "point": dict(kind="POINT", power=100.0, at=(0.3, 0.2, 1.0)),
     }
@@ -292,7 +289,7 @@ def self_check():
             at = np.asarray(case["at"])
             truth = lambda p: case["power"] / (4 * math.pi) * (at[2] - p[2]) / np.linalg.norm(at - p) ** 3
         set_up_cycles(1024 if case["kind"] == "emitter" else 16, 0, 2, direct_only=True)
-        pixels, _, _ = bake_irradiance(plane, n)
+        pixels, _, _ = bake_irradiance(plane, n, direct_only=True)
         # Row 0 of pixels is the image's top: v near 1, the plane's +y edge.
         baked, expected = [], []
         for row in range(n):

@@ -1,22 +1,30 @@
-# Plots run_peer.sh's results: true RMS error against time, Cycles' sample counts as one line,
-# radbake's targets and presets as points and its convergence curve as another line.
+# run_peer.sh's results: prints the medians per configuration as the markdown table
+# docs/performance.md quotes, then (with matplotlib) plots true RMS error against time, Cycles'
+# sample counts as one line, radbake's targets and presets as points and its convergence curve
+# as another line.
 #   /usr/bin/python3 tests/bench/plot_peer.py peer.csv curve.csv out.png
 import csv
 import statistics
 import sys
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
-
 runs_path, curve_path, out_path = sys.argv[1:4]
 rows = list(csv.DictReader(open(runs_path)))
 configs = list(dict.fromkeys((r["baker"], r["config"]) for r in rows))
-median = {}
+median, runs = {}, {}
 for key in configs:
     mine = [r for r in rows if (r["baker"], r["config"]) == key]
+    runs[key] = len(mine)
     median[key] = (statistics.median(float(r["seconds"]) for r in mine), statistics.median(float(r["rms"]) for r in mine))
+print("| baker | settings | runs | median time (s) | RMS error |\n|---|---|---|---|---|")
+for (baker, config), (t, e) in median.items():
+    print(f"| {baker} | {config} | {runs[(baker, config)]} | {t:.1f} | {100 * e:.2f}% |")
+
+try:
+    import matplotlib
+except ImportError:
+    sys.exit(0)  # the table is printed; the plot needs python3-matplotlib
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
 
 fig, ax = plt.subplots(figsize=(7, 4.5))
 cycles = sorted((median[k] + (k[1],) for k in configs if k[0] == "cycles"), key=lambda v: v[0])

@@ -63,17 +63,6 @@ for spp in $LONG_SAMPLES; do run_cycles "$spp" 101; done
 echo "label,iteration,seconds,residual,chart_residual,rms,rms_with_tail" > "$curve"
 "$converge" "$scene" --reference "$reference" --csv "$curve" --label target0.02 --step 1.3 --set quality.target_error=0.02 >/dev/null
 
-# Medians per configuration, the table docs/performance.md quotes.
-python3 - "$csv" <<'EOF'
-import csv, statistics, sys
-rows = list(csv.DictReader(open(sys.argv[1])))
-keys = list(dict.fromkeys((r["baker"], r["config"]) for r in rows))
-print("| baker | settings | runs | median time (s) | RMS error |\n|---|---|---|---|---|")
-for baker, config in keys:
-    mine = [r for r in rows if (r["baker"], r["config"]) == (baker, config)]
-    print(f"| {baker} | {config} | {len(mine)} | {statistics.median(float(r['seconds']) for r in mine):.1f} | "
-          f"{100 * statistics.median(float(r['rms']) for r in mine):.2f}% |")
-EOF
-if /usr/bin/python3 -c "import matplotlib" 2>/dev/null; then
-  /usr/bin/python3 tests/bench/plot_peer.py "$csv" "$curve" docs/performance/peer_cornell.png
-fi
+# Medians per configuration (the table docs/performance.md quotes) and, with python3-matplotlib,
+# the plot.
+/usr/bin/python3 tests/bench/plot_peer.py "$csv" "$curve" docs/performance/peer_cornell.png
