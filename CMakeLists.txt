@@ -22,10 +22,9 @@ find_package(Threads REQUIRED)
 find_package(OpenMP REQUIRED)
 find_package(TinyGLTF REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
-# OpenImageIO via pkg-config: Debian's CMake config names /usr/include/opencv4, which only
-# exists with libopencv-dev installed.
-find_package(PkgConfig REQUIRED)
-pkg_check_modules(OpenImageIO REQUIRED IMPORTED_TARGET OpenImageIO)
+# The lightmaps' files: OpenEXR and libpng (server/common/image_io.h says why not OpenImageIO).
+find_package(OpenEXR 3 REQUIRED)
+find_package(PNG REQUIRED)
 find_package(embree 3 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Vulkan REQUIRED)

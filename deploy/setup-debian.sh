@@ -8,7 +8,7 @@ packages=(
   libvulkan-dev mesa-vulkan-drivers vulkan-validationlayers vulkan-tools
   glslang-tools glslang-dev
   libtinygltf-dev nlohmann-json3-dev
-  libopenimageio-dev openimageio-tools
+  libopenexr-dev libpng-dev openimageio-tools
   libboost-all-dev
   libembree-dev
   libgtest-dev libgmock-dev libbenchmark-dev

@@ -1,6 +1,8 @@
-# Shared by the engine and the service: files that appear whole or not at all.
-add_library(radbake_common STATIC common/atomic_file.cpp)
+# Shared by the engine, the service and the tests: files that appear whole or not at all, and
+# the lightmaps' image formats.
+add_library(radbake_common STATIC common/atomic_file.cpp common/image_io.cpp)
 target_include_directories(radbake_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/common)
+target_link_libraries(radbake_common PRIVATE OpenEXR::OpenEXR PNG::PNG)
 
 add_library(radbake_engine STATIC
   engine/atlas.cpp
@@ -38,7 +40,7 @@ target_link_libraries(radbake_engine
   PUBLIC nlohmann_json::nlohmann_json radbake_common
   # Private: the engine's callers (the service, the command, the benches) see bake_session.h,
   # never a GPU context, and compile without Vulkan.
-  PRIVATE radbake_gpu radbake_shader_headers TinyGLTF::TinyGLTF PkgConfig::OpenImageIO embree OpenMP::OpenMP_CXX Threads::Threads)
+  PRIVATE radbake_gpu radbake_shader_headers TinyGLTF::TinyGLTF embree OpenMP::OpenMP_CXX Threads::Threads)
 
 add_executable(radbake-server main.cpp)
 target_link_libraries(radbake-server PRIVATE radbake_engine CLI11::CLI11)

@@ -18,9 +18,10 @@ add_executable(radbake_unit_tests
   unit/effects_test.cpp
   unit/stop_test.cpp
   unit/checkpoint_test.cpp
+  unit/image_io_test.cpp
 )
 target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_engine radbake_gpu radbake_shader_headers radbake_service GTest::gtest_main
-  PkgConfig::OpenImageIO)
+  PNG::PNG)
 target_compile_definitions(radbake_unit_tests PRIVATE RADBAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>" RADBAKE_ARTIFACT_DIR="${CMAKE_BINARY_DIR}/test-artifacts")
 add_dependencies(radbake_unit_tests radbake-server)
@@ -36,7 +37,7 @@ target_compile_definitions(radbake_daemon_support PRIVATE
   RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>" RADBAKE_CLIENT_BINARY="$<TARGET_FILE:radbake>")
 
 add_executable(radbake_service_tests integration/service_test.cpp)
-target_link_libraries(radbake_service_tests PRIVATE radbake_daemon_support radbake_test_support radbake_proto radbake_service GTest::gtest_main PkgConfig::OpenImageIO)
+target_link_libraries(radbake_service_tests PRIVATE radbake_daemon_support radbake_test_support radbake_proto radbake_service GTest::gtest_main)
 target_compile_definitions(radbake_service_tests PRIVATE RADBAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>")
 add_dependencies(radbake_service_tests radbake-server radbake)

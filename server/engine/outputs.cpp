@@ -8,30 +8,16 @@
 #include <cstring>
 #include <sstream>
 
-#include <OpenImageIO/filesystem.h>
-#include <OpenImageIO/imageio.h>
 #include <tiny_gltf.h>
 
 #include "atomic_file.h"
 #include "bake.h"
+#include "image_io.h"
 
 namespace radbake {
 namespace {
 
 namespace fs = std::filesystem;
-
-void write_image(const fs::path& path, int width, int height, int channels, OIIO::TypeDesc type, const void* pixels) {
-  const fs::path tmp = temporary_path_for(path);
-  auto out = OIIO::ImageOutput::create(tmp.string());
-  if (!out) throw std::runtime_error(path.string() + ": " + OIIO::geterror());
-  OIIO::ImageSpec spec(width, height, channels, type);
-  spec.channelnames = {"R", "G", "B", "A"};
-  spec.alpha_channel = 3;
-  if (type == OIIO::TypeDesc::FLOAT) spec.attribute("compression", "zip");
-  if (!out->open(tmp.string(), spec) || !out->write_image(type, pixels) || !out->close())
-    throw std::runtime_error(path.string() + ": " + out->geterror());
-  commit_file(tmp, path);
-}
 
 std::uint8_t encode_srgb(double linear) {
   linear = std::clamp(linear, 0.0, 1.0);
@@ -62,21 +48,6 @@ std::vector<std::uint8_t> tonemap(const std::vector<float>& rgba, float* exposur
     out[p * 4 + 3] = rgba[p * 4 + 3] > 0 ? 255 : 0;
   }
   return out;
-}
-
-// PNG bytes in memory (previews, the lightmap embedded in scene.glb).
-std::string encode_png(int width, int height, const std::vector<std::uint8_t>& rgba8) {
-  std::vector<unsigned char> bytes;
-  OIIO::Filesystem::IOVecOutput proxy(bytes);
-  auto out = OIIO::ImageOutput::create("image.png");
-  if (!out) throw std::runtime_error("PNG encoder: " + OIIO::geterror());
-  OIIO::ImageSpec spec(width, height, 4, OIIO::TypeDesc::UINT8);
-  spec.alpha_channel = 3;
-  void* proxy_ptr = &proxy;
-  spec.attribute("oiio:ioproxy", OIIO::TypeDesc::PTR, &proxy_ptr);
-  if (!out->open("image.png", spec) || !out->write_image(OIIO::TypeDesc::UINT8, rgba8.data()) || !out->close())
-    throw std::runtime_error("PNG encoder: " + out->geterror());
-  return std::string(bytes.begin(), bytes.end());
 }
 
 // The lightmap a viewer applies: irradiance H scaled by 1/intensity into [0, 1] (the 99.9th
@@ -125,7 +96,7 @@ std::string lightmap_png(const Elements& elements, const std::vector<float>& irr
     for (int c = 0; c < 3; ++c) rgba8[p * 4 + c] = encode_srgb(dilated[p * 4 + c] / scale);
     rgba8[p * 4 + 3] = 255;  // opaque: a viewer's filtering must not blend towards transparent black
   }
-  return encode_png(elements.atlas_resolution, elements.atlas_resolution, rgba8);
+  return image::encode_png(elements.atlas_resolution, elements.atlas_resolution, rgba8.data());
 }
 
 template <typename T>
@@ -289,12 +260,10 @@ PreviewImage encode_preview(int atlas_resolution, const std::vector<std::uint32_
       rgba[p * 4 + 3] = 1;
     }
   if (encoding == PreviewEncoding::png) {
-    image.bytes = encode_png(image.width, image.height, tonemap(rgba, &image.exposure));
+    image.bytes = image::encode_png(image.width, image.height, tonemap(rgba, &image.exposure).data());
   } else {
-    image.bytes.resize(pixels * 4 * 2);
-    if (!OIIO::convert_pixel_values(OIIO::TypeDesc::FLOAT, rgba.data(), OIIO::TypeDesc::HALF, image.bytes.data(),
-                                    static_cast<int>(pixels * 4)))
-      throw std::runtime_error("preview: half-float conversion failed");
+    const std::vector<std::uint16_t> half = image::to_half(rgba);
+    image.bytes.assign(reinterpret_cast<const char*>(half.data()), half.size() * sizeof(std::uint16_t));
   }
   return image;
 }
@@ -306,10 +275,9 @@ void write_outputs(const BakeResult& result, const fs::path& dir) {
   const int res = result.elements.atlas_resolution;
   const std::vector<float> irradiance = atlas_image(result.elements, result.solution.irradiance);
   const std::vector<float> radiosity = atlas_image(result.elements, result.solution.radiosity);
-  write_image(dir / result_file::irradiance, res, res, 4, OIIO::TypeDesc::FLOAT, irradiance.data());
-  write_image(dir / result_file::radiosity, res, res, 4, OIIO::TypeDesc::FLOAT, radiosity.data());
-  const std::vector<std::uint8_t> preview = tonemap(radiosity);
-  write_image(dir / result_file::preview, res, res, 4, OIIO::TypeDesc::UINT8, preview.data());
+  write_file_atomically(dir / result_file::irradiance, image::encode_exr(res, res, irradiance.data()));
+  write_file_atomically(dir / result_file::radiosity, image::encode_exr(res, res, radiosity.data()));
+  write_file_atomically(dir / result_file::preview, image::encode_png(res, res, tonemap(radiosity).data()));
   write_file_atomically(dir / result_file::scene, baked_scene_glb(result, irradiance));
   write_file_atomically(dir / result_file::report, make_report(result).dump(2) + "\n");
 }

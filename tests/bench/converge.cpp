@@ -16,23 +16,17 @@
 #include <memory>
 
 #include <CLI/CLI.hpp>
-#include <OpenImageIO/imageio.h>
-
 #include "bake.h"
+#include "image_io.h"
 
 namespace {
 
 // RGBA float texels of an EXR, row by row.
 std::vector<float> read_exr(const std::string& path, int& resolution) {
-  auto in = OIIO::ImageInput::open(path);
-  if (!in) throw std::runtime_error(path + ": " + OIIO::geterror());
-  const OIIO::ImageSpec& spec = in->spec();
-  if (spec.width != spec.height || spec.nchannels < 3) throw std::runtime_error(path + ": not a square RGB(A) lightmap");
-  resolution = spec.width;
-  std::vector<float> pixels(static_cast<std::size_t>(spec.width) * spec.height * 4, 0.0f);
-  if (!in->read_image(0, 0, 0, std::min(spec.nchannels, 4), OIIO::TypeDesc::FLOAT, pixels.data(), 4 * sizeof(float)))
-    throw std::runtime_error(path + ": " + in->geterror());
-  return pixels;
+  radbake::image::RgbaImage exr = radbake::image::read_exr(path);
+  if (exr.width != exr.height) throw std::runtime_error(path + ": not a square lightmap");
+  resolution = exr.width;
+  return std::move(exr.pixels);
 }
 
 // Relative RMS of the channel-summed irradiance (area-weighted), the measure of docs/accuracy.md.

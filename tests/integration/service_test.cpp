@@ -9,10 +9,9 @@
 #include <arpa/inet.h>
 #include <unistd.h>
 
-// protobuf's headers first: OpenImageIO's leave bswap_32 undeclared for them.
+#include "image_io.h"
 #include "wire.h"
 
-#include <OpenImageIO/imageio.h>
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -110,13 +109,9 @@ std::int64_t epoch_ms(const std::string& rfc3339) {
 }
 
 std::vector<float> read_exr(const fs::path& path, int* resolution) {
-  auto in = OIIO::ImageInput::open(path.string());
-  if (!in) throw std::runtime_error(path.string() + ": " + OIIO::geterror());
-  const OIIO::ImageSpec& spec = in->spec();
-  *resolution = spec.width;
-  std::vector<float> pixels(static_cast<std::size_t>(spec.width) * spec.height * spec.nchannels);
-  in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, pixels.data());
-  return pixels;
+  image::RgbaImage exr = image::read_exr(path);
+  *resolution = exr.width;
+  return std::move(exr.pixels);
 }
 
 class ServiceTest : public ::testing::Test {

@@ -6,10 +6,10 @@
 #include <filesystem>
 #include <fstream>
 
-#include <OpenImageIO/imageio.h>
 #include <nlohmann/json.hpp>
 
 #include "bake_helpers.h"
+#include "image_io.h"
 
 namespace radbake::test {
 namespace {
@@ -80,13 +80,11 @@ TEST(CornellBox, BakeCommandWritesItsOutputs) {
   EXPECT_EQ(report["history"].back()["iteration"], report["iterations"]);
 
   // The EXR has float RGBA; alpha marks covered texels; covered texel count matches the report.
-  auto in = OIIO::ImageInput::open((out / "irradiance.exr").string());
-  ASSERT_TRUE(in);
-  const OIIO::ImageSpec& spec = in->spec();
-  EXPECT_EQ(spec.width, 32);
-  EXPECT_EQ(spec.nchannels, 4);
-  std::vector<float> pixels(static_cast<std::size_t>(spec.width) * spec.height * 4);
-  ASSERT_TRUE(in->read_image(0, 0, 0, 4, OIIO::TypeDesc::FLOAT, pixels.data()));
+  const image::RgbaImage exr = image::read_exr(out / "irradiance.exr");
+  EXPECT_EQ(exr.width, 32);
+  EXPECT_EQ(exr.height, 32);
+  EXPECT_TRUE(exr.has_alpha);
+  const std::vector<float>& pixels = exr.pixels;
   int covered = 0;
   for (std::size_t p = 0; p < pixels.size() / 4; ++p) {
     if (pixels[p * 4 + 3] > 0) ++covered;

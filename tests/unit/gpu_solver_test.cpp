@@ -9,10 +9,10 @@
 
 #include <unistd.h>
 
-#include <OpenImageIO/imageio.h>
-
+#include "atomic_file.h"
 #include "gpu_solver.h"
 #include "gpu_support.h"
+#include "image_io.h"
 
 namespace radbake::test {
 namespace {
@@ -49,11 +49,7 @@ void write_difference_images(const std::string& name, const BakeResult& a, const
   const auto write = [&](const std::string& file, const std::vector<double>& values) {
     const std::vector<float> pixels = atlas_image(a.elements, values);
     const int res = a.elements.atlas_resolution;
-    auto out = OIIO::ImageOutput::create(file);
-    ASSERT_TRUE(out);
-    out->open((dir / file).string(), OIIO::ImageSpec(res, res, 4, OIIO::TypeDesc::FLOAT));
-    out->write_image(OIIO::TypeDesc::FLOAT, pixels.data());
-    out->close();
+    write_file_atomically(dir / file, image::encode_exr(res, res, pixels.data()));
   };
   write(name + "_reference.exr", a.solution.irradiance);
   write(name + "_vulkan.exr", b.solution.irradiance);

@@ -1,0 +1,34 @@
+// Lightmap image files: float RGBA EXR (OpenEXR) and 8-bit RGBA PNG (libpng), encoded in
+// memory so every file goes through write_file_atomically (atomic_file.h) like the other
+// results. Two small libraries instead of OpenImageIO, whose ~250 shared libraries cost every
+// process 0.3 s of dynamic linking before main() (docs/performance.md "Start-up").
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace radbake::image {
+
+// Pixels row by row, top row first, four floats (R, G, B, A) each.
+struct RgbaImage {
+  int width = 0, height = 0;
+  std::vector<float> pixels;
+  bool has_alpha = false;  // the file had an A channel (else A reads 0)
+};
+
+// An EXR with four FLOAT channels R, G, B, A, ZIP-compressed. Throws std::runtime_error.
+std::string encode_exr(int width, int height, const float* rgba);
+
+// Reads an EXR's R, G, B and A (any pixel type, converted to float; a missing channel reads 0).
+// Throws std::runtime_error naming the file and what is wrong with it.
+RgbaImage read_exr(const std::filesystem::path& path);
+
+// An 8-bit RGBA PNG (straight alpha, values written as given). Throws std::runtime_error.
+std::string encode_png(int width, int height, const std::uint8_t* rgba8);
+
+// IEEE half floats, round to nearest even.
+std::vector<std::uint16_t> to_half(const std::vector<float>& values);
+
+}  // namespace radbake::image
