@@ -182,6 +182,7 @@ nlohmann::json make_report(const BakeResult& r) {
        {{"target", r.settings.quality_target_error},
         {"estimate", estimate.estimate},
         {"floor", estimate.floor},
+        {"floor_terms", {{"maps", estimate.maps}, {"emitters", estimate.emitters}, {"patches", estimate.patches}}},
         {"residual_term", estimate.residual_term},
         {"model", describe_error_model(r.settings)}}},
       {"conservation",

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <optional>
 #include <vector>
 
 #include "settings.h"
@@ -10,9 +11,24 @@
 
 namespace radbake {
 
-ErrorEstimate estimate_error(int patch_size, int atlas_resolution, double measure, double gain) {
+ErrorFloorInputs floor_inputs(const Settings& settings, int atlas_resolution) {
+  const int full = settings.gpu_visibility_resolution;
+  return {.patch_size = settings.solver_patch_size,
+          .emitter_patch_size = settings.solver_emitter_patch_size > 0 ? settings.solver_emitter_patch_size : settings.solver_patch_size,
+          .atlas_resolution = atlas_resolution,
+          .map_resolution = full,
+          .map_min_resolution = settings.gpu_visibility_min_resolution > 0 ? std::min(settings.gpu_visibility_min_resolution, full) : full};
+}
+
+ErrorEstimate estimate_error(const ErrorFloorInputs& in, double measure, double gain) {
   ErrorEstimate e;
-  e.floor = ErrorModel::kFloorPerPatchTexel * patch_size / std::max(atlas_resolution, 1);
+  const double res = std::max(in.atlas_resolution, 1);
+  // m, the maps' mean side: the geometric mean of the full side and the smallest.
+  const double m = std::sqrt(std::max(1.0, double(in.map_resolution) * std::max(in.map_min_resolution, 1)));
+  e.maps = ErrorModel::kFloorPerSqrtMapPixel / std::sqrt(m);
+  e.emitters = ErrorModel::kFloorPerEmitterTexel * in.emitter_patch_size / res;
+  e.patches = ErrorModel::kFloorPerPatchTexel * in.patch_size / res;
+  e.floor = std::sqrt(e.maps * e.maps + e.emitters * e.emitters + e.patches * e.patches);
   e.residual_term = gain * std::max(measure, 0.0);
   e.estimate = std::hypot(e.floor, e.residual_term);
   return e;
@@ -21,16 +37,19 @@ ErrorEstimate estimate_error(int patch_size, int atlas_resolution, double measur
 ErrorEstimate estimate_error(const Settings& settings, int atlas_resolution, const Solution& solution) {
   const bool by_charts = settings.solver_stop_chart_residual > 0 && solution.chart_residual >= 0;
   const bool tail = settings.solver_extrapolate && !solution.tail.empty();
-  return estimate_error(settings.solver_patch_size, atlas_resolution, by_charts ? solution.chart_residual : solution.last.residual,
+  return estimate_error(floor_inputs(settings, atlas_resolution), by_charts ? solution.chart_residual : solution.last.residual,
                         ErrorModel::gain(by_charts, tail));
 }
 
 std::string describe_error_model(const Settings& settings) {
   const bool by_charts = settings.solver_stop_chart_residual > 0;
-  char text[256];
-  std::snprintf(text, sizeof text, "sqrt((k r)^2 + (c p / resolution)^2), c = %g, r the %s, k = %g%s (docs/accuracy.md)",
-                ErrorModel::kFloorPerPatchTexel, by_charts ? "chart residual" : "residual",
-                ErrorModel::gain(by_charts, settings.solver_extrapolate), settings.solver_extrapolate ? " with the extrapolated tail" : "");
+  char text[320];
+  std::snprintf(text, sizeof text,
+                "sqrt(c_m^2 / m + (c_e q / resolution)^2 + (c p / resolution)^2 + (k r)^2), c_m = %g, c_e = %g, c = %g, "
+                "m the maps' mean side, q the emitters' patch size, p the patch size, r the %s, k = %g%s (docs/accuracy.md)",
+                ErrorModel::kFloorPerSqrtMapPixel, ErrorModel::kFloorPerEmitterTexel, ErrorModel::kFloorPerPatchTexel,
+                by_charts ? "chart residual" : "residual", ErrorModel::gain(by_charts, settings.solver_extrapolate),
+                settings.solver_extrapolate ? " with the extrapolated tail" : "");
   return text;
 }
 
@@ -39,24 +58,6 @@ std::string apply_target_error(Settings& settings, const std::vector<std::string
   if (!(target > 0)) return "";
   const auto given = [&](const char* key) { return std::find(explicit_keys.begin(), explicit_keys.end(), key) != explicit_keys.end(); };
   const int res = settings.lightmap_resolution;
-  if (!given("solver.patch_size")) {
-    int patch = 1;
-    while (patch < 8 && estimate_error(patch * 2, res, 0, 0).floor <= target / std::sqrt(2.0)) patch *= 2;
-    settings.solver_patch_size = patch;
-  }
-  const double floor = estimate_error(settings.solver_patch_size, res, 0, 0).floor;
-  if (!given("solver.extrapolate") && !settings.solver_ambient) settings.solver_extrapolate = true;
-  // What the target leaves for the residual term; at least a tenth of the target when the floor
-  // alone exceeds it, so an unreachable target still stops.
-  const double left = std::sqrt(std::max(target * target - floor * floor, 0.01 * target * target));
-  if (given("solver.stop_residual")) {
-    settings.solver_stop_chart_residual = 0;
-  } else if (!given("solver.stop_chart_residual")) {
-    settings.solver_stop_chart_residual =
-        std::min(left / ErrorModel::gain(true, settings.solver_extrapolate), ErrorModel::kLargestChartResidualStop);
-  } else if (settings.solver_stop_chart_residual <= 0) {  // the job turned the chart stop off
-    settings.solver_stop_residual = left / ErrorModel::gain(false, settings.solver_extrapolate);
-  }
   if (!given("gpu.visibility_resolution")) settings.gpu_visibility_resolution = target < 0.02 ? 512 : 256;
   // Dim shots on half-side maps: on the Cornell box 0.3 points of error for 40% less time at
   // 2 and 5% (docs/performance.md "Maps sized by their shot's power"). Not the default outside
@@ -64,13 +65,68 @@ std::string apply_target_error(Settings& settings, const std::vector<std::string
   if (!given("gpu.visibility_min_resolution"))
     settings.gpu_visibility_min_resolution = std::max(settings.gpu_visibility_resolution / 2, std::min(64, settings.gpu_visibility_resolution));
   if (!given("solver.subdisks")) settings.solver_subdisks = 2;
-  if (floor <= target) return "";
-  char text[256];
-  std::snprintf(text, sizeof text,
-                "quality.target_error %.3g is below the error floor %.3g of %d x %d texel shooters at lightmap.resolution %d; "
-                "raise lightmap.resolution to at least %d to reach it",
-                target, floor, settings.solver_patch_size, settings.solver_patch_size, res,
-                static_cast<int>(std::ceil(ErrorModel::kFloorPerPatchTexel * settings.solver_patch_size / target)));
+  if (!given("solver.extrapolate") && !settings.solver_ambient) settings.solver_extrapolate = true;
+  const double gain = ErrorModel::gain(true, settings.solver_extrapolate);
+
+  // The cheapest pair of patch sizes whose floor leaves the residual term some of the target.
+  // With neither reaching it, the finest: it stops at the floor and warns.
+  const std::vector<int> sizes = {1, 2, 4, 8};
+  const std::vector<int> patches = given("solver.patch_size") ? std::vector<int>{settings.solver_patch_size} : sizes;
+  const bool emitters_given = given("solver.emitter_patch_size");
+  const std::vector<int> emitter_patches = emitters_given ? std::vector<int>{settings.solver_emitter_patch_size} : sizes;
+  const auto inputs = [&](int p, int q) {
+    ErrorFloorInputs in = floor_inputs(settings, res);
+    in.patch_size = p;
+    in.emitter_patch_size = q > 0 ? q : p;
+    return in;
+  };
+  double best_cost = 0;
+  std::optional<ErrorFloorInputs> chosen;
+  for (int p : patches)
+    for (int q : emitter_patches) {
+      if (!emitters_given && q > p) continue;
+      const ErrorFloorInputs in = inputs(p, q);
+      const double floor = estimate_error(in, 0, 0).floor;
+      if (!(floor <= 0.95 * target)) continue;
+      const double r = std::min(std::sqrt(target * target - floor * floor) / gain, ErrorModel::kLargestChartResidualStop);
+      const double cost = (1.0 / (p * p) + 0.01 / (in.emitter_patch_size * in.emitter_patch_size)) * (1 + std::log(1 / r));
+      if (!chosen || cost < best_cost) best_cost = cost, chosen = in;
+    }
+  if (!chosen) chosen = inputs(patches.front(), emitter_patches.front());
+  settings.solver_patch_size = chosen->patch_size;
+  // Emitters at the patch size keep the patches of plain bakes (0: no level of their own).
+  if (!emitters_given) settings.solver_emitter_patch_size = chosen->emitter_patch_size == chosen->patch_size ? 0 : chosen->emitter_patch_size;
+  const ErrorEstimate floor = estimate_error(*chosen, 0, 0);
+  // What the target leaves for the residual term; at least a tenth of the target when the floor
+  // alone exceeds it, so an unreachable target still stops.
+  const double left = std::sqrt(std::max(target * target - floor.floor * floor.floor, 0.01 * target * target));
+  if (given("solver.stop_residual")) {
+    settings.solver_stop_chart_residual = 0;
+  } else if (!given("solver.stop_chart_residual")) {
+    settings.solver_stop_chart_residual = std::min(left / gain, ErrorModel::kLargestChartResidualStop);
+  } else if (settings.solver_stop_chart_residual <= 0) {  // the job turned the chart stop off
+    settings.solver_stop_residual = left / ErrorModel::gain(false, settings.solver_extrapolate);
+  }
+  if (floor.floor <= target) return "";
+  // Which term stands in the way: the patches' fall with the atlas resolution, the maps' with
+  // their side.
+  char text[400];
+  const double patches_term = std::hypot(ErrorModel::kFloorPerEmitterTexel * chosen->emitter_patch_size,
+                                         ErrorModel::kFloorPerPatchTexel * chosen->patch_size);  // times 1 / res
+  // The patches' terms at the resolution that would leave room for them, unless the maps' term
+  // alone takes most of the target.
+  if (floor.maps < 0.7 * target) {
+    std::snprintf(text, sizeof text,
+                  "quality.target_error %.3g is below the error floor %.3g of %d x %d patch shooters at lightmap.resolution %d "
+                  "with %d-pixel visibility maps; raise lightmap.resolution to at least %d to reach it",
+                  target, floor.floor, chosen->patch_size, chosen->patch_size, res, chosen->map_resolution,
+                  static_cast<int>(std::ceil(patches_term / std::sqrt(target * target - floor.maps * floor.maps))));
+  } else {
+    std::snprintf(text, sizeof text,
+                  "quality.target_error %.3g is below the error floor %.3g of %d-pixel visibility maps (%.3g) at lightmap.resolution %d; "
+                  "raise gpu.visibility_resolution and gpu.visibility_min_resolution to reach it",
+                  target, floor.floor, chosen->map_resolution, floor.maps, res);
+  }
   return text;
 }
 

@@ -226,7 +226,7 @@ struct GpuSolver::Impl {
     shot_scale = std::make_unique<gpu::ShotScalePass>(context, shooters, *receivers, *visibility, buffers.triangle_two_sided, map_layers(),
                                                       settings.solver_normalize_shots);
     shot_apply = std::make_unique<gpu::ShotApplyPass>(context, shooters, buffers, element_count, *receivers, *shot_scale);
-    if (settings.solver_patch_size > 1) {
+    if (settings.solver_patch_size > 1 || settings.solver_emitter_patch_size > 1) {
       build_patches();
       patch_power = std::make_unique<gpu::PatchPowerPass>(context, buffers.unshot, buffers.area, patch_first, patch_members, memory);
       selection = std::make_unique<gpu::UnshotPowerPass>(context, patch_power->patch_power(), patch_power->unit_area(),
@@ -243,12 +243,18 @@ struct GpuSolver::Impl {
   }
 
   // Patches: the texels of one chart (and one sidedness) inside an aligned p x p atlas block.
+  // With solver.emitter_patch_size set apart from p, emitting texels form their own patches of
+  // that size: their first shots are the direct light, most of the irradiance, and a coarse
+  // emitter patch is most of a coarse bake's error floor (docs/accuracy.md "Target error").
   void build_patches() {
     const std::uint32_t p = static_cast<std::uint32_t>(settings.solver_patch_size), res = elements.atlas_resolution;
-    std::map<std::tuple<std::uint32_t, std::uint32_t, std::uint32_t>, std::vector<std::uint32_t>> groups;
+    const std::uint32_t emitter_p = settings.solver_emitter_patch_size > 0 ? static_cast<std::uint32_t>(settings.solver_emitter_patch_size) : p;
+    std::map<std::tuple<bool, std::uint32_t, std::uint32_t, std::uint32_t>, std::vector<std::uint32_t>> groups;
     for (std::uint32_t i = 0; i < element_count; ++i) {
-      const std::uint32_t block = (elements.texel[i] / res / p) * ((res + p - 1) / p) + elements.texel[i] % res / p;
-      groups[{block, elements.chart[i], elements.two_sided[i]}].push_back(i);
+      const bool own_level = emitter_p != p && channel_sum(elements.emission(i)) > 0;
+      const std::uint32_t q = own_level ? emitter_p : p;
+      const std::uint32_t block = (elements.texel[i] / res / q) * ((res + q - 1) / q) + elements.texel[i] % res / q;
+      groups[{own_level, block, elements.chart[i], elements.two_sided[i]}].push_back(i);
     }
     patch_first.push_back(0);
     for (const auto& [key, members] : groups) {

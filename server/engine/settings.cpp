@@ -123,6 +123,7 @@ const std::vector<Field>& fields() {
       number_field("solver.checkpoint_s", &Settings::solver_checkpoint_s, 0.0, 1e7),
       number_field("solver.subdisks", &Settings::solver_subdisks, 1, 16),
       number_field("solver.patch_size", &Settings::solver_patch_size, 1, 64),
+      number_field("solver.emitter_patch_size", &Settings::solver_emitter_patch_size, 0, 64),
       number_field("quality.target_error", &Settings::quality_target_error, 0.0, 1.0),
       switch_field("solver.ambient", &Settings::solver_ambient),
       switch_field("solver.extrapolate", &Settings::solver_extrapolate),

@@ -50,6 +50,7 @@ struct Settings {
   double solver_checkpoint_s = 30;       // a daemon's bake saves a checkpoint this often (s); 0 = only at a drain
   int solver_subdisks = 2;               // shooter split into m x m sub-disks
   int solver_patch_size = 1;             // shooters are aligned p x p texel blocks
+  int solver_emitter_patch_size = 0;     // emitting texels' blocks (vulkan); 0: solver_patch_size
   bool solver_ambient = false;           // add Cohen et al.'s ambient term for the unshot power (closed scenes)
   bool solver_extrapolate = false;       // add the extrapolated tail of light still unshot (TailEstimator, solver.h)
   bool solver_normalize_shots = true;    // no shot delivers more than the geometry it sees (docs/gpu.md)

@@ -213,6 +213,30 @@ TEST_F(GpuSolverTest, DimShotsOnSmallerMapsKeepTheAnswer) {
   EXPECT_NEAR(under(c) / under(a), 1, 0.01);  // measured 0.9977
 }
 
+TEST_F(GpuSolverTest, FinerEmitterPatchesBringTheDirectLightBack) {
+  // Coarse patches are most wrong where they shoot the direct light: the lamp's 8 x 8 patches
+  // light the room as a few large squares. With solver.emitter_patch_size=1 the lamp shoots
+  // texel by texel while the rest keeps its 8 x 8 patches, and the answer moves most of the way
+  // to the texel-by-texel bake at the cost of the lamp's own texels.
+  const Scene scene = load_scene_file(cornell_box_path());
+  const std::vector<std::string> common = {"lightmap.resolution=48", "solver.stop_residual=1e-2"};
+  const auto run = [&](std::vector<std::string> extra) {
+    extra.insert(extra.end(), common.begin(), common.end());
+    return bake(scene, parse_settings(extra), {}, &validated_context());
+  };
+  const BakeResult texels = run({"solver.patch_size=1"});
+  const BakeResult coarse = run({"solver.patch_size=8"});
+  const BakeResult fine_lamp = run({"solver.patch_size=8", "solver.emitter_patch_size=1"});
+  const double coarse_error = compare(texels, coarse).relative_rms, fine_lamp_error = compare(texels, fine_lamp).relative_rms;
+  RecordProperty("coarse_rms", std::to_string(coarse_error));
+  RecordProperty("fine_lamp_rms", std::to_string(fine_lamp_error));
+  EXPECT_LT(fine_lamp_error, 0.7 * coarse_error) << "coarse " << coarse_error << ", fine lamp " << fine_lamp_error;
+  const auto absorbed_off = [&](const BakeResult& r) { return std::abs(r.solution.energy.absorbed / texels.solution.energy.absorbed - 1); };
+  // Measured: RMS 0.085 -> 0.043 from the texel bake, absorbed power 1.5% -> 0.74% off, 185 -> 231 maps (3140 texel by texel).
+  EXPECT_LT(absorbed_off(fine_lamp), absorbed_off(coarse));
+  EXPECT_LT(fine_lamp.solution.map_sides.maps, texels.solution.map_sides.maps / 4) << "the rest still shoots as patches";
+}
+
 TEST_F(GpuSolverTest, TwoSidedShootersFitBatchesOfOne) {
   // A two-sided lamp needs a map per face; with gpu.batch=1 it must still be shot, both faces.
   SceneBuilder b;

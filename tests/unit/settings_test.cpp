@@ -54,41 +54,64 @@ TEST(Settings, PresetsComeFirstAndExplicitKeysRefineThem) {
   EXPECT_TRUE(parse_settings({"solver.ambient=on"}).solver_ambient);
 }
 
-// quality.target_error (error_model.h): at 256 texels a 5% target takes 8 x 8 patches (floor
-// 0.9 * 8 / 256 = 2.8%, within 5% / sqrt 2), the tail, and stops on the chart residual where the
-// model's residual term takes what the floor leaves, sqrt(0.05^2 - 0.028^2) / 0.1.
+// quality.target_error (error_model.h): at 256 texels a 5% target takes 256-pixel maps shrinking
+// to 128, 8 x 8 patches with the lamp's texels in 4 x 4 ones, the tail, and stops on the chart
+// residual where the model's residual term takes what the floor leaves.
 TEST(Settings, TargetErrorPicksPatchesTheTailAndTheChartResidual) {
   const Settings s = parse_settings({"quality.target_error=0.05"});
   EXPECT_EQ(s.solver_patch_size, 8);
+  EXPECT_EQ(s.solver_emitter_patch_size, 4);
   EXPECT_TRUE(s.solver_extrapolate);
-  const double floor = 0.9 * 8 / 256, left = std::sqrt(0.05 * 0.05 - floor * floor);
-  EXPECT_NEAR(s.solver_stop_chart_residual, left / ErrorModel::kChartResidualGainWithTail, 1e-12);
   EXPECT_EQ(s.gpu_visibility_resolution, 256);
   EXPECT_EQ(s.gpu_visibility_min_resolution, 128) << "dim shots on half-side maps";
+  const double maps = ErrorModel::kFloorPerSqrtMapPixel / std::sqrt(std::sqrt(256.0 * 128.0));
+  const double floor = std::sqrt(maps * maps + std::pow(ErrorModel::kFloorPerEmitterTexel * 4 / 256, 2) +
+                                 std::pow(ErrorModel::kFloorPerPatchTexel * 8 / 256, 2));
+  const double left = std::sqrt(0.05 * 0.05 - floor * floor);
+  EXPECT_NEAR(s.solver_stop_chart_residual, left / ErrorModel::kChartResidualGainWithTail, 1e-12);
+  const ErrorEstimate at_stop = estimate_error(floor_inputs(s, 256), s.solver_stop_chart_residual, ErrorModel::kChartResidualGainWithTail);
+  EXPECT_NEAR(at_stop.estimate, 0.05, 1e-12) << "the stop is where the estimate meets the target";
   EXPECT_EQ(parse_settings({}).gpu_visibility_min_resolution, 0) << "outside target mode every map is full";
+  EXPECT_EQ(parse_settings({}).solver_emitter_patch_size, 0) << "outside target mode emitters share the patches";
   EXPECT_EQ(parse_settings({"quality.target_error=0.05", "gpu.visibility_min_resolution=256"}).gpu_visibility_min_resolution, 256);
   EXPECT_TRUE(s.target_error_warning.empty());
 
-  // Keys the job gives are kept: its stop residual keeps the residual stop (with the tail's gain),
-  // its tail switch too; the ambient term rules the tail out.
+  // Tighter targets keep the 8 x 8 patches as long as finer lamp patches make room: at 2% the
+  // lamp shoots 2 x 2 patches; below 2% the maps are production's (512, to 256).
+  const Settings two = parse_settings({"quality.target_error=0.02"});
+  EXPECT_EQ(two.solver_patch_size, 8);
+  EXPECT_EQ(two.solver_emitter_patch_size, 2);
+  EXPECT_EQ(parse_settings({"quality.target_error=0.015"}).gpu_visibility_resolution, 512);
+  // A loose target leaves the lamp in the patches (0) and stops no later than where the model
+  // was measured to hold.
+  const Settings loose = parse_settings({"quality.target_error=0.1"});
+  EXPECT_EQ(loose.solver_emitter_patch_size, 0);
+  EXPECT_EQ(loose.solver_stop_chart_residual, ErrorModel::kLargestChartResidualStop);
+
+  // Keys the job gives are kept: its patch sizes, its stop residual keeps the residual stop
+  // (with the tail's gain), its tail switch too; the ambient term rules the tail out.
+  const Settings patches = parse_settings({"quality.target_error=0.05", "solver.patch_size=4", "solver.emitter_patch_size=1"});
+  EXPECT_EQ(patches.solver_patch_size, 4);
+  EXPECT_EQ(patches.solver_emitter_patch_size, 1);
   const Settings residual = parse_settings({"quality.target_error=0.05", "solver.stop_residual=0.01"});
   EXPECT_EQ(residual.solver_stop_chart_residual, 0);
   EXPECT_EQ(residual.solver_stop_residual, 0.01);
   const Settings no_tail = parse_settings({"quality.target_error=0.05", "solver.extrapolate=off"});
   EXPECT_FALSE(no_tail.solver_extrapolate);
-  EXPECT_NEAR(no_tail.solver_stop_chart_residual, left / ErrorModel::kChartResidualGain, 1e-12);
+  EXPECT_GT(no_tail.solver_stop_chart_residual, 0);
+  EXPECT_LT(no_tail.solver_stop_chart_residual, s.solver_stop_chart_residual) << "without the tail the chart residual's gain is larger";
   const Settings ambient = parse_settings({"quality.target_error=0.05", "solver.ambient=on"});
   EXPECT_FALSE(ambient.solver_extrapolate);
   EXPECT_EQ(error_key("solver.extrapolate=on") + error_key("solver.ambient=on"), "(accepted)(accepted)");
   EXPECT_THROW(parse_settings({"solver.ambient=on", "solver.extrapolate=on"}), SettingsError);
 
-  // A loose target stops no later than where the model was measured to hold.
-  EXPECT_EQ(parse_settings({"quality.target_error=0.1"}).solver_stop_chart_residual, ErrorModel::kLargestChartResidualStop);
-
-  // A target below the floor of one-texel shooters warns and names the resolution that reaches it.
-  const Settings tight = parse_settings({"quality.target_error=0.001"});
+  // A target below the floor warns and names what would reach it: the atlas resolution while
+  // the patches' terms stand in the way, the maps once theirs does.
+  const Settings tight = parse_settings({"quality.target_error=0.005"});
   EXPECT_EQ(tight.solver_patch_size, 1);
-  EXPECT_NE(tight.target_error_warning.find("lightmap.resolution to at least 900"), std::string::npos) << tight.target_error_warning;
+  EXPECT_NE(tight.target_error_warning.find("gpu.visibility_resolution"), std::string::npos) << tight.target_error_warning;
+  const Settings coarse_atlas = parse_settings({"quality.target_error=0.03", "lightmap.resolution=16"});
+  EXPECT_NE(coarse_atlas.target_error_warning.find("raise lightmap.resolution to at least"), std::string::npos) << coarse_atlas.target_error_warning;
 }
 
 TEST(Settings, EveryKeyIsDocumented) {
