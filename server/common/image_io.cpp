@@ -70,6 +70,10 @@ std::string encode_png(int width, int height, const std::uint8_t* rgba8) {
   png.width = static_cast<png_uint_32>(width);
   png.height = static_cast<png_uint_32>(height);
   png.format = PNG_FORMAT_RGBA;
+  // zlib's fast setting: 50 ms less per bake on the Cornell box (preview.png and scene.glb's
+  // lightmap), for files about a third larger (23.7 -> 32.4 KB for its preview). The PNGs are
+  // previews and an engine's 8-bit copy; the lightmaps of record are the EXRs.
+  png.flags |= PNG_IMAGE_FLAG_FAST;
   png_alloc_size_t size = 0;
   // The first call measures, the second writes.
   if (!png_image_write_to_memory(&png, nullptr, &size, 0, rgba8, 0, nullptr))

@@ -25,7 +25,8 @@ std::string encode_exr(int width, int height, const float* rgba);
 // Throws std::runtime_error naming the file and what is wrong with it.
 RgbaImage read_exr(const std::filesystem::path& path);
 
-// An 8-bit RGBA PNG (straight alpha, values written as given). Throws std::runtime_error.
+// An 8-bit RGBA PNG (straight alpha, values written as given), compressed for speed. Throws
+// std::runtime_error.
 std::string encode_png(int width, int height, const std::uint8_t* rgba8);
 
 // IEEE half floats, round to nearest even.
