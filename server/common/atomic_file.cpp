@@ -14,9 +14,9 @@ FileWriteError::FileWriteError(fs::path path, int error)
 
 bool FileWriteError::disk_full() const { return error_ == ENOSPC || error_ == EDQUOT || error_ == EFBIG; }
 
-fs::path temporary_path_for(const fs::path& path) { return path.parent_path() / (".tmp-" + path.filename().string()); }
-
 namespace {
+
+fs::path temporary_path_for(const fs::path& path) { return path.parent_path() / (".tmp-" + path.filename().string()); }
 
 [[noreturn]] void give_up(const fs::path& temporary, const fs::path& path, int error) {
   ::unlink(temporary.c_str());
@@ -51,12 +51,6 @@ void write_file_atomically(const fs::path& path, std::string_view bytes) {
     written += static_cast<std::size_t>(n);
   }
   finish(fd, tmp, path);
-}
-
-void commit_file(const fs::path& temporary, const fs::path& path) {
-  const int fd = ::open(temporary.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) give_up(temporary, path, errno);
-  finish(fd, temporary, path);
 }
 
 void fsync_directory(const fs::path& directory) noexcept {

@@ -23,16 +23,9 @@ class FileWriteError : public std::runtime_error {
   int error_;
 };
 
-// The temporary name write_file_atomically uses for `path`: ".tmp-NAME" beside it (the
-// extension stays last, so a library that picks a format by it still can).
-std::filesystem::path temporary_path_for(const std::filesystem::path& path);
-
-// Writes `bytes` to `path` atomically (above). Throws FileWriteError, the temporary removed.
+// Writes `bytes` to `path` atomically (above), through ".tmp-NAME" beside it. Throws
+// FileWriteError, the temporary removed.
 void write_file_atomically(const std::filesystem::path& path, std::string_view bytes);
-
-// Makes `temporary`, a complete file another writer made (an image library), the file at
-// `path`: fsync'd, then renamed. Throws FileWriteError, the temporary removed.
-void commit_file(const std::filesystem::path& temporary, const std::filesystem::path& path);
 
 // Makes a directory's entries (a rename into it) durable; errors are ignored.
 void fsync_directory(const std::filesystem::path& directory) noexcept;

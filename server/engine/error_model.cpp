@@ -111,16 +111,15 @@ std::string apply_target_error(Settings& settings, const std::vector<std::string
   // Which term stands in the way: the patches' fall with the atlas resolution, the maps' with
   // their side.
   char text[400];
-  const double patches_term = std::hypot(ErrorModel::kFloorPerEmitterTexel * chosen->emitter_patch_size,
-                                         ErrorModel::kFloorPerPatchTexel * chosen->patch_size);  // times 1 / res
-  // The patches' terms at the resolution that would leave room for them, unless the maps' term
-  // alone takes most of the target.
+  // The patches' terms fall as 1 / res: the resolution at which they fit what the maps' term
+  // leaves, unless that term alone takes most of the target.
+  const double patches_times_res = std::hypot(floor.emitters, floor.patches) * res;
   if (floor.maps < 0.7 * target) {
     std::snprintf(text, sizeof text,
                   "quality.target_error %.3g is below the error floor %.3g of %d x %d patch shooters at lightmap.resolution %d "
                   "with %d-pixel visibility maps; raise lightmap.resolution to at least %d to reach it",
                   target, floor.floor, chosen->patch_size, chosen->patch_size, res, chosen->map_resolution,
-                  static_cast<int>(std::ceil(patches_term / std::sqrt(target * target - floor.maps * floor.maps))));
+                  static_cast<int>(std::ceil(patches_times_res / std::sqrt(target * target - floor.maps * floor.maps))));
   } else {
     std::snprintf(text, sizeof text,
                   "quality.target_error %.3g is below the error floor %.3g of %d-pixel visibility maps (%.3g) at lightmap.resolution %d; "
