@@ -30,9 +30,9 @@ echo "daemon:    $url (log: $log, jobs: $data)"
 page=$(sed -n 's/^web page: //p' "$log")
 echo "web page:  $page"
 out=out/cornell_box
-# 4 x 4 texel patches as shooters: ~2% from texel shooting at a fifteenth of the time (docs/performance.md).
+# A job's defaults: the preview preset, a 2% target error (docs/settings.md, docs/accuracy.md).
 ./build/release/client/radbake submit scenes/cornell_box.glb --server "$url" --name cornell_box \
-  --set solver.patch_size=4 --wait --out "$out" "$@"
+  --wait --out "$out" "$@"
 echo "lightmaps: $out/irradiance.exr $out/radiosity.exr"
 echo "preview:   $out/preview.png"
 echo "report:    $out/report.json   lit scene: $out/scene.glb"

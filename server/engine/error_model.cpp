@@ -53,17 +53,52 @@ std::string describe_error_model(const Settings& settings) {
   return text;
 }
 
+namespace {
+
+// Dim shots on half-side maps: on the Cornell box 0.3 points of error for 40% less time at 2 and
+// 5% (docs/performance.md "Maps sized by their shot's power"). Not the default outside target
+// mode: small maps let light out of a box floating over a floor (docs/gpu.md "Map sides").
+int half_side(int full) { return std::max(full / 2, std::min(64, full)); }
+
+std::string format_number(double value) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.3g", value);
+  return text;
+}
+
+// The patches' terms fall as 1 / res: the atlas resolution at which the floor of these settings
+// comes within 0.95 of the target (where apply_target_error would pick them), or 0 when their maps'
+// term alone takes most of it, so that the maps stand in the way.
+int resolution_reaching(const ErrorEstimate& floor, int res, double target) {
+  const double room = 0.95 * target;
+  if (!(floor.maps < 0.8 * target)) return 0;
+  return static_cast<int>(std::ceil(std::hypot(floor.emitters, floor.patches) * res / std::sqrt(room * room - floor.maps * floor.maps)));
+}
+
+// The smallest full side of 256, 512 and 1024 whose maps' term (shrinking to half) takes at most
+// 0.72 of the target, leaving the patches and the residual room; the largest where none does.
+// 0.72 keeps the 256-pixel maps at 2% (their term is 1.41%).
+int map_side_for(double target) {
+  for (int side : {256, 512, 1024}) {
+    const ErrorFloorInputs in{.map_resolution = side, .map_min_resolution = half_side(side)};
+    if (estimate_error(in, 0, 0).maps <= 0.72 * target) return side;
+  }
+  return 1024;
+}
+
+}  // namespace
+
 std::string apply_target_error(Settings& settings, const std::vector<std::string>& explicit_keys) {
-  const double target = settings.quality_target_error;
+  double target = settings.quality_target_error;
   if (!(target > 0)) return "";
   const auto given = [&](const char* key) { return std::find(explicit_keys.begin(), explicit_keys.end(), key) != explicit_keys.end(); };
+  // A preset's target is what its name promises where the atlas allows it; below the atlas's
+  // floor it is raised to what the atlas reaches (and says so), where a target the job gives
+  // itself stays and warns.
+  const bool from_preset = settings.quality != "custom" && !given("quality.target_error");
   const int res = settings.lightmap_resolution;
-  if (!given("gpu.visibility_resolution")) settings.gpu_visibility_resolution = target < 0.02 ? 512 : 256;
-  // Dim shots on half-side maps: on the Cornell box 0.3 points of error for 40% less time at
-  // 2 and 5% (docs/performance.md "Maps sized by their shot's power"). Not the default outside
-  // target mode: small maps let light out of a box floating over a floor (docs/gpu.md "Map sides").
-  if (!given("gpu.visibility_min_resolution"))
-    settings.gpu_visibility_min_resolution = std::max(settings.gpu_visibility_resolution / 2, std::min(64, settings.gpu_visibility_resolution));
+  if (!given("gpu.visibility_resolution")) settings.gpu_visibility_resolution = map_side_for(target);
+  if (!given("gpu.visibility_min_resolution")) settings.gpu_visibility_min_resolution = half_side(settings.gpu_visibility_resolution);
   if (!given("solver.subdisks")) settings.solver_subdisks = 2;
   if (!given("solver.extrapolate") && !settings.solver_ambient) settings.solver_extrapolate = true;
   const double gain = ErrorModel::gain(true, settings.solver_extrapolate);
@@ -80,18 +115,34 @@ std::string apply_target_error(Settings& settings, const std::vector<std::string
     in.emitter_patch_size = q > 0 ? q : p;
     return in;
   };
-  double best_cost = 0;
-  std::optional<ErrorFloorInputs> chosen;
-  for (int p : patches)
-    for (int q : emitter_patches) {
-      if (!emitters_given && q > p) continue;
-      const ErrorFloorInputs in = inputs(p, q);
-      const double floor = estimate_error(in, 0, 0).floor;
-      if (!(floor <= 0.95 * target)) continue;
-      const double r = std::min(std::sqrt(target * target - floor * floor) / gain, ErrorModel::kLargestChartResidualStop);
-      const double cost = (1.0 / (p * p) + 0.01 / (in.emitter_patch_size * in.emitter_patch_size)) * (1 + std::log(1 / r));
-      if (!chosen || cost < best_cost) best_cost = cost, chosen = in;
-    }
+  const auto cheapest = [&](double aim) {
+    double best_cost = 0;
+    std::optional<ErrorFloorInputs> best;
+    for (int p : patches)
+      for (int q : emitter_patches) {
+        if (!emitters_given && q > p) continue;
+        const ErrorFloorInputs in = inputs(p, q);
+        const double floor = estimate_error(in, 0, 0).floor;
+        if (!(floor <= 0.95 * aim)) continue;
+        const double r = std::min(std::sqrt(aim * aim - floor * floor) / gain, ErrorModel::kLargestChartResidualStop);
+        const double cost = (1.0 / (p * p) + 0.01 / (in.emitter_patch_size * in.emitter_patch_size)) * (1 + std::log(1 / r));
+        if (!best || cost < best_cost) best_cost = cost, best = in;
+      }
+    return best;
+  };
+  std::optional<ErrorFloorInputs> chosen = cheapest(target);
+  std::string raised;
+  if (!chosen && from_preset) {
+    // The finest settings' floor over 0.8, which leaves the residual term 0.6 of the raised target.
+    const ErrorEstimate finest = estimate_error(inputs(patches.front(), emitter_patches.front()), 0, 0);
+    const double reachable = finest.floor / 0.8;
+    raised = "quality=" + settings.quality + " aims at " + format_number(target) + ", below the error floor " + format_number(finest.floor) +
+             " at lightmap.resolution " + std::to_string(res) + "; this bake aims at " + format_number(reachable);
+    if (const int needed = resolution_reaching(finest, res, target))
+      raised += " (lightmap.resolution " + std::to_string(needed) + " would reach " + format_number(target) + ")";
+    target = settings.quality_target_error = reachable;
+    chosen = cheapest(target);
+  }
   if (!chosen) chosen = inputs(patches.front(), emitter_patches.front());
   settings.solver_patch_size = chosen->patch_size;
   // Emitters at the patch size keep the patches of plain bakes (0: no level of their own).
@@ -107,19 +158,16 @@ std::string apply_target_error(Settings& settings, const std::vector<std::string
   } else if (settings.solver_stop_chart_residual <= 0) {  // the job turned the chart stop off
     settings.solver_stop_residual = left / ErrorModel::gain(false, settings.solver_extrapolate);
   }
+  if (!raised.empty()) return raised;
   if (floor.floor <= target) return "";
   // Which term stands in the way: the patches' fall with the atlas resolution, the maps' with
   // their side.
   char text[400];
-  // The patches' terms fall as 1 / res: the resolution at which they fit what the maps' term
-  // leaves, unless that term alone takes most of the target.
-  const double patches_times_res = std::hypot(floor.emitters, floor.patches) * res;
-  if (floor.maps < 0.7 * target) {
+  if (const int needed = resolution_reaching(floor, res, target)) {
     std::snprintf(text, sizeof text,
                   "quality.target_error %.3g is below the error floor %.3g of %d x %d patch shooters at lightmap.resolution %d "
                   "with %d-pixel visibility maps; raise lightmap.resolution to at least %d to reach it",
-                  target, floor.floor, chosen->patch_size, chosen->patch_size, res, chosen->map_resolution,
-                  static_cast<int>(std::ceil(patches_times_res / std::sqrt(target * target - floor.maps * floor.maps))));
+                  target, floor.floor, chosen->patch_size, chosen->patch_size, res, chosen->map_resolution, needed);
   } else {
     std::snprintf(text, sizeof text,
                   "quality.target_error %.3g is below the error floor %.3g of %d-pixel visibility maps (%.3g) at lightmap.resolution %d; "

@@ -68,14 +68,17 @@ ErrorEstimate estimate_error(const Settings& settings, int atlas_resolution, con
 // The model's own description, for report.json.
 std::string describe_error_model(const Settings& settings);
 
-// The settings quality.target_error picks: the visibility maps of the production preset below 2%
-// (512, shrinking to 256), of the preview preset above (256, to 128), with m = 2; the extrapolated
-// tail; the pair of patch sizes (p, q) of the cheapest bake whose floor stays within 0.95 of the
-// target, by a cost of (1 / p^2 + 0.01 / q^2) (1 + ln(1 / r)) (shots per sweep, emitters taken
-// as 1% of the texels, and sweeps to bring the chart residual to r); and the chart-residual stop
-// r at which the estimate meets the target (a stop residual the job gives keeps the residual stop).
+// The settings quality.target_error picks: visibility maps of the smallest full side of 256, 512
+// and 1024 whose term, shrinking to half the side, takes at most 0.72 of the target (256 at 2%,
+// 512 at 1.5%, 1024 at 1%), with m = 2; the extrapolated tail; the pair of patch sizes (p, q) of
+// the cheapest bake whose floor stays within 0.95 of the target, by a cost of
+// (1 / p^2 + 0.01 / q^2) (1 + ln(1 / r)) (shots per sweep, emitters taken as 1% of the texels,
+// and sweeps to bring the chart residual to r); and the chart-residual stop r at which the
+// estimate meets the target (a stop residual the job gives keeps the residual stop).
 // `explicit_keys` holds the keys the job gave itself, which are left alone. Returns a warning
-// when the target is below the floor of one-texel shooters at this atlas resolution, else "".
+// when the target is below the floor of one-texel shooters at this atlas resolution, else "". A
+// preset's target (settings.quality, with no quality.target_error of the job's own) is instead
+// raised to 1.25 times that floor, and the warning says so.
 std::string apply_target_error(Settings& settings, const std::vector<std::string>& explicit_keys);
 
 }  // namespace radbake

@@ -1,8 +1,10 @@
 #include "settings.h"
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <functional>
+#include <iterator>
 
 #include <nlohmann/json.hpp>
 
@@ -78,15 +80,26 @@ Field effect_field(const char* key, EffectSwitch Settings::*member, bool can_be_
                }};
 }
 
-// The presets quality= names, measured on the Cornell box in docs/accuracy.md
-// (tests/bench/run_accuracy.sh): each is a set of the accuracy settings.
+// The presets quality= names: each is a target error (docs/accuracy.md "Presets"), which
+// apply_target_error turns into the accuracy settings at the job's atlas resolution; "custom" is
+// none, the plain defaults of settings.h.
 const std::vector<std::pair<std::string, std::vector<std::string>>>& presets() {
   static const std::vector<std::pair<std::string, std::vector<std::string>>> table = {
-      {"draft", {"solver.patch_size=8", "solver.stop_residual=0.01", "gpu.visibility_resolution=128", "solver.subdisks=1"}},
-      {"preview", {"solver.patch_size=2", "solver.stop_residual=0.003", "gpu.visibility_resolution=256", "solver.subdisks=2"}},
-      {"production", {"solver.patch_size=1", "solver.stop_residual=0.001", "gpu.visibility_resolution=512", "solver.subdisks=2"}},
+      {"custom", {}},
+      {"draft", {"quality.target_error=0.05"}},
+      {"preview", {"quality.target_error=0.02"}},
+      {"production", {"quality.target_error=0.01"}},
   };
   return table;
+}
+
+// A job that gives none of these gets quality=preview; one that gives any is custom unless it
+// names a preset, so the keys it gives mean what they say, with the plain defaults for the rest.
+bool is_accuracy_key(std::string_view key) {
+  static constexpr std::string_view keys[] = {"quality", "quality.target_error", "solver.patch_size", "solver.emitter_patch_size",
+                                              "solver.stop_residual", "solver.stop_chart_residual", "solver.subdisks",
+                                              "gpu.visibility_resolution", "gpu.visibility_min_resolution"};
+  return std::find(std::begin(keys), std::end(keys), key) != std::end(keys);
 }
 
 const std::vector<Field>& fields() {
@@ -99,7 +112,7 @@ const std::vector<Field>& fields() {
                   s.quality = name;
                   return;
                 }
-              throw SettingsError(k, "unknown preset '" + std::string(text) + "' (known: draft, preview, production)");
+              throw SettingsError(k, "unknown preset '" + std::string(text) + "' (known: custom, draft, preview, production)");
             },
             [](const Settings& s) { return nlohmann::json(s.quality); }},
       number_field("lightmap.resolution", &Settings::lightmap_resolution, 4, 16384),
@@ -175,7 +188,11 @@ const char* to_string(Backend backend) { return backend == Backend::vulkan ? "vu
 
 Settings parse_settings(const std::vector<std::string>& key_values) {
   Settings settings;
-  // A preset first, wherever it is in the list: the keys given with it refine it.
+  // A preset first, wherever it is in the list: the keys given with it refine it. With no
+  // accuracy key at all, the default preset.
+  const auto key_of = [](const std::string& kv) { return std::string_view(kv).substr(0, kv.find('=')); };
+  if (std::none_of(key_values.begin(), key_values.end(), [&](const std::string& kv) { return is_accuracy_key(key_of(kv)); }))
+    apply_setting(settings, std::string("quality=") + kDefaultQuality);
   for (const std::string& kv : key_values)
     if (kv.starts_with("quality=")) apply_setting(settings, kv);
   std::vector<std::string> explicit_keys;

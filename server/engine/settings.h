@@ -29,13 +29,20 @@ enum class EffectSwitch { automatic, on, off };
 enum class Backend { vulkan, reference };
 const char* to_string(Backend backend);
 
+// The preset of a job that gives no accuracy key (parse_settings).
+inline constexpr const char* kDefaultQuality = "preview";
+
 struct Settings {
-  // quality: the preset the accuracy settings started from (docs/accuracy.md); "custom" when none
+  // quality: the preset the accuracy settings started from (docs/accuracy.md); "custom" when none.
+  // parse_settings gives kDefaultQuality to a job that names no accuracy key; a Settings made in
+  // code keeps the plain defaults below.
   std::string quality = "custom";
   // quality.target_error: 0, or the relative RMS error to reach (server/engine/error_model.h picks
   // the accuracy settings the job does not give itself)
   double quality_target_error = 0;
-  std::string target_error_warning;  // set by parse_settings when the target is below the floor
+  // Set by parse_settings when the target is below the floor, or a preset's target was raised to
+  // what the atlas can reach.
+  std::string target_error_warning;
   // lightmap.*
   int lightmap_resolution = 256;         // atlas width = height, texels
   double lightmap_texels_per_meter = 0;  // generated atlases; 0 = densest that fits
@@ -73,6 +80,11 @@ struct Settings {
 
 // Applies "key=value"; throws SettingsError naming the key on an unknown key or a bad value.
 void apply_setting(Settings& settings, std::string_view key_value);
+// A job's "key=value" list: a preset (quality=; kDefaultQuality when the list names no accuracy
+// key: quality, quality.target_error, solver.patch_size, solver.emitter_patch_size,
+// solver.stop_residual, solver.stop_chart_residual, solver.subdisks, gpu.visibility_resolution,
+// gpu.visibility_min_resolution), then the keys in order, then the target error's picks for the
+// keys the list does not give (apply_target_error).
 Settings parse_settings(const std::vector<std::string>& key_values);
 
 // Every key with its current value, in documentation order.

@@ -45,6 +45,25 @@ double relative_rms(const radbake::Elements& e, const std::vector<float>& refere
   return std::sqrt(diff / truth);
 }
 
+// The area-weighted RMS of each texel's own relative error (the reference clamped below at 1% of
+// its area mean): where relative_rms is ruled by the bright texels, this one shows the dim ones.
+double texel_rms(const radbake::Elements& e, const std::vector<float>& reference, const std::vector<double>& irradiance) {
+  double mean = 0, area = 0;
+  for (std::size_t i = 0; i < e.size(); ++i) {
+    const float* px = &reference[static_cast<std::size_t>(e.texel[i]) * 4];
+    mean += (double(px[0]) + px[1] + px[2]) * e.area[i], area += e.area[i];
+  }
+  mean /= area;
+  double sum = 0;
+  for (std::size_t i = 0; i < e.size(); ++i) {
+    const float* px = &reference[static_cast<std::size_t>(e.texel[i]) * 4];
+    const double t = std::max(double(px[0]) + px[1] + px[2], 0.01 * mean);
+    const double h = irradiance[3 * i] + irradiance[3 * i + 1] + irradiance[3 * i + 2];
+    sum += (h - t) / t * (h - t) / t * e.area[i];
+  }
+  return std::sqrt(sum / area);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -96,9 +115,10 @@ int main(int argc, char** argv) {
       const double raw = relative_rms(*elements, reference, now.irradiance, nullptr);
       const double with_tail = relative_rms(*elements, reference, now.irradiance, &now.tail);
       const double texels = radbake::chart_residual(*elements, now.unshot, now.radiosity);
+      const double local = texel_rms(*elements, reference, now.irradiance);
       const double seconds = (p.elapsed_ms - readback_ms) / 1000;
-      std::printf("iteration %6lld  %8.2f s  residual %.2e  chart residual %.2e  rms %.4f  with tail %.4f\n",
-                  static_cast<long long>(p.iteration), seconds, p.residual, texels, raw, with_tail);
+      std::printf("iteration %6lld  %8.2f s  residual %.2e  chart residual %.2e  rms %.4f  with tail %.4f  texel rms %.4f\n",
+                  static_cast<long long>(p.iteration), seconds, p.residual, texels, raw, with_tail, local);
       if (csv)
         *csv << label << "," << p.iteration << "," << seconds << "," << p.residual << "," << texels << "," << raw << "," << with_tail << "\n";
       readback_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();

@@ -2,14 +2,14 @@
 # radbake against a peer baker, Blender Cycles (Debian's blender), on the same machine and atlas:
 # time and true error of each, against one converged reference (tests/bench/reference/README.md).
 #   bash tests/bench/run_peer.sh [build/release]
-#   REPS=3 SAMPLES="16 64 256 1024" LONG_SAMPLES="4096" TARGETS="0.1 0.05 0.02" PRESETS="draft preview" bash tests/bench/run_peer.sh
+#   REPS=3 SAMPLES="16 64 256 1024" LONG_SAMPLES="4096" TARGETS="0.1 0.05 0.02" PRESETS="draft preview production" bash tests/bench/run_peer.sh
 # Every configuration runs REPS times (LONG_SAMPLES once), the two bakers' runs interleaved so
 # that both see the same machine; times are the median of the whole process (set-up, bake and
 # writing the lightmap: radbake-server bake against blender -b with its start-up and import).
 # Cycles bakes with as many threads as radbake has CPU cores for lavapipe (THREADS, default
 # nproc). Writes docs/performance/peer_cornell.csv and, with python3-matplotlib, the plot
 # docs/performance/peer_cornell.png; also radbake's own curve as it converges
-# (docs/performance/peer_cornell_curve.csv). ~25 minutes on two cores.
+# (docs/performance/peer_cornell_curve.csv). ~30 minutes on two cores.
 set -euo pipefail
 shopt -s inherit_errexit
 cd "$(dirname "$0")/../.."
@@ -18,7 +18,7 @@ REPS=${REPS:-3}
 SAMPLES=${SAMPLES:-16 64 256 1024}
 LONG_SAMPLES=${LONG_SAMPLES:-4096}
 TARGETS=${TARGETS:-0.1 0.05 0.02}
-PRESETS=${PRESETS:-draft preview}
+PRESETS=${PRESETS:-draft preview production}
 THREADS=${THREADS:-$(nproc)}
 command -v blender >/dev/null || { echo "run_peer.sh: needs blender (apt-get install blender)" >&2; exit 1; }
 cmake --build "$build" --target radbake-server radbake_converge >/dev/null

@@ -21,8 +21,12 @@ inline gpu::Context& validated_context() {
   return *context;
 }
 
-// Bakes on `backend` ("reference" or "vulkan", the latter on the validated context).
+// Bakes on `backend` ("reference" or "vulkan", the latter on the validated context) with the
+// plain defaults for the keys `settings` does not give (quality=custom; a job with no accuracy key
+// would get the preview preset, which the closed forms these tests check are not about), unless
+// `settings` names a preset itself.
 inline BakeResult bake_on(const std::string& backend, const SceneBuilder& builder, std::vector<std::string> settings) {
+  settings.insert(settings.begin(), "quality=custom");
   settings.push_back("solver.backend=" + backend);
   return bake(builder.load(), parse_settings(settings), {}, backend == "vulkan" ? &validated_context() : nullptr);
 }

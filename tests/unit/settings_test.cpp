@@ -40,15 +40,50 @@ TEST(Settings, ErrorsNameTheKey) {
   EXPECT_EQ(error_key("novalue"), "novalue");
 }
 
+// The presets are target errors (docs/accuracy.md "Presets"); a job that names no accuracy key
+// gets preview, one that names any is custom: its keys mean what they say, the rest keep the
+// plain defaults.
 TEST(Settings, PresetsComeFirstAndExplicitKeysRefineThem) {
   const Settings draft = parse_settings({"solver.patch_size=2", "quality=draft"});
   EXPECT_EQ(draft.quality, "draft");
+  EXPECT_EQ(draft.quality_target_error, 0.05);
   EXPECT_EQ(draft.solver_patch_size, 2) << "the explicit key wins wherever it is";
-  EXPECT_EQ(draft.gpu_visibility_resolution, 128);
+  EXPECT_GT(draft.solver_stop_chart_residual, 0);
   const Settings production = parse_settings({"quality=production"});
-  EXPECT_EQ(production.solver_patch_size, 1);
-  EXPECT_EQ(production.gpu_visibility_resolution, 512);
-  EXPECT_EQ(parse_settings({}).quality, "custom");
+  EXPECT_EQ(production.quality_target_error, 0.01);
+  EXPECT_EQ(production.gpu_visibility_resolution, 1024) << "512-pixel maps' term alone is 1%";
+  EXPECT_TRUE(production.target_error_warning.empty()) << production.target_error_warning;
+  EXPECT_EQ(parse_settings({"quality=preview"}).quality_target_error, 0.02);
+
+  for (const std::vector<std::string>& keyless : {std::vector<std::string>{}, {"lightmap.resolution=256", "solver.max_seconds=60"}}) {
+    const Settings job = parse_settings(keyless);
+    EXPECT_EQ(job.quality, "preview");
+    EXPECT_EQ(job.quality_target_error, 0.02);
+    EXPECT_EQ(job.solver_patch_size, parse_settings({"quality.target_error=0.02"}).solver_patch_size);
+  }
+  for (const char* accuracy_key : {"solver.patch_size=1", "solver.stop_residual=1e-3", "gpu.visibility_resolution=256", "quality=custom"}) {
+    const Settings custom = parse_settings({accuracy_key});
+    EXPECT_EQ(custom.quality, "custom") << accuracy_key;
+    EXPECT_EQ(custom.quality_target_error, 0) << accuracy_key;
+    EXPECT_EQ(custom.solver_stop_chart_residual, 0) << accuracy_key;
+    EXPECT_FALSE(custom.solver_extrapolate) << accuracy_key;
+  }
+  EXPECT_EQ(parse_settings({"quality=custom"}).solver_patch_size, Settings{}.solver_patch_size);
+
+  // Where the atlas cannot reach a preset's target, the target is raised to 1.25 times the
+  // finest floor and the warning says what would reach the preset's; a target the job gives
+  // itself stays.
+  const Settings coarse = parse_settings({"lightmap.resolution=32"});
+  const double finest = estimate_error(floor_inputs(coarse, 32), 0, 0).floor;
+  EXPECT_GT(finest, 0.02);
+  EXPECT_EQ(coarse.solver_patch_size, 1);
+  EXPECT_NEAR(coarse.quality_target_error, finest / 0.8, 1e-12);
+  EXPECT_NE(coarse.target_error_warning.find("quality=preview aims at 0.02"), std::string::npos) << coarse.target_error_warning;
+  EXPECT_NE(coarse.target_error_warning.find("lightmap.resolution"), std::string::npos) << coarse.target_error_warning;
+  const Settings asked = parse_settings({"lightmap.resolution=32", "quality.target_error=0.02"});
+  EXPECT_EQ(asked.quality_target_error, 0.02);
+  EXPECT_NE(asked.target_error_warning.find("raise lightmap.resolution"), std::string::npos) << asked.target_error_warning;
+
   EXPECT_EQ(error_key("quality=perfect"), "quality");
   EXPECT_EQ(error_key("solver.ambient=maybe"), "solver.ambient");
   EXPECT_TRUE(parse_settings({"solver.ambient=on"}).solver_ambient);
@@ -71,8 +106,8 @@ TEST(Settings, TargetErrorPicksPatchesTheTailAndTheChartResidual) {
   EXPECT_NEAR(s.solver_stop_chart_residual, left / ErrorModel::kChartResidualGainWithTail, 1e-12);
   const ErrorEstimate at_stop = estimate_error(floor_inputs(s, 256), s.solver_stop_chart_residual, ErrorModel::kChartResidualGainWithTail);
   EXPECT_NEAR(at_stop.estimate, 0.05, 1e-12) << "the stop is where the estimate meets the target";
-  EXPECT_EQ(parse_settings({}).gpu_visibility_min_resolution, 0) << "outside target mode every map is full";
-  EXPECT_EQ(parse_settings({}).solver_emitter_patch_size, 0) << "outside target mode emitters share the patches";
+  EXPECT_EQ(parse_settings({"quality=custom"}).gpu_visibility_min_resolution, 0) << "outside target mode every map is full";
+  EXPECT_EQ(parse_settings({"quality=custom"}).solver_emitter_patch_size, 0) << "outside target mode emitters share the patches";
   EXPECT_EQ(parse_settings({"quality.target_error=0.05", "gpu.visibility_min_resolution=256"}).gpu_visibility_min_resolution, 256);
   EXPECT_TRUE(s.target_error_warning.empty());
 
@@ -82,6 +117,7 @@ TEST(Settings, TargetErrorPicksPatchesTheTailAndTheChartResidual) {
   EXPECT_EQ(two.solver_patch_size, 8);
   EXPECT_EQ(two.solver_emitter_patch_size, 2);
   EXPECT_EQ(parse_settings({"quality.target_error=0.015"}).gpu_visibility_resolution, 512);
+  EXPECT_EQ(parse_settings({"quality.target_error=0.01"}).gpu_visibility_resolution, 1024);
   // A loose target leaves the lamp in the patches (0) and stops no later than where the model
   // was measured to hold.
   const Settings loose = parse_settings({"quality.target_error=0.1"});

@@ -61,8 +61,9 @@ export class UploadForm {
   /** Builds the JobSpec from the form; throws on a malformed settings line. */
   spec() {
     const settings = parseSettingsText(this.extra.value);
-    // "custom" is the daemon's default: send nothing so the extra settings alone decide.
-    if (this.quality.value !== 'custom' && !('quality' in settings)) settings.quality = this.quality.value;
+    // The preset unless the extra settings name one; "custom" too, since a job that names no
+    // accuracy key would get the daemon's default preset (preview, docs/settings.md).
+    if (!('quality' in settings)) settings.quality = this.quality.value;
     const spec = { settings };
     const name = this.name.value.trim();
     if (name) spec.name = name;
