@@ -38,6 +38,12 @@ BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* co
   t0 = std::chrono::steady_clock::now();
   result.plan = plan_effects(result.scene, result.elements, settings);
   result.timings.plan_ms = ms_since(t0);
+  // Black lightmaps are a valid answer, but rarely the one a user meant (issue 15: a scene
+  // exported without its lights); say so where the client and report.json show warnings.
+  if (!result.plan.light && settings.effects_light == EffectSwitch::automatic)
+    result.scene.report.warnings.push_back(
+        "the scene has no light: no material emits (emissiveFactor) and no KHR_lights_punctual light shines, so every "
+        "lightmap is black; export the lights (Blender: Include > Punctual Lights) or give a material emission");
   // Nothing emits: the answer is zero, known without a solver (or a GPU).
   if (result.plan.light) solver_ = make_solver(result.scene, result.elements, settings, context, result.plan);
   if (solver_ && !checkpoint.empty()) {

@@ -198,6 +198,9 @@ TEST_P(EffectsAgree, ADarkSceneIsZeroWithoutASolve) {
   EXPECT_FALSE(skipped.plan.light);
   EXPECT_EQ(skipped.solution.last.iteration, 0);
   EXPECT_NE(skipped.solution.device.find("nothing to light"), std::string::npos);
+  ASSERT_EQ(skipped.scene.report.warnings.size(), 1u) << "a black answer is said, not left to be found";
+  EXPECT_NE(skipped.scene.report.warnings[0].find("the scene has no light"), std::string::npos);
+  EXPECT_TRUE(solved.scene.report.warnings.empty()) << "effects.light=on: the job asked for it";
   EXPECT_EQ(skipped.solution.irradiance, solved.solution.irradiance);  // zero, exactly
   EXPECT_EQ(*std::max_element(skipped.solution.radiosity.begin(), skipped.solution.radiosity.end()), 0.0);
 }
