@@ -156,6 +156,9 @@ void TailEstimator::observe(double unshot, const std::function<std::vector<doubl
 void TailEstimator::estimate(Solution& solution, const Elements& elements, double unshot) const {
   solution.tail.clear();
   solution.tail_power = 0;
+  // Nothing unshot, nothing to come; and a window in which nothing was shot (both 0, as in a
+  // direct-only bake once the lights have shot) would make the gain 0 / 0.
+  if (!(unshot > 0)) return;
   for (auto c = checkpoints_.rbegin(); c != checkpoints_.rend(); ++c) {
     if (!(c->unshot >= 1.5 * unshot) || c->irradiance.size() != solution.irradiance.size()) continue;
     const double gain = unshot / (c->unshot - unshot);

@@ -97,6 +97,35 @@ TEST_P(Tail, AddsNoLightWhereNoShotReached) {
   EXPECT_GT(3 * with_ambient.ambient.x, 0.1 * lit_mean) << "the ambient term, for contrast, lights the dark room too";
 }
 
+// A direct-only bake (effects.interreflection=off) has nothing unshot once its lights have shot,
+// so its window is 0 to 0: the tail must be nothing, not 0 / 0. Found on a Blender export (a
+// point light over a floor) whose irradiance.exr came out black with the tail on. Under a point
+// light of I W/sr at height h, the floor beneath it gets I / h^2.
+TEST_P(Tail, ADirectOnlyBakeHasNoTail) {
+  SceneBuilder b;
+  const int grey = b.add_material({.name = "grey", .base_color = {0.8, 0.8, 0.8}});
+  b.add_quad({-2, 0, -2}, {0, 0, 4}, {4, 0, 0}, grey);  // facing up
+  b.add_light({.type = "point", .intensity = 10, .position = {0, 2, 0}});
+  const std::vector<std::string> settings = {"quality=custom", "lightmap.resolution=64", "lightmap.texels_per_meter=8",
+                                             "effects.interreflection=off", "solver.backend=" + GetParam()};
+  const auto run = [&](const char* tail) {
+    std::vector<std::string> s = settings;
+    s.push_back(tail);
+    return bake(b.load(), parse_settings(s), {}, GetParam() == "vulkan" ? &validated_context() : nullptr);
+  };
+  const BakeResult with_tail = run("solver.extrapolate=on"), without = run("solver.extrapolate=off");
+  EXPECT_TRUE(with_tail.solution.tail.empty());
+  ASSERT_EQ(with_tail.solution.irradiance.size(), without.solution.irradiance.size());
+  double centre = 0, nearest = 1e9;
+  for (std::size_t i = 0; i < with_tail.elements.size(); ++i) {
+    ASSERT_TRUE(std::isfinite(with_tail.solution.irradiance[3 * i])) << "texel " << i;
+    EXPECT_EQ(with_tail.solution.irradiance[3 * i], without.solution.irradiance[3 * i]) << "texel " << i;
+    const double d = std::hypot(with_tail.elements.position_x[i], with_tail.elements.position_z[i]);
+    if (d < nearest) nearest = d, centre = with_tail.solution.irradiance[3 * i];
+  }
+  EXPECT_NEAR(centre, 10.0 / 4.0, 0.02 * 10.0 / 4.0) << "the texel under the light, " << nearest << " m off centre";
+}
+
 INSTANTIATE_TEST_SUITE_P(Backends, Tail, ::testing::ValuesIn(kBackends), [](const auto& param_info) { return param_info.param; });
 
 }  // namespace
