@@ -14,7 +14,7 @@ namespace radbake {
 ErrorFloorInputs floor_inputs(const Settings& settings, int atlas_resolution) {
   const int full = settings.gpu_visibility_resolution;
   return {.patch_size = settings.solver_patch_size,
-          .emitter_patch_size = settings.solver_emitter_patch_size > 0 ? settings.solver_emitter_patch_size : settings.solver_patch_size,
+          .emitter_patch_size = settings.emitter_patch_size(),
           .atlas_resolution = atlas_resolution,
           .map_resolution = full,
           .map_min_resolution = settings.gpu_visibility_min_resolution > 0 ? std::min(settings.gpu_visibility_min_resolution, full) : full};

@@ -226,7 +226,7 @@ struct GpuSolver::Impl {
     shot_scale = std::make_unique<gpu::ShotScalePass>(context, shooters, *receivers, *visibility, buffers.triangle_two_sided, map_layers(),
                                                       settings.solver_normalize_shots);
     shot_apply = std::make_unique<gpu::ShotApplyPass>(context, shooters, buffers, element_count, *receivers, *shot_scale);
-    if (settings.solver_patch_size > 1 || settings.solver_emitter_patch_size > 1) {
+    if (settings.solver_patch_size > 1 || settings.emitter_patch_size() > 1) {
       build_patches();
       patch_power = std::make_unique<gpu::PatchPowerPass>(context, buffers.unshot, buffers.area, patch_first, patch_members, memory);
       selection = std::make_unique<gpu::UnshotPowerPass>(context, patch_power->patch_power(), patch_power->unit_area(),
@@ -248,7 +248,7 @@ struct GpuSolver::Impl {
   // emitter patch is most of a coarse bake's error floor (docs/accuracy.md "Target error").
   void build_patches() {
     const std::uint32_t p = static_cast<std::uint32_t>(settings.solver_patch_size), res = elements.atlas_resolution;
-    const std::uint32_t emitter_p = settings.solver_emitter_patch_size > 0 ? static_cast<std::uint32_t>(settings.solver_emitter_patch_size) : p;
+    const std::uint32_t emitter_p = static_cast<std::uint32_t>(settings.emitter_patch_size());
     std::map<std::tuple<bool, std::uint32_t, std::uint32_t, std::uint32_t>, std::vector<std::uint32_t>> groups;
     for (std::uint32_t i = 0; i < element_count; ++i) {
       const bool own_level = emitter_p != p && channel_sum(elements.emission(i)) > 0;

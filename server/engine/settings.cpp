@@ -199,7 +199,7 @@ Settings parse_settings(const std::vector<std::string>& key_values) {
   for (const std::string& kv : key_values)
     if (!kv.starts_with("quality=")) {
       apply_setting(settings, kv);
-      explicit_keys.push_back(kv.substr(0, kv.find('=')));
+      explicit_keys.emplace_back(key_of(kv));
     }
   if (settings.solver_ambient && settings.solver_extrapolate)
     throw SettingsError("solver.extrapolate", "solver.ambient and solver.extrapolate both estimate the light still unshot; turn one off");

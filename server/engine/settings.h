@@ -57,7 +57,7 @@ struct Settings {
   double solver_checkpoint_s = 30;       // a daemon's bake saves a checkpoint this often (s); 0 = only at a drain
   int solver_subdisks = 2;               // shooter split into m x m sub-disks
   int solver_patch_size = 1;             // shooters are aligned p x p texel blocks
-  int solver_emitter_patch_size = 0;     // emitting texels' blocks (vulkan); 0: solver_patch_size
+  int solver_emitter_patch_size = 0;     // emitting texels' blocks (vulkan); 0: solver_patch_size (emitter_patch_size())
   bool solver_ambient = false;           // add Cohen et al.'s ambient term for the unshot power (closed scenes)
   bool solver_extrapolate = false;       // add the extrapolated tail of light still unshot (TailEstimator, solver.h)
   bool solver_normalize_shots = true;    // no shot delivers more than the geometry it sees (docs/gpu.md)
@@ -76,6 +76,9 @@ struct Settings {
   double gpu_max_edge = 0.5;             // projected triangles split to edges <= this x scene diagonal
   double gpu_max_edge_angle_deg = 8;     // and, per shooter, until no edge segment subtends more (degrees)
   double gpu_depth_bias = 1e-5;          // visibility depth tolerance, relative to the distance
+
+  // The emitting texels' patch size in effect: solver.emitter_patch_size, or the patch size where 0.
+  int emitter_patch_size() const { return solver_emitter_patch_size > 0 ? solver_emitter_patch_size : solver_patch_size; }
 };
 
 // Applies "key=value"; throws SettingsError naming the key on an unknown key or a bad value.
