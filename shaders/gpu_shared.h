@@ -60,6 +60,8 @@ struct VisibilityPush {
   uint map_resolution;   // pixels per side: the shooter's info.w (the map fills that corner of its layer)
   float max_edge_angle;  // radians: edges are cut until no segment subtends more at the eye
   uint piece_count;      // pieces in the scene; slot s's drawn pieces start at s * piece_count
+  uint resolution;       // the maps' allocated side: the small maps' row stride (visibility_merge.frag)
+  uint pad0, pad1, pad2;
 };
 
 // ---- shaders/visibility_sort.comp.glsl, visibility_scan.comp.glsl: what each map draws --------
@@ -69,6 +71,7 @@ struct VisibilityPush {
 #define PIECE_CULLED 0u
 #define PIECE_WHOLE 1u
 #define PIECE_CUT 2u
+#define PIECE_SMALL 3u  // wholly in front and a few pixels wide: visibility_raster.comp draws it
 #define VISIBILITY_SORT_GROUP_SIZE 64  // clusters per workgroup
 #define SORT_CLUSTER_PIECES 64u        // consecutive pieces per cluster (one bounding sphere)
 struct VisibilitySortPush {
@@ -78,7 +81,8 @@ struct VisibilitySortPush {
   float whole_angle;     // max_edge_angle less a margin: a cluster is whole where its longest edge < nearest distance x this
   uint pieces_per_draw;  // the scan splits each list into draws of at most this many pieces
   uint draws_per_list;   // ceil(piece_count / pieces_per_draw)
-  uint pad0, pad1;
+  float small_pixels;    // a far cluster wholly in front whose longest edge spans fewer pixels is PIECE_SMALL (0: none)
+  uint resolution;       // the maps' allocated side (a shooter's map side where its info.w is 0; the small maps' row stride)
 };
 
 // ---- shaders/receivers.comp.glsl: form factors and visibility for every texel ----------------
@@ -128,7 +132,7 @@ struct ShotApplyPush {
 static_assert(sizeof(UnshotPowerPush) == 16);
 static_assert(sizeof(Shooter) == 128);
 static_assert(sizeof(PatchPowerPush) == 16);
-static_assert(sizeof(VisibilityPush) == 16);
+static_assert(sizeof(VisibilityPush) == 32);
 static_assert(sizeof(VisibilitySortPush) == 32);
 static_assert(sizeof(ReceiverPush) == 48);
 static_assert(sizeof(ShotScalePush) == 16);

@@ -67,6 +67,20 @@ float plane_distance(vec4 plane, vec3 origin, vec3 direction) {
   return (plane.w - dot(plane.xyz, origin)) / dot(plane.xyz, direction);
 }
 
+// The depth a map stores where a triangle of `plane` covers map position `map_xy`: the exact
+// distance along that position's ray over the depth range (power.w), since no quantity
+// interpolates linearly across a triangle under the stereographic map. Where the plane is seen
+// edge-on, or the ray misses it, the rasteriser's `interpolated` depth stands. The fragment
+// stage and the small pieces' compute rasteriser (visibility_raster.comp) both call it.
+float map_depth(const Shooter s, vec2 map_xy, vec4 plane, float interpolated) {
+  vec3 ray_origin, ray_direction;
+  map_ray(s, map_xy, ray_origin, ray_direction);
+  const float exact = plane_distance(plane, ray_origin, ray_direction) / s.power.w;
+  const bool usable = abs(dot(plane.xyz, ray_direction)) > 1e-4 && exact >= 0.0 &&
+                      abs(exact - interpolated) < 0.25 * interpolated + 1e-3;
+  return usable ? clamp(exact, 0.0, 1.0) : interpolated;
+}
+
 // A spot light's falloff towards unit direction `from_light`: t^2, t running from 0 at the outer
 // cone to 1 at the inner one, as in the reference (server/engine/solver.cpp spot_attenuation).
 float spot_falloff(const Shooter s, vec3 from_light) {

@@ -6,7 +6,8 @@
 // the rasteriser's interpolated depth is off by up to ~r a^2 / 8 for a piece spanning a radians:
 // enough for a ceiling to show through a lamp 0.1 mm below it. Instead each fragment intersects
 // its pixel's own ray (the inverse projection of the pixel centre) with its triangle's plane and
-// writes that distance; the interpolated value is only the fallback for planes seen edge-on.
+// writes that distance (stereographic.h map_depth); the interpolated value is only the fallback
+// for planes seen edge-on.
 // The mask may over-include (a fragment later covered also sets its bit) but never misses a
 // triangle that shows in the final map; the receiver pass skips texels of triangles without the
 // bit, as the paper skips polygons that fail an occlusion query.
@@ -25,14 +26,7 @@ layout(push_constant) uniform Push { VisibilityPush params; };
 
 void main() {
   const Shooter s = shooters[params.slot];
-  vec3 ray_origin, ray_direction;
-  map_ray(s, gl_FragCoord.xy / float(params.map_resolution) * 2.0 - 1.0, ray_origin, ray_direction);
-  const vec4 plane = planes[in_triangle];
-  const float exact = plane_distance(plane, ray_origin, ray_direction) / s.power.w;
-  // Edge-on planes (or a pixel ray that misses the plane): keep the rasteriser's estimate.
-  const bool usable = abs(dot(plane.xyz, ray_direction)) > 1e-4 && exact >= 0.0 &&
-                      abs(exact - gl_FragCoord.z) < 0.25 * gl_FragCoord.z + 1e-3;
-  gl_FragDepth = usable ? clamp(exact, 0.0, 1.0) : gl_FragCoord.z;
+  gl_FragDepth = map_depth(s, gl_FragCoord.xy / float(params.map_resolution) * 2.0 - 1.0, planes[in_triangle], gl_FragCoord.z);
   out_id = in_triangle;
   const uint bit = 1u << params.slot;
   // Read first: most fragments find the bit already set and skip the contended atomic.

@@ -7,6 +7,10 @@
 //                 directional light's orthographic map, which bends nothing): the tessellation
 //                 stages would leave it whole, so it is drawn without them;
 //   PIECE_CUT     drawn through the tessellation stages.
+// A far cluster wholly in front of the plane whose longest edge spans fewer than small_pixels
+// pixels of the map is PIECE_SMALL: listed for no draw, its pieces are rasterised in compute
+// (visibility_raster.comp.glsl), since lavapipe's draw stages cost about 0.3 us a triangle
+// however few pixels it covers. The counting run records each cluster's class for that pass.
 // The mesh is split into clusters of SORT_CLUSTER_PIECES consecutive pieces with a bounding
 // sphere and longest edge each, and one invocation decides a whole cluster where it can:
 // wholly behind the plane (culled), or far enough that its longest edge cannot subtend
@@ -33,6 +37,9 @@ layout(std430, binding = 4) writeonly buffer DrawnPieces { uint drawn_pieces[]; 
 layout(std430, binding = 5) buffer GroupCounts { uvec2 group_counts[]; };  // [slot * group_count + g]: (whole, cut)
 layout(std430, binding = 6) readonly buffer GroupOffsets { uvec2 group_offsets[]; };  // the scan's, the same index
 layout(std430, binding = 8) readonly buffer ClusterBounds { vec4 cluster_bounds[]; };  // per cluster: (centre, radius), (longest edge, 0, 0, 0)
+// [slot * group_count * VISIBILITY_SORT_GROUP_SIZE + cluster]: which of its pieces (bit k: piece
+// first + k) the compute rasteriser draws for this shooter
+layout(std430, binding = 9) writeonly buffer SmallPieces { uvec2 small_pieces[]; };
 
 layout(push_constant) uniform Push { VisibilitySortPush params; };
 
@@ -48,16 +55,23 @@ bool bends(vec3 da, vec3 db) {
   return dot(chord, chord) > params.max_chord2;
 }
 
-uint piece_class(const Shooter s, uint piece) {
+uint piece_class(const Shooter s, uint piece, float side) {
   vec3 d[3];
-  bool behind = true;
+  bool behind = true, in_front = true;
+  vec2 lo = vec2(1e30), hi = vec2(-1e30);
   for (uint k = 0u; k < 3u; ++k) {
     const vec3 local = to_shooter_frame(s, corners[3u * piece + k].xyz);
     behind = behind && local.z < 0.0;
+    in_front = in_front && local.z > 0.0;
     d[k] = local * inversesqrt(max(dot(local, local), 1e-30));
+    const vec2 at = d[k].xy / (1.0 + d[k].z);  // its map position (stereographic.h)
+    lo = min(lo, at), hi = max(hi, at);
   }
   if (behind) return PIECE_CULLED;
-  return bends(d[1], d[2]) || bends(d[2], d[0]) || bends(d[0], d[1]) ? PIECE_CUT : PIECE_WHOLE;
+  if (bends(d[1], d[2]) || bends(d[2], d[0]) || bends(d[0], d[1])) return PIECE_CUT;
+  // Wholly in front and within small_pixels pixels each way: the compute rasteriser's.
+  const vec2 extent = (hi - lo) * 0.5 * side;
+  return in_front && max(extent.x, extent.y) < params.small_pixels ? PIECE_SMALL : PIECE_WHOLE;
 }
 
 // Per subgroup: its (whole, cut) counts.
@@ -66,13 +80,17 @@ shared uvec2 shared_counts[VISIBILITY_SORT_GROUP_SIZE];
 void main() {
   const uint cluster = gl_GlobalInvocationID.x, slot = gl_WorkGroupID.y, group = gl_WorkGroupID.x;
   const Shooter s = shooters[slot];
+  // The map's side, as VisibilityPass::record draws it.
+  const float side = float(s.info.w > 0u ? min(s.info.w, params.resolution) : params.resolution);
   const uint first = cluster * SORT_CLUSTER_PIECES;
   const uint pieces = first < params.piece_count ? min(params.piece_count - first, SORT_CLUSTER_PIECES) : 0u;
   uint cluster_class = PIECE_CUT;  // for the cluster: decide piece by piece
   if (pieces == 0u) {
     cluster_class = PIECE_CULLED;
   } else if (s.info.x == SHOOTER_DIRECTIONAL) {
-    cluster_class = PIECE_WHOLE;
+    // The longest edge in pixels: the map's half side per unit of its half extent.
+    const float longest_pixels = cluster_bounds[2u * cluster + 1u].x / s.axis_x.w * 0.5 * side;
+    cluster_class = longest_pixels < params.small_pixels ? PIECE_SMALL : PIECE_WHOLE;
   } else {
     const vec4 sphere = cluster_bounds[2u * cluster];  // centre, radius
     const float longest_edge = cluster_bounds[2u * cluster + 1u].x;
@@ -83,15 +101,27 @@ void main() {
     // edge stays under the angle there, no piece is cut. Its pieces behind the plane are then
     // drawn whole and clipped away; only clusters near the eye go piece by piece.
     const float nearest = length(centre) - radius;
+    // A pixel spans 2 / side radians at the map's rim and twice that at its centre, so an edge
+    // under small_pixels x 2 / side at the nearest distance spans under small_pixels pixels.
+    // A cluster across the plane goes piece by piece where the rasteriser may take some.
     if (centre.z < -radius) cluster_class = PIECE_CULLED;
-    else if (nearest > 0.0 && longest_edge < nearest * params.whole_angle) cluster_class = PIECE_WHOLE;
+    else if (nearest > 0.0 && longest_edge < nearest * params.whole_angle)
+      cluster_class = centre.z > radius && longest_edge < nearest * params.small_pixels * 2.0 / side ? PIECE_SMALL
+                      : centre.z > radius || params.small_pixels == 0.0                           ? PIECE_WHOLE
+                                                                                                  : PIECE_CUT;
   }
   uvec2 mine = cluster_class == PIECE_WHOLE ? uvec2(pieces, 0u) : uvec2(0u);
   const uint one_by_one = cluster_class == PIECE_CUT ? pieces : 0u;
+  // The cluster's pieces for the compute rasteriser, one bit each (all of a small cluster).
+  uvec2 small_bits = cluster_class == PIECE_SMALL ? uvec2(pieces >= 32u ? ~0u : (1u << pieces) - 1u,
+                                                          pieces >= 64u ? ~0u : pieces > 32u ? (1u << (pieces - 32u)) - 1u : 0u)
+                                                  : uvec2(0u);
   for (uint k = 0u; k < one_by_one; ++k) {
-    const uint cls = piece_class(s, first + k);
+    const uint cls = piece_class(s, first + k, side);
     mine += uvec2(cls == PIECE_WHOLE ? 1u : 0u, cls == PIECE_CUT ? 1u : 0u);
+    if (cls == PIECE_SMALL) small_bits[k / 32u] |= 1u << (k % 32u);
   }
+  if (kWrite == 0u) small_pieces[slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster] = small_bits;
   const uvec2 in_subgroup = subgroupAdd(mine);
   if (subgroupElect()) shared_counts[gl_SubgroupID] = in_subgroup;
   barrier();
@@ -110,7 +140,7 @@ void main() {
   const uint whole_pieces = cluster_class == PIECE_WHOLE ? pieces : 0u;
   for (uint k = 0u; k < whole_pieces; ++k) drawn_pieces[list + next.x + k] = first + k;
   for (uint k = 0u; k < one_by_one; ++k) {
-    const uint cls = piece_class(s, first + k);
+    const uint cls = piece_class(s, first + k, side);
     if (cls == PIECE_WHOLE) drawn_pieces[list + next.x++] = first + k;
     if (cls == PIECE_CUT) drawn_pieces[list + next.y++] = first + k;
   }

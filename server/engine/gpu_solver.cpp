@@ -218,7 +218,8 @@ struct GpuSolver::Impl {
     buffers.triangle_two_sided = upload_values(context, std::span<const std::uint32_t>(two_sided), memory);
     visibility = std::make_unique<gpu::VisibilityPass>(context, vertices, planes,
                                                        static_cast<std::uint32_t>(settings.gpu_visibility_resolution), map_layers(), shooters,
-                                                       static_cast<float>(settings.gpu_max_edge_angle_deg * std::numbers::pi / 180), memory);
+                                                       static_cast<float>(settings.gpu_max_edge_angle_deg * std::numbers::pi / 180), memory,
+                                                       static_cast<float>(settings.gpu_small_piece_pixels));
     std::vector<std::uint32_t> receiver_list;
     for (std::uint32_t j = 0; j < element_count; ++j)
       if (plan.receiver(j)) receiver_list.push_back(j);

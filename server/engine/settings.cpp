@@ -161,6 +161,7 @@ const std::vector<Field>& fields() {
       number_field("gpu.visibility_min_resolution", &Settings::gpu_visibility_min_resolution, 0, 4096),
       number_field("gpu.max_edge", &Settings::gpu_max_edge, 1e-3, 10.0),
       number_field("gpu.max_edge_angle_deg", &Settings::gpu_max_edge_angle_deg, 0.5, 180.0),
+      number_field("gpu.small_piece_pixels", &Settings::gpu_small_piece_pixels, 0.0, 64.0),
       number_field("gpu.depth_bias", &Settings::gpu_depth_bias, 0.0, 0.1),
   };
   return table;

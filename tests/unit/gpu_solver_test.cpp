@@ -102,6 +102,64 @@ TEST_F(GpuSolverTest, FlatFloorCutIntoManyTrianglesShowsNoSeams) {
   EXPECT_GT(floor_texels, 3000);
 }
 
+TEST_F(GpuSolverTest, SmallPiecesRasterisedInComputeCastTheShadowsTheRaysDo) {
+  // A point light over a sieve of 1,440 small squares over a floor cut into 18,432 triangles
+  // (about 21k pieces, enough for the compute rasteriser, visibility_raster.comp.glsl): from the
+  // light the squares span a few pixels each, so their shadows come from that pass with
+  // gpu.small_piece_pixels=16 and from the draw stages with 0. Direct light only, so every floor
+  // texel has a closed form the reference's exact rays give: the rasteriser's pixels may decide
+  // a texel on a shadow's edge otherwise than the draw stages', but no more often.
+  SceneBuilder b;
+  const int grey = b.add_material({.name = "grey", .base_color = {0.5, 0.5, 0.5}});
+  b.add_quad({-1, 0, -1}, {0, 0, 2}, {2, 0, 0}, grey, 96);
+  constexpr int kCells = 60;
+  const double cell = 1.2 / kCells;
+  for (int i = 0; i < kCells; ++i)
+    for (int k = 0; k < kCells; ++k)
+      if ((i + k) % 2 == 0 && (i * 7 + k * 3) % 5 != 0)
+        b.add_quad({-0.6 + i * cell, 0.3, -0.6 + k * cell}, {0, 0, 0.8 * cell}, {0.8 * cell, 0, 0}, grey);
+  b.add_light({.type = "point", .intensity = 2.0, .position = {0.05, 0.9, -0.03}});
+  const std::vector<std::string> common = {"lightmap.resolution=512", "lightmap.texels_per_meter=80", "effects.interreflection=off"};
+  auto with = [&](const std::string& extra) {
+    auto s = common;
+    s.push_back(extra);
+    return s;
+  };
+  const BakeResult reference = bake_on("reference", b, common);
+  const BakeResult drawn = bake_on("vulkan", b, with("gpu.small_piece_pixels=0"));
+  const BakeResult rasterised = bake_on("vulkan", b, with("gpu.small_piece_pixels=16"));
+  double floor_mean = 0;
+  std::vector<std::size_t> floor;
+  for (std::size_t i = 0; i < reference.elements.size(); ++i)
+    if (reference.elements.normal_y[i] > 0.99 && reference.elements.position(i).y < 0.01) {
+      floor.push_back(i);
+      floor_mean += reference.solution.irradiance[3 * i];
+    }
+  ASSERT_GT(floor.size(), 20000u);
+  floor_mean /= static_cast<double>(floor.size());
+  const auto mismatches = [&](const BakeResult& r, double& mean) {
+    int count = 0;
+    mean = 0;
+    for (std::size_t i : floor) {
+      mean += r.solution.irradiance[3 * i];
+      count += std::abs(r.solution.irradiance[3 * i] - reference.solution.irradiance[3 * i]) > 0.02 * floor_mean;
+    }
+    mean /= static_cast<double>(floor.size());
+    return count;
+  };
+  double drawn_mean = 0, rasterised_mean = 0;
+  const int drawn_wrong = mismatches(drawn, drawn_mean), rasterised_wrong = mismatches(rasterised, rasterised_mean);
+  int differ = 0;
+  for (std::size_t i : floor) differ += rasterised.solution.irradiance[3 * i] != drawn.solution.irradiance[3 * i];
+  RecordProperty("drawn_mismatches", drawn_wrong);
+  RecordProperty("rasterised_mismatches", rasterised_wrong);
+  EXPECT_GT(differ, 0) << "the two paths gave the same map to the bit: was the rasteriser used?";
+  EXPECT_LT(drawn_wrong, static_cast<int>(floor.size() / 4));  // texels within a pixel of a shadow's edge
+  EXPECT_LE(rasterised_wrong, drawn_wrong * 5 / 4 + 10) << "of " << floor.size() << " floor texels";
+  EXPECT_NEAR(rasterised_mean / floor_mean, 1, 0.01);
+  EXPECT_NEAR(drawn_mean / floor_mean, 1, 0.01);
+}
+
 TEST_F(GpuSolverTest, LampJustBelowTheCeilingShadowsIt) {
   // A lamp 0.1 mm under the ceiling, facing down, over a white floor: the ceiling right above the
   // lamp sees nothing of the floor, as the reference's rays say.

@@ -4,6 +4,7 @@
 #include <array>
 #include <cstdlib>
 #include <cstring>
+#include <string_view>
 
 namespace radbake::gpu {
 namespace {
@@ -132,11 +133,26 @@ Context::Context(const ContextOptions& options) {
   if (!(subgroups.supportedStages & vk::ShaderStageFlagBits::eCompute) ||
       !(subgroups.supportedOperations & vk::SubgroupFeatureFlagBits::eArithmetic))
     throw VulkanError(device_name_ + ": needs subgroup arithmetic in compute shaders (Vulkan 1.1 subgroup operations)");
-  const vk::PhysicalDeviceFeatures features{
-      .tessellationShader = VK_TRUE, .fragmentStoresAndAtomics = VK_TRUE, .shaderClipDistance = VK_TRUE};
+  // The small pieces' rasteriser (visibility_raster.comp.glsl) keeps the nearest triangle per
+  // pixel with a 64-bit atomicMin, where the device has it.
+  const auto device_extension_list = physical_.enumerateDeviceExtensionProperties();
+  const bool has_atomic_int64 = std::any_of(device_extension_list.begin(), device_extension_list.end(), [](const vk::ExtensionProperties& e) {
+    return std::string_view(e.extensionName.data()) == VK_KHR_SHADER_ATOMIC_INT64_EXTENSION_NAME;
+  });
+  if (has_atomic_int64 && available.shaderInt64) {
+    const auto chain = physical_.getFeatures2<vk::PhysicalDeviceFeatures2, vk::PhysicalDeviceShaderAtomicInt64Features>();
+    int64_atomics_ = chain.get<vk::PhysicalDeviceShaderAtomicInt64Features>().shaderBufferInt64Atomics == VK_TRUE;
+  }
+  const vk::PhysicalDeviceFeatures features{.tessellationShader = VK_TRUE, .fragmentStoresAndAtomics = VK_TRUE,
+                                            .shaderClipDistance = VK_TRUE, .shaderInt64 = int64_atomics_ ? VK_TRUE : VK_FALSE};
+  const vk::PhysicalDeviceShaderAtomicInt64Features atomic_int64{.shaderBufferInt64Atomics = VK_TRUE};
+  const std::array<const char*, 1> device_extensions = {VK_KHR_SHADER_ATOMIC_INT64_EXTENSION_NAME};
   const float priority = 1.0f;
   const vk::DeviceQueueCreateInfo queue_info{.queueFamilyIndex = queue_family_, .queueCount = 1, .pQueuePriorities = &priority};
-  device_ = vk::raii::Device(physical_, vk::DeviceCreateInfo{.queueCreateInfoCount = 1, .pQueueCreateInfos = &queue_info,
+  device_ = vk::raii::Device(physical_, vk::DeviceCreateInfo{.pNext = int64_atomics_ ? &atomic_int64 : nullptr,
+                                                             .queueCreateInfoCount = 1, .pQueueCreateInfos = &queue_info,
+                                                             .enabledExtensionCount = int64_atomics_ ? 1u : 0u,
+                                                             .ppEnabledExtensionNames = device_extensions.data(),
                                                              .pEnabledFeatures = &features});
   queue_ = device_.getQueue(queue_family_, 0);
   pool_ = vk::raii::CommandPool(device_, vk::CommandPoolCreateInfo{.flags = vk::CommandPoolCreateFlagBits::eResetCommandBuffer,

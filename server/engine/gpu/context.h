@@ -105,6 +105,9 @@ class Context {
   void fill(const Buffer& buffer, std::uint32_t value) const;
   // A discrete GPU: gpu.memory=auto puts the large buffers in device memory there.
   bool discrete() const { return discrete_; }
+  // 64-bit storage-buffer atomics (VK_KHR_shader_atomic_int64), which the visibility pass's
+  // small-piece rasteriser needs; without them every piece goes through the draw stages.
+  bool int64_atomics() const { return int64_atomics_; }
 
   template <typename T>
   void upload(const Buffer& buffer, std::span<const T> values, vk::DeviceSize offset = 0) const {
@@ -151,6 +154,7 @@ class Context {
   std::uint32_t queue_family_ = 0;
   double timestamp_period_ns_ = 0;
   bool discrete_ = false;
+  bool int64_atomics_ = false;
   bool labels_ = false;
   std::string device_name_;
   mutable std::mutex messages_mutex_;

@@ -10,6 +10,9 @@
 #include "shaders/visibility.tesc.h"
 #include "shaders/visibility.tese.h"
 #include "shaders/visibility.vert.h"
+#include "shaders/visibility_merge.frag.h"
+#include "shaders/visibility_merge.vert.h"
+#include "shaders/visibility_raster.comp.h"
 #include "shaders/visibility_scan.comp.h"
 #include "shaders/visibility_sort.comp.h"
 #include "shaders/visibility_whole.vert.h"
@@ -29,6 +32,10 @@ constexpr std::uint32_t kPiecesPerDraw = 128;
 constexpr std::uint32_t kPiecesPerDraw = std::numeric_limits<std::uint32_t>::max();
 #endif
 
+// Below this many pieces no cluster is far and small enough for the compute rasteriser to pay
+// for its merge draw (the Cornell box's maps are all near pieces).
+constexpr std::uint32_t kMinPiecesToRaster = 4 * SORT_CLUSTER_PIECES * VISIBILITY_SORT_GROUP_SIZE;
+
 
 vk::raii::ImageView make_view(const Context& context, vk::Image image, vk::Format format, vk::ImageAspectFlags aspect,
                               vk::ImageViewType type, std::uint32_t first_layer, std::uint32_t layer_count) {
@@ -47,10 +54,11 @@ vk::raii::ImageView make_view(const Context& context, vk::Image image, vk::Forma
 
 VisibilityPass::VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
                                std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle,
-                               Memory memory)
+                               Memory memory, float small_pixels)
     : resolution_(resolution),
       layers_(layers),
       max_edge_angle_(max_edge_angle),
+      small_pixels_(context.int64_atomics() && vertices.size() / 3 >= kMinPiecesToRaster ? small_pixels : 0.0f),
       piece_count_(static_cast<std::uint32_t>(vertices.size() / 3)),
       cluster_count_((piece_count_ + SORT_CLUSTER_PIECES - 1) / SORT_CLUSTER_PIECES),
       sort_groups_(std::max<std::uint32_t>((cluster_count_ + VISIBILITY_SORT_GROUP_SIZE - 1) / VISIBILITY_SORT_GROUP_SIZE, 1)),
@@ -61,9 +69,13 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
             {vk::ShaderStageFlagBits::eVertex, visibility_whole_vert_spv},
             {vk::ShaderStageFlagBits::eTessellationControl, visibility_tesc_spv},
             {vk::ShaderStageFlagBits::eTessellationEvaluation, visibility_tese_spv},
-            {vk::ShaderStageFlagBits::eFragment, visibility_frag_spv}}),
+            {vk::ShaderStageFlagBits::eFragment, visibility_frag_spv},
+            {vk::ShaderStageFlagBits::eVertex, visibility_merge_vert_spv},
+            {vk::ShaderStageFlagBits::eFragment, visibility_merge_frag_spv}}),
       sort_set_(context, "visibility sort",
-                {{vk::ShaderStageFlagBits::eCompute, visibility_sort_comp_spv}, {vk::ShaderStageFlagBits::eCompute, visibility_scan_comp_spv}}) {
+                {{vk::ShaderStageFlagBits::eCompute, visibility_sort_comp_spv},
+                 {vk::ShaderStageFlagBits::eCompute, visibility_scan_comp_spv},
+                 {vk::ShaderStageFlagBits::eCompute, visibility_raster_comp_spv}}) {
   if (layers == 0 || layers > GPU_MAX_BATCH) throw VulkanError("visibility: batch must be 1 to 32 shooters");
   const auto& device = context.device();
   const auto storage = vk::BufferUsageFlagBits::eStorageBuffer;
@@ -81,12 +93,21 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   group_offsets_ = context.create_buffer(std::size_t{layers} * sort_groups_ * 2 * sizeof(std::uint32_t), storage, memory);
   draws_ = context.create_buffer(std::size_t{layers} * 2 * draws_per_list_ * sizeof(vk::DrawIndirectCommand),
                                  storage | vk::BufferUsageFlagBits::eIndirectBuffer, memory);
+  // Per layer: each cluster's small pieces (the sort's, for the rasteriser: a bit each), and with the rasteriser a
+  // small map of 64-bit (depth, triangle) values as large as the maps, all ones when empty (the
+  // merge draw empties each pixel it reads).
+  small_pieces_ = context.create_buffer(std::size_t{layers} * sort_groups_ * VISIBILITY_SORT_GROUP_SIZE * 2 * sizeof(std::uint32_t),
+                                        storage, memory);
+  const std::size_t small_map_bytes = small_pixels_ > 0 ? std::size_t{layers} * resolution * resolution * sizeof(std::uint64_t) : 16;
+  small_maps_ = context.create_buffer(small_map_bytes, storage | vk::BufferUsageFlagBits::eTransferDst, memory);
+  context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) { cmd.fillBuffer(*small_maps_.buffer, 0, VK_WHOLE_SIZE, 0xffffffffu); });
   // The draw's stages share one set: each binding by the stage that declares it.
   set_.write_buffer(visibility_frag_binding::Shooters, shooters);
   set_.write_buffer(visibility_frag_binding::VisibleMask, visible_mask_);
   set_.write_buffer(visibility_frag_binding::Planes, planes_);
   set_.write_buffer(visibility_vert_binding::Corners, corners_);
   set_.write_buffer(visibility_vert_binding::DrawnPieces, drawn_pieces_);
+  set_.write_buffer(visibility_merge_frag_binding::SmallMaps, small_maps_);
   // Each cluster's bounding sphere (the box's centre, and the farthest corner from it) and its
   // longest edge, for the sort's whole-cluster tests.
   std::vector<float> bounds(std::size_t{std::max<std::uint32_t>(cluster_count_, 1)} * 8);
@@ -119,6 +140,11 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   sort_set_.write_buffer(sort::GroupCounts, group_counts_);
   sort_set_.write_buffer(sort::GroupOffsets, group_offsets_);
   sort_set_.write_buffer(visibility_scan_comp_binding::Draws, draws_);
+  sort_set_.write_buffer(sort::SmallPieces, small_pieces_);
+  namespace small = visibility_raster_comp_binding;
+  sort_set_.write_buffer(small::SmallMaps, small_maps_);
+  sort_set_.write_buffer(small::VisibleMask, visible_mask_);
+  sort_set_.write_buffer(small::Planes, planes_);
   sort_layout_ = make_pipeline_layout(context, sort_set_, vk::ShaderStageFlagBits::eCompute, sizeof(VisibilitySortPush));
   const std::uint32_t write_lists = 1;
   const vk::SpecializationMapEntry write_entry{.constantID = 0, .offset = 0, .size = sizeof(std::uint32_t)};
@@ -127,6 +153,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   sort_count_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_sort_comp_spv);
   sort_write_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_sort_comp_spv, &write_spec);
   scan_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_scan_comp_spv);
+  if (small_pixels_ > 0) raster_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_raster_comp_spv);
 
   // Depth only orders the fragments; the receivers read the id map (and the triangles' planes).
   depth_ = context.create_image(kDepthFormat, resolution, resolution, layers, vk::ImageUsageFlagBits::eDepthStencilAttachment);
@@ -224,6 +251,16 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   info.pInputAssemblyState = &triangles;
   info.pTessellationState = nullptr;
   whole_pipeline_ = vk::raii::Pipeline(device, nullptr, info);
+  if (small_pixels_ > 0) {
+    // The merge draw: one triangle over the map whose fragments offer the small pieces' nearest.
+    const vk::raii::ShaderModule merge_vertex_shader = context.create_shader(visibility_merge_vert_spv);
+    const vk::raii::ShaderModule merge_fragment_shader = context.create_shader(visibility_merge_frag_spv);
+    const std::array<vk::PipelineShaderStageCreateInfo, 2> merge_stages = {
+        vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eVertex, .module = *merge_vertex_shader, .pName = "main"},
+        vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eFragment, .module = *merge_fragment_shader, .pName = "main"}};
+    info.pStages = merge_stages.data();
+    merge_pipeline_ = vk::raii::Pipeline(device, nullptr, info);
+  }
   sampler_ = vk::raii::Sampler(device, vk::SamplerCreateInfo{.magFilter = vk::Filter::eNearest, .minFilter = vk::Filter::eNearest,
                                                              .mipmapMode = vk::SamplerMipmapMode::eNearest,
                                                              .addressModeU = vk::SamplerAddressMode::eClampToEdge,
@@ -253,7 +290,7 @@ void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32
   const VisibilitySortPush push{.piece_count = piece_count_, .group_count = sort_groups_,
                                 .max_chord2 = 4 * std::sin(0.5f * max_edge_angle_) * std::sin(0.5f * max_edge_angle_),
                                 .whole_angle = 0.99f * max_edge_angle_, .pieces_per_draw = pieces_per_draw_,
-                                .draws_per_list = draws_per_list_, .pad0 = 0, .pad1 = 0};
+                                .draws_per_list = draws_per_list_, .small_pixels = small_pixels_, .resolution = resolution_};
   const vk::MemoryBarrier step{.srcAccessMask = vk::AccessFlagBits::eShaderWrite, .dstAccessMask = vk::AccessFlagBits::eShaderRead};
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *sort_layout_, 0, sort_set_.set(), nullptr);
   cmd.pushConstants<VisibilitySortPush>(*sort_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
@@ -265,11 +302,21 @@ void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32
   cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eComputeShader, {}, step, nullptr, nullptr);
   cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *sort_write_pipeline_);
   cmd.dispatch(sort_groups_, shooter_count, 1);
+  if (small_pixels_ > 0) {
+    // The small pieces, on the same grid, from the count run's bits (the writing run declares
+    // them too, so they are ordered after it as well).
+    cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eComputeShader, {}, step, nullptr, nullptr);
+    cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *raster_pipeline_);
+    cmd.dispatch(sort_groups_, shooter_count, 1);
+  }
+  // The draws read the lists; the merge draw reads and empties the small maps.
   const vk::MemoryBarrier lists_ready{.srcAccessMask = vk::AccessFlagBits::eShaderWrite,
-                                      .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eIndirectCommandRead};
+                                      .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite |
+                                                       vk::AccessFlagBits::eIndirectCommandRead};
   cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader,
-                      vk::PipelineStageFlagBits::eDrawIndirect | vk::PipelineStageFlagBits::eVertexShader, {}, lists_ready, nullptr,
-                      nullptr);
+                      vk::PipelineStageFlagBits::eDrawIndirect | vk::PipelineStageFlagBits::eVertexShader |
+                          vk::PipelineStageFlagBits::eFragmentShader,
+                      {}, lists_ready, nullptr, nullptr);
 }
 
 void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count,
@@ -280,7 +327,8 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
   cmd.fillBuffer(*visible_mask_.buffer, 0, VK_WHOLE_SIZE, 0);
   const vk::MemoryBarrier after_clear{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
                                       .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
-  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eFragmentShader, {}, after_clear, nullptr, nullptr);
+  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eFragmentShader | vk::PipelineStageFlagBits::eComputeShader,
+                      {}, after_clear, nullptr, nullptr);
   if (shooter_count > 0) record_sort(cmd, shooter_count);
 
   const std::array<vk::ClearValue, 2> clears = {vk::ClearValue{.color = {.uint32 = std::array<std::uint32_t, 4>{0xffffffffu, 0, 0, 0}}},
@@ -300,7 +348,8 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
     // smaller map keeps the same error in pixels with segments sqrt(resolution / side) as wide. (The
     // sort's whole-or-cut choice keeps the full map's angle, which only cuts more.)
     const float edge_angle = max_edge_angle_ * std::sqrt(float(resolution_) / float(side));
-    const VisibilityPush push{.slot = slot, .map_resolution = side, .max_edge_angle = edge_angle, .piece_count = piece_count_};
+    const VisibilityPush push{.slot = slot, .map_resolution = side, .max_edge_angle = edge_angle, .piece_count = piece_count_,
+                              .resolution = resolution_, .pad0 = 0, .pad1 = 0, .pad2 = 0};
     cmd.pushConstants<VisibilityPush>(*pipeline_layout_, kPushStages, 0, push);
     // The whole pieces, then the cut ones: each list's draws as visibility_scan.comp.glsl wrote them.
     const std::array<const vk::raii::Pipeline*, 2> paths = {&whole_pipeline_, &cut_pipeline_};
@@ -308,6 +357,10 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
       cmd.bindPipeline(vk::PipelineBindPoint::eGraphics, **paths[list]);
       for (std::uint32_t d = 0; d < draws_per_list_; ++d)
         cmd.drawIndirect(*draws_.buffer, ((slot * 2 + list) * draws_per_list_ + d) * kDrawStride, 1, kDrawStride);
+    }
+    if (small_pixels_ > 0) {
+      cmd.bindPipeline(vk::PipelineBindPoint::eGraphics, *merge_pipeline_);
+      cmd.draw(3, 1, 0, 0);
     }
     cmd.endRenderPass();
   }

@@ -24,9 +24,12 @@ class VisibilityPass {
   // `shooters` holds up to `layers` Shooter structs; `planes` one vec4 (unit normal, n . p) per
   // scene triangle, which also sizes the mask. `vertices` is a triangle list (its pieces); each
   // piece is cut, per shooter, until no edge segment subtends more than `max_edge_angle` radians.
+  // Far clusters whose pieces span fewer than `small_pixels` pixels of a map are rasterised in
+  // compute (visibility_raster.comp.glsl); 0, a device without 64-bit atomics, or a mesh too
+  // small to gain draws every piece.
   VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
                  std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle,
-                 Memory memory = Memory::host);
+                 Memory memory = Memory::host, float small_pixels = 0.0f);
 
   // Clears the mask, sorts the pieces and renders shooters 0 .. shooter_count-1, each map at its
   // side in `sides` (pixels, at most resolution(); the shooters' info.w, which the receivers read;
@@ -48,6 +51,7 @@ class VisibilityPass {
   const Buffer& draws() const { return draws_; }
   std::uint32_t draws_per_list() const { return draws_per_list_; }
   std::uint32_t pieces_per_draw() const { return pieces_per_draw_; }  // 128 under AddressSanitizer, else all
+  float small_pixels() const { return small_pixels_; }  // as constructed, or 0 where the rasteriser is not used
 
   static constexpr vk::Format kDepthFormat = vk::Format::eD32Sfloat;
   static constexpr vk::Format kIdFormat = vk::Format::eR32Uint;
@@ -60,19 +64,19 @@ class VisibilityPass {
   void record_sort(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const;
 
   std::uint32_t resolution_, layers_;
-  float max_edge_angle_;
+  float max_edge_angle_, small_pixels_;
   std::uint32_t piece_count_, cluster_count_, sort_groups_, pieces_per_draw_, draws_per_list_;
   DescriptorSet set_, sort_set_;
   Buffer corners_, planes_, visible_mask_;
-  Buffer cluster_bounds_, drawn_pieces_, group_counts_, group_offsets_, draws_;
+  Buffer cluster_bounds_, drawn_pieces_, group_counts_, group_offsets_, draws_, small_pieces_, small_maps_;
   Context::Image depth_, id_;
   vk::raii::ImageView id_array_view_ = nullptr;
   std::vector<vk::raii::ImageView> layer_views_;
   std::vector<vk::raii::Framebuffer> framebuffers_;
   vk::raii::RenderPass render_pass_ = nullptr;
   vk::raii::PipelineLayout pipeline_layout_ = nullptr, sort_layout_ = nullptr;
-  vk::raii::Pipeline whole_pipeline_ = nullptr, cut_pipeline_ = nullptr;
-  vk::raii::Pipeline sort_count_pipeline_ = nullptr, sort_write_pipeline_ = nullptr, scan_pipeline_ = nullptr;
+  vk::raii::Pipeline whole_pipeline_ = nullptr, cut_pipeline_ = nullptr, merge_pipeline_ = nullptr;
+  vk::raii::Pipeline sort_count_pipeline_ = nullptr, sort_write_pipeline_ = nullptr, scan_pipeline_ = nullptr, raster_pipeline_ = nullptr;
   vk::raii::Sampler sampler_ = nullptr;
 };
 

@@ -1,0 +1,96 @@
+#version 450
+// Visibility, the small pieces: those the sort marked PIECE_SMALL for a shooter (wholly in front
+// of its plane, within small_pixels pixels of its map each way: whole far clusters, and single
+// pieces of the clusters it decides piece by piece) rasterised here instead of by the draw stages. lavapipe's vertex and set-up stages run on one thread and cost
+// about 0.3 us per triangle even when it covers no pixel; most of a large scene's pieces are
+// that small from any one shooter (docs/performance.md, "Visibility: small pieces").
+//
+// One invocation per cluster and shooter (the sort's grid), looping over the cluster's small
+// pieces and, per piece, over the pixel centres in its box. A centre inside the piece's corners'
+// triangle (edges inclusive, so two small pieces sharing an edge leave no pixel between them)
+// gets the piece's depth, as the fragment stage computes it (stereographic.h map_depth), packed
+// above its triangle's id: one 64-bit atomicMin keeps the nearest, and the smaller id at equal
+// depths, whatever the order. The merge draw (visibility_merge.frag.glsl) then writes each
+// pixel's nearest into the map through the depth test, so the map holds whichever of the two
+// paths is nearer; it also empties the small map for the next batch. The visible-triangle mask
+// gets the shooter's bit from every piece that covered a centre, as the fragment stage sets it.
+#extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+#extension GL_EXT_shader_atomic_int64 : require
+#include "gpu_shared.h"
+
+layout(local_size_x = VISIBILITY_SORT_GROUP_SIZE) in;
+
+#include "shooters.h"
+layout(std430, binding = 1) buffer VisibleMask { uint visible_mask[]; };
+layout(std430, binding = 2) readonly buffer Planes { vec4 planes[]; };  // unit normal n, n . p
+layout(std430, binding = 3) readonly buffer Corners { vec4 corners[]; };  // as visibility_pull.h
+layout(std430, binding = 9) readonly buffer SmallPieces { uvec2 small_pieces[]; };  // the sort's: bit k, piece first + k
+// [slot * resolution^2 + y * resolution + x]: depth bits << 32 | triangle; all ones where empty
+layout(std430, binding = 10) buffer SmallMaps { uint64_t small_maps[]; };
+
+layout(push_constant) uniform Push { VisibilitySortPush params; };
+
+#include "stereographic.h"
+
+float cross2(vec2 a, vec2 b) { return a.x * b.y - a.y * b.x; }
+
+void main() {
+  const uint cluster = gl_GlobalInvocationID.x, slot = gl_WorkGroupID.y;
+  const Shooter s = shooters[slot];
+  const uint side = s.info.w > 0u ? min(s.info.w, params.resolution) : params.resolution;
+  const float pixels = float(side);
+  const uint first = cluster * SORT_CLUSTER_PIECES;
+  // One trip per listed piece (a loop no lane enters costs nothing; lavapipe runs both sides of a branch).
+  uvec2 bits = first < params.piece_count ? small_pieces[slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster] : uvec2(0u);
+  const uint pieces = bitCount(bits.x) + bitCount(bits.y);
+  const uint map_base = slot * params.resolution * params.resolution;
+  const uint bit = 1u << slot;
+  const bool directional = s.info.x == SHOOTER_DIRECTIONAL;
+  for (uint n = 0u; n < pieces; ++n) {
+    const uint k = bits.x != 0u ? uint(findLSB(bits.x)) : 32u + uint(findLSB(bits.y));
+    if (bits.x != 0u) bits.x &= bits.x - 1u; else bits.y &= bits.y - 1u;
+    const uint piece = first + k;
+    vec2 p[3];     // pixels
+    float z[3];    // the rasteriser's depth (clip z / w), for map_depth's fallback
+    uint triangle = 0u;
+    for (uint c = 0u; c < 3u; ++c) {
+      const vec4 corner = corners[3u * piece + c];
+      triangle = floatBitsToUint(corner.w);
+      float clip_distance;
+      const vec4 clip = map_position(s, corner.xyz, clip_distance);
+      p[c] = (clip.xy / clip.w * 0.5 + 0.5) * pixels;
+      z[c] = clip.z / clip.w;
+    }
+    const float area2 = cross2(p[1] - p[0], p[2] - p[0]);
+    const float orientation = area2 < 0.0 ? -1.0 : 1.0;
+    // The pixel centres k + 0.5 in the box, within the map.
+    const vec2 lo = min(min(p[0], p[1]), p[2]), hi = max(max(p[0], p[1]), p[2]);
+    const ivec2 from = max(ivec2(ceil(lo - 0.5)), ivec2(0));
+    const ivec2 to = min(ivec2(floor(hi - 0.5)), ivec2(int(side) - 1));
+    const ivec2 span = max(to - from + 1, ivec2(0));
+    const uint candidates = area2 != 0.0 ? uint(span.x * span.y) : 0u;
+    // Edges inclusive with a margin of 1/1024 pixel, over the float rounding here and the draw
+    // stages' snapping (an extra centre on a shared edge costs nothing: the nearer stays).
+    const float margin0 = length(p[2] - p[1]) / 1024.0, margin1 = length(p[0] - p[2]) / 1024.0,
+                margin2 = length(p[1] - p[0]) / 1024.0;
+    const vec4 plane = planes[triangle];
+    bool covered_any = false;
+    for (uint q = 0u; q < candidates; ++q) {
+      const ivec2 pixel = from + ivec2(int(q % uint(span.x)), int(q / uint(span.x)));
+      const vec2 centre = vec2(pixel) + 0.5;
+      // Each edge's function, positive inside; divided by area2 they are the barycentrics.
+      const float e0 = cross2(p[2] - p[1], centre - p[1]) * orientation;
+      const float e1 = cross2(p[0] - p[2], centre - p[2]) * orientation;
+      const float e2 = cross2(p[1] - p[0], centre - p[0]) * orientation;
+      if (e0 >= -margin0 && e1 >= -margin1 && e2 >= -margin2) {
+        const float interpolated = (e0 * z[0] + e1 * z[1] + e2 * z[2]) / abs(area2);
+        const float depth = map_depth(s, centre / pixels * 2.0 - 1.0, plane, clamp(interpolated, 0.0, 1.0));
+        const uint64_t packed = (uint64_t(floatBitsToUint(depth)) << 32) | uint64_t(triangle);
+        atomicMin(small_maps[map_base + uint(pixel.y) * params.resolution + uint(pixel.x)], packed);
+        covered_any = true;
+      }
+    }
+    if (covered_any && (visible_mask[triangle] & bit) == 0u) atomicOr(visible_mask[triangle], bit);
+  }
+}
