@@ -25,7 +25,7 @@ layout(local_size_x = VISIBILITY_SORT_GROUP_SIZE) in;
 layout(std430, binding = 1) buffer VisibleMask { uint visible_mask[]; };
 layout(std430, binding = 2) readonly buffer Planes { vec4 planes[]; };  // unit normal n, n . p
 layout(std430, binding = 3) readonly buffer Corners { vec4 corners[]; };  // as visibility_pull.h
-layout(std430, binding = 9) readonly buffer SmallPieces { uvec2 small_pieces[]; };  // the sort's: bit k, piece first + k
+layout(std430, binding = 9) readonly buffer PieceClasses { uvec2 piece_classes[]; };  // the sort's: [3 (slot, cluster)], bit k: piece first + k
 // [slot * resolution^2 + y * resolution + x]: depth bits << 32 | triangle; all ones where empty
 layout(std430, binding = 10) buffer SmallMaps { uint64_t small_maps[]; };
 
@@ -42,7 +42,7 @@ void main() {
   const float pixels = float(side);
   const uint first = cluster * SORT_CLUSTER_PIECES;
   // One trip per listed piece (a loop no lane enters costs nothing; lavapipe runs both sides of a branch).
-  uvec2 bits = first < params.piece_count ? small_pieces[slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster] : uvec2(0u);
+  uvec2 bits = first < params.piece_count ? piece_classes[3u * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster)] : uvec2(0u);
   const uint pieces = bitCount(bits.x) + bitCount(bits.y);
   const uint map_base = slot * params.resolution * params.resolution;
   const uint bit = 1u << slot;

@@ -18,7 +18,8 @@
 // loop whose trip count is zero elsewhere: lavapipe runs both sides of a branch, but not a loop
 // that no lane enters). Deciding every piece alone cost lavapipe 39 ms per shooter on the atrium.
 //
-// Run twice with the same grid (x: clusters, y: the batch's shooters): the counting run writes each
+// Run twice with the same grid (x: clusters, y: the batch's shooters): the counting run decides
+// the pieces of the clusters it takes one by one (keeping a bit per piece and class) and writes each
 // workgroup's number of WHOLE and CUT pieces; visibility_scan.comp.glsl turns them into offsets;
 // the writing run (kWrite) lists each piece at its offset plus its rank in the workgroup. The
 // lists keep the mesh's order, so a map is the same from run to run (equal depths resolve by
@@ -37,9 +38,10 @@ layout(std430, binding = 4) writeonly buffer DrawnPieces { uint drawn_pieces[]; 
 layout(std430, binding = 5) buffer GroupCounts { uvec2 group_counts[]; };  // [slot * group_count + g]: (whole, cut)
 layout(std430, binding = 6) readonly buffer GroupOffsets { uvec2 group_offsets[]; };  // the scan's, the same index
 layout(std430, binding = 8) readonly buffer ClusterBounds { vec4 cluster_bounds[]; };  // per cluster: (centre, radius), (longest edge, 0, 0, 0)
-// [slot * group_count * VISIBILITY_SORT_GROUP_SIZE + cluster]: which of its pieces (bit k: piece
-// first + k) the compute rasteriser draws for this shooter
-layout(std430, binding = 9) writeonly buffer SmallPieces { uvec2 small_pieces[]; };
+// [3 (slot * group_count * VISIBILITY_SORT_GROUP_SIZE + cluster) + c]: which of its pieces (bit k:
+// piece first + k) are, for this shooter, c = 0: the compute rasteriser's; 1: whole; 2: cut (the
+// last two only for a cluster decided piece by piece)
+layout(std430, binding = 9) buffer PieceClasses { uvec2 piece_classes[]; };
 
 layout(push_constant) uniform Push { VisibilitySortPush params; };
 
@@ -110,18 +112,31 @@ void main() {
                       : centre.z > radius || params.small_pixels == 0.0                           ? PIECE_WHOLE
                                                                                                   : PIECE_CUT;
   }
-  uvec2 mine = cluster_class == PIECE_WHOLE ? uvec2(pieces, 0u) : uvec2(0u);
   const uint one_by_one = cluster_class == PIECE_CUT ? pieces : 0u;
-  // The cluster's pieces for the compute rasteriser, one bit each (all of a small cluster).
+  // The cluster's pieces by class, one bit each: for the compute rasteriser (all of a small
+  // cluster), and the whole and cut ones of a cluster decided piece by piece, which the counting
+  // run decides and the writing run only reads back.
   uvec2 small_bits = cluster_class == PIECE_SMALL ? uvec2(pieces >= 32u ? ~0u : (1u << pieces) - 1u,
                                                           pieces >= 64u ? ~0u : pieces > 32u ? (1u << (pieces - 32u)) - 1u : 0u)
                                                   : uvec2(0u);
-  for (uint k = 0u; k < one_by_one; ++k) {
-    const uint cls = piece_class(s, first + k, side);
-    mine += uvec2(cls == PIECE_WHOLE ? 1u : 0u, cls == PIECE_CUT ? 1u : 0u);
-    if (cls == PIECE_SMALL) small_bits[k / 32u] |= 1u << (k % 32u);
+  uvec2 whole_bits = uvec2(0u), cut_bits = uvec2(0u);
+  const uint record = 3u * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster);
+  if (kWrite == 0u) {
+    for (uint k = 0u; k < one_by_one; ++k) {
+      const uint cls = piece_class(s, first + k, side), bit = 1u << (k % 32u);
+      if (cls == PIECE_SMALL) small_bits[k / 32u] |= bit;
+      if (cls == PIECE_WHOLE) whole_bits[k / 32u] |= bit;
+      if (cls == PIECE_CUT) cut_bits[k / 32u] |= bit;
+    }
+    piece_classes[record] = small_bits;
+    piece_classes[record + 1u] = whole_bits;
+    piece_classes[record + 2u] = cut_bits;
+  } else if (one_by_one > 0u) {
+    whole_bits = piece_classes[record + 1u];
+    cut_bits = piece_classes[record + 2u];
   }
-  if (kWrite == 0u) small_pieces[slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster] = small_bits;
+  const uvec2 mine = cluster_class == PIECE_WHOLE ? uvec2(pieces, 0u)
+                                                  : uvec2(bitCount(whole_bits.x) + bitCount(whole_bits.y), bitCount(cut_bits.x) + bitCount(cut_bits.y));
   const uvec2 in_subgroup = subgroupAdd(mine);
   if (subgroupElect()) shared_counts[gl_SubgroupID] = in_subgroup;
   barrier();
@@ -140,8 +155,8 @@ void main() {
   const uint whole_pieces = cluster_class == PIECE_WHOLE ? pieces : 0u;
   for (uint k = 0u; k < whole_pieces; ++k) drawn_pieces[list + next.x + k] = first + k;
   for (uint k = 0u; k < one_by_one; ++k) {
-    const uint cls = piece_class(s, first + k, side);
-    if (cls == PIECE_WHOLE) drawn_pieces[list + next.x++] = first + k;
-    if (cls == PIECE_CUT) drawn_pieces[list + next.y++] = first + k;
+    const uint bit = 1u << (k % 32u);
+    if ((whole_bits[k / 32u] & bit) != 0u) drawn_pieces[list + next.x++] = first + k;
+    if ((cut_bits[k / 32u] & bit) != 0u) drawn_pieces[list + next.y++] = first + k;
   }
 }

@@ -47,6 +47,10 @@ using gpu::Shooter;
 
 constexpr int kMaxSplitsPerEdge = 64;
 constexpr std::uint32_t kTimestamps = 6;  // per batch: start and the end of each of five passes
+// Below this many pieces no cluster is far and small enough for the visibility pass's compute
+// rasteriser to pay for its merge draws (the Cornell box's maps are all near pieces), so the
+// maps of such scenes are drawn as they always were, to the bit.
+constexpr std::size_t kMinPiecesToRaster = 16384;
 
 gpu::vec4 v4(Vec3 v, double w) {
   return {static_cast<float>(v.x), static_cast<float>(v.y), static_cast<float>(v.z), static_cast<float>(w)};
@@ -219,7 +223,9 @@ struct GpuSolver::Impl {
     visibility = std::make_unique<gpu::VisibilityPass>(context, vertices, planes,
                                                        static_cast<std::uint32_t>(settings.gpu_visibility_resolution), map_layers(), shooters,
                                                        static_cast<float>(settings.gpu_max_edge_angle_deg * std::numbers::pi / 180), memory,
-                                                       static_cast<float>(settings.gpu_small_piece_pixels));
+                                                       vertices.size() / 3 >= kMinPiecesToRaster
+                                                           ? static_cast<float>(settings.gpu_small_piece_pixels)
+                                                           : 0.0f);
     std::vector<std::uint32_t> receiver_list;
     for (std::uint32_t j = 0; j < element_count; ++j)
       if (plan.receiver(j)) receiver_list.push_back(j);

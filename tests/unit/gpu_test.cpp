@@ -306,6 +306,56 @@ TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
   EXPECT_GT(whole_total, 1000u);
   EXPECT_LT(whole_total + cut_total, kShooters * pieces);
   EXPECT_LT(behind_drawn, behind / 4) << "most pieces behind the shooters' planes are left out";
+
+  // With the compute rasteriser (gpu.small_piece_pixels): every piece that reaches in front is
+  // drawn or rasterised, never both, and the rasterised ones lie wholly in front and within that
+  // many pixels of the 64-pixel map each way.
+  constexpr float kSmallPixels = 6.0f;
+  const VisibilityPass rasterising(context, corners, planes, 64, kShooters, shooters, max_edge_angle, Memory::host, kSmallPixels);
+  if (!context.int64_atomics()) GTEST_SKIP() << "the device has no 64-bit atomics";
+  context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
+    PassSequence passes(context, cmd);
+    passes.run("visibility", rasterising.uses(), [&] { rasterising.record(cmd, kShooters); });
+    passes.finish_for_host();
+  });
+  const auto small_drawn = rasterising.drawn_pieces().as<std::uint32_t>();
+  const auto small_draws = rasterising.draws().as<vk::DrawIndirectCommand>();
+  const auto classes = rasterising.piece_classes().as<std::uint32_t>();
+  const std::uint32_t clusters_per_slot = static_cast<std::uint32_t>(classes.size() / (6 * kShooters));  // one layer per shooter
+  std::uint32_t rasterised_total = 0;
+  for (std::uint32_t s = 0; s < kShooters; ++s) {
+    std::vector<int> listed(pieces, 0);
+    std::uint32_t length = 0;
+    for (std::uint32_t list = 0; list < 2; ++list)
+      for (std::uint32_t k = 0; k < per_list; ++k) length += small_draws[(2 * s + list) * per_list + k].vertexCount / 3;
+    for (std::uint32_t k = 0; k < length; ++k) ++listed[small_drawn[std::size_t{s} * pieces + k]];
+    const auto& [eye, ax, ay, az] = frames[s];
+    for (std::uint32_t t = 0; t < pieces; ++t) {
+      const std::uint32_t word = classes[6 * (s * clusters_per_slot + t / SORT_CLUSTER_PIECES) + (t % SORT_CLUSTER_PIECES) / 32];
+      const bool small = (word >> (t % 32)) & 1u;
+      rasterised_total += small;
+      EXPECT_LE(listed[t] + int(small), 1) << "shooter " << s << ": piece " << t << " listed twice or drawn and rasterised";
+      double lowest = 1e30, highest = -1e30;
+      std::array<double, 2> lo = {1e30, 1e30}, hi = {-1e30, -1e30};
+      for (int k = 0; k < 3; ++k) {
+        const VisibilityVertex& v = corners[3 * t + k];
+        const double rel[3] = {v.x - eye[0], v.y - eye[1], v.z - eye[2]};
+        double local[3];
+        for (int a = 0; a < 3; ++a) local[a] = rel[0] * frames[s][1 + a][0] + rel[1] * frames[s][1 + a][1] + rel[2] * frames[s][1 + a][2];
+        const double r = std::sqrt(local[0] * local[0] + local[1] * local[1] + local[2] * local[2]);
+        // The map position: stereographic, or a directional light's orthographic one (half extent 10).
+        const double mx = s == kShooters - 1 ? local[0] / 10 : local[0] / (r + local[2]);
+        const double my = s == kShooters - 1 ? local[1] / 10 : local[1] / (r + local[2]);
+        lo = {std::min(lo[0], mx), std::min(lo[1], my)}, hi = {std::max(hi[0], mx), std::max(hi[1], my)};
+        lowest = std::min(lowest, local[2]), highest = std::max(highest, local[2]);
+      }
+      if (highest > 1e-4 || s == kShooters - 1) EXPECT_EQ(listed[t] + int(small), 1) << "shooter " << s << ": piece " << t << " reaches in front and was left out";
+      if (!small) continue;
+      if (s != kShooters - 1) EXPECT_GT(lowest, -1e-5) << "shooter " << s << ": rasterised piece " << t << " reaches behind the plane";
+      EXPECT_LT(std::max(hi[0] - lo[0], hi[1] - lo[1]) * 32, kSmallPixels * 1.001) << "shooter " << s << ": rasterised piece " << t;
+    }
+  }
+  EXPECT_GT(rasterised_total, 1000u);
 }
 
 }  // namespace

@@ -32,10 +32,6 @@ constexpr std::uint32_t kPiecesPerDraw = 128;
 constexpr std::uint32_t kPiecesPerDraw = std::numeric_limits<std::uint32_t>::max();
 #endif
 
-// Below this many pieces no cluster is far and small enough for the compute rasteriser to pay
-// for its merge draw (the Cornell box's maps are all near pieces).
-constexpr std::uint32_t kMinPiecesToRaster = 4 * SORT_CLUSTER_PIECES * VISIBILITY_SORT_GROUP_SIZE;
-
 
 vk::raii::ImageView make_view(const Context& context, vk::Image image, vk::Format format, vk::ImageAspectFlags aspect,
                               vk::ImageViewType type, std::uint32_t first_layer, std::uint32_t layer_count) {
@@ -58,7 +54,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
     : resolution_(resolution),
       layers_(layers),
       max_edge_angle_(max_edge_angle),
-      small_pixels_(context.int64_atomics() && vertices.size() / 3 >= kMinPiecesToRaster ? small_pixels : 0.0f),
+      small_pixels_(context.int64_atomics() ? small_pixels : 0.0f),
       piece_count_(static_cast<std::uint32_t>(vertices.size() / 3)),
       cluster_count_((piece_count_ + SORT_CLUSTER_PIECES - 1) / SORT_CLUSTER_PIECES),
       sort_groups_(std::max<std::uint32_t>((cluster_count_ + VISIBILITY_SORT_GROUP_SIZE - 1) / VISIBILITY_SORT_GROUP_SIZE, 1)),
@@ -93,11 +89,11 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   group_offsets_ = context.create_buffer(std::size_t{layers} * sort_groups_ * 2 * sizeof(std::uint32_t), storage, memory);
   draws_ = context.create_buffer(std::size_t{layers} * 2 * draws_per_list_ * sizeof(vk::DrawIndirectCommand),
                                  storage | vk::BufferUsageFlagBits::eIndirectBuffer, memory);
-  // Per layer: each cluster's small pieces (the sort's, for the rasteriser: a bit each), and with the rasteriser a
+  // Per layer: each cluster's pieces by class (the sort's: a bit each, three classes), and with the rasteriser a
   // small map of 64-bit (depth, triangle) values as large as the maps, all ones when empty (the
   // merge draw empties each pixel it reads).
-  small_pieces_ = context.create_buffer(std::size_t{layers} * sort_groups_ * VISIBILITY_SORT_GROUP_SIZE * 2 * sizeof(std::uint32_t),
-                                        storage, memory);
+  piece_classes_ = context.create_buffer(std::size_t{layers} * sort_groups_ * VISIBILITY_SORT_GROUP_SIZE * 6 * sizeof(std::uint32_t),
+                                         storage, memory);
   const std::size_t small_map_bytes = small_pixels_ > 0 ? std::size_t{layers} * resolution * resolution * sizeof(std::uint64_t) : 16;
   small_maps_ = context.create_buffer(small_map_bytes, storage | vk::BufferUsageFlagBits::eTransferDst, memory);
   context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) { cmd.fillBuffer(*small_maps_.buffer, 0, VK_WHOLE_SIZE, 0xffffffffu); });
@@ -140,7 +136,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   sort_set_.write_buffer(sort::GroupCounts, group_counts_);
   sort_set_.write_buffer(sort::GroupOffsets, group_offsets_);
   sort_set_.write_buffer(visibility_scan_comp_binding::Draws, draws_);
-  sort_set_.write_buffer(sort::SmallPieces, small_pieces_);
+  sort_set_.write_buffer(sort::PieceClasses, piece_classes_);
   namespace small = visibility_raster_comp_binding;
   sort_set_.write_buffer(small::SmallMaps, small_maps_);
   sort_set_.write_buffer(small::VisibleMask, visible_mask_);

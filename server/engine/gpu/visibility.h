@@ -24,9 +24,8 @@ class VisibilityPass {
   // `shooters` holds up to `layers` Shooter structs; `planes` one vec4 (unit normal, n . p) per
   // scene triangle, which also sizes the mask. `vertices` is a triangle list (its pieces); each
   // piece is cut, per shooter, until no edge segment subtends more than `max_edge_angle` radians.
-  // Far clusters whose pieces span fewer than `small_pixels` pixels of a map are rasterised in
-  // compute (visibility_raster.comp.glsl); 0, a device without 64-bit atomics, or a mesh too
-  // small to gain draws every piece.
+  // Pieces wholly in front that span fewer than `small_pixels` pixels of a map are rasterised in
+  // compute (visibility_raster.comp.glsl); 0, or a device without 64-bit atomics, draws every piece.
   VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
                  std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle,
                  Memory memory = Memory::host, float small_pixels = 0.0f);
@@ -51,7 +50,9 @@ class VisibilityPass {
   const Buffer& draws() const { return draws_; }
   std::uint32_t draws_per_list() const { return draws_per_list_; }
   std::uint32_t pieces_per_draw() const { return pieces_per_draw_; }  // 128 under AddressSanitizer, else all
-  float small_pixels() const { return small_pixels_; }  // as constructed, or 0 where the rasteriser is not used
+  float small_pixels() const { return small_pixels_; }  // as constructed, or 0 where the device lacks 64-bit atomics
+  // Per slot and cluster, three uvec2 of a bit per piece: rasterised, whole, cut (the sort's, for tests).
+  const Buffer& piece_classes() const { return piece_classes_; }
 
   static constexpr vk::Format kDepthFormat = vk::Format::eD32Sfloat;
   static constexpr vk::Format kIdFormat = vk::Format::eR32Uint;
@@ -68,7 +69,7 @@ class VisibilityPass {
   std::uint32_t piece_count_, cluster_count_, sort_groups_, pieces_per_draw_, draws_per_list_;
   DescriptorSet set_, sort_set_;
   Buffer corners_, planes_, visible_mask_;
-  Buffer cluster_bounds_, drawn_pieces_, group_counts_, group_offsets_, draws_, small_pieces_, small_maps_;
+  Buffer cluster_bounds_, drawn_pieces_, group_counts_, group_offsets_, draws_, piece_classes_, small_maps_;
   Context::Image depth_, id_;
   vk::raii::ImageView id_array_view_ = nullptr;
   std::vector<vk::raii::ImageView> layer_views_;
