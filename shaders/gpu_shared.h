@@ -83,6 +83,8 @@ struct VisibilitySortPush {
   uint draws_per_list;   // ceil(piece_count / pieces_per_draw)
   float small_pixels;    // a far cluster wholly in front whose longest edge spans fewer pixels is PIECE_SMALL (0: none)
   uint resolution;       // the maps' allocated side (a shooter's map side where its info.w is 0; the small maps' row stride)
+  uint shooter_count;    // the batch's (the rasteriser loops over them)
+  uint pad0, pad1, pad2;
 };
 
 // ---- shaders/receivers.comp.glsl: form factors and visibility for every texel ----------------
@@ -133,7 +135,7 @@ static_assert(sizeof(UnshotPowerPush) == 16);
 static_assert(sizeof(Shooter) == 128);
 static_assert(sizeof(PatchPowerPush) == 16);
 static_assert(sizeof(VisibilityPush) == 32);
-static_assert(sizeof(VisibilitySortPush) == 32);
+static_assert(sizeof(VisibilitySortPush) == 48);
 static_assert(sizeof(ReceiverPush) == 48);
 static_assert(sizeof(ShotScalePush) == 16);
 static_assert(sizeof(ShotApplyPush) == 32);

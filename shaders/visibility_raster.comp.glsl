@@ -5,8 +5,8 @@
 // about 0.3 us per triangle even when it covers no pixel; most of a large scene's pieces are
 // that small from any one shooter (docs/performance.md, "Visibility: small pieces").
 //
-// One invocation per cluster and shooter (the sort's grid), looping over the cluster's small
-// pieces and, per piece, over the pixel centres in its box. A centre inside the piece's corners'
+// One invocation per piece, looping over the batch's shooters and, where the piece is small for
+// that shooter, over the pixel centres in its box. A centre inside the piece's corners'
 // triangle (edges inclusive, so two small pieces sharing an edge leave no pixel between them)
 // gets the piece's depth, as the fragment stage computes it (stereographic.h map_depth), packed
 // above its triangle's id: one 64-bit atomicMin keeps the nearest, and the smaller id at equal
@@ -19,7 +19,7 @@
 #extension GL_EXT_shader_atomic_int64 : require
 #include "gpu_shared.h"
 
-layout(local_size_x = VISIBILITY_SORT_GROUP_SIZE) in;
+layout(local_size_x = SORT_CLUSTER_PIECES) in;
 
 #include "shooters.h"
 layout(std430, binding = 1) buffer VisibleMask { uint visible_mask[]; };
@@ -36,29 +36,27 @@ layout(push_constant) uniform Push { VisibilitySortPush params; };
 float cross2(vec2 a, vec2 b) { return a.x * b.y - a.y * b.x; }
 
 void main() {
-  const uint cluster = gl_GlobalInvocationID.x, slot = gl_WorkGroupID.y;
-  const Shooter s = shooters[slot];
-  const uint side = s.info.w > 0u ? min(s.info.w, params.resolution) : params.resolution;
-  const float pixels = float(side);
-  const uint first = cluster * SORT_CLUSTER_PIECES;
-  // One trip per listed piece (a loop no lane enters costs nothing; lavapipe runs both sides of a branch).
-  uvec2 bits = first < params.piece_count ? piece_classes[3u * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster)] : uvec2(0u);
-  const uint pieces = bitCount(bits.x) + bitCount(bits.y);
-  const uint map_base = slot * params.resolution * params.resolution;
-  const uint bit = 1u << slot;
-  const bool directional = s.info.x == SHOOTER_DIRECTIONAL;
-  for (uint n = 0u; n < pieces; ++n) {
-    const uint k = bits.x != 0u ? uint(findLSB(bits.x)) : 32u + uint(findLSB(bits.y));
-    if (bits.x != 0u) bits.x &= bits.x - 1u; else bits.y &= bits.y - 1u;
-    const uint piece = first + k;
-    vec2 p[3];     // pixels
-    float z[3];    // the rasteriser's depth (clip z / w), for map_depth's fallback
-    uint triangle = 0u;
+  // One workgroup per cluster, one invocation per piece, the batch's shooters in a loop: the
+  // lanes of a subgroup hold neighbouring pieces of one cluster, alike in size, so the loop over
+  // pixel centres (as long as its widest lane's) wastes little, and the corners load once.
+  const uint cluster = gl_WorkGroupID.x, k = gl_LocalInvocationID.x;
+  const uint piece = cluster * SORT_CLUSTER_PIECES + k;
+  const bool real = piece < params.piece_count;
+  vec4 corner[3];
+  for (uint c = 0u; c < 3u; ++c) corner[c] = real ? corners[3u * piece + c] : vec4(0.0);
+  const uint triangle = floatBitsToUint(corner[0].w);
+  const vec4 plane = real ? planes[triangle] : vec4(0.0, 0.0, 1.0, 0.0);
+  for (uint slot = 0u; slot < params.shooter_count; ++slot) {
+    const uvec2 bits = piece_classes[3u * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster)];
+    const bool small = real && ((k < 32u ? bits.x >> k : bits.y >> (k - 32u)) & 1u) != 0u;
+    const Shooter s = shooters[slot];
+    const uint side = s.info.w > 0u ? min(s.info.w, params.resolution) : params.resolution;
+    const float pixels = float(side);
+    vec2 p[3];   // pixels
+    float z[3];  // the rasteriser's depth (clip z / w), for map_depth's fallback
     for (uint c = 0u; c < 3u; ++c) {
-      const vec4 corner = corners[3u * piece + c];
-      triangle = floatBitsToUint(corner.w);
       float clip_distance;
-      const vec4 clip = map_position(s, corner.xyz, clip_distance);
+      const vec4 clip = map_position(s, corner[c].xyz, clip_distance);
       p[c] = (clip.xy / clip.w * 0.5 + 0.5) * pixels;
       z[c] = clip.z / clip.w;
     }
@@ -69,12 +67,13 @@ void main() {
     const ivec2 from = max(ivec2(ceil(lo - 0.5)), ivec2(0));
     const ivec2 to = min(ivec2(floor(hi - 0.5)), ivec2(int(side) - 1));
     const ivec2 span = max(to - from + 1, ivec2(0));
-    const uint candidates = area2 != 0.0 ? uint(span.x * span.y) : 0u;
+    // A loop no lane enters costs nothing; lavapipe runs both sides of a branch.
+    const uint candidates = small && area2 != 0.0 ? uint(span.x * span.y) : 0u;
     // Edges inclusive with a margin of 1/1024 pixel, over the float rounding here and the draw
     // stages' snapping (an extra centre on a shared edge costs nothing: the nearer stays).
     const float margin0 = length(p[2] - p[1]) / 1024.0, margin1 = length(p[0] - p[2]) / 1024.0,
                 margin2 = length(p[1] - p[0]) / 1024.0;
-    const vec4 plane = planes[triangle];
+    const uint map_base = slot * params.resolution * params.resolution;
     bool covered_any = false;
     for (uint q = 0u; q < candidates; ++q) {
       const ivec2 pixel = from + ivec2(int(q % uint(span.x)), int(q / uint(span.x)));
@@ -91,6 +90,7 @@ void main() {
         covered_any = true;
       }
     }
+    const uint bit = 1u << slot;
     if (covered_any && (visible_mask[triangle] & bit) == 0u) atomicOr(visible_mask[triangle], bit);
   }
 }

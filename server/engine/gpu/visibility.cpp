@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <limits>
 
@@ -286,7 +287,8 @@ void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32
   const VisibilitySortPush push{.piece_count = piece_count_, .group_count = sort_groups_,
                                 .max_chord2 = 4 * std::sin(0.5f * max_edge_angle_) * std::sin(0.5f * max_edge_angle_),
                                 .whole_angle = 0.99f * max_edge_angle_, .pieces_per_draw = pieces_per_draw_,
-                                .draws_per_list = draws_per_list_, .small_pixels = small_pixels_, .resolution = resolution_};
+                                .draws_per_list = draws_per_list_, .small_pixels = small_pixels_, .resolution = resolution_,
+                                .shooter_count = shooter_count, .pad0 = 0, .pad1 = 0, .pad2 = 0};
   const vk::MemoryBarrier step{.srcAccessMask = vk::AccessFlagBits::eShaderWrite, .dstAccessMask = vk::AccessFlagBits::eShaderRead};
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *sort_layout_, 0, sort_set_.set(), nullptr);
   cmd.pushConstants<VisibilitySortPush>(*sort_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
@@ -303,7 +305,7 @@ void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32
     // them too, so they are ordered after it as well).
     cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eComputeShader, {}, step, nullptr, nullptr);
     cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *raster_pipeline_);
-    cmd.dispatch(sort_groups_, shooter_count, 1);
+    cmd.dispatch(cluster_count_, 1, 1);
   }
   // The draws read the lists; the merge draw reads and empties the small maps.
   const vk::MemoryBarrier lists_ready{.srcAccessMask = vk::AccessFlagBits::eShaderWrite,
