@@ -81,7 +81,7 @@ struct VisibilitySortPush {
   float whole_angle;     // max_edge_angle less a margin: a cluster is whole where its longest edge < nearest distance x this
   uint pieces_per_draw;  // the scan splits each list into draws of at most this many pieces
   uint draws_per_list;   // ceil(piece_count / pieces_per_draw)
-  float small_pixels;    // a far cluster wholly in front whose longest edge spans fewer pixels is PIECE_SMALL (0: none)
+  float small_pixels;    // pieces wholly in front spanning fewer map pixels each way are PIECE_SMALL (0: none)
   uint resolution;       // the maps' allocated side (a shooter's map side where its info.w is 0; the small maps' row stride)
   uint shooter_count;    // the batch's (the rasteriser loops over them)
   uint pad0, pad1, pad2;

@@ -89,6 +89,10 @@ float spot_falloff(const Shooter s, vec3 from_light) {
   return t * t;
 }
 
+// The side of shooter s's map, as VisibilityPass::record draws it: its info.w, at most the maps'
+// allocated side `resolution` (which stands where info.w is 0).
+uint shooter_map_side(const Shooter s, uint resolution) { return s.info.w > 0u ? min(s.info.w, resolution) : resolution; }
+
 // Map position of a pixel centre: pixel (0, 0) covers [-1, -1 + 2/res]^2.
 vec2 pixel_centre(vec2 pixel, float resolution) { return (pixel + 0.5) / resolution * 2.0 - 1.0; }
 

@@ -50,7 +50,7 @@ void main() {
     const uvec2 bits = piece_classes[3u * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster)];
     const bool small = real && ((k < 32u ? bits.x >> k : bits.y >> (k - 32u)) & 1u) != 0u;
     const Shooter s = shooters[slot];
-    const uint side = s.info.w > 0u ? min(s.info.w, params.resolution) : params.resolution;
+    const uint side = shooter_map_side(s, params.resolution);
     const float pixels = float(side);
     vec2 p[3];   // pixels
     float z[3];  // the rasteriser's depth (clip z / w), for map_depth's fallback

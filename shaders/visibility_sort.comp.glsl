@@ -82,8 +82,7 @@ shared uvec2 shared_counts[VISIBILITY_SORT_GROUP_SIZE];
 void main() {
   const uint cluster = gl_GlobalInvocationID.x, slot = gl_WorkGroupID.y, group = gl_WorkGroupID.x;
   const Shooter s = shooters[slot];
-  // The map's side, as VisibilityPass::record draws it.
-  const float side = float(s.info.w > 0u ? min(s.info.w, params.resolution) : params.resolution);
+  const float side = float(shooter_map_side(s, params.resolution));
   const uint first = cluster * SORT_CLUSTER_PIECES;
   const uint pieces = first < params.piece_count ? min(params.piece_count - first, SORT_CLUSTER_PIECES) : 0u;
   uint cluster_class = PIECE_CUT;  // for the cluster: decide piece by piece

@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 #include <cstring>
 #include <limits>
 
@@ -97,7 +96,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
                                          storage, memory);
   const std::size_t small_map_bytes = small_pixels_ > 0 ? std::size_t{layers} * resolution * resolution * sizeof(std::uint64_t) : 16;
   small_maps_ = context.create_buffer(small_map_bytes, storage | vk::BufferUsageFlagBits::eTransferDst, memory);
-  context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) { cmd.fillBuffer(*small_maps_.buffer, 0, VK_WHOLE_SIZE, 0xffffffffu); });
+  context.fill(small_maps_, 0xffffffffu);
   // The draw's stages share one set: each binding by the stage that declares it.
   set_.write_buffer(visibility_frag_binding::Shooters, shooters);
   set_.write_buffer(visibility_frag_binding::VisibleMask, visible_mask_);

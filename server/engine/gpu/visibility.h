@@ -50,7 +50,6 @@ class VisibilityPass {
   const Buffer& draws() const { return draws_; }
   std::uint32_t draws_per_list() const { return draws_per_list_; }
   std::uint32_t pieces_per_draw() const { return pieces_per_draw_; }  // 128 under AddressSanitizer, else all
-  float small_pixels() const { return small_pixels_; }  // as constructed, or 0 where the device lacks 64-bit atomics
   // Per slot and cluster, three uvec2 of a bit per piece: rasterised, whole, cut (the sort's, for tests).
   const Buffer& piece_classes() const { return piece_classes_; }
 
