@@ -18,6 +18,7 @@ add_executable(radbake_unit_tests
   unit/effects_test.cpp
   unit/stop_test.cpp
   unit/checkpoint_test.cpp
+  unit/pipeline_cache_test.cpp
   unit/image_io_test.cpp
 )
 target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_engine radbake_gpu radbake_shader_headers radbake_service GTest::gtest_main

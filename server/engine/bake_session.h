@@ -19,6 +19,7 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <span>
 #include <string_view>
@@ -36,6 +37,11 @@ struct BakerOptions {
   std::string device;       // gpu.device for every slot (docs/settings.md); empty: the best device
   bool validation = false;  // the Khronos validation layer on every slot's device
   int slots = 1;            // bakes that may run at once (one GPU context each)
+  // Where the slots' pipeline cache is kept across runs (the daemon: DATA_DIR/pipeline_cache.bin);
+  // empty: each context's cache lives as long as the process. Read at start, written whole and
+  // atomically when a bake's set-up compiled pipelines the file did not hold; a file that cannot
+  // be read or written only costs compile time (startup_log() and stderr say why).
+  std::string pipeline_cache_file = {};
 };
 
 // Why a job cannot run on this baker, decided from its settings before any work.
@@ -152,8 +158,13 @@ class Baker {
 
  private:
   struct Slot;
+  void keep_pipeline_cache(const Slot& slot);
+
   BakerOptions options_;
   std::vector<std::unique_ptr<Slot>> slots_;
+  std::mutex pipeline_cache_mutex_;  // one writer of the file at a time
+  std::size_t pipeline_cache_kept_ = 0;  // bytes the file holds (as read or last written)
+  std::string pipeline_cache_note_;      // how the file was read, for startup_log()
 };
 
 }  // namespace radbake

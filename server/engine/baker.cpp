@@ -1,6 +1,11 @@
 #include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <iterator>
 #include <stdexcept>
 
+#include "atomic_file.h"
 #include "bake_session.h"
 #include "gpu/context.h"
 
@@ -12,11 +17,44 @@ struct Baker::Slot {
   std::size_t messages_taken = 0;
 };
 
+namespace {
+
+// The file's bytes; empty, with `note` saying why, when it cannot be read.
+std::vector<std::byte> read_pipeline_cache(const std::filesystem::path& path, std::string& note) {
+  std::error_code error;
+  if (!std::filesystem::exists(path, error)) {
+    note = "pipeline cache " + path.string() + ": none yet";
+    return {};
+  }
+  std::ifstream in(path, std::ios::binary);
+  std::vector<std::byte> bytes;
+  if (in) {
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    if (!in.bad()) bytes.assign(reinterpret_cast<const std::byte*>(text.data()), reinterpret_cast<const std::byte*>(text.data()) + text.size());
+  }
+  note = "pipeline cache " + path.string() + ": " + (bytes.empty() ? "could not be read (compiling afresh)" : std::to_string(bytes.size()) + " bytes");
+  return bytes;
+}
+
+}  // namespace
+
 Baker::Baker(BakerOptions options) : options_(std::move(options)) {
+  std::vector<std::byte> pipeline_cache;
+  if (!options_.pipeline_cache_file.empty()) {
+    pipeline_cache = read_pipeline_cache(options_.pipeline_cache_file, pipeline_cache_note_);
+    pipeline_cache_kept_ = pipeline_cache.size();
+  }
   for (int i = 0; i < options_.slots; ++i) {
     auto slot = std::make_unique<Slot>();
     try {
-      slot->context = std::make_unique<gpu::Context>(gpu::ContextOptions{.device = options_.device, .validation = options_.validation});
+      slot->context = std::make_unique<gpu::Context>(
+          gpu::ContextOptions{.device = options_.device, .validation = options_.validation, .pipeline_cache = pipeline_cache});
+      // The header names another device or driver (an upgrade): the context starts empty, and the
+      // first bake's pipelines replace the file.
+      if (slot->context->pipeline_cache_origin().starts_with("ignored")) {
+        pipeline_cache_kept_ = 0;
+        pipeline_cache_note_ += ", " + slot->context->pipeline_cache_origin();
+      }
     } catch (const std::exception& e) {
       slot->error = e.what();
     }
@@ -41,6 +79,7 @@ std::vector<std::string> Baker::startup_log() const {
     lines.push_back(slot.context ? "GPU context " + std::to_string(i) + ": " + slot.context->device_name()
                                  : "warning: GPU context " + std::to_string(i) + " could not be created: " + slot.error);
   }
+  if (!pipeline_cache_note_.empty()) lines.push_back(pipeline_cache_note_);
   return lines;
 }
 
@@ -87,7 +126,26 @@ BakeCost Baker::estimate(const Scene& scene, const Settings& settings, std::size
 std::unique_ptr<BakeSession> Baker::begin(int slot, Scene scene, const Settings& settings, std::string_view checkpoint) {
   Slot& s = *slots_.at(static_cast<std::size_t>(slot));
   if (settings.solver_backend == Backend::vulkan && !s.context) throw std::runtime_error("no GPU context for this bake: " + s.error);
-  return std::unique_ptr<BakeSession>(new BakeSession(std::move(scene), settings, s.context.get(), checkpoint));
+  auto session = std::unique_ptr<BakeSession>(new BakeSession(std::move(scene), settings, s.context.get(), checkpoint));
+  if (s.context) keep_pipeline_cache(s);  // the session's passes are built: their pipelines are in the cache
+  return session;
+}
+
+void Baker::keep_pipeline_cache(const Slot& slot) {
+  if (options_.pipeline_cache_file.empty()) return;
+  std::lock_guard lock(pipeline_cache_mutex_);
+  // Each slot's cache holds the file's pipelines and its own, so the largest is the fullest
+  // (the slots are separate devices to Vulkan, whose caches cannot be merged).
+  const std::vector<std::byte> data = slot.context->pipeline_cache_data();
+  if (data.size() <= pipeline_cache_kept_) return;
+  try {
+    write_file_atomically(options_.pipeline_cache_file, std::string_view(reinterpret_cast<const char*>(data.data()), data.size()));
+    pipeline_cache_kept_ = data.size();
+  } catch (const std::exception& e) {
+    // Never the bake's failure: the next process compiles again. Said once per size.
+    std::cerr << "warning: pipeline cache not kept: " << e.what() << "\n";
+    pipeline_cache_kept_ = data.size();
+  }
 }
 
 std::vector<std::string> Baker::take_validation_messages(int slot) {

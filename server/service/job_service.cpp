@@ -204,7 +204,10 @@ void JobService::start(std::vector<std::string>& log) {
   log.push_back("recovered " + std::to_string(stored.size()) + " jobs from " + options_.data_dir.string() + ", " +
                 std::to_string(requeued) + " queued again");
 
-  baker_ = std::make_unique<Baker>(BakerOptions{.device = options_.device, .validation = options_.validation, .slots = options_.gpu_contexts});
+  baker_ = std::make_unique<Baker>(BakerOptions{.device = options_.device,
+                                                .validation = options_.validation,
+                                                .slots = options_.gpu_contexts,
+                                                .pipeline_cache_file = (options_.data_dir / "pipeline_cache.bin").string()});
   for (const std::string& line : baker_->startup_log()) log.push_back(line);
   metrics_.gpu_contexts_idle = baker_->usable_slots();
   for (int i = 0; i < options_.gpu_contexts; ++i) workers_.emplace_back([this, i] { worker(i); });

@@ -45,6 +45,23 @@ PassLabel::~PassLabel() {
   if (cmd_) cmd_->endDebugUtilsLabelEXT();
 }
 
+namespace {
+
+// Why pipeline cache data cannot be from this device and driver; empty when its header matches.
+std::string pipeline_cache_mismatch(std::span<const std::byte> data, const vk::PhysicalDeviceProperties& device) {
+  VkPipelineCacheHeaderVersionOne header{};
+  if (data.size() < sizeof(header)) return "shorter than a pipeline cache header (" + std::to_string(data.size()) + " bytes)";
+  std::memcpy(&header, data.data(), sizeof(header));
+  if (header.headerVersion != VK_PIPELINE_CACHE_HEADER_VERSION_ONE || header.headerSize < sizeof(header) || header.headerSize > data.size())
+    return "not a pipeline cache (header version " + std::to_string(header.headerVersion) + ", size " + std::to_string(header.headerSize) + ")";
+  if (header.vendorID != device.vendorID || header.deviceID != device.deviceID) return "made on another device";
+  if (std::memcmp(header.pipelineCacheUUID, device.pipelineCacheUUID.data(), VK_UUID_SIZE) != 0)
+    return "made by another driver or driver version";
+  return "";
+}
+
+}  // namespace
+
 Context::Context(const ContextOptions& options) {
   const vk::ApplicationInfo app{.pApplicationName = "radbake", .applicationVersion = 1, .pEngineName = "radbake",
                                 .engineVersion = 1, .apiVersion = VK_API_VERSION_1_1};
@@ -161,6 +178,26 @@ Context::Context(const ContextOptions& options) {
                                                                                       .level = vk::CommandBufferLevel::ePrimary,
                                                                                       .commandBufferCount = 1})[0]);
   fence_ = vk::raii::Fence(device_, vk::FenceCreateInfo{});
+
+  // A driver must ignore cache data it cannot use, but not every driver checks more than the
+  // header's version, and data from another device is never of use: check the header
+  // (VkPipelineCacheHeaderVersionOne) against this device before handing any over.
+  std::span<const std::byte> initial;
+  if (options.pipeline_cache.empty()) {
+    pipeline_cache_origin_ = "empty";
+  } else if (const std::string mismatch = pipeline_cache_mismatch(options.pipeline_cache, properties); !mismatch.empty()) {
+    pipeline_cache_origin_ = "ignored: " + mismatch;
+  } else {
+    initial = options.pipeline_cache;
+    pipeline_cache_origin_ = std::to_string(initial.size()) + " bytes given";
+  }
+  pipeline_cache_ = vk::raii::PipelineCache(device_, vk::PipelineCacheCreateInfo{.initialDataSize = initial.size(), .pInitialData = initial.data()});
+}
+
+std::vector<std::byte> Context::pipeline_cache_data() const {
+  const std::vector<std::uint8_t> data = pipeline_cache_.getData();
+  const auto* first = reinterpret_cast<const std::byte*>(data.data());
+  return {first, first + data.size()};
 }
 
 std::string describe_vulkan_failure(const std::exception& error) {

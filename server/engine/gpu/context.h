@@ -60,6 +60,10 @@ struct ContextOptions {
   // leaks a few KB when an instance with it is destroyed, and unloads itself, so LeakSanitizer
   // cannot even name it.
   bool synchronization_validation = false;
+  // What an earlier context's pipeline_cache_data() returned (read from a file by its owner):
+  // pipelines it compiled are not compiled again. Data made by another device, driver or
+  // driver version is ignored (pipeline_cache_origin() says so); empty: start with none.
+  std::vector<std::byte> pipeline_cache = {};
 };
 
 // Where a buffer lives. Host: host-visible and coherent, persistently mapped, read and written
@@ -120,6 +124,14 @@ class Context {
     return out;
   }
   vk::raii::ShaderModule create_shader(std::span<const std::uint32_t> spirv) const;
+  // Every pipeline is created through this cache, which lives as long as the context: the
+  // daemon's later bakes on it, and with ContextOptions::pipeline_cache later processes, find
+  // their pipelines compiled (a discrete GPU's compiler takes far longer than lavapipe's).
+  const vk::raii::PipelineCache& pipeline_cache() const { return pipeline_cache_; }
+  // The cache's contents now, for the owner to keep (Baker writes them to its file).
+  std::vector<std::byte> pipeline_cache_data() const;
+  // How the cache started: "empty", "N bytes given", or why given data was ignored.
+  const std::string& pipeline_cache_origin() const { return pipeline_cache_origin_; }
   // A device-local 2D image with `layers` array layers, bound to fresh memory.
   struct Image {
     vk::raii::Image image = nullptr;
@@ -150,6 +162,8 @@ class Context {
   vk::raii::CommandPool pool_ = nullptr;
   vk::raii::CommandBuffer command_ = nullptr;
   vk::raii::Fence fence_ = nullptr;
+  vk::raii::PipelineCache pipeline_cache_ = nullptr;
+  std::string pipeline_cache_origin_;
   mutable std::mutex submit_mutex_;
   std::uint32_t queue_family_ = 0;
   double timestamp_period_ns_ = 0;

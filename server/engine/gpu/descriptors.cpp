@@ -137,7 +137,7 @@ vk::raii::PipelineLayout make_pipeline_layout(const Context& context, const Desc
 vk::raii::Pipeline make_compute_pipeline(const Context& context, const vk::raii::PipelineLayout& layout,
                                          std::span<const std::uint32_t> spirv, const vk::SpecializationInfo* specialization) {
   const vk::raii::ShaderModule module = context.create_shader(spirv);
-  return vk::raii::Pipeline(context.device(), nullptr,
+  return vk::raii::Pipeline(context.device(), context.pipeline_cache(),
                             vk::ComputePipelineCreateInfo{.stage = {.stage = vk::ShaderStageFlagBits::eCompute,
                                                                     .module = *module,
                                                                     .pName = "main",

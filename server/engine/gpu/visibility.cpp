@@ -241,12 +241,12 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
                                       .pMultisampleState = &multisample, .pDepthStencilState = &depth_state,
                                       .pColorBlendState = &blend, .pDynamicState = &dynamic, .layout = *pipeline_layout_,
                                       .renderPass = *render_pass_, .subpass = 0};
-  cut_pipeline_ = vk::raii::Pipeline(device, nullptr, info);
+  cut_pipeline_ = vk::raii::Pipeline(device, context.pipeline_cache(), info);
   info.stageCount = whole_stages.size();
   info.pStages = whole_stages.data();
   info.pInputAssemblyState = &triangles;
   info.pTessellationState = nullptr;
-  whole_pipeline_ = vk::raii::Pipeline(device, nullptr, info);
+  whole_pipeline_ = vk::raii::Pipeline(device, context.pipeline_cache(), info);
   if (small_pixels_ > 0) {
     // The merge draw: one triangle over the map whose fragments offer the small pieces' nearest.
     const vk::raii::ShaderModule merge_vertex_shader = context.create_shader(visibility_merge_vert_spv);
@@ -255,7 +255,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
         vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eVertex, .module = *merge_vertex_shader, .pName = "main"},
         vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eFragment, .module = *merge_fragment_shader, .pName = "main"}};
     info.pStages = merge_stages.data();
-    merge_pipeline_ = vk::raii::Pipeline(device, nullptr, info);
+    merge_pipeline_ = vk::raii::Pipeline(device, context.pipeline_cache(), info);
   }
   sampler_ = vk::raii::Sampler(device, vk::SamplerCreateInfo{.magFilter = vk::Filter::eNearest, .minFilter = vk::Filter::eNearest,
                                                              .mipmapMode = vk::SamplerMipmapMode::eNearest,
