@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include <unistd.h>
 #include <vulkan/vulkan_core.h>
 
 #include "bake_helpers.h"
