@@ -63,13 +63,14 @@ View view_from(const Shooter s, vec3 point) {
   }
   v.depth = length(local);
   const float inv_depth = 1.0 / max(v.depth, 1e-30);
-  const vec2 xy = direction_to_map(local * inv_depth);
+  // direction_to_map(local / depth) with one division: d.xy / (1 + d.z) = local.xy / (depth + local.z).
+  const vec2 xy = local.xy / (v.depth + local.z);
   // The map's rim (d.z = 0) is where triangles are clipped, and the clipped edges are chords of
   // the unit circle, so the outermost pixels may show nothing although a wall is there. Look up
   // from at least 1.5 pixels inside the rim: the plane test in visible() is along the receiver's
   // own ray, so the neighbouring pixel's triangle decides as well.
-  const float radius = length(xy), inner = 1.0 - 3.0 / float(s.info.w);
-  v.map_xy = xy * min(1.0, inner / max(radius, 1e-30));
+  const float radius2 = dot(xy, xy), inner = 1.0 - 3.0 / float(s.info.w);
+  v.map_xy = radius2 > inner * inner ? xy * (inner * inversesqrt(radius2)) : xy;
   v.ray_origin = shooter_eye(s);
   v.ray_direction = (point - v.ray_origin) * inv_depth;
   return v;

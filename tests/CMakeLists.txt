@@ -18,6 +18,7 @@ add_executable(radbake_unit_tests
   unit/effects_test.cpp
   unit/stop_test.cpp
   unit/checkpoint_test.cpp
+  unit/outputs_test.cpp
   unit/pipeline_cache_test.cpp
   unit/image_io_test.cpp
 )

@@ -17,6 +17,10 @@
 namespace radbake {
 namespace {
 
+// Texels of dilation around every chart in irradiance.exr, radiosity.exr and scene.glb's
+// lightmap: enough for bilinear filtering and a mip level or two.
+constexpr int kDilationRings = 4;
+
 namespace fs = std::filesystem;
 
 std::uint8_t encode_srgb(double linear) {
@@ -53,6 +57,42 @@ std::vector<std::uint8_t> tonemap(const std::vector<float>& rgba, float* exposur
 // The lightmap a viewer applies: irradiance H scaled by 1/intensity into [0, 1] (the 99.9th
 // percentile of covered texels lands at 1) and sRGB-encoded for precision in 8 bits. A viewer
 // decodes sRGB and multiplies by `intensity` to get H in W/m^2.
+// Fills the empty texels (alpha 0) within `rings` texels of a chart, ring by ring, with the mean
+// of their filled 8-neighbours; alpha is left as it was, so it still marks coverage. A bilinear
+// lookup at a chart's edge reads texels whose centres lie outside the chart: without this they
+// are black and the lookup darkens (a median 0.83 of the texel on chart edges). Padding texels
+// between two charts take their nearer chart's value where the padding allows (two texels or more).
+void dilate_charts(std::vector<float>& rgba, int res, int rings) {
+  const std::size_t texels = static_cast<std::size_t>(res) * static_cast<std::size_t>(res);
+  std::vector<std::uint8_t> filled(texels);
+  for (std::size_t p = 0; p < texels; ++p) filled[p] = rgba[p * 4 + 3] > 0 ? 1 : 0;
+  std::vector<std::size_t> ring;
+  for (int r = 0; r < rings; ++r) {
+    ring.clear();
+    for (int y = 0; y < res; ++y)
+      for (int x = 0; x < res; ++x) {
+        const std::size_t p = static_cast<std::size_t>(y) * res + x;
+        if (filled[p]) continue;
+        float sum[3] = {0, 0, 0};
+        int n = 0;
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx) {
+            const int nx = x + dx, ny = y + dy;
+            if (nx < 0 || ny < 0 || nx >= res || ny >= res) continue;
+            const std::size_t q = static_cast<std::size_t>(ny) * res + nx;
+            if (!filled[q]) continue;
+            for (int c = 0; c < 3; ++c) sum[c] += rgba[q * 4 + c];
+            ++n;
+          }
+        if (n == 0) continue;
+        for (int c = 0; c < 3; ++c) rgba[p * 4 + c] = sum[c] / static_cast<float>(n);
+        ring.push_back(p);
+      }
+    if (ring.empty()) break;
+    for (const std::size_t p : ring) filled[p] = 1;  // after the whole ring: each ring reads only the one before
+  }
+}
+
 std::string lightmap_png(const Elements& elements, const std::vector<float>& irradiance_rgba, double* intensity) {
   std::vector<float> peaks;
   for (std::size_t p = 0; p < irradiance_rgba.size() / 4; ++p)
@@ -65,32 +105,9 @@ std::string lightmap_png(const Elements& elements, const std::vector<float>& irr
     if (peaks[k] > 0) scale = peaks[k];
   }
   *intensity = scale;
-  // Two rings of dilation: empty texels beside a chart take their covered neighbours' mean, so
-  // bilinear filtering at a chart's edge does not pull in black.
-  const int res = elements.atlas_resolution;
-  std::vector<float> dilated = irradiance_rgba;
-  for (int ring = 0; ring < 2; ++ring) {
-    const std::vector<float> source = dilated;
-    for (int y = 0; y < res; ++y)
-      for (int x = 0; x < res; ++x) {
-        float* px = &dilated[(static_cast<std::size_t>(y) * res + x) * 4];
-        if (px[3] > 0) continue;
-        float sum[3] = {0, 0, 0};
-        int n = 0;
-        for (int dy = -1; dy <= 1; ++dy)
-          for (int dx = -1; dx <= 1; ++dx) {
-            const int nx = x + dx, ny = y + dy;
-            if (nx < 0 || ny < 0 || nx >= res || ny >= res) continue;
-            const float* q = &source[(static_cast<std::size_t>(ny) * res + nx) * 4];
-            if (q[3] <= 0) continue;
-            for (int c = 0; c < 3; ++c) sum[c] += q[c];
-            ++n;
-          }
-        if (n == 0) continue;
-        for (int c = 0; c < 3; ++c) px[c] = sum[c] / static_cast<float>(n);
-        px[3] = 1;
-      }
-  }
+  // The image comes dilated (write_outputs), so bilinear filtering at a chart's edge does not
+  // pull in black; the PNG is opaque, so a viewer's filtering does not blend towards transparent.
+  const std::vector<float>& dilated = irradiance_rgba;
   std::vector<std::uint8_t> rgba8(dilated.size());
   for (std::size_t p = 0; p < dilated.size() / 4; ++p) {
     for (int c = 0; c < 3; ++c) rgba8[p * 4 + c] = encode_srgb(dilated[p * 4 + c] / scale);
@@ -273,11 +290,15 @@ void write_outputs(const BakeResult& result, const fs::path& dir) {
   fs::create_directories(dir, ec);
   if (ec) throw std::runtime_error(dir.string() + ": cannot create: " + ec.message());
   const int res = result.elements.atlas_resolution;
-  const std::vector<float> irradiance = atlas_image(result.elements, result.solution.irradiance);
-  const std::vector<float> radiosity = atlas_image(result.elements, result.solution.radiosity);
+  std::vector<float> irradiance = atlas_image(result.elements, result.solution.irradiance);
+  std::vector<float> radiosity = atlas_image(result.elements, result.solution.radiosity);
+  // The preview shows the atlas as solved; the files an engine samples are dilated.
+  const std::vector<uint8_t> preview = tonemap(radiosity);
+  dilate_charts(irradiance, res, kDilationRings);
+  dilate_charts(radiosity, res, kDilationRings);
   write_file_atomically(dir / result_file::irradiance, image::encode_exr(res, res, irradiance.data()));
   write_file_atomically(dir / result_file::radiosity, image::encode_exr(res, res, radiosity.data()));
-  write_file_atomically(dir / result_file::preview, image::encode_png(res, res, tonemap(radiosity).data()));
+  write_file_atomically(dir / result_file::preview, image::encode_png(res, res, preview.data()));
   write_file_atomically(dir / result_file::scene, baked_scene_glb(result, irradiance));
   write_file_atomically(dir / result_file::report, make_report(result).dump(2) + "\n");
 }
