@@ -72,6 +72,8 @@ struct VisibilityPush {
 #define PIECE_WHOLE 1u
 #define PIECE_CUT 2u
 #define PIECE_SMALL 3u  // wholly in front and a few pixels wide: visibility_raster.comp draws it
+#define PIECE_CAST 4u   // would be cut; with cast_cut visibility_cast.comp finds its pixels instead
+#define PIECE_CLASS_WORDS 4u  // uvec2 of piece bits per (slot, cluster): small, whole, cut, cast
 #define VISIBILITY_SORT_GROUP_SIZE 64  // clusters per workgroup
 #define SORT_CLUSTER_PIECES 64u        // consecutive pieces per cluster (one bounding sphere)
 struct VisibilitySortPush {
@@ -84,7 +86,8 @@ struct VisibilitySortPush {
   float small_pixels;    // pieces wholly in front spanning fewer map pixels each way are PIECE_SMALL (0: none)
   uint resolution;       // the maps' allocated side (a shooter's map side where its info.w is 0; the small maps' row stride)
   uint shooter_count;    // the batch's (the rasteriser loops over them)
-  uint pad0, pad1, pad2;
+  uint cast_cut;         // 1: the pieces that bend are PIECE_CAST, not PIECE_CUT
+  uint pad0, pad1;
 };
 
 // ---- shaders/receivers.comp.glsl: form factors and visibility for every texel ----------------

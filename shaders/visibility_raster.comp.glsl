@@ -25,7 +25,7 @@ layout(local_size_x = SORT_CLUSTER_PIECES) in;
 layout(std430, binding = 1) buffer VisibleMask { uint visible_mask[]; };
 layout(std430, binding = 2) readonly buffer Planes { vec4 planes[]; };  // unit normal n, n . p
 layout(std430, binding = 3) readonly buffer Corners { vec4 corners[]; };  // as visibility_pull.h
-layout(std430, binding = 9) readonly buffer PieceClasses { uvec2 piece_classes[]; };  // the sort's: [3 (slot, cluster)], bit k: piece first + k
+layout(std430, binding = 9) readonly buffer PieceClasses { uvec2 piece_classes[]; };  // the sort's: [PIECE_CLASS_WORDS (slot, cluster)], bit k: piece first + k
 // [slot * resolution^2 + y * resolution + x]: depth bits << 32 | triangle; all ones where empty
 layout(std430, binding = 10) buffer SmallMaps { uint64_t small_maps[]; };
 
@@ -47,7 +47,7 @@ void main() {
   const uint triangle = floatBitsToUint(corner[0].w);
   const vec4 plane = real ? planes[triangle] : vec4(0.0, 0.0, 1.0, 0.0);
   for (uint slot = 0u; slot < params.shooter_count; ++slot) {
-    const uvec2 bits = piece_classes[3u * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster)];
+    const uvec2 bits = piece_classes[PIECE_CLASS_WORDS * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster)];
     const bool small = real && ((k < 32u ? bits.x >> k : bits.y >> (k - 32u)) & 1u) != 0u;
     const Shooter s = shooters[slot];
     const uint side = shooter_map_side(s, params.resolution);

@@ -6,7 +6,9 @@
 //   PIECE_WHOLE   no edge subtends more than max_edge_angle (every edge level 1, or a
 //                 directional light's orthographic map, which bends nothing): the tessellation
 //                 stages would leave it whole, so it is drawn without them;
-//   PIECE_CUT     drawn through the tessellation stages.
+//   PIECE_CUT     drawn through the tessellation stages;
+//   PIECE_CAST    one that would be cut, with cast_cut: visibility_cast.comp.glsl finds its
+//                 pixels by their rays instead.
 // A far cluster wholly in front of the plane whose longest edge spans fewer than small_pixels
 // pixels of the map is PIECE_SMALL: listed for no draw, its pieces are rasterised in compute
 // (visibility_raster.comp.glsl), since lavapipe's draw stages cost about 0.3 us a triangle
@@ -38,10 +40,14 @@ layout(std430, binding = 4) writeonly buffer DrawnPieces { uint drawn_pieces[]; 
 layout(std430, binding = 5) buffer GroupCounts { uvec2 group_counts[]; };  // [slot * group_count + g]: (whole, cut)
 layout(std430, binding = 6) readonly buffer GroupOffsets { uvec2 group_offsets[]; };  // the scan's, the same index
 layout(std430, binding = 8) readonly buffer ClusterBounds { vec4 cluster_bounds[]; };  // per cluster: (centre, radius), (longest edge, 0, 0, 0)
-// [3 (slot * group_count * VISIBILITY_SORT_GROUP_SIZE + cluster) + c]: which of its pieces (bit k:
-// piece first + k) are, for this shooter, c = 0: the compute rasteriser's; 1: whole; 2: cut (the
-// last two only for a cluster decided piece by piece)
+// [PIECE_CLASS_WORDS (slot * group_count * VISIBILITY_SORT_GROUP_SIZE + cluster) + c]: which of its
+// pieces (bit k: piece first + k) are, for this shooter, c = 0: the compute rasteriser's; 1: whole;
+// 2: cut; 3: cast (the last three only for a cluster decided piece by piece)
 layout(std430, binding = 9) buffer PieceClasses { uvec2 piece_classes[]; };
+// The (slot, cluster) records with PIECE_CAST pieces, for visibility_cast.comp.glsl's indirect
+// dispatch: w counts them, x is the dispatch's workgroups, at most 65535 (both reset to 0 before
+// the counting run); entries slot << 27 | cluster.
+layout(std430, binding = 11) buffer CastWork { uvec4 cast_dispatch; uint cast_work[]; };
 
 layout(push_constant) uniform Push { VisibilitySortPush params; };
 
@@ -70,7 +76,7 @@ uint piece_class(const Shooter s, uint piece, float side) {
     lo = min(lo, at), hi = max(hi, at);
   }
   if (behind) return PIECE_CULLED;
-  if (bends(d[1], d[2]) || bends(d[2], d[0]) || bends(d[0], d[1])) return PIECE_CUT;
+  if (bends(d[1], d[2]) || bends(d[2], d[0]) || bends(d[0], d[1])) return params.cast_cut != 0u ? PIECE_CAST : PIECE_CUT;
   // Wholly in front and within small_pixels pixels each way: the compute rasteriser's.
   const vec2 extent = (hi - lo) * 0.5 * side;
   return in_front && max(extent.x, extent.y) < params.small_pixels ? PIECE_SMALL : PIECE_WHOLE;
@@ -118,18 +124,25 @@ void main() {
   uvec2 small_bits = cluster_class == PIECE_SMALL ? uvec2(pieces >= 32u ? ~0u : (1u << pieces) - 1u,
                                                           pieces >= 64u ? ~0u : pieces > 32u ? (1u << (pieces - 32u)) - 1u : 0u)
                                                   : uvec2(0u);
-  uvec2 whole_bits = uvec2(0u), cut_bits = uvec2(0u);
-  const uint record = 3u * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster);
+  uvec2 whole_bits = uvec2(0u), cut_bits = uvec2(0u), cast_bits = uvec2(0u);
+  const uint record = PIECE_CLASS_WORDS * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster);
   if (kWrite == 0u) {
     for (uint k = 0u; k < one_by_one; ++k) {
       const uint cls = piece_class(s, first + k, side), bit = 1u << (k % 32u);
       if (cls == PIECE_SMALL) small_bits[k / 32u] |= bit;
       if (cls == PIECE_WHOLE) whole_bits[k / 32u] |= bit;
       if (cls == PIECE_CUT) cut_bits[k / 32u] |= bit;
+      if (cls == PIECE_CAST) cast_bits[k / 32u] |= bit;
     }
     piece_classes[record] = small_bits;
     piece_classes[record + 1u] = whole_bits;
     piece_classes[record + 2u] = cut_bits;
+    piece_classes[record + 3u] = cast_bits;
+    if (cast_bits != uvec2(0u)) {
+      const uint entry = atomicAdd(cast_dispatch.w, 1u);
+      cast_work[entry] = slot << 27 | cluster;
+      atomicMax(cast_dispatch.x, min(entry + 1u, 65535u));  // the smallest maxComputeWorkGroupCount allowed
+    }
   } else if (one_by_one > 0u) {
     whole_bits = piece_classes[record + 1u];
     cut_bits = piece_classes[record + 2u];

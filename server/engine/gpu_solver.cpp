@@ -225,7 +225,8 @@ struct GpuSolver::Impl {
                                                        static_cast<float>(settings.gpu_max_edge_angle_deg * std::numbers::pi / 180), memory,
                                                        vertices.size() / 3 >= kMinPiecesToRaster
                                                            ? static_cast<float>(settings.gpu_small_piece_pixels)
-                                                           : 0.0f);
+                                                           : 0.0f,
+                                                       settings.gpu_cut_pieces == "cast");
     std::vector<std::uint32_t> receiver_list;
     for (std::uint32_t j = 0; j < element_count; ++j)
       if (plan.receiver(j)) receiver_list.push_back(j);

@@ -162,6 +162,12 @@ const std::vector<Field>& fields() {
       number_field("gpu.max_edge", &Settings::gpu_max_edge, 1e-3, 10.0),
       number_field("gpu.max_edge_angle_deg", &Settings::gpu_max_edge_angle_deg, 0.5, 180.0),
       number_field("gpu.small_piece_pixels", &Settings::gpu_small_piece_pixels, 0.0, 64.0),
+      Field{"gpu.cut_pieces",
+            [](Settings& s, const std::string& k, std::string_view text) {
+              if (text != "cast" && text != "tessellate") throw SettingsError(k, "'" + std::string(text) + "' is not cast or tessellate");
+              s.gpu_cut_pieces = std::string(text);
+            },
+            [](const Settings& s) { return nlohmann::json(s.gpu_cut_pieces); }},
       number_field("gpu.depth_bias", &Settings::gpu_depth_bias, 0.0, 0.1),
   };
   return table;

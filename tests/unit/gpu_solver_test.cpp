@@ -160,6 +160,66 @@ TEST_F(GpuSolverTest, SmallPiecesRasterisedInComputeCastTheShadowsTheRaysDo) {
   EXPECT_NEAR(drawn_mean / floor_mean, 1, 0.01);
 }
 
+TEST_F(GpuSolverTest, CutPiecesCastByTheirRaysShadowAsTheReferencesRaysDo) {
+  // A point light 12 cm over a floor, among upright plates a few centimetres away: from the light
+  // the plates and the floor around it subtend tens of degrees, so their pieces are the cut ones.
+  // gpu.cut_pieces=cast finds their pixels by the pixels' rays (visibility_cast.comp.glsl),
+  // tessellate through the tessellation stages' segments. Direct light only, against the
+  // reference's exact rays: casting decides shadow-edge texels at least as well, and the floor's
+  // light is the same on the whole.
+  SceneBuilder b;
+  const int grey = b.add_material({.name = "grey", .base_color = {0.5, 0.5, 0.5}});
+  b.add_quad({-0.4, 0, -0.4}, {0, 0, 0.8}, {0.8, 0, 0}, grey, 16);
+  for (int k = 0; k < 6; ++k) {
+    const double angle = k * kPi / 3 + 0.2, r = 0.06 + 0.02 * k;
+    const Vec3 at{r * std::cos(angle), 0, r * std::sin(angle)}, along{-0.04 * std::sin(angle), 0, 0.04 * std::cos(angle)};
+    b.add_quad(at - along, along * 2.0, {0, 0.05 + 0.01 * k, 0}, grey);  // one face towards the light, the other away
+    b.add_quad(at + along, along * -2.0, {0, 0.05 + 0.01 * k, 0}, grey);
+  }
+  b.add_light({.type = "point", .intensity = 0.5, .position = {0.01, 0.12, -0.02}});
+  const std::vector<std::string> common = {"lightmap.resolution=384", "lightmap.texels_per_meter=240", "effects.interreflection=off"};
+  auto with = [&](const std::string& extra) {
+    auto s = common;
+    s.push_back(extra);
+    return s;
+  };
+  const BakeResult reference = bake_on("reference", b, common);
+  const BakeResult tessellated = bake_on("vulkan", b, with("gpu.cut_pieces=tessellate"));
+  const BakeResult cast = bake_on("vulkan", b, with("gpu.cut_pieces=cast"));
+  double floor_mean = 0;
+  std::vector<std::size_t> floor;
+  for (std::size_t i = 0; i < reference.elements.size(); ++i)
+    if (reference.elements.normal_y[i] > 0.99 && reference.elements.position(i).y < 0.01) {
+      floor.push_back(i);
+      floor_mean += reference.solution.irradiance[3 * i];
+    }
+  ASSERT_GT(floor.size(), 20000u);
+  floor_mean /= static_cast<double>(floor.size());
+  const auto mismatches = [&](const BakeResult& r, double& mean) {
+    int count = 0;
+    mean = 0;
+    for (std::size_t i : floor) {
+      mean += r.solution.irradiance[3 * i];
+      const double expected = reference.solution.irradiance[3 * i];
+      count += std::abs(r.solution.irradiance[3 * i] - expected) > 0.02 * std::max(expected, 0.05 * floor_mean);
+    }
+    mean /= static_cast<double>(floor.size());
+    return count;
+  };
+  double tessellated_mean = 0, cast_mean = 0;
+  const int tessellated_wrong = mismatches(tessellated, tessellated_mean), cast_wrong = mismatches(cast, cast_mean);
+  int differ = 0;
+  for (std::size_t i : floor) differ += cast.solution.irradiance[3 * i] != tessellated.solution.irradiance[3 * i];
+  RecordProperty("tessellated_mismatches", tessellated_wrong);
+  RecordProperty("cast_mismatches", cast_wrong);
+  std::printf("floor texels %zu: wrong by 2%%: tessellated %d, cast %d; differing %d\n", floor.size(), tessellated_wrong, cast_wrong, differ);
+  EXPECT_GT(differ, 0) << "the two paths gave the same map to the bit: was the cast pass used?";
+  EXPECT_LT(tessellated_wrong, static_cast<int>(floor.size() / 10));
+  EXPECT_LE(cast_wrong, tessellated_wrong * 5 / 4 + 10) << "of " << floor.size() << " floor texels";
+  EXPECT_NEAR(cast_mean / floor_mean, 1, 0.01);
+  EXPECT_NEAR(tessellated_mean / floor_mean, 1, 0.01);
+}
+
 TEST_F(GpuSolverTest, LampJustBelowTheCeilingShadowsIt) {
   // A lamp 0.1 mm under the ceiling, facing down, over a white floor: the ceiling right above the
   // lamp sees nothing of the floor, as the reference's rays say.

@@ -321,7 +321,7 @@ TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
   const auto small_drawn = rasterising.drawn_pieces().as<std::uint32_t>();
   const auto small_draws = rasterising.draws().as<vk::DrawIndirectCommand>();
   const auto classes = rasterising.piece_classes().as<std::uint32_t>();
-  const std::uint32_t clusters_per_slot = static_cast<std::uint32_t>(classes.size() / (6 * kShooters));  // one layer per shooter
+  const std::uint32_t clusters_per_slot = static_cast<std::uint32_t>(classes.size() / (2 * PIECE_CLASS_WORDS * kShooters));  // one layer per shooter
   std::uint32_t rasterised_total = 0;
   for (std::uint32_t s = 0; s < kShooters; ++s) {
     std::vector<int> listed(pieces, 0);
@@ -331,7 +331,7 @@ TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
     for (std::uint32_t k = 0; k < length; ++k) ++listed[small_drawn[std::size_t{s} * pieces + k]];
     const auto& [eye, ax, ay, az] = frames[s];
     for (std::uint32_t t = 0; t < pieces; ++t) {
-      const std::uint32_t word = classes[6 * (s * clusters_per_slot + t / SORT_CLUSTER_PIECES) + (t % SORT_CLUSTER_PIECES) / 32];
+      const std::uint32_t word = classes[2 * PIECE_CLASS_WORDS * (s * clusters_per_slot + t / SORT_CLUSTER_PIECES) + (t % SORT_CLUSTER_PIECES) / 32];
       const bool small = (word >> (t % 32)) & 1u;
       rasterised_total += small;
       EXPECT_LE(listed[t] + int(small), 1) << "shooter " << s << ": piece " << t << " listed twice or drawn and rasterised";

@@ -7,6 +7,7 @@
 
 #include "gpu_shared.h"
 #include "shaders/visibility.frag.h"
+#include "shaders/visibility_cast.comp.h"
 #include "shaders/visibility.tesc.h"
 #include "shaders/visibility.tese.h"
 #include "shaders/visibility.vert.h"
@@ -50,11 +51,12 @@ vk::raii::ImageView make_view(const Context& context, vk::Image image, vk::Forma
 
 VisibilityPass::VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
                                std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle,
-                               Memory memory, float small_pixels)
+                               Memory memory, float small_pixels, bool cast_cut)
     : resolution_(resolution),
       layers_(layers),
       max_edge_angle_(max_edge_angle),
       small_pixels_(context.int64_atomics() ? small_pixels : 0.0f),
+      cast_cut_(context.int64_atomics() && cast_cut),
       piece_count_(static_cast<std::uint32_t>(vertices.size() / 3)),
       cluster_count_((piece_count_ + SORT_CLUSTER_PIECES - 1) / SORT_CLUSTER_PIECES),
       sort_groups_(std::max<std::uint32_t>((cluster_count_ + VISIBILITY_SORT_GROUP_SIZE - 1) / VISIBILITY_SORT_GROUP_SIZE, 1)),
@@ -71,7 +73,8 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
       sort_set_(context, "visibility sort",
                 {{vk::ShaderStageFlagBits::eCompute, visibility_sort_comp_spv},
                  {vk::ShaderStageFlagBits::eCompute, visibility_scan_comp_spv},
-                 {vk::ShaderStageFlagBits::eCompute, visibility_raster_comp_spv}}) {
+                 {vk::ShaderStageFlagBits::eCompute, visibility_raster_comp_spv},
+                 {vk::ShaderStageFlagBits::eCompute, visibility_cast_comp_spv}}) {
   if (layers == 0 || layers > GPU_MAX_BATCH) throw VulkanError("visibility: batch must be 1 to 32 shooters");
   const auto& device = context.device();
   const auto storage = vk::BufferUsageFlagBits::eStorageBuffer;
@@ -92,11 +95,14 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   // Per layer: each cluster's pieces by class (the sort's: a bit each, three classes), and with the rasteriser a
   // small map of 64-bit (depth, triangle) values as large as the maps, all ones when empty (the
   // merge draw empties each pixel it reads).
-  piece_classes_ = context.create_buffer(std::size_t{layers} * sort_groups_ * VISIBILITY_SORT_GROUP_SIZE * 6 * sizeof(std::uint32_t),
+  piece_classes_ = context.create_buffer(std::size_t{layers} * sort_groups_ * VISIBILITY_SORT_GROUP_SIZE * PIECE_CLASS_WORDS * 2 * sizeof(std::uint32_t),
                                          storage, memory);
-  const std::size_t small_map_bytes = small_pixels_ > 0 ? std::size_t{layers} * resolution * resolution * sizeof(std::uint64_t) : 16;
+  const std::size_t small_map_bytes = rasterises() ? std::size_t{layers} * resolution * resolution * sizeof(std::uint64_t) : 16;
   small_maps_ = context.create_buffer(small_map_bytes, storage | vk::BufferUsageFlagBits::eTransferDst, memory);
   context.fill(small_maps_, 0xffffffffu);
+  // The dispatch, then at most one entry per (slot, cluster).
+  cast_work_ = context.create_buffer((4 + std::size_t{layers} * std::max<std::uint32_t>(cluster_count_, 1)) * sizeof(std::uint32_t),
+                                     storage | vk::BufferUsageFlagBits::eIndirectBuffer | vk::BufferUsageFlagBits::eTransferDst, memory);
   // The draw's stages share one set: each binding by the stage that declares it.
   set_.write_buffer(visibility_frag_binding::Shooters, shooters);
   set_.write_buffer(visibility_frag_binding::VisibleMask, visible_mask_);
@@ -137,6 +143,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   sort_set_.write_buffer(sort::GroupOffsets, group_offsets_);
   sort_set_.write_buffer(visibility_scan_comp_binding::Draws, draws_);
   sort_set_.write_buffer(sort::PieceClasses, piece_classes_);
+  sort_set_.write_buffer(sort::CastWork, cast_work_);
   namespace small = visibility_raster_comp_binding;
   sort_set_.write_buffer(small::SmallMaps, small_maps_);
   sort_set_.write_buffer(small::VisibleMask, visible_mask_);
@@ -150,6 +157,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   sort_write_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_sort_comp_spv, &write_spec);
   scan_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_scan_comp_spv);
   if (small_pixels_ > 0) raster_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_raster_comp_spv);
+  if (cast_cut_) cast_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_cast_comp_spv);
 
   // Depth only orders the fragments; the receivers read the id map (and the triangles' planes).
   depth_ = context.create_image(kDepthFormat, resolution, resolution, layers, vk::ImageUsageFlagBits::eDepthStencilAttachment);
@@ -247,7 +255,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   info.pInputAssemblyState = &triangles;
   info.pTessellationState = nullptr;
   whole_pipeline_ = vk::raii::Pipeline(device, context.pipeline_cache(), info);
-  if (small_pixels_ > 0) {
+  if (rasterises()) {
     // The merge draw: one triangle over the map whose fragments offer the small pieces' nearest.
     const vk::raii::ShaderModule merge_vertex_shader = context.create_shader(visibility_merge_vert_spv);
     const vk::raii::ShaderModule merge_fragment_shader = context.create_shader(visibility_merge_frag_spv);
@@ -287,7 +295,7 @@ void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32
                                 .max_chord2 = 4 * std::sin(0.5f * max_edge_angle_) * std::sin(0.5f * max_edge_angle_),
                                 .whole_angle = 0.99f * max_edge_angle_, .pieces_per_draw = pieces_per_draw_,
                                 .draws_per_list = draws_per_list_, .small_pixels = small_pixels_, .resolution = resolution_,
-                                .shooter_count = shooter_count, .pad0 = 0, .pad1 = 0, .pad2 = 0};
+                                .shooter_count = shooter_count, .cast_cut = cast_cut_ ? 1u : 0u, .pad0 = 0, .pad1 = 0};
   const vk::MemoryBarrier step{.srcAccessMask = vk::AccessFlagBits::eShaderWrite, .dstAccessMask = vk::AccessFlagBits::eShaderRead};
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *sort_layout_, 0, sort_set_.set(), nullptr);
   cmd.pushConstants<VisibilitySortPush>(*sort_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
@@ -306,6 +314,18 @@ void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32
     cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *raster_pipeline_);
     cmd.dispatch(cluster_count_, 1, 1);
   }
+  if (cast_cut_) {
+    // The cut pieces, from the list the counting run made. (Its atomics commute with the
+    // rasteriser's, but the barrier keeps synchronization validation from calling the two
+    // writes a hazard.)
+    const vk::MemoryBarrier listed{.srcAccessMask = vk::AccessFlagBits::eShaderWrite,
+                                   .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite |
+                                                    vk::AccessFlagBits::eIndirectCommandRead};
+    cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader,
+                        vk::PipelineStageFlagBits::eComputeShader | vk::PipelineStageFlagBits::eDrawIndirect, {}, listed, nullptr, nullptr);
+    cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *cast_pipeline_);
+    cmd.dispatchIndirect(*cast_work_.buffer, 0);
+  }
   // The draws read the lists; the merge draw reads and empties the small maps.
   const vk::MemoryBarrier lists_ready{.srcAccessMask = vk::AccessFlagBits::eShaderWrite,
                                       .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite |
@@ -322,6 +342,8 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
   // The previous batch's receivers read the mask; the barrier that starts the submission puts the
   // clear after them. The steps below depend on each other, inside the pass.
   cmd.fillBuffer(*visible_mask_.buffer, 0, VK_WHOLE_SIZE, 0);
+  // The cast pass's dispatch: no workgroups until the sort lists some.
+  cmd.updateBuffer<std::uint32_t>(*cast_work_.buffer, 0, std::array<std::uint32_t, 4>{0, 1, 1, 0});
   const vk::MemoryBarrier after_clear{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
                                       .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
   cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eFragmentShader | vk::PipelineStageFlagBits::eComputeShader,
@@ -355,7 +377,7 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
       for (std::uint32_t d = 0; d < draws_per_list_; ++d)
         cmd.drawIndirect(*draws_.buffer, ((slot * 2 + list) * draws_per_list_ + d) * kDrawStride, 1, kDrawStride);
     }
-    if (small_pixels_ > 0) {
+    if (rasterises()) {
       cmd.bindPipeline(vk::PipelineBindPoint::eGraphics, *merge_pipeline_);
       cmd.draw(3, 1, 0, 0);
     }
@@ -378,6 +400,8 @@ std::vector<BufferUse> VisibilityPass::uses() const {
   for (const BufferUse& use : sort_set_.buffer_uses()) add(use);
   add({.buffer = &visible_mask_, .name = "VisibleMask", .stages = vk::PipelineStageFlagBits::eTransfer,
        .reads = {}, .writes = vk::AccessFlagBits::eTransferWrite});  // the clear
+  add({.buffer = &cast_work_, .name = "CastWork", .stages = vk::PipelineStageFlagBits::eTransfer | vk::PipelineStageFlagBits::eDrawIndirect,
+       .reads = vk::AccessFlagBits::eIndirectCommandRead, .writes = vk::AccessFlagBits::eTransferWrite});  // the reset, the dispatch
   add({.buffer = &draws_, .name = "Draws", .stages = vk::PipelineStageFlagBits::eDrawIndirect,
        .reads = vk::AccessFlagBits::eIndirectCommandRead, .writes = {}});
   return merged;

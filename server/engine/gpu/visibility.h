@@ -6,6 +6,7 @@
 // through the tessellation stages; the rest are drawn whole, which costs lavapipe a quarter.
 #pragma once
 
+#include <algorithm>
 #include <span>
 #include <vector>
 
@@ -26,9 +27,12 @@ class VisibilityPass {
   // piece is cut, per shooter, until no edge segment subtends more than `max_edge_angle` radians.
   // Pieces wholly in front that span fewer than `small_pixels` pixels of a map are rasterised in
   // compute (visibility_raster.comp.glsl); 0, or a device without 64-bit atomics, draws every piece.
+  // `cast_cut`: the pieces that would be cut are found pixel by pixel in compute instead
+  // (visibility_cast.comp.glsl), on a device with 64-bit atomics; else they go through the
+  // tessellation stages.
   VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
                  std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle,
-                 Memory memory = Memory::host, float small_pixels = 0.0f);
+                 Memory memory = Memory::host, float small_pixels = 0.0f, bool cast_cut = false);
 
   // Clears the mask, sorts the pieces and renders shooters 0 .. shooter_count-1, each map at its
   // side in `sides` (pixels, at most resolution(); the shooters' info.w, which the receivers read;
@@ -50,7 +54,7 @@ class VisibilityPass {
   const Buffer& draws() const { return draws_; }
   std::uint32_t draws_per_list() const { return draws_per_list_; }
   std::uint32_t pieces_per_draw() const { return pieces_per_draw_; }  // 128 under AddressSanitizer, else all
-  // Per slot and cluster, three uvec2 of a bit per piece: rasterised, whole, cut (the sort's, for tests).
+  // Per slot and cluster, PIECE_CLASS_WORDS uvec2 of a bit per piece: rasterised, whole, cut, cast (the sort's, for tests).
   const Buffer& piece_classes() const { return piece_classes_; }
 
   static constexpr vk::Format kDepthFormat = vk::Format::eD32Sfloat;
@@ -65,10 +69,12 @@ class VisibilityPass {
 
   std::uint32_t resolution_, layers_;
   float max_edge_angle_, small_pixels_;
+  bool cast_cut_;
+  bool rasterises() const { return small_pixels_ > 0 || cast_cut_; }  // anything goes through the small maps
   std::uint32_t piece_count_, cluster_count_, sort_groups_, pieces_per_draw_, draws_per_list_;
   DescriptorSet set_, sort_set_;
   Buffer corners_, planes_, visible_mask_;
-  Buffer cluster_bounds_, drawn_pieces_, group_counts_, group_offsets_, draws_, piece_classes_, small_maps_;
+  Buffer cluster_bounds_, drawn_pieces_, group_counts_, group_offsets_, draws_, piece_classes_, small_maps_, cast_work_;
   Context::Image depth_, id_;
   vk::raii::ImageView id_array_view_ = nullptr;
   std::vector<vk::raii::ImageView> layer_views_;
@@ -76,7 +82,8 @@ class VisibilityPass {
   vk::raii::RenderPass render_pass_ = nullptr;
   vk::raii::PipelineLayout pipeline_layout_ = nullptr, sort_layout_ = nullptr;
   vk::raii::Pipeline whole_pipeline_ = nullptr, cut_pipeline_ = nullptr, merge_pipeline_ = nullptr;
-  vk::raii::Pipeline sort_count_pipeline_ = nullptr, sort_write_pipeline_ = nullptr, scan_pipeline_ = nullptr, raster_pipeline_ = nullptr;
+  vk::raii::Pipeline sort_count_pipeline_ = nullptr, sort_write_pipeline_ = nullptr, scan_pipeline_ = nullptr, raster_pipeline_ = nullptr,
+                     cast_pipeline_ = nullptr;
   vk::raii::Sampler sampler_ = nullptr;
 };
 

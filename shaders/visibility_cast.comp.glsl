@@ -1,0 +1,130 @@
+#version 450
+// Visibility, the cut pieces: those the sort marked PIECE_CAST for a shooter (near it: an edge
+// subtends more than max_edge_angle), found pixel by pixel here
+// instead of being cut by the tessellation stages. A pixel centre's ray (the inverse projection,
+// stereographic.h map_ray, in the shooter's frame) lies inside a piece exactly when it is on the
+// inner side of the three planes through the eye and each edge, so the piece's true outline,
+// bent by the stereographic map, needs no segments: no chords at the map's rim, and no draw
+// stages, which lavapipe runs on one thread (0.5 ms a map for the Cornell box's walls next to the
+// shooter, docs/performance.md). The depth is the ray's exact distance to the piece's plane, as
+// the fragment stage's (map_depth). Pixels go to the small maps with the compute rasteriser's
+// 64-bit atomicMin (visibility_raster.comp.glsl) and reach the map through its merge draw.
+//
+// Which pixels to test: a piece lies in the cap around the mean of its corners' directions
+// that reaches its farthest corner (a cap under a hemisphere is convex on the sphere), and the
+// stereographic map takes a cap to a disk, whose box is the piece's. One workgroup per (slot,
+// cluster) with such pieces, as the sort listed them (an indirect dispatch, so a large mesh pays
+// nothing for its far clusters): its pieces one after another, the invocations over the box's pixels.
+#extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+#extension GL_EXT_shader_atomic_int64 : require
+#include "gpu_shared.h"
+
+layout(local_size_x = SORT_CLUSTER_PIECES) in;
+
+#include "shooters.h"
+layout(std430, binding = 1) buffer VisibleMask { uint visible_mask[]; };
+layout(std430, binding = 2) readonly buffer Planes { vec4 planes[]; };  // unit normal n, n . p
+layout(std430, binding = 3) readonly buffer Corners { vec4 corners[]; };  // as visibility_pull.h
+layout(std430, binding = 9) readonly buffer PieceClasses { uvec2 piece_classes[]; };  // the sort's: [PIECE_CLASS_WORDS (slot, cluster) + 3]: cast
+// [slot * resolution^2 + y * resolution + x]: depth bits << 32 | triangle; all ones where empty
+layout(std430, binding = 10) buffer SmallMaps { uint64_t small_maps[]; };
+// The sort's list of (slot, cluster) with cast pieces (w entries): workgroup i takes entries i,
+// i + workgroups, ...
+layout(std430, binding = 11) readonly buffer CastWork { uvec4 cast_dispatch; uint cast_work[]; };
+
+layout(push_constant) uniform Push { VisibilitySortPush params; };
+
+#include "stereographic.h"
+
+const float kPi = 3.14159265358979;
+
+// The map-space box [lo, hi] of the cap around unit direction m of angle acos(cos_radius).
+// A cap reaching the point opposite the axis maps to the outside of a circle: the whole map.
+void cap_box(vec3 m, float cos_radius, out vec2 lo, out vec2 hi) {
+  lo = vec2(-1.0), hi = vec2(1.0);
+  if (cos_radius < 0.02) return;
+  const float radius = acos(cos_radius), polar = acos(clamp(m.z, -1.0, 1.0));
+  if (polar + radius > kPi - 0.02) return;
+  // The cap's nearest and farthest points from the axis, on the meridian through m, land on a
+  // diameter of the image disk: map radius tan(polar / 2) for a direction at `polar`.
+  const float near_r = tan(0.5 * (polar - radius)), far_r = tan(0.5 * (polar + radius));
+  const float along = length(m.xy);
+  const vec2 meridian = along > 1e-6 ? m.xy / along : vec2(1.0, 0.0);
+  const vec2 centre = meridian * (0.5 * (near_r + far_r));
+  const float disk = 0.5 * (far_r - near_r);
+  lo = max(centre - disk, vec2(-1.0)), hi = min(centre + disk, vec2(1.0));
+}
+
+void main() {
+  const uint lane = gl_LocalInvocationID.x;
+  for (uint entry = gl_WorkGroupID.x; entry < cast_dispatch.w; entry += gl_NumWorkGroups.x) {
+    const uint slot = cast_work[entry] >> 27, cluster = cast_work[entry] & 0x7ffffffu;
+    const uvec2 cut = piece_classes[PIECE_CLASS_WORDS * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster) + 3u];
+    const Shooter s = shooters[slot];
+    if (s.info.x == SHOOTER_DIRECTIONAL) continue;  // an orthographic map bends nothing: never cut
+    const uint side = shooter_map_side(s, params.resolution);
+    const float pixels = float(side);
+    const uint map_base = slot * params.resolution * params.resolution;
+    const uint bit = 1u << slot;
+    // The cluster's cut pieces for this shooter, one after another (the same for every invocation).
+    for (uvec2 todo = cut; todo != uvec2(0u); ) {
+      const uint k = todo.x != 0u ? findLSB(todo.x) : 32u + findLSB(todo.y);
+      if (k < 32u) todo.x &= todo.x - 1u; else todo.y &= todo.y - 1u;
+      const uint piece = cluster * SORT_CLUSTER_PIECES + k;
+      // The corners from the eye, in the shooter's frame, and the planes through the eye and
+      // each edge (their normals point inside for a counter-clockwise view from the eye).
+      vec3 a[3];
+      for (uint c = 0u; c < 3u; ++c) a[c] = to_shooter_frame(s, corners[3u * piece + c].xyz);
+      const uint triangle = floatBitsToUint(corners[3u * piece].w);
+      const vec3 n0 = cross(a[1], a[2]), n1 = cross(a[2], a[0]), n2 = cross(a[0], a[1]);
+      const float volume = dot(a[0], n0);  // the eye in the piece's plane: seen edge-on, no pixel
+      const float orientation = volume < 0.0 ? -1.0 : 1.0;
+      // Edges inclusive by 1/1024 of a pixel at the map's centre (2 / side radians), as the
+      // compute rasteriser's: two pieces sharing an edge leave no centre between them.
+      const float margin = 2.0 / (1024.0 * pixels);
+      const float m0 = margin * length(n0), m1 = margin * length(n1), m2 = margin * length(n2);
+      // The piece's plane in the shooter's frame: n_l . x = w_l.
+      const vec4 plane = planes[triangle];
+      const vec3 plane_normal = vec3(dot(plane.xyz, s.axis_x.xyz), dot(plane.xyz, s.axis_y.xyz), dot(plane.xyz, s.axis_z.xyz));
+      const float plane_offset = plane.w - dot(plane.xyz, shooter_eye(s));
+      vec3 d[3];
+      for (uint c = 0u; c < 3u; ++c) d[c] = a[c] / max(length(a[c]), 1e-30);
+      const vec3 sum = d[0] + d[1] + d[2];
+      const vec3 mean = sum / max(length(sum), 1e-30);
+      vec2 lo, hi;
+      cap_box(mean, min(min(dot(mean, d[0]), dot(mean, d[1])), dot(mean, d[2])) - 1e-4, lo, hi);
+      // Pixel centres k + 0.5 in the box, one pixel of margin.
+      const ivec2 from = max(ivec2(floor((lo * 0.5 + 0.5) * pixels - 1.5)), ivec2(0));
+      const ivec2 to = min(ivec2(ceil((hi * 0.5 + 0.5) * pixels + 0.5)), ivec2(int(side) - 1));
+      const ivec2 span = max(to - from + 1, ivec2(0));
+      const uint candidates = abs(volume) > 0.0 ? uint(span.x * span.y) : 0u;
+      bool covered_any = false;
+      // The box's pixels row by row, without an integer division per pixel (a SIMD division is
+      // lane by lane on the CPU): the row from a float reciprocal, corrected by one either way.
+      const float inverse_width = 1.0 / float(max(span.x, 1));
+      for (uint q = lane; q < candidates; q += SORT_CLUSTER_PIECES) {
+        int row = int(float(q) * inverse_width);
+        row -= int(row * span.x > int(q));
+        row += int((row + 1) * span.x <= int(q));
+        const ivec2 pixel = from + ivec2(int(q) - row * span.x, row);
+        const vec2 xy = (vec2(pixel) + 0.5) / pixels * 2.0 - 1.0;
+        const float r2 = dot(xy, xy);
+        // (2x, 2y, 1 - r^2) / (1 + r^2): the unit direction of the pixel's ray; the map's disk only.
+        const vec3 ray = vec3(2.0 * xy, 1.0 - r2) / (1.0 + r2);
+        const float towards = dot(plane_normal, ray);
+        const bool inside = r2 < 1.0 && dot(ray, n0) * orientation >= -m0 && dot(ray, n1) * orientation >= -m1 &&
+                            dot(ray, n2) * orientation >= -m2 && abs(towards) > 1e-4;
+        if (inside) {
+          const float depth = clamp(plane_offset / towards / s.power.w, 0.0, 1.0);
+          const uint64_t packed = (uint64_t(floatBitsToUint(depth)) << 32) | uint64_t(triangle);
+          // Read first: a pixel some nearer piece already holds needs no atomic (lane by lane on the CPU).
+          const uint index = map_base + uint(pixel.y) * params.resolution + uint(pixel.x);
+          if (packed < small_maps[index]) atomicMin(small_maps[index], packed);
+          covered_any = true;
+        }
+      }
+      if (covered_any && (visible_mask[triangle] & bit) == 0u) atomicOr(visible_mask[triangle], bit);
+    }
+  }
+}
