@@ -10,9 +10,8 @@
 // the fragment stage's (map_depth). Pixels go to the small maps with the compute rasteriser's
 // 64-bit atomicMin (visibility_raster.comp.glsl) and reach the map through its merge draw.
 //
-// Which pixels to test: a piece lies in the cap around the mean of its corners' directions
-// that reaches its farthest corner (a cap under a hemisphere is convex on the sphere), and the
-// stereographic map takes a cap to a disk, whose box is the piece's. One workgroup per (slot,
+// Which pixels to test: the box of the piece's image, bounded by the images of its three edges,
+// which the stereographic map takes to circular arcs (add_arc). One workgroup per (slot,
 // cluster) with such pieces, as the sort listed them (an indirect dispatch, so a large mesh pays
 // nothing for its far clusters): its pieces one after another, the invocations over the box's pixels.
 #extension GL_GOOGLE_include_directive : require
@@ -37,23 +36,30 @@ layout(push_constant) uniform Push { VisibilitySortPush params; };
 
 #include "stereographic.h"
 
-const float kPi = 3.14159265358979;
+// The map position of a direction (not opposite the axis), and the direction at a map position.
+vec2 to_map(vec3 d) { return d.xy / (length(d) + d.z); }
+vec3 from_map(vec2 xy) {
+  const float r2 = dot(xy, xy);
+  return vec3(2.0 * xy, 1.0 - r2) / (1.0 + r2);
+}
 
-// The map-space box [lo, hi] of the cap around unit direction m of angle acos(cos_radius).
-// A cap reaching the point opposite the axis maps to the outside of a circle: the whole map.
-void cap_box(vec3 m, float cos_radius, out vec2 lo, out vec2 hi) {
-  lo = vec2(-1.0), hi = vec2(1.0);
-  if (cos_radius < 0.02) return;
-  const float radius = acos(cos_radius), polar = acos(clamp(m.z, -1.0, 1.0));
-  if (polar + radius > kPi - 0.02) return;
-  // The cap's nearest and farthest points from the axis, on the meridian through m, land on a
-  // diameter of the image disk: map radius tan(polar / 2) for a direction at `polar`.
-  const float near_r = tan(0.5 * (polar - radius)), far_r = tan(0.5 * (polar + radius));
-  const float along = length(m.xy);
-  const vec2 meridian = along > 1e-6 ? m.xy / along : vec2(1.0, 0.0);
-  const vec2 centre = meridian * (0.5 * (near_r + far_r));
-  const float disk = 0.5 * (far_r - near_r);
-  lo = max(centre - disk, vec2(-1.0)), hi = min(centre + disk, vec2(1.0));
+// Grows [lo, hi] by the image of the edge from a to b (the great circle's plane: normal n =
+// a x b). The stereographic map takes a great circle to a circle (a line through the centre if
+// it holds the axis), so the arc's box is its ends' and those of the circle's four extreme points
+// that lie on the arc, between a and b.
+void add_arc(vec3 a, vec3 b, vec3 n, inout vec2 lo, inout vec2 hi) {
+  const vec2 pa = to_map(a), pb = to_map(b);
+  lo = min(lo, min(pa, pb)), hi = max(hi, max(pa, pb));
+  if (abs(n.z) < 1e-6 * length(n)) return;
+  // 2x n.x + 2y n.y + (1 - x^2 - y^2) n.z = 0: centre n.xy / n.z, radius^2 = |centre|^2 + 1.
+  const vec2 centre = n.xy / n.z;
+  const float radius = sqrt(dot(centre, centre) + 1.0);
+  const vec2 extremes[4] = vec2[4](vec2(radius, 0.0), vec2(-radius, 0.0), vec2(0.0, radius), vec2(0.0, -radius));
+  for (uint e = 0u; e < 4u; ++e) {
+    const vec2 p = centre + extremes[e];
+    const vec3 d = from_map(p);
+    if (dot(cross(a, d), n) >= 0.0 && dot(cross(d, b), n) >= 0.0) lo = min(lo, p), hi = max(hi, p);
+  }
 }
 
 void main() {
@@ -88,12 +94,18 @@ void main() {
       const vec4 plane = planes[triangle];
       const vec3 plane_normal = vec3(dot(plane.xyz, s.axis_x.xyz), dot(plane.xyz, s.axis_y.xyz), dot(plane.xyz, s.axis_z.xyz));
       const float plane_offset = plane.w - dot(plane.xyz, shooter_eye(s));
-      vec3 d[3];
-      for (uint c = 0u; c < 3u; ++c) d[c] = a[c] / max(length(a[c]), 1e-30);
-      const vec3 sum = d[0] + d[1] + d[2];
-      const vec3 mean = sum / max(length(sum), 1e-30);
-      vec2 lo, hi;
-      cap_box(mean, min(min(dot(mean, d[0]), dot(mean, d[1])), dot(mean, d[2])) - 1e-4, lo, hi);
+      // The piece's box on the map: its three arcs'. A corner near the point opposite the axis
+      // maps far out (to infinity at it): the whole map then.
+      vec2 lo = vec2(1e30), hi = vec2(-1e30);
+      const float lowest = min(min(a[0].z / length(a[0]), a[1].z / length(a[1])), a[2].z / length(a[2]));
+      if (lowest < -0.9) {
+        lo = vec2(-1.0), hi = vec2(1.0);
+      } else {
+        add_arc(a[1], a[2], n0, lo, hi);
+        add_arc(a[2], a[0], n1, lo, hi);
+        add_arc(a[0], a[1], n2, lo, hi);
+        lo = max(lo, vec2(-1.0)), hi = min(hi, vec2(1.0));
+      }
       // Pixel centres k + 0.5 in the box, one pixel of margin.
       const ivec2 from = max(ivec2(floor((lo * 0.5 + 0.5) * pixels - 1.5)), ivec2(0));
       const ivec2 to = min(ivec2(ceil((hi * 0.5 + 0.5) * pixels + 0.5)), ivec2(int(side) - 1));

@@ -111,7 +111,8 @@ BakeCost Baker::estimate(const Scene& scene, const Settings& settings, std::size
   // texel of the square, filled or not, so that the estimate is a bound. The visibility maps: an
   // id and a depth per pixel, one layer per shooter of a batch.
   constexpr std::int64_t kBase = 256ll << 20;  // the process, the Vulkan driver, fixed buffers
-  constexpr std::int64_t kPerTexel = 560, kPerTriangle = 1000, kPerMapPixel = 8, kPerSceneByte = 3;
+  // A map pixel: its id and depth, and the compute passes' 64-bit nearest (the small maps).
+  constexpr std::int64_t kPerTexel = 560, kPerTriangle = 1000, kPerMapPixel = 16, kPerSceneByte = 3;
   constexpr std::int64_t kOutputPerTexel = 16, kOutputPerSceneByte = 2;  // two EXRs and a PNG; scene.glb
   const std::int64_t side = settings.lightmap_resolution, map = settings.gpu_visibility_resolution;
   BakeCost cost;
