@@ -22,17 +22,10 @@
 layout(local_size_x = SORT_CLUSTER_PIECES) in;
 
 #include "shooters.h"
-layout(std430, binding = 1) buffer VisibleMask { uint visible_mask[]; };
-layout(std430, binding = 2) readonly buffer Planes { vec4 planes[]; };  // unit normal n, n . p
-layout(std430, binding = 3) readonly buffer Corners { vec4 corners[]; };  // as visibility_pull.h
-layout(std430, binding = 9) readonly buffer PieceClasses { uvec2 piece_classes[]; };  // the sort's: [PIECE_CLASS_WORDS (slot, cluster) + 3]: cast
-// [slot * resolution^2 + y * resolution + x]: depth bits << 32 | triangle; all ones where empty
-layout(std430, binding = 10) buffer SmallMaps { uint64_t small_maps[]; };
+#include "visibility_compute_maps.h"
 // The sort's list of (slot, cluster) with cast pieces (w entries): workgroup i takes entries i,
 // i + workgroups, ...
 layout(std430, binding = 11) readonly buffer CastWork { uvec4 cast_dispatch; uint cast_work[]; };
-
-layout(push_constant) uniform Push { VisibilitySortPush params; };
 
 #include "stereographic.h"
 

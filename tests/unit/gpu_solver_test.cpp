@@ -102,6 +102,39 @@ TEST_F(GpuSolverTest, FlatFloorCutIntoManyTrianglesShowsNoSeams) {
   EXPECT_GT(floor_texels, 3000);
 }
 
+// Direct light on a floor (normal +y at height 0) against the reference backend's exact rays:
+// the floor's texels, how many of a bake's are off by more than 2% of the floor's mean, and its
+// mean over the reference's.
+struct FloorAgainstReference {
+  std::vector<std::size_t> floor;
+  double floor_mean = 0;
+  const BakeResult* reference = nullptr;
+
+  explicit FloorAgainstReference(const BakeResult& r) : reference(&r) {
+    for (std::size_t i = 0; i < r.elements.size(); ++i)
+      if (r.elements.normal_y[i] > 0.99 && r.elements.position(i).y < 0.01) {
+        floor.push_back(i);
+        floor_mean += r.solution.irradiance[3 * i];
+      }
+    floor_mean /= static_cast<double>(std::max<std::size_t>(floor.size(), 1));
+  }
+  int wrong(const BakeResult& r) const {
+    int count = 0;
+    for (std::size_t i : floor) count += std::abs(r.solution.irradiance[3 * i] - reference->solution.irradiance[3 * i]) > 0.02 * floor_mean;
+    return count;
+  }
+  double mean_ratio(const BakeResult& r) const {
+    double mean = 0;
+    for (std::size_t i : floor) mean += r.solution.irradiance[3 * i];
+    return mean / static_cast<double>(floor.size()) / floor_mean;
+  }
+  int differing(const BakeResult& a, const BakeResult& b) const {
+    int count = 0;
+    for (std::size_t i : floor) count += a.solution.irradiance[3 * i] != b.solution.irradiance[3 * i];
+    return count;
+  }
+};
+
 TEST_F(GpuSolverTest, SmallPiecesRasterisedInComputeCastTheShadowsTheRaysDo) {
   // A point light over a sieve of 1,440 small squares over a floor cut into 18,432 triangles
   // (about 21k pieces, enough for the compute rasteriser, visibility_raster.comp.glsl): from the
@@ -128,36 +161,16 @@ TEST_F(GpuSolverTest, SmallPiecesRasterisedInComputeCastTheShadowsTheRaysDo) {
   const BakeResult reference = bake_on("reference", b, common);
   const BakeResult drawn = bake_on("vulkan", b, with("gpu.small_piece_pixels=0"));
   const BakeResult rasterised = bake_on("vulkan", b, with("gpu.small_piece_pixels=16"));
-  double floor_mean = 0;
-  std::vector<std::size_t> floor;
-  for (std::size_t i = 0; i < reference.elements.size(); ++i)
-    if (reference.elements.normal_y[i] > 0.99 && reference.elements.position(i).y < 0.01) {
-      floor.push_back(i);
-      floor_mean += reference.solution.irradiance[3 * i];
-    }
-  ASSERT_GT(floor.size(), 20000u);
-  floor_mean /= static_cast<double>(floor.size());
-  const auto mismatches = [&](const BakeResult& r, double& mean) {
-    int count = 0;
-    mean = 0;
-    for (std::size_t i : floor) {
-      mean += r.solution.irradiance[3 * i];
-      count += std::abs(r.solution.irradiance[3 * i] - reference.solution.irradiance[3 * i]) > 0.02 * floor_mean;
-    }
-    mean /= static_cast<double>(floor.size());
-    return count;
-  };
-  double drawn_mean = 0, rasterised_mean = 0;
-  const int drawn_wrong = mismatches(drawn, drawn_mean), rasterised_wrong = mismatches(rasterised, rasterised_mean);
-  int differ = 0;
-  for (std::size_t i : floor) differ += rasterised.solution.irradiance[3 * i] != drawn.solution.irradiance[3 * i];
+  const FloorAgainstReference floor(reference);
+  ASSERT_GT(floor.floor.size(), 20000u);
+  const int drawn_wrong = floor.wrong(drawn), rasterised_wrong = floor.wrong(rasterised);
   RecordProperty("drawn_mismatches", drawn_wrong);
   RecordProperty("rasterised_mismatches", rasterised_wrong);
-  EXPECT_GT(differ, 0) << "the two paths gave the same map to the bit: was the rasteriser used?";
-  EXPECT_LT(drawn_wrong, static_cast<int>(floor.size() / 4));  // texels within a pixel of a shadow's edge
-  EXPECT_LE(rasterised_wrong, drawn_wrong * 5 / 4 + 10) << "of " << floor.size() << " floor texels";
-  EXPECT_NEAR(rasterised_mean / floor_mean, 1, 0.01);
-  EXPECT_NEAR(drawn_mean / floor_mean, 1, 0.01);
+  EXPECT_GT(floor.differing(rasterised, drawn), 0) << "the two paths gave the same map to the bit: was the rasteriser used?";
+  EXPECT_LT(drawn_wrong, static_cast<int>(floor.floor.size() / 4));  // texels within a pixel of a shadow's edge
+  EXPECT_LE(rasterised_wrong, drawn_wrong * 5 / 4 + 10) << "of " << floor.floor.size() << " floor texels";
+  EXPECT_NEAR(floor.mean_ratio(rasterised), 1, 0.01);
+  EXPECT_NEAR(floor.mean_ratio(drawn), 1, 0.01);
 }
 
 TEST_F(GpuSolverTest, CutPiecesCastByTheirRaysShadowAsTheReferencesRaysDo) {
@@ -186,38 +199,19 @@ TEST_F(GpuSolverTest, CutPiecesCastByTheirRaysShadowAsTheReferencesRaysDo) {
   const BakeResult reference = bake_on("reference", b, common);
   const BakeResult tessellated = bake_on("vulkan", b, with("gpu.cut_pieces=tessellate"));
   const BakeResult cast = bake_on("vulkan", b, with("gpu.cut_pieces=cast"));
-  double floor_mean = 0;
-  std::vector<std::size_t> floor;
-  for (std::size_t i = 0; i < reference.elements.size(); ++i)
-    if (reference.elements.normal_y[i] > 0.99 && reference.elements.position(i).y < 0.01) {
-      floor.push_back(i);
-      floor_mean += reference.solution.irradiance[3 * i];
-    }
-  ASSERT_GT(floor.size(), 20000u);
-  floor_mean /= static_cast<double>(floor.size());
-  const auto mismatches = [&](const BakeResult& r, double& mean) {
-    int count = 0;
-    mean = 0;
-    for (std::size_t i : floor) {
-      mean += r.solution.irradiance[3 * i];
-      const double expected = reference.solution.irradiance[3 * i];
-      count += std::abs(r.solution.irradiance[3 * i] - expected) > 0.02 * std::max(expected, 0.05 * floor_mean);
-    }
-    mean /= static_cast<double>(floor.size());
-    return count;
-  };
-  double tessellated_mean = 0, cast_mean = 0;
-  const int tessellated_wrong = mismatches(tessellated, tessellated_mean), cast_wrong = mismatches(cast, cast_mean);
-  int differ = 0;
-  for (std::size_t i : floor) differ += cast.solution.irradiance[3 * i] != tessellated.solution.irradiance[3 * i];
+  const FloorAgainstReference floor(reference);
+  ASSERT_GT(floor.floor.size(), 20000u);
+  const int tessellated_wrong = floor.wrong(tessellated), cast_wrong = floor.wrong(cast);
+  const int differ = floor.differing(cast, tessellated);
   RecordProperty("tessellated_mismatches", tessellated_wrong);
   RecordProperty("cast_mismatches", cast_wrong);
-  std::printf("floor texels %zu: wrong by 2%%: tessellated %d, cast %d; differing %d\n", floor.size(), tessellated_wrong, cast_wrong, differ);
+  std::printf("floor texels %zu: wrong by 2%%: tessellated %d, cast %d; differing %d\n", floor.floor.size(), tessellated_wrong, cast_wrong,
+              differ);
   EXPECT_GT(differ, 0) << "the two paths gave the same map to the bit: was the cast pass used?";
-  EXPECT_LT(tessellated_wrong, static_cast<int>(floor.size() / 10));
-  EXPECT_LE(cast_wrong, tessellated_wrong * 5 / 4 + 10) << "of " << floor.size() << " floor texels";
-  EXPECT_NEAR(cast_mean / floor_mean, 1, 0.01);
-  EXPECT_NEAR(tessellated_mean / floor_mean, 1, 0.01);
+  EXPECT_LT(tessellated_wrong, static_cast<int>(floor.floor.size() / 10));
+  EXPECT_LE(cast_wrong, tessellated_wrong * 5 / 4 + 10) << "of " << floor.floor.size() << " floor texels";
+  EXPECT_NEAR(floor.mean_ratio(cast), 1, 0.01);
+  EXPECT_NEAR(floor.mean_ratio(tessellated), 1, 0.01);
 }
 
 TEST_F(GpuSolverTest, LampJustBelowTheCeilingShadowsIt) {

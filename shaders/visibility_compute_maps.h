@@ -1,0 +1,16 @@
+// GLSL only: what the visibility pass's two compute rasterisers (visibility_raster.comp.glsl,
+// the small pieces; visibility_cast.comp.glsl, the cut ones) read and write, declared once.
+#ifndef RADBAKE_VISIBILITY_COMPUTE_MAPS_H
+#define RADBAKE_VISIBILITY_COMPUTE_MAPS_H
+
+layout(std430, binding = 1) buffer VisibleMask { uint visible_mask[]; };
+layout(std430, binding = 2) readonly buffer Planes { vec4 planes[]; };  // unit normal n, n . p
+layout(std430, binding = 3) readonly buffer Corners { vec4 corners[]; };  // as visibility_pull.h
+// The sort's: [PIECE_CLASS_WORDS (slot, cluster) + c], bit k: piece first + k; c = 0 small, 3 cast
+layout(std430, binding = 9) readonly buffer PieceClasses { uvec2 piece_classes[]; };
+// [slot * resolution^2 + y * resolution + x]: depth bits << 32 | triangle; all ones where empty
+layout(std430, binding = 10) buffer SmallMaps { uint64_t small_maps[]; };
+
+layout(push_constant) uniform Push { VisibilitySortPush params; };
+
+#endif
