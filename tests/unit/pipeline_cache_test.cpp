@@ -26,9 +26,12 @@ std::string read_bytes(const fs::path& path) {
 }
 
 // Never destroyed, like the shared validated context (tests/support/gpu_support.h): unloading the
-// driver at exit would leave LeakSanitizer its internal allocations to report.
+// driver at exit would leave LeakSanitizer its internal allocations to report. Kept reachable
+// from a static, so that LeakSanitizer does not report the bakers themselves.
 Baker& new_baker(const fs::path& cache_file) {
-  return *new Baker({.device = "", .validation = true, .slots = 1, .pipeline_cache_file = cache_file.string()});
+  static auto* const kept = new std::vector<Baker*>;
+  kept->push_back(new Baker({.device = "", .validation = true, .slots = 1, .pipeline_cache_file = cache_file.string()}));
+  return *kept->back();
 }
 
 std::string joined(const std::vector<std::string>& lines) {
