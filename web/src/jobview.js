@@ -114,6 +114,10 @@ export class JobView {
   // ---- stream events ----------------------------------------------------
 
   onStatus(s) {
+    // A terminal state is final: an answer that left the daemon before it (the cancel's own
+    // response, RUNNING with the cancel requested, read after the stream's CANCELLED) must not
+    // put the job back to RUNNING. BrowserTest saw exactly that on a loaded machine.
+    if (this.status && TERMINAL_STATES.has(this.status.state) && !TERMINAL_STATES.has(s.state)) return;
     this.status = s;
     // A status carries the progress fields too; the summary shows the newest.
     this.lastProgress = null;
