@@ -18,6 +18,13 @@ vec3 to_shooter_frame(const Shooter s, vec3 world) {
 // Map position ([-1, 1]^2, the hemisphere its unit disk) of a unit direction in the shooter's frame.
 vec2 direction_to_map(vec3 d) { return d.xy / (1.0 + d.z); }
 
+// The inverse: the unit direction in the shooter's frame at map position (u, v),
+// (2u, 2v, 1 - u^2 - v^2) / (1 + u^2 + v^2).
+vec3 map_to_direction(vec2 map_xy) {
+  const float q = dot(map_xy, map_xy);
+  return vec3(2.0 * map_xy, 1.0 - q) / (1.0 + q);
+}
+
 // Clip-space position of a world-space point in shooter s's map, and its clip distance (the
 // height over the hemisphere's plane, as a direction cosine). Written homogeneously,
 // (d.x, d.y, depth * (1 + d.z), 1 + d.z) for the unit direction d, so the clipper cuts pieces
@@ -54,9 +61,7 @@ void map_ray(const Shooter s, vec2 map_xy, out vec3 origin, out vec3 direction) 
     origin = shooter_eye(s) + (s.axis_x.xyz * map_xy.x + s.axis_y.xyz * map_xy.y) * s.axis_x.w;
     direction = -s.axis_z.xyz;
   } else {
-    // (u, v) -> (2u, 2v, 1 - u^2 - v^2) / (1 + u^2 + v^2)
-    const float q = dot(map_xy, map_xy);
-    const vec3 local = vec3(2.0 * map_xy, 1.0 - q) / (1.0 + q);
+    const vec3 local = map_to_direction(map_xy);
     origin = shooter_eye(s);
     direction = s.axis_x.xyz * local.x + s.axis_y.xyz * local.y + s.axis_z.xyz * local.z;
   }

@@ -29,12 +29,8 @@ layout(std430, binding = 11) readonly buffer CastWork { uvec4 cast_dispatch; uin
 
 #include "stereographic.h"
 
-// The map position of a direction (not opposite the axis), and the direction at a map position.
+// The map position of a direction of any length (not opposite the axis).
 vec2 to_map(vec3 d) { return d.xy / (length(d) + d.z); }
-vec3 from_map(vec2 xy) {
-  const float r2 = dot(xy, xy);
-  return vec3(2.0 * xy, 1.0 - r2) / (1.0 + r2);
-}
 
 // Grows [lo, hi] by the image of the edge from a to b (the great circle's plane: normal n =
 // a x b). The stereographic map takes a great circle to a circle (a line through the centre if
@@ -50,7 +46,7 @@ void add_arc(vec3 a, vec3 b, vec3 n, inout vec2 lo, inout vec2 hi) {
   const vec2 extremes[4] = vec2[4](vec2(radius, 0.0), vec2(-radius, 0.0), vec2(0.0, radius), vec2(0.0, -radius));
   for (uint e = 0u; e < 4u; ++e) {
     const vec2 p = centre + extremes[e];
-    const vec3 d = from_map(p);
+    const vec3 d = map_to_direction(p);
     if (dot(cross(a, d), n) >= 0.0 && dot(cross(d, b), n) >= 0.0) lo = min(lo, p), hi = max(hi, p);
   }
 }
@@ -114,9 +110,9 @@ void main() {
         row += int((row + 1) * span.x <= int(q));
         const ivec2 pixel = from + ivec2(int(q) - row * span.x, row);
         const vec2 xy = (vec2(pixel) + 0.5) / pixels * 2.0 - 1.0;
+        // The unit direction of the pixel's ray; the map's disk only.
         const float r2 = dot(xy, xy);
-        // (2x, 2y, 1 - r^2) / (1 + r^2): the unit direction of the pixel's ray; the map's disk only.
-        const vec3 ray = vec3(2.0 * xy, 1.0 - r2) / (1.0 + r2);
+        const vec3 ray = map_to_direction(xy);
         const float towards = dot(plane_normal, ray);
         const bool inside = r2 < 1.0 && dot(ray, n0) * orientation >= -m0 && dot(ray, n1) * orientation >= -m1 &&
                             dot(ray, n2) * orientation >= -m2 && abs(towards) > 1e-4;

@@ -6,7 +6,6 @@
 // through the tessellation stages; the rest are drawn whole, which costs lavapipe a quarter.
 #pragma once
 
-#include <algorithm>
 #include <span>
 #include <vector>
 
