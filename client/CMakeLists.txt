@@ -8,5 +8,5 @@ add_executable(radbake
   server_url.cpp
   retry.cpp
 )
-target_link_libraries(radbake PRIVATE radbake_proto CLI11::CLI11 Boost::boost Threads::Threads)
+target_link_libraries(radbake PRIVATE radbake_proto radbake_gltf_pack CLI11::CLI11 Boost::boost Threads::Threads)
 target_compile_definitions(radbake PRIVATE RADBAKE_VERSION="${PROJECT_VERSION}")

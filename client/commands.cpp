@@ -10,6 +10,7 @@
 #include <system_error>
 
 #include "client_error.h"
+#include "gltf_pack.h"
 #include "wire.h"
 
 namespace radbake::client {
@@ -40,6 +41,15 @@ std::string read_file(const std::filesystem::path& path, std::string_view what) 
   std::string bytes((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
   if (!file && !file.eof()) throw ClientError(kExitUsage, "radbake: cannot read " + std::string(what) + " " + path.string());
   return bytes;
+}
+
+// A .gltf's JSON packed with the files it names; the packer's refusal is a usage error.
+static std::vector<std::uint8_t> pack_scene(const std::filesystem::path& path, std::string_view json_text) {
+  try {
+    return pack_gltf(json_text, path.parent_path(), path.string());
+  } catch (const GltfPackError& e) {
+    throw ClientError(kExitUsage, std::string("radbake: ") + e.what());
+  }
 }
 
 void create_out_dir(const std::filesystem::path& out_dir) {
@@ -195,6 +205,28 @@ void fetch_results(const HttpClient& http, const v1::JobStatus& status, const st
   }
 }
 
+int pack_command(const std::filesystem::path& scene, const std::filesystem::path& out) {
+  const std::string text = read_file(scene, "scene");
+  if (!is_gltf_json({reinterpret_cast<const std::uint8_t*>(text.data()), text.size()}))
+    throw ClientError(kExitUsage, "radbake: " + scene.string() + " is not glTF JSON (a .gltf); a GLB needs no packing");
+  const std::vector<std::uint8_t> packed = pack_scene(scene, text);
+  // Whole or not at all: a half-written GLB left behind would fail later, far from here.
+  const std::filesystem::path partial = out.string() + ".partial";
+  {
+    std::ofstream file(partial, std::ios::binary | std::ios::trunc);
+    if (!file.write(reinterpret_cast<const char*>(packed.data()), static_cast<std::streamsize>(packed.size())) || !file.flush()) {
+      std::error_code ec;
+      std::filesystem::remove(partial, ec);
+      throw ClientError(kExitUsage, "radbake: cannot write " + out.string() + ": " + std::generic_category().message(errno));
+    }
+  }
+  std::error_code ec;
+  std::filesystem::rename(partial, out, ec);
+  if (ec) throw ClientError(kExitUsage, "radbake: cannot write " + out.string() + ": " + ec.message());
+  std::printf("%s: %zu bytes\n", out.string().c_str(), packed.size());
+  return kExitOk;
+}
+
 int submit_command(const HttpClient& http, const SubmitOptions& options) {
   v1::JobSpec spec;
   for (const auto& item : options.settings) {
@@ -206,7 +238,14 @@ int submit_command(const HttpClient& http, const SubmitOptions& options) {
   spec.set_priority(options.priority);
   spec.set_name(options.name.value_or(options.scene.filename().string()));
 
-  const std::string scene_bytes = read_file(options.scene, "scene");
+  std::string scene_bytes = read_file(options.scene, "scene");
+  std::string upload_name = options.scene.filename().string();
+  // The daemon takes one file: a .gltf goes up as a GLB with the files beside it inside.
+  if (is_gltf_json({reinterpret_cast<const std::uint8_t*>(scene_bytes.data()), scene_bytes.size()})) {
+    const std::vector<std::uint8_t> packed = pack_scene(options.scene, scene_bytes);
+    scene_bytes.assign(packed.begin(), packed.end());
+    upload_name = std::filesystem::path(upload_name).replace_extension(".glb").string();
+  }
   // Before the upload, so that a bad --out does not cost a bake.
   if (!options.out_dir.empty()) create_out_dir(options.out_dir);
 
@@ -218,7 +257,7 @@ int submit_command(const HttpClient& http, const SubmitOptions& options) {
   request.method = http::verb::post;
   request.path = "/v1/jobs";
   request.content_type = "multipart/form-data; boundary=" + boundary;
-  request.body = multipart_body(boundary, wire::to_json(spec), scene_bytes, options.scene.filename().string());
+  request.body = multipart_body(boundary, wire::to_json(spec), scene_bytes, upload_name);
   // The same key on every retry of this submission: a retry after a lost answer gets the job
   // the first attempt created instead of a second bake.
   request.headers.emplace_back("Idempotency-Key", random_hex(32));

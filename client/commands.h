@@ -31,6 +31,8 @@ int status_command(const HttpClient& http, const std::string& job_id, bool json)
 int fetch_command(const HttpClient& http, const std::string& job_id, const std::filesystem::path& out_dir);
 int cancel_command(const HttpClient& http, const std::string& job_id);
 int list_command(const HttpClient& http, const std::string& state_filter, bool json);
+// Packs a .gltf and the files it names (beside it) into the GLB `out` (gltf_pack.h's rules).
+int pack_command(const std::filesystem::path& scene, const std::filesystem::path& out);
 
 // Shared by the commands.
 

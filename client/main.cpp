@@ -38,8 +38,8 @@ int run(int argc, char** argv) {
 
   SubmitOptions submit;
   std::string scene, out_dir, name;
-  auto* submit_command_line = app.add_subcommand("submit", "Upload a GLB scene as a new bake job and print its id");
-  submit_command_line->add_option("SCENE", scene, "The scene, a .glb file")->required();
+  auto* submit_command_line = app.add_subcommand("submit", "Upload a scene as a new bake job and print its id");
+  submit_command_line->add_option("SCENE", scene, "The scene: a .glb, or a .gltf (packed with the files beside it)")->required();
   add_server_option(submit_command_line, server);
   submit_command_line->add_option("--set", submit.settings, "A bake setting key=value (docs/settings.md); repeatable")
       ->type_name("KEY=VALUE")
@@ -80,6 +80,11 @@ int run(int argc, char** argv) {
   add_server_option(list_command_line, server);
   list_command_line->add_flag("--json", json, "Print one JobStatus per line as JSON");
 
+  std::string pack_out;
+  auto* pack_command_line = app.add_subcommand("pack", "Pack a .gltf and the buffers and images beside it into one GLB");
+  pack_command_line->add_option("SCENE", scene, "The .gltf")->required();
+  pack_command_line->add_option("OUT", pack_out, "The GLB to write")->required();
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& error) {
@@ -87,6 +92,7 @@ int run(int argc, char** argv) {
     return app.exit(error) == 0 ? kExitOk : kExitUsage;
   }
 
+  if (pack_command_line->parsed()) return pack_command(scene, pack_out);
   const HttpClient http(parse_server_url(server));
   if (submit_command_line->parsed()) {
     submit.scene = scene;

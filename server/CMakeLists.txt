@@ -4,6 +4,12 @@ add_library(radbake_common STATIC common/atomic_file.cpp common/image_io.cpp)
 target_include_directories(radbake_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/common)
 target_link_libraries(radbake_common PRIVATE OpenEXR::OpenEXR PNG::PNG)
 
+# A .gltf and the files beside it packed into one GLB: the loader and the client both link it,
+# the client without the engine.
+add_library(radbake_gltf_pack STATIC common/gltf_pack.cpp)
+target_include_directories(radbake_gltf_pack PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/common)
+target_link_libraries(radbake_gltf_pack PRIVATE nlohmann_json::nlohmann_json)
+
 add_library(radbake_engine STATIC
   engine/atlas.cpp
   engine/bake.cpp
@@ -37,7 +43,7 @@ target_include_directories(radbake_gpu PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/engine
 target_link_libraries(radbake_gpu PUBLIC Vulkan::Vulkan PRIVATE radbake_shader_headers)
 target_include_directories(radbake_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/engine)
 target_link_libraries(radbake_engine
-  PUBLIC nlohmann_json::nlohmann_json radbake_common
+  PUBLIC nlohmann_json::nlohmann_json radbake_common radbake_gltf_pack
   # Private: the engine's callers (the service, the command, the benches) see bake_session.h,
   # never a GPU context, and compile without Vulkan.
   PRIVATE radbake_gpu radbake_shader_headers TinyGLTF::TinyGLTF embree OpenMP::OpenMP_CXX Threads::Threads)

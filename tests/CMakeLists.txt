@@ -21,8 +21,9 @@ add_executable(radbake_unit_tests
   unit/outputs_test.cpp
   unit/pipeline_cache_test.cpp
   unit/image_io_test.cpp
+  unit/gltf_pack_test.cpp
 )
-target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_engine radbake_gpu radbake_shader_headers radbake_service GTest::gtest_main
+target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_daemon_support radbake_engine radbake_gpu radbake_shader_headers radbake_service GTest::gtest_main
   PNG::PNG)
 target_compile_definitions(radbake_unit_tests PRIVATE RADBAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>" RADBAKE_ARTIFACT_DIR="${CMAKE_BINARY_DIR}/test-artifacts")

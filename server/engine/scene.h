@@ -95,6 +95,8 @@ struct Scene {
 // Reads glTF 2.0 JSON or GLB from memory. Only GLB buffers and data: URIs are read; anything
 // else (files, network) is refused. Throws SceneError naming the offending element.
 Scene load_scene(std::span<const std::uint8_t> bytes);
+// A GLB or .gltf file; a .gltf's buffers and images may be files in its own folder (packed by
+// gltf_pack.h's rules first, the ones the client applies before upload).
 Scene load_scene_file(const std::filesystem::path& path);
 
 // Decodes sRGB to linear (the glTF transfer function).

@@ -11,6 +11,8 @@
 #include <nlohmann/json.hpp>
 #include <tiny_gltf.h>
 
+#include "gltf_pack.h"
+
 #include "scene.h"
 
 namespace radbake {
@@ -182,21 +184,7 @@ std::vector<std::uint32_t> read_indices(const tinygltf::Model& model, int index,
 
 // Refuses nesting deep enough to exhaust the stack of a recursive JSON parser.
 void check_json_depth(std::string_view json) {
-  int depth = 0;
-  bool in_string = false, escaped = false;
-  for (char c : json) {
-    if (in_string) {
-      if (escaped) escaped = false;
-      else if (c == '\\') escaped = true;
-      else if (c == '"') in_string = false;
-    } else if (c == '"') {
-      in_string = true;
-    } else if (c == '[' || c == '{') {
-      if (++depth > 256) throw SceneError("glTF JSON: nested deeper than 256 levels");
-    } else if (c == ']' || c == '}') {
-      --depth;
-    }
-  }
+  if (!json_nesting_within(json, 256)) throw SceneError("glTF JSON: nested deeper than 256 levels");
 }
 
 std::uint32_t read_u32(std::span<const std::uint8_t> bytes, std::size_t offset) {
@@ -266,7 +254,9 @@ void refuse_external_uris(std::string_view json_text, std::optional<std::uint64_
       const std::string& text = uri->get_ref<const std::string&>();
       if (text.rfind("data:", 0) != 0) {
         throw SceneError(where + ": external URI '" + text.substr(0, 80) +
-                         "' refused: only GLB buffers and data: URIs are read");
+                         "' refused: a submitted scene is one file, so only GLB buffers and data: URIs are read. "
+                         "Pack the .gltf and the files beside it into a GLB with `radbake pack SCENE.gltf SCENE.glb` "
+                         "(`radbake submit` and `radbake-server bake` pack a .gltf themselves)");
       }
     }
   }
@@ -638,6 +628,15 @@ Scene load_scene_file(const std::filesystem::path& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw SceneError(path.string() + ": cannot be opened");
   std::vector<std::uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  // A .gltf may name files beside it: packed first, by the same rules as the client's.
+  if (is_gltf_json(bytes)) {
+    try {
+      bytes = pack_gltf(std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()), path.parent_path(),
+                        path.string());
+    } catch (const GltfPackError& e) {
+      throw SceneError(e.what());
+    }
+  }
   try {
     return load_scene(bytes);
   } catch (const SceneError& e) {

@@ -252,6 +252,41 @@ TEST_F(ServiceTest, ClientBakeMatchesLocalBake) {
   for (const char* name : {"preview.png", "report.json", "scene.glb"}) EXPECT_TRUE(fs::exists(out.path() / "served" / name)) << name;
 }
 
+// A .gltf with its buffer beside it, as Blender's "glTF Separate" writes it: the client packs it
+// into a GLB and the daemon bakes what it would bake from the GLB. `radbake pack` writes the same
+// GLB to a file.
+TEST_F(ServiceTest, TheClientPacksAGltfWithTheFilesBesideIt) {
+  Daemon& d = start();
+  TempDir out("radbake-client-gltf");
+  std::ifstream in(kCornell, std::ios::binary);
+  const std::vector<std::uint8_t> glb((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const fs::path gltf = out.path() / "scene" / "cornell box.gltf";
+  write_separate_gltf(glb, gltf, "cornell%20box.bin", "cornell box.bin");
+
+  std::vector<std::string> args = {"submit", gltf.string(), "--wait", "--out", (out.path() / "served").string()};
+  for (const std::string& s : kQuickSettings) args.insert(args.end(), {"--set", s});
+  const CommandResult client = run_client(d.url(), args);
+  ASSERT_EQ(client.exit_code, 0) << client.err;
+  const CommandResult local = run_command({RADBAKE_SERVER_BINARY, "bake", kCornell.string(), "--out", (out.path() / "local").string(),
+                                           "--quiet", "--set", kQuickSettings[0], "--set", kQuickSettings[1], "--set", kQuickSettings[2]});
+  ASSERT_EQ(local.exit_code, 0) << local.err;
+  int resolution = 0;
+  const std::vector<float> served = read_exr(out.path() / "served" / "irradiance.exr", &resolution);
+  const std::vector<float> baked = read_exr(out.path() / "local" / "irradiance.exr", &resolution);
+  ASSERT_EQ(served.size(), baked.size());
+  EXPECT_EQ(served, baked) << "the packed .gltf and its GLB baked alike";
+
+  const CommandResult packed = run_client(d.url(), {"pack", gltf.string(), (out.path() / "packed.glb").string()});
+  ASSERT_EQ(packed.exit_code, 0) << packed.err;
+  EXPECT_EQ(load_scene_file(out.path() / "packed.glb").triangles.size(), 32u);
+  // A URI reaching out of the folder is the client's usage error (exit 1), named, and nothing is sent.
+  std::ofstream(out.path() / "scene" / "bad.gltf") << R"({"asset":{"version":"2.0"},"buffers":[{"uri":"../secret.bin","byteLength":4}]})";
+  const CommandResult refused = run_client(d.url(), {"submit", (out.path() / "scene" / "bad.gltf").string()});
+  EXPECT_EQ(refused.exit_code, 1);
+  EXPECT_NE(refused.err.find("buffers[0].uri '../secret.bin' refused: it reaches above the .gltf's folder"), std::string::npos)
+      << refused.err;
+}
+
 TEST_F(ServiceTest, EightJobsOnTwoContextsAllCompleteInPriorityOrder) {
   Daemon& d = start({"--gpu-contexts", "2"});
   // Two first, to occupy both contexts, then six that queue behind them.

@@ -1,7 +1,11 @@
 #include "gltf_builder.h"
 
 #include <cstring>
+#include <fstream>
 #include <sstream>
+#include <stdexcept>
+
+#include <nlohmann/json.hpp>
 
 #include <tiny_gltf.h>
 
@@ -191,5 +195,53 @@ std::vector<std::uint8_t> SceneBuilder::glb() const {
 std::string SceneBuilder::gltf_json() const { return write(false); }
 
 std::string cornell_box_path() { return RADBAKE_SOURCE_DIR "/scenes/cornell_box.glb"; }
+
+void write_separate_gltf(const std::vector<std::uint8_t>& glb, const std::filesystem::path& gltf, const std::string& bin_uri,
+                         const std::string& bin_file, bool external_images) {
+  const auto u32 = [&](std::size_t at) {
+    std::uint32_t v;
+    std::memcpy(&v, glb.data() + at, 4);
+    return v;
+  };
+  if (glb.size() < 28 || std::memcmp(glb.data(), "glTF", 4) != 0) throw std::runtime_error("write_separate_gltf: not a GLB");
+  const std::uint32_t json_length = u32(12);
+  nlohmann::json doc = nlohmann::json::parse(glb.begin() + 20, glb.begin() + 20 + json_length);
+  const std::size_t bin_at = 20 + json_length + 8;
+  const std::uint64_t bin_length = doc["buffers"][0]["byteLength"].get<std::uint64_t>();
+  const std::filesystem::path folder = gltf.parent_path();
+  const auto write = [](const std::filesystem::path& path, const std::uint8_t* data, std::size_t count) {
+    std::filesystem::create_directories(path.parent_path());
+    std::ofstream out(path, std::ios::binary);
+    out.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(count));
+    if (!out) throw std::runtime_error("write_separate_gltf: cannot write " + path.string());
+  };
+  write(folder / bin_file, glb.data() + bin_at, bin_length);
+  doc["buffers"][0]["uri"] = bin_uri;
+  if (external_images && doc.contains("images")) {
+    for (std::size_t i = 0; i < doc["images"].size(); ++i) {
+      nlohmann::json& image = doc["images"][i];
+      std::vector<unsigned char> bytes;
+      if (image.contains("bufferView")) {
+        const nlohmann::json& view = doc["bufferViews"][image["bufferView"].get<std::size_t>()];
+        const auto* at = glb.data() + bin_at + view.value("byteOffset", std::size_t{0});
+        bytes.assign(at, at + view["byteLength"].get<std::size_t>());
+      } else if (image.contains("uri")) {  // tinygltf embeds images as data: URIs
+        std::string mime;
+        if (!tinygltf::DecodeDataURI(&bytes, mime, image["uri"].get<std::string>(), 0, false))
+          throw std::runtime_error("write_separate_gltf: images[" + std::to_string(i) + "]: not a data: URI");
+      } else {
+        continue;
+      }
+      const bool jpeg = bytes.size() > 2 && bytes[0] == 0xff && bytes[1] == 0xd8;
+      const std::string name = "images/" + std::to_string(i) + (jpeg ? ".jpg" : ".png");
+      write(folder / name, bytes.data(), bytes.size());
+      image.erase("bufferView");
+      image.erase("mimeType");
+      image["uri"] = name;
+    }
+  }
+  const std::string text = doc.dump(1);
+  write(gltf, reinterpret_cast<const std::uint8_t*>(text.data()), text.size());
+}
 
 }  // namespace radbake::test

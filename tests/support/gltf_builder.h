@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <filesystem>
 #include <string>
 #include <vector>
 
@@ -63,5 +64,11 @@ class SceneBuilder {
 
 // The scene file for the Cornell box committed in the repository.
 std::string cornell_box_path();
+
+// Writes a GLB as Blender's "glTF Separate" would: `gltf` (JSON) with its BIN chunk as the file
+// `bin_file` beside it, named by `bin_uri` (percent-encoded as the file's URI), and with
+// `external_images` each embedded image as images/<index>.<png|jpg> beside it.
+void write_separate_gltf(const std::vector<std::uint8_t>& glb, const std::filesystem::path& gltf, const std::string& bin_uri,
+                         const std::string& bin_file, bool external_images = true);
 
 }  // namespace radbake::test

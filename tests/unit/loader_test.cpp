@@ -117,6 +117,8 @@ TEST(Loader, RefusesExternalUris) {
   j["buffers"][0]["uri"] = "/etc/passwd";
   EXPECT_NE(load_error(to_bytes(j)).find("buffers[0].uri: external URI '/etc/passwd' refused"), std::string::npos)
       << load_error(to_bytes(j));
+  // A request body is one file: the refusal says how to make one of a .gltf and its files.
+  EXPECT_NE(load_error(to_bytes(j)).find("`radbake pack SCENE.gltf SCENE.glb`"), std::string::npos) << load_error(to_bytes(j));
   j = small_scene_json();
   j["images"] = nlohmann::json::array({{{"uri", "http://example.com/x.png"}}});
   EXPECT_NE(load_error(to_bytes(j)).find("images[0].uri: external URI"), std::string::npos) << load_error(to_bytes(j));
