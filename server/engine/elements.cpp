@@ -51,7 +51,7 @@ Vec3 material_value(const Scene& scene, const TextureRef& ref, Vec3 factor, cons
   const auto& uv = ref.texcoord == 0 ? t.uv0 : t.uv1;
   if ((ref.texcoord == 0 && !t.has_uv0) || (ref.texcoord == 1 && !t.has_uv1)) return factor;
   const Vec2 at = uv[0] * bary.x + uv[1] * bary.y + uv[2] * bary.z;
-  return factor * scene.textures[ref.texture].sample(at);
+  return factor * scene.textures[ref.texture].sample(ref.transformed(at));
 }
 
 }  // namespace

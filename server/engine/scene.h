@@ -38,6 +38,14 @@ struct Texture {
 struct TextureRef {
   int texture = -1;  // index into Scene::textures, -1 = none
   int texcoord = 0;  // TEXCOORD_n set (0 or 1)
+  // KHR_texture_transform as a 2 x 3 matrix, row-major: the extension's offset x rotation x scale,
+  // with the rotation turning the UVs counter-clockwise (the image clockwise), as its examples do.
+  std::array<double, 6> uv_transform{1, 0, 0, 0, 1, 0};
+
+  Vec2 transformed(Vec2 uv) const {
+    const auto& m = uv_transform;
+    return {m[0] * uv.x + m[1] * uv.y + m[2], m[3] * uv.x + m[4] * uv.y + m[5]};
+  }
 };
 
 struct Material {

@@ -7,6 +7,7 @@
 #include <fstream>
 #include <limits>
 #include <optional>
+#include <set>
 
 #include <nlohmann/json.hpp>
 #include <tiny_gltf.h>
@@ -223,7 +224,7 @@ GlbChunks glb_chunks(std::span<const std::uint8_t> bytes) {
 
 // Only data embedded in the file is read: a URI must be a data: URI (or absent, for the GLB
 // buffer). Checked on the raw JSON before tinygltf sees it, so nothing is ever fetched.
-void refuse_external_uris(std::string_view json_text, std::optional<std::uint64_t> glb_bin_length) {
+nlohmann::json refuse_external_uris(std::string_view json_text, std::optional<std::uint64_t> glb_bin_length) {
   check_json_depth(json_text);
   const nlohmann::json doc = nlohmann::json::parse(json_text.begin(), json_text.end(), nullptr, false);
   if (doc.is_discarded()) throw SceneError("glTF JSON: not valid JSON");
@@ -260,6 +261,58 @@ void refuse_external_uris(std::string_view json_text, std::optional<std::uint64_
       }
     }
   }
+  return doc;
+}
+
+// The extensions a scene uses, against what a diffuse bake reads. Required ones it cannot read
+// (compressed or quantized geometry, anything unknown) are refused before tinygltf sees them, so
+// the message names the extension rather than the accessor it leaves empty; used ones it ignores
+// are named in a warning. Skins, morph targets and animation are warned about: the bake takes
+// the mesh as stored (the bind pose, the base shape) and the nodes' rest transforms.
+std::vector<std::string> check_extensions(const nlohmann::json& doc) {
+  static const std::set<std::string> kRead = {"KHR_lights_punctual", "KHR_materials_emissive_strength", "KHR_texture_transform"};
+  const auto names = [&](const char* key) {
+    std::vector<std::string> out;
+    if (auto it = doc.find(key); it != doc.end() && it->is_array())
+      for (const auto& name : *it)
+        if (name.is_string()) out.push_back(name.get<std::string>());
+    return out;
+  };
+  for (const std::string& name : names("extensionsRequired")) {
+    if (kRead.contains(name)) continue;
+    std::string why = "radbake cannot read it";
+    if (name == "KHR_draco_mesh_compression" || name == "EXT_meshopt_compression")
+      why = "its meshes are compressed and radbake cannot decode them yet; export without mesh compression "
+            "(Blender: glTF export > Data > Compression off)";
+    else if (name == "KHR_mesh_quantization")
+      why = "its vertex attributes are quantized and radbake reads float positions only; export without quantization";
+    throw SceneError("extensionsRequired: " + name + " is required by the file but not supported: " + why);
+  }
+  std::vector<std::string> warnings;
+  for (const std::string& name : names("extensionsUsed")) {
+    if (kRead.contains(name)) continue;
+    if (name.starts_with("KHR_materials_"))
+      warnings.push_back("extensionsUsed: " + name + " ignored: a diffuse bake reads base colour and emission only");
+    else
+      warnings.push_back("extensionsUsed: " + name + " ignored: radbake does not read it, the scene is baked without it");
+  }
+  const auto count = [&](const char* key) {
+    auto it = doc.find(key);
+    return it != doc.end() && it->is_array() ? it->size() : std::size_t{0};
+  };
+  if (count("skins") > 0)
+    warnings.push_back("skins: " + std::to_string(count("skins")) + " skin(s) not applied: skinned meshes are baked as stored, in their bind pose");
+  if (count("animations") > 0)
+    warnings.push_back("animations: " + std::to_string(count("animations")) + " animation(s) not applied: nodes are baked at their rest transforms");
+  std::size_t morphed = 0;
+  if (auto meshes = doc.find("meshes"); meshes != doc.end() && meshes->is_array())
+    for (const auto& mesh : *meshes)
+      if (auto prims = mesh.find("primitives"); mesh.is_object() && prims != mesh.end() && prims->is_array())
+        for (const auto& prim : *prims)
+          if (prim.is_object() && prim.contains("targets")) ++morphed;
+  if (morphed > 0)
+    warnings.push_back("meshes: " + std::to_string(morphed) + " primitive(s) with morph targets baked in their base shape (the targets' weights are not applied)");
+  return warnings;
 }
 
 // tinygltf's file-system hooks, all refusing: a second guard behind refuse_external_uris.
@@ -353,9 +406,36 @@ class Loader {
 
   TextureRef texture_ref(const tinygltf::TextureInfo& info, const std::string& where) {
     if (info.index < 0) return {};
-    if (info.texCoord < 0 || info.texCoord > 1)
-      throw SceneError(where + ".texCoord: TEXCOORD_" + std::to_string(info.texCoord) + " is not supported (0 or 1)");
-    return {texture_slot(info.index, true, where), info.texCoord};
+    TextureRef ref{.texture = -1, .texcoord = info.texCoord};
+    std::string texcoord_where = where + ".texCoord";
+    if (auto ext = info.extensions.find("KHR_texture_transform"); ext != info.extensions.end()) {
+      const std::string at = where + ".extensions.KHR_texture_transform";
+      const tinygltf::Value& t = ext->second;
+      if (!t.IsObject()) throw SceneError(at + ": not an object");
+      const auto number = [&](const tinygltf::Value& v, const std::string& field) {
+        if (!v.IsNumber() || !std::isfinite(v.GetNumberAsDouble())) throw SceneError(at + "." + field + ": not a finite number");
+        return v.GetNumberAsDouble();
+      };
+      const auto pair = [&](const char* field, double fallback) -> std::array<double, 2> {
+        if (!t.Has(field)) return {fallback, fallback};
+        const tinygltf::Value& v = t.Get(field);
+        if (!v.IsArray() || v.ArrayLen() != 2) throw SceneError(at + "." + field + ": needs 2 numbers");
+        return {number(v.Get(0), std::string(field) + "[0]"), number(v.Get(1), std::string(field) + "[1]")};
+      };
+      const auto offset = pair("offset", 0), scale = pair("scale", 1);
+      const double rotation = t.Has("rotation") ? number(t.Get("rotation"), "rotation") : 0;
+      const double c = std::cos(rotation), s = std::sin(rotation);
+      ref.uv_transform = {c * scale[0], s * scale[1], offset[0], -s * scale[0], c * scale[1], offset[1]};
+      if (t.Has("texCoord")) {
+        if (!t.Get("texCoord").IsInt()) throw SceneError(at + ".texCoord: not an integer");
+        ref.texcoord = t.Get("texCoord").GetNumberAsInt();
+        texcoord_where = at + ".texCoord";
+      }
+    }
+    if (ref.texcoord < 0 || ref.texcoord > 1)
+      throw SceneError(texcoord_where + ": TEXCOORD_" + std::to_string(ref.texcoord) + " is not supported (0 or 1)");
+    ref.texture = texture_slot(info.index, true, where);
+    return ref;
   }
 
   void load_materials() {
@@ -383,10 +463,7 @@ class Loader {
       out.emission = Vec3{m.emissiveFactor[0], m.emissiveFactor[1], m.emissiveFactor[2]} * strength;
       if (!is_finite(out.emission) || std::min({out.emission.x, out.emission.y, out.emission.z}) < 0)
         throw SceneError(where + ".emissiveFactor: must be finite and >= 0");
-      tinygltf::TextureInfo emissive_info;
-      emissive_info.index = m.emissiveTexture.index;
-      emissive_info.texCoord = m.emissiveTexture.texCoord;
-      out.emissive_texture = texture_ref(emissive_info, where + ".emissiveTexture");
+      out.emissive_texture = texture_ref(m.emissiveTexture, where + ".emissiveTexture");
       out.double_sided = m.doubleSided;
       scene_.materials.push_back(std::move(out));
     }
@@ -605,7 +682,7 @@ Scene load_scene(std::span<const std::uint8_t> bytes) {
   GlbChunks chunks;
   if (is_glb) chunks = glb_chunks(bytes);
   else chunks.json = std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size());
-  refuse_external_uris(chunks.json, chunks.bin_length);
+  const std::vector<std::string> extension_warnings = check_extensions(refuse_external_uris(chunks.json, chunks.bin_length));
 
   tinygltf::TinyGLTF gltf;
   gltf.SetFsCallbacks(tinygltf::FsCallbacks{&no_file_exists, &no_expand, &no_read, &no_write, nullptr});
@@ -620,6 +697,7 @@ Scene load_scene(std::span<const std::uint8_t> bytes) {
     throw SceneError("glTF: " + (err.empty() ? std::string("could not be parsed") : err));
   }
   Scene scene = Loader(model).run();
+  scene.report.warnings.insert(scene.report.warnings.end(), extension_warnings.begin(), extension_warnings.end());
   if (!warn.empty()) scene.report.warnings.push_back("glTF: " + warn);
   return scene;
 }

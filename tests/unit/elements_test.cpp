@@ -3,6 +3,8 @@
 
 #include <map>
 
+#include <nlohmann/json.hpp>
+
 #include "atlas.h"
 #include "elements.h"
 #include "gltf_builder.h"
@@ -101,6 +103,35 @@ TEST(Elements, BaseColorTextureIsSampledAndLinearised) {
     }
     if (x > 0.8) {
       EXPECT_NEAR(elements.reflectance_r[i], 0, 1e-3);
+      ++right;
+    }
+  }
+  EXPECT_GT(left, 10);
+  EXPECT_GT(right, 10);
+}
+
+TEST(Elements, TextureTransformsMoveWhereTheTextureIsSampled) {
+  // The texture above mirrored by KHR_texture_transform (u' = 1 - u): its dark half now on the left.
+  SceneBuilder b;
+  b.add_quad({0, 0, 0}, {1, 0, 0}, {0, 1, 0},
+             b.add_material({.name = "textured", .base_color = {1, 1, 1}, .texture_width = 2, .texture_height = 1,
+                             .texture_srgb = {188, 188, 188, 0, 0, 0}}));
+  nlohmann::json j = nlohmann::json::parse(b.gltf_json());
+  j["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["extensions"]["KHR_texture_transform"] = {{"offset", {1, 0}},
+                                                                                                         {"scale", {-1, 1}}};
+  const std::string text = j.dump();
+  const Scene scene = load_scene(std::vector<std::uint8_t>(text.begin(), text.end()));
+  const Atlas atlas = build_atlas(scene, parse_settings({"lightmap.resolution=32", "lightmap.texels_per_meter=16"}));
+  const Elements elements = build_elements(scene, atlas);
+  int left = 0, right = 0;
+  for (std::size_t i = 0; i < elements.size(); ++i) {
+    const double x = elements.position_x[i];
+    if (x < 0.2) {
+      EXPECT_NEAR(elements.reflectance_r[i], 0, 1e-3);
+      ++left;
+    }
+    if (x > 0.8) {
+      EXPECT_NEAR(elements.reflectance_r[i], srgb_to_linear(188 / 255.0f), 1e-3);
       ++right;
     }
   }

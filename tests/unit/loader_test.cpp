@@ -214,5 +214,72 @@ TEST(Loader, RefusesDeepNesting) {
   EXPECT_NE(load_error(bytes_of(deep)).find("nested deeper"), std::string::npos);
 }
 
+// A textured quad's JSON with `transform` as the base colour texture's KHR_texture_transform.
+nlohmann::json transformed_texture_scene(const nlohmann::json& transform) {
+  SceneBuilder b;
+  b.add_quad({0, 0, 0}, {1, 0, 0}, {0, 1, 0},
+             b.add_material({.name = "textured", .texture_width = 2, .texture_height = 1, .texture_srgb = {188, 188, 188, 0, 0, 0}}));
+  nlohmann::json j = nlohmann::json::parse(b.gltf_json());
+  j["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["extensions"]["KHR_texture_transform"] = transform;
+  j["extensionsUsed"] = {"KHR_texture_transform"};
+  return j;
+}
+
+TEST(Loader, ReadsTextureTransformsAsTheExtensionsExampleDoes) {
+  // The extension's own example: "only the lower left quadrant of the source image, rotated
+  // clockwise 90 degrees" (v points down the image).
+  const Scene scene = load_scene(to_bytes(transformed_texture_scene({{"offset", {0, 1}}, {"rotation", 1.57079632679}, {"scale", {0.5, 0.5}}})));
+  ASSERT_EQ(scene.materials.size(), 1u);
+  const TextureRef& ref = scene.materials[0].base_color_texture;
+  const auto expect_uv = [&](Vec2 uv, Vec2 expected) {
+    const Vec2 got = ref.transformed(uv);
+    EXPECT_NEAR(got.x, expected.x, 1e-9) << uv.x << ", " << uv.y;
+    EXPECT_NEAR(got.y, expected.y, 1e-9) << uv.x << ", " << uv.y;
+  };
+  expect_uv({0, 0}, {0, 1});    // the image's lower left corner
+  expect_uv({1, 0}, {0, 0.5});  // the quadrant's top left
+  expect_uv({0, 1}, {0.5, 1});  // its lower right
+  expect_uv({1, 1}, {0.5, 0.5});
+  EXPECT_TRUE(scene.report.warnings.empty()) << scene.report.warnings[0];
+
+  // texCoord in the extension overrides the textureInfo's; bad values are named.
+  EXPECT_EQ(load_scene(to_bytes(transformed_texture_scene({{"texCoord", 1}}))).materials[0].base_color_texture.texcoord, 1);
+  EXPECT_NE(load_error(to_bytes(transformed_texture_scene({{"scale", {1, 2, 3}}})))
+                .find("materials[0].pbrMetallicRoughness.baseColorTexture.extensions.KHR_texture_transform.scale: needs 2 numbers"),
+            std::string::npos);
+  EXPECT_NE(load_error(to_bytes(transformed_texture_scene({{"rotation", "left"}}))).find("KHR_texture_transform.rotation: not a finite number"),
+            std::string::npos);
+  EXPECT_NE(load_error(to_bytes(transformed_texture_scene({{"texCoord", 3}}))).find("KHR_texture_transform.texCoord: TEXCOORD_3 is not supported"),
+            std::string::npos);
+}
+
+TEST(Loader, NamesTheExtensionsItRefusesOrIgnores) {
+  nlohmann::json j = small_scene_json();
+  j["extensionsUsed"] = {"KHR_draco_mesh_compression"};
+  j["extensionsRequired"] = {"KHR_draco_mesh_compression"};
+  EXPECT_NE(load_error(to_bytes(j)).find("extensionsRequired: KHR_draco_mesh_compression is required by the file but not supported: "
+                                          "its meshes are compressed"),
+            std::string::npos)
+      << load_error(to_bytes(j));
+  j["extensionsUsed"] = j["extensionsRequired"] = {"EXT_made_up"};
+  EXPECT_NE(load_error(to_bytes(j)).find("extensionsRequired: EXT_made_up is required by the file but not supported"), std::string::npos);
+
+  // Used but not required: baked without them, each named once.
+  j = small_scene_json();
+  j["extensionsUsed"] = {"KHR_materials_clearcoat", "EXT_made_up", "KHR_lights_punctual"};
+  j["animations"] = nlohmann::json::array({nlohmann::json::object()});
+  j["skins"] = nlohmann::json::array({{{"joints", {0}}}});
+  j["meshes"][0]["primitives"][0]["targets"] = nlohmann::json::array();
+  const Scene scene = load_scene(to_bytes(j));
+  std::string all;
+  for (const std::string& w : scene.report.warnings) all += w + "\n";
+  EXPECT_NE(all.find("extensionsUsed: KHR_materials_clearcoat ignored: a diffuse bake reads base colour and emission only"), std::string::npos) << all;
+  EXPECT_NE(all.find("extensionsUsed: EXT_made_up ignored"), std::string::npos) << all;
+  EXPECT_EQ(all.find("KHR_lights_punctual"), std::string::npos) << all;
+  EXPECT_NE(all.find("skins: 1 skin(s) not applied"), std::string::npos) << all;
+  EXPECT_NE(all.find("animations: 1 animation(s) not applied"), std::string::npos) << all;
+  EXPECT_NE(all.find("meshes: 1 primitive(s) with morph targets baked in their base shape"), std::string::npos) << all;
+}
+
 }  // namespace
 }  // namespace radbake::test
