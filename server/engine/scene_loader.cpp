@@ -98,10 +98,15 @@ std::uint64_t mul_checked(std::uint64_t a, std::uint64_t b, const std::string& w
   return r;
 }
 
+// Which integer component types an accessor may have: none (core glTF's POSITION), normalized
+// ones (core TEXCOORD; indices, which are SCALAR), or with KHR_mesh_quantization any 8- and
+// 16-bit type, normalized or not (the node transform or a texture transform scales them back).
+enum class Integers { none, normalized, quantized };
+
 // Reads one accessor into doubles, `components` per element, normalising integer types as glTF
 // says. Every byte read is proven inside both the buffer view and the buffer.
 std::vector<double> read_accessor(const tinygltf::Model& model, int index, int expected_type,
-                                  bool allow_normalized_ints, const std::string& where) {
+                                  Integers integers, const std::string& where) {
   const std::string acc_where = "accessors[" + std::to_string(index) + "] (" + where + ")";
   if (index < 0 || index >= static_cast<int>(model.accessors.size()))
     throw SceneError(where + ": accessor index " + std::to_string(index) + " does not exist");
@@ -115,10 +120,12 @@ std::vector<double> read_accessor(const tinygltf::Model& model, int index, int e
   if (components <= 0 || component_size <= 0)
     throw SceneError(acc_where + ": unknown type or componentType");
   const bool is_float = acc.componentType == TINYGLTF_COMPONENT_TYPE_FLOAT;
-  if (!is_float && !allow_normalized_ints)
-    throw SceneError(acc_where + ": componentType must be FLOAT");
-  if (!is_float && !acc.normalized && expected_type != TINYGLTF_TYPE_SCALAR)
-    throw SceneError(acc_where + ": integer components must be normalized");
+  if (!is_float && integers == Integers::none)
+    throw SceneError(acc_where + ": componentType must be FLOAT (integers need KHR_mesh_quantization in extensionsUsed)");
+  if (!is_float && integers == Integers::quantized && acc.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT)
+    throw SceneError(acc_where + ": KHR_mesh_quantization allows 8- and 16-bit integers, not UNSIGNED_INT");
+  if (!is_float && !acc.normalized && expected_type != TINYGLTF_TYPE_SCALAR && integers != Integers::quantized)
+    throw SceneError(acc_where + ": integer components must be normalized (unless the file uses KHR_mesh_quantization)");
   if (acc.bufferView < 0 || acc.bufferView >= static_cast<int>(model.bufferViews.size()))
     throw SceneError(acc_where + ": bufferView " + std::to_string(acc.bufferView) + " does not exist");
   const tinygltf::BufferView& view = model.bufferViews[acc.bufferView];
@@ -172,7 +179,7 @@ std::vector<std::uint32_t> read_indices(const tinygltf::Model& model, int index,
       acc->componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT &&
       acc->componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT)
     throw SceneError(where + ": indices must be unsigned integers");
-  const std::vector<double> raw = read_accessor(model, index, TINYGLTF_TYPE_SCALAR, true, where);
+  const std::vector<double> raw = read_accessor(model, index, TINYGLTF_TYPE_SCALAR, Integers::normalized, where);
   std::vector<std::uint32_t> out(raw.size());
   for (std::size_t i = 0; i < raw.size(); ++i) {
     if (raw[i] >= static_cast<double>(vertex_count))
@@ -270,7 +277,8 @@ nlohmann::json refuse_external_uris(std::string_view json_text, std::optional<st
 // are named in a warning. Skins, morph targets and animation are warned about: the bake takes
 // the mesh as stored (the bind pose, the base shape) and the nodes' rest transforms.
 std::vector<std::string> check_extensions(const nlohmann::json& doc) {
-  static const std::set<std::string> kRead = {"KHR_lights_punctual", "KHR_materials_emissive_strength", "KHR_texture_transform"};
+  static const std::set<std::string> kRead = {"KHR_lights_punctual", "KHR_materials_emissive_strength", "KHR_texture_transform",
+                                              "KHR_mesh_quantization"};
   const auto names = [&](const char* key) {
     std::vector<std::string> out;
     if (auto it = doc.find(key); it != doc.end() && it->is_array())
@@ -284,8 +292,6 @@ std::vector<std::string> check_extensions(const nlohmann::json& doc) {
     if (name == "KHR_draco_mesh_compression" || name == "EXT_meshopt_compression")
       why = "its meshes are compressed and radbake cannot decode them yet; export without mesh compression "
             "(Blender: glTF export > Data > Compression off)";
-    else if (name == "KHR_mesh_quantization")
-      why = "its vertex attributes are quantized and radbake reads float positions only; export without quantization";
     throw SceneError("extensionsRequired: " + name + " is required by the file but not supported: " + why);
   }
   std::vector<std::string> warnings;
@@ -368,7 +374,9 @@ Texture decode_texture(const tinygltf::Model& model, int texture_index, bool srg
 
 class Loader {
  public:
-  explicit Loader(const tinygltf::Model& model) : model_(model) {}
+  explicit Loader(const tinygltf::Model& model)
+      : model_(model),
+        quantized_(std::ranges::find(model.extensionsUsed, "KHR_mesh_quantization") != model.extensionsUsed.end()) {}
 
   Scene run() {
     load_materials();
@@ -551,7 +559,9 @@ class Loader {
       }
       auto pos_it = prim.attributes.find("POSITION");
       if (pos_it == prim.attributes.end()) throw SceneError(where + ".attributes: no POSITION");
-      const std::vector<double> positions = read_accessor(model_, pos_it->second, TINYGLTF_TYPE_VEC3, false, where + ".attributes.POSITION");
+      const std::vector<double> positions =
+          read_accessor(model_, pos_it->second, TINYGLTF_TYPE_VEC3, quantized_ ? Integers::quantized : Integers::none,
+                        where + ".attributes.POSITION");
       const std::size_t vertex_count = positions.size() / 3;
       for (std::size_t i = 0; i < positions.size(); ++i)
         if (!std::isfinite(positions[i]))
@@ -561,7 +571,7 @@ class Loader {
         auto it = prim.attributes.find("TEXCOORD_" + std::to_string(set));
         if (it == prim.attributes.end()) continue;
         const std::string uv_where = where + ".attributes.TEXCOORD_" + std::to_string(set);
-        uvs[set] = read_accessor(model_, it->second, TINYGLTF_TYPE_VEC2, true, uv_where);
+        uvs[set] = read_accessor(model_, it->second, TINYGLTF_TYPE_VEC2, quantized_ ? Integers::quantized : Integers::normalized, uv_where);
         if (uvs[set].size() / 2 != vertex_count) throw SceneError(uv_where + ": count differs from POSITION");
         for (double v : uvs[set])
           if (!std::isfinite(v)) throw SceneError(uv_where + ": not finite");
@@ -634,6 +644,7 @@ class Loader {
   }
 
   const tinygltf::Model& model_;
+  const bool quantized_;  // KHR_mesh_quantization: integer POSITION and TEXCOORD
   Scene scene_;
   std::map<std::pair<int, bool>, int> texture_slots_;
   int default_material_ = -1;

@@ -8,6 +8,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "daemon.h"
 #include "gltf_builder.h"
 #include "scene.h"
 
@@ -279,6 +280,54 @@ TEST(Loader, NamesTheExtensionsItRefusesOrIgnores) {
   EXPECT_NE(all.find("skins: 1 skin(s) not applied"), std::string::npos) << all;
   EXPECT_NE(all.find("animations: 1 animation(s) not applied"), std::string::npos) << all;
   EXPECT_NE(all.find("meshes: 1 primitive(s) with morph targets baked in their base shape"), std::string::npos) << all;
+}
+
+TEST(Loader, ReadsQuantizedMeshes) {
+  // As gltfpack writes them: 16-bit integer positions scaled back by the node, 8-bit normalized
+  // UVs (KHR_mesh_quantization). A 1 m quad from (0, 0, 0) to (1000, 1000, 0) x 0.001.
+  TempDir dir("radbake-quantized");
+  std::vector<std::uint8_t> bin(32 + 16 + 8, 0);
+  const std::uint16_t corners[4][3] = {{0, 0, 0}, {1000, 0, 0}, {1000, 1000, 0}, {0, 1000, 0}};
+  for (int v = 0; v < 4; ++v) std::memcpy(&bin[v * 8], corners[v], 6);  // stride 8: attributes align to 4 bytes
+  const std::uint8_t uvs[4][2] = {{0, 0}, {255, 0}, {255, 255}, {0, 255}};
+  for (int v = 0; v < 4; ++v) std::memcpy(&bin[32 + v * 4], uvs[v], 2);
+  const std::uint8_t indices[6] = {0, 1, 2, 0, 2, 3};
+  std::memcpy(&bin[48], indices, 6);
+  std::ofstream(dir.path() / "quad.bin", std::ios::binary).write(reinterpret_cast<const char*>(bin.data()), bin.size());
+  nlohmann::json j = {
+      {"asset", {{"version", "2.0"}}},
+      {"extensionsUsed", {"KHR_mesh_quantization"}},
+      {"extensionsRequired", {"KHR_mesh_quantization"}},
+      {"scenes", {{{"nodes", {0}}}}},
+      {"nodes", {{{"mesh", 0}, {"scale", {0.001, 0.001, 0.001}}}}},
+      {"meshes", {{{"primitives", {{{"attributes", {{"POSITION", 0}, {"TEXCOORD_0", 1}}}, {"indices", 2}}}}}}},
+      {"accessors",
+       {{{"bufferView", 0}, {"componentType", 5123}, {"count", 4}, {"type", "VEC3"}, {"min", {0, 0, 0}}, {"max", {1000, 1000, 0}}},
+        {{"bufferView", 1}, {"componentType", 5121}, {"normalized", true}, {"count", 4}, {"type", "VEC2"}},
+        {{"bufferView", 2}, {"componentType", 5121}, {"count", 6}, {"type", "SCALAR"}}}},
+      {"bufferViews",
+       {{{"buffer", 0}, {"byteOffset", 0}, {"byteLength", 32}, {"byteStride", 8}},
+        {{"buffer", 0}, {"byteOffset", 32}, {"byteLength", 16}, {"byteStride", 4}},
+        {{"buffer", 0}, {"byteOffset", 48}, {"byteLength", 6}}}},
+      {"buffers", {{{"uri", "quad.bin"}, {"byteLength", bin.size()}}}}};
+  std::ofstream(dir.path() / "quad.gltf") << j.dump();
+  const Scene scene = load_scene_file(dir.path() / "quad.gltf");
+  ASSERT_EQ(scene.triangles.size(), 2u);
+  EXPECT_NEAR(scene.triangles[0].area() + scene.triangles[1].area(), 1.0, 1e-12);
+  EXPECT_NEAR(scene.triangles[0].position[1].x, 1.0, 1e-12);
+  EXPECT_NEAR(scene.triangles[0].uv0[2].y, 1.0, 1e-12);
+  for (const std::string& w : scene.report.warnings) EXPECT_EQ(w.find("KHR_mesh_quantization"), std::string::npos) << w;
+
+  // Without the extension, integer positions stay refused, and the message says what allows them.
+  j.erase("extensionsUsed");
+  j.erase("extensionsRequired");
+  std::ofstream(dir.path() / "quad.gltf") << j.dump();
+  try {
+    load_scene_file(dir.path() / "quad.gltf");
+    ADD_FAILURE() << "integer positions without KHR_mesh_quantization were read";
+  } catch (const SceneError& e) {
+    EXPECT_NE(std::string(e.what()).find("componentType must be FLOAT (integers need KHR_mesh_quantization"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace
