@@ -1,6 +1,9 @@
 #include "bake.h"
 
 #include <chrono>
+#include <cmath>
+#include <optional>
+#include <sstream>
 #include <stdexcept>
 
 #include "bake_session.h"
@@ -17,6 +20,61 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
 
 }  // namespace
 
+namespace {
+
+// The luminous efficacy glTF's photometric units assume for white light: 683 lm per W.
+constexpr double kLumensPerWatt = 683;
+
+// About what the lights and the emissive surfaces send, summed over the channels (W): a point
+// light 4 pi I, a spot the same times its cone's share of the sphere, a directional light its
+// irradiance over the scene's bounding box seen along it; an emitter pi L per emitting face and
+// m^2 (its factor: a texture can only darken it).
+struct LightBalance {
+  double lights = 0, emitters = 0;
+};
+
+LightBalance light_balance(const Scene& scene) {
+  LightBalance b;
+  const Vec3 extent = scene.bounds_max - scene.bounds_min;
+  for (const Light& l : scene.lights) {
+    const double sum = l.intensity.x + l.intensity.y + l.intensity.z;
+    switch (l.type) {
+      case Light::Type::point: b.lights += 4 * kPi * sum; break;
+      case Light::Type::spot: b.lights += 4 * kPi * sum * 0.5 * (1 - std::cos(l.outer_cone)); break;
+      case Light::Type::directional:
+        b.lights += sum * (std::abs(l.direction.x) * extent.y * extent.z + std::abs(l.direction.y) * extent.x * extent.z +
+                           std::abs(l.direction.z) * extent.x * extent.y);
+        break;
+    }
+  }
+  for (const Triangle& t : scene.triangles) {
+    const Material& m = scene.materials[t.material];
+    b.emitters += kPi * (m.emission.x + m.emission.y + m.emission.z) * t.area() * (m.double_sided ? 2 : 1);
+  }
+  return b;
+}
+
+// Lights and emitters a hundredfold apart are rarely what the user meant: Blender writes its
+// lamps' watts as candela and lux (x 683) but emission strength as it is.
+std::optional<std::string> light_balance_warning(const Scene& scene, const Settings& settings) {
+  const LightBalance b = light_balance(scene);
+  if (!(b.lights > 0 && b.emitters > 0)) return std::nullopt;
+  const double ratio = b.lights / b.emitters;
+  if (ratio < 100 && ratio > 0.01) return std::nullopt;
+  std::ostringstream text;
+  text.precision(3);
+  text << "the lights send about " << b.lights << " W and the emissive surfaces about " << b.emitters << " W, "
+       << (ratio >= 100 ? ratio : 1 / ratio) << " times " << (ratio >= 100 ? "more" : "less") << ": ";
+  if (ratio >= 100 && settings.lights_units == "radiometric")
+    text << "an exporter that writes lights in photometric units (Blender: watts x 683 as candela and lux) but emission as it is "
+            "makes them about 683 times apart; lights.units=photometric reads the lights divided by 683 (docs/units.md)";
+  else
+    text << "check the lights' and the emissive materials' strengths (docs/units.md)";
+  return text.str();
+}
+
+}  // namespace
+
 BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& on_progress, gpu::Context* gpu_context,
                 const SolverReadyCallback& on_solver_ready) {
   BakeSession session(std::move(scene), settings, gpu_context);
@@ -29,6 +87,9 @@ BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* co
   BakeResult& result = result_;
   result.scene = std::move(scene);
   result.settings = settings;
+  if (settings.lights_units == "photometric")
+    for (Light& light : result.scene.lights) light.intensity = light.intensity * (1.0 / kLumensPerWatt);
+  if (auto warning = light_balance_warning(result.scene, settings)) result.scene.report.warnings.push_back(*warning);
   auto t0 = std::chrono::steady_clock::now();
   result.atlas = build_atlas(result.scene, settings);
   result.timings.atlas_ms = ms_since(t0);

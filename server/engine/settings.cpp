@@ -141,6 +141,13 @@ const std::vector<Field>& fields() {
       switch_field("solver.ambient", &Settings::solver_ambient),
       switch_field("solver.extrapolate", &Settings::solver_extrapolate),
       switch_field("solver.normalize_shots", &Settings::solver_normalize_shots),
+      Field{"lights.units",
+            [](Settings& s, const std::string& k, std::string_view text) {
+              if (text != "radiometric" && text != "photometric")
+                throw SettingsError(k, "'" + std::string(text) + "' is not radiometric or photometric");
+              s.lights_units = std::string(text);
+            },
+            [](const Settings& s) { return nlohmann::json(s.lights_units); }},
       effect_field("effects.light", &Settings::effects_light),
       effect_field("effects.visibility", &Settings::effects_visibility),
       effect_field("effects.interreflection", &Settings::effects_interreflection),

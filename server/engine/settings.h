@@ -61,6 +61,9 @@ struct Settings {
   bool solver_ambient = false;           // add Cohen et al.'s ambient term for the unshot power (closed scenes)
   bool solver_extrapolate = false;       // add the extrapolated tail of light still unshot (TailEstimator, solver.h)
   bool solver_normalize_shots = true;    // no shot delivers more than the geometry it sees (docs/gpu.md)
+  // lights.units: radiometric (glTF's values as W/sr and W/m^2) or photometric (candela and lux,
+  // divided by 683 lm/W; docs/units.md)
+  std::string lights_units = "radiometric";
   // effects.* (server/engine/effect_plan.h)
   EffectSwitch effects_light = EffectSwitch::automatic;            // off: a zero lightmap
   EffectSwitch effects_visibility = EffectSwitch::automatic;       // off: no shadows

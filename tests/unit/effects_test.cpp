@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 
+#include "bake_helpers.h"
 #include "effect_plan.h"
 #include "effect_scenes.h"
 #include "gpu_support.h"
@@ -28,6 +29,36 @@ EffectPlan plan_for(const SceneBuilder& builder, const std::vector<std::string>&
   const Atlas atlas = build_atlas(scene, parsed);
   const Elements elements = build_elements(scene, atlas);
   return plan_effects(scene, elements, parsed);
+}
+
+// Blender writes lamps in candela and lux (its watts x 683) but emission as it is: the bake says
+// so when lights and emitters are a hundredfold apart, and lights.units=photometric reads the
+// lights divided by 683.
+TEST(LightUnits, PhotometricLightsAreReadPer683AndAMismatchIsNamed) {
+  SceneBuilder b;
+  b.add_quad({-1, 0, -1}, {0, 0, 2}, {2, 0, 0}, b.add_material({}));  // a 2 m floor facing up
+  b.add_quad({-1, 2, -1}, {2, 0, 0}, {0, 0, 2}, b.add_material({.name = "lamp", .emissive = {0.5, 0.5, 0.5}}));  // 18.8 W down
+  b.add_light({.type = "point", .intensity = 100, .position = {0, 1, 0}});  // 3770 W, or 5.5 W read as candela
+  const auto run = [&](const std::string& units) {
+    return bake_scene(b, {"lights.units=" + units, "solver.backend=reference", "lightmap.resolution=16", "solver.max_iterations=1"});
+  };
+  const auto warned = [](const BakeResult& r) {
+    for (const std::string& w : r.scene.report.warnings)
+      if (w.find("emissive surfaces about") != std::string::npos) return w;
+    return std::string();
+  };
+  const BakeResult radiometric = run("radiometric");
+  EXPECT_DOUBLE_EQ(radiometric.scene.lights.at(0).intensity.x, 100);
+  const std::string warning = warned(radiometric);
+  EXPECT_NE(warning.find("the lights send about 3.77e+03 W and the emissive surfaces about 18.8 W, 200 times more"), std::string::npos)
+      << warning;
+  EXPECT_NE(warning.find("lights.units=photometric reads the lights divided by 683"), std::string::npos) << warning;
+
+  const BakeResult photometric = run("photometric");
+  EXPECT_DOUBLE_EQ(photometric.scene.lights.at(0).intensity.x, 100.0 / 683);
+  EXPECT_EQ(warned(photometric), "");
+  EXPECT_EQ(photometric.settings.lights_units, "photometric");
+  EXPECT_THROW(parse_settings({"lights.units=lux"}), SettingsError);
 }
 
 TEST(EffectPlan, NothingToLightMeansNoSolve) {
