@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <map>
 #include <sstream>
 
 #include <tiny_gltf.h>
@@ -145,9 +146,80 @@ int add_accessor(tinygltf::Model& model, const std::vector<T>& values, int compo
   return static_cast<int>(model.accessors.size()) - 1;
 }
 
+// An embedded PNG: its bytes in buffer 0, an image, a sampler and a texture; returns the texture.
+int add_png_texture(tinygltf::Model& model, const std::string& png, const std::string& name, int wrap_s, int wrap_t) {
+  tinygltf::Buffer& buffer = model.buffers[0];
+  while (buffer.data.size() % 4) buffer.data.push_back(0);
+  tinygltf::BufferView view;
+  view.buffer = 0;
+  view.byteOffset = buffer.data.size();
+  view.byteLength = png.size();
+  buffer.data.insert(buffer.data.end(), png.begin(), png.end());
+  model.bufferViews.push_back(view);
+  tinygltf::Image image;
+  image.name = name;
+  image.mimeType = "image/png";
+  image.bufferView = static_cast<int>(model.bufferViews.size()) - 1;
+  model.images.push_back(image);
+  tinygltf::Sampler sampler;
+  sampler.magFilter = TINYGLTF_TEXTURE_FILTER_LINEAR;
+  sampler.minFilter = TINYGLTF_TEXTURE_FILTER_LINEAR;
+  sampler.wrapS = wrap_s;
+  sampler.wrapT = wrap_t;
+  model.samplers.push_back(sampler);
+  tinygltf::Texture texture;
+  texture.name = name;
+  texture.source = static_cast<int>(model.images.size()) - 1;
+  texture.sampler = static_cast<int>(model.samplers.size()) - 1;
+  model.textures.push_back(texture);
+  return static_cast<int>(model.textures.size()) - 1;
+}
+
+int wrap_mode(bool repeat, bool mirror) {
+  return mirror ? TINYGLTF_TEXTURE_WRAP_MIRRORED_REPEAT : repeat ? TINYGLTF_TEXTURE_WRAP_REPEAT : TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE;
+}
+
+// The input's texture back as an sRGB PNG (the loader linearised it), once per texture.
+int input_texture(tinygltf::Model& model, const Scene& scene, int index, std::map<int, int>& written) {
+  if (auto it = written.find(index); it != written.end()) return it->second;
+  const Texture& t = scene.textures[index];
+  std::vector<std::uint8_t> rgba8(static_cast<std::size_t>(t.width) * t.height * 4, 255);
+  for (std::size_t p = 0; p < rgba8.size() / 4; ++p)
+    for (int c = 0; c < 3; ++c) rgba8[p * 4 + c] = encode_srgb(t.rgb[p * 3 + c]);
+  const int texture = add_png_texture(model, image::encode_png(t.width, t.height, rgba8.data()), "texture " + std::to_string(index),
+                                      wrap_mode(t.repeat_s, t.mirror_s), wrap_mode(t.repeat_t, t.mirror_t));
+  written[index] = texture;
+  return texture;
+}
+
+// A material's texture reference as glTF writes it, with KHR_texture_transform where the input
+// had one (the matrix taken apart again into offset, rotation and scale). Returns false where the
+// reference cannot be kept: a TEXCOORD_1 texture when the atlas is not the input's TEXCOORD_1.
+bool write_texture_info(tinygltf::Model& model, const Scene& scene, const TextureRef& ref, std::map<int, int>& written,
+                        tinygltf::TextureInfo& info) {
+  if (ref.texture < 0 || (ref.texcoord == 1 && !scene.every_triangle_has_uv1)) return false;
+  info.index = input_texture(model, scene, ref.texture, written);
+  info.texCoord = ref.texcoord;
+  const auto& m = ref.uv_transform;
+  if (m != std::array<double, 6>{1, 0, 0, 0, 1, 0}) {
+    const double scale_x = std::hypot(m[0], m[3]), rotation = std::atan2(-m[3], m[0]);
+    const double scale_y = std::cos(rotation) * m[4] + std::sin(rotation) * m[1];
+    tinygltf::Value::Object transform;
+    transform["offset"] = tinygltf::Value(tinygltf::Value::Array{tinygltf::Value(m[2]), tinygltf::Value(m[5])});
+    transform["rotation"] = tinygltf::Value(rotation);
+    transform["scale"] = tinygltf::Value(tinygltf::Value::Array{tinygltf::Value(scale_x), tinygltf::Value(scale_y)});
+    info.extensions["KHR_texture_transform"] = tinygltf::Value(transform);
+    if (std::find(model.extensionsUsed.begin(), model.extensionsUsed.end(), "KHR_texture_transform") == model.extensionsUsed.end())
+      model.extensionsUsed.push_back("KHR_texture_transform");
+  }
+  return true;
+}
+
 // The baked triangles in world space, one primitive per material, with the lightmap UVs as
-// TEXCOORD_1: what a viewer needs to apply irradiance.exr as a light map. With no irradiance
-// (the layout, before the solve) no lightmap is attached.
+// TEXCOORD_1: what a viewer needs to apply irradiance.exr as a light map. TEXCOORD_0 is the
+// input's where a triangle had one (else the lightmap UVs again, so every primitive has both),
+// and the materials keep their base colour and emissive textures. With no irradiance (the
+// layout, before the solve) no lightmap is attached.
 std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irradiance_rgba) {
   const bool with_lightmap = !irradiance_rgba.empty();
   tinygltf::Model model;
@@ -159,30 +231,10 @@ std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irrad
   double lightmap_intensity = 1;
   if (with_lightmap) {
     const std::string png = lightmap_png(r.elements, irradiance_rgba, &lightmap_intensity);
-    tinygltf::Buffer& buffer = model.buffers[0];
-    tinygltf::BufferView view;
-    view.buffer = 0;
-    view.byteOffset = buffer.data.size();
-    view.byteLength = png.size();
-    buffer.data.insert(buffer.data.end(), png.begin(), png.end());
-    model.bufferViews.push_back(view);
-    tinygltf::Image image;
-    image.name = "lightmap";
-    image.mimeType = "image/png";
-    image.bufferView = static_cast<int>(model.bufferViews.size()) - 1;
-    model.images.push_back(image);
-    tinygltf::Sampler sampler;
-    sampler.magFilter = TINYGLTF_TEXTURE_FILTER_LINEAR;
-    sampler.minFilter = TINYGLTF_TEXTURE_FILTER_LINEAR;
-    sampler.wrapS = sampler.wrapT = TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE;
-    model.samplers.push_back(sampler);
-    tinygltf::Texture texture;
-    texture.name = "lightmap";
-    texture.source = 0;
-    texture.sampler = 0;
-    model.textures.push_back(texture);
+    add_png_texture(model, png, "lightmap", TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE, TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE);  // texture 0
     model.extensionsUsed.push_back("MOZ_lightmap");
   }
+  std::map<int, int> written_textures;  // the scene's texture -> the file's
   for (const Material& m : r.scene.materials) {
     tinygltf::Material out;
     out.name = m.name;
@@ -202,6 +254,8 @@ std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irrad
       }
     }
     out.doubleSided = m.double_sided;
+    write_texture_info(model, r.scene, m.base_color_texture, written_textures, out.pbrMetallicRoughness.baseColorTexture);
+    write_texture_info(model, r.scene, m.emissive_texture, written_textures, out.emissiveTexture);
     if (!with_lightmap) {
       model.materials.push_back(out);
       continue;
@@ -216,7 +270,7 @@ std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irrad
   tinygltf::Mesh mesh;
   mesh.name = "baked";
   for (std::size_t mat = 0; mat < r.scene.materials.size(); ++mat) {
-    std::vector<float> position, normal, uv1;
+    std::vector<float> position, normal, uv0, uv1;
     for (std::size_t t = 0; t < r.scene.triangles.size(); ++t) {
       const Triangle& tri = r.scene.triangles[t];
       if (tri.material != static_cast<int>(mat)) continue;
@@ -226,6 +280,9 @@ std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irrad
         for (int a = 0; a < 3; ++a) normal.push_back(static_cast<float>(n[a]));
         uv1.push_back(static_cast<float>(r.atlas.uv[t][k].x));
         uv1.push_back(static_cast<float>(r.atlas.uv[t][k].y));
+        const Vec2 own = tri.has_uv0 ? tri.uv0[k] : r.atlas.uv[t][k];
+        uv0.push_back(static_cast<float>(own.x));
+        uv0.push_back(static_cast<float>(own.y));
       }
     }
     if (position.empty()) continue;
@@ -234,6 +291,7 @@ std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irrad
     prim.material = static_cast<int>(mat);
     prim.attributes["POSITION"] = add_accessor(model, position, 3, TINYGLTF_TYPE_VEC3, true);
     prim.attributes["NORMAL"] = add_accessor(model, normal, 3, TINYGLTF_TYPE_VEC3, false);
+    prim.attributes["TEXCOORD_0"] = add_accessor(model, uv0, 2, TINYGLTF_TYPE_VEC2, false);
     prim.attributes["TEXCOORD_1"] = add_accessor(model, uv1, 2, TINYGLTF_TYPE_VEC2, false);
     mesh.primitives.push_back(prim);
   }

@@ -8,12 +8,17 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <map>
 #include <string>
 #include <tuple>
 #include <unistd.h>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "bake_helpers.h"
 #include "image_io.h"
@@ -125,6 +130,63 @@ TEST(Outputs, BilinearLookupsOnSlantedChartEdgesReadTheEdgeTexel) {
   ASSERT_GT(dilated.size(), 300u);
   EXPECT_GE(quantile(dilated, 0.5), 0.97);
   EXPECT_GE(quantile(dilated, 0.1), 0.9);
+}
+
+// scene.glb keeps what the input had for an engine: every primitive has TEXCOORD_0 (the input's)
+// beside the lightmap's TEXCOORD_1, as the glTF validator wants of indexed semantics, and the
+// materials keep their base colour textures, transforms included.
+TEST(Outputs, SceneGlbKeepsTheInputsUvsAndTextures) {
+  SceneBuilder b;
+  MaterialSpec checker{.name = "checker"};
+  checker.texture_width = 2;
+  checker.texture_height = 2;
+  checker.texture_srgb = {200, 30, 30, 30, 200, 30, 30, 30, 200, 250, 250, 250};
+  const int textured = b.add_material(checker);
+  b.add_quad({-1, 0, 1}, {2, 0, 0}, {0, 0, -2}, b.add_material({}));
+  b.add_mesh({{0, 0.2, 0}, {0.5, 0.2, 0}, {0.5, 0.7, 0}, {0, 0.7, 0}}, {0, 1, 2, 0, 2, 3}, textured, {},
+             {{0.1, 0.2}, {0.9, 0.2}, {0.9, 0.8}, {0.1, 0.8}});
+  b.add_light({.type = "point", .intensity = 5, .position = {0.2, 1.5, 0.5}});
+  nlohmann::json j = nlohmann::json::parse(b.gltf_json());
+  j["materials"][textured]["pbrMetallicRoughness"]["baseColorTexture"]["extensions"]["KHR_texture_transform"] = {
+      {"offset", {0.25, 0.5}}, {"rotation", 0.3}, {"scale", {2, -1}}};
+  const std::string text = j.dump();
+  const Scene input = load_scene(std::vector<std::uint8_t>(text.begin(), text.end()));
+  const BakeResult r = bake(input, parse_settings({"lightmap.resolution=32", "solver.backend=reference", "solver.max_iterations=2"}));
+  const fs::path out = fs::temp_directory_path() / ("radbake-sceneglb-" + std::to_string(::getpid()));
+  write_outputs(r, out);
+  std::ifstream in(out / "scene.glb", std::ios::binary);
+  const std::vector<std::uint8_t> glb((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  fs::remove_all(out);
+
+  // Every primitive names TEXCOORD_0 and TEXCOORD_1.
+  std::uint32_t json_length;
+  std::memcpy(&json_length, glb.data() + 12, 4);
+  const nlohmann::json doc = nlohmann::json::parse(glb.begin() + 20, glb.begin() + 20 + json_length);
+  for (const auto& prim : doc["meshes"][0]["primitives"]) {
+    EXPECT_TRUE(prim["attributes"].contains("TEXCOORD_0")) << prim.dump();
+    EXPECT_TRUE(prim["attributes"].contains("TEXCOORD_1")) << prim.dump();
+  }
+  // Read back, the textured triangles have the input's UVs and the same texture and transform.
+  const Scene back = load_scene(glb);
+  int checked = 0;
+  for (const Triangle& t : back.triangles) {
+    const Material& m = back.materials[t.material];
+    if (m.name != "checker") continue;
+    ASSERT_TRUE(t.has_uv0);
+    for (int k = 0; k < 3; ++k) {
+      EXPECT_TRUE(std::abs(t.uv0[k].x - 0.1) < 1e-6 || std::abs(t.uv0[k].x - 0.9) < 1e-6) << t.uv0[k].x;
+      EXPECT_TRUE(std::abs(t.uv0[k].y - 0.2) < 1e-6 || std::abs(t.uv0[k].y - 0.8) < 1e-6) << t.uv0[k].y;
+    }
+    ASSERT_GE(m.base_color_texture.texture, 0);
+    const Texture& tex = back.textures[m.base_color_texture.texture];
+    const Texture& original = input.textures[0];
+    ASSERT_EQ(tex.rgb.size(), original.rgb.size());
+    for (std::size_t i = 0; i < tex.rgb.size(); ++i) EXPECT_NEAR(tex.rgb[i], original.rgb[i], 1e-3) << i;
+    for (int e = 0; e < 6; ++e)
+      EXPECT_NEAR(m.base_color_texture.uv_transform[e], input.materials[textured].base_color_texture.uv_transform[e], 1e-9) << e;
+    ++checked;
+  }
+  EXPECT_EQ(checked, 2);
 }
 
 }  // namespace
