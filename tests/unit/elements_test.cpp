@@ -85,24 +85,34 @@ TEST(Elements, ExplicitDensityThatDoesNotFitNamesTheSetting) {
   }
 }
 
-TEST(Elements, BaseColorTextureIsSampledAndLinearised) {
+// A unit quad textured by a 2 x 1 image: left half sRGB 188 (linear ~0.5), right half sRGB 0.
+// `transform`: a KHR_texture_transform for its base colour texture, or null.
+Scene half_textured_quad(const nlohmann::json& transform) {
   SceneBuilder b;
-  // 2 x 1 texture: left half sRGB 188 (linear ~0.5), right half sRGB 0.
-  const int textured = b.add_material({.name = "textured", .base_color = {1, 1, 1}, .texture_width = 2, .texture_height = 1,
-                                       .texture_srgb = {188, 188, 188, 0, 0, 0}});
-  b.add_quad({0, 0, 0}, {1, 0, 0}, {0, 1, 0}, textured);
-  const Scene scene = b.load();
+  b.add_quad({0, 0, 0}, {1, 0, 0}, {0, 1, 0},
+             b.add_material({.name = "textured", .base_color = {1, 1, 1}, .texture_width = 2, .texture_height = 1,
+                             .texture_srgb = {188, 188, 188, 0, 0, 0}}));
+  if (transform.is_null()) return b.load();
+  nlohmann::json j = nlohmann::json::parse(b.gltf_json());
+  j["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["extensions"]["KHR_texture_transform"] = transform;
+  const std::string text = j.dump();
+  return load_scene(std::vector<std::uint8_t>(text.begin(), text.end()));
+}
+
+// The quad's texels within 0.2 of its left and right edges have these reflectances (and there
+// are more than ten of each).
+void expect_edge_reflectances(const Scene& scene, double left_value, double right_value) {
   const Atlas atlas = build_atlas(scene, parse_settings({"lightmap.resolution=32", "lightmap.texels_per_meter=16"}));
   const Elements elements = build_elements(scene, atlas);
   int left = 0, right = 0;
   for (std::size_t i = 0; i < elements.size(); ++i) {
     const double x = elements.position_x[i];
     if (x < 0.2) {
-      EXPECT_NEAR(elements.reflectance_r[i], srgb_to_linear(188 / 255.0f), 1e-3);
+      EXPECT_NEAR(elements.reflectance_r[i], left_value, 1e-3);
       ++left;
     }
     if (x > 0.8) {
-      EXPECT_NEAR(elements.reflectance_r[i], 0, 1e-3);
+      EXPECT_NEAR(elements.reflectance_r[i], right_value, 1e-3);
       ++right;
     }
   }
@@ -110,33 +120,13 @@ TEST(Elements, BaseColorTextureIsSampledAndLinearised) {
   EXPECT_GT(right, 10);
 }
 
+TEST(Elements, BaseColorTextureIsSampledAndLinearised) {
+  expect_edge_reflectances(half_textured_quad(nullptr), srgb_to_linear(188 / 255.0f), 0);
+}
+
 TEST(Elements, TextureTransformsMoveWhereTheTextureIsSampled) {
-  // The texture above mirrored by KHR_texture_transform (u' = 1 - u): its dark half now on the left.
-  SceneBuilder b;
-  b.add_quad({0, 0, 0}, {1, 0, 0}, {0, 1, 0},
-             b.add_material({.name = "textured", .base_color = {1, 1, 1}, .texture_width = 2, .texture_height = 1,
-                             .texture_srgb = {188, 188, 188, 0, 0, 0}}));
-  nlohmann::json j = nlohmann::json::parse(b.gltf_json());
-  j["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["extensions"]["KHR_texture_transform"] = {{"offset", {1, 0}},
-                                                                                                         {"scale", {-1, 1}}};
-  const std::string text = j.dump();
-  const Scene scene = load_scene(std::vector<std::uint8_t>(text.begin(), text.end()));
-  const Atlas atlas = build_atlas(scene, parse_settings({"lightmap.resolution=32", "lightmap.texels_per_meter=16"}));
-  const Elements elements = build_elements(scene, atlas);
-  int left = 0, right = 0;
-  for (std::size_t i = 0; i < elements.size(); ++i) {
-    const double x = elements.position_x[i];
-    if (x < 0.2) {
-      EXPECT_NEAR(elements.reflectance_r[i], 0, 1e-3);
-      ++left;
-    }
-    if (x > 0.8) {
-      EXPECT_NEAR(elements.reflectance_r[i], srgb_to_linear(188 / 255.0f), 1e-3);
-      ++right;
-    }
-  }
-  EXPECT_GT(left, 10);
-  EXPECT_GT(right, 10);
+  // Mirrored by KHR_texture_transform (u' = 1 - u): the dark half is now on the left.
+  expect_edge_reflectances(half_textured_quad({{"offset", {1, 0}}, {"scale", {-1, 1}}}), 0, srgb_to_linear(188 / 255.0f));
 }
 
 TEST(Elements, EmissionIsPiTimesRadiancePerFace) {
