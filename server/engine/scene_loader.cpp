@@ -111,7 +111,6 @@ std::vector<double> read_accessor(const tinygltf::Model& model, int index, int e
   if (index < 0 || index >= static_cast<int>(model.accessors.size()))
     throw SceneError(where + ": accessor index " + std::to_string(index) + " does not exist");
   const tinygltf::Accessor& acc = model.accessors[index];
-  if (acc.sparse.isSparse) throw SceneError(acc_where + ": sparse accessors are not supported");
   if (acc.type != expected_type)
     throw SceneError(acc_where + ": has type " + std::to_string(acc.type) + ", expected " +
                      std::to_string(expected_type));
@@ -126,46 +125,81 @@ std::vector<double> read_accessor(const tinygltf::Model& model, int index, int e
     throw SceneError(acc_where + ": KHR_mesh_quantization allows 8- and 16-bit integers, not UNSIGNED_INT");
   if (!is_float && !acc.normalized && expected_type != TINYGLTF_TYPE_SCALAR && integers != Integers::quantized)
     throw SceneError(acc_where + ": integer components must be normalized (unless the file uses KHR_mesh_quantization)");
-  if (acc.bufferView < 0 || acc.bufferView >= static_cast<int>(model.bufferViews.size()))
-    throw SceneError(acc_where + ": bufferView " + std::to_string(acc.bufferView) + " does not exist");
-  const tinygltf::BufferView& view = model.bufferViews[acc.bufferView];
-  const std::string view_where = "bufferViews[" + std::to_string(acc.bufferView) + "]";
-  if (view.buffer < 0 || view.buffer >= static_cast<int>(model.buffers.size()))
-    throw SceneError(view_where + ": buffer " + std::to_string(view.buffer) + " does not exist");
-  const std::vector<unsigned char>& data = model.buffers[view.buffer].data;
+  const auto decode = [&](const unsigned char* p) {
+    switch (acc.componentType) {
+      case TINYGLTF_COMPONENT_TYPE_FLOAT: { float f; std::memcpy(&f, p, 4); return double(f); }
+      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: return acc.normalized ? *p / 255.0 : double(*p);
+      case TINYGLTF_COMPONENT_TYPE_BYTE: { auto v = static_cast<signed char>(*p); return acc.normalized ? std::max(v / 127.0, -1.0) : double(v); }
+      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: { std::uint16_t u; std::memcpy(&u, p, 2); return acc.normalized ? u / 65535.0 : double(u); }
+      case TINYGLTF_COMPONENT_TYPE_SHORT: { std::int16_t v; std::memcpy(&v, p, 2); return acc.normalized ? std::max(v / 32767.0, -1.0) : double(v); }
+      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT: { std::uint32_t u; std::memcpy(&u, p, 4); return double(u); }
+      default: throw SceneError(acc_where + ": unsupported componentType " + std::to_string(acc.componentType));
+    }
+  };
+  // `count` elements of `element_size` bytes, `stride` apart, from `offset` in bufferView
+  // `view_index`: proven inside both the view and its buffer. Returns the first byte.
+  const auto locate = [&](int view_index, std::uint64_t offset, std::uint64_t count, std::uint64_t element_size,
+                          std::uint64_t stride, const std::string& what) -> const unsigned char* {
+    if (view_index < 0 || view_index >= static_cast<int>(model.bufferViews.size()))
+      throw SceneError(what + ": bufferView " + std::to_string(view_index) + " does not exist");
+    const tinygltf::BufferView& view = model.bufferViews[view_index];
+    const std::string view_where = "bufferViews[" + std::to_string(view_index) + "]";
+    if (view.buffer < 0 || view.buffer >= static_cast<int>(model.buffers.size()))
+      throw SceneError(view_where + ": buffer " + std::to_string(view.buffer) + " does not exist");
+    const std::vector<unsigned char>& data = model.buffers[view.buffer].data;
+    if (stride < element_size) throw SceneError(view_where + ": byteStride is smaller than an element");
+    const std::uint64_t view_end = add_checked(view.byteOffset, view.byteLength, view_where);
+    if (view_end > data.size()) throw SceneError(view_where + ": extends past the end of buffer " + std::to_string(view.buffer));
+    if (count > 0) {
+      const std::uint64_t last = add_checked(add_checked(offset, mul_checked(stride, count - 1, what), what), element_size, what);
+      if (last > view.byteLength)
+        throw SceneError(what + ": count " + std::to_string(count) + " x stride " + std::to_string(stride) + " from byteOffset " +
+                         std::to_string(offset) + " reads past the end of " + view_where);
+    }
+    return data.data() + view.byteOffset + offset;
+  };
 
   const std::uint64_t element_size = static_cast<std::uint64_t>(components) * component_size;
-  const std::uint64_t stride = view.byteStride ? view.byteStride : element_size;
-  if (stride < element_size) throw SceneError(view_where + ": byteStride is smaller than an element");
-  const std::uint64_t view_end = add_checked(view.byteOffset, view.byteLength, view_where);
-  if (view_end > data.size())
-    throw SceneError(view_where + ": extends past the end of buffer " + std::to_string(view.buffer));
-  if (acc.count == 0) return {};
-  const std::uint64_t last = add_checked(
-      add_checked(acc.byteOffset, mul_checked(stride, acc.count - 1, acc_where), acc_where),
-      element_size, acc_where);
-  if (last > view.byteLength)
-    throw SceneError(acc_where + ": count " + std::to_string(acc.count) + " x stride " +
-                     std::to_string(stride) + " from byteOffset " + std::to_string(acc.byteOffset) +
-                     " reads past the end of " + view_where);
-
-  std::vector<double> out(mul_checked(acc.count, static_cast<std::uint64_t>(components), acc_where));
-  const unsigned char* base = data.data() + view.byteOffset + acc.byteOffset;
-  for (std::size_t i = 0; i < acc.count; ++i) {
-    const unsigned char* element = base + i * stride;
-    for (int c = 0; c < components; ++c) {
-      const unsigned char* p = element + c * component_size;
-      double v = 0;
-      switch (acc.componentType) {
-        case TINYGLTF_COMPONENT_TYPE_FLOAT: { float f; std::memcpy(&f, p, 4); v = f; break; }
-        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: v = *p; if (acc.normalized) v /= 255.0; break;
-        case TINYGLTF_COMPONENT_TYPE_BYTE: { auto s = static_cast<signed char>(*p); v = acc.normalized ? std::max(s / 127.0, -1.0) : s; break; }
-        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: { std::uint16_t u; std::memcpy(&u, p, 2); v = acc.normalized ? u / 65535.0 : u; break; }
-        case TINYGLTF_COMPONENT_TYPE_SHORT: { std::int16_t s; std::memcpy(&s, p, 2); v = acc.normalized ? std::max(s / 32767.0, -1.0) : s; break; }
-        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT: { std::uint32_t u; std::memcpy(&u, p, 4); v = u; break; }
-        default: throw SceneError(acc_where + ": unsupported componentType " + std::to_string(acc.componentType));
-      }
-      out[i * components + c] = v;
+  std::vector<double> out(mul_checked(acc.count, static_cast<std::uint64_t>(components), acc_where), 0.0);
+  // A sparse accessor without a bufferView starts from zeros (glTF 2.0, 3.6.2.3).
+  if (acc.bufferView >= 0 || !acc.sparse.isSparse) {
+    const int view_index = acc.bufferView;
+    const std::uint64_t byte_stride =
+        view_index >= 0 && view_index < static_cast<int>(model.bufferViews.size()) ? model.bufferViews[view_index].byteStride : 0;
+    const std::uint64_t stride = byte_stride ? byte_stride : element_size;
+    const unsigned char* base = locate(view_index, acc.byteOffset, acc.count, element_size, stride, acc_where);
+    for (std::size_t i = 0; i < acc.count; ++i)
+      for (int c = 0; c < components; ++c) out[i * components + c] = decode(base + i * stride + c * component_size);
+  }
+  if (acc.sparse.isSparse) {
+    // Then `count` elements replaced: their indices (strictly increasing, each below the
+    // accessor's count) and their values, tightly packed.
+    const std::string sparse_where = acc_where + ".sparse";
+    const auto& sparse = acc.sparse;
+    if (sparse.count < 1 || static_cast<std::uint64_t>(sparse.count) > acc.count)
+      throw SceneError(sparse_where + ".count: " + std::to_string(sparse.count) + ", but the accessor has " + std::to_string(acc.count));
+    const int index_size = tinygltf::GetComponentSizeInBytes(static_cast<std::uint32_t>(sparse.indices.componentType));
+    if (sparse.indices.componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE &&
+        sparse.indices.componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT &&
+        sparse.indices.componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT)
+      throw SceneError(sparse_where + ".indices.componentType: not an unsigned byte, short or int");
+    if (sparse.indices.byteOffset < 0 || sparse.values.byteOffset < 0) throw SceneError(sparse_where + ": negative byteOffset");
+    const unsigned char* indices = locate(sparse.indices.bufferView, static_cast<std::uint64_t>(sparse.indices.byteOffset), sparse.count,
+                                          index_size, index_size, sparse_where + ".indices");
+    const unsigned char* values = locate(sparse.values.bufferView, static_cast<std::uint64_t>(sparse.values.byteOffset), sparse.count,
+                                         element_size, element_size, sparse_where + ".values");
+    std::uint64_t previous = 0;
+    for (int k = 0; k < sparse.count; ++k) {
+      std::uint64_t index = 0;
+      if (index_size == 1) index = indices[k];
+      else if (index_size == 2) { std::uint16_t u; std::memcpy(&u, indices + 2 * k, 2); index = u; }
+      else { std::uint32_t u; std::memcpy(&u, indices + 4 * static_cast<std::size_t>(k), 4); index = u; }
+      if (index >= acc.count || (k > 0 && index <= previous))
+        throw SceneError(sparse_where + ".indices[" + std::to_string(k) + "]: " + std::to_string(index) +
+                         " is not increasing or not below the accessor's count " + std::to_string(acc.count));
+      previous = index;
+      for (int c = 0; c < components; ++c)
+        out[index * components + c] = decode(values + static_cast<std::size_t>(k) * element_size + c * component_size);
     }
   }
   return out;

@@ -330,5 +330,62 @@ TEST(Loader, ReadsQuantizedMeshes) {
   }
 }
 
+TEST(Loader, ReadsSparseAccessors) {
+  // A quad (0,0,0) (1,0,0) (1,1,0) (0,1,0) whose POSITION accessor names vertices 1, 2 and 3
+  // anew by a sparse substitution, moving vertex 2 to (2, 3, 0); then the same accessor with no
+  // base data at all, which glTF starts from zeros (vertex 0 is at the origin either way).
+  SceneBuilder b;
+  b.add_quad({0, 0, 0}, {1, 0, 0}, {0, 1, 0}, b.add_material({}));
+  const nlohmann::json base = nlohmann::json::parse(b.gltf_json());
+  TempDir dir("radbake-sparse");
+  std::vector<std::uint8_t> bin(4 + 36, 0);
+  bin[0] = 1, bin[1] = 2, bin[2] = 3;  // the indices, then the values from byte 4
+  const float values[9] = {1, 0, 0, 2, 3, 0, 0, 1, 0};
+  std::memcpy(&bin[4], values, sizeof(values));
+  const auto write_bin = [&] {
+    std::ofstream(dir.path() / "sparse.bin", std::ios::binary).write(reinterpret_cast<const char*>(bin.data()), bin.size());
+  };
+  write_bin();
+  const auto with_sparse = [&](bool keep_base) {
+    nlohmann::json j = base;
+    j["buffers"].push_back({{"uri", "sparse.bin"}, {"byteLength", bin.size()}});
+    const std::size_t views = j["bufferViews"].size(), buffer = j["buffers"].size() - 1;
+    j["bufferViews"].push_back({{"buffer", buffer}, {"byteOffset", 0}, {"byteLength", 3}});
+    j["bufferViews"].push_back({{"buffer", buffer}, {"byteOffset", 4}, {"byteLength", 36}});
+    nlohmann::json& acc = j["accessors"][j["meshes"][0]["primitives"][0]["attributes"]["POSITION"].get<std::size_t>()];
+    acc["sparse"] = {{"count", 3}, {"indices", {{"bufferView", views}, {"componentType", 5121}}}, {"values", {{"bufferView", views + 1}}}};
+    if (!keep_base) acc.erase("bufferView");
+    std::ofstream(dir.path() / "sparse.gltf") << j.dump();
+    return load_scene_file(dir.path() / "sparse.gltf");
+  };
+  const auto has_vertex = [](const Scene& scene, Vec3 p) {
+    for (const Triangle& t : scene.triangles)
+      for (const Vec3& q : t.position)
+        if (q.x == p.x && q.y == p.y && q.z == p.z) return true;
+    return false;
+  };
+  for (bool keep_base : {true, false}) {
+    const Scene scene = with_sparse(keep_base);
+    ASSERT_EQ(scene.triangles.size(), 2u) << keep_base;
+    EXPECT_TRUE(has_vertex(scene, {2, 3, 0})) << keep_base;
+    EXPECT_FALSE(has_vertex(scene, {1, 1, 0})) << keep_base;
+    EXPECT_TRUE(has_vertex(scene, {0, 0, 0})) << keep_base;
+  }
+
+  // Indices past the accessor's count, or not increasing, are named.
+  for (const std::array<std::uint8_t, 3> bad : {std::array<std::uint8_t, 3>{1, 2, 9}, std::array<std::uint8_t, 3>{1, 3, 2}}) {
+    std::copy(bad.begin(), bad.end(), bin.begin());
+    write_bin();
+    try {
+      with_sparse(true);
+      ADD_FAILURE() << "bad sparse indices were read";
+    } catch (const SceneError& e) {
+      EXPECT_NE(std::string(e.what()).find(".sparse.indices[2]: " + std::to_string(bad[2]) + " is not increasing or not below the accessor's count 4"),
+                std::string::npos)
+          << e.what();
+    }
+  }
+}
+
 }  // namespace
 }  // namespace radbake::test
