@@ -2,7 +2,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <iterator>
+#include <map>
 #include <numeric>
+#include <set>
+#include <string>
 #include <unordered_map>
 
 namespace radbake {
@@ -205,12 +209,51 @@ Atlas from_texcoord1(const Scene& scene, const Settings& settings) {
   return atlas;
 }
 
+// "meshes[M].primitives[P] is drawn by nodes A and B" for the first primitive that more than
+// one node draws (and how many such there are), or empty.
+std::string shared_instances(const Scene& scene) {
+  std::map<std::pair<int, int>, std::set<int>> nodes;
+  for (const Triangle& t : scene.triangles) nodes[{t.mesh, t.primitive}].insert(t.node);
+  std::string first;
+  int shared = 0;
+  for (const auto& [primitive, drawn_by] : nodes) {
+    if (drawn_by.size() < 2) continue;
+    if (shared++ == 0)
+      first = "meshes[" + std::to_string(primitive.first) + "].primitives[" + std::to_string(primitive.second) + "] is drawn by " +
+              std::to_string(drawn_by.size()) + " nodes (nodes[" + std::to_string(*drawn_by.begin()) + "], nodes[" +
+              std::to_string(*std::next(drawn_by.begin())) + "]" + (drawn_by.size() > 2 ? ", ..." : "") + ")";
+  }
+  if (shared > 1) first += " (and " + std::to_string(shared - 1) + " more primitives likewise)";
+  return first;
+}
+
 }  // namespace
 
 Atlas build_atlas(const Scene& scene, const Settings& settings) {
-  if (scene.every_triangle_has_uv1) return from_texcoord1(scene, settings);
+  const std::string instanced = scene.every_triangle_has_uv1 && settings.lightmap_uv != "generate" ? shared_instances(scene) : "";
+  if (settings.lightmap_uv == "texcoord1") {
+    if (!scene.every_triangle_has_uv1) {
+      std::size_t missing = 0;
+      const Triangle* first = nullptr;
+      for (const Triangle& t : scene.triangles)
+        if (!t.has_uv1 && ++missing == 1) first = &t;
+      throw SettingsError("lightmap.uv", "texcoord1: " + std::to_string(missing) + " triangles have no TEXCOORD_1 (the first in meshes[" +
+                                             std::to_string(first->mesh) + "].primitives[" + std::to_string(first->primitive) +
+                                             "]); use auto or generate");
+    }
+    Atlas atlas = from_texcoord1(scene, settings);
+    if (!instanced.empty())
+      atlas.warnings.push_back(instanced + ": its instances share the texels of its TEXCOORD_1, so each shows the average of their "
+                               "light; lightmap.uv=auto gives each instance its own charts");
+    return atlas;
+  }
+  if (settings.lightmap_uv == "auto" && scene.every_triangle_has_uv1 && instanced.empty()) return from_texcoord1(scene, settings);
 
   Atlas atlas;
+  if (!instanced.empty())
+    atlas.warnings.push_back("the scene's TEXCOORD_1 is not used: " + instanced +
+                             ", whose instances would share its texels; the atlas is generated so each has its own "
+                             "(lightmap.uv=texcoord1 keeps the scene's, shared)");
   atlas.generated = true;
   atlas.resolution = settings.lightmap_resolution;
   const std::vector<Chart> charts = make_charts(scene, settings.lightmap_chart_angle_deg, atlas.chart);

@@ -24,9 +24,17 @@ struct Atlas {
   std::vector<std::array<Vec2, 3>> uv;  // per scene triangle, atlas UV in [0,1]^2
   std::vector<int> chart;               // per scene triangle
   double used_fraction = 0;             // packed chart rectangles / atlas area
+  std::vector<std::string> warnings;    // for report.json and the client: what was decided about the UVs
 };
 
-// Throws SettingsError (naming the key) when an explicit density cannot fit the resolution.
+// The atlas comes from the scene's TEXCOORD_1 or is generated (lightmap.uv):
+//   auto: TEXCOORD_1 where every triangle has one and no mesh is drawn by two nodes (instances
+//         would share its texels, and with them one average of their light), else generated,
+//         with a warning where instancing decided it;
+//   texcoord1: the scene's TEXCOORD_1 (every triangle must have one), instances sharing texels
+//         with a warning; generate: always generated.
+// Throws SettingsError (naming the key) when an explicit density cannot fit the resolution, or
+// texcoord1 is asked of a scene that lacks it.
 Atlas build_atlas(const Scene& scene, const Settings& settings);
 
 }  // namespace radbake

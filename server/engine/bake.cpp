@@ -92,6 +92,7 @@ BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* co
   if (auto warning = light_balance_warning(result.scene, settings)) result.scene.report.warnings.push_back(*warning);
   auto t0 = std::chrono::steady_clock::now();
   result.atlas = build_atlas(result.scene, settings);
+  for (const std::string& warning : result.atlas.warnings) result.scene.report.warnings.push_back(warning);
   result.timings.atlas_ms = ms_since(t0);
   t0 = std::chrono::steady_clock::now();
   result.elements = build_elements(result.scene, result.atlas);

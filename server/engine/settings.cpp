@@ -119,6 +119,13 @@ const std::vector<Field>& fields() {
       number_field("lightmap.texels_per_meter", &Settings::lightmap_texels_per_meter, 0.0, 1e9),
       number_field("lightmap.padding", &Settings::lightmap_padding, 1, 64),
       number_field("lightmap.chart_angle_deg", &Settings::lightmap_chart_angle_deg, 0.0, 89.0),
+      Field{"lightmap.uv",
+            [](Settings& s, const std::string& k, std::string_view text) {
+              if (text != "auto" && text != "texcoord1" && text != "generate")
+                throw SettingsError(k, "'" + std::string(text) + "' is not auto, texcoord1 or generate");
+              s.lightmap_uv = std::string(text);
+            },
+            [](const Settings& s) { return nlohmann::json(s.lightmap_uv); }},
       Field{"solver.backend",
             [](Settings& s, const std::string& k, std::string_view text) {
               if (text != "reference" && text != "vulkan") {

@@ -48,6 +48,7 @@ struct Settings {
   double lightmap_texels_per_meter = 0;  // generated atlases; 0 = densest that fits
   int lightmap_padding = 2;              // texels between generated charts
   double lightmap_chart_angle_deg = 5;   // neighbours within this angle share a chart
+  std::string lightmap_uv = "auto";      // auto, texcoord1 or generate: where the atlas comes from (atlas.h)
   // solver.*
   Backend solver_backend = Backend::vulkan;
   double solver_stop_residual = 1e-3;    // stop when unshot / injected power falls below

@@ -1,6 +1,7 @@
 // Atlas and texel elements: coverage is conservative and areas are exact.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <map>
 
 #include <nlohmann/json.hpp>
@@ -127,6 +128,73 @@ TEST(Elements, BaseColorTextureIsSampledAndLinearised) {
 TEST(Elements, TextureTransformsMoveWhereTheTextureIsSampled) {
   // Mirrored by KHR_texture_transform (u' = 1 - u): the dark half is now on the left.
   expect_edge_reflectances(half_textured_quad({{"offset", {1, 0}}, {"scale", {-1, 1}}}), 0, srgb_to_linear(188 / 255.0f));
+}
+
+// A quad with its own TEXCOORD_1, drawn by one node, or by two (instances) as glTF allows.
+Scene authored_quad(bool instanced) {
+  SceneBuilder b;
+  b.add_mesh({{0, 0, 0}, {1, 0, 0}, {1, 1, 0}, {0, 1, 0}}, {0, 1, 2, 0, 2, 3}, b.add_material({}),
+             {{0.1, 0.1}, {0.9, 0.1}, {0.9, 0.9}, {0.1, 0.9}});
+  nlohmann::json j = nlohmann::json::parse(b.gltf_json());
+  if (instanced) {
+    j["nodes"].push_back({{"mesh", 0}, {"translation", {0, 0, 2}}});
+    j["scenes"][0]["nodes"].push_back(j["nodes"].size() - 1);
+  }
+  const std::string text = j.dump();
+  return load_scene(std::vector<std::uint8_t>(text.begin(), text.end()));
+}
+
+TEST(Atlas, InstancesOfAMeshWithItsOwnUvsGetTheirOwnTexels) {
+  const auto atlas_with = [](const Scene& scene, const std::string& uv) {
+    return build_atlas(scene, parse_settings({"lightmap.resolution=32", "lightmap.uv=" + uv}));
+  };
+  const auto said = [](const Atlas& atlas, const std::string& what) {
+    for (const std::string& w : atlas.warnings)
+      if (w.find(what) != std::string::npos) return true;
+    return false;
+  };
+  // One instance: its TEXCOORD_1 is the atlas, unless told to generate.
+  const Scene single = authored_quad(false);
+  ASSERT_TRUE(single.every_triangle_has_uv1);
+  EXPECT_FALSE(atlas_with(single, "auto").generated);
+  EXPECT_TRUE(atlas_with(single, "auto").warnings.empty());
+  EXPECT_TRUE(atlas_with(single, "generate").generated);
+
+  // Two instances: auto generates, so their texels differ; texcoord1 keeps the shared UVs and says so.
+  const Scene twice = authored_quad(true);
+  ASSERT_EQ(twice.triangles.size(), 4u);
+  const Atlas generated = atlas_with(twice, "auto");
+  EXPECT_TRUE(generated.generated);
+  EXPECT_TRUE(said(generated, "meshes[0].primitives[0] is drawn by 2 nodes (nodes[0], nodes[1]), whose instances would share its texels"));
+  // Each instance's UVs: their bounding boxes overlap where the instances share texels.
+  const auto boxes_overlap = [&](const Atlas& atlas) {
+    std::map<int, std::pair<Vec2, Vec2>> box;  // node -> (lo, hi)
+    for (std::size_t t = 0; t < twice.triangles.size(); ++t) {
+      auto [it, added] = box.try_emplace(twice.triangles[t].node, Vec2{1e9, 1e9}, Vec2{-1e9, -1e9});
+      for (const Vec2& uv : atlas.uv[t]) {
+        it->second.first = {std::min(it->second.first.x, uv.x), std::min(it->second.first.y, uv.y)};
+        it->second.second = {std::max(it->second.second.x, uv.x), std::max(it->second.second.y, uv.y)};
+      }
+    }
+    const auto& [a, b] = std::pair{box.at(0), box.at(1)};
+    return a.first.x < b.second.x && b.first.x < a.second.x && a.first.y < b.second.y && b.first.y < a.second.y;
+  };
+  EXPECT_FALSE(boxes_overlap(generated));
+  const Atlas shared = atlas_with(twice, "texcoord1");
+  EXPECT_FALSE(shared.generated);
+  EXPECT_TRUE(boxes_overlap(shared));
+  EXPECT_TRUE(said(shared, "its instances share the texels of its TEXCOORD_1"));
+
+  // texcoord1 of a scene without it names the triangles.
+  SceneBuilder b;
+  b.add_quad({0, 0, 0}, {1, 0, 0}, {0, 1, 0}, b.add_material({}));
+  try {
+    atlas_with(b.load(), "texcoord1");
+    ADD_FAILURE() << "texcoord1 accepted without TEXCOORD_1";
+  } catch (const SettingsError& e) {
+    EXPECT_NE(std::string(e.what()).find("2 triangles have no TEXCOORD_1 (the first in meshes[0].primitives[0])"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(parse_settings({"lightmap.uv=mine"}), SettingsError);
 }
 
 TEST(Elements, EmissionIsPiTimesRadiancePerFace) {
