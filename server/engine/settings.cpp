@@ -63,6 +63,22 @@ Field switch_field(const char* key, bool Settings::*member) {
                [member](const Settings& s) { return nlohmann::json(s.*member ? "on" : "off"); }};
 }
 
+// One of a few names, kept as written: "'x' is not a, b or c" for anything else.
+Field choice_field(const char* key, std::string Settings::*member, std::vector<std::string> choices) {
+  return Field{key,
+               [member, choices](Settings& s, const std::string& k, std::string_view text) {
+                 if (std::find(choices.begin(), choices.end(), text) != choices.end()) {
+                   s.*member = std::string(text);
+                   return;
+                 }
+                 std::string known;
+                 for (std::size_t i = 0; i < choices.size(); ++i)
+                   known += (i == 0 ? "" : i + 1 == choices.size() ? " or " : ", ") + choices[i];
+                 throw SettingsError(k, "'" + std::string(text) + "' is not " + known);
+               },
+               [member](const Settings& s) { return nlohmann::json(s.*member); }};
+}
+
 // `can_be_off`: false for the rules that only save work (colour, receivers): turning them off
 // would have no meaning but a different answer.
 Field effect_field(const char* key, EffectSwitch Settings::*member, bool can_be_off = true) {
@@ -119,13 +135,7 @@ const std::vector<Field>& fields() {
       number_field("lightmap.texels_per_meter", &Settings::lightmap_texels_per_meter, 0.0, 1e9),
       number_field("lightmap.padding", &Settings::lightmap_padding, 1, 64),
       number_field("lightmap.chart_angle_deg", &Settings::lightmap_chart_angle_deg, 0.0, 89.0),
-      Field{"lightmap.uv",
-            [](Settings& s, const std::string& k, std::string_view text) {
-              if (text != "auto" && text != "texcoord1" && text != "generate")
-                throw SettingsError(k, "'" + std::string(text) + "' is not auto, texcoord1 or generate");
-              s.lightmap_uv = std::string(text);
-            },
-            [](const Settings& s) { return nlohmann::json(s.lightmap_uv); }},
+      choice_field("lightmap.uv", &Settings::lightmap_uv, {"auto", "texcoord1", "generate"}),
       Field{"solver.backend",
             [](Settings& s, const std::string& k, std::string_view text) {
               if (text != "reference" && text != "vulkan") {
@@ -148,13 +158,7 @@ const std::vector<Field>& fields() {
       switch_field("solver.ambient", &Settings::solver_ambient),
       switch_field("solver.extrapolate", &Settings::solver_extrapolate),
       switch_field("solver.normalize_shots", &Settings::solver_normalize_shots),
-      Field{"lights.units",
-            [](Settings& s, const std::string& k, std::string_view text) {
-              if (text != "radiometric" && text != "photometric")
-                throw SettingsError(k, "'" + std::string(text) + "' is not radiometric or photometric");
-              s.lights_units = std::string(text);
-            },
-            [](const Settings& s) { return nlohmann::json(s.lights_units); }},
+      choice_field("lights.units", &Settings::lights_units, {"radiometric", "photometric"}),
       effect_field("effects.light", &Settings::effects_light),
       effect_field("effects.visibility", &Settings::effects_visibility),
       effect_field("effects.interreflection", &Settings::effects_interreflection),
@@ -163,25 +167,14 @@ const std::vector<Field>& fields() {
       Field{"gpu.device",
             [](Settings& s, const std::string&, std::string_view text) { s.gpu_device = std::string(text); },
             [](const Settings& s) { return nlohmann::json(s.gpu_device); }},
-      Field{"gpu.memory",
-            [](Settings& s, const std::string& k, std::string_view text) {
-              if (text != "auto" && text != "host" && text != "device")
-                throw SettingsError(k, "'" + std::string(text) + "' is not auto, host or device");
-              s.gpu_memory = std::string(text);
-            },
-            [](const Settings& s) { return nlohmann::json(s.gpu_memory); }},
+      choice_field("gpu.memory", &Settings::gpu_memory, {"auto", "host", "device"}),
       number_field("gpu.batch", &Settings::gpu_batch, 1, 32),
       number_field("gpu.visibility_resolution", &Settings::gpu_visibility_resolution, 16, 4096),
       number_field("gpu.visibility_min_resolution", &Settings::gpu_visibility_min_resolution, 0, 4096),
       number_field("gpu.max_edge", &Settings::gpu_max_edge, 1e-3, 10.0),
       number_field("gpu.max_edge_angle_deg", &Settings::gpu_max_edge_angle_deg, 0.5, 180.0),
       number_field("gpu.small_piece_pixels", &Settings::gpu_small_piece_pixels, 0.0, 64.0),
-      Field{"gpu.cut_pieces",
-            [](Settings& s, const std::string& k, std::string_view text) {
-              if (text != "cast" && text != "tessellate") throw SettingsError(k, "'" + std::string(text) + "' is not cast or tessellate");
-              s.gpu_cut_pieces = std::string(text);
-            },
-            [](const Settings& s) { return nlohmann::json(s.gpu_cut_pieces); }},
+      choice_field("gpu.cut_pieces", &Settings::gpu_cut_pieces, {"cast", "tessellate"}),
       number_field("gpu.depth_bias", &Settings::gpu_depth_bias, 0.0, 0.1),
   };
   return table;
