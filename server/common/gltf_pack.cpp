@@ -55,46 +55,44 @@ class Packer {
                          std::ranges::find(image_is_file, true) != image_is_file.end();
 
     // The files' buffers go to the BIN chunk (buffer 0); data: buffers keep their order after it.
-    std::vector<std::uint64_t> new_index(buffers.size()), base(buffers.size(), 0), length(buffers.size(), 0);
     json kept = json::array();
     for (std::size_t i = 0; i < buffers.size(); ++i) {
       const std::string where = "buffers[" + std::to_string(i) + "]";
       if (!buffer_is_file[i]) {
-        new_index[i] = (has_bin ? 1 : 0) + kept.size();
+        placed_.push_back({.file = false, .index = (has_bin ? 1 : 0) + kept.size(), .base = 0, .length = 0});
         kept.push_back(buffers[i]);
         continue;
       }
       const auto declared = buffers[i].find("byteLength");
       if (declared == buffers[i].end() || !declared->is_number_unsigned()) fail(where + ".byteLength: missing or not a non-negative integer");
-      length[i] = declared->get<std::uint64_t>();
-      const std::vector<std::uint8_t> bytes = read(buffers[i]["uri"].get<std::string>(), where + ".uri", length[i]);
-      new_index[i] = 0;
-      base[i] = append(bytes.data(), length[i]);
+      const std::uint64_t length = declared->get<std::uint64_t>();
+      const std::uint64_t base = append_file(buffers[i]["uri"].get<std::string>(), where + ".uri", length);
+      placed_.push_back({.file = true, .index = 0, .base = base, .length = length});
     }
 
     for (std::size_t v = 0; v < views.size(); ++v) {
       const std::string where = "bufferViews[" + std::to_string(v) + "]";
       if (!views[v].is_object()) fail(where + ": not an object");
-      move_range(views[v], where, buffers.size(), buffer_is_file, new_index, base, length);
+      move_range(views[v], where);
       // EXT_meshopt_compression keeps the compressed bytes in a range of its own.
       if (auto ext = views[v].find("extensions"); ext != views[v].end() && ext->is_object())
         if (auto meshopt = ext->find("EXT_meshopt_compression"); meshopt != ext->end() && meshopt->is_object())
-          move_range(*meshopt, where + ".extensions.EXT_meshopt_compression", buffers.size(), buffer_is_file, new_index, base, length);
+          move_range(*meshopt, where + ".extensions.EXT_meshopt_compression");
     }
 
     for (std::size_t i = 0; i < images.size(); ++i) {
       if (!image_is_file[i]) continue;
       const std::string where = "images[" + std::to_string(i) + "]";
       json& image = images[i];
-      const std::vector<std::uint8_t> bytes = read(image["uri"].get<std::string>(), where + ".uri", std::nullopt);
-      const char* mime = sniff_image(bytes);
+      const std::uint64_t offset = append_file(image["uri"].get<std::string>(), where + ".uri", std::nullopt);
+      const std::uint64_t bytes = bin_.size() - offset;
+      const char* mime = sniff_image(std::span(bin_).subspan(offset));
       if (mime) image["mimeType"] = mime;
       else if (!image.contains("mimeType") || !image["mimeType"].is_string())
         fail(where + ".uri '" + image["uri"].get<std::string>() + "': not a PNG, JPEG, WebP or KTX2 image, and no mimeType given");
-      const std::uint64_t offset = append(bytes.data(), bytes.size());
       image.erase("uri");
       image["bufferView"] = views.size();
-      views.push_back({{"buffer", 0}, {"byteOffset", offset}, {"byteLength", bytes.size()}});
+      views.push_back({{"buffer", 0}, {"byteOffset", offset}, {"byteLength", bytes}});
     }
 
     if (has_bin) {
@@ -127,26 +125,25 @@ class Packer {
   // A bufferView (or an extension's range) moved with its buffer into the BIN chunk, checked to
   // lie within that buffer: once the buffers sit side by side a range past the end of one would
   // read the next.
-  void move_range(json& range, const std::string& where, std::size_t buffer_count, const std::vector<bool>& is_file,
-                  const std::vector<std::uint64_t>& new_index, const std::vector<std::uint64_t>& base,
-                  const std::vector<std::uint64_t>& length) const {
+  void move_range(json& range, const std::string& where) const {
     const auto buffer = range.find("buffer");
-    if (buffer == range.end() || !buffer->is_number_unsigned() || buffer->get<std::uint64_t>() >= buffer_count)
-      fail(where + ".buffer: missing or not one of the " + std::to_string(buffer_count) + " buffers");
+    if (buffer == range.end() || !buffer->is_number_unsigned() || buffer->get<std::uint64_t>() >= placed_.size())
+      fail(where + ".buffer: missing or not one of the " + std::to_string(placed_.size()) + " buffers");
     const std::size_t b = buffer->get<std::size_t>();
-    if (is_file[b]) {
+    const Placed& placed = placed_[b];
+    if (placed.file) {
       const auto offset_it = range.find("byteOffset");
       const auto length_it = range.find("byteLength");
       if (offset_it != range.end() && !offset_it->is_number_unsigned()) fail(where + ".byteOffset: not a non-negative integer");
       if (length_it == range.end() || !length_it->is_number_unsigned()) fail(where + ".byteLength: missing or not a non-negative integer");
       const std::uint64_t offset = offset_it == range.end() ? 0 : offset_it->get<std::uint64_t>();
       const std::uint64_t bytes = length_it->get<std::uint64_t>();
-      if (offset > length[b] || bytes > length[b] - offset)
+      if (offset > placed.length || bytes > placed.length - offset)
         fail(where + ": bytes " + std::to_string(offset) + " to " + std::to_string(offset + bytes) + " run past buffers[" +
-             std::to_string(b) + "], " + std::to_string(length[b]) + " bytes long");
-      range["byteOffset"] = base[b] + offset;
+             std::to_string(b) + "], " + std::to_string(placed.length) + " bytes long");
+      range["byteOffset"] = placed.base + offset;
     }
-    range["buffer"] = new_index[b];
+    range["buffer"] = placed.index;
   }
 
   // A relative URI resolved in the folder. Refused: a scheme (http:, file:, C:), an absolute
@@ -183,9 +180,9 @@ class Packer {
     return real;
   }
 
-  // The file's bytes: exactly `wanted` of them (a buffer's byteLength; the file may be longer),
-  // or all (an image).
-  std::vector<std::uint8_t> read(const std::string& uri, const std::string& where, std::optional<std::uint64_t> wanted) const {
+  // The file's bytes read straight into the BIN chunk, 8-byte aligned: exactly `wanted` of them
+  // (a buffer's byteLength; the file may be longer), or all (an image). Returns their offset.
+  std::uint64_t append_file(const std::string& uri, const std::string& where, std::optional<std::uint64_t> wanted) {
     const fs::path path = resolve(uri, where);
     std::error_code ec;
     const std::uint64_t size = fs::file_size(path, ec);
@@ -194,17 +191,11 @@ class Packer {
       fail(where + " '" + uri + "': the file has " + std::to_string(size) + " bytes, the buffer's byteLength says " + std::to_string(*wanted));
     const std::uint64_t count = wanted.value_or(size);
     if (count > kMaxGlbBytes - bin_.size()) fail(where + " '" + uri + "': the packed GLB would pass 4 GiB, GLB's limit");
-    std::vector<std::uint8_t> bytes(count);
+    const std::uint64_t offset = (bin_.size() + kBinAlignment - 1) / kBinAlignment * kBinAlignment;
+    bin_.resize(offset + count, 0);
     std::ifstream in(path, std::ios::binary);
-    if (!in.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(count)))
+    if (!in.read(reinterpret_cast<char*>(bin_.data() + offset), static_cast<std::streamsize>(count)))
       fail(where + " '" + uri + "': cannot be read");
-    return bytes;
-  }
-
-  std::uint64_t append(const std::uint8_t* data, std::uint64_t count) {
-    bin_.resize((bin_.size() + kBinAlignment - 1) / kBinAlignment * kBinAlignment, 0);
-    const std::uint64_t offset = bin_.size();
-    bin_.insert(bin_.end(), data, data + count);
     return offset;
   }
 
@@ -240,7 +231,7 @@ class Packer {
     return out;
   }
 
-  static const char* sniff_image(const std::vector<std::uint8_t>& b) {
+  static const char* sniff_image(std::span<const std::uint8_t> b) {
     const auto starts = [&](std::initializer_list<std::uint8_t> magic, std::size_t at = 0) {
       return b.size() >= at + magic.size() && std::equal(magic.begin(), magic.end(), b.begin() + static_cast<std::ptrdiff_t>(at));
     };
@@ -277,8 +268,16 @@ class Packer {
     return out;
   }
 
+  // Where each of the input's buffers went: a file's into the BIN chunk (buffer 0) at `base`,
+  // `length` bytes; a data: URI's to buffer `index`, unchanged.
+  struct Placed {
+    bool file;
+    std::uint64_t index, base, length;
+  };
+
   std::string name_;
   fs::path folder_;
+  std::vector<Placed> placed_;
   std::vector<std::uint8_t> bin_;
 };
 

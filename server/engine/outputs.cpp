@@ -175,6 +175,12 @@ int add_png_texture(tinygltf::Model& model, const std::string& png, const std::s
   return static_cast<int>(model.textures.size()) - 1;
 }
 
+// Names `extension` in extensionsUsed, once.
+void use_extension(tinygltf::Model& model, const std::string& extension) {
+  if (std::find(model.extensionsUsed.begin(), model.extensionsUsed.end(), extension) == model.extensionsUsed.end())
+    model.extensionsUsed.push_back(extension);
+}
+
 int wrap_mode(bool repeat, bool mirror) {
   return mirror ? TINYGLTF_TEXTURE_WRAP_MIRRORED_REPEAT : repeat ? TINYGLTF_TEXTURE_WRAP_REPEAT : TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE;
 }
@@ -193,11 +199,12 @@ int input_texture(tinygltf::Model& model, const Scene& scene, int index, std::ma
 }
 
 // A material's texture reference as glTF writes it, with KHR_texture_transform where the input
-// had one (the matrix taken apart again into offset, rotation and scale). Returns false where the
-// reference cannot be kept: a TEXCOORD_1 texture when the atlas is not the input's TEXCOORD_1.
-bool write_texture_info(tinygltf::Model& model, const Scene& scene, const TextureRef& ref, std::map<int, int>& written,
+// had one (the matrix taken apart again into offset, rotation and scale). Left out where it cannot
+// be kept: a TEXCOORD_1 texture when the atlas was generated, so TEXCOORD_1 is the lightmap's.
+void write_texture_info(tinygltf::Model& model, const BakeResult& r, const TextureRef& ref, std::map<int, int>& written,
                         tinygltf::TextureInfo& info) {
-  if (ref.texture < 0 || (ref.texcoord == 1 && !scene.every_triangle_has_uv1)) return false;
+  if (ref.texture < 0 || (ref.texcoord == 1 && r.atlas.generated)) return;
+  const Scene& scene = r.scene;
   info.index = input_texture(model, scene, ref.texture, written);
   info.texCoord = ref.texcoord;
   const auto& m = ref.uv_transform;
@@ -209,10 +216,8 @@ bool write_texture_info(tinygltf::Model& model, const Scene& scene, const Textur
     transform["rotation"] = tinygltf::Value(rotation);
     transform["scale"] = tinygltf::Value(tinygltf::Value::Array{tinygltf::Value(scale_x), tinygltf::Value(scale_y)});
     info.extensions["KHR_texture_transform"] = tinygltf::Value(transform);
-    if (std::find(model.extensionsUsed.begin(), model.extensionsUsed.end(), "KHR_texture_transform") == model.extensionsUsed.end())
-      model.extensionsUsed.push_back("KHR_texture_transform");
+    use_extension(model, "KHR_texture_transform");
   }
-  return true;
 }
 
 // The baked triangles in world space, one primitive per material, with the lightmap UVs as
@@ -232,7 +237,7 @@ std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irrad
   if (with_lightmap) {
     const std::string png = lightmap_png(r.elements, irradiance_rgba, &lightmap_intensity);
     add_png_texture(model, png, "lightmap", TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE, TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE);  // texture 0
-    model.extensionsUsed.push_back("MOZ_lightmap");
+    use_extension(model, "MOZ_lightmap");
   }
   std::map<int, int> written_textures;  // the scene's texture -> the file's
   for (const Material& m : r.scene.materials) {
@@ -248,14 +253,12 @@ std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irrad
         tinygltf::Value::Object strength;
         strength["emissiveStrength"] = tinygltf::Value(peak);
         out.extensions["KHR_materials_emissive_strength"] = tinygltf::Value(strength);
-        if (std::find(model.extensionsUsed.begin(), model.extensionsUsed.end(), "KHR_materials_emissive_strength") ==
-            model.extensionsUsed.end())
-          model.extensionsUsed.push_back("KHR_materials_emissive_strength");
+        use_extension(model, "KHR_materials_emissive_strength");
       }
     }
     out.doubleSided = m.double_sided;
-    write_texture_info(model, r.scene, m.base_color_texture, written_textures, out.pbrMetallicRoughness.baseColorTexture);
-    write_texture_info(model, r.scene, m.emissive_texture, written_textures, out.emissiveTexture);
+    write_texture_info(model, r, m.base_color_texture, written_textures, out.pbrMetallicRoughness.baseColorTexture);
+    write_texture_info(model, r, m.emissive_texture, written_textures, out.emissiveTexture);
     if (!with_lightmap) {
       model.materials.push_back(out);
       continue;

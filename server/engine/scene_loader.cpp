@@ -136,10 +136,11 @@ std::vector<double> read_accessor(const tinygltf::Model& model, int index, int e
       default: throw SceneError(acc_where + ": unsupported componentType " + std::to_string(acc.componentType));
     }
   };
-  // `count` elements of `element_size` bytes, `stride` apart, from `offset` in bufferView
-  // `view_index`: proven inside both the view and its buffer. Returns the first byte.
+  // `count` elements of `element_size` bytes from `offset` in bufferView `view_index`, `stride`
+  // apart (0: the view's byteStride, or tightly packed without one), proven inside both the view
+  // and its buffer. Returns the first byte; `stride` becomes the one used.
   const auto locate = [&](int view_index, std::uint64_t offset, std::uint64_t count, std::uint64_t element_size,
-                          std::uint64_t stride, const std::string& what) -> const unsigned char* {
+                          std::uint64_t& stride, const std::string& what) -> const unsigned char* {
     if (view_index < 0 || view_index >= static_cast<int>(model.bufferViews.size()))
       throw SceneError(what + ": bufferView " + std::to_string(view_index) + " does not exist");
     const tinygltf::BufferView& view = model.bufferViews[view_index];
@@ -147,6 +148,7 @@ std::vector<double> read_accessor(const tinygltf::Model& model, int index, int e
     if (view.buffer < 0 || view.buffer >= static_cast<int>(model.buffers.size()))
       throw SceneError(view_where + ": buffer " + std::to_string(view.buffer) + " does not exist");
     const std::vector<unsigned char>& data = model.buffers[view.buffer].data;
+    if (stride == 0) stride = view.byteStride ? view.byteStride : element_size;
     if (stride < element_size) throw SceneError(view_where + ": byteStride is smaller than an element");
     const std::uint64_t view_end = add_checked(view.byteOffset, view.byteLength, view_where);
     if (view_end > data.size()) throw SceneError(view_where + ": extends past the end of buffer " + std::to_string(view.buffer));
@@ -163,11 +165,8 @@ std::vector<double> read_accessor(const tinygltf::Model& model, int index, int e
   std::vector<double> out(mul_checked(acc.count, static_cast<std::uint64_t>(components), acc_where), 0.0);
   // A sparse accessor without a bufferView starts from zeros (glTF 2.0, 3.6.2.3).
   if (acc.bufferView >= 0 || !acc.sparse.isSparse) {
-    const int view_index = acc.bufferView;
-    const std::uint64_t byte_stride =
-        view_index >= 0 && view_index < static_cast<int>(model.bufferViews.size()) ? model.bufferViews[view_index].byteStride : 0;
-    const std::uint64_t stride = byte_stride ? byte_stride : element_size;
-    const unsigned char* base = locate(view_index, acc.byteOffset, acc.count, element_size, stride, acc_where);
+    std::uint64_t stride = 0;
+    const unsigned char* base = locate(acc.bufferView, acc.byteOffset, acc.count, element_size, stride, acc_where);
     for (std::size_t i = 0; i < acc.count; ++i)
       for (int c = 0; c < components; ++c) out[i * components + c] = decode(base + i * stride + c * component_size);
   }
@@ -184,10 +183,11 @@ std::vector<double> read_accessor(const tinygltf::Model& model, int index, int e
         sparse.indices.componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT)
       throw SceneError(sparse_where + ".indices.componentType: not an unsigned byte, short or int");
     if (sparse.indices.byteOffset < 0 || sparse.values.byteOffset < 0) throw SceneError(sparse_where + ": negative byteOffset");
+    std::uint64_t index_stride = index_size, value_stride = element_size;  // tightly packed, whatever the views say
     const unsigned char* indices = locate(sparse.indices.bufferView, static_cast<std::uint64_t>(sparse.indices.byteOffset), sparse.count,
-                                          index_size, index_size, sparse_where + ".indices");
+                                          index_size, index_stride, sparse_where + ".indices");
     const unsigned char* values = locate(sparse.values.bufferView, static_cast<std::uint64_t>(sparse.values.byteOffset), sparse.count,
-                                         element_size, element_size, sparse_where + ".values");
+                                         element_size, value_stride, sparse_where + ".values");
     std::uint64_t previous = 0;
     for (int k = 0; k < sparse.count; ++k) {
       std::uint64_t index = 0;
@@ -306,7 +306,7 @@ nlohmann::json refuse_external_uris(std::string_view json_text, std::optional<st
 }
 
 // The extensions a scene uses, against what a diffuse bake reads. Required ones it cannot read
-// (compressed or quantized geometry, anything unknown) are refused before tinygltf sees them, so
+// (compressed geometry, anything unknown) are refused before tinygltf sees them, so
 // the message names the extension rather than the accessor it leaves empty; used ones it ignores
 // are named in a warning. Skins, morph targets and animation are warned about: the bake takes
 // the mesh as stored (the bind pose, the base shape) and the nodes' rest transforms.
