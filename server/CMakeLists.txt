@@ -20,6 +20,7 @@ add_library(radbake_engine STATIC
   engine/error_model.cpp
   engine/gpu_solver.cpp
   engine/outputs.cpp
+  engine/ray_scene.cpp
   engine/reference_solver.cpp
   engine/scene_loader.cpp
   engine/settings.cpp

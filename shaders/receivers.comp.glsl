@@ -138,7 +138,11 @@ float gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangl
     const vec3 ci = s.origin.xyz, ni = s.axis_z.xyz;
     const vec3 to_shooter = ci - pj;
     const float side_j = facing(nj, two_sided_j, to_shooter);
-    const bool in_front = dot(ni, to_shooter) < 0.0 && side_j != 0.0 && j != s.info.y;
+    // In front by more than the eye's offset, not by rounding: the two faces of a two-sided
+    // texel lie in one plane, facing opposite ways, and a rounding-positive height made each the
+    // other's receiver at r ~ 0 (an infinite factor; docs/elements.md "Sidedness"). A receiver
+    // below the eye's height is outside the hemisphere the map shows anyway.
+    const bool in_front = -dot(ni, to_shooter) > params.receiver_offset && side_j != 0.0 && j != s.info.y;
     if (!in_front) return 0.0;
     const float area_i = s.axis_z.w, side_x = s.shape.y, side_y = s.shape.z;
     // Near field (within two shooter widths): the disk approximation saturates; split finer, and
@@ -151,7 +155,11 @@ float gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangl
     const float r_near = sqrt(dot(outside, outside) + dot(rel, ni) * dot(rel, ni));
     const float wanted = 2.0 * max(side_x, side_y) / max(r_near, 1e-30);
     const uint m = max(near, uint(min(ceil(wanted), float(MAX_SUBDISKS))));
-    factor = subdisk_sum(s, pj, nj * side_j, m) * s.axis_y.w;
+    // F(dA_j -> A_i) is a share of j's hemisphere, at most 1. The point-to-disk sum is not bounded
+    // so: each sub-disk tends to 1 as the receiver nears it, and a sliver texel at a chart's
+    // corner, a fraction of a millimetre from a neighbouring face's sliver, got m^2 (6e5 W/m^2
+    // in the two-sided room of tests/unit/two_sided_test.cpp, on 1e-11 m^2).
+    factor = min(subdisk_sum(s, pj, nj * side_j, m), 1.0) * s.axis_y.w;
   } else {
     vec3 to_light;
     float scale = 1.0;

@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cmath>
 #include <optional>
+#include <set>
 #include <sstream>
 #include <stdexcept>
 
@@ -49,7 +50,7 @@ LightBalance light_balance(const Scene& scene) {
   }
   for (const Triangle& t : scene.triangles) {
     const Material& m = scene.materials[t.material];
-    b.emitters += kPi * (m.emission.x + m.emission.y + m.emission.z) * t.area() * (m.double_sided ? 2 : 1);
+    b.emitters += kPi * (m.emission.x + m.emission.y + m.emission.z) * t.area() * (t.double_sided ? 2 : 1);
   }
   return b;
 }
@@ -95,7 +96,8 @@ BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* co
   for (const std::string& warning : result.atlas.warnings) result.scene.report.warnings.push_back(warning);
   result.timings.atlas_ms = ms_since(t0);
   t0 = std::chrono::steady_clock::now();
-  result.elements = build_elements(result.scene, result.atlas);
+  result.elements = build_elements(result.scene, result.atlas,
+                                   settings.lightmap_two_sided == "shared" ? Faces::shared : Faces::separate);
   result.timings.elements_ms = ms_since(t0);
   t0 = std::chrono::steady_clock::now();
   result.plan = plan_effects(result.scene, result.elements, settings);
@@ -118,7 +120,7 @@ BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* co
       result.scene.report.warnings.push_back(std::string("not resumed, baked from the start: ") + e.what());
     }
   }
-  layout_.texels = static_cast<std::int64_t>(result.elements.size());
+  layout_.texels = static_cast<std::int64_t>(result.elements.size() - result.elements.back_count());
   layout_.atlas_resolution = result.elements.atlas_resolution;
   layout_.texel = std::make_shared<const std::vector<std::uint32_t>>(result.elements.texel);
   layout_.effects = result.plan.decisions;
@@ -184,16 +186,44 @@ const SolverProgress& BakeSession::last() const { return result_.solution.last; 
 std::vector<std::string> BakeSession::warnings() const { return result_.scene.report.warnings; }
 void BakeSession::write_results(const std::filesystem::path& dir) const { write_outputs(result_, dir); }
 
-std::vector<float> atlas_image(const Elements& elements, const std::vector<double>& per_element_rgb) {
+std::vector<float> atlas_image(const Elements& elements, const std::vector<double>& per_element_rgb,
+                               const std::vector<std::uint8_t>& stored) {
   const std::size_t res = static_cast<std::size_t>(elements.atlas_resolution);
   std::vector<float> image(res * res * 4, 0.0f);
   for (std::size_t i = 0; i < elements.size(); ++i) {
+    if (stored.empty() ? elements.back[i] != 0 : stored[i] == 0) continue;
     float* px = &image[static_cast<std::size_t>(elements.texel[i]) * 4];
     for (int c = 0; c < 3; ++c) px[c] = static_cast<float>(per_element_rgb[3 * i + c]);
     px[3] = 1.0f;
   }
   return image;
 }
+
+namespace {
+
+// report.json's "two_sided": how the doubleSided texels were solved and which face each chart stores.
+nlohmann::json two_sided_report(const BakeResult& r) {
+  const Elements& e = r.elements;
+  std::size_t separate = 0, shared = 0;
+  std::set<std::uint32_t> charts, charts_back;
+  const std::vector<std::uint8_t> stored =
+      r.solution.irradiance.size() == 3 * e.size() ? stored_faces(e, r.solution.irradiance, r.settings.lightmap_two_sided)
+                                                    : std::vector<std::uint8_t>{};
+  for (std::size_t i = 0; i < e.size(); ++i) {
+    shared += e.two_sided[i];
+    if (!e.back[i]) continue;
+    ++separate;
+    charts.insert(e.chart[i]);
+    if (!stored.empty() && stored[i]) charts_back.insert(e.chart[i]);
+  }
+  return {{"mode", r.settings.lightmap_two_sided},
+          {"texels_with_two_faces", separate},
+          {"texels_with_one_element_for_both_faces", shared},
+          {"charts", charts.size()},
+          {"charts_storing_the_back", charts_back.size()}};
+}
+
+}  // namespace
 
 nlohmann::json make_report(const BakeResult& r) {
   using nlohmann::json;
@@ -213,7 +243,8 @@ nlohmann::json make_report(const BakeResult& r) {
                        std::to_string(r.elements.clipped_area) + " m^2 not baked");
   return json{
       {"radbake_version", RADBAKE_VERSION},
-      {"texels", r.elements.size()},
+      {"texels", r.elements.size() - r.elements.back_count()},
+      {"elements", r.elements.size()},
       {"triangles", r.scene.triangles.size()},
       {"degenerate_triangles_dropped", r.scene.report.degenerate_triangles},
       {"primitives_skipped", r.scene.report.skipped_primitives},
@@ -224,6 +255,7 @@ nlohmann::json make_report(const BakeResult& r) {
         {"texels_per_meter", r.atlas.texels_per_meter},
         {"charts", r.atlas.chart_count},
         {"used_fraction", r.atlas.used_fraction}}},
+      {"two_sided", two_sided_report(r)},
       {"iterations", s.last.iteration},
       {"shots", s.last.shots},
       {"residual", s.last.residual},

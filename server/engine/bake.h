@@ -48,7 +48,9 @@ BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& o
                 gpu::Context* gpu_context = nullptr, const SolverReadyCallback& on_solver_ready = {});
 
 // Atlas images: one RGBA float per texel, alpha 1 where an element covers the texel, 0 elsewhere.
-std::vector<float> atlas_image(const Elements& elements, const std::vector<double>& per_element_rgb);
+// A two-sided texel shows the face `stored` (stored_faces, elements.h) marks; without one, its front.
+std::vector<float> atlas_image(const Elements& elements, const std::vector<double>& per_element_rgb,
+                               const std::vector<std::uint8_t>& stored = {});
 
 nlohmann::json make_report(const BakeResult& result);
 

@@ -118,7 +118,10 @@ BakeCost Baker::estimate(const Scene& scene, const Settings& settings, std::size
   BakeCost cost;
   cost.texels = side * side;
   cost.triangles = static_cast<std::int64_t>(scene.triangles.size());
-  cost.memory_bytes = kBase + kPerTexel * cost.texels + kPerTriangle * cost.triangles +
+  // A two-sided texel is two elements (docs/elements.md "Sidedness"): counted as two, a bound.
+  const bool two_faces = settings.lightmap_two_sided != "shared" &&
+                         std::any_of(scene.triangles.begin(), scene.triangles.end(), [](const Triangle& t) { return t.double_sided; });
+  cost.memory_bytes = kBase + kPerTexel * (two_faces ? 2 : 1) * cost.texels + kPerTriangle * cost.triangles +
                       kPerMapPixel * std::int64_t{settings.gpu_batch} * map * map + kPerSceneByte * static_cast<std::int64_t>(scene_bytes);
   cost.output_bytes = kOutputPerTexel * cost.texels + kOutputPerSceneByte * static_cast<std::int64_t>(scene_bytes);
   return cost;

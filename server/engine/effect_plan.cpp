@@ -1,12 +1,16 @@
 #include "effect_plan.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <map>
 #include <string>
 #include <tuple>
 
 #include <nlohmann/json.hpp>
+
+#include "ray_scene.h"
+#include "solver.h"
 
 namespace radbake {
 namespace {
@@ -226,6 +230,114 @@ bool decide_receivers(const Scene& scene, const Elements& elements, bool interre
   return true;
 }
 
+// Directions spread evenly over the hemisphere around +z (a Fibonacci spiral), for the
+// enclosure test: fixed, so a plan is the same every time.
+std::vector<Vec3> hemisphere_directions(int count) {
+  std::vector<Vec3> out;
+  const double golden = kPi * (3 - std::sqrt(5.0));
+  for (int k = 0; k < count; ++k) {
+    const double z = 1 - (k + 0.5) / count, r = std::sqrt(std::max(0.0, 1 - z * z));
+    out.push_back({r * std::cos(golden * k), r * std::sin(golden * k), z});
+  }
+  return out;
+}
+
+// Whether the point `p`, looking over `n`'s hemisphere (or the whole sphere), lies inside closed
+// solids: along nearly every ray from it the surfaces' winding says so. A solid's faces face out,
+// so a ray leaving one crosses a face from behind (+1) and one entering crosses it from the
+// front (-1); a point inside has a positive sum. Solids touching face to face (a wall standing
+// on a floor slab) count right, since every coincident face is crossed; a ray that meets nothing
+// or sums to zero says there is an opening. 1 ray in 16 may disagree, for rounding at seams.
+struct Enclosure {
+  const Scene& scene;
+  RayScene rays;
+  double offset;
+  std::vector<Vec3> directions = hemisphere_directions(16);
+
+  explicit Enclosure(const Scene& s) : scene(s), rays(s), offset(surface_offset(s)) {}
+
+  bool enclosed(Vec3 p, Vec3 n, bool whole_sphere) const {
+    const Vec3 helper = std::abs(n.x) < 0.9 ? Vec3{1, 0, 0} : Vec3{0, 1, 0};
+    const Vec3 u = normalize(cross(helper, n)), v = cross(n, u);
+    int open = 0;
+    for (int side = 0; side < (whole_sphere ? 2 : 1); ++side)
+      for (const Vec3& d : directions) {
+        const Vec3 w = u * d.x + v * d.y + n * (side == 0 ? d.z : -d.z);
+        int winding = 0;
+        for (int t : rays.crossed(p, w, offset)) winding += dot(scene.triangles[t].normal(), w) > 0 ? 1 : -1;
+        if (winding <= 0) ++open;
+        if (open > (whole_sphere ? 2 : 1)) return false;
+      }
+    return true;
+  }
+};
+
+// The back faces of two-sided texels inside closed solids (a wall slab's faces, exported
+// doubleSided): no light can reach them unless a source is inside a solid too (a room built as
+// a cube with its normals out, a lamp inside). Left out of the receivers, and their emission
+// never shot, they stop the leaks a visibility map's pixels let in at a solid's edges from
+// lighting the inside, which then took the chart residual most of a bake to settle (docs/
+// elements.md "Sidedness"). Returns how many were left out; `why_not` says why none were.
+std::size_t leave_out_enclosed_backs(const Scene& scene, const Elements& elements, EffectPlan& plan, std::string& why_not) {
+  const std::size_t n = elements.size();
+  if (elements.back_count() == 0) return 0;
+  const Enclosure test(scene);
+  for (std::size_t l = 0; l < scene.lights.size(); ++l) {
+    const Light& light = scene.lights[l];
+    if (light.type == Light::Type::directional || !(channel_sum(light.intensity) > 0)) continue;
+    if (test.enclosed(light.position, {0, 0, 1}, true)) {
+      why_not = "light " + std::to_string(l) + " ('" + light.name + "') lies inside a closed surface, so every back face is kept";
+      return 0;
+    }
+  }
+  // Per triangle and face, tested once from three points well inside it (a texel's centroid may
+  // sit a fraction of a millimetre from a solid's edge, where rays slip through the seam): the
+  // face is enclosed when all three are. -1: not tested yet.
+  std::vector<std::array<signed char, 2>> face_enclosed(scene.triangles.size(), {-1, -1});
+  const auto enclosed_face = [&](std::uint32_t t, bool back) {
+    signed char& known = face_enclosed[t][back ? 1 : 0];
+    if (known < 0) {
+      const Triangle& tri = scene.triangles[t];
+      const Vec3 n = tri.normal() * (back ? -1.0 : 1.0);
+      known = 1;
+      for (int k = 0; k < 3 && known; ++k) {
+        const Vec3 p = tri.position[k] * (4.0 / 6) + tri.position[(k + 1) % 3] * (1.0 / 6) + tri.position[(k + 2) % 3] * (1.0 / 6);
+        known = test.enclosed(p, n, false) ? 1 : 0;
+      }
+    }
+    return known != 0;
+  };
+  std::vector<std::uint8_t> enclosed(n, 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    const bool emits = channel_sum(elements.emission(i)) > 0;
+    if (!elements.back[i] && !emits) continue;
+    const bool inside = enclosed_face(elements.triangle[i], elements.back[i] != 0);
+    if (inside && !elements.back[i]) {
+      why_not = "emitting texel " + std::to_string(i) + " on " + which_triangle(scene, elements.triangle[i]) +
+                " faces the inside of a closed surface, so every back face is kept";
+      return 0;
+    }
+    enclosed[i] = inside;
+  }
+  std::size_t left_out = 0;
+  if (plan.receives.empty()) plan.receives.assign(n, 1);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!enclosed[i]) continue;
+    left_out += plan.receives[i];
+    plan.receives[i] = 0;
+    if (channel_sum(elements.emission(i)) > 0 &&
+        std::find(plan.unreaching_emitters.begin(), plan.unreaching_emitters.end(), i) == plan.unreaching_emitters.end())
+      plan.unreaching_emitters.push_back(static_cast<std::uint32_t>(i));
+  }
+  std::sort(plan.unreaching_emitters.begin(), plan.unreaching_emitters.end());
+  if (left_out > 0) {
+    plan.enclosed_backs.assign(scene.triangles.size(), 0);
+    for (std::size_t t = 0; t < scene.triangles.size(); ++t) plan.enclosed_backs[t] = face_enclosed[t][1] == 1;
+  }
+  if (left_out == 0 && std::count(plan.receives.begin(), plan.receives.end(), 1) == static_cast<std::ptrdiff_t>(n)) plan.receives.clear();
+  return left_out;
+}
+
 }  // namespace
 
 EffectPlan simulate_everything() {
@@ -336,14 +448,26 @@ EffectPlan plan_effects(const Scene& scene, const Elements& elements, const Sett
     plan.decisions.push_back({"receivers", false, "nothing to light"});
   } else {
     std::size_t left_out = 0;
-    if (!decide_receivers(scene, elements, plan.interreflection, plan, left_out)) {
-      plan.decisions.push_back({"receivers", true,
-                                "the receiver test would take over its budget of " +
-                                    std::to_string(static_cast<long long>(kReceiverTestBudget)) + " tests: every texel is kept"});
+    const bool decided = decide_receivers(scene, elements, plan.interreflection, plan, left_out);
+    std::string kept_backs;
+    const std::size_t enclosed = leave_out_enclosed_backs(scene, elements, plan, kept_backs);
+    const std::string inside = enclosed > 0 ? std::to_string(enclosed) + " back faces of two-sided texels lie inside closed solids "
+                                              "and are left out of the receivers"
+                                            : kept_backs;
+    const auto with_inside = [&](std::string reason) { return inside.empty() ? reason : reason + "; " + inside; };
+    if (!decided) {
+      plan.decisions.push_back({"receivers", enclosed == 0,
+                                with_inside("the pair test would take over its budget of " +
+                                            std::to_string(static_cast<long long>(kReceiverTestBudget)) +
+                                            " tests, so it left no texel out")});
+    } else if (enclosed > 0) {
+      plan.decisions.push_back({"receivers", false, with_inside(left_out > 0 ? std::to_string(left_out) + " of " + std::to_string(n) +
+                                                                                   " texels face no source of light"
+                                                                             : "every other texel faces a source of light")});
     } else if (left_out == 0 && plan.unreaching_emitters.empty()) {
       plan.decisions.push_back({"receivers", true,
-                                std::string("every texel faces a source of light and every emitting texel faces a surface") +
-                                    (plan.interreflection ? "" : " (direct light only)")});
+                                with_inside(std::string("every texel faces a source of light and every emitting texel faces a surface") +
+                                            (plan.interreflection ? "" : " (direct light only)"))});
     } else {
       std::string reason;
       if (left_out > 0)
@@ -353,7 +477,7 @@ EffectPlan plan_effects(const Scene& scene, const Elements& elements, const Sett
       if (!plan.unreaching_emitters.empty())
         reason += (reason.empty() ? "" : "; ") + std::to_string(plan.unreaching_emitters.size()) +
                   " emitting texels face no surface: their light leaves the scene and they are not shot";
-      plan.decisions.push_back({"receivers", false, reason});
+      plan.decisions.push_back({"receivers", false, with_inside(reason)});
     }
   }
 

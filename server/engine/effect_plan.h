@@ -44,9 +44,17 @@ struct EffectPlan {
   // Emitting elements in front of which no element lies: their light leaves the scene, so they
   // are not shot; their power counts as escaped from the start.
   std::vector<std::uint32_t> unreaching_emitters;
+  // Per scene triangle, 1 where it is two-sided and its back lies inside a closed solid (the
+  // backs-inside-solids rule, docs/effects.md): those backs are left out of the receivers, so
+  // seen from behind the triangle absorbs, as a single-sided one does. Empty: none.
+  std::vector<std::uint8_t> enclosed_backs;
   std::vector<EffectDecision> decisions;
 
   bool receiver(std::size_t element) const { return receives.empty() || receives[element] != 0; }
+  // Whether triangle t receives light on its back: two-sided, its back not inside a solid.
+  bool back_receives(const Triangle& triangle, std::size_t t) const {
+    return triangle.double_sided && (enclosed_backs.empty() || enclosed_backs[t] == 0);
+  }
 
   nlohmann::json to_json() const;
 };

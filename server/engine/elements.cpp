@@ -63,11 +63,12 @@ void clip_to_texel(std::vector<Vec2>& poly, int x, int y, std::vector<Vec2>& scr
   if (poly.size() >= 3) clip(poly, 1, y + 1, false, scratch);
 }
 
-Elements build_elements(const Scene& scene, const Atlas& atlas) {
+Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_faces) {
   const int res = atlas.resolution;
   std::vector<Piece> pieces;
   Elements out;
   out.atlas_resolution = res;
+  out.front_charts = static_cast<std::uint32_t>(atlas.chart_count);
   std::vector<Vec2> poly, scratch;
 
   for (std::size_t ti = 0; ti < scene.triangles.size(); ++ti) {
@@ -153,29 +154,66 @@ Elements build_elements(const Scene& scene, const Atlas& atlas) {
     position = position / area;
     normal = length(normal) > 0 ? normalize(normal) : scene.triangles[dominant].normal();
     reflectance = reflectance / area;
-    const bool two_sided = scene.materials[scene.triangles[dominant].material].double_sided;
-    // Exitance: pi x radiance per emitting face; a two-sided element emits from both faces.
-    emission = emission / area * (kPi * (two_sided ? 2.0 : 1.0));
-
-    out.texel.push_back(texel);
-    out.position_x.push_back(position.x);
-    out.position_y.push_back(position.y);
-    out.position_z.push_back(position.z);
-    out.normal_x.push_back(static_cast<float>(normal.x));
-    out.normal_y.push_back(static_cast<float>(normal.y));
-    out.normal_z.push_back(static_cast<float>(normal.z));
-    out.area.push_back(static_cast<float>(area));
-    out.reflectance_r.push_back(static_cast<float>(reflectance.x));
-    out.reflectance_g.push_back(static_cast<float>(reflectance.y));
-    out.reflectance_b.push_back(static_cast<float>(reflectance.z));
-    out.emission_r.push_back(static_cast<float>(emission.x));
-    out.emission_g.push_back(static_cast<float>(emission.y));
-    out.emission_b.push_back(static_cast<float>(emission.z));
-    out.triangle.push_back(dominant);
-    out.chart.push_back(static_cast<std::uint32_t>(atlas.chart[dominant]));
-    out.two_sided.push_back(two_sided ? 1u : 0u);
+    const bool two_sided = scene.triangles[dominant].double_sided;
+    const bool separate = two_sided && two_sided_faces == Faces::separate;
+    // Exitance: pi x radiance per emitting face; one element for two faces emits from both.
+    emission = emission / area * (kPi * (two_sided && !separate ? 2.0 : 1.0));
+    const auto push = [&](Vec3 n, std::uint32_t chart, bool back) {
+      out.texel.push_back(texel);
+      out.position_x.push_back(position.x);
+      out.position_y.push_back(position.y);
+      out.position_z.push_back(position.z);
+      out.normal_x.push_back(static_cast<float>(n.x));
+      out.normal_y.push_back(static_cast<float>(n.y));
+      out.normal_z.push_back(static_cast<float>(n.z));
+      out.area.push_back(static_cast<float>(area));
+      out.reflectance_r.push_back(static_cast<float>(reflectance.x));
+      out.reflectance_g.push_back(static_cast<float>(reflectance.y));
+      out.reflectance_b.push_back(static_cast<float>(reflectance.z));
+      out.emission_r.push_back(static_cast<float>(emission.x));
+      out.emission_g.push_back(static_cast<float>(emission.y));
+      out.emission_b.push_back(static_cast<float>(emission.z));
+      out.triangle.push_back(dominant);
+      out.chart.push_back(chart);
+      out.two_sided.push_back(two_sided && !separate ? 1u : 0u);
+      out.back.push_back(back ? 1u : 0u);
+    };
+    const auto chart = static_cast<std::uint32_t>(atlas.chart[dominant]);
+    push(normal, chart, false);
+    if (separate) push(normal * -1.0, out.front_charts + chart, true);
   }
   return out;
+}
+
+std::size_t Elements::back_count() const { return static_cast<std::size_t>(std::count(back.begin(), back.end(), 1u)); }
+
+std::vector<std::uint8_t> stored_faces(const Elements& elements, const std::vector<double>& irradiance, const std::string& mode) {
+  const std::size_t n = elements.size();
+  std::vector<std::uint8_t> stored(n, 1);
+  // Per front chart: the power its front and its back faces received, and their area (one face's).
+  const std::uint32_t charts = elements.front_charts;
+  std::vector<double> front_power(charts, 0), back_power(charts, 0), area(charts, 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!elements.back[i] && (i + 1 == n || !elements.back[i + 1])) continue;  // one face only
+    const double power = (irradiance[3 * i] + irradiance[3 * i + 1] + irradiance[3 * i + 2]) * elements.area[i];
+    const std::uint32_t chart = elements.back[i] ? elements.chart[i] - charts : elements.chart[i];
+    (elements.back[i] ? back_power : front_power)[chart] += power;
+    if (elements.back[i]) area[chart] += elements.area[i];
+  }
+  // A face lit at under 5% of the brightest face's mean counts as unlit: a back inside a thin
+  // solid gathers a little light at the solid's edges where the visibility map cannot resolve
+  // the few millimetres (tests/unit/two_sided_test.cpp), and must not win over a dark front.
+  double brightest = 0;
+  for (std::uint32_t c = 0; c < charts; ++c)
+    if (area[c] > 0) brightest = std::max({brightest, front_power[c] / area[c], back_power[c] / area[c]});
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!elements.back[i]) continue;  // a back face follows its front
+    const std::uint32_t c = elements.chart[i] - charts;
+    const bool back = mode == "back" || (mode == "auto" && back_power[c] > front_power[c] && back_power[c] >= 0.05 * brightest * area[c]);
+    stored[i] = back ? 1 : 0;
+    stored[i - 1] = back ? 0 : 1;
+  }
+  return stored;
 }
 
 }  // namespace radbake

@@ -11,6 +11,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "atlas.h"
@@ -32,19 +33,33 @@ struct Elements {
   std::vector<float> emission_r, emission_g, emission_b;           // exitance E, W/m^2
   std::vector<std::uint32_t> triangle;              // scene triangle with the largest piece
   std::vector<std::uint32_t> chart;
-  std::vector<std::uint32_t> two_sided;             // 1: doubleSided material (see docs/elements.md)
+  // Two-sided texels (docs/elements.md "Sidedness"). Faces::separate, the default: a doubleSided
+  // triangle's texel is two single-sided elements, its front and then its back (normal reversed,
+  // chart front_charts + the front's chart), each with its own radiosity, so light that lands on
+  // one face never leaves by the other. Faces::shared: one element for both faces, two_sided 1.
+  std::vector<std::uint32_t> two_sided;             // 1: one element for both faces (Faces::shared)
+  std::vector<std::uint32_t> back;                  // 1: the back face of a separate two-sided texel
+  std::uint32_t front_charts = 0;                   // the atlas's charts; back faces' charts come after
   std::size_t uv_degenerate_triangles = 0;          // zero UV area: whole area in one texel
   std::size_t clipped_triangles = 0;                // partly outside [0,1]^2: outside part lost
   double clipped_area = 0;                          // m^2 lost to clipping
 
   std::size_t size() const { return texel.size(); }
+  std::size_t back_count() const;  // back faces: size() - back_count() texels are covered
   Vec3 position(std::size_t i) const { return {position_x[i], position_y[i], position_z[i]}; }
   Vec3 normal(std::size_t i) const { return {normal_x[i], normal_y[i], normal_z[i]}; }
   Vec3 reflectance(std::size_t i) const { return {reflectance_r[i], reflectance_g[i], reflectance_b[i]}; }
   Vec3 emission(std::size_t i) const { return {emission_r[i], emission_g[i], emission_b[i]}; }
 };
 
-Elements build_elements(const Scene& scene, const Atlas& atlas);
+enum class Faces { separate, shared };
+Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_faces = Faces::separate);
+
+// Which element each texel's lightmap value comes from: 1 for the element stored, 0 for the other
+// face of a separate two-sided texel. `mode` (lightmap.two_sided): "front", "back", or "auto":
+// per chart the face that received more power (`irradiance`, 3 per element), unless that face's
+// mean irradiance is under 5% of the brightest face's (then it counts as unlit); the front on a tie.
+std::vector<std::uint8_t> stored_faces(const Elements& elements, const std::vector<double>& irradiance, const std::string& mode);
 
 // The part of convex polygon `poly` (atlas texel units: texel (x, y) is [x, x+1] x [y, y+1])
 // inside texel (x, y), in place: fewer than three points when they do not overlap. `scratch`

@@ -216,7 +216,7 @@ struct GpuSolver::Impl {
       planes.insert(planes.end(), {plane.x, plane.y, plane.z, plane.w});
       const double longest = std::max({length(p[1] - p[0]), length(p[2] - p[1]), length(p[0] - p[2])});
       width[t] = static_cast<float>(length(c) / longest);  // 2 area / longest edge
-      two_sided[t] = scene.materials[scene.triangles[t].material].double_sided ? 1u : 0u;
+      two_sided[t] = plan.back_receives(scene.triangles[t], t) ? 1u : 0u;
     }
     buffers.triangle_width = upload_values(context, std::span<const float>(width), memory);
     buffers.triangle_two_sided = upload_values(context, std::span<const std::uint32_t>(two_sided), memory);

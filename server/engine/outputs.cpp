@@ -326,7 +326,12 @@ PreviewImage encode_preview(int atlas_resolution, const std::vector<std::uint32_
   // the empty atlas around its chart.
   std::vector<float> rgba(pixels * 4, 0.0f);
   std::vector<int> covered(pixels, 0);
+  const auto brightness = [&](std::size_t i) { return radiosity[3 * i] + radiosity[3 * i + 1] + radiosity[3 * i + 2]; };
   for (std::size_t i = 0; i < texel.size(); ++i) {
+    // The two faces of a two-sided texel are neighbours (front, then back): the preview shows the
+    // brighter one (the lightmap files choose per chart, stored_faces in elements.h).
+    if (i + 1 < texel.size() && texel[i + 1] == texel[i] && brightness(i + 1) > brightness(i)) continue;
+    if (i > 0 && texel[i - 1] == texel[i] && brightness(i - 1) >= brightness(i)) continue;
     const int t = static_cast<int>(texel[i]);
     const std::size_t p = static_cast<std::size_t>((t / res) / factor) * image.width + (t % res) / factor;
     for (int c = 0; c < 3; ++c) rgba[p * 4 + c] += static_cast<float>(radiosity[3 * i + c]);
@@ -351,8 +356,10 @@ void write_outputs(const BakeResult& result, const fs::path& dir) {
   fs::create_directories(dir, ec);
   if (ec) throw std::runtime_error(dir.string() + ": cannot create: " + ec.message());
   const int res = result.elements.atlas_resolution;
-  std::vector<float> irradiance = atlas_image(result.elements, result.solution.irradiance);
-  std::vector<float> radiosity = atlas_image(result.elements, result.solution.radiosity);
+  const std::vector<std::uint8_t> stored =
+      stored_faces(result.elements, result.solution.irradiance, result.settings.lightmap_two_sided);
+  std::vector<float> irradiance = atlas_image(result.elements, result.solution.irradiance, stored);
+  std::vector<float> radiosity = atlas_image(result.elements, result.solution.radiosity, stored);
   // The preview shows the atlas as solved; the files an engine samples are dilated.
   const std::vector<uint8_t> preview = tonemap(radiosity);
   dilate_charts(irradiance, res, kDilationRings);

@@ -6,7 +6,7 @@
 #include <cmath>
 #include <stdexcept>
 
-#include <embree3/rtcore.h>
+#include "ray_scene.h"
 
 
 namespace radbake {
@@ -16,11 +16,7 @@ struct ReferenceSolver::Impl {
   const Elements& elements;
   Settings settings;
   EffectPlan plan;
-  // Embree holds float positions relative to the centre of the scene's bounds, so a scene far
-  // from the world origin keeps the precision it would have at the origin.
-  Vec3 origin;
-  RTCDevice device = nullptr;
-  RTCScene rtc_scene = nullptr;
+  RayScene rays;
   double ray_offset = 0;
   Solution solution;
   TailEstimator tail;
@@ -34,29 +30,7 @@ struct ReferenceSolver::Impl {
   std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
 
   Impl(const Scene& s, const Elements& e, const Settings& st, EffectPlan effect_plan)
-      : scene(s), elements(e), settings(st), plan(std::move(effect_plan)), origin((s.bounds_min + s.bounds_max) * 0.5) {
-    device = rtcNewDevice("threads=0");
-    if (!device) throw std::runtime_error("Embree: rtcNewDevice failed");
-    rtc_scene = rtcNewScene(device);
-    RTCGeometry geometry = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_TRIANGLE);
-    auto* vertices = static_cast<float*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
-                                                                 3 * sizeof(float), scene.triangles.size() * 3));
-    auto* indices = static_cast<unsigned*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
-                                                                   3 * sizeof(unsigned), scene.triangles.size()));
-    for (std::size_t t = 0; t < scene.triangles.size(); ++t)
-      for (int k = 0; k < 3; ++k) {
-        const Vec3 p = scene.triangles[t].position[k] - origin;
-        vertices[(t * 3 + k) * 3 + 0] = static_cast<float>(p.x);
-        vertices[(t * 3 + k) * 3 + 1] = static_cast<float>(p.y);
-        vertices[(t * 3 + k) * 3 + 2] = static_cast<float>(p.z);
-        indices[t * 3 + k] = static_cast<unsigned>(t * 3 + k);
-      }
-    rtcCommitGeometry(geometry);
-    rtcAttachGeometry(rtc_scene, geometry);
-    rtcReleaseGeometry(geometry);
-    rtcCommitScene(rtc_scene);
-    if (rtcGetDeviceError(device) != RTC_ERROR_NONE) throw std::runtime_error("Embree: scene build failed");
-
+      : scene(s), elements(e), settings(st), plan(std::move(effect_plan)), rays(s) {
     ray_offset = surface_offset(scene);
 
     const std::size_t n = elements.size();
@@ -64,7 +38,7 @@ struct ReferenceSolver::Impl {
     solution.radiosity.assign(3 * n, 0);
     solution.unshot.assign(3 * n, 0);
     solution.backend = "reference";
-    solution.device = "cpu (Embree " + std::to_string(RTC_VERSION_MAJOR) + "." + std::to_string(RTC_VERSION_MINOR) + ")";
+    solution.device = rays.device_name();
     delivered_scratch.assign(n, 0);
     factor_scratch.assign(n, 0);
     face_scratch.assign(n, 0);
@@ -90,11 +64,6 @@ struct ReferenceSolver::Impl {
     }
   }
 
-  ~Impl() {
-    if (rtc_scene) rtcReleaseScene(rtc_scene);
-    if (device) rtcReleaseDevice(device);
-  }
-
   double unshot_power(std::size_t i) const {
     return (solution.unshot[3 * i] + solution.unshot[3 * i + 1] + solution.unshot[3 * i + 2]) * elements.area[i];
   }
@@ -107,19 +76,7 @@ struct ReferenceSolver::Impl {
     return 0;
   }
 
-  bool visible(Vec3 from, Vec3 to) const {
-    RTCIntersectContext context;
-    rtcInitIntersectContext(&context);
-    RTCRay ray{};
-    const Vec3 o = from - origin, d = to - from;
-    ray.org_x = static_cast<float>(o.x), ray.org_y = static_cast<float>(o.y), ray.org_z = static_cast<float>(o.z);
-    ray.dir_x = static_cast<float>(d.x), ray.dir_y = static_cast<float>(d.y), ray.dir_z = static_cast<float>(d.z);
-    ray.tnear = 0;
-    ray.tfar = 1.0f - 1e-5f;
-    ray.mask = 0xFFFFFFFFu;
-    rtcOccluded1(rtc_scene, &context, &ray);
-    return ray.tfar >= 0;  // Embree sets tfar to -inf on a hit
-  }
+  bool visible(Vec3 from, Vec3 to) const { return !rays.occluded(from, to); }
 
   // Adds `dh` (W/m^2 per channel) of irradiance to receiver j and returns the received power.
   double receive(std::size_t j, Vec3 dh) {
@@ -136,20 +93,10 @@ struct ReferenceSolver::Impl {
   // Does the ray from `from` along unit `d` first hit a face that receives light from there: a
   // double-sided one or the front of a single-sided one (the back of a single-sided face absorbs)?
   bool receives_along(Vec3 from, Vec3 d, double far) const {
-    RTCIntersectContext context;
-    rtcInitIntersectContext(&context);
-    RTCRayHit hit{};
-    const Vec3 o = from - origin;
-    hit.ray.org_x = static_cast<float>(o.x), hit.ray.org_y = static_cast<float>(o.y), hit.ray.org_z = static_cast<float>(o.z);
-    hit.ray.dir_x = static_cast<float>(d.x), hit.ray.dir_y = static_cast<float>(d.y), hit.ray.dir_z = static_cast<float>(d.z);
-    hit.ray.tnear = 0;
-    hit.ray.tfar = static_cast<float>(far);
-    hit.ray.mask = 0xFFFFFFFFu;
-    hit.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-    rtcIntersect1(rtc_scene, &context, &hit);
-    if (hit.hit.geomID == RTC_INVALID_GEOMETRY_ID) return false;
-    const Triangle& triangle = scene.triangles[hit.hit.primID];
-    return scene.materials[triangle.material].double_sided || dot(triangle.normal(), d) < 0;
+    const RayScene::Hit hit = rays.first_hit(from, d, 0, far);
+    if (hit.triangle < 0) return false;
+    const Triangle& triangle = scene.triangles[hit.triangle];
+    return plan.back_receives(triangle, static_cast<std::size_t>(hit.triangle)) || dot(triangle.normal(), d) < 0;
   }
 
   // Whether receiving faces close the hemisphere around `axis` seen from `eye`: on a kCoverageGrid^2

@@ -66,6 +66,9 @@ struct Triangle {
   int node = -1, mesh = -1, primitive = -1;
   std::array<std::uint32_t, 3> vertex{};  // vertex indices within the primitive
   bool flipped = false;  // winding reversed because the node's transform mirrors
+  // Receives and emits on both faces: its material's doubleSided, until lightmap.two_sided
+  // decides otherwise for faces whose back lies inside a solid (sidedness.h).
+  bool double_sided = false;
 
   Vec3 normal() const { return normalize(cross(position[1] - position[0], position[2] - position[0])); }
   double area() const { return 0.5 * length(cross(position[1] - position[0], position[2] - position[0])); }

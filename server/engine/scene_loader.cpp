@@ -636,6 +636,7 @@ class Loader {
         t.has_uv0 = !uvs[0].empty();
         t.has_uv1 = !uvs[1].empty();
         t.material = material;
+        t.double_sided = scene_.materials[material].double_sided;
         t.node = node_index, t.mesh = mesh_index, t.primitive = static_cast<int>(p);
         const double area = t.area();
         if (!(area > 0) || !std::isfinite(area) || !is_finite(t.normal())) {

@@ -49,6 +49,8 @@ struct Settings {
   int lightmap_padding = 2;              // texels between generated charts
   double lightmap_chart_angle_deg = 5;   // neighbours within this angle share a chart
   std::string lightmap_uv = "auto";      // auto, texcoord1 or generate: where the atlas comes from (atlas.h)
+  // auto, front, back or shared: a doubleSided texel's two faces (elements.h "Two-sided texels")
+  std::string lightmap_two_sided = "auto";
   // solver.*
   Backend solver_backend = Backend::vulkan;
   double solver_stop_residual = 1e-3;    // stop when unshot / injected power falls below

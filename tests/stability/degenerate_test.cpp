@@ -69,7 +69,8 @@ TEST_P(Degenerate, DuplicateVerticesGiveTheSameAnswerAsSharedOnes) {
 
 TEST_P(Degenerate, ClockwiseWindingFacesAwayUnlessDoubleSided) {
   // A floor wound clockwise seen from above faces down: single-sided, it receives nothing from
-  // a lamp above it; doubleSided, it receives on its back face what the upward floor receives.
+  // a lamp above it; doubleSided, it receives on its back face (an element of its own, facing up)
+  // what the upward floor receives.
   const auto scene_with = [](bool clockwise, bool double_sided) {
     SceneBuilder b;
     const int floor = b.add_material({.name = "floor", .base_color = {0, 0, 0}, .double_sided = double_sided});
@@ -85,7 +86,8 @@ TEST_P(Degenerate, ClockwiseWindingFacesAwayUnlessDoubleSided) {
   const double received_up = floor_power(up, 1);
   ASSERT_GT(received_up, 0);
   EXPECT_EQ(floor_power(down, -1), 0);
-  const double ratio = floor_power(down_two_sided, -1) / received_up;
+  EXPECT_EQ(floor_power(down_two_sided, -1), 0) << "the front faces down, away from the lamp";
+  const double ratio = floor_power(down_two_sided, 1) / received_up;
   record("two_sided_over_single_sided", ratio);
   EXPECT_NEAR(ratio, 1, 1e-4);
 }

@@ -94,6 +94,17 @@ void SceneBuilder::add_box_interior(Vec3 lo, Vec3 hi, int material, int n) {
   add_quad(lo + ex, ez, ey, material, n);        // x = hi, normal -x
 }
 
+void SceneBuilder::add_box(Vec3 lo, Vec3 hi, int material, int n) {
+  const Vec3 d = hi - lo;
+  const Vec3 ex{d.x, 0, 0}, ey{0, d.y, 0}, ez{0, 0, d.z};
+  add_quad(lo, ex, ez, material, n);             // bottom, normal -y
+  add_quad(lo + ey, ez, ex, material, n);        // top, normal +y
+  add_quad(lo, ey, ex, material, n);             // z = lo, normal -z
+  add_quad(lo + ez, ex, ey, material, n);        // z = hi, normal +z
+  add_quad(lo, ez, ey, material, n);             // x = lo, normal -x
+  add_quad(lo + ex, ey, ez, material, n);        // x = hi, normal +x
+}
+
 void SceneBuilder::add_light(const LightSpec& spec) { lights_.push_back(spec); }
 
 std::string SceneBuilder::write(bool binary) const {

@@ -43,6 +43,8 @@ class SceneBuilder {
   void add_quad(Vec3 corner, Vec3 u, Vec3 v, int material, int subdivisions = 1);
   // The six inner faces of an axis-aligned box, facing inward.
   void add_box_interior(Vec3 lo, Vec3 hi, int material, int subdivisions = 1);
+  // The six outer faces of an axis-aligned box, facing outward: a closed solid.
+  void add_box(Vec3 lo, Vec3 hi, int material, int subdivisions = 1);
   void add_light(const LightSpec& spec);
 
   std::vector<std::uint8_t> glb() const;

@@ -204,17 +204,43 @@ TEST(Elements, EmissionIsPiTimesRadiancePerFace) {
   b.add_quad({0, 0, 0}, {1, 0, 0}, {0, 1, 0}, one_sided);
   b.add_quad({0, 0, 2}, {1, 0, 0}, {0, 1, 0}, two_sided);
   const Scene scene = b.load();
-  const Elements elements = build_elements(scene, build_atlas(scene, parse_settings({"lightmap.resolution=32"})));
+  const Atlas atlas = build_atlas(scene, parse_settings({"lightmap.resolution=32"}));
+  // Separate faces (the default): a two-sided texel is its front, then its back, pi L each.
+  const Elements elements = build_elements(scene, atlas);
+  std::size_t fronts = 0, backs = 0;
   for (std::size_t i = 0; i < elements.size(); ++i) {
+    EXPECT_EQ(elements.two_sided[i], 0u);
     if (elements.position_z[i] < 1) {
       EXPECT_NEAR(elements.emission_r[i], 4 * kPi, 1e-4);
       EXPECT_NEAR(elements.emission_b[i], kPi, 1e-4);
-      EXPECT_EQ(elements.two_sided[i], 0u);
+      EXPECT_EQ(elements.back[i], 0u);
     } else {
-      EXPECT_NEAR(elements.emission_g[i], 2 * kPi, 1e-4);
-      EXPECT_EQ(elements.two_sided[i], 1u);
+      EXPECT_NEAR(elements.emission_g[i], kPi, 1e-4);
+      if (!elements.back[i]) {
+        ++fronts;
+        EXPECT_NEAR(elements.normal_z[i], 1, 1e-6);
+        continue;
+      }
+      ++backs;
+      ASSERT_GT(i, 0u);
+      EXPECT_EQ(elements.texel[i], elements.texel[i - 1]);
+      EXPECT_NEAR(elements.normal_z[i], -1, 1e-6);
+      EXPECT_EQ(elements.area[i], elements.area[i - 1]);
+      EXPECT_EQ(elements.chart[i], elements.front_charts + elements.chart[i - 1]);
     }
   }
+  EXPECT_GT(fronts, 0u);
+  EXPECT_EQ(backs, fronts);
+  // Shared faces (lightmap.two_sided=shared): one element emitting from both, 2 pi L.
+  const Elements shared = build_elements(scene, atlas, Faces::shared);
+  for (std::size_t i = 0; i < shared.size(); ++i) {
+    EXPECT_EQ(shared.back[i], 0u);
+    if (shared.position_z[i] > 1) {
+      EXPECT_NEAR(shared.emission_g[i], 2 * kPi, 1e-4);
+      EXPECT_EQ(shared.two_sided[i], 1u);
+    }
+  }
+  EXPECT_EQ(shared.size(), elements.size() - backs);
 }
 
 }  // namespace

@@ -20,7 +20,8 @@ struct ShotScale {
 
 class ShotScalePass {
  public:
-  // `triangle_two_sided`: a uint per scene triangle, 1 where its material is double-sided.
+  // `triangle_two_sided`: a uint per scene triangle, 1 where its back receives light (two-sided,
+  // and not inside a solid: EffectPlan::back_receives).
   ShotScalePass(const Context& context, const Buffer& shooters, const ReceiverPass& receivers, const VisibilityPass& visibility,
                 const Buffer& triangle_two_sided, std::uint32_t max_shooters, bool normalize);
 
