@@ -23,6 +23,7 @@ add_executable(radbake_unit_tests
   unit/image_io_test.cpp
   unit/gltf_pack_test.cpp
   unit/two_sided_test.cpp
+  unit/environment_test.cpp
 )
 target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_daemon_support radbake_engine radbake_gpu radbake_shader_headers radbake_service GTest::gtest_main
   PNG::PNG)

@@ -55,6 +55,25 @@ LightBalance light_balance(const Scene& scene) {
   return b;
 }
 
+// environment=L: a uniform sky all round the scene, as environment.directions directional lights
+// at the points of a Fibonacci sphere, each carrying its 4 pi / N of the sphere's solid angle:
+// a surface facing one gets L 4 pi / N from it. Summed over the directions in front of a face
+// the cosines give pi L (to 0.1% at 256, docs/units.md "Environment"), what an unoccluded face
+// under a uniform sky receives. They are ordinary lights to the solvers, shot in batches.
+void add_environment(Scene& scene, const Settings& settings) {
+  if (!(channel_sum(settings.environment) > 0)) return;
+  const int n = settings.environment_directions;
+  const double golden = kPi * (3 - std::sqrt(5.0));
+  for (int k = 0; k < n; ++k) {
+    const double z = 1 - (2 * k + 1.0) / n, r = std::sqrt(std::max(0.0, 1 - z * z));
+    const Vec3 towards_sky{r * std::cos(golden * k), z, r * std::sin(golden * k)};
+    scene.lights.push_back({.type = Light::Type::directional,
+                            .name = "environment " + std::to_string(k),
+                            .intensity = settings.environment * (4 * kPi / n),
+                            .direction = towards_sky * -1.0});
+  }
+}
+
 // Lights and emitters a hundredfold apart are rarely what the user meant: Blender writes its
 // lamps' watts as candela and lux (x 683) but emission strength as it is.
 std::optional<std::string> light_balance_warning(const Scene& scene, const Settings& settings) {
@@ -91,6 +110,7 @@ BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* co
   if (settings.lights_units == "photometric")
     for (Light& light : result.scene.lights) light.intensity = light.intensity * (1.0 / kLumensPerWatt);
   if (auto warning = light_balance_warning(result.scene, settings)) result.scene.report.warnings.push_back(*warning);
+  add_environment(result.scene, settings);  // after the balance test, which is about the glTF's own lights
   auto t0 = std::chrono::steady_clock::now();
   result.atlas = build_atlas(result.scene, settings);
   for (const std::string& warning : result.atlas.warnings) result.scene.report.warnings.push_back(warning);
@@ -107,7 +127,8 @@ BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* co
   if (!result.plan.light && settings.effects_light == EffectSwitch::automatic)
     result.scene.report.warnings.push_back(
         "the scene has no light: no material emits (emissiveFactor) and no KHR_lights_punctual light shines, so every "
-        "lightmap is black; export the lights (Blender: Include > Punctual Lights) or give a material emission");
+        "lightmap is black; export the lights (Blender: Include > Punctual Lights), give a material emission, or set "
+        "environment=L for a uniform sky");
   // Nothing emits: the answer is zero, known without a solver (or a GPU).
   if (result.plan.light) solver_ = make_solver(result.scene, result.elements, settings, context, result.plan);
   if (solver_ && !checkpoint.empty()) {

@@ -502,7 +502,16 @@ struct GpuSolver::Impl {
   void shoot_lights() {
     if (lights_shot) return;
     lights_shot = true;
+    // Directional lights (an environment is hundreds, bake.cpp) share batches: each is one map,
+    // and all they need back is the sum delivered.
+    std::vector<Shooter> directional;
     for (const Light& light : scene.lights) {
+      if (light.type == Light::Type::directional) {
+        const std::vector<Shooter> slots = light_shooters(light);
+        directional.insert(directional.end(), slots.begin(), slots.end());
+        ++solution.last.shots;
+        continue;
+      }
       std::vector<Shooter> slots = light_shooters(light);
       // A point light's two hemispheres need two layers; with gpu.batch=1 they go one at a time.
       double delivered = 0;
@@ -512,11 +521,16 @@ struct GpuSolver::Impl {
         delivered += run_batch(count);
       }
       solution.energy.injected += delivered;
-      if (light.type == Light::Type::directional)
-        solution.energy.emitted += delivered;
-      else
-        solution.energy.escaped += channel_sum(light.intensity) * light_solid_angle_weight(light) - delivered;
+      solution.energy.escaped += channel_sum(light.intensity) * light_solid_angle_weight(light) - delivered;
       ++solution.last.shots;
+      record_progress();
+    }
+    for (std::size_t first = 0; first < directional.size(); first += batch) {
+      const std::uint32_t count = static_cast<std::uint32_t>(std::min<std::size_t>(batch, directional.size() - first));
+      place_batch(std::span(directional).subspan(first, count));
+      const double delivered = run_batch(count);
+      solution.energy.injected += delivered;
+      solution.energy.emitted += delivered;
       record_progress();
     }
     if (!selection_fresh) run_batch(0);

@@ -160,6 +160,23 @@ const std::vector<Field>& fields() {
       switch_field("solver.extrapolate", &Settings::solver_extrapolate),
       switch_field("solver.normalize_shots", &Settings::solver_normalize_shots),
       choice_field("lights.units", &Settings::lights_units, {"radiometric", "photometric"}),
+      Field{"environment",
+            // One radiance for grey, or three comma-separated for red, green and blue.
+            [](Settings& s, const std::string& k, std::string_view text) {
+              std::vector<double> values;
+              for (std::size_t start = 0;;) {
+                const std::size_t comma = text.find(',', start);
+                values.push_back(parse_number<double>(k, text.substr(start, comma == std::string_view::npos ? comma : comma - start)));
+                if (comma == std::string_view::npos) break;
+                start = comma + 1;
+              }
+              if (values.size() != 1 && values.size() != 3)
+                throw SettingsError(k, "'" + std::string(text) + "' is not one radiance or three (r,g,b)");
+              for (double v : values) check_range(k, v, 0.0, 1e9);
+              s.environment = values.size() == 1 ? Vec3{values[0], values[0], values[0]} : Vec3{values[0], values[1], values[2]};
+            },
+            [](const Settings& s) { return nlohmann::json::array({s.environment.x, s.environment.y, s.environment.z}); }},
+      number_field("environment.directions", &Settings::environment_directions, 16, 4096),
       effect_field("effects.light", &Settings::effects_light),
       effect_field("effects.visibility", &Settings::effects_visibility),
       effect_field("effects.interreflection", &Settings::effects_interreflection),

@@ -9,6 +9,8 @@
 
 #include <nlohmann/json_fwd.hpp>
 
+#include "math.h"
+
 namespace radbake {
 
 // A bad key or value; the message names the key.
@@ -67,6 +69,11 @@ struct Settings {
   // lights.units: radiometric (glTF's values as W/sr and W/m^2) or photometric (candela and lux,
   // divided by 683 lm/W; docs/units.md)
   std::string lights_units = "radiometric";
+  // environment: a uniform sky of this radiance (W/(m^2 sr) per channel) all round the scene,
+  // shot as environment_directions directional lights spread over the sphere (docs/units.md
+  // "Environment"); zero: none.
+  Vec3 environment{0, 0, 0};
+  int environment_directions = 256;
   // effects.* (server/engine/effect_plan.h)
   EffectSwitch effects_light = EffectSwitch::automatic;            // off: a zero lightmap
   EffectSwitch effects_visibility = EffectSwitch::automatic;       // off: no shadows
