@@ -103,7 +103,11 @@ BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& o
   return std::move(session.result_);
 }
 
-BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* context, std::string_view checkpoint) {
+BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* context, std::string_view checkpoint,
+                         const std::function<bool()>& keep_going) {
+  const auto check = [&](const char* before) {
+    if (keep_going && !keep_going()) throw SetupCancelled(std::string("cancelled during set-up, before ") + before);
+  };
   BakeResult& result = result_;
   result.scene = std::move(scene);
   result.settings = settings;
@@ -111,14 +115,17 @@ BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* co
     for (Light& light : result.scene.lights) light.intensity = light.intensity * (1.0 / kLumensPerWatt);
   if (auto warning = light_balance_warning(result.scene, settings)) result.scene.report.warnings.push_back(*warning);
   add_environment(result.scene, settings);  // after the balance test, which is about the glTF's own lights
+  check("the atlas");
   auto t0 = std::chrono::steady_clock::now();
   result.atlas = build_atlas(result.scene, settings);
   for (const std::string& warning : result.atlas.warnings) result.scene.report.warnings.push_back(warning);
   result.timings.atlas_ms = ms_since(t0);
+  check("the elements");
   t0 = std::chrono::steady_clock::now();
   result.elements = build_elements(result.scene, result.atlas,
                                    settings.lightmap_two_sided == "shared" ? Faces::shared : Faces::separate);
   result.timings.elements_ms = ms_since(t0);
+  check("the effect plan");
   t0 = std::chrono::steady_clock::now();
   result.plan = plan_effects(result.scene, result.elements, settings);
   result.timings.plan_ms = ms_since(t0);
@@ -130,6 +137,7 @@ BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* co
         "lightmap is black; export the lights (Blender: Include > Punctual Lights), give a material emission, or set "
         "environment=L for a uniform sky");
   // Nothing emits: the answer is zero, known without a solver (or a GPU).
+  check("the solver");
   if (result.plan.light) solver_ = make_solver(result.scene, result.elements, settings, context, result.plan);
   if (solver_ && !checkpoint.empty()) {
     try {

@@ -22,6 +22,7 @@
 #include <mutex>
 #include <optional>
 #include <span>
+#include <stdexcept>
 #include <string_view>
 #include <string>
 #include <vector>
@@ -42,6 +43,13 @@ struct BakerOptions {
   // atomically when a bake's set-up compiled pipelines the file did not hold; a file that cannot
   // be read or written only costs compile time (startup_log() and stderr say why).
   std::string pipeline_cache_file = {};
+};
+
+// Thrown by Baker::begin when its `keep_going` says stop between two steps of the set-up (a
+// job cancelled while its atlas, elements or effect plan were being made): nothing to keep.
+class SetupCancelled : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
 };
 
 // Why a job cannot run on this baker, decided from its settings before any work.
@@ -111,7 +119,8 @@ class BakeSession {
   // (null: the process-wide context for settings.gpu_device).
   // `checkpoint`: bytes from checkpoint() of an earlier session of the same bake, or empty. One
   // that does not fit (another bake's, damaged) is not used: the bake starts afresh, with a warning.
-  BakeSession(Scene scene, const Settings& settings, gpu::Context* context, std::string_view checkpoint = {});
+  BakeSession(Scene scene, const Settings& settings, gpu::Context* context, std::string_view checkpoint = {},
+              const std::function<bool()>& keep_going = {});
   nlohmann::json identity() const;
 
   BakeResult result_;
@@ -152,7 +161,10 @@ class Baker {
   // SceneError, SettingsError, or std::runtime_error (no device for a vulkan bake, a device
   // error).
   // `checkpoint`: BakeSession::checkpoint() of an earlier try of the same bake, to resume from.
-  std::unique_ptr<BakeSession> begin(int slot, Scene scene, const Settings& settings, std::string_view checkpoint = {});
+  // `keep_going`, if given, is asked between the set-up's steps (atlas, elements, effect plan,
+  // solver); false there throws SetupCancelled, so a cancelled job does not finish its set-up.
+  std::unique_ptr<BakeSession> begin(int slot, Scene scene, const Settings& settings, std::string_view checkpoint = {},
+                                     const std::function<bool()>& keep_going = {});
   // The validation layer's messages on `slot` since the last call (empty without validation).
   std::vector<std::string> take_validation_messages(int slot);
 

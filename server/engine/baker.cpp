@@ -127,10 +127,11 @@ BakeCost Baker::estimate(const Scene& scene, const Settings& settings, std::size
   return cost;
 }
 
-std::unique_ptr<BakeSession> Baker::begin(int slot, Scene scene, const Settings& settings, std::string_view checkpoint) {
+std::unique_ptr<BakeSession> Baker::begin(int slot, Scene scene, const Settings& settings, std::string_view checkpoint,
+                                          const std::function<bool()>& keep_going) {
   Slot& s = *slots_.at(static_cast<std::size_t>(slot));
   if (settings.solver_backend == Backend::vulkan && !s.context) throw std::runtime_error("no GPU context for this bake: " + s.error);
-  auto session = std::unique_ptr<BakeSession>(new BakeSession(std::move(scene), settings, s.context.get(), checkpoint));
+  auto session = std::unique_ptr<BakeSession>(new BakeSession(std::move(scene), settings, s.context.get(), checkpoint, keep_going));
   if (s.context) keep_pipeline_cache(s);  // the session's passes are built: their pipelines are in the cache
   return session;
 }

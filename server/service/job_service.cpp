@@ -566,7 +566,9 @@ void JobService::run(Job& job, int slot) {
   JobStatus::State final_state = JobStatus::FAILED;
   try {
     const Settings settings = parse_settings(settings_key_values(spec));
-    const auto session = baker_->begin(slot, stored_scene(job), settings, store_->read_checkpoint(job.stored.id()));
+    // DELETE during set-up (a large atlas takes seconds to lay out) ends it between its steps.
+    const auto session = baker_->begin(slot, stored_scene(job), settings, store_->read_checkpoint(job.stored.id()),
+                                       [&] { return job.stop == keep_going; });
     session->set_checkpoint_sink([&](const std::string& bytes) { save_checkpoint(job, bytes); });
     publish_layout(job, *session);
     ProgressClock clock(started);
@@ -578,6 +580,9 @@ void JobService::run(Job& job, int slot) {
     save_results(job, *session);
     publish_final_frames(job, *session);
     final_state = record_outcome(job, *session, started);
+  } catch (const SetupCancelled&) {
+    update_status(job, [&](JobStatus& status) { status.set_stop_reason("cancelled"); });
+    final_state = JobStatus::CANCELLED;
   } catch (const std::exception& e) {
     record_failure(job, e);
   }

@@ -100,6 +100,27 @@ TEST_P(CheckpointTest, AForeignOrDamagedCheckpointIsRefusedWithAWarning) {
   EXPECT_EQ(truncated->last().iteration, 2) << "baked from the start";
 }
 
+// Issue 19: DELETE during set-up did nothing until the set-up was done and a shot taken. Baker::
+// begin asks keep_going between its steps and stops at the first false.
+TEST_P(CheckpointTest, ACancelledSetUpStopsAtTheNextStep) {
+  const char* steps[] = {"the atlas", "the elements", "the effect plan", "the solver"};
+  for (int stop_at = 1; stop_at <= 4; ++stop_at) {
+    int asked = 0;
+    try {
+      validated_baker().begin(0, load_scene_file(cornell_box_path()), settings(), {}, [&] { return ++asked < stop_at; });
+      ADD_FAILURE() << "set-up went on past a false keep_going at step " << stop_at;
+    } catch (const SetupCancelled& e) {
+      EXPECT_EQ(asked, stop_at);
+      EXPECT_NE(std::string(e.what()).find(std::string("before ") + steps[stop_at - 1]), std::string::npos) << e.what();
+    }
+  }
+  int asked = 0;
+  const auto session = validated_baker().begin(0, load_scene_file(cornell_box_path()), settings(), {}, [&] { return ++asked > 0; });
+  EXPECT_EQ(asked, 4);
+  session->run({});
+  EXPECT_EQ(session->stop_reason(), StopReason::converged);
+}
+
 INSTANTIATE_TEST_SUITE_P(Backends, CheckpointTest, ::testing::Values("vulkan", "reference"));
 
 }  // namespace
