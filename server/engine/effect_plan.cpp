@@ -292,21 +292,25 @@ std::size_t leave_out_enclosed_backs(const Scene& scene, const Elements& element
   }
   // Per triangle and face, tested once from three points well inside it (a texel's centroid may
   // sit a fraction of a millimetre from a solid's edge, where rays slip through the seam): the
-  // face is enclosed when all three are. -1: not tested yet.
+  // face is enclosed when all three are. The faces some element needs (backs, and the fronts of
+  // emitters) are marked 0, then tested in parallel: 1 enclosed, 2 not; -1 not needed.
   std::vector<std::array<signed char, 2>> face_enclosed(scene.triangles.size(), {-1, -1});
-  const auto enclosed_face = [&](std::uint32_t t, bool back) {
-    signed char& known = face_enclosed[t][back ? 1 : 0];
-    if (known < 0) {
+  for (std::size_t i = 0; i < n; ++i)
+    if (elements.back[i] || channel_sum(elements.emission(i)) > 0) face_enclosed[elements.triangle[i]][elements.back[i] ? 1 : 0] = 0;
+  const auto triangles = static_cast<std::ptrdiff_t>(scene.triangles.size());
+#pragma omp parallel for schedule(dynamic, 256)
+  for (std::ptrdiff_t t = 0; t < triangles; ++t)
+    for (int side = 0; side < 2; ++side) {
+      if (face_enclosed[t][side] != 0) continue;
       const Triangle& tri = scene.triangles[t];
-      const Vec3 n = tri.normal() * (back ? -1.0 : 1.0);
-      known = 1;
-      for (int k = 0; k < 3 && known; ++k) {
-        const Vec3 p = tri.position[k] * (4.0 / 6) + tri.position[(k + 1) % 3] * (1.0 / 6) + tri.position[(k + 2) % 3] * (1.0 / 6);
-        known = test.enclosed(p, n, false) ? 1 : 0;
-      }
+      const Vec3 normal = tri.normal() * (side == 1 ? -1.0 : 1.0);
+      bool inside = true;
+      for (int k = 0; k < 3 && inside; ++k)
+        inside = test.enclosed(tri.position[k] * (4.0 / 6) + tri.position[(k + 1) % 3] * (1.0 / 6) + tri.position[(k + 2) % 3] * (1.0 / 6),
+                               normal, false);
+      face_enclosed[t][side] = inside ? 1 : 2;
     }
-    return known != 0;
-  };
+  const auto enclosed_face = [&](std::uint32_t t, bool back) { return face_enclosed[t][back ? 1 : 0] == 1; };
   std::vector<std::uint8_t> enclosed(n, 0);
   for (std::size_t i = 0; i < n; ++i) {
     const bool emits = channel_sum(elements.emission(i)) > 0;
