@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <climits>
 #include <cmath>
 #include <map>
 #include <string>
@@ -242,101 +243,106 @@ std::vector<Vec3> hemisphere_directions(int count) {
   return out;
 }
 
-// Whether the point `p`, looking over `n`'s hemisphere (or the whole sphere), lies inside closed
-// solids: along nearly every ray from it the surfaces' winding says so. A solid's faces face out,
-// so a ray leaving one crosses a face from behind (+1) and one entering crosses it from the
-// front (-1); a point inside has a positive sum. Solids touching face to face (a wall standing
-// on a floor slab) count right, since every coincident face is crossed; a ray that meets nothing
-// or sums to zero says there is an opening. 1 ray in 16 may disagree, for rounding at seams.
-struct Enclosure {
+// Winding numbers, for the backs-inside-solids rule. A solid's faces face out, so a ray that
+// leaves one crosses a face from behind (+1) and one that enters crosses it from the front (-1);
+// summed along a ray to infinity that gives the winding number of the ray's start: 1 inside one
+// solid, 0 outside all, and -1 inside a room whose walls face in (from where a prop in it has 0
+// inside). Solids touching face to face (a wall standing on a floor slab) count right, since
+// RayScene::crossed lists every coincident face. Light can reach a point only from a region of
+// the same winding as a source or lower, so a back face whose winding is above every source's
+// is inside solid material.
+struct Winding {
   const Scene& scene;
   RayScene rays;
   double offset;
   std::vector<Vec3> directions = hemisphere_directions(16);
 
-  explicit Enclosure(const Scene& s) : scene(s), rays(s), offset(surface_offset(s)) {}
+  explicit Winding(const Scene& s) : scene(s), rays(s), offset(surface_offset(s)) {}
 
-  bool enclosed(Vec3 p, Vec3 n, bool whole_sphere) const {
+  // Along 16 rays over `n`'s hemisphere (32 over the sphere), sorted ascending. On an open mesh
+  // the rays may disagree; the callers take the second lowest or highest, so one ray slipping
+  // through a seam by rounding changes nothing.
+  std::vector<int> along_rays(Vec3 p, Vec3 n, bool whole_sphere) const {
     const Vec3 helper = std::abs(n.x) < 0.9 ? Vec3{1, 0, 0} : Vec3{0, 1, 0};
     const Vec3 u = normalize(cross(helper, n)), v = cross(n, u);
-    int open = 0;
+    std::vector<int> out;
     for (int side = 0; side < (whole_sphere ? 2 : 1); ++side)
       for (const Vec3& d : directions) {
         const Vec3 w = u * d.x + v * d.y + n * (side == 0 ? d.z : -d.z);
         int winding = 0;
         for (int t : rays.crossed(p, w, offset)) winding += dot(scene.triangles[t].normal(), w) > 0 ? 1 : -1;
-        if (winding <= 0) ++open;
-        if (open > (whole_sphere ? 2 : 1)) return false;
+        out.push_back(winding);
       }
-    return true;
+    std::sort(out.begin(), out.end());
+    return out;
+  }
+
+  // A face of triangle t (its back, or its front), from three points well inside it (a texel's
+  // centroid may sit a fraction of a millimetre from a solid's edge, where rays slip through
+  // the seam). `low`: what at least 15 of each point's 16 rays reach, the least over the points
+  // (for a back: how surely inside); else what at most one ray exceeds, the most (for a source).
+  int face(const Triangle& tri, bool back, bool low) const {
+    const Vec3 n = tri.normal() * (back ? -1.0 : 1.0);
+    int result = low ? INT_MAX : INT_MIN;
+    for (int k = 0; k < 3; ++k) {
+      const Vec3 p = tri.position[k] * (4.0 / 6) + tri.position[(k + 1) % 3] * (1.0 / 6) + tri.position[(k + 2) % 3] * (1.0 / 6);
+      const std::vector<int> w = along_rays(p, n, false);
+      result = low ? std::min(result, w[1]) : std::max(result, w[w.size() - 2]);
+    }
+    return result;
   }
 };
 
-// The back faces of two-sided texels inside closed solids (a wall slab's faces, exported
-// doubleSided): no light can reach them unless a source is inside a solid too (a room built as
-// a cube with its normals out, a lamp inside). Left out of the receivers, and their emission
-// never shot, they stop the leaks a visibility map's pixels let in at a solid's edges from
-// lighting the inside, which then took the chart residual most of a bake to settle (docs/
-// elements.md "Sidedness"). Returns how many were left out; `why_not` says why none were.
-std::size_t leave_out_enclosed_backs(const Scene& scene, const Elements& elements, EffectPlan& plan, std::string& why_not) {
+// The back faces of two-sided texels inside closed solids (a wall slab's faces, a closed prop's,
+// exported doubleSided): their winding is above every source's, so no light reaches them. Left
+// out of the receivers, and their emission never shot, they stop the leaks a visibility map's
+// pixels let in at a solid's edges from lighting the inside, which then took the chart residual
+// most of a bake to settle (docs/effects.md "Backs inside solids"). A room built as a cube with
+// its normals out and a lamp inside keeps its backs: the lamp's winding is theirs. Returns how
+// many were left out; `level` says the sources' winding.
+std::size_t leave_out_enclosed_backs(const Scene& scene, const Elements& elements, EffectPlan& plan, std::string& level) {
   const std::size_t n = elements.size();
   if (elements.back_count() == 0) return 0;
-  const Enclosure test(scene);
-  for (std::size_t l = 0; l < scene.lights.size(); ++l) {
-    const Light& light = scene.lights[l];
-    if (light.type == Light::Type::directional || !(channel_sum(light.intensity) > 0)) continue;
-    if (test.enclosed(light.position, {0, 0, 1}, true)) {
-      why_not = "light " + std::to_string(l) + " ('" + light.name + "') lies inside a closed surface, so every back face is kept";
-      return 0;
-    }
+  const Winding winding(scene);
+  // The sources' level: directional lights (and the environment) shine from infinity, winding 0.
+  int sources = INT_MIN;
+  for (const Light& light : scene.lights) {
+    if (!(channel_sum(light.intensity) > 0)) continue;
+    if (light.type == Light::Type::directional) sources = std::max(sources, 0);
+    else sources = std::max(sources, winding.along_rays(light.position, {0, 0, 1}, true).end()[-2]);
   }
-  // Per triangle and face, tested once from three points well inside it (a texel's centroid may
-  // sit a fraction of a millimetre from a solid's edge, where rays slip through the seam): the
-  // face is enclosed when all three are. The faces some element needs (backs, and the fronts of
-  // emitters) are marked 0, then tested in parallel: 1 enclosed, 2 not; -1 not needed.
-  std::vector<std::array<signed char, 2>> face_enclosed(scene.triangles.size(), {-1, -1});
+  // Per triangle and face: the backs' low windings and the emitting fronts' high ones, marked
+  // needed, then traced in parallel.
+  constexpr int kUnneeded = INT_MIN, kNeeded = INT_MIN + 1;
+  std::vector<std::array<int, 2>> face(scene.triangles.size(), {kUnneeded, kUnneeded});
   for (std::size_t i = 0; i < n; ++i)
-    if (elements.back[i] || channel_sum(elements.emission(i)) > 0) face_enclosed[elements.triangle[i]][elements.back[i] ? 1 : 0] = 0;
+    if (elements.back[i] || channel_sum(elements.emission(i)) > 0) face[elements.triangle[i]][elements.back[i] ? 1 : 0] = kNeeded;
   const auto triangles = static_cast<std::ptrdiff_t>(scene.triangles.size());
 #pragma omp parallel for schedule(dynamic, 256)
   for (std::ptrdiff_t t = 0; t < triangles; ++t)
-    for (int side = 0; side < 2; ++side) {
-      if (face_enclosed[t][side] != 0) continue;
-      const Triangle& tri = scene.triangles[t];
-      const Vec3 normal = tri.normal() * (side == 1 ? -1.0 : 1.0);
-      bool inside = true;
-      for (int k = 0; k < 3 && inside; ++k)
-        inside = test.enclosed(tri.position[k] * (4.0 / 6) + tri.position[(k + 1) % 3] * (1.0 / 6) + tri.position[(k + 2) % 3] * (1.0 / 6),
-                               normal, false);
-      face_enclosed[t][side] = inside ? 1 : 2;
-    }
-  const auto enclosed_face = [&](std::uint32_t t, bool back) { return face_enclosed[t][back ? 1 : 0] == 1; };
-  std::vector<std::uint8_t> enclosed(n, 0);
-  for (std::size_t i = 0; i < n; ++i) {
-    const bool emits = channel_sum(elements.emission(i)) > 0;
-    if (!elements.back[i] && !emits) continue;
-    const bool inside = enclosed_face(elements.triangle[i], elements.back[i] != 0);
-    if (inside && !elements.back[i]) {
-      why_not = "emitting texel " + std::to_string(i) + " on " + which_triangle(scene, elements.triangle[i]) +
-                " faces the inside of a closed surface, so every back face is kept";
-      return 0;
-    }
-    enclosed[i] = inside;
-  }
+    for (int side = 0; side < 2; ++side)
+      if (face[t][side] == kNeeded) face[t][side] = winding.face(scene.triangles[t], side == 1, side == 1);
+  for (std::size_t i = 0; i < n; ++i)
+    if (!elements.back[i] && channel_sum(elements.emission(i)) > 0) sources = std::max(sources, face[elements.triangle[i]][0]);
+  // Emitting backs are not sources here: a lamp modelled as a closed doubleSided mesh sends its
+  // inside's light nowhere, and counting it would keep every back at its winding. Only when
+  // nothing else shines are they all there is, and every back is kept.
+  if (sources == INT_MIN) return 0;
+  level = std::to_string(sources);
   std::size_t left_out = 0;
   if (plan.receives.empty()) plan.receives.assign(n, 1);
+  std::vector<std::uint8_t> unreaching(n, 0);
+  for (std::uint32_t i : plan.unreaching_emitters) unreaching[i] = 1;
   for (std::size_t i = 0; i < n; ++i) {
-    if (!enclosed[i]) continue;
+    if (!elements.back[i] || face[elements.triangle[i]][1] <= sources) continue;
     left_out += plan.receives[i];
     plan.receives[i] = 0;
-    if (channel_sum(elements.emission(i)) > 0 &&
-        std::find(plan.unreaching_emitters.begin(), plan.unreaching_emitters.end(), i) == plan.unreaching_emitters.end())
-      plan.unreaching_emitters.push_back(static_cast<std::uint32_t>(i));
+    if (channel_sum(elements.emission(i)) > 0 && !unreaching[i]) plan.unreaching_emitters.push_back(static_cast<std::uint32_t>(i));
   }
   std::sort(plan.unreaching_emitters.begin(), plan.unreaching_emitters.end());
   if (left_out > 0) {
     plan.enclosed_backs.assign(scene.triangles.size(), 0);
-    for (std::size_t t = 0; t < scene.triangles.size(); ++t) plan.enclosed_backs[t] = face_enclosed[t][1] == 1;
+    for (std::size_t t = 0; t < scene.triangles.size(); ++t) plan.enclosed_backs[t] = face[t][1] != kUnneeded && face[t][1] > sources;
   }
   if (left_out == 0 && std::count(plan.receives.begin(), plan.receives.end(), 1) == static_cast<std::ptrdiff_t>(n)) plan.receives.clear();
   return left_out;
@@ -456,8 +462,9 @@ EffectPlan plan_effects(const Scene& scene, const Elements& elements, const Sett
     std::string kept_backs;
     const std::size_t enclosed = leave_out_enclosed_backs(scene, elements, plan, kept_backs);
     const std::string inside = enclosed > 0 ? std::to_string(enclosed) + " back faces of two-sided texels lie inside closed solids "
-                                              "and are left out of the receivers"
-                                            : kept_backs;
+                                              "(winding number above the light sources', " + kept_backs +
+                                                  ") and are left out of the receivers"
+                                            : "";
     const auto with_inside = [&](std::string reason) { return inside.empty() ? reason : reason + "; " + inside; };
     if (!decided) {
       plan.decisions.push_back({"receivers", enclosed == 0,

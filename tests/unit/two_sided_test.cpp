@@ -138,6 +138,29 @@ TEST_P(TwoSided, EachFaceOfAThinPanelKeepsItsOwnLight) {
   EXPECT_EQ(make_report(r)["two_sided"]["texels_with_one_element_for_both_faces"], 0);
 }
 
+TEST_P(TwoSided, AClosedEmitterSendsOnlyFromItsOutside) {
+  // A lamp modelled as a closed emissive cube, exported doubleSided: its inner faces' light stays
+  // inside it (their backs are left out and not shot), so the room gets what the single-sided
+  // cube sends, and the injected power is its outside's.
+  const auto room = [](bool double_sided) {
+    SceneBuilder b;
+    const int grey = b.add_material({.name = "grey", .base_color = {0.5, 0.5, 0.5}});
+    const int lamp = b.add_material({.name = "lamp", .base_color = {0.5, 0.5, 0.5}, .emissive = {1, 1, 1}, .double_sided = double_sided});
+    b.add_box_interior({0, 0, 0}, {2, 2, 2}, grey, 2);
+    b.add_box({0.8, 0.8, 0.8}, {1.2, 1.2, 1.2}, lamp);
+    return b;
+  };
+  const std::vector<std::string> settings = {"lightmap.resolution=64", "lightmap.texels_per_meter=4", "solver.stop_residual=1e-3"};
+  const BakeResult two = bake_scene(room(true), settings), one = bake_scene(room(false), settings);
+  const auto walls = [](const BakeResult& r) { return [&r](std::size_t i) { return !inside(r, i, {0.7, 0.7, 0.7}, {1.3, 1.3, 1.3}); }; };
+  const double h_two = mean_irradiance(two, walls(two)), h_one = mean_irradiance(one, walls(one));
+  EXPECT_GT(h_one, 0.1);
+  EXPECT_NEAR(h_two, h_one, 1e-4 * h_one);
+  EXPECT_NEAR(two.solution.energy.injected, one.solution.energy.injected, 1e-6 * one.solution.energy.injected);
+  const std::string receivers = make_report(two)["effects"][4]["reason"];
+  EXPECT_NE(receivers.find("back faces of two-sided texels lie inside closed solids"), std::string::npos) << receivers;
+}
+
 INSTANTIATE_TEST_SUITE_P(Backends, TwoSided, ::testing::ValuesIn(kBackends));
 
 }  // namespace
