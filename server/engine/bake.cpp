@@ -63,10 +63,9 @@ LightBalance light_balance(const Scene& scene) {
 void add_environment(Scene& scene, const Settings& settings) {
   if (!(channel_sum(settings.environment) > 0)) return;
   const int n = settings.environment_directions;
-  const double golden = kPi * (3 - std::sqrt(5.0));
   for (int k = 0; k < n; ++k) {
-    const double z = 1 - (2 * k + 1.0) / n, r = std::sqrt(std::max(0.0, 1 - z * z));
-    const Vec3 towards_sky{r * std::cos(golden * k), z, r * std::sin(golden * k)};
+    const Vec3 d = fibonacci_direction(k, n);
+    const Vec3 towards_sky{d.x, d.z, d.y};  // the spiral's axis up (+y)
     scene.lights.push_back({.type = Light::Type::directional,
                             .name = "environment " + std::to_string(k),
                             .intensity = settings.environment * (4 * kPi / n),

@@ -231,15 +231,11 @@ bool decide_receivers(const Scene& scene, const Elements& elements, bool interre
   return true;
 }
 
-// Directions spread evenly over the hemisphere around +z (a Fibonacci spiral), for the
-// enclosure test: fixed, so a plan is the same every time.
+// The first half of a Fibonacci sphere: directions spread evenly over the hemisphere around +z,
+// fixed, so a plan is the same every time.
 std::vector<Vec3> hemisphere_directions(int count) {
   std::vector<Vec3> out;
-  const double golden = kPi * (3 - std::sqrt(5.0));
-  for (int k = 0; k < count; ++k) {
-    const double z = 1 - (k + 0.5) / count, r = std::sqrt(std::max(0.0, 1 - z * z));
-    out.push_back({r * std::cos(golden * k), r * std::sin(golden * k), z});
-  }
+  for (int k = 0; k < count; ++k) out.push_back(fibonacci_direction(k, 2 * count));
   return out;
 }
 
@@ -277,11 +273,12 @@ struct Winding {
     return out;
   }
 
-  // A face of triangle t (its back, or its front), from three points well inside it (a texel's
-  // centroid may sit a fraction of a millimetre from a solid's edge, where rays slip through
-  // the seam). `low`: what at least 15 of each point's 16 rays reach, the least over the points
-  // (for a back: how surely inside); else what at most one ray exceeds, the most (for a source).
-  int face(const Triangle& tri, bool back, bool low) const {
+  // A face of triangle t, from three points well inside it (a texel's centroid may sit a fraction
+  // of a millimetre from a solid's edge, where rays slip through the seam). Its back: what at
+  // least 15 of each point's 16 rays reach, the least over the points (how surely inside); its
+  // front, a source's: what at most one ray exceeds, the most over the points.
+  int face(const Triangle& tri, bool back) const {
+    const bool low = back;
     const Vec3 n = tri.normal() * (back ? -1.0 : 1.0);
     int result = low ? INT_MAX : INT_MIN;
     for (int k = 0; k < 3; ++k) {
@@ -321,7 +318,7 @@ std::size_t leave_out_enclosed_backs(const Scene& scene, const Elements& element
 #pragma omp parallel for schedule(dynamic, 256)
   for (std::ptrdiff_t t = 0; t < triangles; ++t)
     for (int side = 0; side < 2; ++side)
-      if (face[t][side] == kNeeded) face[t][side] = winding.face(scene.triangles[t], side == 1, side == 1);
+      if (face[t][side] == kNeeded) face[t][side] = winding.face(scene.triangles[t], side == 1);
   for (std::size_t i = 0; i < n; ++i)
     if (!elements.back[i] && channel_sum(elements.emission(i)) > 0) sources = std::max(sources, face[elements.triangle[i]][0]);
   // Emitting backs are not sources here: a lamp modelled as a closed doubleSided mesh sends its
@@ -459,10 +456,10 @@ EffectPlan plan_effects(const Scene& scene, const Elements& elements, const Sett
   } else {
     std::size_t left_out = 0;
     const bool decided = decide_receivers(scene, elements, plan.interreflection, plan, left_out);
-    std::string kept_backs;
-    const std::size_t enclosed = leave_out_enclosed_backs(scene, elements, plan, kept_backs);
+    std::string source_level;
+    const std::size_t enclosed = leave_out_enclosed_backs(scene, elements, plan, source_level);
     const std::string inside = enclosed > 0 ? std::to_string(enclosed) + " back faces of two-sided texels lie inside closed solids "
-                                              "(winding number above the light sources', " + kept_backs +
+                                              "(winding number above the light sources', " + source_level +
                                                   ") and are left out of the receivers"
                                             : "";
     const auto with_inside = [&](std::string reason) { return inside.empty() ? reason : reason + "; " + inside; };

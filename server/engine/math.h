@@ -51,4 +51,13 @@ inline void orthonormal_basis(Vec3 n, Vec3& tangent, Vec3& bitangent) {
 
 constexpr double kPi = 3.14159265358979323846;
 
+// Point k of n spread evenly over the unit sphere (a Fibonacci spiral), z falling from near 1 to
+// near -1, so the first n / 2 cover z > 0: fixed directions for the environment's lights and
+// the effect plan's winding rays.
+inline Vec3 fibonacci_direction(int k, int n) {
+  const double golden = kPi * (3 - std::sqrt(5.0));
+  const double z = 1 - (2 * k + 1.0) / n, r = std::sqrt(1 - z * z > 0 ? 1 - z * z : 0.0);
+  return {r * std::cos(golden * k), r * std::sin(golden * k), z};
+}
+
 }  // namespace radbake
