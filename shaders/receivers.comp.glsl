@@ -26,6 +26,7 @@ layout(std430, binding = 8) writeonly buffer ShotFactor { float shot_factor[]; }
 layout(std430, binding = 9) writeonly buffer GroupGathered { float group_gathered[]; };  // [group * GPU_MAX_BATCH + slot]
 layout(std430, binding = 10) readonly buffer ReceiverIndex { uint receiver_index[]; };  // the elements that can receive
 layout(std430, binding = 11) writeonly buffer ReceiverSlots { uint receiver_slots[]; };  // [k]: bit slot set where shot_factor was written
+layout(std430, binding = 12) readonly buffer TriangleCorners { vec4 triangle_corners[]; };  // per scene triangle: 3 corners, xyz
 
 layout(push_constant) uniform Push { ReceiverPush params; };
 
@@ -95,7 +96,21 @@ bool visible(const View v, uint slot, uint map_side, uint triangle) {
   // box's light at coarse map resolutions).
   if (abs(dot(plane.xyz, v.ray_direction)) < 1e-4) return true;
   const float crossing = plane_distance(plane, v.ray_origin, v.ray_direction);
-  return !(crossing > 0.0 && crossing + tolerance < v.depth);
+  if (!(crossing > 0.0 && crossing + tolerance < v.depth)) return true;
+  // T's plane crosses the ray, but T itself can only hide the receiver if part of it lies on the
+  // eye's side of the receiver's own triangle's plane: the ray from the eye runs wholly on that
+  // side. A neighbour across a convex fold (the next facet of a sphere or a cylinder) lies wholly
+  // behind it, yet its plane, extended over the receiver, crosses every ray to it: without this,
+  // wherever a map pixel near the shared edge shows the neighbour the texel went black, in bands
+  // along every facet edge of a curved mesh (docs/gpu.md "Convex folds").
+  const vec4 own = planes[triangle];
+  const float eye_side = -dot(own.xyz, v.ray_direction);
+  if (abs(eye_side) < 1e-4) return false;
+  const float toward_eye = sign(eye_side);
+  const uint corner = stored_id * 3u;
+  for (uint k = 0u; k < 3u; ++k)
+    if ((dot(own.xyz, triangle_corners[corner + k].xyz) - own.w) * toward_eye > params.receiver_offset) return false;
+  return true;
 }
 
 // The point-to-disk sum over the m x m sub-disks of element shooter s, seen from receiver point

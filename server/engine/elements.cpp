@@ -137,8 +137,9 @@ Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_
   for (std::size_t i = 0; i < pieces.size();) {
     std::size_t j = i;
     double area = 0, largest = -1;
-    Vec3 position{}, normal{}, reflectance{}, emission{};
+    Vec3 position{}, normal{}, reflectance{}, emission{}, dominant_position{};
     std::uint32_t dominant = pieces[i].triangle;
+    bool one_plane = true;
     for (; j < pieces.size() && pieces[j].texel == pieces[i].texel; ++j) {
       const Piece& pc = pieces[j];
       area += pc.area;
@@ -146,12 +147,17 @@ Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_
       normal += scene.triangles[pc.triangle].normal() * pc.area;
       reflectance += pc.reflectance * pc.area;
       emission += pc.emission * pc.area;
-      if (pc.area > largest) largest = pc.area, dominant = pc.triangle;
+      if (pc.area > largest) largest = pc.area, dominant = pc.triangle, dominant_position = pc.position;
+      one_plane = one_plane && dot(scene.triangles[pc.triangle].normal(), scene.triangles[pieces[i].triangle].normal()) > 1 - 1e-9;
     }
     const std::uint32_t texel = pieces[i].texel;
     i = j;
     if (!(area > 0)) continue;
-    position = position / area;
+    // Pieces on one plane: their centroid lies on it. Pieces on a fold (a curved chart's texel
+    // across an edge between facets) have their centroid off the surface, inside a convex body
+    // by up to a texel x the fold's angle, where every ray from it is blocked and the texel bakes
+    // black: there the element sits on its largest piece's centroid, which is on the surface.
+    position = one_plane ? position / area : dominant_position;
     normal = length(normal) > 0 ? normalize(normal) : scene.triangles[dominant].normal();
     reflectance = reflectance / area;
     const bool two_sided = scene.triangles[dominant].double_sided;

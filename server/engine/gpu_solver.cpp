@@ -208,8 +208,11 @@ struct GpuSolver::Impl {
     std::vector<float> planes;
     std::vector<float> width(scene.triangles.size());
     std::vector<std::uint32_t> two_sided(scene.triangles.size());
+    std::vector<gpu::vec4> corners;
+    corners.reserve(scene.triangles.size() * 3);
     for (std::size_t t = 0; t < scene.triangles.size(); ++t) {
       const auto& p = scene.triangles[t].position;
+      for (const Vec3& corner : p) corners.push_back(v4(corner - origin, 0));
       const Vec3 c = cross(p[1] - p[0], p[2] - p[0]);
       const Vec3 n = normalize(c);
       const gpu::vec4 plane = v4(n, dot(n, p[0] - origin));
@@ -219,6 +222,7 @@ struct GpuSolver::Impl {
       two_sided[t] = plan.back_receives(scene.triangles[t], t) ? 1u : 0u;
     }
     buffers.triangle_width = upload_values(context, std::span<const float>(width), memory);
+    buffers.triangle_corners = upload_values(context, std::span<const gpu::vec4>(corners), memory);
     buffers.triangle_two_sided = upload_values(context, std::span<const std::uint32_t>(two_sided), memory);
     visibility = std::make_unique<gpu::VisibilityPass>(context, vertices, planes,
                                                        static_cast<std::uint32_t>(settings.gpu_visibility_resolution), map_layers(), shooters,

@@ -61,8 +61,8 @@ int SceneBuilder::add_material(const MaterialSpec& spec) {
 }
 
 void SceneBuilder::add_mesh(const std::vector<Vec3>& positions, const std::vector<std::uint32_t>& indices, int material,
-                            const std::vector<Vec2>& uv1, const std::vector<Vec2>& uv0) {
-  meshes_.push_back({positions, indices, uv0, uv1, material});
+                            const std::vector<Vec2>& uv1, const std::vector<Vec2>& uv0, const std::vector<Vec3>& normals) {
+  meshes_.push_back({positions, indices, uv0, uv1, material, normals});
 }
 
 void SceneBuilder::add_quad(Vec3 corner, Vec3 u, Vec3 v, int material, int n) {
@@ -92,6 +92,26 @@ void SceneBuilder::add_box_interior(Vec3 lo, Vec3 hi, int material, int n) {
   add_quad(lo + ez, ey, ex, material, n);        // z = hi, normal -z
   add_quad(lo, ey, ez, material, n);             // x = lo, normal +x
   add_quad(lo + ex, ez, ey, material, n);        // x = hi, normal -x
+}
+
+void SceneBuilder::add_sphere(Vec3 centre, double radius, int rings, int segments, int material) {
+  std::vector<Vec3> positions, normals;
+  std::vector<std::uint32_t> indices;
+  for (int i = 0; i <= rings; ++i)
+    for (int j = 0; j < segments; ++j) {
+      const double theta = kPi * i / rings, phi = 2 * kPi * j / segments;
+      const Vec3 n{std::sin(theta) * std::cos(phi), std::cos(theta), std::sin(theta) * std::sin(phi)};
+      positions.push_back(centre + n * radius);
+      normals.push_back(n);
+    }
+  const auto ring = static_cast<std::uint32_t>(segments);
+  for (std::uint32_t i = 0; i < static_cast<std::uint32_t>(rings); ++i)
+    for (std::uint32_t j = 0; j < ring; ++j) {
+      const std::uint32_t a = i * ring + j, b = i * ring + (j + 1) % ring, c = a + ring, d = b + ring;
+      if (i > 0) indices.insert(indices.end(), {a, b, c});  // the poles' rings collapse to a point
+      if (i + 1 < static_cast<std::uint32_t>(rings)) indices.insert(indices.end(), {b, d, c});
+    }
+  add_mesh(positions, indices, material, {}, {}, normals);
 }
 
 void SceneBuilder::add_box(Vec3 lo, Vec3 hi, int material, int n) {
@@ -154,6 +174,11 @@ std::string SceneBuilder::write(bool binary) const {
     prim.material = mesh.material;
     const int count = static_cast<int>(mesh.positions.size());
     prim.attributes["POSITION"] = push_accessor(model, pos, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC3, count, true, 3);
+    if (!mesh.normals.empty()) {
+      std::vector<float> n;
+      for (const Vec3& v : mesh.normals) n.insert(n.end(), {float(v.x), float(v.y), float(v.z)});
+      prim.attributes["NORMAL"] = push_accessor(model, n, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC3, count, false, 3);
+    }
     for (int set = 0; set < 2; ++set) {
       const auto& uv = set == 0 ? mesh.uv0 : mesh.uv1;
       if (uv.empty()) continue;

@@ -36,8 +36,9 @@ class SceneBuilder {
  public:
   int add_material(const MaterialSpec& spec);
   // World-space triangles as one mesh and node; counter-clockwise front faces.
+  // `normals`, one per position: written as NORMAL (the shading normals) when given.
   void add_mesh(const std::vector<Vec3>& positions, const std::vector<std::uint32_t>& indices, int material,
-                const std::vector<Vec2>& uv1 = {}, const std::vector<Vec2>& uv0 = {});
+                const std::vector<Vec2>& uv1 = {}, const std::vector<Vec2>& uv0 = {}, const std::vector<Vec3>& normals = {});
   // A parallelogram corner, corner+u, corner+u+v, corner+v, split into n x n quads; its front
   // face is cross(u, v).
   void add_quad(Vec3 corner, Vec3 u, Vec3 v, int material, int subdivisions = 1);
@@ -45,6 +46,9 @@ class SceneBuilder {
   void add_box_interior(Vec3 lo, Vec3 hi, int material, int subdivisions = 1);
   // The six outer faces of an axis-aligned box, facing outward: a closed solid.
   void add_box(Vec3 lo, Vec3 hi, int material, int subdivisions = 1);
+  // A latitude-longitude sphere, `rings` x `segments` facets facing out, its vertices shared and
+  // their NORMALs the sphere's (smooth shading), as a modelling tool exports one.
+  void add_sphere(Vec3 centre, double radius, int rings, int segments, int material);
   void add_light(const LightSpec& spec);
 
   std::vector<std::uint8_t> glb() const;
@@ -57,6 +61,7 @@ class SceneBuilder {
     std::vector<std::uint32_t> indices;
     std::vector<Vec2> uv0, uv1;
     int material;
+    std::vector<Vec3> normals;
   };
   std::vector<MaterialSpec> materials_;
   std::vector<Mesh> meshes_;

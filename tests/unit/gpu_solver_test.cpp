@@ -102,6 +102,41 @@ TEST_F(GpuSolverTest, FlatFloorCutIntoManyTrianglesShowsNoSeams) {
   EXPECT_GT(floor_texels, 3000);
 }
 
+// A convex faceted sphere (48 x 24 facets, a tool's smooth-shaded export) under a point light:
+// nothing on it can shadow or light anything else on it, so every texel facing the lamp gets
+// Lambert's law exactly, I cos / r^2 at its element's point, on both backends. Before 2026-12-22
+// two things broke this on every curved mesh: a texel across a facet edge had its point at the
+// centroid of its two pieces, inside the sphere, where the reference's rays are all blocked
+// (black lines along the folds); and a GPU receiver whose map pixel showed the next facet was
+// hidden by that facet's plane, which over a convex fold crosses every ray to it (black bands
+// along every facet edge, 58% of the texels more than 1 W/m^2 off).
+TEST_F(GpuSolverTest, AFacetedSphereGetsLambertsLawOnEveryFacet) {
+  SceneBuilder b;
+  b.add_sphere({0, 0.9, 0}, 0.6, 24, 48, b.add_material({}));
+  const Vec3 lamp{1.2, 2.6, 0.8};
+  const double intensity = 20;
+  b.add_light({.type = "point", .intensity = intensity, .position = lamp});
+  // The lamp's shot is all there is: the sphere cannot see itself, so its own shots reach nothing.
+  const std::vector<std::string> settings = {"lightmap.resolution=192", "lightmap.chart_angle_deg=20", "solver.max_iterations=1"};
+  for (const std::string backend : {"reference", "vulkan"}) {
+    const BakeResult r = bake_on(backend, b, settings);
+    int checked = 0, wrong = 0;
+    double worst = 0;
+    for (std::size_t i = 0; i < r.elements.size(); ++i) {
+      const Vec3 to_lamp = lamp - r.elements.position(i);
+      const double distance = length(to_lamp), cosine = dot(r.elements.normal(i), to_lamp) / distance;
+      if (cosine < 0.1) continue;  // the terminator: which pixel a grazing texel falls in is quantised
+      const double expected = intensity * cosine / (distance * distance), got = r.solution.irradiance[3 * i];
+      ++checked;
+      worst = std::max(worst, std::abs(got / expected - 1));
+      if (std::abs(got / expected - 1) > 2e-3) ++wrong;
+    }
+    std::printf("%s: %d lit texels, %d off by more than 0.2%%, worst %.4f\n", backend.c_str(), checked, wrong, worst);
+    EXPECT_GT(checked, 3000) << backend;
+    EXPECT_EQ(wrong, 0) << backend;
+  }
+}
+
 // Direct light on a floor (normal +y at height 0) against the reference backend's exact rays:
 // the floor's texels, how many of a bake's are off by more than 2% of the floor's mean, and its
 // mean over the reference's.
