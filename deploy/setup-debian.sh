@@ -11,6 +11,7 @@ packages=(
   libopenexr-dev libpng-dev openimageio-tools
   libboost-all-dev
   libembree-dev
+  libeigen3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev
   protobuf-compiler libprotobuf-dev libssl-dev

@@ -14,6 +14,7 @@
 #include "atomic_file.h"
 #include "bake.h"
 #include "image_io.h"
+#include "seams.h"
 
 namespace radbake {
 namespace {
@@ -351,6 +352,45 @@ PreviewImage encode_preview(int atlas_resolution, const std::vector<std::uint32_
   return image;
 }
 
+// Stitches both dilated images along the scene's smooth seams (seams.h) and says what it did.
+// Irradiance is continuous across a smooth seam whatever the materials; radiosity B = E + rho H
+// only where both sides share a material, so radiosity.exr is stitched on those seams alone.
+nlohmann::json stitch_lightmap_seams(const BakeResult& result, const std::vector<std::uint8_t>& stored, std::vector<float>& irradiance,
+                                     std::vector<float>& radiosity) {
+  const Elements& elements = result.elements;
+  // Which charts' lightmap holds the back face (two-sided texels): a seam between a chart that
+  // stores its front and one that stores its back joins two different surfaces.
+  std::vector<std::uint8_t> chart_stores_back(elements.front_charts, 0);
+  for (std::size_t i = 0; i < elements.size(); ++i)
+    if (elements.back[i] && (stored.empty() || stored[i])) {
+      const std::uint32_t chart = elements.chart[i] - elements.front_charts;
+      if (chart < chart_stores_back.size()) chart_stores_back[chart] = 1;
+    }
+  std::vector<std::uint8_t> face_is_back(result.scene.triangles.size(), 0);
+  for (std::size_t t = 0; t < face_is_back.size(); ++t) {
+    const auto chart = static_cast<std::size_t>(result.atlas.chart[t]);
+    face_is_back[t] = result.scene.triangles[t].double_sided && chart < chart_stores_back.size() && chart_stores_back[chart];
+  }
+  const std::vector<SeamEdge> seams = find_smooth_seams(result.scene, result.atlas, face_is_back);
+  std::vector<SeamEdge> same_material;
+  for (const SeamEdge& s : seams)
+    if (result.scene.triangles[s.triangle_a].material == result.scene.triangles[s.triangle_b].material) same_material.push_back(s);
+  const int res = elements.atlas_resolution;
+  const SeamStitch h = stitch_seams(irradiance, res, seams);
+  const SeamStitch b = stitch_seams(radiosity, res, same_material);
+  auto difference = [](double median, double p95, double largest) {
+    return nlohmann::json{{"median", median}, {"p95", p95}, {"max", largest}};
+  };
+  return {{"edges", h.edges},
+          {"radiosity_edges", b.edges},
+          {"samples", h.samples},
+          {"texels_solved", h.texels_solved},
+          {"covered_texels_changed", h.covered_texels_changed},
+          {"largest_covered_change", h.largest_covered_change},
+          {"difference_before", difference(h.before_median, h.before_p95, h.before_max)},
+          {"difference_after", difference(h.after_median, h.after_p95, h.after_max)}};
+}
+
 void write_outputs(const BakeResult& result, const fs::path& dir) {
   std::error_code ec;
   fs::create_directories(dir, ec);
@@ -364,11 +404,13 @@ void write_outputs(const BakeResult& result, const fs::path& dir) {
   const std::vector<uint8_t> preview = tonemap(radiosity);
   dilate_charts(irradiance, res, kDilationRings);
   dilate_charts(radiosity, res, kDilationRings);
+  nlohmann::json report = make_report(result);
+  if (result.settings.lightmap_stitch_seams) report["seams"] = stitch_lightmap_seams(result, stored, irradiance, radiosity);
   write_file_atomically(dir / result_file::irradiance, image::encode_exr(res, res, irradiance.data()));
   write_file_atomically(dir / result_file::radiosity, image::encode_exr(res, res, radiosity.data()));
   write_file_atomically(dir / result_file::preview, image::encode_png(res, res, preview.data()));
   write_file_atomically(dir / result_file::scene, baked_scene_glb(result, irradiance));
-  write_file_atomically(dir / result_file::report, make_report(result).dump(2) + "\n");
+  write_file_atomically(dir / result_file::report, report.dump(2) + "\n");
 }
 
 std::string layout_glb(const BakeResult& so_far) { return baked_scene_glb(so_far, {}); }

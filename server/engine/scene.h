@@ -61,6 +61,11 @@ struct Triangle {
   std::array<Vec3, 3> position;  // world space, counter-clockwise seen from the front
   std::array<Vec2, 3> uv0{}, uv1{};
   bool has_uv0 = false, has_uv1 = false;
+  // The author's shading normals (NORMAL, world space, unit) where the primitive has them: they
+  // say where the surface is meant to look smooth, so the lightmap's seams there are stitched
+  // (seams.h). Without them glTF shades flat.
+  std::array<Vec3, 3> shading_normal{};
+  bool has_normals = false;
   int material = 0;  // index into Scene::materials
   // Where it came from, for messages and for writing the result back into the glTF.
   int node = -1, mesh = -1, primitive = -1;

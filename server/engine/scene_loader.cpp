@@ -44,6 +44,14 @@ Vec3 transform_direction(const Matrix& m, Vec3 d) {
           m[2] * d.x + m[6] * d.y + m[10] * d.z};
 }
 
+// The normal matrix's action, up to a positive scale: n -> |det| M^-T n, whose columns are the
+// cross products of M's; the caller normalises.
+Vec3 transform_normal(const Matrix& m, Vec3 n) {
+  const Vec3 a{m[0], m[1], m[2]}, b{m[4], m[5], m[6]}, c{m[8], m[9], m[10]};
+  const Vec3 r = cross(b, c) * n.x + cross(c, a) * n.y + cross(a, b) * n.z;
+  return dot(a, cross(b, c)) < 0 ? r * -1.0 : r;
+}
+
 double determinant3(const Matrix& m) {
   return m[0] * (m[5] * m[10] - m[9] * m[6]) - m[4] * (m[1] * m[10] - m[9] * m[2]) +
          m[8] * (m[1] * m[6] - m[5] * m[2]);
@@ -610,6 +618,12 @@ class Loader {
         for (double v : uvs[set])
           if (!std::isfinite(v)) throw SceneError(uv_where + ": not finite");
       }
+      std::vector<double> normals;
+      if (auto it = prim.attributes.find("NORMAL"); it != prim.attributes.end()) {
+        const std::string normal_where = where + ".attributes.NORMAL";
+        normals = read_accessor(model_, it->second, TINYGLTF_TYPE_VEC3, quantized_ ? Integers::quantized : Integers::none, normal_where);
+        if (normals.size() / 3 != vertex_count) throw SceneError(normal_where + ": count differs from POSITION");
+      }
       std::vector<std::uint32_t> indices;
       if (prim.indices >= 0) {
         indices = read_indices(model_, prim.indices, vertex_count, where + ".indices");
@@ -632,6 +646,14 @@ class Loader {
           t.position[k] = transform_point(world, {positions[v * 3], positions[v * 3 + 1], positions[v * 3 + 2]});
           if (!uvs[0].empty()) t.uv0[k] = {uvs[0][v * 2], uvs[0][v * 2 + 1]};
           if (!uvs[1].empty()) t.uv1[k] = {uvs[1][v * 2], uvs[1][v * 2 + 1]};
+        }
+        t.has_normals = !normals.empty();
+        for (int k = 0; k < 3 && t.has_normals; ++k) {
+          const std::uint32_t v = t.vertex[k];
+          const Vec3 n = transform_normal(world, {normals[v * 3], normals[v * 3 + 1], normals[v * 3 + 2]});
+          // A zero or broken normal says nothing about smoothness: the triangle counts as flat.
+          if (!(length(n) > 0) || !is_finite(n)) t.has_normals = false;
+          else t.shading_normal[k] = normalize(n);
         }
         t.has_uv0 = !uvs[0].empty();
         t.has_uv1 = !uvs[1].empty();

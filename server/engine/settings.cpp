@@ -137,6 +137,7 @@ const std::vector<Field>& fields() {
       number_field("lightmap.chart_angle_deg", &Settings::lightmap_chart_angle_deg, 0.0, 89.0),
       choice_field("lightmap.uv", &Settings::lightmap_uv, {"auto", "texcoord1", "generate"}),
       choice_field("lightmap.two_sided", &Settings::lightmap_two_sided, {"auto", "front", "back", "shared"}),
+      switch_field("lightmap.stitch_seams", &Settings::lightmap_stitch_seams),
       Field{"solver.backend",
             [](Settings& s, const std::string& k, std::string_view text) {
               if (text != "reference" && text != "vulkan") {

@@ -53,6 +53,7 @@ struct Settings {
   std::string lightmap_uv = "auto";      // auto, texcoord1 or generate: where the atlas comes from (atlas.h)
   // auto, front, back or shared: a doubleSided texel's two faces (elements.h "Two-sided texels")
   std::string lightmap_two_sided = "auto";
+  bool lightmap_stitch_seams = true;     // irradiance.exr and radiosity.exr stitched along smooth seams (seams.h)
   // solver.*
   Backend solver_backend = Backend::vulkan;
   double solver_stop_residual = 1e-3;    // stop when unshot / injected power falls below

@@ -387,5 +387,29 @@ TEST(Loader, ReadsSparseAccessors) {
   }
 }
 
+// NORMAL (the shading normals, which decide where the lightmap's seams are stitched) is read in
+// world space: a node's non-uniform scale turns it by the inverse transpose, as glTF says, and
+// a wrong count is refused by name.
+TEST(Loader, ShadingNormalsAreReadInWorldSpace) {
+  SceneBuilder b;
+  const double s = 1 / std::sqrt(2.0);
+  b.add_mesh({{0, 0, 0}, {-1, 1, 0}, {0, 0, 1}}, {0, 1, 2}, b.add_material({}), {}, {}, {{s, s, 0}, {s, s, 0}, {s, s, 0}});
+  nlohmann::json j = nlohmann::json::parse(b.gltf_json());
+  j["nodes"][0]["scale"] = {2, 1, 1};
+  const Scene scene = load_scene(to_bytes(j));
+  ASSERT_EQ(scene.triangles.size(), 1u);
+  const Triangle& t = scene.triangles[0];
+  ASSERT_TRUE(t.has_normals);
+  const Vec3 expected = normalize(Vec3{0.5, 1, 0});  // diag(1/2, 1, 1) (1, 1, 0), normalised
+  for (const Vec3& n : t.shading_normal) EXPECT_NEAR(length(n - expected), 0, 1e-6);
+  EXPECT_NEAR(dot(t.normal(), expected), 1, 1e-6);  // the scaled face's own normal agrees
+  EXPECT_FALSE(small_scene_json().dump().find("NORMAL") != std::string::npos);
+  EXPECT_FALSE(load_scene(to_bytes(small_scene_json())).triangles[0].has_normals);
+
+  const int accessor = j["meshes"][0]["primitives"][0]["attributes"]["NORMAL"];
+  j["accessors"][accessor]["count"] = 2;
+  EXPECT_NE(load_error(to_bytes(j)).find("attributes.NORMAL: count differs from POSITION"), std::string::npos) << load_error(to_bytes(j));
+}
+
 }  // namespace
 }  // namespace radbake::test

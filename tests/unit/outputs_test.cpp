@@ -13,6 +13,7 @@
 #include <fstream>
 #include <iterator>
 #include <map>
+#include <set>
 #include <string>
 #include <tuple>
 #include <unistd.h>
@@ -52,7 +53,10 @@ double quantile(std::vector<double> v, double q) {
 // Writes the bake's outputs, checks that irradiance.exr's covered texels are the solver's, and
 // returns bilinear lookup / edge texel at 15 points along every chart boundary edge, for the
 // written file (first) and for the undilated atlas image (second).
-std::pair<std::vector<double>, std::vector<double>> chart_edge_ratios(const BakeResult& r, const std::string& name) {
+// `may_change`: covered texels the seams' stitching may move (under a seam's lookups); every
+// other covered texel must keep the solver's value exactly.
+std::pair<std::vector<double>, std::vector<double>> chart_edge_ratios(const BakeResult& r, const std::string& name,
+                                                                      const std::set<std::size_t>& may_change = {}) {
   const fs::path out = fs::temp_directory_path() / ("radbake-dilation-" + name + "-" + std::to_string(::getpid()));
   write_outputs(r, out);
   const image::RgbaImage exr = image::read_exr(out / "irradiance.exr");
@@ -65,7 +69,8 @@ std::pair<std::vector<double>, std::vector<double>> chart_edge_ratios(const Bake
     EXPECT_EQ(exr.pixels[p * 4 + 3], solved[p * 4 + 3]);
     if (solved[p * 4 + 3] > 0) {
       ++covered;
-      for (int c = 0; c < 3; ++c) EXPECT_EQ(exr.pixels[p * 4 + c], solved[p * 4 + c]);
+      if (!may_change.count(p))
+        for (int c = 0; c < 3; ++c) EXPECT_EQ(exr.pixels[p * 4 + c], solved[p * 4 + c]) << name << " texel " << p;
     } else if (exr.pixels[p * 4] > 0) {
       ++filled;
     }
@@ -128,6 +133,122 @@ TEST(Outputs, BilinearLookupsOnSlantedChartEdgesReadTheEdgeTexel) {
   EXPECT_GE(r.atlas.chart_count, 21);
   const auto [dilated, solved] = chart_edge_ratios(r, "icosahedron");
   ASSERT_GT(dilated.size(), 300u);
+  EXPECT_GE(quantile(dilated, 0.5), 0.97);
+  EXPECT_GE(quantile(dilated, 0.1), 0.9);
+}
+
+// The 3D seams of an atlas: edges where two triangles of different charts meet (welded to a
+// micrometre: the sphere's poles are one point up to rounding), as each side's UVs of the edge's
+// two ends.
+struct Seam {
+  Vec2 a_p, a_q, b_p, b_q;
+};
+std::vector<Seam> chart_seams(const BakeResult& r) {
+  using Key = std::tuple<long long, long long, long long>;
+  std::map<std::pair<Key, Key>, std::vector<std::pair<std::size_t, int>>> edges;
+  auto key = [](Vec3 p) { return Key{std::llround(p.x * 1e6), std::llround(p.y * 1e6), std::llround(p.z * 1e6)}; };
+  for (std::size_t t = 0; t < r.scene.triangles.size(); ++t)
+    for (int k = 0; k < 3; ++k) {
+      auto p = key(r.scene.triangles[t].position[k]), q = key(r.scene.triangles[t].position[(k + 1) % 3]);
+      edges[{std::min(p, q), std::max(p, q)}].push_back({t, k});
+    }
+  std::vector<Seam> seams;
+  for (const auto& [edge, sides] : edges) {
+    if (sides.size() != 2) continue;
+    const auto [ta, ka] = sides[0];
+    const auto [tb, kb] = sides[1];
+    if (r.atlas.chart[ta] == r.atlas.chart[tb]) continue;
+    // Triangle a runs P -> Q along its edge; b, facing the same way, runs Q -> P.
+    seams.push_back({r.atlas.uv[ta][ka], r.atlas.uv[ta][(ka + 1) % 3], r.atlas.uv[tb][(kb + 1) % 3], r.atlas.uv[tb][kb]});
+  }
+  return seams;
+}
+
+// The lookups across every seam at 7 points along it: |a - b| / mean(a, b), where the mean is
+// over 5% of the mean covered texel.
+std::vector<double> seam_differences(const std::vector<float>& image, int res, const std::vector<Seam>& seams, double mean_texel) {
+  std::vector<double> differences;
+  for (const Seam& s : seams)
+    for (int i = 1; i < 8; ++i) {
+      const double t = i / 8.0;
+      const Vec2 a = s.a_p + (s.a_q - s.a_p) * t, b = s.b_p + (s.b_q - s.b_p) * t;
+      const double la = bilinear(image, res, a), lb = bilinear(image, res, b), mean = (la + lb) / 2;
+      if (mean > 0.05 * mean_texel) differences.push_back(std::abs(la - lb) / mean);
+    }
+  return differences;
+}
+
+// Every texel a bilinear lookup anywhere on a seam reads (both sides, a lookup every tenth of a texel).
+std::set<std::size_t> seam_footprints(const std::vector<Seam>& seams, int res) {
+  std::set<std::size_t> texels;
+  for (const Seam& s : seams)
+    for (const auto& [p, q] : {std::pair{s.a_p, s.a_q}, std::pair{s.b_p, s.b_q}}) {
+      const int steps = static_cast<int>(std::ceil(length(q - p) * res * 10)) + 1;
+      for (int i = 0; i <= steps; ++i) {
+        const Vec2 uv = p + (q - p) * (static_cast<double>(i) / steps);
+        const int x = static_cast<int>(std::floor(uv.x * res - 0.5)), y = static_cast<int>(std::floor(uv.y * res - 0.5));
+        for (int dy = 0; dy < 2; ++dy)
+          for (int dx = 0; dx < 2; ++dx)
+            texels.insert(static_cast<std::size_t>(std::clamp(y + dy, 0, res - 1)) * res + std::clamp(x + dx, 0, res - 1));
+      }
+    }
+  return texels;
+}
+
+// A smooth sphere (its NORMALs shared at every vertex) over a floor, under a lamp and a sky, its
+// generated atlas cut into charts of 20 degrees: every chart border on the sphere is a seam
+// where the light goes on smoothly. Stitched, the two sides' bilinear lookups differ by at most
+// 2% (issue 15 item 5); unstitched (lightmap.stitch_seams=off) they do not, so the test can fail.
+// Chart-edge lookups still read their edge texel, and covered texels away from the seams keep the
+// solver's values.
+TEST(Outputs, LookupsAcrossASmoothSpheresSeamsAgree) {
+  SceneBuilder b;
+  const int grey = b.add_material({});
+  b.add_quad({-2, 0, 2}, {4, 0, 0}, {0, 0, -4}, grey);
+  b.add_sphere({0, 0.9, 0}, 0.6, 24, 48, grey);
+  b.add_light({.type = "point", .intensity = 20, .position = {1.2, 2.6, 0.8}});
+  const std::vector<std::string> settings = {"lightmap.resolution=256", "lightmap.chart_angle_deg=20", "environment=0.3",
+                                             "solver.patch_size=4", "solver.stop_residual=0.02"};
+  const BakeResult r = bake(b.load(), parse_settings(settings));
+  const int res = r.elements.atlas_resolution;
+  const std::vector<Seam> seams = chart_seams(r);
+  std::printf("sphere: %d charts, %zu seam edges\n", r.atlas.chart_count, seams.size());
+  ASSERT_GT(seams.size(), 200u);
+
+  const std::vector<float> solved = atlas_image(r.elements, r.solution.irradiance);
+  double sum = 0;
+  int covered = 0;
+  for (std::size_t p = 0; p < solved.size() / 4; ++p)
+    if (solved[p * 4 + 3] > 0) sum += luminance(solved, res, static_cast<int>(p % res), static_cast<int>(p / res)), ++covered;
+  const double mean_texel = sum / covered;
+
+  auto written = [&](const BakeResult& result, const std::string& name) {
+    const fs::path out = fs::temp_directory_path() / ("radbake-seams-" + name + "-" + std::to_string(::getpid()));
+    write_outputs(result, out);
+    const image::RgbaImage exr = image::read_exr(out / "irradiance.exr");
+    std::ifstream in(out / "report.json");
+    const nlohmann::json report = nlohmann::json::parse(in);
+    fs::remove_all(out);
+    return std::make_pair(exr.pixels, report);
+  };
+  const auto [stitched, report] = written(r, "on");
+  const std::vector<double> after = seam_differences(stitched, res, seams, mean_texel);
+  BakeResult unstitched = r;
+  unstitched.settings.lightmap_stitch_seams = false;
+  const std::vector<double> before = seam_differences(written(unstitched, "off").first, res, seams, mean_texel);
+  std::printf("sphere seams: %zu lookups; |a - b| / mean median %.4f, p95 %.4f, max %.4f (unstitched: median %.4f, p95 %.4f, max %.4f)\n",
+              after.size(), quantile(after, 0.5), quantile(after, 0.95), quantile(after, 1), quantile(before, 0.5),
+              quantile(before, 0.95), quantile(before, 1));
+  std::printf("report seams: %s\n", report["seams"].dump().c_str());
+  ASSERT_GT(after.size(), 1000u);
+  EXPECT_LE(quantile(after, 1), 0.02);
+  EXPECT_GT(quantile(before, 0.95), 0.02);
+  EXPECT_EQ(report["seams"]["edges"].get<std::size_t>(), seams.size());
+
+  // Covered texels that no seam lookup reads keep the solver's values; chart-edge lookups still
+  // read their edge texel.
+  const auto [dilated, undilated] = chart_edge_ratios(r, "sphere", seam_footprints(seams, res));
+  ASSERT_GT(dilated.size(), 1000u);
   EXPECT_GE(quantile(dilated, 0.5), 0.97);
   EXPECT_GE(quantile(dilated, 0.1), 0.9);
 }
