@@ -29,6 +29,12 @@ target_link_libraries(radbake_unit_tests PRIVATE radbake_test_support radbake_da
   PNG::PNG)
 target_compile_definitions(radbake_unit_tests PRIVATE RADBAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>" RADBAKE_ARTIFACT_DIR="${CMAKE_BINARY_DIR}/test-artifacts")
+# The Khronos glTF Validator runs under Node.js from web/node_modules (npm ci of the page's build):
+# without the page the test that uses it says why it is skipped.
+if(TARGET radbake_web)
+  target_compile_definitions(radbake_unit_tests PRIVATE RADBAKE_NODE="${NODE_EXECUTABLE}")
+  add_dependencies(radbake_unit_tests radbake_web)
+endif()
 add_dependencies(radbake_unit_tests radbake-server)
 gtest_discover_tests(radbake_unit_tests DISCOVERY_TIMEOUT 60
   PROPERTIES ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")

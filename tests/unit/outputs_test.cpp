@@ -310,5 +310,49 @@ TEST(Outputs, SceneGlbKeepsTheInputsUvsAndTextures) {
   EXPECT_EQ(checked, 2);
 }
 
+// scene.glb passes the Khronos glTF Validator (web/test/validate_glb.mjs, npm gltf-validator)
+// with no error and no warning: the Cornell box, and a scene made here with what exercises the
+// writer (a base colour texture with KHR_texture_transform, a doubleSided and an emissive
+// material, a generated atlas, a mesh with NORMALs). Its infos are expected: MOZ_lightmap is an
+// extension the validator does not know, so it counts the lightmap and TEXCOORD_1 as unused.
+TEST(Outputs, SceneGlbPassesTheKhronosValidator) {
+#ifndef RADBAKE_NODE
+  GTEST_SKIP() << "built without the web page (RADBAKE_WEB=OFF or no Node.js), so without web/node_modules/gltf-validator";
+#else
+  SceneBuilder b;
+  MaterialSpec checker{.name = "checker"};
+  checker.texture_width = 2;
+  checker.texture_height = 2;
+  checker.texture_srgb = {200, 30, 30, 30, 200, 30, 30, 30, 200, 250, 250, 250};
+  const int textured = b.add_material(checker);
+  b.add_quad({-1, 0, 1}, {2, 0, 0}, {0, 0, -2}, b.add_material({.name = "two-sided", .double_sided = true}));
+  b.add_mesh({{0, 0.2, 0}, {0.5, 0.2, 0}, {0.5, 0.7, 0}, {0, 0.7, 0}}, {0, 1, 2, 0, 2, 3}, textured, {},
+             {{0.1, 0.2}, {0.9, 0.2}, {0.9, 0.8}, {0.1, 0.8}});
+  b.add_quad({-0.2, 0.9, -0.2}, {0.4, 0, 0}, {0, 0, 0.4}, b.add_material({.name = "lamp", .emissive = {1, 1, 1}}));
+  b.add_sphere({-0.5, 0.3, -0.3}, 0.2, 6, 12, b.add_material({.name = "ball"}));
+  nlohmann::json j = nlohmann::json::parse(b.gltf_json());
+  j["materials"][textured]["pbrMetallicRoughness"]["baseColorTexture"]["extensions"]["KHR_texture_transform"] = {
+      {"offset", {0.25, 0.5}}, {"rotation", 0.3}, {"scale", {2, -1}}};
+  const std::string text = j.dump();
+  const std::vector<std::string> settings = {"lightmap.resolution=64", "solver.backend=reference", "solver.max_iterations=3"};
+  const fs::path out = fs::temp_directory_path() / ("radbake-validator-" + std::to_string(::getpid()));
+  write_outputs(bake(load_scene(std::vector<std::uint8_t>(text.begin(), text.end())), parse_settings(settings)), out / "made");
+  write_outputs(bake(load_scene_file(cornell_box_path()), parse_settings(settings)), out / "cornell");
+  const std::string command = std::string(RADBAKE_NODE) + " " + RADBAKE_SOURCE_DIR + "/web/test/validate_glb.mjs " +
+                              (out / "made" / "scene.glb").string() + " " + (out / "cornell" / "scene.glb").string() + " 2>&1";
+  std::string output;
+  FILE* pipe = ::popen(command.c_str(), "r");
+  ASSERT_NE(pipe, nullptr);
+  char buffer[4096];
+  while (std::fgets(buffer, sizeof buffer, pipe)) output += buffer;
+  const int status = ::pclose(pipe);
+  fs::remove_all(out);
+  std::printf("%s", output.c_str());
+  EXPECT_EQ(status, 0) << output;
+  for (const char* name : {"made/scene.glb: 0 errors, 0 warnings", "cornell/scene.glb: 0 errors, 0 warnings"})
+    EXPECT_NE(output.find(name), std::string::npos) << name << " not in:\n" << output;
+#endif
+}
+
 }  // namespace
 }  // namespace radbake::test
