@@ -147,6 +147,27 @@ int add_accessor(tinygltf::Model& model, const std::vector<T>& values, int compo
   return static_cast<int>(model.accessors.size()) - 1;
 }
 
+// Triangle indices as an unsigned-int accessor in buffer 0.
+int add_indices(tinygltf::Model& model, const std::vector<std::uint32_t>& indices) {
+  tinygltf::Buffer& buffer = model.buffers[0];
+  while (buffer.data.size() % 4) buffer.data.push_back(0);
+  tinygltf::BufferView view;
+  view.buffer = 0;
+  view.byteOffset = buffer.data.size();
+  view.byteLength = indices.size() * sizeof(std::uint32_t);
+  view.target = TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER;
+  const auto* bytes = reinterpret_cast<const unsigned char*>(indices.data());
+  buffer.data.insert(buffer.data.end(), bytes, bytes + view.byteLength);
+  model.bufferViews.push_back(view);
+  tinygltf::Accessor acc;
+  acc.bufferView = static_cast<int>(model.bufferViews.size()) - 1;
+  acc.componentType = TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT;
+  acc.count = indices.size();
+  acc.type = TINYGLTF_TYPE_SCALAR;
+  model.accessors.push_back(acc);
+  return static_cast<int>(model.accessors.size()) - 1;
+}
+
 // An embedded PNG: its bytes in buffer 0, an image, a sampler and a texture; returns the texture.
 int add_png_texture(tinygltf::Model& model, const std::string& png, const std::string& name, int wrap_s, int wrap_t) {
   tinygltf::Buffer& buffer = model.buffers[0];
@@ -221,8 +242,131 @@ void write_texture_info(tinygltf::Model& model, const BakeResult& r, const Textu
   }
 }
 
-// The baked triangles in world space, one primitive per material, with the lightmap UVs as
-// TEXCOORD_1: what a viewer needs to apply irradiance.exr as a light map. TEXCOORD_0 is the
+// Inverse of an affine column-major matrix (the node transforms: no projection).
+std::array<double, 16> inverse_affine(const std::array<double, 16>& m) {
+  const Vec3 a{m[0], m[1], m[2]}, b{m[4], m[5], m[6]}, c{m[8], m[9], m[10]}, t{m[12], m[13], m[14]};
+  const double det = dot(a, cross(b, c));
+  // Rows of the inverse 3x3 are the cross products of the columns over the determinant.
+  const Vec3 r0 = cross(b, c) / det, r1 = cross(c, a) / det, r2 = cross(a, b) / det;
+  std::array<double, 16> inv{};
+  inv[0] = r0.x, inv[4] = r0.y, inv[8] = r0.z;
+  inv[1] = r1.x, inv[5] = r1.y, inv[9] = r1.z;
+  inv[2] = r2.x, inv[6] = r2.y, inv[10] = r2.z;
+  inv[12] = -dot(r0, t), inv[13] = -dot(r1, t), inv[14] = -dot(r2, t), inv[15] = 1;
+  return inv;
+}
+
+Vec3 apply_point(const std::array<double, 16>& m, Vec3 p) {
+  return {m[0] * p.x + m[4] * p.y + m[8] * p.z + m[12], m[1] * p.x + m[5] * p.y + m[9] * p.z + m[13], m[2] * p.x + m[6] * p.y + m[10] * p.z + m[14]};
+}
+
+// A world normal back in a node's local space: the inverse of n -> M^-T n is n -> M^T n.
+Vec3 local_normal(const std::array<double, 16>& world, Vec3 n) {
+  const Vec3 local{world[0] * n.x + world[1] * n.y + world[2] * n.z, world[4] * n.x + world[5] * n.y + world[6] * n.z,
+                   world[8] * n.x + world[9] * n.y + world[10] * n.z};
+  return length(local) > 0 ? normalize(local) : n;
+}
+
+// One node's (or, for triangles no node drew, the world's) triangles as a mesh: a primitive per
+// input primitive and material, vertices in the node's local space and shared where a vertex of
+// the input keeps one lightmap UV, its NORMAL the input's (the face's where it had none).
+int write_mesh(tinygltf::Model& model, const BakeResult& r, const std::vector<std::uint32_t>& triangles, const std::string& name,
+               const std::array<double, 16>* world) {
+  const std::array<double, 16> to_local = world ? inverse_affine(*world) : std::array<double, 16>{1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+  std::map<std::pair<int, int>, std::vector<std::uint32_t>> groups;  // (primitive, material) -> triangles
+  for (std::uint32_t t : triangles) groups[{r.scene.triangles[t].primitive, r.scene.triangles[t].material}].push_back(t);
+  tinygltf::Mesh mesh;
+  mesh.name = name;
+  for (const auto& [key, members] : groups) {
+    std::vector<float> position, normal, uv0, uv1;
+    std::vector<std::uint32_t> indices;
+    std::map<std::tuple<std::uint32_t, float, float>, std::uint32_t> shared;  // (input vertex, lightmap uv) -> index
+    for (std::uint32_t t : members) {
+      const Triangle& tri = r.scene.triangles[t];
+      std::array<int, 3> order{0, 1, 2};
+      if (tri.flipped) std::swap(order[1], order[2]);  // the loader reversed a mirrored node's winding; its local space has the input's
+      for (const int k : order) {
+        const Vec2 lightmap = r.atlas.uv[t][k];
+        const auto vertex_key = std::make_tuple(tri.vertex[k], static_cast<float>(lightmap.x), static_cast<float>(lightmap.y));
+        if (tri.instance >= 0)
+          if (auto it = shared.find(vertex_key); it != shared.end()) {
+            indices.push_back(it->second);
+            continue;
+          }
+        const auto index = static_cast<std::uint32_t>(position.size() / 3);
+        if (tri.instance >= 0) shared.emplace(vertex_key, index);
+        indices.push_back(index);
+        const Vec3 p = apply_point(to_local, tri.position[k]);
+        const Vec3 n = world ? local_normal(*world, tri.has_normals ? tri.shading_normal[k] : tri.normal())
+                             : (tri.has_normals ? tri.shading_normal[k] : tri.normal());
+        for (int a = 0; a < 3; ++a) position.push_back(static_cast<float>(p[a])), normal.push_back(static_cast<float>(n[a]));
+        uv1.insert(uv1.end(), {static_cast<float>(lightmap.x), static_cast<float>(lightmap.y)});
+        const Vec2 own = tri.has_uv0 ? tri.uv0[k] : lightmap;
+        uv0.insert(uv0.end(), {static_cast<float>(own.x), static_cast<float>(own.y)});
+      }
+    }
+    tinygltf::Primitive prim;
+    prim.mode = TINYGLTF_MODE_TRIANGLES;
+    prim.material = key.second;
+    prim.attributes["POSITION"] = add_accessor(model, position, 3, TINYGLTF_TYPE_VEC3, true);
+    prim.attributes["NORMAL"] = add_accessor(model, normal, 3, TINYGLTF_TYPE_VEC3, false);
+    prim.attributes["TEXCOORD_0"] = add_accessor(model, uv0, 2, TINYGLTF_TYPE_VEC2, false);
+    prim.attributes["TEXCOORD_1"] = add_accessor(model, uv1, 2, TINYGLTF_TYPE_VEC2, false);
+    prim.indices = add_indices(model, indices);
+    mesh.primitives.push_back(prim);
+  }
+  model.meshes.push_back(mesh);
+  return static_cast<int>(model.meshes.size()) - 1;
+}
+
+// The input's node tree (Scene::nodes) with its names and local transforms. Every node that
+// draws triangles gets a mesh of its own, so two instances of one input mesh become two meshes:
+// each has its own texels in the atlas, so its own TEXCOORD_1.
+void write_nodes(tinygltf::Model& model, const BakeResult& r) {
+  const Scene& scene = r.scene;
+  std::vector<std::vector<std::uint32_t>> drawn(scene.nodes.size());
+  std::vector<std::uint32_t> unplaced;  // scenes made without the loader: world space, one node
+  for (std::size_t t = 0; t < scene.triangles.size(); ++t) {
+    const int instance = scene.triangles[t].instance;
+    if (instance >= 0 && instance < static_cast<int>(scene.nodes.size())) drawn[instance].push_back(static_cast<std::uint32_t>(t));
+    else unplaced.push_back(static_cast<std::uint32_t>(t));
+  }
+  std::map<int, int> instances_of_mesh;
+  for (const SceneNode& n : scene.nodes)
+    if (n.mesh >= 0) ++instances_of_mesh[n.mesh];
+  tinygltf::Scene out_scene;
+  for (std::size_t i = 0; i < scene.nodes.size(); ++i) {
+    const SceneNode& n = scene.nodes[i];
+    tinygltf::Node node;
+    node.name = n.name;
+    if (n.local != std::array<double, 16>{1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1}) node.matrix.assign(n.local.begin(), n.local.end());
+    if (!drawn[i].empty()) {
+      std::string name = n.mesh_name.empty() ? "mesh " + std::to_string(n.mesh) : n.mesh_name;
+      if (instances_of_mesh[n.mesh] > 1) name += " (node " + (n.name.empty() ? std::to_string(i) : n.name) + ")";
+      node.mesh = write_mesh(model, r, drawn[i], name, &n.world);
+    }
+    model.nodes.push_back(node);
+    if (n.parent < 0) out_scene.nodes.push_back(static_cast<int>(i));
+    else model.nodes[static_cast<std::size_t>(n.parent)].children.push_back(static_cast<int>(i));
+  }
+  // tinygltf writes a node with no member as null, which is not a node: give such a leaf (an
+  // empty transform, as a skin's joints often are) its identity matrix.
+  for (tinygltf::Node& node : model.nodes)
+    if (node.name.empty() && node.mesh < 0 && node.matrix.empty() && node.children.empty())
+      node.matrix = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+  if (!unplaced.empty()) {
+    tinygltf::Node node;
+    node.name = "baked";
+    node.mesh = write_mesh(model, r, unplaced, "baked", nullptr);
+    model.nodes.push_back(node);
+    out_scene.nodes.push_back(static_cast<int>(model.nodes.size()) - 1);
+  }
+  model.scenes.push_back(out_scene);
+  model.defaultScene = 0;
+}
+
+// The input's nodes and meshes (write_nodes) with the lightmap UVs as TEXCOORD_1: what a viewer
+// needs to apply irradiance.exr as a light map. TEXCOORD_0 is the
 // input's where a triangle had one (else the lightmap UVs again, so every primitive has both),
 // and the materials keep their base colour and emissive textures. With no irradiance (the
 // layout, before the solve) no lightmap is attached.
@@ -271,43 +415,7 @@ std::string baked_scene_glb(const BakeResult& r, const std::vector<float>& irrad
     out.extensions["MOZ_lightmap"] = tinygltf::Value(lightmap);
     model.materials.push_back(out);
   }
-  tinygltf::Mesh mesh;
-  mesh.name = "baked";
-  for (std::size_t mat = 0; mat < r.scene.materials.size(); ++mat) {
-    std::vector<float> position, normal, uv0, uv1;
-    for (std::size_t t = 0; t < r.scene.triangles.size(); ++t) {
-      const Triangle& tri = r.scene.triangles[t];
-      if (tri.material != static_cast<int>(mat)) continue;
-      const Vec3 n = tri.normal();
-      for (int k = 0; k < 3; ++k) {
-        for (int a = 0; a < 3; ++a) position.push_back(static_cast<float>(tri.position[k][a]));
-        for (int a = 0; a < 3; ++a) normal.push_back(static_cast<float>(n[a]));
-        uv1.push_back(static_cast<float>(r.atlas.uv[t][k].x));
-        uv1.push_back(static_cast<float>(r.atlas.uv[t][k].y));
-        const Vec2 own = tri.has_uv0 ? tri.uv0[k] : r.atlas.uv[t][k];
-        uv0.push_back(static_cast<float>(own.x));
-        uv0.push_back(static_cast<float>(own.y));
-      }
-    }
-    if (position.empty()) continue;
-    tinygltf::Primitive prim;
-    prim.mode = TINYGLTF_MODE_TRIANGLES;
-    prim.material = static_cast<int>(mat);
-    prim.attributes["POSITION"] = add_accessor(model, position, 3, TINYGLTF_TYPE_VEC3, true);
-    prim.attributes["NORMAL"] = add_accessor(model, normal, 3, TINYGLTF_TYPE_VEC3, false);
-    prim.attributes["TEXCOORD_0"] = add_accessor(model, uv0, 2, TINYGLTF_TYPE_VEC2, false);
-    prim.attributes["TEXCOORD_1"] = add_accessor(model, uv1, 2, TINYGLTF_TYPE_VEC2, false);
-    mesh.primitives.push_back(prim);
-  }
-  model.meshes.push_back(mesh);
-  tinygltf::Node node;
-  node.mesh = 0;
-  node.name = "baked";
-  model.nodes.push_back(node);
-  tinygltf::Scene scene;
-  scene.nodes = {0};
-  model.scenes.push_back(scene);
-  model.defaultScene = 0;
+  write_nodes(model, r);
   std::ostringstream stream;
   tinygltf::TinyGLTF writer;
   if (!writer.WriteGltfSceneToStream(&model, stream, false, true)) throw std::runtime_error("scene.glb: tinygltf could not write it");

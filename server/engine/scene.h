@@ -69,6 +69,7 @@ struct Triangle {
   int material = 0;  // index into Scene::materials
   // Where it came from, for messages and for writing the result back into the glTF.
   int node = -1, mesh = -1, primitive = -1;
+  int instance = -1;  // index into Scene::nodes: the visit of `node` that drew this triangle
   std::array<std::uint32_t, 3> vertex{};  // vertex indices within the primitive
   bool flipped = false;  // winding reversed because the node's transform mirrors
   // Receives and emits on both faces: its material's doubleSided, until lightmap.two_sided
@@ -96,8 +97,20 @@ struct LoadReport {
   std::vector<std::string> warnings;
 };
 
+// The node tree as the default scene's traversal met it, one entry per visit (a node drawn
+// twice, which glTF forbids but files do, is two entries): scene.glb writes it back.
+struct SceneNode {
+  std::string name;
+  int parent = -1;                   // index into Scene::nodes; -1 for a root
+  std::array<double, 16> local{};    // column-major, as glTF stores it
+  std::array<double, 16> world{};
+  int mesh = -1;                     // the input's mesh index; -1 for none
+  std::string mesh_name;
+};
+
 struct Scene {
   std::vector<Triangle> triangles;
+  std::vector<SceneNode> nodes;
   std::vector<Material> materials;
   std::vector<Texture> textures;
   std::vector<Light> lights;

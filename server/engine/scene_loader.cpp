@@ -530,7 +530,7 @@ class Loader {
     return default_material_;
   }
 
-  void visit(int node_index, const Matrix& parent, std::vector<int>& path) {
+  void visit(int node_index, const Matrix& parent, std::vector<int>& path, int parent_instance = -1) {
     const std::string where = "nodes[" + std::to_string(node_index) + "]";
     if (node_index < 0 || node_index >= static_cast<int>(model_.nodes.size()))
       throw SceneError(where + ": does not exist");
@@ -538,17 +538,22 @@ class Loader {
       throw SceneError(where + ": node hierarchy has a cycle");
     if (path.size() > 1000) throw SceneError(where + ": node hierarchy deeper than 1000");
     const tinygltf::Node& node = model_.nodes[node_index];
-    const Matrix world = multiply(parent, node_matrix(node, where));
+    const Matrix local = node_matrix(node, where);
+    const Matrix world = multiply(parent, local);
+    const int instance = static_cast<int>(scene_.nodes.size());
+    scene_.nodes.push_back({node.name, parent_instance, local, world, -1, ""});
     if (node.mesh >= 0) {
       if (node.mesh >= static_cast<int>(model_.meshes.size())) throw SceneError(where + ".mesh: mesh " + std::to_string(node.mesh) + " does not exist");
-      load_mesh(node_index, node.mesh, world);
+      scene_.nodes.back().mesh = node.mesh;
+      scene_.nodes.back().mesh_name = model_.meshes[node.mesh].name;
+      load_mesh(node_index, node.mesh, world, instance);
     } else if (node.mesh < -1) {
       throw SceneError(where + ".mesh: mesh " + std::to_string(node.mesh) + " does not exist");
     }
     auto ext = node.extensions.find("KHR_lights_punctual");
     if (ext != node.extensions.end() && ext->second.Has("light")) load_light(where, ext->second.Get("light"), world);
     path.push_back(node_index);
-    for (int child : node.children) visit(child, world, path);
+    for (int child : node.children) visit(child, world, path, instance);
     path.pop_back();
   }
 
@@ -587,7 +592,7 @@ class Loader {
     scene_.lights.push_back(out);
   }
 
-  void load_mesh(int node_index, int mesh_index, const Matrix& world) {
+  void load_mesh(int node_index, int mesh_index, const Matrix& world, int instance) {
     const tinygltf::Mesh& mesh = model_.meshes[mesh_index];
     const bool mirrored = determinant3(world) < 0;
     for (std::size_t p = 0; p < mesh.primitives.size(); ++p) {
@@ -659,7 +664,7 @@ class Loader {
         t.has_uv1 = !uvs[1].empty();
         t.material = material;
         t.double_sided = scene_.materials[material].double_sided;
-        t.node = node_index, t.mesh = mesh_index, t.primitive = static_cast<int>(p);
+        t.node = node_index, t.mesh = mesh_index, t.primitive = static_cast<int>(p), t.instance = instance;
         const double area = t.area();
         if (!(area > 0) || !std::isfinite(area) || !is_finite(t.normal())) {
           ++scene_.report.degenerate_triangles;

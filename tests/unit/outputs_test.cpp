@@ -310,10 +310,83 @@ TEST(Outputs, SceneGlbKeepsTheInputsUvsAndTextures) {
   EXPECT_EQ(checked, 2);
 }
 
+// scene.glb keeps the input's node tree: names, local transforms and parents as they were, each
+// node's vertices in its own space. An instanced mesh (drawn by two nodes, one of them mirrored and
+// under a rotated, scaled parent) becomes a mesh per node, each with its own lightmap UVs, and
+// read back every triangle lies where the bake had it, facing the same way, with its lightmap UVs.
+TEST(Outputs, SceneGlbKeepsTheNodeTreeAndGivesEveryInstanceItsOwnMesh) {
+  SceneBuilder b;
+  const int grey = b.add_material({});
+  b.add_quad({-2, 0, 2}, {4, 0, 0}, {0, 0, -4}, grey);
+  b.add_sphere({0, 0, 0}, 0.3, 6, 12, grey);
+  b.add_light({.type = "point", .intensity = 10, .position = {0, 3, 0}});
+  nlohmann::json j = nlohmann::json::parse(b.gltf_json());
+  // nodes: 0 floor, 1 sphere, 2 light. Node 1 moves under a new parent; node 4 is a second,
+  // mirrored instance of the sphere's mesh beside it.
+  j["nodes"][1]["name"] = "ball";
+  j["nodes"][1]["translation"] = {0.5, 0.2, 0};
+  j["nodes"].push_back({{"name", "group"}, {"translation", {0, 0.6, 0}}, {"rotation", {0, 0.3826834, 0, 0.9238795}},
+                        {"scale", {1.5, 1, 1}}, {"children", {1, 4}}});
+  j["nodes"].push_back({{"name", "mirrored ball"}, {"mesh", j["nodes"][1]["mesh"]}, {"translation", {-0.6, 0.2, 0}}, {"scale", {-1, 1, 1}}});
+  j["scenes"][0]["nodes"] = {0, 3, 2};
+  const std::string text = j.dump();
+  const Scene input = load_scene(std::vector<std::uint8_t>(text.begin(), text.end()));
+  const BakeResult r = bake(input, parse_settings({"lightmap.resolution=64", "solver.backend=reference", "solver.max_iterations=2"}));
+  ASSERT_TRUE(r.atlas.generated);  // two nodes draw one mesh: the atlas is generated, each its own charts
+  const fs::path out = fs::temp_directory_path() / ("radbake-nodes-" + std::to_string(::getpid()));
+  write_outputs(r, out);
+  std::ifstream in(out / "scene.glb", std::ios::binary);
+  const std::vector<std::uint8_t> glb((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  fs::remove_all(out);
+  std::uint32_t json_length;
+  std::memcpy(&json_length, glb.data() + 12, 4);
+  const nlohmann::json doc = nlohmann::json::parse(glb.begin() + 20, glb.begin() + 20 + json_length);
+
+  // The tree: the same names under the same parents, the same local transforms.
+  std::map<std::string, nlohmann::json> by_name;
+  for (const auto& node : doc["nodes"]) by_name[node.value("name", "")] = node;
+  ASSERT_TRUE(by_name.count("group") && by_name.count("ball") && by_name.count("mirrored ball")) << doc["nodes"].dump();
+  std::set<std::string> children;
+  for (int child : by_name["group"]["children"]) children.insert(doc["nodes"][child].value("name", ""));
+  EXPECT_EQ(children, (std::set<std::string>{"ball", "mirrored ball"}));
+  EXPECT_EQ(doc["scenes"][0]["nodes"].size(), 3u);
+  const SceneNode* group = nullptr;
+  for (const SceneNode& n : input.nodes) group = n.name == "group" ? &n : group;
+  ASSERT_NE(group, nullptr);
+  for (int k = 0; k < 16; ++k) EXPECT_NEAR(by_name["group"]["matrix"][k].get<double>(), group->local[k], 1e-12) << k;
+  // An instance each: two meshes, not one drawn twice.
+  const int ball_mesh = by_name["ball"]["mesh"], mirrored_mesh = by_name["mirrored ball"]["mesh"];
+  EXPECT_NE(ball_mesh, mirrored_mesh);
+
+  // Read back: the same triangles in world space, facing the same way, with the bake's lightmap UVs.
+  const Scene back = load_scene(glb);
+  ASSERT_EQ(back.triangles.size(), r.scene.triangles.size());
+  std::map<std::tuple<long, long, long>, std::size_t> by_centroid;
+  auto key = [](const Triangle& t) {
+    const Vec3 c = (t.position[0] + t.position[1] + t.position[2]) / 3.0;
+    return std::make_tuple(std::lround(c.x * 1e4), std::lround(c.y * 1e4), std::lround(c.z * 1e4));
+  };
+  for (std::size_t t = 0; t < r.scene.triangles.size(); ++t) by_centroid[key(r.scene.triangles[t])] = t;
+  int matched = 0;
+  for (const Triangle& t : back.triangles) {
+    const auto it = by_centroid.find(key(t));
+    if (it == by_centroid.end()) continue;
+    const Triangle& original = r.scene.triangles[it->second];
+    ++matched;
+    EXPECT_GT(dot(t.normal(), original.normal()), 0.9999);
+    ASSERT_TRUE(t.has_uv1);
+    // The corners may start at another vertex: compare the UV of each corner found by position.
+    for (int k = 0; k < 3; ++k)
+      for (int m = 0; m < 3; ++m)
+        if (length(t.position[k] - original.position[m]) < 1e-5) EXPECT_LT(length(t.uv1[k] - r.atlas.uv[it->second][m]), 1e-6);
+  }
+  EXPECT_EQ(matched, static_cast<int>(r.scene.triangles.size()));
+}
+
 // scene.glb passes the Khronos glTF Validator (web/test/validate_glb.mjs, npm gltf-validator)
 // with no error and no warning: the Cornell box, and a scene made here with what exercises the
 // writer (a base colour texture with KHR_texture_transform, a doubleSided and an emissive
-// material, a generated atlas, a mesh with NORMALs). Its infos are expected: MOZ_lightmap is an
+// material, a generated atlas, a mesh with NORMALs drawn twice, once mirrored under a parent). Its infos are expected: MOZ_lightmap is an
 // extension the validator does not know, so it counts the lightmap and TEXCOORD_1 as unused.
 TEST(Outputs, SceneGlbPassesTheKhronosValidator) {
 #ifndef RADBAKE_NODE
@@ -333,6 +406,11 @@ TEST(Outputs, SceneGlbPassesTheKhronosValidator) {
   nlohmann::json j = nlohmann::json::parse(b.gltf_json());
   j["materials"][textured]["pbrMetallicRoughness"]["baseColorTexture"]["extensions"]["KHR_texture_transform"] = {
       {"offset", {0.25, 0.5}}, {"rotation", 0.3}, {"scale", {2, -1}}};
+  // A second, mirrored instance of the sphere (node 3) and an empty node under a parent of their own.
+  j["nodes"].push_back({{"name", "instance"}, {"mesh", j["nodes"][3]["mesh"]}, {"translation", {0.9, 0, 0}}, {"scale", {-1, 1, 1}}});
+  j["nodes"].push_back(nlohmann::json::object());  // an empty leaf, as a skin's joints often are: tinygltf would write it as null
+  j["nodes"].push_back({{"name", "parent"}, {"rotation", {0, 0.3826834, 0, 0.9238795}}, {"children", {j["nodes"].size() - 2, j["nodes"].size() - 1}}});
+  j["scenes"][0]["nodes"].push_back(j["nodes"].size() - 1);
   const std::string text = j.dump();
   const std::vector<std::string> settings = {"lightmap.resolution=64", "solver.backend=reference", "solver.max_iterations=3"};
   const fs::path out = fs::temp_directory_path() / ("radbake-validator-" + std::to_string(::getpid()));
