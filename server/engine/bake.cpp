@@ -10,6 +10,7 @@
 #include "bake_session.h"
 #include "checkpoint.h"
 #include "effect_plan.h"
+#include "image_io.h"
 #include "error_model.h"
 
 namespace radbake {
@@ -55,12 +56,81 @@ LightBalance light_balance(const Scene& scene) {
   return b;
 }
 
+}  // namespace
+
+Vec3 equirect_direction(double u, double v) {
+  const double phi = (u - 0.5) * 2 * kPi, theta = v * kPi;
+  return {std::sin(theta) * std::sin(phi), std::cos(theta), -std::sin(theta) * std::cos(phi)};
+}
+
+std::vector<Light> environment_lights(const image::RgbaImage& map, int directions) {
+  if (map.width < 1 || map.height < 1) throw SettingsError("environment.map", "the image is empty");
+  const int n = directions;
+  std::vector<Vec3> towards(static_cast<std::size_t>(n));
+  for (int k = 0; k < n; ++k) {
+    const Vec3 d = fibonacci_direction(k, n);
+    towards[k] = {d.x, d.z, d.y};  // the spiral's axis up (+y), as environment=L's
+  }
+  // The map box-filtered to at most 512 x 256 cells first (radiance times solid angle summed, so
+  // no light is lost), then every cell's light goes to its nearest direction.
+  const int cw = std::min(map.width, 512), ch = std::min(map.height, 256);
+  std::vector<Vec3> cell_power(static_cast<std::size_t>(cw) * ch);  // sum of L dOmega, W/m^2 at normal incidence
+  for (int y = 0; y < map.height; ++y) {
+    const double top = kPi * y / map.height, bottom = kPi * (y + 1) / map.height;
+    const double solid_angle = (2 * kPi / map.width) * (std::cos(top) - std::cos(bottom));
+    const int cy = static_cast<int>(static_cast<long long>(y) * ch / map.height);
+    for (int x = 0; x < map.width; ++x) {
+      const float* p = &map.pixels[(static_cast<std::size_t>(y) * map.width + x) * 4];
+      const Vec3 radiance{p[0], p[1], p[2]};
+      if (!is_finite(radiance) || std::min({radiance.x, radiance.y, radiance.z}) < 0)
+        throw SettingsError("environment.map", "pixel (" + std::to_string(x) + ", " + std::to_string(y) +
+                                                   ") is negative or not finite: a sky's radiance is finite and >= 0");
+      const int cx = static_cast<int>(static_cast<long long>(x) * cw / map.width);
+      cell_power[static_cast<std::size_t>(cy) * cw + cx] += radiance * solid_angle;
+    }
+  }
+  std::vector<Vec3> carried(static_cast<std::size_t>(n));
+  for (int cy = 0; cy < ch; ++cy)
+    for (int cx = 0; cx < cw; ++cx) {
+      const Vec3& power = cell_power[static_cast<std::size_t>(cy) * cw + cx];
+      if (!(power.x + power.y + power.z > 0)) continue;
+      const Vec3 d = equirect_direction((cx + 0.5) / cw, (cy + 0.5) / ch);
+      int nearest = 0;
+      for (int k = 1; k < n; ++k)
+        if (dot(towards[k], d) > dot(towards[nearest], d)) nearest = k;
+      carried[nearest] += power;
+    }
+  std::vector<Light> lights;
+  for (int k = 0; k < n; ++k) {
+    if (!(carried[k].x + carried[k].y + carried[k].z > 0)) continue;  // a black part of the sky shines nowhere
+    lights.push_back({.type = Light::Type::directional,
+                      .name = "environment " + std::to_string(k),
+                      .intensity = carried[k],
+                      .direction = towards[k] * -1.0});
+  }
+  return lights;
+}
+
+namespace {
+
 // environment=L: a uniform sky all round the scene, as environment.directions directional lights
 // at the points of a Fibonacci sphere, each carrying its 4 pi / N of the sphere's solid angle:
 // a surface facing one gets L 4 pi / N from it. Summed over the directions in front of a face
 // the cosines give pi L (to 0.1% at 256, docs/units.md "Environment"), what an unoccluded face
-// under a uniform sky receives. They are ordinary lights to the solvers, shot in batches.
+// under a uniform sky receives. environment.map: the same directions, each carrying the light of
+// the map's pixels nearer to it than to any other direction, L x solid angle summed (environment_lights).
+// They are ordinary lights to the solvers, shot in batches.
 void add_environment(Scene& scene, const Settings& settings) {
+  if (!settings.environment_map.empty()) {
+    image::RgbaImage map;
+    try {
+      map = image::read_exr(settings.environment_map);
+    } catch (const std::exception& e) {
+      throw SettingsError("environment.map", e.what());
+    }
+    for (Light& light : environment_lights(map, settings.environment_directions)) scene.lights.push_back(std::move(light));
+    return;
+  }
   if (!(channel_sum(settings.environment) > 0)) return;
   const int n = settings.environment_directions;
   for (int k = 0; k < n; ++k) {

@@ -54,4 +54,14 @@ std::vector<float> atlas_image(const Elements& elements, const std::vector<doubl
 
 nlohmann::json make_report(const BakeResult& result);
 
+// environment.map's sky: the direction of equirectangular map position (u, v) in [0, 1]^2 (u
+// across, v down from the top row), glTF's axes: v = 0 is straight up (+y), v = 1/2 the horizon;
+// the map's centre column (u = 1/2) looks along -z (a glTF camera's view), u = 3/4 along +x.
+Vec3 equirect_direction(double u, double v);
+// The map's light as `directions` directional lights on environment=L's Fibonacci sphere, each
+// carrying the radiance x solid angle of the map's pixels nearest it (no light is lost; black
+// directions are left out). Throws SettingsError (environment.map) for negative or non-finite pixels.
+namespace image { struct RgbaImage; }
+std::vector<Light> environment_lights(const image::RgbaImage& map, int directions);
+
 }  // namespace radbake

@@ -178,6 +178,15 @@ const std::vector<Field>& fields() {
             },
             [](const Settings& s) { return nlohmann::json::array({s.environment.x, s.environment.y, s.environment.z}); }},
       number_field("environment.directions", &Settings::environment_directions, 16, 4096),
+      Field{"environment.map",
+            [](Settings& s, const std::string& k, std::string_view text) {
+              if (text.empty()) throw SettingsError(k, "needs the path of an equirectangular EXR");
+              const std::string_view extension = text.substr(std::min(text.size(), text.rfind('.') == std::string_view::npos ? text.size() : text.rfind('.')));
+              if (extension != ".exr" && extension != ".EXR")
+                throw SettingsError(k, "'" + std::string(text) + "' is not an .exr; radbake reads OpenEXR only (convert with `oiiotool IN -o OUT.exr`)");
+              s.environment_map = std::string(text);
+            },
+            [](const Settings& s) { return nlohmann::json(s.environment_map); }},
       effect_field("effects.light", &Settings::effects_light),
       effect_field("effects.visibility", &Settings::effects_visibility),
       effect_field("effects.interreflection", &Settings::effects_interreflection),
@@ -234,6 +243,8 @@ Settings parse_settings(const std::vector<std::string>& key_values) {
       apply_setting(settings, kv);
       explicit_keys.emplace_back(key_of(kv));
     }
+  if (!settings.environment_map.empty() && (settings.environment.x > 0 || settings.environment.y > 0 || settings.environment.z > 0))
+    throw SettingsError("environment.map", "give environment (a uniform sky) or environment.map (a sky from a file), not both");
   if (settings.solver_ambient && settings.solver_extrapolate)
     throw SettingsError("solver.extrapolate", "solver.ambient and solver.extrapolate both estimate the light still unshot; turn one off");
   // Then a target error picks the accuracy settings the job did not give (error_model.h).

@@ -75,6 +75,10 @@ struct Settings {
   // "Environment"); zero: none.
   Vec3 environment{0, 0, 0};
   int environment_directions = 256;
+  // environment.map: an equirectangular EXR of the sky's radiance instead (bake.h
+  // environment_lights); a path on the baking machine, so `radbake-server bake` only: the daemon
+  // refuses it in a job.
+  std::string environment_map;
   // effects.* (server/engine/effect_plan.h)
   EffectSwitch effects_light = EffectSwitch::automatic;            // off: a zero lightmap
   EffectSwitch effects_visibility = EffectSwitch::automatic;       // off: no shadows

@@ -288,6 +288,11 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
   } catch (const SettingsError& e) {
     throw ApiError(422, "bad_settings", std::string("setting ") + e.what(), e.key());
   }
+  if (!settings.environment_map.empty())
+    throw ApiError(422, "bad_settings",
+                   "setting environment.map: names a file on the daemon's machine, which a job cannot; bake with `radbake-server bake "
+                   "SCENE --set environment.map=FILE` on the machine that has the map, or give a uniform sky with environment=L",
+                   "environment.map");
   const std::string scene_sha = sha256_hex(scene_bytes);
   const std::string key = idempotency_key.empty() ? content_key(scene_sha, spec.priority(), key_values) : client_key(idempotency_key);
   {

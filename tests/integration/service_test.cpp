@@ -932,6 +932,8 @@ TEST_F(ServiceTest, BadRequestsGetTheirStatusAndTheDaemonKeepsServing) {
   expect_error(submit(d, "solver.patch_size=0", scene), 422, "bad_settings", "solver.patch_size");
   expect_error(submit(d, "no.such.setting=1", scene), 422, "bad_settings", "no.such.setting");
   expect_error(submit(d, "gpu.device=no-such-device", scene), 422, "bad_settings", "gpu.device");
+  // A job may not name a file on the daemon's machine.
+  expect_error(submit(d, "environment.map=/etc/sky.exr", scene), 422, "bad_settings", "environment.map");
   expect_error(submit(d, "priority=many", scene), 400, "bad_request", "priority");
   expect_error(submit(d, "", ""), 400, "bad_request");
   expect_error(http_request(d.port(), "POST", "/v1/jobs", "x", {{"Content-Type", "multipart/form-data; boundary=b"}}), 400, "bad_request");
