@@ -12,6 +12,7 @@ packages=(
   libboost-all-dev
   libembree-dev
   libeigen3-dev
+  libmeshoptimizer-dev gltfpack
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev
   protobuf-compiler libprotobuf-dev libssl-dev

@@ -48,7 +48,7 @@ target_link_libraries(radbake_engine
   PUBLIC nlohmann_json::nlohmann_json radbake_common radbake_gltf_pack
   # Private: the engine's callers (the service, the command, the benches) see bake_session.h,
   # never a GPU context, and compile without Vulkan.
-  PRIVATE radbake_gpu radbake_shader_headers TinyGLTF::TinyGLTF Eigen3::Eigen embree OpenMP::OpenMP_CXX Threads::Threads)
+  PRIVATE radbake_gpu radbake_shader_headers TinyGLTF::TinyGLTF Eigen3::Eigen meshoptimizer::meshoptimizer embree OpenMP::OpenMP_CXX Threads::Threads)
 
 add_executable(radbake-server main.cpp)
 target_link_libraries(radbake-server PRIVATE radbake_engine CLI11::CLI11)

@@ -42,7 +42,13 @@ class Packer {
       const std::string where = "buffers[" + std::to_string(i) + "]";
       if (!buffers[i].is_object()) fail(where + ": not an object");
       const auto uri = buffers[i].find("uri");
-      if (uri == buffers[i].end()) fail(where + ": has no uri (only a GLB's first buffer may go without)");
+      if (uri == buffers[i].end()) {
+        // EXT_meshopt_compression's fallback buffer holds nothing (its views decode from another
+        // buffer): kept as it is, without data.
+        const json fallback = buffers[i].value("/extensions/EXT_meshopt_compression/fallback"_json_pointer, json(false));
+        if (fallback.is_boolean() && fallback.get<bool>()) continue;
+        fail(where + ": has no uri (only a GLB's first buffer may go without)");
+      }
       buffer_is_file[i] = !is_data_uri(*uri, where + ".uri");
     }
     for (std::size_t i = 0; i < images.size(); ++i) {

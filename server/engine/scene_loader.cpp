@@ -10,6 +10,7 @@
 #include <set>
 
 #include <nlohmann/json.hpp>
+#include <meshoptimizer.h>
 #include <tiny_gltf.h>
 
 #include "gltf_pack.h"
@@ -320,7 +321,7 @@ nlohmann::json refuse_external_uris(std::string_view json_text, std::optional<st
 // the mesh as stored (the bind pose, the base shape) and the nodes' rest transforms.
 std::vector<std::string> check_extensions(const nlohmann::json& doc) {
   static const std::set<std::string> kRead = {"KHR_lights_punctual", "KHR_materials_emissive_strength", "KHR_texture_transform",
-                                              "KHR_mesh_quantization"};
+                                              "KHR_mesh_quantization", "EXT_meshopt_compression"};
   const auto names = [&](const char* key) {
     std::vector<std::string> out;
     if (auto it = doc.find(key); it != doc.end() && it->is_array())
@@ -331,9 +332,9 @@ std::vector<std::string> check_extensions(const nlohmann::json& doc) {
   for (const std::string& name : names("extensionsRequired")) {
     if (kRead.contains(name)) continue;
     std::string why = "radbake cannot read it";
-    if (name == "KHR_draco_mesh_compression" || name == "EXT_meshopt_compression")
-      why = "its meshes are compressed and radbake cannot decode them yet; export without mesh compression "
-            "(Blender: glTF export > Data > Compression off)";
+    if (name == "KHR_draco_mesh_compression")
+      why = "its meshes are Draco-compressed and radbake cannot decode Draco yet; export without Draco (Blender: glTF export > Data > "
+            "Compression off), or recompress with meshopt, which radbake reads: `gltfpack -i IN -o OUT.glb -c`";
     throw SceneError("extensionsRequired: " + name + " is required by the file but not supported: " + why);
   }
   std::vector<std::string> warnings;
@@ -749,13 +750,140 @@ Vec3 Texture::sample(Vec2 uv) const {
   return result;
 }
 
+namespace {
+
+// Sets the byteLength of every EXT_meshopt_compression fallback buffer without a uri (but the
+// first, which is the BIN chunk's) to 1; true if there was one.
+bool shorten_meshopt_fallbacks(nlohmann::json& doc, std::optional<std::uint64_t> bin_length) {
+  bool changed = false;
+  auto buffers = doc.find("buffers");
+  if (buffers == doc.end() || !buffers->is_array()) return false;
+  for (std::size_t i = 1; i < buffers->size(); ++i) {
+    nlohmann::json& buffer = (*buffers)[i];
+    if (!buffer.is_object() || buffer.contains("uri")) continue;
+    const nlohmann::json* fallback = nullptr;
+    if (auto e = buffer.find("extensions"); e != buffer.end() && e->is_object())
+      if (auto m = e->find("EXT_meshopt_compression"); m != e->end() && m->is_object())
+        if (auto f = m->find("fallback"); f != m->end()) fallback = &*f;
+    if (!fallback || !fallback->is_boolean() || !fallback->get<bool>()) continue;
+    if (!bin_length || *bin_length == 0)
+      throw SceneError("buffers[" + std::to_string(i) + "]: an EXT_meshopt_compression fallback buffer, but the file has no GLB BIN chunk");
+    buffer["byteLength"] = 1;
+    changed = true;
+  }
+  return changed;
+}
+
+// The GLB again with `json` for its JSON chunk (padded with spaces) and the same BIN chunk.
+std::vector<std::uint8_t> rebuild_glb(const std::string& json, std::span<const std::uint8_t> original, const GlbChunks& chunks) {
+  std::string text = json;
+  while (text.size() % 4) text.push_back(' ');
+  const std::size_t bin_at = 20 + chunks.json.size();
+  const std::span<const std::uint8_t> bin = original.subspan(bin_at);
+  std::vector<std::uint8_t> out;
+  out.reserve(20 + text.size() + bin.size());
+  const auto u32 = [&](std::uint32_t v) {
+    for (int b = 0; b < 4; ++b) out.push_back(static_cast<std::uint8_t>(v >> (8 * b)));
+  };
+  const std::size_t total = 20 + text.size() + bin.size();
+  if (total > std::numeric_limits<std::uint32_t>::max()) throw SceneError("GLB: larger than 4 GiB");
+  u32(0x46546C67u), u32(2), u32(static_cast<std::uint32_t>(total));
+  u32(static_cast<std::uint32_t>(text.size())), u32(0x4E4F534Au);
+  out.insert(out.end(), text.begin(), text.end());
+  out.insert(out.end(), bin.begin(), bin.end());
+  return out;
+}
+
+// EXT_meshopt_compression: every buffer view the extension compresses is decoded by
+// meshoptimizer (Debian's libmeshoptimizer) into a buffer of its own and the view pointed there,
+// so the loader reads it like any other. Every parameter is checked before meshoptimizer sees it
+// (its own checks are asserts), and a view may not decode to more than 128 x its compressed
+// bytes (meshopt's vertex codec stays within 64 x), so a small file cannot ask for much memory.
+void decode_meshopt(tinygltf::Model& model) {
+  for (std::size_t v = 0; v < model.bufferViews.size(); ++v) {
+    tinygltf::BufferView& view = model.bufferViews[v];
+    const auto ext = view.extensions.find("EXT_meshopt_compression");
+    if (ext == view.extensions.end()) continue;
+    const std::string where = "bufferViews[" + std::to_string(v) + "].extensions.EXT_meshopt_compression";
+    const tinygltf::Value& e = ext->second;
+    const auto integer = [&](const char* key, bool required, std::uint64_t fallback) -> std::uint64_t {
+      if (!e.Has(key)) {
+        if (required) throw SceneError(where + ": no " + key);
+        return fallback;
+      }
+      const tinygltf::Value& value = e.Get(key);
+      if (!value.IsNumber() || value.GetNumberAsDouble() < 0 || value.GetNumberAsDouble() != std::floor(value.GetNumberAsDouble()) ||
+          value.GetNumberAsDouble() > 9e15)
+        throw SceneError(where + "." + key + ": not a non-negative integer");
+      return static_cast<std::uint64_t>(value.GetNumberAsDouble());
+    };
+    const auto text = [&](const char* key, const std::string& fallback) {
+      return e.Has(key) && e.Get(key).IsString() ? e.Get(key).Get<std::string>() : fallback;
+    };
+    const std::uint64_t buffer = integer("buffer", true, 0), offset = integer("byteOffset", false, 0),
+                        length = integer("byteLength", true, 0), stride = integer("byteStride", true, 0), count = integer("count", true, 0);
+    const std::string mode = text("mode", ""), filter = text("filter", "NONE");
+    if (buffer >= model.buffers.size()) throw SceneError(where + ".buffer: buffer " + std::to_string(buffer) + " does not exist");
+    const std::vector<unsigned char>& source = model.buffers[buffer].data;
+    if (add_checked(offset, length, where) > source.size()) throw SceneError(where + ": byteOffset + byteLength lie outside buffer " + std::to_string(buffer));
+    const std::uint64_t size = mul_checked(count, stride, where);
+    if (size > view.byteLength) throw SceneError(where + ": count x byteStride is more than the view's byteLength");
+    if (size > mul_checked(length, 128, where) + 1024) throw SceneError(where + ": decodes to more than 128 times its compressed size");
+    std::vector<unsigned char> decoded(view.byteLength, 0);
+    const unsigned char* data = source.data() + offset;
+    int status = -1;
+    if (mode == "ATTRIBUTES") {
+      if (stride == 0 || stride > 256 || stride % 4 != 0) throw SceneError(where + ".byteStride: ATTRIBUTES needs a multiple of 4 up to 256");
+      status = meshopt_decodeVertexBuffer(decoded.data(), count, stride, data, length);
+      if (status == 0 && filter == "OCTAHEDRAL") {
+        if (stride != 4 && stride != 8) throw SceneError(where + ".byteStride: the OCTAHEDRAL filter needs 4 or 8");
+        meshopt_decodeFilterOct(decoded.data(), count, stride);
+      } else if (status == 0 && filter == "QUATERNION") {
+        if (stride != 8) throw SceneError(where + ".byteStride: the QUATERNION filter needs 8");
+        meshopt_decodeFilterQuat(decoded.data(), count, stride);
+      } else if (status == 0 && filter == "EXPONENTIAL") {
+        meshopt_decodeFilterExp(decoded.data(), count, stride);
+      } else if (filter != "NONE") {
+        throw SceneError(where + ".filter: unknown filter '" + filter + "'");
+      }
+    } else if (mode == "TRIANGLES" || mode == "INDICES") {
+      if (stride != 2 && stride != 4) throw SceneError(where + ".byteStride: " + mode + " needs 2 or 4");
+      if (mode == "TRIANGLES" && count % 3 != 0) throw SceneError(where + ".count: TRIANGLES needs a multiple of 3");
+      if (filter != "NONE") throw SceneError(where + ".filter: " + mode + " takes no filter");
+      status = mode == "TRIANGLES" ? meshopt_decodeIndexBuffer(decoded.data(), count, stride, data, length)
+                                   : meshopt_decodeIndexSequence(decoded.data(), count, stride, data, length);
+    } else {
+      throw SceneError(where + ".mode: '" + mode + "' is not ATTRIBUTES, TRIANGLES or INDICES");
+    }
+    if (status != 0) throw SceneError(where + ": the compressed data is corrupt (meshoptimizer: " + std::to_string(status) + ")");
+    tinygltf::Buffer out;
+    out.data = std::move(decoded);
+    model.buffers.push_back(std::move(out));
+    view.buffer = static_cast<int>(model.buffers.size()) - 1;
+    view.byteOffset = 0;
+    view.extensions.erase("EXT_meshopt_compression");
+  }
+}
+
+}  // namespace
+
 Scene load_scene(std::span<const std::uint8_t> bytes) {
   const bool is_glb = bytes.size() >= 4 && std::memcmp(bytes.data(), "glTF", 4) == 0;
   if (bytes.size() > std::numeric_limits<unsigned int>::max()) throw SceneError("scene: larger than 4 GiB");
   GlbChunks chunks;
   if (is_glb) chunks = glb_chunks(bytes);
   else chunks.json = std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size());
-  const std::vector<std::string> extension_warnings = check_extensions(refuse_external_uris(chunks.json, chunks.bin_length));
+  nlohmann::json doc = refuse_external_uris(chunks.json, chunks.bin_length);
+  const std::vector<std::string> extension_warnings = check_extensions(doc);
+  // EXT_meshopt_compression's fallback buffers hold nothing (their views are decoded from
+  // another buffer, decode_meshopt), but tinygltf takes every buffer without a uri in a GLB for
+  // the BIN chunk and refuses one longer than it: such a file goes to tinygltf with its fallback
+  // buffers one byte long. Only meshopt files are rebuilt, and theirs is the compressed size.
+  std::vector<std::uint8_t> rebuilt;
+  if (is_glb && shorten_meshopt_fallbacks(doc, chunks.bin_length)) {
+    rebuilt = rebuild_glb(doc.dump(), bytes, chunks);
+    bytes = rebuilt;
+  }
 
   tinygltf::TinyGLTF gltf;
   gltf.SetFsCallbacks(tinygltf::FsCallbacks{&no_file_exists, &no_expand, &no_read, &no_write, nullptr});
@@ -769,6 +897,7 @@ Scene load_scene(std::span<const std::uint8_t> bytes) {
     while (!err.empty() && (err.back() == '\n' || err.back() == ' ')) err.pop_back();
     throw SceneError("glTF: " + (err.empty() ? std::string("could not be parsed") : err));
   }
+  decode_meshopt(model);
   Scene scene = Loader(model).run();
   scene.report.warnings.insert(scene.report.warnings.end(), extension_warnings.begin(), extension_warnings.end());
   if (!warn.empty()) scene.report.warnings.push_back("glTF: " + warn);

@@ -1,9 +1,12 @@
 // The loader against malformed input: every failure is a SceneError naming what is wrong, never
 // a crash (these tests run under AddressSanitizer and UBSan).
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cstring>
+#include <filesystem>
 #include <fstream>
+#include <functional>
 #include <random>
 
 #include <nlohmann/json.hpp>
@@ -14,6 +17,8 @@
 
 namespace radbake::test {
 namespace {
+
+namespace fs = std::filesystem;
 
 std::vector<std::uint8_t> read_file(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
@@ -259,7 +264,7 @@ TEST(Loader, NamesTheExtensionsItRefusesOrIgnores) {
   j["extensionsUsed"] = {"KHR_draco_mesh_compression"};
   j["extensionsRequired"] = {"KHR_draco_mesh_compression"};
   EXPECT_NE(load_error(to_bytes(j)).find("extensionsRequired: KHR_draco_mesh_compression is required by the file but not supported: "
-                                          "its meshes are compressed"),
+                                          "its meshes are Draco-compressed"),
             std::string::npos)
       << load_error(to_bytes(j));
   j["extensionsUsed"] = j["extensionsRequired"] = {"EXT_made_up"};
@@ -409,6 +414,96 @@ TEST(Loader, ShadingNormalsAreReadInWorldSpace) {
   const int accessor = j["meshes"][0]["primitives"][0]["attributes"]["NORMAL"];
   j["accessors"][accessor]["count"] = 2;
   EXPECT_NE(load_error(to_bytes(j)).find("attributes.NORMAL: count differs from POSITION"), std::string::npos) << load_error(to_bytes(j));
+}
+
+// EXT_meshopt_compression, as a real tool writes it: Debian's gltfpack (-c: positions and UVs
+// quantized, KHR_mesh_quantization; -cc: normals octahedral-filtered too) over the Cornell box
+// and a smooth sphere. The decoded scenes have the same triangles to the quantization's step, and
+// a corrupted or inconsistent compressed view is refused by name, never read.
+TEST(Loader, DecodesMeshoptCompressedFilesAsGltfpackWritesThem) {
+  if (std::system("command -v gltfpack > /dev/null 2>&1") != 0) GTEST_SKIP() << "gltfpack is not installed (deploy/setup-debian.sh installs it)";
+  const fs::path dir = fs::temp_directory_path() / ("radbake-meshopt-" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  SceneBuilder b;
+  b.add_sphere({0, 1, 0}, 0.5, 8, 16, b.add_material({}));
+  {
+    std::ofstream out(dir / "sphere.glb", std::ios::binary);
+    const std::vector<std::uint8_t> glb = b.glb();
+    out.write(reinterpret_cast<const char*>(glb.data()), static_cast<std::streamsize>(glb.size()));
+  }
+  for (const auto& [input, flags] : {std::pair{fs::path(cornell_box_path()), "-c"}, std::pair{dir / "sphere.glb", "-cc"}}) {
+    const fs::path packed = dir / (input.stem().string() + flags + ".glb");
+    const std::string command = "gltfpack -i " + input.string() + " -o " + packed.string() + " " + flags + " > /dev/null 2>&1";
+    ASSERT_EQ(std::system(command.c_str()), 0) << command;
+    const Scene original = load_scene_file(input), decoded = load_scene_file(packed);
+    ASSERT_EQ(decoded.triangles.size(), original.triangles.size()) << packed;
+    // gltfpack reorders triangles and their corners: match each by its centroid, to the 14-bit step.
+    const double step = original.diagonal() / 16383 * 2;
+    int matched = 0;
+    for (const Triangle& t : decoded.triangles) {
+      const Vec3 c = (t.position[0] + t.position[1] + t.position[2]) / 3.0;
+      for (const Triangle& o : original.triangles)
+        if (length((o.position[0] + o.position[1] + o.position[2]) / 3.0 - c) < step && dot(o.normal(), t.normal()) > 0.999) {
+          ++matched;
+          EXPECT_NEAR(t.area(), o.area(), 0.01 * o.area() + step * step);
+          if (o.has_normals) {  // octahedral 8-bit normals (-cc) or 16-bit (-c) against the input's, corner by corner
+            ASSERT_TRUE(t.has_normals);
+            for (int k = 0; k < 3; ++k) {
+              int nearest = 0;
+              for (int m = 1; m < 3; ++m)
+                if (length(o.position[m] - t.position[k]) < length(o.position[nearest] - t.position[k])) nearest = m;
+              EXPECT_GT(dot(t.shading_normal[k], o.shading_normal[nearest]), 0.999);
+            }
+          }
+          break;
+        }
+    }
+    EXPECT_EQ(matched, static_cast<int>(original.triangles.size())) << packed;
+  }
+
+  // Hostile edits of the packed box: each refused naming the view, none read.
+  const std::vector<std::uint8_t> glb = read_file((dir / "cornell_box-c.glb").string());
+  std::uint32_t json_length;
+  std::memcpy(&json_length, glb.data() + 12, 4);
+  const nlohmann::json doc = nlohmann::json::parse(glb.begin() + 20, glb.begin() + 20 + json_length);
+  const auto with = [&](const std::function<void(nlohmann::json&)>& edit, std::vector<std::uint8_t> bin_edit = {}) {
+    nlohmann::json j = doc;
+    edit(j);
+    std::string text = j.dump();
+    while (text.size() % 4) text.push_back(' ');
+    std::vector<std::uint8_t> out(glb.begin(), glb.begin() + 12);
+    const auto put = [&](std::uint32_t v) { for (int k = 0; k < 4; ++k) out.push_back(static_cast<std::uint8_t>(v >> (8 * k))); };
+    put(static_cast<std::uint32_t>(text.size())), put(0x4E4F534Au);
+    out.insert(out.end(), text.begin(), text.end());
+    out.insert(out.end(), glb.begin() + 20 + json_length, glb.end());
+    for (std::size_t k = 0; k < bin_edit.size(); ++k) out[out.size() - glb.size() + 20 + json_length + 8 + k] ^= bin_edit[k];
+    const std::uint32_t total = static_cast<std::uint32_t>(out.size());
+    std::memcpy(out.data() + 8, &total, 4);
+    return load_error(out);
+  };
+  const auto view_of = [&](const char* mode) {
+    for (std::size_t v = 0; v < doc["bufferViews"].size(); ++v)
+      if (doc["bufferViews"][v].contains("extensions") && doc["bufferViews"][v]["extensions"]["EXT_meshopt_compression"]["mode"] == mode) return v;
+    return std::size_t{0};
+  };
+  const std::size_t attributes = view_of("ATTRIBUTES"), triangles = view_of("TRIANGLES");
+  const auto ext = [](nlohmann::json& j, std::size_t v) -> nlohmann::json& { return j["bufferViews"][v]["extensions"]["EXT_meshopt_compression"]; };
+  const std::string where = "bufferViews[" + std::to_string(attributes) + "].extensions.EXT_meshopt_compression";
+  EXPECT_NE(with([&](nlohmann::json& j) { ext(j, attributes)["byteStride"] = 6; }).find(where + ".byteStride"), std::string::npos);
+  EXPECT_NE(with([&](nlohmann::json& j) { ext(j, attributes)["count"] = 1u << 30; }).find(where), std::string::npos);
+  EXPECT_NE(with([&](nlohmann::json& j) { ext(j, attributes)["byteLength"] = 1u << 30; }).find("outside buffer"), std::string::npos);
+  EXPECT_NE(with([&](nlohmann::json& j) { ext(j, attributes)["mode"] = "VERTICES"; }).find(where + ".mode"), std::string::npos);
+  EXPECT_NE(with([&](nlohmann::json& j) { ext(j, attributes)["filter"] = "MADE_UP"; }).find(where + ".filter"), std::string::npos);
+  EXPECT_NE(with([&](nlohmann::json& j) { ext(j, triangles)["count"] = ext(j, triangles)["count"].get<int>() - 1; }).find("multiple of 3"),
+            std::string::npos);
+  // Corrupted compressed bytes: refused as corrupt, or decoded to something the loader checks
+  // like any geometry; never a crash (this runs under AddressSanitizer in CI).
+  for (std::uint8_t flip : {0x01, 0x80, 0xff}) {
+    std::vector<std::uint8_t> damage(64, 0);
+    for (std::size_t k = 0; k < damage.size(); k += 7) damage[k] = flip;
+    (void)with([](nlohmann::json&) {}, damage);
+  }
+  fs::remove_all(dir);
 }
 
 }  // namespace
