@@ -280,6 +280,12 @@ int write_mesh(tinygltf::Model& model, const BakeResult& r, const std::vector<st
   for (const auto& [key, members] : groups) {
     std::vector<float> position, normal, uv0, uv1;
     std::vector<std::uint32_t> indices;
+    // The input primitive's other attributes, written back as they were (mesh space is the node's).
+    const Triangle& first = r.scene.triangles[members.front()];
+    const std::vector<VertexAttribute>* kept = nullptr;
+    if (first.instance >= 0)
+      if (auto it = r.scene.kept_attributes.find({first.mesh, first.primitive}); it != r.scene.kept_attributes.end()) kept = &it->second;
+    std::vector<std::vector<float>> kept_values(kept ? kept->size() : 0);
     std::map<std::tuple<std::uint32_t, float, float>, std::uint32_t> shared;  // (input vertex, lightmap uv) -> index
     for (std::uint32_t t : members) {
       const Triangle& tri = r.scene.triangles[t];
@@ -303,6 +309,12 @@ int write_mesh(tinygltf::Model& model, const BakeResult& r, const std::vector<st
         uv1.insert(uv1.end(), {static_cast<float>(lightmap.x), static_cast<float>(lightmap.y)});
         const Vec2 own = tri.has_uv0 ? tri.uv0[k] : lightmap;
         uv0.insert(uv0.end(), {static_cast<float>(own.x), static_cast<float>(own.y)});
+        for (std::size_t a = 0; kept && a < kept->size(); ++a) {
+          const VertexAttribute& attribute = (*kept)[a];
+          const std::size_t at = std::size_t{tri.vertex[k]} * attribute.components;
+          kept_values[a].insert(kept_values[a].end(), attribute.values.begin() + static_cast<long>(at),
+                                attribute.values.begin() + static_cast<long>(at + attribute.components));
+        }
       }
     }
     tinygltf::Primitive prim;
@@ -312,6 +324,11 @@ int write_mesh(tinygltf::Model& model, const BakeResult& r, const std::vector<st
     prim.attributes["NORMAL"] = add_accessor(model, normal, 3, TINYGLTF_TYPE_VEC3, false);
     prim.attributes["TEXCOORD_0"] = add_accessor(model, uv0, 2, TINYGLTF_TYPE_VEC2, false);
     prim.attributes["TEXCOORD_1"] = add_accessor(model, uv1, 2, TINYGLTF_TYPE_VEC2, false);
+    for (std::size_t a = 0; kept && a < kept->size(); ++a) {
+      static constexpr int kTypes[] = {0, TINYGLTF_TYPE_SCALAR, TINYGLTF_TYPE_VEC2, TINYGLTF_TYPE_VEC3, TINYGLTF_TYPE_VEC4};
+      const VertexAttribute& attribute = (*kept)[a];
+      prim.attributes[attribute.name] = add_accessor(model, kept_values[a], attribute.components, kTypes[attribute.components], false);
+    }
     prim.indices = add_indices(model, indices);
     mesh.primitives.push_back(prim);
   }

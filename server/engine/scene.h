@@ -7,6 +7,7 @@
 #pragma once
 
 #include <array>
+#include <map>
 #include <cstdint>
 #include <filesystem>
 #include <span>
@@ -108,9 +109,19 @@ struct SceneNode {
   std::string mesh_name;
 };
 
+// A primitive's vertex attribute that the bake does not use but scene.glb writes back (TANGENT,
+// COLOR_n, TEXCOORD_n for n >= 2, application-specific _NAME ones), as the file had it: mesh
+// space, `components` floats per vertex, indexed by Triangle::vertex.
+struct VertexAttribute {
+  std::string name;
+  int components = 0;
+  std::vector<float> values;
+};
+
 struct Scene {
   std::vector<Triangle> triangles;
   std::vector<SceneNode> nodes;
+  std::map<std::pair<int, int>, std::vector<VertexAttribute>> kept_attributes;  // by (mesh, primitive)
   std::vector<Material> materials;
   std::vector<Texture> textures;
   std::vector<Light> lights;

@@ -593,6 +593,40 @@ class Loader {
     scene_.lights.push_back(out);
   }
 
+  // The attributes scene.glb writes back as they were (Scene::kept_attributes), once per primitive
+  // however many nodes draw it. One it cannot write as floats without changing it (integers that
+  // are not normalized, an _ID say), or that is malformed, is left out with a warning: it never
+  // refuses a scene the bake itself can read.
+  void keep_attributes(const tinygltf::Primitive& prim, int mesh_index, int primitive, std::size_t vertex_count, const std::string& where) {
+    const auto key = std::make_pair(mesh_index, primitive);
+    if (scene_.kept_attributes.contains(key)) return;
+    std::vector<VertexAttribute>& kept = scene_.kept_attributes[key];
+    for (const auto& [name, accessor] : prim.attributes) {
+      const bool extra_uv = name.starts_with("TEXCOORD_") && name != "TEXCOORD_0" && name != "TEXCOORD_1";
+      if (!(name == "TANGENT" || name.starts_with("COLOR_") || extra_uv || name.starts_with("_"))) continue;
+      const std::string attribute_where = where + ".attributes." + name;
+      try {
+        if (accessor < 0 || accessor >= static_cast<int>(model_.accessors.size())) throw SceneError(attribute_where + ": no such accessor");
+        const tinygltf::Accessor& acc = model_.accessors[accessor];
+        // scene.glb writes floats: an integer attribute that is not normalized (an _ID) would change type.
+        if (acc.componentType != TINYGLTF_COMPONENT_TYPE_FLOAT && !acc.normalized)
+          throw SceneError(attribute_where + ": integers that are not normalized");
+        const int type = acc.type;
+        const int components = tinygltf::GetNumComponentsInType(static_cast<std::uint32_t>(type));
+        if (components < 1 || components > 4) throw SceneError(attribute_where + ": not a scalar or vector");
+        const std::vector<double> values =
+            read_accessor(model_, accessor, type, quantized_ ? Integers::quantized : Integers::normalized, attribute_where);
+        if (values.size() != vertex_count * static_cast<std::size_t>(components)) throw SceneError(attribute_where + ": count differs from POSITION");
+        VertexAttribute attribute{name, components, {}};
+        attribute.values.reserve(values.size());
+        for (double v : values) attribute.values.push_back(std::isfinite(v) ? static_cast<float>(v) : 0.0f);
+        kept.push_back(std::move(attribute));
+      } catch (const SceneError& e) {
+        scene_.report.warnings.push_back(std::string(e.what()) + "; scene.glb leaves it out");
+      }
+    }
+  }
+
   void load_mesh(int node_index, int mesh_index, const Matrix& world, int instance) {
     const tinygltf::Mesh& mesh = model_.meshes[mesh_index];
     const bool mirrored = determinant3(world) < 0;
@@ -624,6 +658,7 @@ class Loader {
         for (double v : uvs[set])
           if (!std::isfinite(v)) throw SceneError(uv_where + ": not finite");
       }
+      keep_attributes(prim, mesh_index, static_cast<int>(p), vertex_count, where);
       std::vector<double> normals;
       if (auto it = prim.attributes.find("NORMAL"); it != prim.attributes.end()) {
         const std::string normal_where = where + ".attributes.NORMAL";

@@ -94,6 +94,10 @@ void SceneBuilder::add_box_interior(Vec3 lo, Vec3 hi, int material, int n) {
   add_quad(lo + ex, ez, ey, material, n);        // x = hi, normal -x
 }
 
+void SceneBuilder::add_attribute(const std::string& name, int components, const std::vector<float>& values) {
+  meshes_.back().attributes.emplace_back(name, components, values);
+}
+
 void SceneBuilder::add_sphere(Vec3 centre, double radius, int rings, int segments, int material) {
   std::vector<Vec3> positions, normals;
   std::vector<std::uint32_t> indices;
@@ -178,6 +182,10 @@ std::string SceneBuilder::write(bool binary) const {
       std::vector<float> n;
       for (const Vec3& v : mesh.normals) n.insert(n.end(), {float(v.x), float(v.y), float(v.z)});
       prim.attributes["NORMAL"] = push_accessor(model, n, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC3, count, false, 3);
+    }
+    for (const auto& [name, components, values] : mesh.attributes) {
+      static constexpr int kTypes[] = {0, TINYGLTF_TYPE_SCALAR, TINYGLTF_TYPE_VEC2, TINYGLTF_TYPE_VEC3, TINYGLTF_TYPE_VEC4};
+      prim.attributes[name] = push_accessor(model, values, TINYGLTF_COMPONENT_TYPE_FLOAT, kTypes[components], count, false, components);
     }
     for (int set = 0; set < 2; ++set) {
       const auto& uv = set == 0 ? mesh.uv0 : mesh.uv1;

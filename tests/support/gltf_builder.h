@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "math.h"
@@ -46,6 +47,8 @@ class SceneBuilder {
   void add_box_interior(Vec3 lo, Vec3 hi, int material, int subdivisions = 1);
   // The six outer faces of an axis-aligned box, facing outward: a closed solid.
   void add_box(Vec3 lo, Vec3 hi, int material, int subdivisions = 1);
+  // Another vertex attribute for the last mesh added: `components` floats per vertex.
+  void add_attribute(const std::string& name, int components, const std::vector<float>& values);
   // A latitude-longitude sphere, `rings` x `segments` facets facing out, its vertices shared and
   // their NORMALs the sphere's (smooth shading), as a modelling tool exports one.
   void add_sphere(Vec3 centre, double radius, int rings, int segments, int material);
@@ -62,6 +65,7 @@ class SceneBuilder {
     std::vector<Vec2> uv0, uv1;
     int material;
     std::vector<Vec3> normals;
+    std::vector<std::tuple<std::string, int, std::vector<float>>> attributes;
   };
   std::vector<MaterialSpec> materials_;
   std::vector<Mesh> meshes_;

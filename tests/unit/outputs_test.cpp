@@ -20,6 +20,7 @@
 #include <vector>
 
 #include <nlohmann/json.hpp>
+#include <tiny_gltf.h>
 
 #include "bake_helpers.h"
 #include "image_io.h"
@@ -383,10 +384,75 @@ TEST(Outputs, SceneGlbKeepsTheNodeTreeAndGivesEveryInstanceItsOwnMesh) {
   EXPECT_EQ(matched, static_cast<int>(r.scene.triangles.size()));
 }
 
+// scene.glb writes back the vertex attributes the bake does not use, as the file had them:
+// TANGENT, COLOR_0, TEXCOORD_2 and an application's _WEIGHT, vertex by vertex. One it cannot
+// read as floats (a plain integer _ID) is left out with a warning, and the scene still bakes.
+TEST(Outputs, SceneGlbKeepsTheInputsOtherVertexAttributes) {
+  SceneBuilder b;
+  b.add_mesh({{0, 0, 0}, {1, 0, 0}, {1, 0, -1}, {0, 0, -1}}, {0, 1, 2, 0, 2, 3}, b.add_material({}));
+  const std::vector<float> tangent = {1, 0, 0, 1, 1, 0, 0, 1, 1, 0, 0, -1, 1, 0, 0, -1};
+  const std::vector<float> colour = {1, 0, 0, 0, 1, 0, 0, 0, 1, 1, 1, 1};
+  const std::vector<float> uv2 = {0, 0, 0.5f, 0, 0.5f, 0.5f, 0, 0.5f};
+  const std::vector<float> weight = {0.1f, 0.2f, 0.3f, 0.4f};
+  b.add_attribute("TANGENT", 4, tangent);
+  b.add_attribute("COLOR_0", 3, colour);
+  b.add_attribute("TEXCOORD_2", 2, uv2);
+  b.add_attribute("_WEIGHT", 1, weight);
+  b.add_attribute("_ID", 1, {1, 2, 3, 4});
+  b.add_light({.type = "point", .intensity = 1, .position = {0.5, 1, -0.5}});
+  nlohmann::json j = nlohmann::json::parse(b.gltf_json());
+  const int id = j["meshes"][0]["primitives"][0]["attributes"]["_ID"];
+  j["accessors"][id]["componentType"] = TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT;  // integers, not normalized
+  const std::string text = j.dump();
+  const Scene input = load_scene(std::vector<std::uint8_t>(text.begin(), text.end()));
+  bool warned = false;
+  for (const std::string& w : input.report.warnings) warned = warned || (w.find("_ID") != std::string::npos && w.find("scene.glb leaves it out") != std::string::npos);
+  EXPECT_TRUE(warned);
+  const BakeResult r = bake(input, parse_settings({"lightmap.resolution=16", "solver.backend=reference", "solver.max_iterations=1"}));
+  const fs::path out = fs::temp_directory_path() / ("radbake-attributes-" + std::to_string(::getpid()));
+  write_outputs(r, out);
+  std::ifstream in(out / "scene.glb", std::ios::binary);
+  const std::vector<std::uint8_t> glb((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  fs::remove_all(out);
+  // Read the written primitive's accessors back with tinygltf and compare vertex by vertex (by position).
+  tinygltf::Model model;
+  tinygltf::TinyGLTF reader;
+  std::string err, warn;
+  ASSERT_TRUE(reader.LoadBinaryFromMemory(&model, &err, &warn, glb.data(), static_cast<unsigned>(glb.size()))) << err;
+  ASSERT_EQ(model.meshes.size(), 1u);
+  const tinygltf::Primitive& prim = model.meshes[0].primitives[0];
+  EXPECT_FALSE(prim.attributes.contains("_ID"));
+  const auto floats = [&](const std::string& name) {
+    const tinygltf::Accessor& a = model.accessors[prim.attributes.at(name)];
+    const tinygltf::BufferView& v = model.bufferViews[a.bufferView];
+    const int n = tinygltf::GetNumComponentsInType(static_cast<std::uint32_t>(a.type));
+    std::vector<float> values(a.count * n);
+    std::memcpy(values.data(), model.buffers[v.buffer].data.data() + v.byteOffset + a.byteOffset, values.size() * sizeof(float));
+    return std::make_pair(n, values);
+  };
+  const auto [three, positions] = floats("POSITION");
+  const std::vector<Vec3> corners = {{0, 0, 0}, {1, 0, 0}, {1, 0, -1}, {0, 0, -1}};
+  int checked = 0;
+  for (std::size_t v = 0; v < positions.size() / 3; ++v) {
+    int corner = -1;
+    for (int c = 0; c < 4; ++c)
+      if (length(Vec3{positions[v * 3], positions[v * 3 + 1], positions[v * 3 + 2]} - corners[c]) < 1e-6) corner = c;
+    ASSERT_GE(corner, 0);
+    for (const auto& [name, expected] : {std::pair{"TANGENT", &tangent}, std::pair{"COLOR_0", &colour}, std::pair{"TEXCOORD_2", &uv2},
+                                         std::pair{"_WEIGHT", &weight}}) {
+      const auto [n, got] = floats(name);
+      for (int k = 0; k < n; ++k) EXPECT_EQ(got[v * n + k], (*expected)[corner * n + k]) << name << " vertex " << v;
+    }
+    ++checked;
+  }
+  EXPECT_GE(checked, 4);
+}
+
 // scene.glb passes the Khronos glTF Validator (web/test/validate_glb.mjs, npm gltf-validator)
 // with no error and no warning: the Cornell box, and a scene made here with what exercises the
 // writer (a base colour texture with KHR_texture_transform, a doubleSided and an emissive
-// material, a generated atlas, a mesh with NORMALs drawn twice, once mirrored under a parent). Its infos are expected: MOZ_lightmap is an
+// material, a generated atlas, a mesh with NORMALs drawn twice, once mirrored under a parent,
+// TANGENT and COLOR_0 written back). Its infos are expected: MOZ_lightmap is an
 // extension the validator does not know, so it counts the lightmap and TEXCOORD_1 as unused.
 TEST(Outputs, SceneGlbPassesTheKhronosValidator) {
 #ifndef RADBAKE_NODE
@@ -401,6 +467,8 @@ TEST(Outputs, SceneGlbPassesTheKhronosValidator) {
   b.add_quad({-1, 0, 1}, {2, 0, 0}, {0, 0, -2}, b.add_material({.name = "two-sided", .double_sided = true}));
   b.add_mesh({{0, 0.2, 0}, {0.5, 0.2, 0}, {0.5, 0.7, 0}, {0, 0.7, 0}}, {0, 1, 2, 0, 2, 3}, textured, {},
              {{0.1, 0.2}, {0.9, 0.2}, {0.9, 0.8}, {0.1, 0.8}});
+  b.add_attribute("TANGENT", 4, {1, 0, 0, 1, 1, 0, 0, 1, 1, 0, 0, 1, 1, 0, 0, 1});
+  b.add_attribute("COLOR_0", 4, {1, 0, 0, 1, 0, 1, 0, 1, 0, 0, 1, 1, 1, 1, 1, 1});
   b.add_quad({-0.2, 0.9, -0.2}, {0.4, 0, 0}, {0, 0, 0.4}, b.add_material({.name = "lamp", .emissive = {1, 1, 1}}));
   b.add_sphere({-0.5, 0.3, -0.3}, 0.2, 6, 12, b.add_material({.name = "ball"}));
   nlohmann::json j = nlohmann::json::parse(b.gltf_json());
