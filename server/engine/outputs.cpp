@@ -366,10 +366,27 @@ void write_nodes(tinygltf::Model& model, const BakeResult& r) {
     if (n.parent < 0) out_scene.nodes.push_back(static_cast<int>(i));
     else model.nodes[static_cast<std::size_t>(n.parent)].children.push_back(static_cast<int>(i));
   }
+  // The input's punctual lights back on their nodes, as the file gave them (the environment's
+  // lights, which the bake adds, are not the scene's).
+  for (const Light& light : scene.lights) {
+    if (light.instance < 0 || light.instance >= static_cast<int>(model.nodes.size())) continue;
+    tinygltf::Light out;
+    out.name = light.name.starts_with("extensions.KHR_lights_punctual") ? "" : light.name;  // the loader's stand-in for no name
+    out.type = light.type == Light::Type::point ? "point" : light.type == Light::Type::spot ? "spot" : "directional";
+    out.color = {light.gltf_color.x, light.gltf_color.y, light.gltf_color.z};
+    out.intensity = light.gltf_intensity;
+    if (light.range > 0) out.range = light.range;
+    if (light.type == Light::Type::spot) out.spot.innerConeAngle = light.inner_cone, out.spot.outerConeAngle = light.outer_cone;
+    model.lights.push_back(out);
+    tinygltf::Value::Object reference;
+    reference["light"] = tinygltf::Value(static_cast<int>(model.lights.size()) - 1);
+    model.nodes[static_cast<std::size_t>(light.instance)].extensions["KHR_lights_punctual"] = tinygltf::Value(reference);
+  }
+  if (!model.lights.empty()) use_extension(model, "KHR_lights_punctual");
   // tinygltf writes a node with no member as null, which is not a node: give such a leaf (an
   // empty transform, as a skin's joints often are) its identity matrix.
   for (tinygltf::Node& node : model.nodes)
-    if (node.name.empty() && node.mesh < 0 && node.matrix.empty() && node.children.empty())
+    if (node.name.empty() && node.mesh < 0 && node.matrix.empty() && node.children.empty() && node.extensions.empty())
       node.matrix = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
   if (!unplaced.empty()) {
     tinygltf::Node node;

@@ -90,6 +90,11 @@ struct Light {
   Vec3 direction{0, 0, -1}; // world space, the way light travels (spot, directional)
   double inner_cone = 0, outer_cone = kPi / 4;  // radians (spot)
   double range = 0;         // ignored: radbake uses the physical inverse-square law
+  // As the file had it, for scene.glb: its colour, intensity (before lights.units) and the node
+  // visit (Scene::nodes) that placed it; -1 for lights the bake adds (the environment).
+  Vec3 gltf_color{1, 1, 1};
+  double gltf_intensity = 1;
+  int instance = -1;
 };
 
 struct LoadReport {

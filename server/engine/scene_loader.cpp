@@ -552,13 +552,13 @@ class Loader {
       throw SceneError(where + ".mesh: mesh " + std::to_string(node.mesh) + " does not exist");
     }
     auto ext = node.extensions.find("KHR_lights_punctual");
-    if (ext != node.extensions.end() && ext->second.Has("light")) load_light(where, ext->second.Get("light"), world);
+    if (ext != node.extensions.end() && ext->second.Has("light")) load_light(where, ext->second.Get("light"), world, instance);
     path.push_back(node_index);
     for (int child : node.children) visit(child, world, path, instance);
     path.pop_back();
   }
 
-  void load_light(const std::string& node_where, const tinygltf::Value& index_value, const Matrix& world) {
+  void load_light(const std::string& node_where, const tinygltf::Value& index_value, const Matrix& world, int instance) {
     const std::string where = node_where + ".extensions.KHR_lights_punctual.light";
     if (!index_value.IsInt()) throw SceneError(where + ": not an integer");
     const int index = index_value.GetNumberAsInt();
@@ -573,6 +573,9 @@ class Loader {
       color = {l.color[0], l.color[1], l.color[2]};
     }
     out.intensity = color * l.intensity;
+    out.gltf_color = color;
+    out.gltf_intensity = l.intensity;
+    out.instance = instance;
     if (!is_finite(out.intensity) || std::min({out.intensity.x, out.intensity.y, out.intensity.z}) < 0)
       throw SceneError(light_where + ": colour x intensity must be finite and >= 0");
     if (l.type == "point") out.type = Light::Type::point;

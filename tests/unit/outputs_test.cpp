@@ -314,7 +314,8 @@ TEST(Outputs, SceneGlbKeepsTheInputsUvsAndTextures) {
 // scene.glb keeps the input's node tree: names, local transforms and parents as they were, each
 // node's vertices in its own space. An instanced mesh (drawn by two nodes, one of them mirrored and
 // under a rotated, scaled parent) becomes a mesh per node, each with its own lightmap UVs, and
-// read back every triangle lies where the bake had it, facing the same way, with its lightmap UVs.
+// read back every triangle lies where the bake had it, facing the same way, with its lightmap UVs,
+// and the lamp is on its node again.
 TEST(Outputs, SceneGlbKeepsTheNodeTreeAndGivesEveryInstanceItsOwnMesh) {
   SceneBuilder b;
   const int grey = b.add_material({});
@@ -382,6 +383,11 @@ TEST(Outputs, SceneGlbKeepsTheNodeTreeAndGivesEveryInstanceItsOwnMesh) {
         if (length(t.position[k] - original.position[m]) < 1e-5) EXPECT_LT(length(t.uv1[k] - r.atlas.uv[it->second][m]), 1e-6);
   }
   EXPECT_EQ(matched, static_cast<int>(r.scene.triangles.size()));
+  // The lamp is back on its node, as the file gave it.
+  ASSERT_EQ(back.lights.size(), 1u);
+  EXPECT_EQ(back.lights[0].gltf_intensity, 10);
+  EXPECT_LT(length(back.lights[0].position - Vec3{0, 3, 0}), 1e-6);
+  EXPECT_EQ(doc["extensions"]["KHR_lights_punctual"]["lights"][0]["type"], "point");
 }
 
 // scene.glb writes back the vertex attributes the bake does not use, as the file had them:
