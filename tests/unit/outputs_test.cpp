@@ -254,6 +254,22 @@ TEST(Outputs, LookupsAcrossASmoothSpheresSeamsAgree) {
   EXPECT_GE(quantile(dilated, 0.1), 0.9);
 }
 
+// The scene.glb write_outputs writes for `r`, and a GLB's JSON chunk.
+std::vector<std::uint8_t> written_scene_glb(const BakeResult& r, const std::string& name) {
+  const fs::path out = fs::temp_directory_path() / ("radbake-" + name + "-" + std::to_string(::getpid()));
+  write_outputs(r, out);
+  std::ifstream in(out / "scene.glb", std::ios::binary);
+  std::vector<std::uint8_t> glb((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  fs::remove_all(out);
+  return glb;
+}
+
+nlohmann::json glb_json(const std::vector<std::uint8_t>& glb) {
+  std::uint32_t json_length;
+  std::memcpy(&json_length, glb.data() + 12, 4);
+  return nlohmann::json::parse(glb.begin() + 20, glb.begin() + 20 + json_length);
+}
+
 // scene.glb keeps what the input had for an engine: every primitive has TEXCOORD_0 (the input's)
 // beside the lightmap's TEXCOORD_1, as the glTF validator wants of indexed semantics, and the
 // materials keep their base colour textures, transforms included.
@@ -274,16 +290,10 @@ TEST(Outputs, SceneGlbKeepsTheInputsUvsAndTextures) {
   const std::string text = j.dump();
   const Scene input = load_scene(std::vector<std::uint8_t>(text.begin(), text.end()));
   const BakeResult r = bake(input, parse_settings({"lightmap.resolution=32", "solver.backend=reference", "solver.max_iterations=2"}));
-  const fs::path out = fs::temp_directory_path() / ("radbake-sceneglb-" + std::to_string(::getpid()));
-  write_outputs(r, out);
-  std::ifstream in(out / "scene.glb", std::ios::binary);
-  const std::vector<std::uint8_t> glb((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  fs::remove_all(out);
+  const std::vector<std::uint8_t> glb = written_scene_glb(r, "sceneglb");
 
   // Every primitive names TEXCOORD_0 and TEXCOORD_1.
-  std::uint32_t json_length;
-  std::memcpy(&json_length, glb.data() + 12, 4);
-  const nlohmann::json doc = nlohmann::json::parse(glb.begin() + 20, glb.begin() + 20 + json_length);
+  const nlohmann::json doc = glb_json(glb);
   for (const auto& prim : doc["meshes"][0]["primitives"]) {
     EXPECT_TRUE(prim["attributes"].contains("TEXCOORD_0")) << prim.dump();
     EXPECT_TRUE(prim["attributes"].contains("TEXCOORD_1")) << prim.dump();
@@ -335,14 +345,8 @@ TEST(Outputs, SceneGlbKeepsTheNodeTreeAndGivesEveryInstanceItsOwnMesh) {
   const Scene input = load_scene(std::vector<std::uint8_t>(text.begin(), text.end()));
   const BakeResult r = bake(input, parse_settings({"lightmap.resolution=64", "solver.backend=reference", "solver.max_iterations=2"}));
   ASSERT_TRUE(r.atlas.generated);  // two nodes draw one mesh: the atlas is generated, each its own charts
-  const fs::path out = fs::temp_directory_path() / ("radbake-nodes-" + std::to_string(::getpid()));
-  write_outputs(r, out);
-  std::ifstream in(out / "scene.glb", std::ios::binary);
-  const std::vector<std::uint8_t> glb((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  fs::remove_all(out);
-  std::uint32_t json_length;
-  std::memcpy(&json_length, glb.data() + 12, 4);
-  const nlohmann::json doc = nlohmann::json::parse(glb.begin() + 20, glb.begin() + 20 + json_length);
+  const std::vector<std::uint8_t> glb = written_scene_glb(r, "nodes");
+  const nlohmann::json doc = glb_json(glb);
 
   // The tree: the same names under the same parents, the same local transforms.
   std::map<std::string, nlohmann::json> by_name;
@@ -415,11 +419,7 @@ TEST(Outputs, SceneGlbKeepsTheInputsOtherVertexAttributes) {
   for (const std::string& w : input.report.warnings) warned = warned || (w.find("_ID") != std::string::npos && w.find("scene.glb leaves it out") != std::string::npos);
   EXPECT_TRUE(warned);
   const BakeResult r = bake(input, parse_settings({"lightmap.resolution=16", "solver.backend=reference", "solver.max_iterations=1"}));
-  const fs::path out = fs::temp_directory_path() / ("radbake-attributes-" + std::to_string(::getpid()));
-  write_outputs(r, out);
-  std::ifstream in(out / "scene.glb", std::ios::binary);
-  const std::vector<std::uint8_t> glb((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  fs::remove_all(out);
+  const std::vector<std::uint8_t> glb = written_scene_glb(r, "attributes");
   // Read the written primitive's accessors back with tinygltf and compare vertex by vertex (by position).
   tinygltf::Model model;
   tinygltf::TinyGLTF reader;
