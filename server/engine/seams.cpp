@@ -46,7 +46,9 @@ Footprint footprint(Vec2 uv, int res) {
   const double fx = uv.x * res - 0.5, fy = uv.y * res - 0.5;
   const double x0 = std::floor(fx), y0 = std::floor(fy);
   const double ax = fx - x0, ay = fy - y0;
-  auto clamp = [res](double v) { return static_cast<std::uint32_t>(std::clamp(static_cast<int>(v), 0, res - 1)); };
+  // Clamped as doubles first: an authored TEXCOORD_1 may lie far outside [0, 1] (or be huge), and
+  // converting an out-of-range double to int is undefined.
+  auto clamp = [res](double v) { return static_cast<std::uint32_t>(std::clamp(v, 0.0, static_cast<double>(res - 1))); };
   const std::uint32_t xa = clamp(x0), xb = clamp(x0 + 1), ya = clamp(y0), yb = clamp(y0 + 1);
   const auto r = static_cast<std::uint32_t>(res);
   return {{ya * r + xa, ya * r + xb, yb * r + xa, yb * r + xb},
