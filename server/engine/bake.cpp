@@ -58,6 +58,12 @@ LightBalance light_balance(const Scene& scene) {
 
 }  // namespace
 
+// The environment's k-th of n directions towards the sky: the Fibonacci spiral with its axis up (+y).
+static Vec3 sky_direction(int k, int n) {
+  const Vec3 d = fibonacci_direction(k, n);
+  return {d.x, d.z, d.y};
+}
+
 Vec3 equirect_direction(double u, double v) {
   const double phi = (u - 0.5) * 2 * kPi, theta = v * kPi;
   return {std::sin(theta) * std::sin(phi), std::cos(theta), -std::sin(theta) * std::cos(phi)};
@@ -67,10 +73,7 @@ std::vector<Light> environment_lights(const image::RgbaImage& map, int direction
   if (map.width < 1 || map.height < 1) throw SettingsError("environment.map", "the image is empty");
   const int n = directions;
   std::vector<Vec3> towards(static_cast<std::size_t>(n));
-  for (int k = 0; k < n; ++k) {
-    const Vec3 d = fibonacci_direction(k, n);
-    towards[k] = {d.x, d.z, d.y};  // the spiral's axis up (+y), as environment=L's
-  }
+  for (int k = 0; k < n; ++k) towards[k] = sky_direction(k, n);
   // The map box-filtered to at most 512 x 256 cells first (radiance times solid angle summed, so
   // no light is lost), then every cell's light goes to its nearest direction.
   const int cw = std::min(map.width, 512), ch = std::min(map.height, 256);
@@ -133,14 +136,11 @@ void add_environment(Scene& scene, const Settings& settings) {
   }
   if (!(channel_sum(settings.environment) > 0)) return;
   const int n = settings.environment_directions;
-  for (int k = 0; k < n; ++k) {
-    const Vec3 d = fibonacci_direction(k, n);
-    const Vec3 towards_sky{d.x, d.z, d.y};  // the spiral's axis up (+y)
+  for (int k = 0; k < n; ++k)
     scene.lights.push_back({.type = Light::Type::directional,
                             .name = "environment " + std::to_string(k),
                             .intensity = settings.environment * (4 * kPi / n),
-                            .direction = towards_sky * -1.0});
-  }
+                            .direction = sky_direction(k, n) * -1.0});
 }
 
 // Lights and emitters a hundredfold apart are rarely what the user meant: Blender writes its

@@ -1,6 +1,7 @@
 // Small vector types for the engine's CPU side. Doubles: the reference solver is the oracle.
 #pragma once
 
+#include <array>
 #include <cmath>
 
 namespace radbake {
@@ -59,6 +60,15 @@ inline Vec3 fibonacci_direction(int k, int n) {
   const double golden = kPi * (3 - std::sqrt(5.0));
   const double z = 1 - (2 * k + 1.0) / n, r = std::sqrt(1 - z * z > 0 ? 1 - z * z : 0.0);
   return {r * std::cos(golden * k), r * std::sin(golden * k), z};
+}
+
+// A 4x4 affine transform, column-major as glTF stores it (node matrices).
+using Matrix = std::array<double, 16>;
+inline constexpr Matrix kIdentity = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+
+inline Vec3 transform_point(const Matrix& m, Vec3 p) {
+  return {m[0] * p.x + m[4] * p.y + m[8] * p.z + m[12], m[1] * p.x + m[5] * p.y + m[9] * p.z + m[13],
+          m[2] * p.x + m[6] * p.y + m[10] * p.z + m[14]};
 }
 
 }  // namespace radbake

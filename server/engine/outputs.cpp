@@ -8,6 +8,7 @@
 #include <cstring>
 #include <map>
 #include <sstream>
+#include <type_traits>
 
 #include <tiny_gltf.h>
 
@@ -118,21 +119,24 @@ std::string lightmap_png(const Elements& elements, const std::vector<float>& irr
   return image::encode_png(elements.atlas_resolution, elements.atlas_resolution, rgba8.data());
 }
 
+// `values` as an accessor in buffer 0: floats for vertex attributes, unsigned ints for indices.
 template <typename T>
 int add_accessor(tinygltf::Model& model, const std::vector<T>& values, int components, int type, bool with_bounds) {
+  static_assert(std::is_same_v<T, float> || std::is_same_v<T, std::uint32_t>);
+  constexpr bool indices = std::is_same_v<T, std::uint32_t>;
   tinygltf::Buffer& buffer = model.buffers[0];
   while (buffer.data.size() % 4) buffer.data.push_back(0);
   tinygltf::BufferView view;
   view.buffer = 0;
   view.byteOffset = buffer.data.size();
   view.byteLength = values.size() * sizeof(T);
-  view.target = TINYGLTF_TARGET_ARRAY_BUFFER;
+  view.target = indices ? TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER : TINYGLTF_TARGET_ARRAY_BUFFER;
   const auto* bytes = reinterpret_cast<const unsigned char*>(values.data());
   buffer.data.insert(buffer.data.end(), bytes, bytes + view.byteLength);
   model.bufferViews.push_back(view);
   tinygltf::Accessor acc;
   acc.bufferView = static_cast<int>(model.bufferViews.size()) - 1;
-  acc.componentType = TINYGLTF_COMPONENT_TYPE_FLOAT;
+  acc.componentType = indices ? TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT : TINYGLTF_COMPONENT_TYPE_FLOAT;
   acc.count = values.size() / components;
   acc.type = type;
   if (with_bounds) {
@@ -143,27 +147,6 @@ int add_accessor(tinygltf::Model& model, const std::vector<T>& values, int compo
       acc.maxValues[i % components] = std::max<double>(acc.maxValues[i % components], values[i]);
     }
   }
-  model.accessors.push_back(acc);
-  return static_cast<int>(model.accessors.size()) - 1;
-}
-
-// Triangle indices as an unsigned-int accessor in buffer 0.
-int add_indices(tinygltf::Model& model, const std::vector<std::uint32_t>& indices) {
-  tinygltf::Buffer& buffer = model.buffers[0];
-  while (buffer.data.size() % 4) buffer.data.push_back(0);
-  tinygltf::BufferView view;
-  view.buffer = 0;
-  view.byteOffset = buffer.data.size();
-  view.byteLength = indices.size() * sizeof(std::uint32_t);
-  view.target = TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER;
-  const auto* bytes = reinterpret_cast<const unsigned char*>(indices.data());
-  buffer.data.insert(buffer.data.end(), bytes, bytes + view.byteLength);
-  model.bufferViews.push_back(view);
-  tinygltf::Accessor acc;
-  acc.bufferView = static_cast<int>(model.bufferViews.size()) - 1;
-  acc.componentType = TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT;
-  acc.count = indices.size();
-  acc.type = TINYGLTF_TYPE_SCALAR;
   model.accessors.push_back(acc);
   return static_cast<int>(model.accessors.size()) - 1;
 }
@@ -243,12 +226,12 @@ void write_texture_info(tinygltf::Model& model, const BakeResult& r, const Textu
 }
 
 // Inverse of an affine column-major matrix (the node transforms: no projection).
-std::array<double, 16> inverse_affine(const std::array<double, 16>& m) {
+Matrix inverse_affine(const Matrix& m) {
   const Vec3 a{m[0], m[1], m[2]}, b{m[4], m[5], m[6]}, c{m[8], m[9], m[10]}, t{m[12], m[13], m[14]};
   const double det = dot(a, cross(b, c));
   // Rows of the inverse 3x3 are the cross products of the columns over the determinant.
   const Vec3 r0 = cross(b, c) / det, r1 = cross(c, a) / det, r2 = cross(a, b) / det;
-  std::array<double, 16> inv{};
+  Matrix inv{};
   inv[0] = r0.x, inv[4] = r0.y, inv[8] = r0.z;
   inv[1] = r1.x, inv[5] = r1.y, inv[9] = r1.z;
   inv[2] = r2.x, inv[6] = r2.y, inv[10] = r2.z;
@@ -256,12 +239,8 @@ std::array<double, 16> inverse_affine(const std::array<double, 16>& m) {
   return inv;
 }
 
-Vec3 apply_point(const std::array<double, 16>& m, Vec3 p) {
-  return {m[0] * p.x + m[4] * p.y + m[8] * p.z + m[12], m[1] * p.x + m[5] * p.y + m[9] * p.z + m[13], m[2] * p.x + m[6] * p.y + m[10] * p.z + m[14]};
-}
-
 // A world normal back in a node's local space: the inverse of n -> M^-T n is n -> M^T n.
-Vec3 local_normal(const std::array<double, 16>& world, Vec3 n) {
+Vec3 local_normal(const Matrix& world, Vec3 n) {
   const Vec3 local{world[0] * n.x + world[1] * n.y + world[2] * n.z, world[4] * n.x + world[5] * n.y + world[6] * n.z,
                    world[8] * n.x + world[9] * n.y + world[10] * n.z};
   return length(local) > 0 ? normalize(local) : n;
@@ -271,8 +250,8 @@ Vec3 local_normal(const std::array<double, 16>& world, Vec3 n) {
 // input primitive and material, vertices in the node's local space and shared where a vertex of
 // the input keeps one lightmap UV, its NORMAL the input's (the face's where it had none).
 int write_mesh(tinygltf::Model& model, const BakeResult& r, const std::vector<std::uint32_t>& triangles, const std::string& name,
-               const std::array<double, 16>* world) {
-  const std::array<double, 16> to_local = world ? inverse_affine(*world) : std::array<double, 16>{1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+               const Matrix* world) {
+  const Matrix to_local = world ? inverse_affine(*world) : kIdentity;
   std::map<std::pair<int, int>, std::vector<std::uint32_t>> groups;  // (primitive, material) -> triangles
   for (std::uint32_t t : triangles) groups[{r.scene.triangles[t].primitive, r.scene.triangles[t].material}].push_back(t);
   tinygltf::Mesh mesh;
@@ -302,9 +281,9 @@ int write_mesh(tinygltf::Model& model, const BakeResult& r, const std::vector<st
         const auto index = static_cast<std::uint32_t>(position.size() / 3);
         if (tri.instance >= 0) shared.emplace(vertex_key, index);
         indices.push_back(index);
-        const Vec3 p = apply_point(to_local, tri.position[k]);
-        const Vec3 n = world ? local_normal(*world, tri.has_normals ? tri.shading_normal[k] : tri.normal())
-                             : (tri.has_normals ? tri.shading_normal[k] : tri.normal());
+        const Vec3 p = transform_point(to_local, tri.position[k]);
+        const Vec3 world_normal = tri.has_normals ? tri.shading_normal[k] : tri.normal();
+        const Vec3 n = world ? local_normal(*world, world_normal) : world_normal;
         for (int a = 0; a < 3; ++a) position.push_back(static_cast<float>(p[a])), normal.push_back(static_cast<float>(n[a]));
         uv1.insert(uv1.end(), {static_cast<float>(lightmap.x), static_cast<float>(lightmap.y)});
         const Vec2 own = tri.has_uv0 ? tri.uv0[k] : lightmap;
@@ -329,7 +308,7 @@ int write_mesh(tinygltf::Model& model, const BakeResult& r, const std::vector<st
       const VertexAttribute& attribute = (*kept)[a];
       prim.attributes[attribute.name] = add_accessor(model, kept_values[a], attribute.components, kTypes[attribute.components], false);
     }
-    prim.indices = add_indices(model, indices);
+    prim.indices = add_accessor(model, indices, 1, TINYGLTF_TYPE_SCALAR, false);
     mesh.primitives.push_back(prim);
   }
   model.meshes.push_back(mesh);
@@ -356,7 +335,7 @@ void write_nodes(tinygltf::Model& model, const BakeResult& r) {
     const SceneNode& n = scene.nodes[i];
     tinygltf::Node node;
     node.name = n.name;
-    if (n.local != std::array<double, 16>{1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1}) node.matrix.assign(n.local.begin(), n.local.end());
+    if (n.local != kIdentity) node.matrix.assign(n.local.begin(), n.local.end());
     if (!drawn[i].empty()) {
       std::string name = n.mesh_name.empty() ? "mesh " + std::to_string(n.mesh) : n.mesh_name;
       if (instances_of_mesh[n.mesh] > 1) name += " (node " + (n.name.empty() ? std::to_string(i) : n.name) + ")";
@@ -387,7 +366,7 @@ void write_nodes(tinygltf::Model& model, const BakeResult& r) {
   // empty transform, as a skin's joints often are) its identity matrix.
   for (tinygltf::Node& node : model.nodes)
     if (node.name.empty() && node.mesh < 0 && node.matrix.empty() && node.children.empty() && node.extensions.empty())
-      node.matrix = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+      node.matrix.assign(kIdentity.begin(), kIdentity.end());
   if (!unplaced.empty()) {
     tinygltf::Node node;
     node.name = "baked";

@@ -108,8 +108,8 @@ struct LoadReport {
 struct SceneNode {
   std::string name;
   int parent = -1;                   // index into Scene::nodes; -1 for a root
-  std::array<double, 16> local{};    // column-major, as glTF stores it
-  std::array<double, 16> world{};
+  Matrix local{};                    // column-major, as glTF stores it
+  Matrix world{};
   int mesh = -1;                     // the input's mesh index; -1 for none
   std::string mesh_name;
 };

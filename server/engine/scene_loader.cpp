@@ -20,10 +20,6 @@
 namespace radbake {
 namespace {
 
-using Matrix = std::array<double, 16>;  // column-major, as glTF stores it
-
-constexpr Matrix kIdentity = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
-
 Matrix multiply(const Matrix& a, const Matrix& b) {
   Matrix r{};
   for (int c = 0; c < 4; ++c)
@@ -33,11 +29,6 @@ Matrix multiply(const Matrix& a, const Matrix& b) {
       r[c * 4 + row] = s;
     }
   return r;
-}
-
-Vec3 transform_point(const Matrix& m, Vec3 p) {
-  return {m[0] * p.x + m[4] * p.y + m[8] * p.z + m[12], m[1] * p.x + m[5] * p.y + m[9] * p.z + m[13],
-          m[2] * p.x + m[6] * p.y + m[10] * p.z + m[14]};
 }
 
 Vec3 transform_direction(const Matrix& m, Vec3 d) {

@@ -62,7 +62,7 @@ int SceneBuilder::add_material(const MaterialSpec& spec) {
 
 void SceneBuilder::add_mesh(const std::vector<Vec3>& positions, const std::vector<std::uint32_t>& indices, int material,
                             const std::vector<Vec2>& uv1, const std::vector<Vec2>& uv0, const std::vector<Vec3>& normals) {
-  meshes_.push_back({positions, indices, uv0, uv1, material, normals});
+  meshes_.push_back({positions, indices, uv0, uv1, material, normals, {}});
 }
 
 void SceneBuilder::add_quad(Vec3 corner, Vec3 u, Vec3 v, int material, int n) {

@@ -498,9 +498,9 @@ TEST(Loader, DecodesMeshoptCompressedFilesAsGltfpackWritesThem) {
             std::string::npos);
   // Corrupted compressed bytes: refused as corrupt, or decoded to something the loader checks
   // like any geometry; never a crash (this runs under AddressSanitizer in CI).
-  for (std::uint8_t flip : {0x01, 0x80, 0xff}) {
+  for (const int flip : {0x01, 0x80, 0xff}) {
     std::vector<std::uint8_t> damage(64, 0);
-    for (std::size_t k = 0; k < damage.size(); k += 7) damage[k] = flip;
+    for (std::size_t k = 0; k < damage.size(); k += 7) damage[k] = static_cast<std::uint8_t>(flip);
     (void)with([](nlohmann::json&) {}, damage);
   }
   fs::remove_all(dir);
