@@ -119,24 +119,32 @@ std::string lightmap_png(const Elements& elements, const std::vector<float>& irr
   return image::encode_png(elements.atlas_resolution, elements.atlas_resolution, rgba8.data());
 }
 
-// `values` as an accessor in buffer 0: floats for vertex attributes, unsigned ints for indices.
+// What an accessor's buffer view holds: vertex attributes, indices, or neither (animation keys,
+// inverse bind matrices), which glTF wants without a target.
+enum class ViewTarget { vertices, indices, none };
+
+// `values` as an accessor in buffer 0: floats, unsigned shorts (joint indices) or unsigned ints
+// (indices); `with_bounds` adds min and max, which POSITION and animation key times need.
 template <typename T>
-int add_accessor(tinygltf::Model& model, const std::vector<T>& values, int components, int type, bool with_bounds) {
-  static_assert(std::is_same_v<T, float> || std::is_same_v<T, std::uint32_t>);
-  constexpr bool indices = std::is_same_v<T, std::uint32_t>;
+int add_accessor(tinygltf::Model& model, const std::vector<T>& values, int components, int type, bool with_bounds,
+                 ViewTarget target = std::is_same_v<T, std::uint32_t> ? ViewTarget::indices : ViewTarget::vertices) {
+  static_assert(std::is_same_v<T, float> || std::is_same_v<T, std::uint16_t> || std::is_same_v<T, std::uint32_t>);
   tinygltf::Buffer& buffer = model.buffers[0];
   while (buffer.data.size() % 4) buffer.data.push_back(0);
   tinygltf::BufferView view;
   view.buffer = 0;
   view.byteOffset = buffer.data.size();
   view.byteLength = values.size() * sizeof(T);
-  view.target = indices ? TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER : TINYGLTF_TARGET_ARRAY_BUFFER;
+  if (target != ViewTarget::none)
+    view.target = target == ViewTarget::indices ? TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER : TINYGLTF_TARGET_ARRAY_BUFFER;
   const auto* bytes = reinterpret_cast<const unsigned char*>(values.data());
   buffer.data.insert(buffer.data.end(), bytes, bytes + view.byteLength);
   model.bufferViews.push_back(view);
   tinygltf::Accessor acc;
   acc.bufferView = static_cast<int>(model.bufferViews.size()) - 1;
-  acc.componentType = indices ? TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT : TINYGLTF_COMPONENT_TYPE_FLOAT;
+  acc.componentType = std::is_same_v<T, float>           ? TINYGLTF_COMPONENT_TYPE_FLOAT
+                      : std::is_same_v<T, std::uint16_t> ? TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT
+                                                         : TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT;
   acc.count = values.size() / components;
   acc.type = type;
   if (with_bounds) {
@@ -248,9 +256,11 @@ Vec3 local_normal(const Matrix& world, Vec3 n) {
 
 // One node's (or, for triangles no node drew, the world's) triangles as a mesh: a primitive per
 // input primitive and material, vertices in the node's local space and shared where a vertex of
-// the input keeps one lightmap UV, its NORMAL the input's (the face's where it had none).
+// the input keeps one lightmap UV, its NORMAL the input's (the face's where it had none), its
+// other attributes and morph targets as the input had them. JOINTS_n and WEIGHTS_n only for a
+// node with a skin: glTF wants a skin on every node that draws them.
 int write_mesh(tinygltf::Model& model, const BakeResult& r, const std::vector<std::uint32_t>& triangles, const std::string& name,
-               const Matrix* world) {
+               const Matrix* world, bool skinned) {
   const Matrix to_local = world ? inverse_affine(*world) : kIdentity;
   std::map<std::pair<int, int>, std::vector<std::uint32_t>> groups;  // (primitive, material) -> triangles
   for (std::uint32_t t : triangles) groups[{r.scene.triangles[t].primitive, r.scene.triangles[t].material}].push_back(t);
@@ -306,13 +316,96 @@ int write_mesh(tinygltf::Model& model, const BakeResult& r, const std::vector<st
     for (std::size_t a = 0; kept && a < kept->size(); ++a) {
       static constexpr int kTypes[] = {0, TINYGLTF_TYPE_SCALAR, TINYGLTF_TYPE_VEC2, TINYGLTF_TYPE_VEC3, TINYGLTF_TYPE_VEC4};
       const VertexAttribute& attribute = (*kept)[a];
-      prim.attributes[attribute.name] = add_accessor(model, kept_values[a], attribute.components, kTypes[attribute.components], false);
+      const bool skinning = attribute.target < 0 && (attribute.name.starts_with("JOINTS_") || attribute.name.starts_with("WEIGHTS_"));
+      if (skinning && !skinned) continue;
+      const int type = kTypes[attribute.components];
+      const int accessor =
+          attribute.integers
+              ? add_accessor(model, std::vector<std::uint16_t>(kept_values[a].begin(), kept_values[a].end()), attribute.components, type, false)
+              : add_accessor(model, kept_values[a], attribute.components, type, attribute.target >= 0 && attribute.name == "POSITION");
+      if (attribute.target < 0) {
+        prim.attributes[attribute.name] = accessor;
+      } else {
+        if (prim.targets.size() <= static_cast<std::size_t>(attribute.target)) prim.targets.resize(attribute.target + 1);
+        prim.targets[attribute.target][attribute.name] = accessor;
+      }
     }
     prim.indices = add_accessor(model, indices, 1, TINYGLTF_TYPE_SCALAR, false);
     mesh.primitives.push_back(prim);
   }
+  // glTF wants every primitive of a mesh to have the same targets, and a skinned mesh's every
+  // primitive its joints: where the input's primitives disagree (one's targets were malformed and
+  // left out), none keeps them.
+  const auto all = [&](auto&& predicate) { return std::all_of(mesh.primitives.begin(), mesh.primitives.end(), predicate); };
+  const std::size_t targets = mesh.primitives.front().targets.size();
+  if (!all([&](const tinygltf::Primitive& p) { return p.targets.size() == targets; }))
+    for (tinygltf::Primitive& p : mesh.primitives) p.targets.clear();
+  if (!all([](const tinygltf::Primitive& p) { return p.attributes.contains("JOINTS_0") && p.attributes.contains("WEIGHTS_0"); }))
+    for (tinygltf::Primitive& p : mesh.primitives)
+      std::erase_if(p.attributes, [](const auto& a) { return a.first.starts_with("JOINTS_") || a.first.starts_with("WEIGHTS_"); });
+  if (!mesh.primitives.front().targets.empty())
+    if (auto it = r.scene.mesh_weights.find(r.scene.triangles[triangles.front()].mesh); it != r.scene.mesh_weights.end()) mesh.weights = it->second;
   model.meshes.push_back(mesh);
   return static_cast<int>(model.meshes.size()) - 1;
+}
+
+// The input's skins, animations and cameras (scene.h), which the bake does not use but an engine
+// does: the lightmap's UVs move with the vertices, so a skinned or animated mesh keeps its
+// lightmap (lit as it was baked, in the bind pose and rest transforms). Node references go to
+// the first visit of the input's node; a "weights" channel only where the node kept its targets.
+void write_rigs(tinygltf::Model& model, const BakeResult& r) {
+  const Scene& scene = r.scene;
+  std::map<int, int> first_visit;
+  for (std::size_t i = 0; i < scene.nodes.size(); ++i) first_visit.emplace(scene.nodes[i].source, static_cast<int>(i));
+  const auto node_of = [&](int source) { return first_visit.at(source); };  // the loader kept only drawn nodes
+  for (const Skin& in : scene.skins) {
+    tinygltf::Skin skin;
+    skin.name = in.name;
+    for (int joint : in.joints) skin.joints.push_back(node_of(joint));
+    if (in.skeleton >= 0) skin.skeleton = node_of(in.skeleton);
+    if (!in.inverse_bind_matrices.empty())
+      skin.inverseBindMatrices = add_accessor(model, in.inverse_bind_matrices, 16, TINYGLTF_TYPE_MAT4, false, ViewTarget::none);
+    model.skins.push_back(skin);
+  }
+  for (const Camera& in : scene.cameras) {
+    tinygltf::Camera camera;
+    camera.name = in.name;
+    camera.type = in.perspective ? "perspective" : "orthographic";
+    if (in.perspective)
+      camera.perspective.aspectRatio = in.aspect_ratio, camera.perspective.yfov = in.yfov, camera.perspective.znear = in.znear,
+      camera.perspective.zfar = in.zfar;
+    else
+      camera.orthographic.xmag = in.xmag, camera.orthographic.ymag = in.ymag, camera.orthographic.znear = in.znear,
+      camera.orthographic.zfar = in.zfar;
+    model.cameras.push_back(camera);
+  }
+  for (const Animation& in : scene.animations) {
+    tinygltf::Animation animation;
+    animation.name = in.name;
+    std::map<int, int> sampler_slot;  // written only when a channel uses it
+    for (const Animation::Channel& channel : in.channels) {
+      const int node = node_of(channel.node);
+      if (channel.path == "weights" && (model.nodes[static_cast<std::size_t>(node)].mesh < 0 ||
+                                        model.meshes[static_cast<std::size_t>(model.nodes[static_cast<std::size_t>(node)].mesh)].primitives.front().targets.empty()))
+        continue;
+      if (!sampler_slot.contains(channel.sampler)) {
+        static constexpr int kTypes[] = {0, TINYGLTF_TYPE_SCALAR, 0, TINYGLTF_TYPE_VEC3, TINYGLTF_TYPE_VEC4};
+        const Animation::Sampler& s = in.samplers[static_cast<std::size_t>(channel.sampler)];
+        tinygltf::AnimationSampler sampler;
+        sampler.interpolation = s.interpolation;
+        sampler.input = add_accessor(model, s.input, 1, TINYGLTF_TYPE_SCALAR, true, ViewTarget::none);
+        sampler.output = add_accessor(model, s.output, s.components, kTypes[s.components], false, ViewTarget::none);
+        animation.samplers.push_back(sampler);
+        sampler_slot[channel.sampler] = static_cast<int>(animation.samplers.size()) - 1;
+      }
+      tinygltf::AnimationChannel out;
+      out.sampler = sampler_slot[channel.sampler];
+      out.target_node = node;
+      out.target_path = channel.path;
+      animation.channels.push_back(out);
+    }
+    if (!animation.channels.empty()) model.animations.push_back(animation);
+  }
 }
 
 // The input's node tree (Scene::nodes) with its names and local transforms. Every node that
@@ -335,12 +428,19 @@ void write_nodes(tinygltf::Model& model, const BakeResult& r) {
     const SceneNode& n = scene.nodes[i];
     tinygltf::Node node;
     node.name = n.name;
-    if (n.local != kIdentity) node.matrix.assign(n.local.begin(), n.local.end());
+    if (!n.translation.empty() || !n.rotation.empty() || !n.scale.empty())
+      node.translation = n.translation, node.rotation = n.rotation, node.scale = n.scale;
+    else if (n.local != kIdentity)
+      node.matrix.assign(n.local.begin(), n.local.end());
     if (!drawn[i].empty()) {
       std::string name = n.mesh_name.empty() ? "mesh " + std::to_string(n.mesh) : n.mesh_name;
       if (instances_of_mesh[n.mesh] > 1) name += " (node " + (n.name.empty() ? std::to_string(i) : n.name) + ")";
-      node.mesh = write_mesh(model, r, drawn[i], name, &n.world);
+      node.mesh = write_mesh(model, r, drawn[i], name, &n.world, n.skin >= 0);
+      const tinygltf::Mesh& written = model.meshes[static_cast<std::size_t>(node.mesh)];
+      if (n.skin >= 0 && written.primitives.front().attributes.contains("JOINTS_0")) node.skin = n.skin;
+      if (!written.primitives.front().targets.empty()) node.weights = n.weights;
     }
+    node.camera = n.camera;
     model.nodes.push_back(node);
     if (n.parent < 0) out_scene.nodes.push_back(static_cast<int>(i));
     else model.nodes[static_cast<std::size_t>(n.parent)].children.push_back(static_cast<int>(i));
@@ -362,15 +462,17 @@ void write_nodes(tinygltf::Model& model, const BakeResult& r) {
     model.nodes[static_cast<std::size_t>(light.instance)].extensions["KHR_lights_punctual"] = tinygltf::Value(reference);
   }
   if (!model.lights.empty()) use_extension(model, "KHR_lights_punctual");
+  write_rigs(model, r);
   // tinygltf writes a node with no member as null, which is not a node: give such a leaf (an
   // empty transform, as a skin's joints often are) its identity matrix.
   for (tinygltf::Node& node : model.nodes)
-    if (node.name.empty() && node.mesh < 0 && node.matrix.empty() && node.children.empty() && node.extensions.empty())
+    if (node.name.empty() && node.mesh < 0 && node.camera < 0 && node.matrix.empty() && node.translation.empty() && node.rotation.empty() &&
+        node.scale.empty() && node.children.empty() && node.extensions.empty())
       node.matrix.assign(kIdentity.begin(), kIdentity.end());
   if (!unplaced.empty()) {
     tinygltf::Node node;
     node.name = "baked";
-    node.mesh = write_mesh(model, r, unplaced, "baked", nullptr);
+    node.mesh = write_mesh(model, r, unplaced, "baked", nullptr, false);
     model.nodes.push_back(node);
     out_scene.nodes.push_back(static_cast<int>(model.nodes.size()) - 1);
   }

@@ -109,18 +109,67 @@ struct SceneNode {
   std::string name;
   int parent = -1;                   // index into Scene::nodes; -1 for a root
   Matrix local{};                    // column-major, as glTF stores it
+  // The input's translation, rotation and scale as given, empty where it gave none or gave a
+  // matrix: scene.glb writes a node as the input did, since an animation may only target TRS.
+  std::vector<double> translation, rotation, scale;
   Matrix world{};
   int mesh = -1;                     // the input's mesh index; -1 for none
   std::string mesh_name;
+  // Carried through to scene.glb, not baked (the bake takes the bind pose, the base shape and
+  // the rest transforms): the input's node index, its skin and camera (indices into
+  // Scene::skins and Scene::cameras, -1 for none) and its morph weights.
+  int source = -1;
+  int skin = -1;
+  int camera = -1;
+  std::vector<double> weights;
+};
+
+// What scene.glb keeps for an engine although the bake does not use it, as the file had it.
+// Node references are the input's node indices (SceneNode::source); scene.glb maps them to the
+// first visit of that node.
+struct Skin {
+  std::string name;
+  std::vector<int> joints;
+  int skeleton = -1;
+  std::vector<float> inverse_bind_matrices;  // 16 per joint, column-major; empty: identities
+};
+
+struct Animation {
+  struct Sampler {
+    std::string interpolation;  // LINEAR, STEP or CUBICSPLINE
+    std::vector<float> input;   // key times, seconds
+    std::vector<float> output;  // `components` floats per value
+    int components = 0;
+  };
+  struct Channel {
+    int sampler = 0;  // index into samplers
+    int node = -1;    // the input's node index
+    std::string path; // translation, rotation, scale or weights
+  };
+  std::string name;
+  std::vector<Sampler> samplers;
+  std::vector<Channel> channels;
+};
+
+struct Camera {
+  std::string name;
+  bool perspective = true;
+  double aspect_ratio = 0, yfov = 0;  // perspective; aspect 0 = the viewport's
+  double xmag = 0, ymag = 0;          // orthographic
+  double znear = 0, zfar = 0;         // zfar 0 = infinite (perspective)
 };
 
 // A primitive's vertex attribute that the bake does not use but scene.glb writes back (TANGENT,
-// COLOR_n, TEXCOORD_n for n >= 2, application-specific _NAME ones), as the file had it: mesh
-// space, `components` floats per vertex, indexed by Triangle::vertex.
+// COLOR_n, TEXCOORD_n for n >= 2, JOINTS_n and WEIGHTS_n, application-specific _NAME ones), as
+// the file had it: mesh space, `components` floats per vertex, indexed by Triangle::vertex.
+// JOINTS_n are integers (written back as UNSIGNED_SHORT); a morph target's POSITION, NORMAL and
+// TANGENT displacements are kept the same way, with the target's index.
 struct VertexAttribute {
   std::string name;
   int components = 0;
   std::vector<float> values;
+  int target = -1;         // morph target index; -1 for the primitive's own attribute
+  bool integers = false;   // JOINTS_n: joint indices, exact in a float up to 2^24
 };
 
 struct Scene {
@@ -130,6 +179,10 @@ struct Scene {
   std::vector<Material> materials;
   std::vector<Texture> textures;
   std::vector<Light> lights;
+  std::vector<Skin> skins;
+  std::vector<Animation> animations;
+  std::vector<Camera> cameras;
+  std::map<int, std::vector<double>> mesh_weights;  // the input mesh's default morph weights
   LoadReport report;
   Vec3 bounds_min{}, bounds_max{};
   bool every_triangle_has_uv1 = false;

@@ -190,16 +190,16 @@ std::vector<double> read_accessor(const tinygltf::Model& model, int index, int e
                                          element_size, value_stride, sparse_where + ".values");
     std::uint64_t previous = 0;
     for (int k = 0; k < sparse.count; ++k) {
-      std::uint64_t index = 0;
-      if (index_size == 1) index = indices[k];
-      else if (index_size == 2) { std::uint16_t u; std::memcpy(&u, indices + 2 * k, 2); index = u; }
-      else { std::uint32_t u; std::memcpy(&u, indices + 4 * static_cast<std::size_t>(k), 4); index = u; }
-      if (index >= acc.count || (k > 0 && index <= previous))
-        throw SceneError(sparse_where + ".indices[" + std::to_string(k) + "]: " + std::to_string(index) +
+      std::uint64_t element = 0;
+      if (index_size == 1) element = indices[k];
+      else if (index_size == 2) { std::uint16_t u; std::memcpy(&u, indices + 2 * k, 2); element = u; }
+      else { std::uint32_t u; std::memcpy(&u, indices + 4 * static_cast<std::size_t>(k), 4); element = u; }
+      if (element >= acc.count || (k > 0 && element <= previous))
+        throw SceneError(sparse_where + ".indices[" + std::to_string(k) + "]: " + std::to_string(element) +
                          " is not increasing or not below the accessor's count " + std::to_string(acc.count));
-      previous = index;
+      previous = element;
       for (int c = 0; c < components; ++c)
-        out[index * components + c] = decode(values + static_cast<std::size_t>(k) * element_size + c * component_size);
+        out[element * components + c] = decode(values + static_cast<std::size_t>(k) * element_size + c * component_size);
     }
   }
   return out;
@@ -341,9 +341,11 @@ std::vector<std::string> check_extensions(const nlohmann::json& doc) {
     return it != doc.end() && it->is_array() ? it->size() : std::size_t{0};
   };
   if (count("skins") > 0)
-    warnings.push_back("skins: " + std::to_string(count("skins")) + " skin(s) not applied: skinned meshes are baked as stored, in their bind pose");
+    warnings.push_back("skins: " + std::to_string(count("skins")) +
+                       " skin(s) not applied: skinned meshes are baked as stored, in their bind pose (scene.glb keeps the skins)");
   if (count("animations") > 0)
-    warnings.push_back("animations: " + std::to_string(count("animations")) + " animation(s) not applied: nodes are baked at their rest transforms");
+    warnings.push_back("animations: " + std::to_string(count("animations")) +
+                       " animation(s) not applied: nodes are baked at their rest transforms (scene.glb keeps the animations)");
   std::size_t morphed = 0;
   if (auto meshes = doc.find("meshes"); meshes != doc.end() && meshes->is_array())
     for (const auto& mesh : *meshes)
@@ -351,7 +353,8 @@ std::vector<std::string> check_extensions(const nlohmann::json& doc) {
         for (const auto& prim : *prims)
           if (prim.is_object() && prim.contains("targets")) ++morphed;
   if (morphed > 0)
-    warnings.push_back("meshes: " + std::to_string(morphed) + " primitive(s) with morph targets baked in their base shape (the targets' weights are not applied)");
+    warnings.push_back("meshes: " + std::to_string(morphed) + " primitive(s) with morph targets baked in their base shape (the targets' weights are not applied; scene.glb keeps "
+                       "the targets)");
   return warnings;
 }
 
@@ -432,6 +435,7 @@ class Loader {
     std::vector<int> path;
     for (int root : roots) visit(root, kIdentity, path);
     finish();
+    carry_through();
     return std::move(scene_);
   }
 
@@ -533,7 +537,11 @@ class Loader {
     const Matrix local = node_matrix(node, where);
     const Matrix world = multiply(parent, local);
     const int instance = static_cast<int>(scene_.nodes.size());
-    scene_.nodes.push_back({node.name, parent_instance, local, world, -1, ""});
+    scene_.nodes.push_back({node.name, parent_instance, local, {}, {}, {}, world, -1, "", node_index, -1, -1, {}});
+    if (node.matrix.empty()) {
+      SceneNode& kept = scene_.nodes.back();
+      kept.translation = node.translation, kept.rotation = node.rotation, kept.scale = node.scale;
+    }
     if (node.mesh >= 0) {
       if (node.mesh >= static_cast<int>(model_.meshes.size())) throw SceneError(where + ".mesh: mesh " + std::to_string(node.mesh) + " does not exist");
       scene_.nodes.back().mesh = node.mesh;
@@ -588,36 +596,62 @@ class Loader {
   }
 
   // The attributes scene.glb writes back as they were (Scene::kept_attributes), once per primitive
-  // however many nodes draw it. One it cannot write as floats without changing it (integers that
-  // are not normalized, an _ID say), or that is malformed, is left out with a warning: it never
-  // refuses a scene the bake itself can read.
+  // however many nodes draw it, and its morph targets' displacements. One it cannot write back
+  // without changing it (integers that are not normalized, an _ID say, other than JOINTS_n), or
+  // that is malformed, is left out with a warning: it never refuses a scene the bake itself can
+  // read. A primitive whose targets cannot all be kept keeps none, so target indices still
+  // match the weights.
   void keep_attributes(const tinygltf::Primitive& prim, int mesh_index, int primitive, std::size_t vertex_count, const std::string& where) {
     const auto key = std::make_pair(mesh_index, primitive);
     if (scene_.kept_attributes.contains(key)) return;
     std::vector<VertexAttribute>& kept = scene_.kept_attributes[key];
+    const auto read = [&](const std::string& name, int accessor, int target, const std::string& attribute_where) {
+      if (accessor < 0 || accessor >= static_cast<int>(model_.accessors.size())) throw SceneError(attribute_where + ": no such accessor");
+      const tinygltf::Accessor& acc = model_.accessors[accessor];
+      const bool joints = target < 0 && name.starts_with("JOINTS_");
+      if (joints) {
+        if ((acc.componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE && acc.componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT) ||
+            acc.normalized || acc.type != TINYGLTF_TYPE_VEC4)
+          throw SceneError(attribute_where + ": joint indices must be a VEC4 of unsigned bytes or shorts, not normalized");
+      } else if (acc.componentType != TINYGLTF_COMPONENT_TYPE_FLOAT && !acc.normalized && !(target >= 0 && quantized_)) {
+        // scene.glb writes floats: an integer attribute that is not normalized (an _ID) would change type.
+        throw SceneError(attribute_where + ": integers that are not normalized");
+      }
+      const int type = acc.type;
+      const int components = tinygltf::GetNumComponentsInType(static_cast<std::uint32_t>(type));
+      if (components < 1 || components > 4) throw SceneError(attribute_where + ": not a scalar or vector");
+      const std::vector<double> values =
+          read_accessor(model_, accessor, type, quantized_ || joints ? Integers::quantized : Integers::normalized, attribute_where);
+      if (values.size() != vertex_count * static_cast<std::size_t>(components)) throw SceneError(attribute_where + ": count differs from POSITION");
+      VertexAttribute attribute{name, components, {}, target, joints};
+      attribute.values.reserve(values.size());
+      for (double v : values) attribute.values.push_back(std::isfinite(v) ? static_cast<float>(v) : 0.0f);
+      return attribute;
+    };
     for (const auto& [name, accessor] : prim.attributes) {
       const bool extra_uv = name.starts_with("TEXCOORD_") && name != "TEXCOORD_0" && name != "TEXCOORD_1";
-      if (!(name == "TANGENT" || name.starts_with("COLOR_") || extra_uv || name.starts_with("_"))) continue;
-      const std::string attribute_where = where + ".attributes." + name;
+      if (!(name == "TANGENT" || name.starts_with("COLOR_") || extra_uv || name.starts_with("JOINTS_") || name.starts_with("WEIGHTS_") ||
+            name.starts_with("_")))
+        continue;
       try {
-        if (accessor < 0 || accessor >= static_cast<int>(model_.accessors.size())) throw SceneError(attribute_where + ": no such accessor");
-        const tinygltf::Accessor& acc = model_.accessors[accessor];
-        // scene.glb writes floats: an integer attribute that is not normalized (an _ID) would change type.
-        if (acc.componentType != TINYGLTF_COMPONENT_TYPE_FLOAT && !acc.normalized)
-          throw SceneError(attribute_where + ": integers that are not normalized");
-        const int type = acc.type;
-        const int components = tinygltf::GetNumComponentsInType(static_cast<std::uint32_t>(type));
-        if (components < 1 || components > 4) throw SceneError(attribute_where + ": not a scalar or vector");
-        const std::vector<double> values =
-            read_accessor(model_, accessor, type, quantized_ ? Integers::quantized : Integers::normalized, attribute_where);
-        if (values.size() != vertex_count * static_cast<std::size_t>(components)) throw SceneError(attribute_where + ": count differs from POSITION");
-        VertexAttribute attribute{name, components, {}};
-        attribute.values.reserve(values.size());
-        for (double v : values) attribute.values.push_back(std::isfinite(v) ? static_cast<float>(v) : 0.0f);
-        kept.push_back(std::move(attribute));
+        kept.push_back(read(name, accessor, -1, where + ".attributes." + name));
       } catch (const SceneError& e) {
         scene_.report.warnings.push_back(std::string(e.what()) + "; scene.glb leaves it out");
       }
+    }
+    std::vector<VertexAttribute> targets;
+    try {
+      for (std::size_t t = 0; t < prim.targets.size(); ++t)
+        for (const auto& [name, accessor] : prim.targets[t]) {
+          const std::string target_where = where + ".targets[" + std::to_string(t) + "]." + name;
+          if (name != "POSITION" && name != "NORMAL" && name != "TANGENT")
+            throw SceneError(target_where + ": scene.glb keeps POSITION, NORMAL and TANGENT displacements only");
+          targets.push_back(read(name, accessor, static_cast<int>(t), target_where));
+          if (targets.back().components != 3) throw SceneError(target_where + ": not a VEC3");
+        }
+      for (VertexAttribute& target : targets) kept.push_back(std::move(target));
+    } catch (const SceneError& e) {
+      scene_.report.warnings.push_back(std::string(e.what()) + "; scene.glb leaves this primitive's morph targets out");
     }
   }
 
@@ -733,6 +767,136 @@ class Loader {
     scene_.every_triangle_has_uv1 = all_uv1;
     if (scene_.report.degenerate_triangles > 0)
       scene_.report.warnings.push_back(std::to_string(scene_.report.degenerate_triangles) + " zero-area triangles dropped");
+  }
+
+  // Skins, animations, cameras and morph weights, carried through to scene.glb (scene.h): read as
+  // the file has them. What is malformed, or points at a node the default scene does not draw,
+  // is left out with a warning and never refuses the scene, since the bake does not use it.
+  void carry_through() {
+    std::map<int, int> first_visit;  // input node -> its first visit (Scene::nodes)
+    for (std::size_t i = 0; i < scene_.nodes.size(); ++i) first_visit.emplace(scene_.nodes[i].source, static_cast<int>(i));
+    const auto drawn = [&](int node) { return first_visit.contains(node); };
+    const auto leave_out = [&](const SceneError& e) { scene_.report.warnings.push_back(std::string(e.what()) + "; scene.glb leaves it out"); };
+    const auto positive = [](double v) { return std::isfinite(v) && v > 0; };
+
+    std::vector<int> camera_slot(model_.cameras.size(), -1);
+    for (std::size_t c = 0; c < model_.cameras.size(); ++c) {
+      const tinygltf::Camera& in = model_.cameras[c];
+      const std::string where = "cameras[" + std::to_string(c) + "]";
+      try {
+        Camera out{.name = in.name, .perspective = in.type == "perspective"};
+        if (in.type == "perspective") {
+          const auto& p = in.perspective;
+          if (!positive(p.yfov) || !positive(p.znear) || !(p.zfar == 0 || (std::isfinite(p.zfar) && p.zfar > p.znear)) ||
+              !(p.aspectRatio == 0 || positive(p.aspectRatio)))
+            throw SceneError(where + ".perspective: needs yfov > 0, znear > 0, zfar > znear (or none) and aspectRatio > 0 (or none)");
+          out.aspect_ratio = p.aspectRatio, out.yfov = p.yfov, out.znear = p.znear, out.zfar = p.zfar;
+        } else if (in.type == "orthographic") {
+          const auto& o = in.orthographic;
+          if (!std::isfinite(o.xmag) || !std::isfinite(o.ymag) || o.xmag == 0 || o.ymag == 0 || !(o.znear >= 0) || !std::isfinite(o.zfar) ||
+              !(o.zfar > o.znear))
+            throw SceneError(where + ".orthographic: needs xmag, ymag not 0, znear >= 0 and zfar > znear");
+          out.xmag = o.xmag, out.ymag = o.ymag, out.znear = o.znear, out.zfar = o.zfar;
+        } else {
+          throw SceneError(where + ".type: '" + in.type + "' is neither perspective nor orthographic");
+        }
+        scene_.cameras.push_back(out);
+        camera_slot[c] = static_cast<int>(scene_.cameras.size()) - 1;
+      } catch (const SceneError& e) {
+        leave_out(e);
+      }
+    }
+
+    std::vector<int> skin_slot(model_.skins.size(), -1);
+    for (std::size_t k = 0; k < model_.skins.size(); ++k) {
+      const tinygltf::Skin& in = model_.skins[k];
+      const std::string where = "skins[" + std::to_string(k) + "]";
+      try {
+        if (in.joints.empty()) throw SceneError(where + ".joints: empty");
+        for (int joint : in.joints)
+          if (!drawn(joint)) throw SceneError(where + ".joints: node " + std::to_string(joint) + " is not in the default scene");
+        if (in.skeleton >= 0 && !drawn(in.skeleton)) throw SceneError(where + ".skeleton: node " + std::to_string(in.skeleton) + " is not in the default scene");
+        Skin out{.name = in.name, .joints = in.joints, .skeleton = in.skeleton, .inverse_bind_matrices = {}};
+        if (in.inverseBindMatrices >= 0) {
+          const std::vector<double> matrices =
+              read_accessor(model_, in.inverseBindMatrices, TINYGLTF_TYPE_MAT4, Integers::none, where + ".inverseBindMatrices");
+          if (matrices.size() != in.joints.size() * 16) throw SceneError(where + ".inverseBindMatrices: count differs from joints");
+          for (double v : matrices) {
+            if (!std::isfinite(v)) throw SceneError(where + ".inverseBindMatrices: not finite");
+            out.inverse_bind_matrices.push_back(static_cast<float>(v));
+          }
+        }
+        scene_.skins.push_back(std::move(out));
+        skin_slot[k] = static_cast<int>(scene_.skins.size()) - 1;
+      } catch (const SceneError& e) {
+        leave_out(e);
+      }
+    }
+
+    const auto target_count = [&](int mesh) -> std::size_t {
+      if (mesh < 0 || mesh >= static_cast<int>(model_.meshes.size()) || model_.meshes[mesh].primitives.empty()) return 0;
+      return model_.meshes[mesh].primitives.front().targets.size();
+    };
+    for (SceneNode& n : scene_.nodes) {
+      const tinygltf::Node& node = model_.nodes[n.source];
+      const std::string where = "nodes[" + std::to_string(n.source) + "]";
+      if (node.camera >= 0 && node.camera < static_cast<int>(camera_slot.size())) n.camera = camera_slot[node.camera];
+      if (node.skin >= 0 && node.skin < static_cast<int>(skin_slot.size()) && n.mesh >= 0) n.skin = skin_slot[node.skin];
+      if (!node.weights.empty() && node.weights.size() == target_count(n.mesh)) n.weights = node.weights;
+      else if (!node.weights.empty()) leave_out(SceneError(where + ".weights: " + std::to_string(node.weights.size()) + " weights for " +
+                                                        std::to_string(target_count(n.mesh)) + " morph targets"));
+    }
+    for (std::size_t m = 0; m < model_.meshes.size(); ++m)
+      if (!model_.meshes[m].weights.empty() && model_.meshes[m].weights.size() == target_count(static_cast<int>(m)))
+        scene_.mesh_weights[static_cast<int>(m)] = model_.meshes[m].weights;
+
+    for (std::size_t a = 0; a < model_.animations.size(); ++a) {
+      const tinygltf::Animation& in = model_.animations[a];
+      Animation out{.name = in.name, .samplers = {}, .channels = {}};
+      std::map<int, int> sampler_slot;  // the input's sampler -> out.samplers
+      for (std::size_t c = 0; c < in.channels.size(); ++c) {
+        const tinygltf::AnimationChannel& channel = in.channels[c];
+        const std::string where = "animations[" + std::to_string(a) + "].channels[" + std::to_string(c) + "]";
+        try {
+          if (!drawn(channel.target_node)) throw SceneError(where + ".target.node: node " + std::to_string(channel.target_node) + " is not in the default scene");
+          static const std::map<std::string, int> kComponents = {{"translation", 3}, {"rotation", 4}, {"scale", 3}, {"weights", 1}};
+          const auto path = kComponents.find(channel.target_path);
+          if (path == kComponents.end()) throw SceneError(where + ".target.path: '" + channel.target_path + "' is not a node property glTF animates");
+          const std::size_t targets = target_count(model_.nodes[channel.target_node].mesh);
+          if (channel.target_path == "weights" && targets == 0) throw SceneError(where + ": animates the weights of a node with no morph targets");
+          if (channel.sampler < 0 || channel.sampler >= static_cast<int>(in.samplers.size()))
+            throw SceneError(where + ".sampler: " + std::to_string(channel.sampler) + " does not exist");
+          if (!sampler_slot.contains(channel.sampler)) {
+            const tinygltf::AnimationSampler& sampler = in.samplers[channel.sampler];
+            const std::string sampler_where = "animations[" + std::to_string(a) + "].samplers[" + std::to_string(channel.sampler) + "]";
+            if (sampler.interpolation != "LINEAR" && sampler.interpolation != "STEP" && sampler.interpolation != "CUBICSPLINE")
+              throw SceneError(sampler_where + ".interpolation: '" + sampler.interpolation + "' is not LINEAR, STEP or CUBICSPLINE");
+            static constexpr int kTypes[] = {0, TINYGLTF_TYPE_SCALAR, 0, TINYGLTF_TYPE_VEC3, TINYGLTF_TYPE_VEC4};
+            const std::vector<double> input = read_accessor(model_, sampler.input, TINYGLTF_TYPE_SCALAR, Integers::none, sampler_where + ".input");
+            const std::vector<double> output =
+                read_accessor(model_, sampler.output, kTypes[path->second], Integers::normalized, sampler_where + ".output");
+            const std::size_t per_key = (sampler.interpolation == "CUBICSPLINE" ? 3 : 1) * static_cast<std::size_t>(path->second) *
+                                        (channel.target_path == "weights" ? targets : 1);
+            if (input.empty() || output.size() != input.size() * per_key)
+              throw SceneError(sampler_where + ": " + std::to_string(output.size()) + " output values for " + std::to_string(input.size()) +
+                               " key times (" + std::to_string(per_key) + " a key expected)");
+            Animation::Sampler kept{.interpolation = sampler.interpolation, .input = {}, .output = {}, .components = path->second};
+            for (std::size_t i = 0; i < input.size(); ++i) {
+              if (!std::isfinite(input[i]) || input[i] < 0 || (i > 0 && input[i] <= input[i - 1]))
+                throw SceneError(sampler_where + ".input: key times must be finite, >= 0 and increasing");
+              kept.input.push_back(static_cast<float>(input[i]));
+            }
+            for (double v : output) kept.output.push_back(std::isfinite(v) ? static_cast<float>(v) : 0.0f);
+            out.samplers.push_back(std::move(kept));
+            sampler_slot[channel.sampler] = static_cast<int>(out.samplers.size()) - 1;
+          }
+          out.channels.push_back({sampler_slot[channel.sampler], channel.target_node, channel.target_path});
+        } catch (const SceneError& e) {
+          leave_out(e);
+        }
+      }
+      if (!out.channels.empty()) scene_.animations.push_back(std::move(out));
+    }
   }
 
   const tinygltf::Model& model_;

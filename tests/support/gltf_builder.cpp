@@ -55,6 +55,17 @@ std::vector<double> rotation_to(Vec3 dir) {
 
 }  // namespace
 
+int push_floats(tinygltf::Model& model, const std::vector<float>& values, int type, bool bounds) {
+  const int components = tinygltf::GetNumComponentsInType(static_cast<std::uint32_t>(type));
+  return push_accessor(model, values, TINYGLTF_COMPONENT_TYPE_FLOAT, type, static_cast<int>(values.size()) / components, bounds, components);
+}
+
+int push_shorts(tinygltf::Model& model, const std::vector<std::uint16_t>& values, int type) {
+  const int components = tinygltf::GetNumComponentsInType(static_cast<std::uint32_t>(type));
+  return push_accessor(model, values, TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT, type, static_cast<int>(values.size()) / components, false,
+                       components);
+}
+
 int SceneBuilder::add_material(const MaterialSpec& spec) {
   materials_.push_back(spec);
   return static_cast<int>(materials_.size()) - 1;
@@ -225,6 +236,7 @@ std::string SceneBuilder::write(bool binary) const {
   if (!lights_.empty()) model.extensionsUsed.push_back("KHR_lights_punctual");
   model.scenes.push_back(scene);
   model.defaultScene = 0;
+  for (const auto& change : edits_) change(model);
   std::ostringstream out;
   tinygltf::TinyGLTF writer;
   if (!writer.WriteGltfSceneToStream(&model, out, false, binary)) throw std::runtime_error("test scene: tinygltf cannot write");

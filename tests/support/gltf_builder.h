@@ -4,12 +4,17 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <string>
 #include <tuple>
 #include <vector>
 
 #include "math.h"
 #include "scene.h"
+
+namespace tinygltf {
+class Model;
+}
 
 namespace radbake::test {
 
@@ -53,6 +58,10 @@ class SceneBuilder {
   // their NORMALs the sphere's (smooth shading), as a modelling tool exports one.
   void add_sphere(Vec3 centre, double radius, int rings, int segments, int material);
   void add_light(const LightSpec& spec);
+  // Changes the tinygltf model just before it is written, for what the builder has no call for
+  // (skins, animations, cameras). Meshes are nodes 0.. in the order added, then the lights;
+  // push_accessor below adds data.
+  void edit(std::function<void(tinygltf::Model&)> change) { edits_.push_back(std::move(change)); }
 
   std::vector<std::uint8_t> glb() const;
   std::string gltf_json() const;  // the same scene as glTF JSON with a data: URI buffer
@@ -70,8 +79,14 @@ class SceneBuilder {
   std::vector<MaterialSpec> materials_;
   std::vector<Mesh> meshes_;
   std::vector<LightSpec> lights_;
+  std::vector<std::function<void(tinygltf::Model&)>> edits_;
   std::string write(bool binary) const;
 };
+
+// `values` as a new accessor of `model` (tightly packed in buffer 0), `type` a TINYGLTF_TYPE_*;
+// floats, or unsigned shorts (not normalized, as JOINTS_n are). `bounds` adds min and max.
+int push_floats(tinygltf::Model& model, const std::vector<float>& values, int type, bool bounds = false);
+int push_shorts(tinygltf::Model& model, const std::vector<std::uint16_t>& values, int type);
 
 // The scene file for the Cornell box committed in the repository.
 std::string cornell_box_path();

@@ -359,7 +359,11 @@ TEST(Outputs, SceneGlbKeepsTheNodeTreeAndGivesEveryInstanceItsOwnMesh) {
   const SceneNode* group = nullptr;
   for (const SceneNode& n : input.nodes) group = n.name == "group" ? &n : group;
   ASSERT_NE(group, nullptr);
-  for (int k = 0; k < 16; ++k) EXPECT_NEAR(by_name["group"]["matrix"][k].get<double>(), group->local[k], 1e-12) << k;
+  // Written as the input gave it, translation and rotation (an animation may target only those).
+  EXPECT_FALSE(by_name["group"].contains("matrix"));
+  EXPECT_EQ(by_name["group"]["translation"].get<std::vector<double>>(), (std::vector<double>{0, 0.6, 0}));
+  EXPECT_EQ(by_name["group"]["rotation"].get<std::vector<double>>(), (std::vector<double>{0, 0.3826834, 0, 0.9238795}));
+  EXPECT_EQ(group->translation, (std::vector<double>{0, 0.6, 0}));
   // An instance each: two meshes, not one drawn twice.
   const int ball_mesh = by_name["ball"]["mesh"], mirrored_mesh = by_name["mirrored ball"]["mesh"];
   EXPECT_NE(ball_mesh, mirrored_mesh);
@@ -454,11 +458,184 @@ TEST(Outputs, SceneGlbKeepsTheInputsOtherVertexAttributes) {
   EXPECT_GE(checked, 4);
 }
 
+// A floor, a lamp and a skinned, morphing limb: two joints, one animated; a morph target with
+// weights on the mesh and the node; a camera; an animation channel for a node outside the scene
+// and a camera that is not one (both left out with a warning).
+struct RiggedScene {
+  std::vector<Vec3> limb = {{0, 0.1, 0}, {0.2, 0.1, 0}, {0.2, 0.1, -1}, {0, 0.1, -1}};
+  std::vector<std::uint16_t> joints = {0, 0, 0, 0, 0, 1, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0};
+  std::vector<float> weights = {1, 0, 0, 0, 0.5f, 0.5f, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0};
+  std::vector<float> displacement = {0, 0.1f, 0, 0, 0.2f, 0, 0, 0.3f, 0, 0, 0.4f, 0};
+  std::vector<float> inverse_bind = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1,
+                                     1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0.5f, 1};
+  std::vector<float> times = {0, 1, 2};
+  std::vector<float> rotations = {0, 0, 0, 1, 0, 0.3826834f, 0, 0.9238795f, 0, 0, 0, 1};
+  std::vector<float> morph_weights = {0, 1, 0};
+
+  std::vector<std::uint8_t> glb() const {
+    SceneBuilder b;
+    b.add_quad({-1, 0, 1}, {2, 0, 0}, {0, 0, -2}, b.add_material({.name = "floor"}));  // node 0
+    b.add_mesh(limb, {0, 1, 2, 0, 2, 3}, b.add_material({.name = "limb"}));            // node 1
+    b.add_light({.type = "point", .intensity = 1, .position = {0, 1, 0}});               // node 2
+    b.edit([this](tinygltf::Model& m) {
+      tinygltf::Primitive& prim = m.meshes[1].primitives[0];
+      prim.attributes["JOINTS_0"] = push_shorts(m, joints, TINYGLTF_TYPE_VEC4);
+      prim.attributes["WEIGHTS_0"] = push_floats(m, weights, TINYGLTF_TYPE_VEC4);
+      prim.targets.push_back({{"POSITION", push_floats(m, displacement, TINYGLTF_TYPE_VEC3, true)}});
+      m.meshes[1].weights = {0.25};
+      m.nodes[1].weights = {0.5};
+      tinygltf::Node root, tip, eye, stray;
+      root.name = "root joint", tip.name = "tip joint", eye.name = "eye", stray.name = "stray";
+      tip.translation = {0, 0, -0.5};
+      tip.rotation = {0, 0, 0, 1};
+      eye.translation = {0, 1, 2};
+      eye.camera = 0;
+      for (tinygltf::Node* n : {&root, &tip, &eye, &stray}) m.nodes.push_back(*n);
+      m.nodes[3].children = {4};  // root joint -> tip joint
+      m.scenes[0].nodes.push_back(3);
+      m.scenes[0].nodes.push_back(5);  // the eye; "stray" (6) is in no scene
+      tinygltf::Skin skin;
+      skin.name = "limb skin";
+      skin.joints = {3, 4};
+      skin.skeleton = 3;
+      skin.inverseBindMatrices = push_floats(m, inverse_bind, TINYGLTF_TYPE_MAT4);
+      m.skins.push_back(skin);
+      m.nodes[1].skin = 0;
+      tinygltf::Camera camera, broken;
+      camera.name = "view", camera.type = "perspective";
+      camera.perspective.yfov = 0.8, camera.perspective.znear = 0.05, camera.perspective.zfar = 100, camera.perspective.aspectRatio = 1.5;
+      broken.name = "broken", broken.type = "perspective";  // zfar before znear
+      broken.perspective.yfov = 0.5, broken.perspective.znear = 1, broken.perspective.zfar = 0.5;
+      m.cameras = {camera, broken};
+      tinygltf::Animation animation;
+      animation.name = "wave";
+      tinygltf::AnimationSampler turn, morph;
+      turn.input = morph.input = push_floats(m, times, TINYGLTF_TYPE_SCALAR, true);
+      turn.output = push_floats(m, rotations, TINYGLTF_TYPE_VEC4);
+      morph.output = push_floats(m, morph_weights, TINYGLTF_TYPE_SCALAR);
+      animation.samplers = {turn, morph};
+      tinygltf::AnimationChannel bend, swell, lost;
+      bend.sampler = 0, bend.target_node = 4, bend.target_path = "rotation";
+      swell.sampler = 1, swell.target_node = 1, swell.target_path = "weights";
+      lost.sampler = 0, lost.target_node = 6, lost.target_path = "rotation";
+      animation.channels = {bend, swell, lost};
+      m.animations.push_back(animation);
+    });
+    return b.glb();
+  }
+};
+
+template <typename T>
+std::vector<T> accessor_values(const tinygltf::Model& model, int index) {
+  const tinygltf::Accessor& a = model.accessors[static_cast<std::size_t>(index)];
+  const tinygltf::BufferView& v = model.bufferViews[static_cast<std::size_t>(a.bufferView)];
+  std::vector<T> values(a.count * static_cast<std::size_t>(tinygltf::GetNumComponentsInType(static_cast<std::uint32_t>(a.type))));
+  EXPECT_EQ(tinygltf::GetComponentSizeInBytes(static_cast<std::uint32_t>(a.componentType)), static_cast<int>(sizeof(T)));
+  std::memcpy(values.data(), model.buffers[v.buffer].data.data() + v.byteOffset + a.byteOffset, values.size() * sizeof(T));
+  return values;
+}
+
+// The bake takes the bind pose, the base shape and the rest transforms, and says so; scene.glb
+// gives an engine the skin, the morph target, the animation and the camera back, with the
+// joints, weights and displacements on the vertices they belonged to.
+TEST(Outputs, SceneGlbKeepsSkinsMorphTargetsAnimationsAndCameras) {
+  const RiggedScene rig;
+  const Scene input = load_scene(rig.glb());
+  const auto warned = [&](const std::string& a, const std::string& b) {
+    return std::ranges::any_of(input.report.warnings, [&](const std::string& w) { return w.find(a) != std::string::npos && w.find(b) != std::string::npos; });
+  };
+  EXPECT_TRUE(warned("skins: 1 skin(s) not applied", "bind pose"));
+  EXPECT_TRUE(warned("animations[0].channels[2].target.node: node 6 is not in the default scene", "scene.glb leaves it out"));
+  EXPECT_TRUE(warned("cameras[1].perspective", "scene.glb leaves it out"));
+  // Baked as stored: the limb lies where its POSITIONs say, undisplaced.
+  for (const Triangle& t : input.triangles)
+    if (t.node == 1)
+      for (const Vec3& p : t.position) EXPECT_NEAR(p.y, 0.1, 1e-6);
+  const BakeResult r = bake(input, parse_settings({"lightmap.resolution=16", "solver.backend=reference", "solver.max_iterations=1"}));
+  const std::vector<std::uint8_t> glb = written_scene_glb(r, "rigged");
+  tinygltf::Model model;
+  tinygltf::TinyGLTF reader;
+  std::string err, warn;
+  ASSERT_TRUE(reader.LoadBinaryFromMemory(&model, &err, &warn, glb.data(), static_cast<unsigned>(glb.size()))) << err;
+  const auto node_named = [&](const std::string& name) {
+    for (std::size_t i = 0; i < model.nodes.size(); ++i)
+      if (model.nodes[i].name == name) return static_cast<int>(i);
+    return -1;
+  };
+  // The skin, its joints by name, its inverse bind matrices.
+  ASSERT_EQ(model.skins.size(), 1u);
+  const tinygltf::Skin& skin = model.skins[0];
+  ASSERT_EQ(skin.joints.size(), 2u);
+  EXPECT_EQ(skin.joints[0], node_named("root joint"));
+  EXPECT_EQ(skin.joints[1], node_named("tip joint"));
+  EXPECT_EQ(skin.skeleton, node_named("root joint"));
+  EXPECT_EQ(accessor_values<float>(model, skin.inverseBindMatrices), rig.inverse_bind);
+  EXPECT_EQ(model.nodes[static_cast<std::size_t>(node_named("tip joint"))].translation, (std::vector<double>{0, 0, -0.5}));
+  // The limb's node has the skin and its morph weights; the floor has neither.
+  int limb_node = -1, floor_node = -1;
+  for (std::size_t i = 0; i < model.nodes.size(); ++i)
+    if (model.nodes[i].mesh >= 0) (model.meshes[static_cast<std::size_t>(model.nodes[i].mesh)].primitives[0].material == 1 ? limb_node : floor_node) = static_cast<int>(i);
+  ASSERT_GE(limb_node, 0);
+  ASSERT_GE(floor_node, 0);
+  EXPECT_EQ(model.nodes[static_cast<std::size_t>(limb_node)].skin, 0);
+  EXPECT_EQ(model.nodes[static_cast<std::size_t>(limb_node)].weights, (std::vector<double>{0.5}));
+  EXPECT_EQ(model.nodes[static_cast<std::size_t>(floor_node)].skin, -1);
+  const tinygltf::Mesh& limb_mesh = model.meshes[static_cast<std::size_t>(model.nodes[static_cast<std::size_t>(limb_node)].mesh)];
+  EXPECT_EQ(limb_mesh.weights, (std::vector<double>{0.25}));
+  const tinygltf::Primitive& prim = limb_mesh.primitives[0];
+  EXPECT_FALSE(model.meshes[static_cast<std::size_t>(model.nodes[static_cast<std::size_t>(floor_node)].mesh)].primitives[0].attributes.contains("JOINTS_0"));
+  ASSERT_EQ(prim.targets.size(), 1u);
+  // Vertex by vertex (matched by position): joints, weights and displacement as the input had them.
+  const std::vector<float> positions = accessor_values<float>(model, prim.attributes.at("POSITION"));
+  const std::vector<std::uint16_t> joints = accessor_values<std::uint16_t>(model, prim.attributes.at("JOINTS_0"));
+  const std::vector<float> weights = accessor_values<float>(model, prim.attributes.at("WEIGHTS_0"));
+  const std::vector<float> displacement = accessor_values<float>(model, prim.targets[0].at("POSITION"));
+  std::set<int> corners_seen;
+  for (std::size_t v = 0; v < positions.size() / 3; ++v) {
+    int corner = -1;
+    for (int c = 0; c < 4; ++c)
+      if (length(Vec3{positions[v * 3], positions[v * 3 + 1], positions[v * 3 + 2]} - rig.limb[static_cast<std::size_t>(c)]) < 1e-6) corner = c;
+    ASSERT_GE(corner, 0) << "vertex " << v;
+    corners_seen.insert(corner);
+    for (int k = 0; k < 4; ++k) {
+      EXPECT_EQ(joints[v * 4 + k], rig.joints[static_cast<std::size_t>(corner * 4 + k)]);
+      EXPECT_EQ(weights[v * 4 + k], rig.weights[static_cast<std::size_t>(corner * 4 + k)]);
+    }
+    for (int k = 0; k < 3; ++k) EXPECT_EQ(displacement[v * 3 + k], rig.displacement[static_cast<std::size_t>(corner * 3 + k)]);
+  }
+  EXPECT_EQ(corners_seen.size(), 4u);
+  // The animation: both channels that target drawn nodes, on the nodes they targeted, with their keys.
+  ASSERT_EQ(model.animations.size(), 1u);
+  const tinygltf::Animation& animation = model.animations[0];
+  EXPECT_EQ(animation.name, "wave");
+  ASSERT_EQ(animation.channels.size(), 2u);
+  for (const tinygltf::AnimationChannel& channel : animation.channels) {
+    const tinygltf::AnimationSampler& sampler = animation.samplers[static_cast<std::size_t>(channel.sampler)];
+    EXPECT_EQ(accessor_values<float>(model, sampler.input), rig.times);
+    if (channel.target_path == "rotation") {
+      EXPECT_EQ(channel.target_node, node_named("tip joint"));
+      EXPECT_EQ(accessor_values<float>(model, sampler.output), rig.rotations);
+    } else {
+      EXPECT_EQ(channel.target_path, "weights");
+      EXPECT_EQ(channel.target_node, limb_node);
+      EXPECT_EQ(accessor_values<float>(model, sampler.output), rig.morph_weights);
+    }
+  }
+  // The camera on its node; the broken one is gone.
+  ASSERT_EQ(model.cameras.size(), 1u);
+  EXPECT_EQ(model.cameras[0].name, "view");
+  EXPECT_EQ(model.cameras[0].perspective.yfov, 0.8);
+  EXPECT_EQ(model.cameras[0].perspective.aspectRatio, 1.5);
+  EXPECT_EQ(model.nodes[static_cast<std::size_t>(node_named("eye"))].camera, 0);
+  EXPECT_EQ(node_named("stray"), -1);
+}
+
 // scene.glb passes the Khronos glTF Validator (web/test/validate_glb.mjs, npm gltf-validator)
 // with no error and no warning: the Cornell box, and a scene made here with what exercises the
 // writer (a base colour texture with KHR_texture_transform, a doubleSided and an emissive
 // material, a generated atlas, a mesh with NORMALs drawn twice, once mirrored under a parent,
-// TANGENT and COLOR_0 written back). Its infos are expected: MOZ_lightmap is an
+// TANGENT and COLOR_0 written back), and the rigged scene (a skin, a morph target, an animation,
+// a camera). Its infos are expected: MOZ_lightmap is an
 // extension the validator does not know, so it counts the lightmap and TEXCOORD_1 as unused.
 TEST(Outputs, SceneGlbPassesTheKhronosValidator) {
 #ifndef RADBAKE_NODE
@@ -490,8 +667,10 @@ TEST(Outputs, SceneGlbPassesTheKhronosValidator) {
   const fs::path out = fs::temp_directory_path() / ("radbake-validator-" + std::to_string(::getpid()));
   write_outputs(bake(load_scene(std::vector<std::uint8_t>(text.begin(), text.end())), parse_settings(settings)), out / "made");
   write_outputs(bake(load_scene_file(cornell_box_path()), parse_settings(settings)), out / "cornell");
+  write_outputs(bake(load_scene(RiggedScene().glb()), parse_settings(settings)), out / "rigged");
   const std::string command = std::string(RADBAKE_NODE) + " " + RADBAKE_SOURCE_DIR + "/web/test/validate_glb.mjs " +
-                              (out / "made" / "scene.glb").string() + " " + (out / "cornell" / "scene.glb").string() + " 2>&1";
+                              (out / "made" / "scene.glb").string() + " " + (out / "cornell" / "scene.glb").string() + " " +
+                              (out / "rigged" / "scene.glb").string() + " 2>&1";
   std::string output;
   FILE* pipe = ::popen(command.c_str(), "r");
   ASSERT_NE(pipe, nullptr);
@@ -501,7 +680,7 @@ TEST(Outputs, SceneGlbPassesTheKhronosValidator) {
   fs::remove_all(out);
   std::printf("%s", output.c_str());
   EXPECT_EQ(status, 0) << output;
-  for (const char* name : {"made/scene.glb: 0 errors, 0 warnings", "cornell/scene.glb: 0 errors, 0 warnings"})
+  for (const char* name : {"made/scene.glb: 0 errors, 0 warnings", "cornell/scene.glb: 0 errors, 0 warnings", "rigged/scene.glb: 0 errors, 0 warnings"})
     EXPECT_NE(output.find(name), std::string::npos) << name << " not in:\n" << output;
 #endif
 }
