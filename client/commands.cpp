@@ -72,11 +72,12 @@ std::string form_quoted(std::string_view text) {
   return quoted;
 }
 
-// multipart/form-data with `spec` (JSON) and `scene` (the GLB), docs/api.md "POST /v1/jobs".
+// multipart/form-data with `spec` (JSON), `scene` (the GLB) and, where the job has one, its sky
+// map as `environment` (an EXR), docs/api.md "POST /v1/jobs".
 std::string multipart_body(const std::string& boundary, const std::string& spec_json, const std::string& scene_bytes,
-                           const std::string& scene_file_name) {
+                           const std::string& scene_file_name, const std::string& environment_bytes) {
   std::string body;
-  body.reserve(scene_bytes.size() + spec_json.size() + 512);
+  body.reserve(scene_bytes.size() + environment_bytes.size() + spec_json.size() + 512);
   body += "--" + boundary + "\r\n";
   body += "Content-Disposition: form-data; name=\"spec\"\r\n";
   body += "Content-Type: application/json\r\n\r\n";
@@ -85,6 +86,12 @@ std::string multipart_body(const std::string& boundary, const std::string& spec_
   body += "Content-Disposition: form-data; name=\"scene\"; filename=\"" + form_quoted(scene_file_name) + "\"\r\n";
   body += "Content-Type: model/gltf-binary\r\n\r\n";
   body += scene_bytes;
+  if (!environment_bytes.empty()) {
+    body += "\r\n--" + boundary + "\r\n";
+    body += "Content-Disposition: form-data; name=\"environment\"; filename=\"environment.exr\"\r\n";
+    body += "Content-Type: image/x-exr\r\n\r\n";
+    body += environment_bytes;
+  }
   body += "\r\n--" + boundary + "--\r\n";
   return body;
 }
@@ -246,18 +253,25 @@ int submit_command(const HttpClient& http, const SubmitOptions& options) {
     scene_bytes.assign(packed.begin(), packed.end());
     upload_name = std::filesystem::path(upload_name).replace_extension(".glb").string();
   }
+  // environment.map names a file here, on the client's machine: it goes up with the scene, as
+  // the daemon cannot read this machine's files.
+  std::string environment_bytes;
+  if (auto it = spec.mutable_settings()->find("environment.map"); it != spec.mutable_settings()->end()) {
+    environment_bytes = read_file(it->second, "environment.map");
+    spec.mutable_settings()->erase(it);
+  }
   // Before the upload, so that a bad --out does not cost a bake.
   if (!options.out_dir.empty()) create_out_dir(options.out_dir);
 
   std::string boundary;
   do boundary = "radbake-" + random_hex(32);
-  while (scene_bytes.find(boundary) != std::string::npos);
+  while (scene_bytes.find(boundary) != std::string::npos || environment_bytes.find(boundary) != std::string::npos);
 
   HttpRequest request;
   request.method = http::verb::post;
   request.path = "/v1/jobs";
   request.content_type = "multipart/form-data; boundary=" + boundary;
-  request.body = multipart_body(boundary, wire::to_json(spec), scene_bytes, upload_name);
+  request.body = multipart_body(boundary, wire::to_json(spec), scene_bytes, upload_name, environment_bytes);
   // The same key on every retry of this submission: a retry after a lost answer gets the job
   // the first attempt created instead of a second bake.
   request.headers.emplace_back("Idempotency-Key", random_hex(32));

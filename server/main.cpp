@@ -136,6 +136,10 @@ int main(int argc, char** argv) {
                         "Budget: a bake's estimated peak memory, MiB (default: 3/4 of this machine's memory over --gpu-contexts; 0: none)");
   serve_cmd->add_option("--max-output-mb", service_options.max_output_mb, "Budget: a job's estimated result files, MiB (0: none)")
       ->capture_default_str();
+  serve_cmd
+      ->add_option("--max-environment-pixels", service_options.max_environment_pixels,
+                   "Budget: an uploaded environment map's width x height at most (0: none)")
+      ->capture_default_str();
   serve_cmd->add_option("--max-connections", http_options.max_connections,
                         "Open HTTP and WebSocket connections beyond which a new one is answered 503 and closed (keep it under ulimit -n)")
       ->check(CLI::Range(1, 1000000))

@@ -45,22 +45,48 @@ std::string encode_exr(int width, int height, const float* rgba) {
   }
 }
 
+namespace {
+
+// The pixels of an open EXR, refused past `max_pixels` (0: no limit) before any is decoded.
+RgbaImage read_pixels(Imf::InputFile& file, std::int64_t max_pixels) {
+  const Imath::Box2i window = file.header().dataWindow();
+  RgbaImage image;
+  const std::int64_t width = std::int64_t{window.max.x} - window.min.x + 1, height = std::int64_t{window.max.y} - window.min.y + 1;
+  if (width < 1 || height < 1) throw std::runtime_error("empty data window");
+  if (max_pixels > 0 && width * height > max_pixels)
+    throw std::runtime_error(std::to_string(width) + " x " + std::to_string(height) + " pixels, more than the limit of " +
+                             std::to_string(max_pixels));
+  image.width = static_cast<int>(width);
+  image.height = static_cast<int>(height);
+  image.has_alpha = file.header().channels().findChannel("A") != nullptr;
+  image.pixels.assign(static_cast<std::size_t>(image.width) * image.height * 4, 0.0f);
+  // The slots are addressed from the data window's origin, which need not be (0, 0).
+  float* origin = image.pixels.data() - 4 * (static_cast<std::ptrdiff_t>(window.min.y) * image.width + window.min.x);
+  file.setFrameBuffer(rgba_slots(origin, image.width));
+  file.readPixels(window.min.y, window.max.y);
+  return image;
+}
+
+}  // namespace
+
 RgbaImage read_exr(const std::filesystem::path& path) {
   try {
     Imf::InputFile file(path.c_str());
-    const Imath::Box2i window = file.header().dataWindow();
-    RgbaImage image;
-    image.width = window.max.x - window.min.x + 1;
-    image.height = window.max.y - window.min.y + 1;
-    image.has_alpha = file.header().channels().findChannel("A") != nullptr;
-    image.pixels.assign(static_cast<std::size_t>(image.width) * image.height * 4, 0.0f);
-    // The slots are addressed from the data window's origin, which need not be (0, 0).
-    float* origin = image.pixels.data() - 4 * (static_cast<std::ptrdiff_t>(window.min.y) * image.width + window.min.x);
-    file.setFrameBuffer(rgba_slots(origin, image.width));
-    file.readPixels(window.min.y, window.max.y);
-    return image;
+    return read_pixels(file, 0);
   } catch (const std::exception& e) {
     throw std::runtime_error(path.string() + ": " + e.what());
+  }
+}
+
+RgbaImage decode_exr(std::string_view bytes, const std::string& name, std::int64_t max_pixels) {
+  try {
+    if (bytes.size() < 4 || bytes.substr(0, 4) != std::string_view("\x76\x2f\x31\x01", 4)) throw std::runtime_error("not an OpenEXR file");
+    Imf::StdISStream stream;
+    stream.str(std::string(bytes));
+    Imf::InputFile file(stream);
+    return read_pixels(file, max_pixels);
+  } catch (const std::exception& e) {
+    throw std::runtime_error(name + ": " + e.what());
   }
 }
 

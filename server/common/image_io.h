@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace radbake::image {
@@ -24,6 +25,10 @@ std::string encode_exr(int width, int height, const float* rgba);
 // Reads an EXR's R, G, B and A (any pixel type, converted to float; a missing channel reads 0).
 // Throws std::runtime_error naming the file and what is wrong with it.
 RgbaImage read_exr(const std::filesystem::path& path);
+// The same from bytes in memory (an upload), `name` for messages; more than `max_pixels`
+// (0: any number) is refused before the pixels are decoded, since a small compressed file can
+// hold a huge image.
+RgbaImage decode_exr(std::string_view bytes, const std::string& name, std::int64_t max_pixels);
 
 // An 8-bit RGBA PNG (straight alpha, values written as given), compressed for speed. Throws
 // std::runtime_error.

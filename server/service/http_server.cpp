@@ -463,13 +463,16 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
       }
     }
     const std::string content_type(req[http::field::content_type]);
-    std::string scene;
+    std::string scene, environment;
     if (content_type.starts_with("multipart/form-data")) {
       bool have_scene = false;
       for (const MultipartPart& part : parse_multipart(content_type, req.body())) {
         if (part.name == "scene") {
           scene.assign(part.body);
           have_scene = true;
+        } else if (part.name == "environment") {
+          if (part.body.empty()) throw ApiError(400, "bad_request", "multipart: the 'environment' part is empty", "environment");
+          environment.assign(part.body);
         } else if (part.name == "spec") {
           v1::JobSpec from_part;
           try {
@@ -481,7 +484,7 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
           if (from_part.priority() != 0) spec.set_priority(from_part.priority());
           if (!from_part.name().empty()) spec.set_name(from_part.name());
         } else {
-          throw ApiError(400, "bad_request", "multipart: unexpected part '" + part.name + "' (expected 'scene' and 'spec')", part.name);
+          throw ApiError(400, "bad_request", "multipart: unexpected part '" + part.name + "' (expected 'scene', 'spec' and an optional 'environment')", part.name);
         }
       }
       if (!have_scene) throw ApiError(400, "bad_request", "multipart: no part named 'scene' (the GLB)", "scene");
@@ -496,7 +499,7 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
     const std::string key(req["Idempotency-Key"]);
     if (req.count("Idempotency-Key") && !valid_idempotency_key(key))
       throw ApiError(400, "bad_request", "Idempotency-Key: 1 to 128 of A-Z a-z 0-9 - _ . :", "Idempotency-Key");
-    const JobService::Submitted submitted = jobs_.submit(std::move(scene), std::move(spec), key);
+    const JobService::Submitted submitted = jobs_.submit(std::move(scene), std::move(spec), key, std::move(environment));
     StringResponse res = json_response(req, submitted.replayed ? http::status::ok : http::status::accepted, submitted.status);
     res.set(http::field::location, submitted.status.links().self());
     if (submitted.replayed) res.set("Idempotent-Replayed", "true");

@@ -17,7 +17,9 @@
 #include <boost/asio/post.hpp>
 
 #include "atomic_file.h"
+#include "bake.h"
 #include "bake_session.h"
+#include "image_io.h"
 #include "wire.h"
 
 namespace radbake::service {
@@ -258,6 +260,25 @@ void check_spec_strings(const v1::JobSpec& spec) {
 
 }  // namespace
 
+// An uploaded sky map is decoded and turned into its lights once at submission, so a map the
+// bake would refuse (not an EXR, too large, a negative pixel) is a 422 naming the part, not a
+// FAILED job later.
+void JobService::check_environment(const std::string& bytes, const Settings& settings) const {
+  if (channel_sum(settings.environment) > 0)
+    throw ApiError(422, "bad_settings", "environment: a uniform sky and an uploaded environment map, not both", "environment");
+  try {
+    const image::RgbaImage map = image::decode_exr(bytes, "environment part", options_.max_environment_pixels);
+    environment_lights(map, settings.environment_directions);
+  } catch (const SettingsError& e) {
+    throw ApiError(422, "bad_environment", std::string("environment part: ") + std::string(e.what()).substr(e.key().size() + 2), "environment");
+  } catch (const std::exception& e) {
+    throw ApiError(422, "bad_environment",
+                   std::string(e.what()) + " (an equirectangular OpenEXR; shrink a larger one with `oiiotool SKY.exr --resize 4096x2048 -o SKY.exr`, "
+                                           "--max-environment-pixels)",
+                   "environment");
+  }
+}
+
 void JobService::check_budgets(const BakeCost& cost) const {
   const auto over = [](const std::string& what, std::int64_t value, std::int64_t limit, const std::string& flag, const std::string& field) {
     return ApiError(422, "over_budget",
@@ -276,7 +297,8 @@ void JobService::check_budgets(const BakeCost& cost) const {
     throw over("scene: triangles", cost.triangles, options_.max_triangles, "--max-triangles", "scene");
 }
 
-JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec spec, const std::string& idempotency_key) {
+JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec spec, const std::string& idempotency_key,
+                                         std::string environment_bytes) {
   if (draining_) throw ApiError(503, "draining", "the daemon is shutting down; submit to another or retry", "", 5);
   if (spec.priority() < -100 || spec.priority() > 100)
     throw ApiError(422, "bad_settings", "priority: must be -100..100, got " + std::to_string(spec.priority()), "priority");
@@ -290,11 +312,16 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
   }
   if (!settings.environment_map.empty())
     throw ApiError(422, "bad_settings",
-                   "setting environment.map: names a file on the daemon's machine, which a job cannot; bake with `radbake-server bake "
-                   "SCENE --set environment.map=FILE` on the machine that has the map, or give a uniform sky with environment=L",
+                   "setting environment.map: names a file on the daemon's machine, which a job cannot; upload the map itself as the "
+                   "multipart part 'environment' (`radbake submit SCENE --set environment.map=FILE` does so), or give a uniform sky "
+                   "with environment=L",
                    "environment.map");
+  if (!environment_bytes.empty()) check_environment(environment_bytes, settings);
   const std::string scene_sha = sha256_hex(scene_bytes);
-  const std::string key = idempotency_key.empty() ? content_key(scene_sha, spec.priority(), key_values) : client_key(idempotency_key);
+  // The sky map is part of what is baked: the same scene under another sky is another job.
+  std::vector<std::string> keyed = key_values;
+  if (!environment_bytes.empty()) keyed.push_back("environment:sha256=" + sha256_hex(environment_bytes));
+  const std::string key = idempotency_key.empty() ? content_key(scene_sha, spec.priority(), keyed) : client_key(idempotency_key);
   {
     std::lock_guard lock(jobs_mutex_);
     if (auto existing = replay_locked(key, !idempotency_key.empty())) return {*existing, true};
@@ -336,7 +363,7 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
   if (auto existing = replay_locked(key, !idempotency_key.empty())) return {*existing, true};
   job->stored.set_sequence(next_sequence_++);
   try {
-    store_->create(job->stored, scene_bytes, st);
+    store_->create(job->stored, scene_bytes, st, environment_bytes);
   } catch (const StoreError& e) {
     if (e.disk_full())
       throw ApiError(507, "disk_full", "the daemon's data disk is full, so the job was not accepted; retry later or submit to another daemon",
@@ -570,7 +597,8 @@ void JobService::run(Job& job, int slot) {
   const v1::JobSpec spec = mark_running(job);
   JobStatus::State final_state = JobStatus::FAILED;
   try {
-    const Settings settings = parse_settings(settings_key_values(spec));
+    Settings settings = parse_settings(settings_key_values(spec));
+    if (const auto sky = store_->environment_file(job.stored.id())) settings.environment_map = sky->string();
     // DELETE during set-up (a large atlas takes seconds to lay out) ends it between its steps.
     const auto session = baker_->begin(slot, stored_scene(job), settings, store_->read_checkpoint(job.stored.id()),
                                        [&] { return job.stop == keep_going; });

@@ -52,6 +52,9 @@ struct ServiceOptions {
   std::int64_t max_triangles = 4'000'000;
   std::int64_t max_job_memory_mb = 0;  // 0: no limit (the daemon sets 3/4 of RAM over --gpu-contexts)
   std::int64_t max_output_mb = 4096;
+  // An uploaded environment map's pixels at most: the sky is box-filtered to 512 x 256 cells
+  // anyway, and a small compressed EXR can decode to gigabytes.
+  std::int64_t max_environment_pixels = 4096ll * 2048;
   std::string device;  // gpu.device for every context
   // The Khronos validation layer on every context; each message is printed to stderr as
   // "vulkan validation: ..." (the service tests fail on any).
@@ -76,7 +79,9 @@ class JobService {
     bool replayed = false;  // an existing job, found by its idempotency key
   };
   // Loads the scene and parses the settings before accepting, so bad input is refused at once.
-  Submitted submit(std::string scene_bytes, v1::JobSpec spec, const std::string& idempotency_key);
+  // `environment_bytes`: the job's environment.map, an equirectangular EXR uploaded with it
+  // (multipart part "environment"); empty for none.
+  Submitted submit(std::string scene_bytes, v1::JobSpec spec, const std::string& idempotency_key, std::string environment_bytes = {});
   // The two kinds of key a job is found by, in namespaces of their own so that neither can
   // name the other's job: a client's Idempotency-Key as "client:<key>", and without one the
   // content key "sha256:<hex>" of the scene, the priority and the settings (each part
@@ -122,6 +127,7 @@ class JobService {
   void record_failure(Job& job, const std::exception& e);
   // Throws 422 over_budget when the estimate passes a --max-* limit.
   void check_budgets(const BakeCost& cost) const;
+  void check_environment(const std::string& bytes, const Settings& settings) const;
   void finish(Job& job, v1::JobStatus::State state);
   // FAILED with `reason`, for what escapes run(): never throws.
   void fail_in_memory(Job& job, const std::string& reason) noexcept;

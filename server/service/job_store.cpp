@@ -67,7 +67,8 @@ fs::path DirectoryJobStore::job_dir(const std::string& id) const {
   return jobs_dir_ / id;
 }
 
-void DirectoryJobStore::create(const v1::StoredJob& job, const std::string& scene_bytes, const v1::JobStatus& status) {
+void DirectoryJobStore::create(const v1::StoredJob& job, const std::string& scene_bytes, const v1::JobStatus& status,
+                               const std::string& environment_bytes) {
   // Everything is written into a hidden directory first; its rename is the moment the job exists.
   const fs::path final_dir = job_dir(job.id());
   const fs::path tmp_dir = jobs_dir_ / (".new-" + job.id());
@@ -75,6 +76,7 @@ void DirectoryJobStore::create(const v1::StoredJob& job, const std::string& scen
     store_operation(tmp_dir, [&](std::error_code& ec) { fs::remove_all(tmp_dir, ec); });
     store_operation(tmp_dir, [&](std::error_code& ec) { fs::create_directories(tmp_dir, ec); });
     write_file_atomically(tmp_dir / "scene.glb", scene_bytes);
+    if (!environment_bytes.empty()) write_file_atomically(tmp_dir / "environment.exr", environment_bytes);
     write_file_atomically(tmp_dir / "spec.json", wire::to_json(job) + "\n");
     write_file_atomically(tmp_dir / "status.json", wire::to_json(status) + "\n");
     store_operation(final_dir, [&](std::error_code& ec) { fs::rename(tmp_dir, final_dir, ec); });
@@ -92,6 +94,13 @@ void DirectoryJobStore::save_status(const v1::JobStatus& status) {
 }
 
 std::string DirectoryJobStore::read_scene(const std::string& id) const { return read_file(job_dir(id) / "scene.glb"); }
+
+std::optional<fs::path> DirectoryJobStore::environment_file(const std::string& id) const {
+  fs::path path = job_dir(id) / "environment.exr";
+  std::error_code ec;
+  if (!fs::is_regular_file(path, ec)) return std::nullopt;
+  return path;
+}
 
 std::vector<StoredState> DirectoryJobStore::load_all(std::vector<std::string>& problems) const {
   std::vector<StoredState> jobs;

@@ -34,10 +34,14 @@ struct StoredState {
 class JobStore {
  public:
   virtual ~JobStore() = default;
-  // All or nothing: the job exists afterwards with its scene, spec and status, or not at all.
-  virtual void create(const v1::StoredJob& job, const std::string& scene_bytes, const v1::JobStatus& status) = 0;
+  // All or nothing: the job exists afterwards with its scene, spec and status (and its uploaded
+  // sky map, where `environment_bytes` is not empty), or not at all.
+  virtual void create(const v1::StoredJob& job, const std::string& scene_bytes, const v1::JobStatus& status,
+                      const std::string& environment_bytes) = 0;
   virtual void save_status(const v1::JobStatus& status) = 0;
   virtual std::string read_scene(const std::string& id) const = 0;
+  // The job's uploaded environment.map (an EXR), or nullopt when it has none.
+  virtual std::optional<std::filesystem::path> environment_file(const std::string& id) const = 0;
   // Every job that was completely created, in no particular order. Jobs whose files do not parse
   // are skipped with a warning in `problems`, never deleted.
   virtual std::vector<StoredState> load_all(std::vector<std::string>& problems) const = 0;
@@ -66,9 +70,11 @@ class DirectoryJobStore final : public JobStore {
  public:
   explicit DirectoryJobStore(std::filesystem::path data_dir);
 
-  void create(const v1::StoredJob& job, const std::string& scene_bytes, const v1::JobStatus& status) override;
+  void create(const v1::StoredJob& job, const std::string& scene_bytes, const v1::JobStatus& status,
+              const std::string& environment_bytes) override;
   void save_status(const v1::JobStatus& status) override;
   std::string read_scene(const std::string& id) const override;
+  std::optional<std::filesystem::path> environment_file(const std::string& id) const override;
   std::vector<StoredState> load_all(std::vector<std::string>& problems) const override;
   std::filesystem::path begin_results(const std::string& id) override;
   void commit_results(const std::string& id) override;

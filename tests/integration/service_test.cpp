@@ -287,6 +287,84 @@ TEST_F(ServiceTest, TheClientPacksAGltfWithTheFilesBesideIt) {
       << refused.err;
 }
 
+// An equirectangular sky, `radiance` above the horizon and black below, as an EXR file.
+std::string sky_exr(int width, int height, float radiance) {
+  std::vector<float> pixels(static_cast<std::size_t>(width) * height * 4, 1.0f);
+  for (int y = 0; y < height; ++y)
+    for (int x = 0; x < width; ++x)
+      for (int c = 0; c < 3; ++c) pixels[(static_cast<std::size_t>(y) * width + x) * 4 + c] = y < height / 2 ? radiance : 0.0f;
+  return image::encode_exr(width, height, pixels.data());
+}
+
+HttpReply submit_with_sky(const Daemon& d, const std::string& settings_json, const std::string& scene, const std::string& sky) {
+  const std::string boundary = "sky-test-boundary-4f1c";
+  std::string body = "--" + boundary + "\r\nContent-Disposition: form-data; name=\"spec\"\r\n\r\n{\"settings\": " + settings_json + "}\r\n";
+  body += "--" + boundary + "\r\nContent-Disposition: form-data; name=\"scene\"\r\n\r\n" + scene + "\r\n";
+  body += "--" + boundary + "\r\nContent-Disposition: form-data; name=\"environment\"\r\n\r\n" + sky + "\r\n--" + boundary + "--\r\n";
+  return http_request(d.port(), "POST", "/v1/jobs", body, {{"Content-Type", "multipart/form-data; boundary=" + boundary}});
+}
+
+// environment.map through the daemon: `radbake submit --set environment.map=FILE` uploads the map
+// with the scene (a job never names a file on the daemon's machine), and the served lightmap is
+// the local bake's under the same sky. Another sky is another job; a part the bake could not use
+// is a 422 naming it.
+TEST_F(ServiceTest, AnUploadedSkyMapBakesAsTheLocalBakeDoes) {
+  Daemon& d = start({"--max-environment-pixels", "20000"});
+  TempDir out("radbake-client-sky");
+  const fs::path sky = out.path() / "sky.exr";
+  std::ofstream(sky, std::ios::binary) << sky_exr(128, 64, 50);
+  std::vector<std::string> args = {"submit", kCornell.string(), "--wait", "--out", (out.path() / "served").string(), "--set",
+                                   "environment.map=" + sky.string()};
+  std::vector<std::string> local_args = {RADBAKE_SERVER_BINARY, "bake", kCornell.string(), "--quiet"};
+  for (const std::string& s : kQuickSettings) args.insert(args.end(), {"--set", s}), local_args.insert(local_args.end(), {"--set", s});
+  const CommandResult client = run_client(d.url(), args);
+  ASSERT_EQ(client.exit_code, 0) << client.err;
+  std::vector<std::string> with_sky = local_args, without_sky = local_args;
+  with_sky.insert(with_sky.end(), {"--out", (out.path() / "local").string(), "--set", "environment.map=" + sky.string()});
+  without_sky.insert(without_sky.end(), {"--out", (out.path() / "dark").string()});
+  ASSERT_EQ(run_command(with_sky).exit_code, 0);
+  ASSERT_EQ(run_command(without_sky).exit_code, 0);
+  int resolution = 0;
+  const std::vector<float> served = read_exr(out.path() / "served" / "irradiance.exr", &resolution);
+  const std::vector<float> local = read_exr(out.path() / "local" / "irradiance.exr", &resolution);
+  const std::vector<float> dark = read_exr(out.path() / "dark" / "irradiance.exr", &resolution);
+  ASSERT_EQ(served.size(), local.size());
+  double peak = 0, worst = 0, served_sum = 0, dark_sum = 0;
+  for (std::size_t i = 0; i < served.size(); ++i) {
+    peak = std::max(peak, double(local[i]));
+    worst = std::max(worst, std::abs(double(served[i]) - local[i]));
+    if (i % 4 < 3) served_sum += served[i], dark_sum += dark[i];
+  }
+  EXPECT_LE(worst, 1e-6 * peak) << "the served bake is the local one under the same sky";
+  EXPECT_GT(served_sum, 1.01 * dark_sum) << "the sky came in through the box's open side";
+
+  // Raw uploads: another sky is another job, the same sky the same job.
+  const std::string scene = read_file(kCornell);
+  const std::string settings = R"({"lightmap.resolution": "48", "solver.patch_size": "4", "solver.stop_residual": "0.01"})";
+  const HttpReply first = submit_with_sky(d, settings, scene, sky_exr(128, 64, 50));
+  const HttpReply again = submit_with_sky(d, settings, scene, sky_exr(128, 64, 50));
+  const HttpReply other = submit_with_sky(d, settings, scene, sky_exr(128, 64, 20));
+  ASSERT_EQ(first.status, 202u) << first.body;
+  EXPECT_EQ(again.status, 200u) << again.body;
+  EXPECT_EQ(parse_status(again.body).id(), parse_status(first.body).id());
+  ASSERT_EQ(other.status, 202u) << other.body;
+  EXPECT_NE(parse_status(other.body).id(), parse_status(first.body).id());
+  // What the bake could not use is refused now, naming the part.
+  const auto refused = [&](const HttpReply& reply, const std::string& code, const std::string& words) {
+    EXPECT_EQ(reply.status, 422u) << reply.body;
+    const v1::ErrorResponse error = parse_error(reply);
+    EXPECT_EQ(error.error().code(), code) << reply.body;
+    EXPECT_EQ(error.error().field(), "environment") << reply.body;
+    EXPECT_NE(error.error().message().find(words), std::string::npos) << reply.body;
+  };
+  refused(submit_with_sky(d, settings, scene, "not an image at all"), "bad_environment", "not an OpenEXR file");
+  refused(submit_with_sky(d, settings, scene, sky_exr(256, 128, 1)), "bad_environment", "256 x 128 pixels, more than the limit of 20000");
+  refused(submit_with_sky(d, settings, scene, sky_exr(128, 64, -1)), "bad_environment", "negative or not finite");
+  refused(submit_with_sky(d, R"({"environment": "1"})", scene, sky_exr(128, 64, 1)), "bad_settings", "not both");
+  EXPECT_EQ(http_request(d.port(), "GET", "/livez").status, 200u);
+  for (const HttpReply* job : {&first, &other}) EXPECT_EQ(wait_finished(d, parse_status(job->body).id()).state(), JobStatus::CONVERGED);
+}
+
 TEST_F(ServiceTest, EightJobsOnTwoContextsAllCompleteInPriorityOrder) {
   Daemon& d = start({"--gpu-contexts", "2"});
   // Two first, to occupy both contexts, then six that queue behind them.
