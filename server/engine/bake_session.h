@@ -156,6 +156,11 @@ class Baker {
   // The bake's cost at most (BakeCost), for budgets checked before it is queued; `scene_bytes`:
   // the size of the file it was read from.
   static BakeCost estimate(const Scene& scene, const Settings& settings, std::size_t scene_bytes);
+  // An uploaded environment.map (an equirectangular EXR in memory) decoded and made into its
+  // lights, as the bake will, so a map it could not use is refused at submission: throws
+  // SettingsError (a pixel the sky cannot have) or std::runtime_error (not an EXR, or more than
+  // `max_pixels` pixels, 0 for any), naming what is wrong.
+  static void check_environment_map(std::string_view exr_bytes, const Settings& settings, std::int64_t max_pixels);
 
   // Prepares a bake on `slot` (0 .. slots() - 1; each slot runs one bake at a time). Throws
   // SceneError, SettingsError, or std::runtime_error (no device for a vulkan bake, a device

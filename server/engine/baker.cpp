@@ -6,6 +6,7 @@
 #include <stdexcept>
 
 #include "atomic_file.h"
+#include "image_io.h"
 #include "bake_session.h"
 #include "gpu/context.h"
 
@@ -102,6 +103,10 @@ std::optional<BakeRefusal> Baker::refuse(const Settings& settings) const {
 }
 
 Scene Baker::read_scene(std::span<const std::uint8_t> scene_bytes) { return load_scene(scene_bytes); }
+
+void Baker::check_environment_map(std::string_view exr_bytes, const Settings& settings, std::int64_t max_pixels) {
+  environment_lights(image::decode_exr(exr_bytes, "environment part", max_pixels), settings.environment_directions);
+}
 
 BakeCost Baker::estimate(const Scene& scene, const Settings& settings, std::size_t scene_bytes) {
   // Fitted to the peak resident sets of `radbake-server bake` (2 iterations; docs/reliability.md

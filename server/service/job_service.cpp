@@ -17,9 +17,7 @@
 #include <boost/asio/post.hpp>
 
 #include "atomic_file.h"
-#include "bake.h"
 #include "bake_session.h"
-#include "image_io.h"
 #include "wire.h"
 
 namespace radbake::service {
@@ -267,8 +265,7 @@ void JobService::check_environment(const std::string& bytes, const Settings& set
   if (channel_sum(settings.environment) > 0)
     throw ApiError(422, "bad_settings", "environment: a uniform sky and an uploaded environment map, not both", "environment");
   try {
-    const image::RgbaImage map = image::decode_exr(bytes, "environment part", options_.max_environment_pixels);
-    environment_lights(map, settings.environment_directions);
+    Baker::check_environment_map(bytes, settings, options_.max_environment_pixels);
   } catch (const SettingsError& e) {
     throw ApiError(422, "bad_environment", std::string("environment part: ") + std::string(e.what()).substr(e.key().size() + 2), "environment");
   } catch (const std::exception& e) {
