@@ -1,9 +1,9 @@
 // The lightmap atlas: where every triangle lies in the square lightmap.
 //
 // If every triangle has TEXCOORD_1 it is used as the atlas (one shared [0,1]^2 layout).
-// Otherwise charts are generated: adjacent triangles whose normals lie within
-// lightmap.chart_angle_deg of the chart's first triangle form a chart, each chart is projected
-// onto its plane at lightmap.texels_per_meter and the charts are shelf-packed with
+// Otherwise charts are generated (uv_charts.h: grown within lightmap.chart_angle_deg of their
+// average normal, small ones joined, flat ones projected and curved ones flattened by LSCM),
+// laid out at lightmap.texels_per_meter (or the densest that fits) and shelf-packed with
 // lightmap.padding empty texels between them.
 #pragma once
 
@@ -16,11 +16,19 @@
 
 namespace radbake {
 
+// Each triangle's texels per square metre against the atlas's mean, area-weighted over the surface.
+struct AtlasStretch {
+  double within_half_to_double = 0;  // fraction of the surface within [0.5, 2] of the mean
+  double p05 = 0, p50 = 0, p95 = 0;
+};
+
 struct Atlas {
   int resolution = 0;            // width = height, texels
   bool generated = false;        // false: the scene's TEXCOORD_1
   double texels_per_meter = 0;   // generated atlases: the density used
   int chart_count = 0;
+  int curved_charts = 0;         // generated charts flattened by LSCM (uv_charts.h), not projected
+  AtlasStretch stretch;
   std::vector<std::array<Vec2, 3>> uv;  // per scene triangle, atlas UV in [0,1]^2
   std::vector<int> chart;               // per scene triangle
   double used_fraction = 0;             // packed chart rectangles / atlas area

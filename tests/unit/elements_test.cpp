@@ -2,6 +2,9 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <functional>
 #include <map>
 
 #include <nlohmann/json.hpp>
@@ -54,6 +57,84 @@ TEST(Elements, ChartsDoNotShareTexels) {
   // Each texel is one element (texels ascend), and the Cornell box's 16 flat faces are 16 charts.
   for (std::size_t i = 1; i < elements.size(); ++i) ASSERT_LT(elements.texel[i - 1], elements.texel[i]);
   EXPECT_EQ(atlas.chart_count, 16);
+}
+
+// A torus of `rings` x `segments` facets about +y, its vertices shared (smooth shading).
+void add_torus(SceneBuilder& b, Vec3 centre, double major, double minor, int rings, int segments, int material) {
+  std::vector<Vec3> positions, normals;
+  std::vector<std::uint32_t> indices;
+  for (int i = 0; i < rings; ++i)
+    for (int j = 0; j < segments; ++j) {
+      const double u = 2 * kPi * i / rings, v = 2 * kPi * j / segments;
+      const Vec3 ring_dir{std::cos(u), 0, std::sin(u)};
+      const Vec3 n = ring_dir * std::cos(v) + Vec3{0, std::sin(v), 0};
+      positions.push_back(centre + ring_dir * major + n * minor);
+      normals.push_back(n);
+    }
+  const auto at = [&](int i, int j) { return static_cast<std::uint32_t>((i % rings) * segments + j % segments); };
+  for (int i = 0; i < rings; ++i)
+    for (int j = 0; j < segments; ++j) indices.insert(indices.end(), {at(i, j), at(i, j + 1), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1), at(i + 1, j)});
+  b.add_mesh(positions, indices, material, {}, {}, normals);
+}
+
+// Generated atlases of curved meshes (issue 16): a smooth sphere and torus become a few charts
+// flattened by LSCM rather than a chart per facet ring, every triangle's texel density within
+// [0.5, 2] of the mean over 95% of the surface, no two triangles on one texel centre (no chart
+// folds over itself or another), every element's area from the triangles it covers.
+TEST(Elements, CurvedMeshesGetFewChartsOfEvenDensityThatNeverOverlap) {
+  struct Case {
+    const char* name;
+    std::function<void(SceneBuilder&, int)> add;
+    int most_charts;
+  };
+  const std::vector<Case> cases = {
+      {"sphere", [](SceneBuilder& b, int m) { b.add_sphere({0, 0, 0}, 1, 24, 48, m); }, 24},
+      {"torus", [](SceneBuilder& b, int m) { add_torus(b, {0, 0, 0}, 1, 0.35, 48, 24, m); }, 40},
+  };
+  for (const Case& c : cases) {
+    SceneBuilder b;
+    c.add(b, b.add_material({}));
+    const Scene scene = b.load();
+    const Settings settings = parse_settings({"lightmap.resolution=128", "lightmap.uv=generate"});
+    const Atlas atlas = build_atlas(scene, settings);
+    const int res = atlas.resolution;
+    std::printf("%s: %zu triangles, %d charts (%d curved), stretch p05 %.3f p50 %.3f p95 %.3f, %.4f within [0.5, 2]\n", c.name,
+                scene.triangles.size(), atlas.chart_count, atlas.curved_charts, atlas.stretch.p05, atlas.stretch.p50, atlas.stretch.p95,
+                atlas.stretch.within_half_to_double);
+    EXPECT_LE(atlas.chart_count, c.most_charts) << c.name;
+    EXPECT_GT(atlas.curved_charts, 0) << c.name;
+    EXPECT_GE(atlas.stretch.within_half_to_double, 0.95) << c.name;
+    // Every texel centre lies in at most one triangle (edges and corners shared within a chart
+    // aside: a point within 1e-9 of an edge counts for neither).
+    std::vector<int> owner(static_cast<std::size_t>(res) * res, -1);
+    int overlaps = 0;
+    for (std::size_t t = 0; t < scene.triangles.size(); ++t) {
+      const auto& uv = atlas.uv[t];
+      const auto edge = [](Vec2 a, Vec2 b, Vec2 p) { return (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x); };
+      const double sign = edge(uv[0], uv[1], uv[2]) > 0 ? 1 : -1;
+      EXPECT_GT(sign, 0) << c.name << " triangle " << t << " is mirrored in its chart";
+      const int x0 = std::max(0, static_cast<int>(std::floor(std::min({uv[0].x, uv[1].x, uv[2].x}) * res))),
+                x1 = std::min(res - 1, static_cast<int>(std::ceil(std::max({uv[0].x, uv[1].x, uv[2].x}) * res)));
+      const int y0 = std::max(0, static_cast<int>(std::floor(std::min({uv[0].y, uv[1].y, uv[2].y}) * res))),
+                y1 = std::min(res - 1, static_cast<int>(std::ceil(std::max({uv[0].y, uv[1].y, uv[2].y}) * res)));
+      for (int y = y0; y <= y1; ++y)
+        for (int x = x0; x <= x1; ++x) {
+          const Vec2 p{(x + 0.5) / res, (y + 0.5) / res};
+          const double tolerance = 1e-9;
+          if (sign * edge(uv[0], uv[1], p) > tolerance && sign * edge(uv[1], uv[2], p) > tolerance && sign * edge(uv[2], uv[0], p) > tolerance) {
+            int& o = owner[static_cast<std::size_t>(y) * res + x];
+            if (o >= 0) ++overlaps;
+            o = static_cast<int>(t);
+          }
+        }
+    }
+    EXPECT_EQ(overlaps, 0) << c.name;
+    const Elements elements = build_elements(scene, atlas);
+    expect_areas_match(scene, atlas, elements, 1e-5);
+    const double covered = static_cast<double>(elements.size()) / (static_cast<double>(res) * res);
+    std::printf("%s: %.3f of the atlas covered\n", c.name, covered);
+    EXPECT_GE(covered, 0.3) << c.name;
+  }
 }
 
 TEST(Elements, SliverAndTinyTrianglesKeepTheirArea) {

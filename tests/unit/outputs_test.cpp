@@ -117,7 +117,8 @@ TEST(Outputs, BilinearLookupsOnTheCornellBoxsChartEdgesReadTheEdgeTexel) {
 }
 
 // Triangular charts whose edges cross the texel grid at every angle: an icosahedron over a
-// floor under a point light, its generated atlas one chart per face.
+// floor under a point light, its generated atlas one chart per face (chart_angle_deg=5: no
+// two faces of it lie that close).
 TEST(Outputs, BilinearLookupsOnSlantedChartEdgesReadTheEdgeTexel) {
   SceneBuilder b;
   const int grey = b.add_material({});
@@ -130,7 +131,8 @@ TEST(Outputs, BilinearLookupsOnSlantedChartEdgesReadTheEdgeTexel) {
                                             3, 9, 4, 3, 4, 2, 3, 2, 6, 3, 6, 8, 3, 8, 9, 4, 9, 5, 2, 4, 11, 6, 2, 10, 8, 6, 7, 9, 8, 1};
   b.add_mesh(corners, faces, grey);
   b.add_light({.type = "point", .intensity = 20, .position = {0.7, 2.5, 0.4}});
-  const BakeResult r = bake(b.load(), parse_settings({"lightmap.resolution=96", "solver.patch_size=4", "solver.stop_residual=0.02"}));
+  const BakeResult r = bake(b.load(), parse_settings({"lightmap.resolution=96", "lightmap.chart_angle_deg=5", "solver.patch_size=4",
+                                                      "solver.stop_residual=0.02"}));
   EXPECT_GE(r.atlas.chart_count, 21);
   const auto [dilated, solved] = chart_edge_ratios(r, "icosahedron");
   ASSERT_GT(dilated.size(), 300u);
@@ -184,7 +186,8 @@ std::set<std::size_t> seam_footprints(const std::vector<Seam>& seams, int res) {
   std::set<std::size_t> texels;
   for (const Seam& s : seams)
     for (const auto& [p, q] : {std::pair{s.a_p, s.a_q}, std::pair{s.b_p, s.b_q}}) {
-      const int steps = static_cast<int>(std::ceil(length(q - p) * res * 10)) + 1;
+      // Dense enough to meet every footprint an edge crossing a texel corner at a slant has.
+      const int steps = static_cast<int>(std::ceil(length(q - p) * res * 1000)) + 1;
       for (int i = 0; i <= steps; ++i) {
         const Vec2 uv = p + (q - p) * (static_cast<double>(i) / steps);
         const int x = static_cast<int>(std::floor(uv.x * res - 0.5)), y = static_cast<int>(std::floor(uv.y * res - 0.5));
