@@ -127,7 +127,9 @@ Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_
         kept_uv += a;
         add_piece(x, y, c, a * world_per_uv);
       }
-    if (kept_uv < uv_area * (1 - 1e-9)) {
+    // Lost to the atlas's edge, not to rounding: clipping a triangle of a small fraction of a
+    // texel (a CAD fillet's facet) loses ~1e-14 texel^2, far more than 1e-9 of its own area.
+    if (uv_area - kept_uv > 1e-9 * uv_area + 1e-9) {
       ++out.clipped_triangles;
       out.clipped_area += (uv_area - kept_uv) * world_per_uv;
     }
