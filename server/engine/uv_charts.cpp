@@ -348,6 +348,27 @@ std::vector<std::vector<std::vector<int>>> merge_small(const Scene& scene, const
   for (std::size_t p = 0; p < count; ++p)
     for (int t : pieces[p]) area[p] += scene.triangles[t].area(), normal_sum[p] += scene.triangles[t].normal() * scene.triangles[t].area();
   const double min_cos = std::cos(kMergeDeg * kPi / 180), crease_cos = std::cos(kCreaseDeg * kPi / 180);
+  // The roots `c` may join, longest shared border first: none across a crease sharper than
+  // kCreaseDeg (a texel on it would light both faces as one), none that would pass
+  // `most_triangles` together with c.
+  const auto joinable = [&](int c, std::size_t most_triangles) {
+    std::unordered_map<int, double> border;  // neighbouring root -> shared edge length
+    std::unordered_set<int> creased;
+    for (int t : triangles[c])
+      for (int k = 0; k < 3; ++k)
+        if (const int n = welding.neighbours[t][k]; n >= 0)
+          if (const int d = find(owner[n]); d != c) {
+            if (dot(scene.triangles[t].normal(), scene.triangles[n].normal()) < crease_cos) creased.insert(d);
+            border[d] += length(scene.triangles[t].position[(k + 1) % 3] - scene.triangles[t].position[k]);
+          }
+    std::vector<std::pair<double, int>> ranked;
+    for (const auto& [d, shared] : border)
+      if (!creased.contains(d) && triangles[d].size() + triangles[c].size() <= most_triangles) ranked.push_back({shared, d});
+    std::sort(ranked.rbegin(), ranked.rend());
+    std::vector<int> out;
+    for (const auto& entry : ranked) out.push_back(entry.second);
+    return out;
+  };
   using Entry = std::pair<double, int>;
   std::priority_queue<Entry, std::vector<Entry>, std::greater<>> smallest;
   for (std::size_t p = 0; p < count; ++p)
@@ -356,21 +377,7 @@ std::vector<std::vector<std::vector<int>>> merge_small(const Scene& scene, const
     const auto [a, c] = smallest.top();
     smallest.pop();
     if (find(c) != c || a != area[c]) continue;  // merged away, or grown since
-    std::unordered_map<int, double> border;      // neighbouring root -> shared edge length
-    std::unordered_set<int> creased;
-    for (int t : triangles[c])
-      for (int k = 0; k < 3; ++k)
-        if (const int n = welding.neighbours[t][k]; n >= 0)
-          if (const int d = find(owner[n]); d != c) {
-            // Across a crease sharper than kCreaseDeg never: a texel on it would light both faces as one.
-            if (dot(scene.triangles[t].normal(), scene.triangles[n].normal()) < crease_cos) creased.insert(d);
-            border[d] += length(scene.triangles[t].position[(k + 1) % 3] - scene.triangles[t].position[k]);
-          }
-    std::vector<std::pair<double, int>> candidates;
-    for (const auto& [d, shared] : border)
-      if (!creased.contains(d)) candidates.push_back({shared, d});
-    std::sort(candidates.rbegin(), candidates.rend());
-    for (const auto& [shared, d] : candidates) {
+    for (const int d : joinable(c, SIZE_MAX)) {
       const Vec3 average = normalize(normal_sum[c] + normal_sum[d]);
       const auto within = [&](int root) {
         return std::all_of(triangles[root].begin(), triangles[root].end(),
@@ -394,22 +401,9 @@ std::vector<std::vector<std::vector<int>>> merge_small(const Scene& scene, const
   std::sort(rest.begin(), rest.end());
   for (const auto& [ignored, c] : rest) {
     if (find(c) != c || area[c] >= min_area) continue;
-    std::unordered_map<int, double> border;
-    std::unordered_set<int> creased;
-    for (int t : triangles[c])
-      for (int k = 0; k < 3; ++k)
-        if (const int n = welding.neighbours[t][k]; n >= 0)
-          if (const int d = find(owner[n]); d != c) {
-            // Across a crease sharper than kCreaseDeg never: a texel on it would light both faces as one.
-            if (dot(scene.triangles[t].normal(), scene.triangles[n].normal()) < crease_cos) creased.insert(d);
-            border[d] += length(scene.triangles[t].position[(k + 1) % 3] - scene.triangles[t].position[k]);
-          }
-    std::vector<std::pair<double, int>> candidates;
-    for (const auto& [d, shared] : border)
-      if (!creased.contains(d) && triangles[d].size() + triangles[c].size() <= kTrialTriangles) candidates.push_back({shared, d});
-    std::sort(candidates.rbegin(), candidates.rend());
+    std::vector<int> candidates = joinable(c, kTrialTriangles);
     if (candidates.size() > 3) candidates.resize(3);
-    for (const auto& [shared, d] : candidates) {
+    for (const int d : candidates) {
       UvChart trial;
       trial.triangles = triangles[d];
       trial.triangles.insert(trial.triangles.end(), triangles[c].begin(), triangles[c].end());
