@@ -25,6 +25,7 @@ find_package(nlohmann_json 3 REQUIRED)
 # The lightmaps' files: OpenEXR and libpng (server/common/image_io.h says why not OpenImageIO).
 find_package(OpenEXR 3 REQUIRED)
 find_package(PNG REQUIRED)
+find_package(JPEG REQUIRED)
 find_package(embree 3 REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(meshoptimizer REQUIRED)

@@ -5,10 +5,11 @@ set -euo pipefail
 
 packages=(
   build-essential cmake ninja-build pkg-config
+  clang
   libvulkan-dev mesa-vulkan-drivers vulkan-validationlayers vulkan-tools
   glslang-tools glslang-dev
   libtinygltf-dev nlohmann-json3-dev
-  libopenexr-dev libpng-dev openimageio-tools
+  libopenexr-dev libpng-dev libjpeg-dev openimageio-tools
   libboost-all-dev
   libembree-dev
   libeigen3-dev

@@ -2,7 +2,7 @@
 # the lightmaps' image formats.
 add_library(radbake_common STATIC common/atomic_file.cpp common/image_io.cpp)
 target_include_directories(radbake_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/common)
-target_link_libraries(radbake_common PRIVATE OpenEXR::OpenEXR PNG::PNG)
+target_link_libraries(radbake_common PRIVATE OpenEXR::OpenEXR PNG::PNG JPEG::JPEG)
 
 # A .gltf and the files beside it packed into one GLB: the loader and the client both link it,
 # the client without the engine.

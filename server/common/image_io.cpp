@@ -1,5 +1,8 @@
 #include "image_io.h"
 
+#include <csetjmp>
+#include <cstdio>
+#include <cstring>
 #include <stdexcept>
 
 #include <Imath/half.h>
@@ -10,6 +13,8 @@
 #include <OpenEXR/ImfOutputFile.h>
 #include <OpenEXR/ImfStdIO.h>
 #include <png.h>
+// jpeglib.h needs FILE and size_t declared before it.
+#include <jpeglib.h>
 
 namespace radbake::image {
 namespace {
@@ -115,6 +120,99 @@ std::vector<std::uint16_t> to_half(const std::vector<float>& values) {
   std::vector<std::uint16_t> out(values.size());
   for (std::size_t i = 0; i < values.size(); ++i) out[i] = Imath::half(values[i]).bits();
   return out;
+}
+
+}  // namespace radbake::image
+
+namespace radbake::image {
+namespace {
+
+bool decode_png(const std::uint8_t* bytes, std::size_t size, std::int64_t max_pixels, Rgba8Image& out, std::string& error) {
+  png_image png{};
+  png.version = PNG_IMAGE_VERSION;
+  if (!png_image_begin_read_from_memory(&png, bytes, size)) {
+    error = std::string("PNG: ") + png.message;
+    return false;
+  }
+  if (max_pixels > 0 && static_cast<std::int64_t>(png.width) * png.height > max_pixels) {
+    png_image_free(&png);
+    error = "PNG: " + std::to_string(png.width) + " x " + std::to_string(png.height) + " pixels, more than " + std::to_string(max_pixels);
+    return false;
+  }
+  png.format = PNG_FORMAT_RGBA;
+  out.width = static_cast<int>(png.width);
+  out.height = static_cast<int>(png.height);
+  out.pixels.assign(PNG_IMAGE_SIZE(png), 0);
+  if (!png_image_finish_read(&png, nullptr, out.pixels.data(), 0, nullptr)) {
+    error = std::string("PNG: ") + png.message;
+    png_image_free(&png);
+    return false;
+  }
+  return true;
+}
+
+// libjpeg reports a corrupt file through error_exit, which by default ends the process: it
+// jumps back here instead.
+struct JpegError {
+  jpeg_error_mgr manager;
+  std::jmp_buf back;
+  char message[JMSG_LENGTH_MAX];
+};
+
+void jpeg_fail(j_common_ptr info) {
+  auto* e = reinterpret_cast<JpegError*>(info->err);
+  (*info->err->format_message)(info, e->message);
+  std::longjmp(e->back, 1);
+}
+
+void jpeg_quiet(j_common_ptr, int) {}  // warnings (a corrupt but readable stream) are not errors here
+
+bool decode_jpeg(const std::uint8_t* bytes, std::size_t size, std::int64_t max_pixels, Rgba8Image& out, std::string& error) {
+  jpeg_decompress_struct info{};
+  JpegError e{};
+  info.err = jpeg_std_error(&e.manager);
+  e.manager.error_exit = &jpeg_fail;
+  e.manager.emit_message = &jpeg_quiet;
+  // Nothing with a destructor lives between setjmp and the jumps: the rows go into `out`, which
+  // outlives both.
+  std::vector<std::uint8_t>& pixels = out.pixels;
+  if (setjmp(e.back)) {
+    jpeg_destroy_decompress(&info);
+    error = std::string("JPEG: ") + e.message;
+    return false;
+  }
+  jpeg_create_decompress(&info);
+  jpeg_mem_src(&info, bytes, static_cast<unsigned long>(size));
+  jpeg_read_header(&info, TRUE);
+  if (max_pixels > 0 && static_cast<std::int64_t>(info.image_width) * info.image_height > max_pixels) {
+    std::snprintf(e.message, sizeof e.message, "%u x %u pixels, more than %lld", info.image_width, info.image_height,
+                  static_cast<long long>(max_pixels));
+    jpeg_destroy_decompress(&info);
+    error = std::string("JPEG: ") + e.message;
+    return false;
+  }
+  info.out_color_space = JCS_EXT_RGBA;  // libjpeg-turbo: grey, YCbCr and RGB all come out RGBA
+  jpeg_start_decompress(&info);
+  out.width = static_cast<int>(info.output_width);
+  out.height = static_cast<int>(info.output_height);
+  pixels.assign(static_cast<std::size_t>(out.width) * out.height * 4, 255);
+  while (info.output_scanline < info.output_height) {
+    JSAMPROW row = pixels.data() + static_cast<std::size_t>(info.output_scanline) * out.width * 4;
+    jpeg_read_scanlines(&info, &row, 1);
+  }
+  jpeg_finish_decompress(&info);
+  jpeg_destroy_decompress(&info);
+  return true;
+}
+
+}  // namespace
+
+bool decode_png_or_jpeg(const std::uint8_t* bytes, std::size_t size, std::int64_t max_pixels, Rgba8Image& out, std::string& error) {
+  static constexpr std::uint8_t kPng[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  if (size >= 8 && std::memcmp(bytes, kPng, 8) == 0) return decode_png(bytes, size, max_pixels, out, error);
+  if (size >= 3 && bytes[0] == 0xff && bytes[1] == 0xd8 && bytes[2] == 0xff) return decode_jpeg(bytes, size, max_pixels, out, error);
+  error = "neither a PNG nor a JPEG (glTF's core image formats)";
+  return false;
 }
 
 }  // namespace radbake::image

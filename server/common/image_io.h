@@ -34,6 +34,20 @@ RgbaImage decode_exr(std::string_view bytes, const std::string& name, std::int64
 // std::runtime_error.
 std::string encode_png(int width, int height, const std::uint8_t* rgba8);
 
+// An 8-bit RGBA image as decoded from a PNG or JPEG (a glTF texture), rows top first.
+struct Rgba8Image {
+  int width = 0, height = 0;
+  std::vector<std::uint8_t> pixels;  // 4 bytes per pixel
+};
+
+// Decodes a PNG (libpng) or a JPEG (libjpeg-turbo), told apart by their signatures, to 8-bit
+// RGBA: PNG's 16-bit channels are reduced to 8, a grey or RGB JPEG is widened, alpha is 255
+// where the file has none. The decoders are the maintained system libraries, with their own
+// checks of every length in the file (stb_image, which tinygltf uses, overflowed a heap buffer
+// on a PNG the fuzzer made: tests/fuzz). Refused, with the reason in `error`: anything else, a
+// corrupt file, or more than `max_pixels` pixels (checked before the pixels are decoded).
+bool decode_png_or_jpeg(const std::uint8_t* bytes, std::size_t size, std::int64_t max_pixels, Rgba8Image& out, std::string& error);
+
 // IEEE half floats, round to nearest even.
 std::vector<std::uint16_t> to_half(const std::vector<float>& values);
 

@@ -14,6 +14,7 @@
 #include <tiny_gltf.h>
 
 #include "gltf_pack.h"
+#include "image_io.h"
 
 #include "scene.h"
 
@@ -368,6 +369,27 @@ bool no_read(std::vector<unsigned char>*, std::string* err, const std::string& p
 bool no_write(std::string* err, const std::string&, const std::vector<unsigned char>&, void*) {
   if (err) *err += "writing is disabled\n";
   return false;
+}
+
+// tinygltf's image hook: libpng and libjpeg-turbo decode the images instead of its stb_image,
+// which overflowed a heap buffer on a PNG the fuzzer made (image_io.h, tests/fuzz). A texture
+// of more than 8192 x 8192 pixels is refused: its linear floats alone would be 800 MB.
+bool decode_gltf_image(tinygltf::Image* image, const int index, std::string* err, std::string*, int, int, const unsigned char* bytes,
+                       int size, void*) {
+  constexpr std::int64_t kMaxTexturePixels = 8192ll * 8192;
+  image::Rgba8Image decoded;
+  std::string why;
+  if (size < 0 || !image::decode_png_or_jpeg(bytes, static_cast<std::size_t>(size), kMaxTexturePixels, decoded, why)) {
+    if (err) *err += "images[" + std::to_string(index) + "]: " + why;
+    return false;
+  }
+  image->width = decoded.width;
+  image->height = decoded.height;
+  image->component = 4;
+  image->bits = 8;
+  image->pixel_type = TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE;
+  image->image = std::move(decoded.pixels);
+  return true;
 }
 
 Texture decode_texture(const tinygltf::Model& model, int texture_index, bool srgb, const std::string& where) {
@@ -1080,6 +1102,7 @@ Scene load_scene(std::span<const std::uint8_t> bytes) {
 
   tinygltf::TinyGLTF gltf;
   gltf.SetFsCallbacks(tinygltf::FsCallbacks{&no_file_exists, &no_expand, &no_read, &no_write, nullptr});
+  gltf.SetImageLoader(&decode_gltf_image, nullptr);
   tinygltf::Model model;
   std::string err, warn;
   const bool ok = is_glb

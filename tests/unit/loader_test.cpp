@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <iterator>
 #include <random>
 
 #include <nlohmann/json.hpp>
@@ -116,6 +117,37 @@ TEST(Loader, CorruptedTexturedScenesNeverCrash) {
     for (int k = 0; k < 1 + trial % 4; ++k) mutated[random() % mutated.size()] = static_cast<std::uint8_t>(random());
     load_error(mutated);
   }
+}
+
+// Inputs the fuzzer (tests/fuzz) found crashing the loader, kept so they never do again: each is
+// refused with a SceneError naming what is wrong (the Debug + ASan CI build would catch a read
+// out of bounds). stb-png-heap-overflow.glb: a PNG whose corrupted header made tinygltf's
+// stb_image copy past its buffer; libpng now decodes images and refuses it.
+TEST(Loader, WhatTheFuzzerFoundIsRefusedCleanly) {
+  const std::filesystem::path dir = std::filesystem::path(RADBAKE_SOURCE_DIR) / "tests" / "fuzz" / "regressions";
+  int files = 0;
+  for (const auto& entry : std::filesystem::directory_iterator(dir)) {
+    std::ifstream in(entry.path(), std::ios::binary);
+    const std::vector<std::uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const std::string error = load_error(bytes);
+    EXPECT_FALSE(error.empty()) << entry.path().filename() << " loaded";
+    std::printf("%s: %s\n", entry.path().filename().c_str(), error.c_str());
+    ++files;
+  }
+  EXPECT_GE(files, 1);
+  // A PNG texture still decodes to its colours (libpng; JPEGs go through libjpeg-turbo).
+  SceneBuilder b;
+  b.add_quad({0, 0, 0}, {1, 0, 0}, {0, 1, 0},
+             b.add_material({.name = "textured", .texture_width = 2, .texture_height = 2,
+                             .texture_srgb = {255, 0, 0, 0, 255, 0, 0, 0, 255, 255, 255, 255}}));
+  const Scene scene = load_scene(b.glb());
+  ASSERT_EQ(scene.textures.size(), 1u);
+  const Texture& t = scene.textures[0];
+  ASSERT_EQ(t.width, 2);
+  EXPECT_EQ(t.rgb[0], 1.0f);
+  EXPECT_EQ(t.rgb[1], 0.0f);
+  EXPECT_EQ(t.rgb[4], 1.0f);
+  EXPECT_EQ(t.rgb[3 * 3 + 2], 1.0f);
 }
 
 TEST(Loader, RefusesExternalUris) {
