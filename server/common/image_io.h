@@ -43,9 +43,10 @@ struct Rgba8Image {
 // Decodes a PNG (libpng) or a JPEG (libjpeg-turbo), told apart by their signatures, to 8-bit
 // RGBA: PNG's 16-bit channels are reduced to 8, a grey or RGB JPEG is widened, alpha is 255
 // where the file has none. The decoders are the maintained system libraries, with their own
-// checks of every length in the file (stb_image, which tinygltf uses, overflowed a heap buffer
-// on a PNG the fuzzer made: tests/fuzz). Refused, with the reason in `error`: anything else, a
-// corrupt file, or more than `max_pixels` pixels (checked before the pixels are decoded).
+// checks of every length in the file, rather than the stb_image tinygltf bundles. Refused, with
+// the reason in `error`: anything else, a corrupt file, or more than `max_pixels` pixels
+// (checked before the pixels are decoded). `bytes` must hold `size` bytes: tinygltf does not
+// check an image's view against its buffer, so the loader does first (scene_loader.cpp).
 bool decode_png_or_jpeg(const std::uint8_t* bytes, std::size_t size, std::int64_t max_pixels, Rgba8Image& out, std::string& error);
 
 // IEEE half floats, round to nearest even.

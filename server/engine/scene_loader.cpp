@@ -359,6 +359,43 @@ std::vector<std::string> check_extensions(const nlohmann::json& doc) {
   return warnings;
 }
 
+// tinygltf decodes embedded images while it parses, handing the decoder an image's bufferView
+// without checking that the view lies inside its buffer: a view past the buffer's end made the
+// decoder (stb_image, and then libpng) read beyond it (tests/fuzz/regressions). So every image's
+// view is checked against its buffer's byteLength before tinygltf sees the file.
+void check_image_views(const nlohmann::json& doc) {
+  const auto images = doc.find("images");
+  if (images == doc.end() || !images->is_array()) return;
+  const auto list = [&](const char* key) -> const nlohmann::json* {
+    auto it = doc.find(key);
+    return it != doc.end() && it->is_array() ? &*it : nullptr;
+  };
+  const nlohmann::json* views = list("bufferViews");
+  const nlohmann::json* buffers = list("buffers");
+  const auto count = [](const nlohmann::json& object, const char* key, const std::string& where, std::uint64_t fallback) {
+    auto it = object.find(key);
+    if (it == object.end()) return fallback;
+    if (!it->is_number_unsigned()) throw SceneError(where + "." + key + ": not a non-negative integer");
+    return it->get<std::uint64_t>();
+  };
+  for (std::size_t i = 0; i < images->size(); ++i) {
+    const nlohmann::json& image = (*images)[i];
+    if (!image.is_object() || !image.contains("bufferView")) continue;
+    const std::string where = "images[" + std::to_string(i) + "].bufferView";
+    const std::uint64_t v = count(image, "bufferView", "images[" + std::to_string(i) + "]", 0);
+    if (!views || v >= views->size() || !(*views)[v].is_object()) throw SceneError(where + ": bufferView " + std::to_string(v) + " does not exist");
+    const std::string view_where = "bufferViews[" + std::to_string(v) + "]";
+    const nlohmann::json& view = (*views)[v];
+    const std::uint64_t b = count(view, "buffer", view_where, UINT64_MAX);
+    if (!buffers || b >= buffers->size() || !(*buffers)[b].is_object()) throw SceneError(view_where + ".buffer: buffer does not exist");
+    const std::uint64_t offset = count(view, "byteOffset", view_where, 0), length = count(view, "byteLength", view_where, 0);
+    const std::uint64_t buffer_length = count((*buffers)[b], "byteLength", "buffers[" + std::to_string(b) + "]", 0);
+    if (offset > buffer_length || length > buffer_length - offset)
+      throw SceneError(where + ": " + view_where + " (bytes " + std::to_string(offset) + " + " + std::to_string(length) +
+                       ") extends past the end of buffers[" + std::to_string(b) + "] (" + std::to_string(buffer_length) + " bytes)");
+  }
+}
+
 // tinygltf's file-system hooks, all refusing: a second guard behind refuse_external_uris.
 bool no_file_exists(const std::string&, void*) { return false; }
 std::string no_expand(const std::string& path, void*) { return path; }
@@ -371,9 +408,9 @@ bool no_write(std::string* err, const std::string&, const std::vector<unsigned c
   return false;
 }
 
-// tinygltf's image hook: libpng and libjpeg-turbo decode the images instead of its stb_image,
-// which overflowed a heap buffer on a PNG the fuzzer made (image_io.h, tests/fuzz). A texture
-// of more than 8192 x 8192 pixels is refused: its linear floats alone would be 800 MB.
+// tinygltf's image hook: libpng and libjpeg-turbo, maintained and with their own checks of every
+// length, decode the images instead of its bundled stb_image (image_io.h). A texture of more
+// than 8192 x 8192 pixels is refused: its linear floats alone would be 800 MB.
 bool decode_gltf_image(tinygltf::Image* image, const int index, std::string* err, std::string*, int, int, const unsigned char* bytes,
                        int size, void*) {
   constexpr std::int64_t kMaxTexturePixels = 8192ll * 8192;
@@ -1090,6 +1127,7 @@ Scene load_scene(std::span<const std::uint8_t> bytes) {
   else chunks.json = std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size());
   nlohmann::json doc = refuse_external_uris(chunks.json, chunks.bin_length);
   const std::vector<std::string> extension_warnings = check_extensions(doc);
+  check_image_views(doc);
   // EXT_meshopt_compression's fallback buffers hold nothing (their views are decoded from
   // another buffer, decode_meshopt), but tinygltf takes every buffer without a uri in a GLB for
   // the BIN chunk and refuses one longer than it: such a file goes to tinygltf with its fallback

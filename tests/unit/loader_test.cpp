@@ -121,8 +121,8 @@ TEST(Loader, CorruptedTexturedScenesNeverCrash) {
 
 // Inputs the fuzzer (tests/fuzz) found crashing the loader, kept so they never do again: each is
 // refused with a SceneError naming what is wrong (the Debug + ASan CI build would catch a read
-// out of bounds). stb-png-heap-overflow.glb: a PNG whose corrupted header made tinygltf's
-// stb_image copy past its buffer; libpng now decodes images and refuses it.
+// out of bounds). Both .glb files: an image's bufferView reaching past its buffer, which
+// tinygltf handed its image decoder unchecked (stb_image, then libpng, read past the buffer).
 TEST(Loader, WhatTheFuzzerFoundIsRefusedCleanly) {
   const std::filesystem::path dir = std::filesystem::path(RADBAKE_SOURCE_DIR) / "tests" / "fuzz" / "regressions";
   int files = 0;
