@@ -206,9 +206,7 @@ Atlas build_atlas(const Scene& scene, const Settings& settings) {
                               fitting_resolution(charts, density, res, pad));
   } else {
     // The densest layout that fits: bisect between "every chart one texel" and "texels = area".
-    double total_area = 0;
-    for (const Triangle& t : scene.triangles) total_area += t.area();
-    double lo = 0, hi = res / std::sqrt(total_area);
+    double lo = 0, hi = res / std::sqrt(surface);
     if (!pack(charts, 1e-12, res, pad, placement))
       throw SettingsError("lightmap.resolution", std::to_string(charts.size()) + " charts cannot fit a " + std::to_string(res) +
                                                      "^2 atlas even at one texel each" + fitting_resolution(charts, 1e-12, res, pad) +
