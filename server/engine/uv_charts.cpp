@@ -150,9 +150,63 @@ void project(const Scene& scene, Vec3 normal, UvChart& chart) {
   }
 }
 
+// Whether two of the chart's boundary edges cross or touch in the flat layout (other than at a
+// vertex they share): a flattening without folds whose boundary does not cross itself lays no
+// two triangles on one point, which the fold test alone does not show (a chart can wind over
+// itself, or its slits open onto each other). Edges are bucketed in a grid of about their
+// length, so the test is linear in the boundary.
+bool boundary_crosses(const Welding& welding, const UvChart& chart, const std::unordered_map<int, int>& local, const std::vector<Vec2>& uv) {
+  std::unordered_map<std::uint64_t, int> uses;  // welded edge -> triangles using it
+  const auto key = [](int a, int b) { return (static_cast<std::uint64_t>(std::min(a, b)) << 32) | static_cast<std::uint32_t>(std::max(a, b)); };
+  for (int t : chart.triangles)
+    for (int k = 0; k < 3; ++k) ++uses[key(local.at(welding.vertex[t][k]), local.at(welding.vertex[t][(k + 1) % 3]))];
+  std::vector<std::pair<int, int>> boundary;
+  double total_length = 0;
+  for (const auto& [edge, count] : uses)
+    if (count != 2) {
+      const int a = static_cast<int>(edge >> 32), b = static_cast<int>(edge & 0xffffffffu);
+      boundary.push_back({a, b});
+      total_length += std::hypot(uv[b].x - uv[a].x, uv[b].y - uv[a].y);
+    }
+  if (boundary.size() < 3) return false;
+  std::sort(boundary.begin(), boundary.end());  // a deterministic order
+  Vec2 lo{1e300, 1e300}, hi{-1e300, -1e300};
+  for (const Vec2& q : uv) lo = {std::min(lo.x, q.x), std::min(lo.y, q.y)}, hi = {std::max(hi.x, q.x), std::max(hi.y, q.y)};
+  const double cell = std::max(total_length / static_cast<double>(boundary.size()), 1e-12 * std::max(hi.x - lo.x, hi.y - lo.y));
+  const long columns = std::min<long>(static_cast<long>((hi.x - lo.x) / cell) + 1, 4096);
+  const long rows = std::min<long>(static_cast<long>((hi.y - lo.y) / cell) + 1, 4096);
+  const double cell_x = (hi.x - lo.x) / static_cast<double>(columns) + 1e-300, cell_y = (hi.y - lo.y) / static_cast<double>(rows) + 1e-300;
+  std::unordered_map<long, std::vector<int>> grid;
+  const auto orient = [](Vec2 a, Vec2 b, Vec2 c) { return cross2(b - a, c - a); };
+  const auto cross_or_touch = [&](const std::pair<int, int>& e, const std::pair<int, int>& f) {
+    if (e.first == f.first || e.first == f.second || e.second == f.first || e.second == f.second) return false;
+    const Vec2 p = uv[e.first], q = uv[e.second], r = uv[f.first], s = uv[f.second];
+    const double o1 = orient(p, q, r), o2 = orient(p, q, s), o3 = orient(r, s, p), o4 = orient(r, s, q);
+    if (o1 * o2 > 0 || o3 * o4 > 0) return false;
+    if (o1 != 0 || o2 != 0 || o3 != 0 || o4 != 0) return true;
+    // On one line: whether their extents meet.
+    return std::max(std::min(p.x, q.x), std::min(r.x, s.x)) <= std::min(std::max(p.x, q.x), std::max(r.x, s.x)) &&
+           std::max(std::min(p.y, q.y), std::min(r.y, s.y)) <= std::min(std::max(p.y, q.y), std::max(r.y, s.y));
+  };
+  for (std::size_t i = 0; i < boundary.size(); ++i) {
+    const Vec2 p = uv[boundary[i].first], q = uv[boundary[i].second];
+    const auto column_of = [&](double x) { return std::clamp(static_cast<long>((x - lo.x) / cell_x), 0L, columns - 1); };
+    const auto row_of = [&](double y) { return std::clamp(static_cast<long>((y - lo.y) / cell_y), 0L, rows - 1); };
+    for (long y = row_of(std::min(p.y, q.y)); y <= row_of(std::max(p.y, q.y)); ++y)
+      for (long x = column_of(std::min(p.x, q.x)); x <= column_of(std::max(p.x, q.x)); ++x) {
+        std::vector<int>& bucket = grid[y * columns + x];
+        for (const int j : bucket)
+          if (cross_or_touch(boundary[i], boundary[j])) return true;
+        bucket.push_back(static_cast<int>(i));
+      }
+  }
+  return false;
+}
+
 // LSCM: the flat coordinates that keep every triangle's angles best, in the least squares sense,
-// two vertices far apart pinned. Returns false when it folds a triangle over or stretches more
-// than 1% of the area outside [0.5, 2] of the chart's mean density; on success the corners are
+// two vertices far apart pinned. Returns false when it folds a triangle over, stretches more
+// than 1% of the area outside [0.5, 2] of the chart's mean density, or lays its boundary across
+// itself (two triangles on one point); on success the corners are
 // scaled so the chart's flat area is its surface area.
 bool flatten(const Scene& scene, const Welding& welding, UvChart& chart) {
   std::unordered_map<int, int> local;  // welded vertex -> unknown index
@@ -233,6 +287,7 @@ bool flatten(const Scene& scene, const Welding& welding, UvChart& chart) {
     if (stretch < 0.5 || stretch > 2) stretched += area;
   }
   if (stretched > 0.01 * surface_area) return false;
+  if (boundary_crosses(welding, chart, local, uv)) return false;
   const double to_metres = 1 / std::sqrt(density);
   for (auto& c : chart.corners)
     for (Vec2& q : c) q = q * to_metres;
@@ -317,19 +372,6 @@ constexpr double kMergeDeg = 80;
 constexpr std::size_t kTrialTriangles = 1000;
 constexpr double kCreaseDeg = 45;
 
-// Euler's V - E + F is 1 for a topological disk (0 for a ring, 2 for a closed surface).
-bool is_disk(const Welding& welding, const std::vector<int>& triangles) {
-  std::unordered_map<int, int> vertices;
-  std::unordered_map<std::uint64_t, int> edges;
-  for (int t : triangles)
-    for (int k = 0; k < 3; ++k) {
-      const auto a = static_cast<std::uint64_t>(welding.vertex[t][k]), b = static_cast<std::uint64_t>(welding.vertex[t][(k + 1) % 3]);
-      vertices.emplace(welding.vertex[t][k], 0);
-      edges.emplace((std::min(a, b) << 32) | std::max(a, b), 0);
-    }
-  return static_cast<long>(vertices.size()) - static_cast<long>(edges.size()) + static_cast<long>(triangles.size()) == 1;
-}
-
 std::vector<std::vector<std::vector<int>>> merge_small(const Scene& scene, const Welding& welding, std::vector<std::vector<int>> pieces,
                                                        double min_area) {
   const std::size_t count = pieces.size();
@@ -351,7 +393,7 @@ std::vector<std::vector<std::vector<int>>> merge_small(const Scene& scene, const
   // The roots `c` may join, longest shared border first: none across a crease sharper than
   // kCreaseDeg (a texel on it would light both faces as one), none that would pass
   // `most_triangles` together with c.
-  const auto joinable = [&](int c, std::size_t most_triangles) {
+  const auto joinable = [&](int c, std::size_t most_triangles, bool across_creases) {
     std::unordered_map<int, double> border;  // neighbouring root -> shared edge length
     std::unordered_set<int> creased;
     for (int t : triangles[c])
@@ -363,7 +405,7 @@ std::vector<std::vector<std::vector<int>>> merge_small(const Scene& scene, const
           }
     std::vector<std::pair<double, int>> ranked;
     for (const auto& [d, shared] : border)
-      if (!creased.contains(d) && triangles[d].size() + triangles[c].size() <= most_triangles) ranked.push_back({shared, d});
+      if ((across_creases || !creased.contains(d)) && triangles[d].size() + triangles[c].size() <= most_triangles) ranked.push_back({shared, d});
     std::sort(ranked.rbegin(), ranked.rend());
     std::vector<int> out;
     for (const auto& entry : ranked) out.push_back(entry.second);
@@ -377,7 +419,7 @@ std::vector<std::vector<std::vector<int>>> merge_small(const Scene& scene, const
     const auto [a, c] = smallest.top();
     smallest.pop();
     if (find(c) != c || a != area[c]) continue;  // merged away, or grown since
-    for (const int d : joinable(c, SIZE_MAX)) {
+    for (const int d : joinable(c, SIZE_MAX, false)) {
       const Vec3 average = normalize(normal_sum[c] + normal_sum[d]);
       const auto within = [&](int root) {
         return std::all_of(triangles[root].begin(), triangles[root].end(),
@@ -392,22 +434,26 @@ std::vector<std::vector<std::vector<int>>> merge_small(const Scene& scene, const
       break;
     }
   }
-  // What is still small may join a neighbour across a crease (a bolt's head and its shank) when
-  // the two together are a topological disk and flatten within the stretch bounds: tried, not
-  // assumed. Only with neighbours of up to kTrialTriangles, since every try is a solve.
+  // What is still small may join a neighbour across any crease (a bolt's head and its shank, a
+  // plate's rim and its face) when the two flatten within the stretch bounds without folding or
+  // crossing their own boundary: tried, not assumed. A piece this small costs more atlas in its
+  // own padding than the few texels on the crease lose by lighting both faces as one. Only with
+  // neighbours of up to kTrialTriangles, since every try is a solve. Only under a quarter of
+  // `min_area`, so a box's faces keep their own charts, each face its own texels.
+  const double crease_area = min_area / 4;
   std::vector<Entry> rest;
   for (std::size_t p = 0; p < count; ++p)
-    if (find(static_cast<int>(p)) == static_cast<int>(p) && area[p] < min_area) rest.push_back({area[p], static_cast<int>(p)});
+    if (find(static_cast<int>(p)) == static_cast<int>(p) && area[p] < crease_area) rest.push_back({area[p], static_cast<int>(p)});
   std::sort(rest.begin(), rest.end());
   for (const auto& [ignored, c] : rest) {
-    if (find(c) != c || area[c] >= min_area) continue;
-    std::vector<int> candidates = joinable(c, kTrialTriangles);
+    if (find(c) != c || area[c] >= crease_area) continue;
+    std::vector<int> candidates = joinable(c, kTrialTriangles, true);
     if (candidates.size() > 3) candidates.resize(3);
     for (const int d : candidates) {
       UvChart trial;
       trial.triangles = triangles[d];
       trial.triangles.insert(trial.triangles.end(), triangles[c].begin(), triangles[c].end());
-      if (!is_disk(welding, trial.triangles) || !flatten(scene, welding, trial)) continue;
+      if (!flatten(scene, welding, trial)) continue;
       parent[c] = d;
       triangles[d] = std::move(trial.triangles);
       triangles[c].clear();
@@ -445,6 +491,7 @@ std::vector<UvChart> make_uv_charts(const Scene& scene, double max_angle_deg, do
         charts.push_back(std::move(joined));
         continue;
       }
+
     }
     for (std::vector<int>& piece : group) add_chart(scene, welding, std::move(piece), angle, state, charts);
   }

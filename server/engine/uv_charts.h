@@ -8,9 +8,9 @@
 // caps rather than one chart per facet ring. A chart whose normals all lie within a hair of its
 // average is projected onto its plane (exact, as before); a curved one is flattened by a least
 // squares conformal map (LSCM, Levy et al. 2002) on Eigen's sparse Cholesky, then scaled so
-// its flat area equals its surface area. A flattening that folds a triangle over, or stretches
-// more than 1% of the chart's area outside [0.5, 2] of its mean density, is cut again at half
-// the angle, down to planar charts, which cannot fold.
+// its flat area equals its surface area. A flattening that folds a triangle over, lays its
+// boundary across itself, or stretches more than 1% of the chart's area outside [0.5, 2] of its
+// mean density, is cut again at half the angle, down to planar charts, which cannot fold.
 #pragma once
 
 #include <array>
@@ -39,7 +39,8 @@ struct UvChart {
 };
 
 // chart_of[t]: the chart of triangle t. A chart of less than `min_chart_area` (m^2) joins a
-// neighbour where their normals stay within 80 degrees of their average and the two flatten.
+// neighbour where their normals stay within 80 degrees of their average and the two flatten, and
+// failing that any neighbour it flattens with, across a crease too.
 std::vector<UvChart> make_uv_charts(const Scene& scene, double max_angle_deg, double min_chart_area, std::vector<int>& chart_of);
 
 }  // namespace radbake
