@@ -12,6 +12,7 @@ target_link_libraries(radbake_gltf_pack PRIVATE nlohmann_json::nlohmann_json)
 
 add_library(radbake_engine STATIC
   engine/atlas.cpp
+  engine/chart_packing.cpp
   engine/uv_charts.cpp
   engine/bake.cpp
   engine/baker.cpp

@@ -1,5 +1,6 @@
 #include "atlas.h"
 
+#include "chart_packing.h"
 #include "uv_charts.h"
 
 #include <algorithm>
@@ -8,6 +9,7 @@
 #include <iterator>
 #include <map>
 #include <numeric>
+#include <optional>
 #include <set>
 #include <string>
 #include <unordered_map>
@@ -25,42 +27,6 @@ struct UnionFind {
   void unite(int a, int b) { parent[find(a)] = find(b); }
 };
 
-// Texels a chart side of `extent` metres takes: its length in texels, rounded up, plus one for the
-// half texel of margin on either side. A side a hair over a whole number of texels (float vertices
-// of a scaled scene: 0.25 mm x 12000 texels/m = 3.0000001) is not given a column of its own, so
-// the atlas, and the answer, do not change with the scene's units (tests/stability/scale_test.cpp).
-long chart_texels(double extent, double density) { return static_cast<long>(std::ceil(extent * density - 1e-4)) + 1; }
-
-struct Placement {
-  int x = 0, y = 0;
-};
-
-// Shelf packing, tallest first. Returns false when the charts do not fit.
-bool pack(const std::vector<UvChart>& charts, double density, int resolution, int padding,
-          std::vector<Placement>& placement) {
-  std::vector<int> order(charts.size());
-  std::iota(order.begin(), order.end(), 0);
-  auto size_of = [&](const UvChart& c) {
-    return std::pair{chart_texels(c.hi.x - c.lo.x, density), chart_texels(c.hi.y - c.lo.y, density)};
-  };
-  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return size_of(charts[a]).second > size_of(charts[b]).second; });
-  placement.assign(charts.size(), {});
-  long x = padding, y = padding, shelf_height = 0;
-  for (int i : order) {
-    const auto [w, h] = size_of(charts[i]);
-    if (x + w + padding > resolution) {
-      x = padding;
-      y += shelf_height + padding;
-      shelf_height = 0;
-    }
-    if (x + w + padding > resolution || y + h + padding > resolution) return false;
-    placement[i] = {static_cast<int>(x), static_cast<int>(y)};
-    x += w + padding;
-    shelf_height = std::max(shelf_height, h);
-  }
-  return true;
-}
-
 std::string number_text(double v) {
   char text[32];
   std::snprintf(text, sizeof text, "%g", v);
@@ -69,9 +35,8 @@ std::string number_text(double v) {
 
 // "; lightmap.resolution=N fits" with the smallest power of two that would, for a refusal.
 std::string fitting_resolution(const std::vector<UvChart>& charts, double density, int resolution, int padding) {
-  std::vector<Placement> ignored;
   for (int r = std::max(resolution, 1) * 2; r <= 16384; r *= 2)
-    if (pack(charts, density, r, padding, ignored)) return "; lightmap.resolution=" + std::to_string(r) + " fits";
+    if (pack_charts(charts, density, r, padding)) return "; lightmap.resolution=" + std::to_string(r) + " fits";
   return "";
 }
 
@@ -188,53 +153,61 @@ Atlas build_atlas(const Scene& scene, const Settings& settings) {
                              "(lightmap.uv=texcoord1 keeps the scene's, shared)");
   atlas.generated = true;
   atlas.resolution = settings.lightmap_resolution;
-  // Charts under about 16 texels at the density that would fill the atlas join their neighbours.
+  // Charts under 64 texels at the density that would fill the atlas (some 25 at the density a
+  // packing reaches) join their neighbours where they can: each costs its ring of padding.
   double surface = 0;
   for (const Triangle& t : scene.triangles) surface += t.area();
-  const double min_chart_area = 16 * surface / (static_cast<double>(settings.lightmap_resolution) * settings.lightmap_resolution);
+  const double min_chart_area = 64 * surface / (static_cast<double>(settings.lightmap_resolution) * settings.lightmap_resolution);
   const std::vector<UvChart> charts = make_uv_charts(scene, settings.lightmap_chart_angle_deg, min_chart_area, atlas.chart);
   atlas.chart_count = static_cast<int>(charts.size());
   const int res = settings.lightmap_resolution, pad = settings.lightmap_padding;
-  std::vector<Placement> placement;
+  std::optional<ChartPacking> packing;
 
   double density = settings.lightmap_texels_per_meter;
   if (density > 0) {
-    if (!pack(charts, density, res, pad, placement))
+    packing = pack_charts(charts, density, res, pad);
+    if (!packing)
       throw SettingsError("lightmap.texels_per_meter",
                           std::to_string(density) + " texels per metre does not fit a " + std::to_string(res) +
                               "^2 atlas (lightmap.resolution); lower it or raise the resolution" +
                               fitting_resolution(charts, density, res, pad));
   } else {
-    // The densest layout that fits: bisect between "every chart one texel" and "texels = area".
-    double lo = 0, hi = res / std::sqrt(surface);
-    if (!pack(charts, 1e-12, res, pad, placement))
+    // The densest layout that fits, bisected to 1/2048 of "texels = area" (a fraction of a texel
+    // on the largest chart) from a quarter of it (6% of the atlas covered), or from "every chart
+    // one texel" where even that quarter does not fit.
+    double hi = res / std::sqrt(surface), lo = hi / 4;
+    packing = pack_charts(charts, lo, res, pad);
+    if (!packing) {
+      lo = 1e-12;
+      packing = pack_charts(charts, lo, res, pad);
+    }
+    if (!packing)
       throw SettingsError("lightmap.resolution", std::to_string(charts.size()) + " charts cannot fit a " + std::to_string(res) +
-                                                     "^2 atlas even at one texel each" + fitting_resolution(charts, 1e-12, res, pad) +
+                                                     "^2 atlas even at one texel each" + fitting_resolution(charts, lo, res, pad) +
                                                      "; or raise lightmap.chart_angle_deg (now " +
                                                      number_text(settings.lightmap_chart_angle_deg) + ") for fewer, larger charts");
-    for (int i = 0; i < 40; ++i) {
+    while (hi - lo > hi / 2048) {
       const double mid = 0.5 * (lo + hi);
-      (pack(charts, mid, res, pad, placement) ? lo : hi) = mid;
+      if (auto fits = pack_charts(charts, mid, res, pad))
+        lo = mid, packing = std::move(fits);
+      else
+        hi = mid;
     }
     density = lo;
-    pack(charts, density, res, pad, placement);
   }
   atlas.texels_per_meter = density;
 
   atlas.uv.resize(scene.triangles.size());
-  double used = 0;
   for (std::size_t c = 0; c < charts.size(); ++c) {
     const UvChart& chart = charts[c];
-    used += static_cast<double>(chart_texels(chart.hi.x - chart.lo.x, density) * chart_texels(chart.hi.y - chart.lo.y, density));
+    const ChartPlacement& at = packing->placement[c];
     for (std::size_t m = 0; m < chart.triangles.size(); ++m)
       for (int k = 0; k < 3; ++k) {
-        // Half a texel in from the placement corner keeps the chart clear of its padding.
-        const double x = placement[c].x + 0.5 + (chart.corners[m][k].x - chart.lo.x) * density;
-        const double y = placement[c].y + 0.5 + (chart.corners[m][k].y - chart.lo.y) * density;
-        atlas.uv[chart.triangles[m]][k] = {x / res, y / res};
+        const Vec2 texel = chart_texel(chart, chart.corners[m][k], density, at.turned);
+        atlas.uv[chart.triangles[m]][k] = {(at.x + texel.x) / res, (at.y + texel.y) / res};
       }
   }
-  atlas.used_fraction = used / (static_cast<double>(res) * res);
+  atlas.used_fraction = static_cast<double>(packing->taken_texels) / (static_cast<double>(res) * res);
   atlas.curved_charts = static_cast<int>(std::count_if(charts.begin(), charts.end(), [](const UvChart& c) { return c.curved; }));
   atlas.stretch = measure_stretch(scene, atlas);
   return atlas;

@@ -14,3 +14,5 @@ target_link_libraries(radbake_atrium PRIVATE radbake_engine radbake_test_support
 target_compile_options(radbake_atrium PRIVATE -Wno-missing-field-initializers)
 add_executable(radbake_converge converge.cpp)
 target_link_libraries(radbake_converge PRIVATE radbake_engine CLI11::CLI11)
+add_executable(radbake_atlas atlas.cpp)
+target_link_libraries(radbake_atlas PRIVATE radbake_engine CLI11::CLI11)

@@ -34,6 +34,31 @@ void expect_areas_match(const Scene& scene, const Atlas& atlas, const Elements& 
     EXPECT_NEAR(element_area[chart], area, tolerance * area + 1e-12) << "chart " << chart;
 }
 
+// Texels of two charts keep `padding` empty texels between them, in every direction (bilinear
+// lookups read the diagonal too), and every chart keeps them from the atlas's edge: the packing's
+// promise, so each chart has its own ring of dilation (outputs.h).
+void expect_padding_kept(const Elements& elements, int padding) {
+  const int res = elements.atlas_resolution;
+  std::vector<int> chart_at(static_cast<std::size_t>(res) * res, -1);
+  for (std::size_t i = 0; i < elements.size(); ++i) chart_at[elements.texel[i]] = static_cast<int>(elements.chart[i] % elements.front_charts);
+  int too_close = 0, at_edge = 0;
+  for (int y = 0; y < res; ++y)
+    for (int x = 0; x < res; ++x) {
+      const int chart = chart_at[static_cast<std::size_t>(y) * res + x];
+      if (chart < 0) continue;
+      if (x < padding || y < padding || x >= res - padding || y >= res - padding) ++at_edge;
+      for (int dy = -padding; dy <= padding; ++dy)
+        for (int dx = -padding; dx <= padding; ++dx) {
+          const int nx = x + dx, ny = y + dy;
+          if (nx < 0 || ny < 0 || nx >= res || ny >= res) continue;
+          const int other = chart_at[static_cast<std::size_t>(ny) * res + nx];
+          if (other >= 0 && other != chart) ++too_close;
+        }
+    }
+  EXPECT_EQ(too_close, 0) << "texels of two charts within " << padding << " of each other";
+  EXPECT_EQ(at_edge, 0) << "texels within " << padding << " of the atlas's edge";
+}
+
 TEST(Elements, GeneratedAtlasAreasSumToTriangleAreas) {
   const Scene scene = load_scene_file(cornell_box_path());
   const Settings settings = parse_settings({"lightmap.resolution=96"});
@@ -43,6 +68,7 @@ TEST(Elements, GeneratedAtlasAreasSumToTriangleAreas) {
   const Elements elements = build_elements(scene, atlas);
   EXPECT_EQ(elements.clipped_triangles, 0u);
   expect_areas_match(scene, atlas, elements, 1e-5);
+  expect_padding_kept(elements, 2);
   // Every element lies on its surface: position within the scene bounds, unit normal.
   for (std::size_t i = 0; i < elements.size(); ++i) {
     EXPECT_NEAR(length(elements.normal(i)), 1, 1e-5);
@@ -57,6 +83,11 @@ TEST(Elements, ChartsDoNotShareTexels) {
   // Each texel is one element (texels ascend), and the Cornell box's 16 flat faces are 16 charts.
   for (std::size_t i = 1; i < elements.size(); ++i) ASSERT_LT(elements.texel[i - 1], elements.texel[i]);
   EXPECT_EQ(atlas.chart_count, 16);
+  for (const int padding : {1, 3}) {
+    SCOPED_TRACE("lightmap.padding=" + std::to_string(padding));
+    expect_padding_kept(build_elements(scene, build_atlas(scene, parse_settings({"lightmap.resolution=64", "lightmap.padding=" + std::to_string(padding)}))),
+                        padding);
+  }
 }
 
 // A torus of `rings` x `segments` facets about +y, its vertices shared (smooth shading).
@@ -131,9 +162,11 @@ TEST(Elements, CurvedMeshesGetFewChartsOfEvenDensityThatNeverOverlap) {
     EXPECT_EQ(overlaps, 0) << c.name;
     const Elements elements = build_elements(scene, atlas);
     expect_areas_match(scene, atlas, elements, 1e-5);
+    expect_padding_kept(elements, settings.lightmap_padding);
     const double covered = static_cast<double>(elements.size()) / (static_cast<double>(res) * res);
     std::printf("%s: %.3f of the atlas covered\n", c.name, covered);
-    EXPECT_GE(covered, 0.3) << c.name;
+    // Packed by the texels they cover (chart_packing.h), round charts included.
+    EXPECT_GE(covered, 0.5) << c.name;
   }
 }
 

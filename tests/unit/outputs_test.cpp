@@ -118,7 +118,8 @@ TEST(Outputs, BilinearLookupsOnTheCornellBoxsChartEdgesReadTheEdgeTexel) {
 
 // Triangular charts whose edges cross the texel grid at every angle: an icosahedron over a
 // floor under a point light, its generated atlas one chart per face (chart_angle_deg=5: no
-// two faces of it lie that close).
+// two faces of it lie that close; at 128^2 a face is some 100 texels, too large to be joined to
+// its neighbours as a small chart).
 TEST(Outputs, BilinearLookupsOnSlantedChartEdgesReadTheEdgeTexel) {
   SceneBuilder b;
   const int grey = b.add_material({});
@@ -131,7 +132,7 @@ TEST(Outputs, BilinearLookupsOnSlantedChartEdgesReadTheEdgeTexel) {
                                             3, 9, 4, 3, 4, 2, 3, 2, 6, 3, 6, 8, 3, 8, 9, 4, 9, 5, 2, 4, 11, 6, 2, 10, 8, 6, 7, 9, 8, 1};
   b.add_mesh(corners, faces, grey);
   b.add_light({.type = "point", .intensity = 20, .position = {0.7, 2.5, 0.4}});
-  const BakeResult r = bake(b.load(), parse_settings({"lightmap.resolution=96", "lightmap.chart_angle_deg=5", "solver.patch_size=4",
+  const BakeResult r = bake(b.load(), parse_settings({"lightmap.resolution=128", "lightmap.chart_angle_deg=5", "solver.patch_size=4",
                                                       "solver.stop_residual=0.02"}));
   EXPECT_GE(r.atlas.chart_count, 21);
   const auto [dilated, solved] = chart_edge_ratios(r, "icosahedron");
