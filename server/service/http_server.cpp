@@ -57,28 +57,6 @@ StringResponse error_response(const Request& req, const ApiError& e) {
   return res;
 }
 
-const std::string* query_value(const Target& t, std::string_view key) {
-  for (const auto& [k, v] : t.query)
-    if (k == key) return &v;
-  return nullptr;
-}
-
-double query_number(const Target& t, std::string_view key, double fallback, double lo, double hi) {
-  const std::string* text = query_value(t, key);
-  if (!text) return fallback;
-  std::size_t used = 0;
-  double value = 0;
-  try {
-    value = std::stod(*text, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used != text->size() || !(value >= lo && value <= hi))
-    throw ApiError(400, "bad_request",
-                   std::string(key) + ": must be a number in " + std::to_string(lo) + ".." + std::to_string(hi) + ", got '" + *text + "'",
-                   std::string(key));
-  return value;
-}
 
 const char* content_type_for(const std::string& name) {
   if (name.ends_with(".exr")) return "image/x-exr";
@@ -337,15 +315,11 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
       auto hub = jobs_.events(t.segments[2]);
       Subscription sub;
       sub.current_status = std::make_shared<const std::string>("{\"status\":" + wire::to_json(jobs_.status(t.segments[2])) + "}");
-      const std::string* preview = query_value(t, "preview");
-      const std::string format = preview ? *preview : "png";
-      if (format != "png" && format != "half" && format != "none")
-        throw ApiError(400, "bad_request", "preview: must be png, half or none, got '" + format + "'", "preview");
-      sub.wants_preview = format != "none";
-      sub.kind.encoding = format == "half" ? PreviewEncoding::rgba16f : PreviewEncoding::png;
-      sub.kind.max_size = static_cast<int>(query_number(t, "preview_size", 256, 16, 1024));
-      sub.interval = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
-          std::chrono::duration<double>(1.0 / query_number(t, "preview_hz", 2, 0.1, 30)));
+      const PreviewRequest preview = parse_preview_request(t);
+      sub.wants_preview = preview.format != PreviewRequest::Format::none;
+      sub.kind.encoding = preview.format == PreviewRequest::Format::half ? PreviewEncoding::rgba16f : PreviewEncoding::png;
+      sub.kind.max_size = preview.max_size;
+      sub.interval = std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(1.0 / preview.hz));
       metrics_.count_http_response(101);
       auto ws = std::make_shared<WebSocketSession>(stream_.release_socket(), std::move(hub), std::move(sub), metrics_, options_);
       ws->hold(std::move(connection_slot_));

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cctype>
 
-#include "job_service.h"
+#include "api_error.h"
 
 namespace radbake::service {
 namespace {
@@ -175,6 +175,41 @@ std::string cross_site_refusal(const CrossSitePolicy& policy, std::string_view h
     if (allowed == "*" || lower(allowed) == from) return "";
   if (!host.empty() && (from == "http://" + lower(host) || from == "https://" + lower(host))) return "";
   return "Origin: '" + std::string(origin) + "' may not change jobs here: only the daemon's own page may (more with --allow-origin)";
+}
+
+const std::string* query_value(const Target& t, std::string_view key) {
+  for (const auto& [k, v] : t.query)
+    if (k == key) return &v;
+  return nullptr;
+}
+
+double query_number(const Target& t, std::string_view key, double fallback, double lo, double hi) {
+  const std::string* text = query_value(t, key);
+  if (!text) return fallback;
+  std::size_t used = 0;
+  double value = 0;
+  try {
+    value = std::stod(*text, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used != text->size() || !(value >= lo && value <= hi))
+    throw ApiError(400, "bad_request",
+                   std::string(key) + ": must be a number in " + std::to_string(lo) + ".." + std::to_string(hi) + ", got '" + *text + "'",
+                   std::string(key));
+  return value;
+}
+
+PreviewRequest parse_preview_request(const Target& t) {
+  PreviewRequest out;
+  if (const std::string* format = query_value(t, "preview")) {
+    if (*format == "half") out.format = PreviewRequest::Format::half;
+    else if (*format == "none") out.format = PreviewRequest::Format::none;
+    else if (*format != "png") throw ApiError(400, "bad_request", "preview: must be png, half or none, got '" + *format + "'", "preview");
+  }
+  out.max_size = static_cast<int>(query_number(t, "preview_size", 256, 16, 1024));
+  out.hz = query_number(t, "preview_hz", 2, 0.1, 30);
+  return out;
 }
 
 }  // namespace radbake::service

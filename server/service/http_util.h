@@ -17,6 +17,21 @@ struct Target {
 };
 Target parse_target(std::string_view target);
 
+// The first value of `key` in the query, or null.
+const std::string* query_value(const Target& t, std::string_view key);
+// `key` as a number in [lo, hi], `fallback` when absent; anything else is a 400 naming the key.
+double query_number(const Target& t, std::string_view key, double fallback, double lo, double hi);
+
+// What a WebSocket subscriber asks of previews (docs/api.md "Events"): preview=png|half|none
+// (default png), preview_size 16..1024 (default 256), preview_hz 0.1..30 (default 2).
+struct PreviewRequest {
+  enum class Format { png, half, none };
+  Format format = Format::png;
+  int max_size = 256;
+  double hz = 2;
+};
+PreviewRequest parse_preview_request(const Target& t);
+
 struct MultipartPart {
   std::string name, filename, content_type;
   std::string_view body;  // into the request body

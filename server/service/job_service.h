@@ -18,6 +18,7 @@
 
 #include <boost/asio/thread_pool.hpp>
 
+#include "api_error.h"
 #include "event_hub.h"
 #include "job_queue.h"
 #include "job_store.h"
@@ -25,19 +26,6 @@
 #include "radbake.pb.h"
 
 namespace radbake::service {
-
-// A refusal the client should see as it is: HTTP status, stable code, message, field at fault.
-class ApiError : public std::runtime_error {
- public:
-  ApiError(unsigned status, std::string error_code, const std::string& message, std::string field_at_fault = {},
-           int retry_after_seconds = 0)
-      : std::runtime_error(message), http_status(status), code(std::move(error_code)), field(std::move(field_at_fault)),
-        retry_after_s(retry_after_seconds) {}
-  unsigned http_status;
-  std::string code;
-  std::string field;
-  int retry_after_s;
-};
 
 struct ServiceOptions {
   std::filesystem::path data_dir = "radbake-data";
