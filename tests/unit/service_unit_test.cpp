@@ -24,6 +24,28 @@ TEST(HttpUtilTest, TargetSegmentsAndQueryAreDecoded) {
   EXPECT_THROW(parse_target("/v1/jobs/%4"), ApiError);
 }
 
+TEST(HttpUtilTest, PreviewRequestsHaveDefaultsAndBounds) {
+  const PreviewRequest plain = parse_preview_request(parse_target("/v1/jobs/j-1/events"));
+  EXPECT_EQ(plain.format, PreviewRequest::Format::png);
+  EXPECT_EQ(plain.max_size, 256);
+  EXPECT_EQ(plain.hz, 2);
+  const PreviewRequest half = parse_preview_request(parse_target("/v1/jobs/j-1/events?preview=half&preview_size=16&preview_hz=30"));
+  EXPECT_EQ(half.format, PreviewRequest::Format::half);
+  EXPECT_EQ(half.max_size, 16);
+  EXPECT_EQ(half.hz, 30);
+  EXPECT_EQ(parse_preview_request(parse_target("/e?preview=none")).format, PreviewRequest::Format::none);
+  for (const char* bad : {"/e?preview=jpg", "/e?preview_size=15", "/e?preview_size=1025", "/e?preview_hz=0.05", "/e?preview_hz=nan",
+                          "/e?preview_hz=2x", "/e?preview_size="}) {
+    try {
+      parse_preview_request(parse_target(bad));
+      ADD_FAILURE() << bad << " was accepted";
+    } catch (const ApiError& e) {
+      EXPECT_EQ(e.http_status, 400u) << bad;
+      EXPECT_EQ(std::string(bad).find(e.field), 3u) << bad << ": the error names " << e.field;
+    }
+  }
+}
+
 TEST(HttpUtilTest, MultipartPartsKeepBinaryBodies) {
   const std::string binary("glTF\0\r\n--notboundary\xff", 21);
   const std::string body = "preamble\r\n--XyZ\r\nContent-Disposition: form-data; name=\"scene\"; filename=\"a;b.glb\"\r\n"
