@@ -137,6 +137,12 @@ int main(int argc, char** argv) {
   serve_cmd->add_option("--max-output-mb", service_options.max_output_mb, "Budget: a job's estimated result files, MiB (0: none)")
       ->capture_default_str();
   serve_cmd
+      ->add_option("--max-job-seconds", service_options.max_job_seconds,
+                   "Budget: a job's solver time, seconds: a larger solver.max_seconds is refused (422 over_budget), a job "
+                   "without one stops there with its results (STOPPED, max_seconds); 0: none")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  serve_cmd
       ->add_option("--max-environment-pixels", service_options.max_environment_pixels,
                    "Budget: an uploaded environment map's width x height at most (0: none)")
       ->capture_default_str();

@@ -13,6 +13,7 @@
 #include <future>
 #include <iostream>
 #include <random>
+#include <sstream>
 
 #include <boost/asio/post.hpp>
 
@@ -22,6 +23,13 @@
 
 namespace radbake::service {
 namespace {
+
+// A number as a person would write it in a message: 3600, 0.5, 1e+07.
+std::string number_text(double value) {
+  std::ostringstream text;
+  text << value;
+  return text.str();
+}
 
 using Clock = std::chrono::steady_clock;
 using v1::JobStatus;
@@ -314,6 +322,11 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
                    "with environment=L",
                    "environment.map");
   if (!environment_bytes.empty()) check_environment(environment_bytes, settings);
+  if (options_.max_job_seconds > 0 && settings.solver_max_seconds > options_.max_job_seconds)
+    throw ApiError(422, "over_budget",
+                   "solver.max_seconds: " + number_text(settings.solver_max_seconds) + ", over this daemon's limit of " +
+                       number_text(options_.max_job_seconds) + " (--max-job-seconds)",
+                   "solver.max_seconds");
   const std::string scene_sha = sha256_hex(scene_bytes);
   // The sky map is part of what is baked: the same scene under another sky is another job.
   std::vector<std::string> keyed = key_values;
@@ -595,6 +608,8 @@ void JobService::run(Job& job, int slot) {
   JobStatus::State final_state = JobStatus::FAILED;
   try {
     Settings settings = parse_settings(settings_key_values(spec));
+    // The daemon's wall-time budget: a job that gave no time of its own stops there.
+    if (options_.max_job_seconds > 0 && !(settings.solver_max_seconds > 0)) settings.solver_max_seconds = options_.max_job_seconds;
     if (const auto sky = store_->environment_file(job.stored.id())) settings.environment_map = sky->string();
     // DELETE during set-up (a large atlas takes seconds to lay out) ends it between its steps.
     const auto session = baker_->begin(slot, stored_scene(job), settings, store_->read_checkpoint(job.stored.id()),

@@ -40,6 +40,9 @@ struct ServiceOptions {
   std::int64_t max_triangles = 4'000'000;
   std::int64_t max_job_memory_mb = 0;  // 0: no limit (the daemon sets 3/4 of RAM over --gpu-contexts)
   std::int64_t max_output_mb = 4096;
+  // A job's solver time at most, seconds: a spec's solver.max_seconds over it is refused, and a
+  // job without one stops there (STOPPED, max_seconds, its results kept). 0: none.
+  double max_job_seconds = 6 * 3600;
   // An uploaded environment map's pixels at most: the sky is box-filtered to 512 x 256 cells
   // anyway, and a small compressed EXR can decode to gigabytes.
   std::int64_t max_environment_pixels = 4096ll * 2048;

@@ -596,6 +596,28 @@ TEST_F(ServiceTest, BudgetsRefuseAJobBeforeAnyWork) {
   EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs").body.find("\"id\""), std::string::npos) << "nothing was kept";
 }
 
+// Issue 19: a job had no wall-time budget but its own solver.max_seconds. --max-job-seconds
+// refuses a longer one at submission and stops a job that gave none, with its results.
+TEST_F(ServiceTest, AJobWithoutATimeBudgetStopsAtTheDaemons) {
+  Daemon& d = start({"--max-job-seconds", "1.5"});
+  const HttpReply longer = submit(d, kEndlessQuery + "&solver.max_seconds=60", read_file(kCornell));
+  EXPECT_EQ(longer.status, 422u) << longer.body;
+  EXPECT_EQ(parse_error(longer).error().code(), "over_budget");
+  EXPECT_EQ(parse_error(longer).error().field(), "solver.max_seconds");
+  EXPECT_NE(longer.body.find("limit of 1.5 (--max-job-seconds)"), std::string::npos) << longer.body;
+  const auto started = std::chrono::steady_clock::now();
+  const std::string endless = submit_ok(d, kEndlessQuery, "endless");
+  const JobStatus st = wait_finished(d, endless);
+  EXPECT_EQ(st.state(), JobStatus::STOPPED);
+  EXPECT_EQ(st.stop_reason(), "max_seconds");
+  EXPECT_LT(std::chrono::steady_clock::now() - started, 60s) << "it would run for ever";
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs/" + endless + "/result/irradiance.exr").status, 200u) << "its results are kept";
+  // A job's own shorter budget is its own.
+  const std::string own = submit_ok(d, kEndlessQuery + "&solver.max_seconds=0.5", "own");
+  const JobStatus own_status = wait_finished(d, own);
+  EXPECT_EQ(own_status.stop_reason(), "max_seconds");
+}
+
 // Issue 19: a job directory whose status.json or spec.json no longer parses was skipped at start,
 // so its intact results became a bare 404. It is listed as CORRUPT, saying which file is
 // damaged, its results are served, and it is never run again; the other jobs are untouched.
