@@ -70,6 +70,7 @@ add_library(radbake_service STATIC
   service/job_service.cpp
   service/job_store.cpp
   service/metrics.cpp
+  service/sha256.cpp
 )
 target_include_directories(radbake_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/service)
 target_link_libraries(radbake_service PUBLIC radbake_engine radbake_proto Boost::boost Threads::Threads PRIVATE OpenSSL::Crypto)

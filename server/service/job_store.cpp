@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include "atomic_file.h"
+#include "sha256.h"
 #include "wire.h"
 
 namespace radbake::service {
@@ -174,18 +175,21 @@ bool DirectoryJobStore::out_of_space() const noexcept {
 
 namespace {
 
-// results/sizes.txt: "<size> <name>" per result file as written, so that a file truncated or
-// replaced later is found before it is served.
+// results/digests.txt: "<size> <sha256> <name>" per result file as written, so that a file
+// truncated, replaced or corrupted later is found before it is served. Results committed before
+// it existed have sizes.txt ("<size> <name>"), checked by size, or nothing, served unchecked.
+constexpr const char* kDigestsFile = "digests.txt";
 constexpr const char* kSizesFile = "sizes.txt";
 
 }  // namespace
 
 void DirectoryJobStore::commit_results(const std::string& id) {
   const fs::path dir = job_dir(id);
-  std::string sizes;
+  std::string digests;
   for (const fs::directory_entry& entry : fs::directory_iterator(dir / "results.tmp"))
-    if (entry.is_regular_file()) sizes += std::to_string(entry.file_size()) + " " + entry.path().filename().string() + "\n";
-  write_file_atomically(dir / "results.tmp" / kSizesFile, sizes);
+    if (entry.is_regular_file())
+      digests += std::to_string(entry.file_size()) + " " + sha256_file_hex(entry.path()) + " " + entry.path().filename().string() + "\n";
+  write_file_atomically(dir / "results.tmp" / kDigestsFile, digests);
   // rename() cannot replace a non-empty directory: move the old one aside first.
   if (fs::exists(dir / "results")) {
     store_operation(dir / "results.old", [&](std::error_code& ec) { fs::remove_all(dir / "results.old", ec); });
@@ -201,17 +205,40 @@ std::optional<fs::path> DirectoryJobStore::result_file(const std::string& id, co
   const fs::path file = job_dir(id) / "results" / name;
   std::error_code ec;
   if (!fs::is_regular_file(file, ec)) return std::nullopt;
-  // Results committed before sizes.txt existed are served unchecked.
-  std::ifstream sizes(job_dir(id) / "results" / kSizesFile);
+  const auto damaged = [&](const std::string& what) {
+    return StoreError(id + "/" + name + ": " + what + " when it was written: the file is damaged", false);
+  };
   std::uintmax_t size = 0;
-  std::string listed;
+  std::string digest, listed;
+  if (std::ifstream digests(job_dir(id) / "results" / kDigestsFile); digests) {
+    while (digests >> size >> digest >> listed) {
+      if (listed != name) continue;
+      const std::uintmax_t now = fs::file_size(file, ec);
+      if (ec || now != size) throw damaged((ec ? ec.message() : std::to_string(now) + " bytes on disk") + ", " + std::to_string(size));
+      const fs::file_time_type modified = fs::last_write_time(file, ec);
+      {
+        std::lock_guard lock(checked_mutex_);
+        const auto known = checked_.find(file.string());
+        if (!ec && known != checked_.end() && known->second.size == now && known->second.modified == modified) return file;
+      }
+      std::string actual;
+      try {
+        actual = sha256_file_hex(file);
+      } catch (const std::exception& e) {
+        throw StoreError(id + "/" + name + ": " + e.what(), false);
+      }
+      if (actual != digest) throw damaged("its SHA-256 is " + actual.substr(0, 12) + "..., " + digest.substr(0, 12) + "...");
+      std::lock_guard lock(checked_mutex_);
+      checked_[file.string()] = {now, modified};
+      return file;
+    }
+    return file;
+  }
+  std::ifstream sizes(job_dir(id) / "results" / kSizesFile);
   while (sizes >> size >> listed) {
     if (listed != name) continue;
     const std::uintmax_t now = fs::file_size(file, ec);
-    if (ec || now != size)
-      throw StoreError(id + "/" + name + ": " + (ec ? ec.message() : std::to_string(now) + " bytes on disk") + ", " + std::to_string(size) +
-                           " when it was written: the file is damaged",
-                       false);
+    if (ec || now != size) throw damaged((ec ? ec.message() : std::to_string(now) + " bytes on disk") + ", " + std::to_string(size));
     return file;
   }
   return file;

@@ -4,6 +4,8 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <map>
+#include <mutex>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -49,7 +51,8 @@ class JobStore {
   // one in one rename, replacing any earlier results.
   virtual std::filesystem::path begin_results(const std::string& id) = 0;
   virtual void commit_results(const std::string& id) = 0;
-  // The file of a committed result, or nullopt.
+  // The file of a committed result, or nullopt. Throws StoreError when the file is no longer what
+  // was committed (its size or its SHA-256 differ): a damaged result is never served.
   virtual std::optional<std::filesystem::path> result_file(const std::string& id, const std::string& name) const = 0;
   // The bake's layout (geometry and lightmap UVs, engine/bake.h layout_glb), written when the bake
   // has built its atlas, so that a viewer can show previews on the scene while it runs.
@@ -90,6 +93,14 @@ class DirectoryJobStore final : public JobStore {
  private:
   std::filesystem::path job_dir(const std::string& id) const;
   std::filesystem::path jobs_dir_;
+  // Result files whose digest matched, as (size, modification time) when checked: hashed again
+  // only when either changes, so a large file served often is read once per daemon, not per GET.
+  struct Checked {
+    std::uintmax_t size = 0;
+    std::filesystem::file_time_type modified;
+  };
+  mutable std::mutex checked_mutex_;
+  mutable std::map<std::string, Checked> checked_;
 };
 
 // Writes `bytes` to `path` through a temporary file in the same directory, fsync'd, then renamed:

@@ -1172,7 +1172,7 @@ RawExchange raw_exchange(unsigned short port, const std::string& request) {
 
 // Issue 19: file responses ignored `Connection: close` and HTTP/1.0 (the connection stayed open),
 // HEAD sent the body, and a truncated result was served with 200. Now they answer as the request
-// asks, and a result whose size is not the one written is refused.
+// asks, and a result whose size or SHA-256 is not the one written is refused.
 TEST_F(ServiceTest, FileResponsesHonourHttp10CloseAndHeadAndAreChecked) {
   Daemon& d = start();
   const std::string id = submit_ok(d, kQuickQuery);
@@ -1205,6 +1205,22 @@ TEST_F(ServiceTest, FileResponsesHonourHttp10CloseAndHeadAndAreChecked) {
   EXPECT_NE(damaged.body.find(id + "/report.json"), std::string::npos) << damaged.body;
   EXPECT_EQ(damaged.body.find(data_.path().string()), std::string::npos) << "the server's path: " << damaged.body;
   EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs/" + id + "/result/irradiance.exr").status, 200u);
+
+  // One byte changed in place, the size the same (was: served, since only sizes were kept): its
+  // SHA-256 no longer matches the one stored at commit. Served once first, so the check is not
+  // only the first serve's.
+  const std::string preview_target = "/v1/jobs/" + id + "/result/preview.png";
+  const std::string preview = http_request(d.port(), "GET", preview_target).body;
+  ASSERT_GT(preview.size(), 100u);
+  {
+    std::fstream file(data_.path() / "data" / "jobs" / id / "results" / "preview.png", std::ios::in | std::ios::out | std::ios::binary);
+    file.seekp(static_cast<std::streamoff>(preview.size() / 2));
+    file.put(static_cast<char>(preview[preview.size() / 2] ^ 0x55));
+  }
+  const HttpReply flipped = http_request(d.port(), "GET", preview_target);
+  EXPECT_EQ(flipped.status, 500u) << "a corrupted result served";
+  EXPECT_EQ(parse_error(flipped).error().code(), "result_damaged");
+  EXPECT_NE(flipped.body.find("SHA-256"), std::string::npos) << flipped.body;
 }
 
 TEST_F(ServiceTest, ClientExitStatusGatesCi) {
