@@ -1,5 +1,7 @@
 #include "job_service.h"
 
+#include <malloc.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cerrno>
@@ -581,6 +583,11 @@ void JobService::worker(int slot) {
       ++metrics_.gpu_contexts_idle;
       --metrics_.gpu_contexts_busy;
     }
+    // A bake frees its atlas, elements and images, but glibc keeps freed pages of its thread
+    // arenas mapped: without this, RSS stays at the high-water mark of the busiest moment
+    // (radbake_load: +65 MiB after 200 small jobs, flat over later rounds). When the queue has
+    // run dry, hand them back (a few milliseconds).
+    if (queue_->size() == 0) ::malloc_trim(0);
   }
 }
 
