@@ -491,7 +491,6 @@ std::vector<UvChart> make_uv_charts(const Scene& scene, double max_angle_deg, do
         charts.push_back(std::move(joined));
         continue;
       }
-
     }
     for (std::vector<int>& piece : group) add_chart(scene, welding, std::move(piece), angle, state, charts);
   }

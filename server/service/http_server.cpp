@@ -57,7 +57,6 @@ StringResponse error_response(const Request& req, const ApiError& e) {
   return res;
 }
 
-
 const char* content_type_for(const std::string& name) {
   if (name.ends_with(".exr")) return "image/x-exr";
   if (name.ends_with(".png")) return "image/png";

@@ -194,9 +194,8 @@ double query_number(const Target& t, std::string_view key, double fallback, doub
     used = 0;
   }
   if (used != text->size() || !(value >= lo && value <= hi))
-    throw ApiError(400, "bad_request",
-                   std::string(key) + ": must be a number in " + std::to_string(lo) + ".." + std::to_string(hi) + ", got '" + *text + "'",
-                   std::string(key));
+    throw bad_request(std::string(key) + ": must be a number in " + std::to_string(lo) + ".." + std::to_string(hi) + ", got '" + *text + "'",
+                      std::string(key));
   return value;
 }
 
@@ -205,7 +204,7 @@ PreviewRequest parse_preview_request(const Target& t) {
   if (const std::string* format = query_value(t, "preview")) {
     if (*format == "half") out.format = PreviewRequest::Format::half;
     else if (*format == "none") out.format = PreviewRequest::Format::none;
-    else if (*format != "png") throw ApiError(400, "bad_request", "preview: must be png, half or none, got '" + *format + "'", "preview");
+    else if (*format != "png") throw bad_request("preview: must be png, half or none, got '" + *format + "'", "preview");
   }
   out.max_size = static_cast<int>(query_number(t, "preview_size", 256, 16, 1024));
   out.hz = query_number(t, "preview_hz", 2, 0.1, 30);

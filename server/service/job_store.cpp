@@ -205,42 +205,37 @@ std::optional<fs::path> DirectoryJobStore::result_file(const std::string& id, co
   const fs::path file = job_dir(id) / "results" / name;
   std::error_code ec;
   if (!fs::is_regular_file(file, ec)) return std::nullopt;
+  // What the commit recorded of this file: its size and, since digests.txt, its SHA-256.
+  std::uintmax_t size = 0;
+  std::string digest, listed;
+  bool found = false;
+  if (std::ifstream digests(job_dir(id) / "results" / kDigestsFile); digests) {
+    while (!found && digests >> size >> digest >> listed) found = listed == name;
+  } else if (std::ifstream sizes(job_dir(id) / "results" / kSizesFile); sizes) {
+    while (!found && sizes >> size >> listed) found = listed == name;
+  }
+  if (!found) return file;
   const auto damaged = [&](const std::string& what) {
     return StoreError(id + "/" + name + ": " + what + " when it was written: the file is damaged", false);
   };
-  std::uintmax_t size = 0;
-  std::string digest, listed;
-  if (std::ifstream digests(job_dir(id) / "results" / kDigestsFile); digests) {
-    while (digests >> size >> digest >> listed) {
-      if (listed != name) continue;
-      const std::uintmax_t now = fs::file_size(file, ec);
-      if (ec || now != size) throw damaged((ec ? ec.message() : std::to_string(now) + " bytes on disk") + ", " + std::to_string(size));
-      const fs::file_time_type modified = fs::last_write_time(file, ec);
-      {
-        std::lock_guard lock(checked_mutex_);
-        const auto known = checked_.find(file.string());
-        if (!ec && known != checked_.end() && known->second.size == now && known->second.modified == modified) return file;
-      }
-      std::string actual;
-      try {
-        actual = sha256_file_hex(file);
-      } catch (const std::exception& e) {
-        throw StoreError(id + "/" + name + ": " + e.what(), false);
-      }
-      if (actual != digest) throw damaged("its SHA-256 is " + actual.substr(0, 12) + "..., " + digest.substr(0, 12) + "...");
-      std::lock_guard lock(checked_mutex_);
-      checked_[file.string()] = {now, modified};
-      return file;
-    }
-    return file;
+  const std::uintmax_t now = fs::file_size(file, ec);
+  if (ec || now != size) throw damaged((ec ? ec.message() : std::to_string(now) + " bytes on disk") + ", " + std::to_string(size));
+  if (digest.empty()) return file;
+  const fs::file_time_type modified = fs::last_write_time(file, ec);
+  {
+    std::lock_guard lock(checked_mutex_);
+    const auto known = checked_.find(file.string());
+    if (!ec && known != checked_.end() && known->second.size == now && known->second.modified == modified) return file;
   }
-  std::ifstream sizes(job_dir(id) / "results" / kSizesFile);
-  while (sizes >> size >> listed) {
-    if (listed != name) continue;
-    const std::uintmax_t now = fs::file_size(file, ec);
-    if (ec || now != size) throw damaged((ec ? ec.message() : std::to_string(now) + " bytes on disk") + ", " + std::to_string(size));
-    return file;
+  std::string actual;
+  try {
+    actual = sha256_file_hex(file);
+  } catch (const std::exception& e) {
+    throw StoreError(id + "/" + name + ": " + e.what(), false);
   }
+  if (actual != digest) throw damaged("its SHA-256 is " + actual.substr(0, 12) + "..., " + digest.substr(0, 12) + "...");
+  std::lock_guard lock(checked_mutex_);
+  checked_[file.string()] = {now, modified};
   return file;
 }
 
