@@ -11,10 +11,14 @@
 #include <boost/beast/http/string_body.hpp>
 #include <boost/beast/websocket/error.hpp>
 #include <boost/beast/websocket/stream.hpp>
+#include <boost/asio/ssl/error.hpp>
+#include <boost/beast/ssl.hpp>
+#include <boost/beast/websocket/ssl.hpp>
 
 #include "client_error.h"
 #include "http_client.h"
 #include "sync_io.h"
+#include "tls.h"
 #include "wire.h"
 
 namespace radbake::client {
@@ -38,30 +42,13 @@ std::string describe(const beast::error_code& ec) {
   return ec.message();
 }
 
-}  // namespace
-
-StreamEnd stream_events(const ServerUrl& server, std::string_view job_id, const EventHandler& on_event) {
-  const std::string path = "/v1/jobs/" + percent_encode(job_id) + "/events?preview=none";
+// The upgrade and the events on a connected stream (plain, or TLS after its handshake).
+template <typename Stream>
+StreamEnd follow(asio::io_context& io, websocket::stream<Stream>& ws, const ServerUrl& server, const std::string& path,
+                 const EventHandler& on_event) {
   const std::string url = server.ws_url(path);
   StreamEnd end;
-
-  asio::io_context io;
-  tcp::resolver resolver(io);
   beast::error_code ec;
-  const auto endpoints = resolver.resolve(server.host, server.port, ec);
-  if (ec) {
-    end.why = "cannot resolve " + server.host + ": " + ec.message();
-    return end;
-  }
-
-  websocket::stream<beast::tcp_stream> ws(io);
-  beast::get_lowest_layer(ws).expires_after(kConnectTimeout);
-  ec = run_to_completion(
-      io, [&](auto handler) { beast::get_lowest_layer(ws).async_connect(endpoints, std::move(handler)); });
-  if (ec) {
-    end.why = "connect failed: " + describe(ec);
-    return end;
-  }
   // From here the websocket's own timeouts apply, not the TCP stream's.
   beast::get_lowest_layer(ws).expires_never();
   websocket::stream_base::timeout timeouts{};
@@ -69,6 +56,10 @@ StreamEnd stream_events(const ServerUrl& server, std::string_view job_id, const 
   timeouts.idle_timeout = kIdleTimeout;
   timeouts.keep_alive_pings = true;
   ws.set_option(timeouts);
+  if (!server.bearer_token.empty())
+    ws.set_option(websocket::stream_base::decorator([token = server.bearer_token](websocket::request_type& req) {
+      req.set(http::field::authorization, "Bearer " + token);
+    }));
 
   websocket::response_type upgrade_answer;
   ec = run_to_completion(io, [&](auto handler) {
@@ -124,6 +115,46 @@ StreamEnd stream_events(const ServerUrl& server, std::string_view job_id, const 
       return end;
     }
   }
+}
+
+}  // namespace
+
+StreamEnd stream_events(const ServerUrl& server, std::string_view job_id, const EventHandler& on_event) {
+  const std::string path = "/v1/jobs/" + percent_encode(job_id) + "/events?preview=none";
+  StreamEnd end;
+
+  asio::io_context io;
+  tcp::resolver resolver(io);
+  beast::error_code ec;
+  const auto endpoints = resolver.resolve(server.host, server.port, ec);
+  if (ec) {
+    end.why = "cannot resolve " + server.host + ": " + ec.message();
+    return end;
+  }
+  beast::tcp_stream tcp(io);
+  tcp.expires_after(kConnectTimeout);
+  ec = run_to_completion(io, [&](auto handler) { tcp.async_connect(endpoints, std::move(handler)); });
+  if (ec) {
+    end.why = "connect failed: " + describe(ec);
+    return end;
+  }
+  if (!server.tls) {
+    websocket::stream<beast::tcp_stream> ws(std::move(tcp));
+    return follow(io, ws, server, path, on_event);
+  }
+  const auto context = client_tls_context(server);
+  websocket::stream<TlsStream> ws(std::move(tcp), *context);
+  prepare_tls_stream(ws.next_layer(), server);
+  beast::get_lowest_layer(ws).expires_after(kConnectTimeout);
+  ec = run_to_completion(io, [&](auto handler) { ws.next_layer().async_handshake(asio::ssl::stream_base::client, std::move(handler)); });
+  if (ec) {
+    // An untrusted certificate will not become trusted on a reconnection.
+    if (ec.category() == asio::error::get_ssl_category() || ec.category() == asio::ssl::error::get_stream_category())
+      throw ClientError(kExitUnreachable, "radbake: " + server.ws_url(path) + ": " + tls_failure_text(ec, server));
+    end.why = "TLS handshake failed: " + describe(ec);
+    return end;
+  }
+  return follow(io, ws, server, path, on_event);
 }
 
 }  // namespace radbake::client

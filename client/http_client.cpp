@@ -15,6 +15,8 @@
 #include <boost/beast/core/file.hpp>
 #include <boost/beast/core/flat_buffer.hpp>
 #include <boost/beast/core/tcp_stream.hpp>
+#include <boost/asio/ssl/error.hpp>
+#include <boost/beast/ssl.hpp>
 #include <boost/beast/http/empty_body.hpp>
 #include <boost/beast/http/error.hpp>
 #include <boost/beast/http/file_body.hpp>
@@ -27,6 +29,7 @@
 #include "client_error.h"
 #include "retry.h"
 #include "sync_io.h"
+#include "tls.h"
 #include "wire.h"
 
 namespace radbake::client {
@@ -80,11 +83,10 @@ std::string describe(const beast::error_code& ec) {
   return ec.message();
 }
 
-template <typename Parser>
-beast::error_code read_body(asio::io_context& io, beast::tcp_stream& stream, beast::flat_buffer& buffer,
-                            Parser& parser) {
+template <typename Stream, typename Parser>
+beast::error_code read_body(asio::io_context& io, Stream& stream, beast::flat_buffer& buffer, Parser& parser) {
   while (!parser.is_done()) {
-    stream.expires_after(kIoTimeout);
+    beast::get_lowest_layer(stream).expires_after(kIoTimeout);
     const auto ec = run_to_completion(
         io, [&](auto handler) { http::async_read_some(stream, buffer, parser, std::move(handler)); });
     if (ec) return ec;
@@ -92,23 +94,15 @@ beast::error_code read_body(asio::io_context& io, beast::tcp_stream& stream, bea
   return {};
 }
 
-Attempt attempt_once(const ServerUrl& server, const HttpRequest& request, const tcp::resolver::results_type& endpoints,
-                     const std::filesystem::path* download_to) {
-  asio::io_context io;
-  beast::tcp_stream stream(io);
+// The request and its answer on a connected stream (plain or TLS).
+template <typename Stream>
+Attempt exchange(asio::io_context& io, Stream& stream, const ServerUrl& server, const HttpRequest& request,
+                 const std::filesystem::path* download_to) {
   Attempt attempt;
-
-  stream.expires_after(kConnectTimeout);
-  attempt.network_error =
-      run_to_completion(io, [&](auto handler) { stream.async_connect(endpoints, std::move(handler)); });
-  if (attempt.network_error) {
-    attempt.failed_step = "connect";
-    return attempt;
-  }
-
   http::request<http::string_body> message{request.method, server.target(request.path), 11};
   message.set(http::field::host, server.host_header);
   message.set(http::field::user_agent, kUserAgent);
+  if (!server.bearer_token.empty()) message.set(http::field::authorization, "Bearer " + server.bearer_token);
   for (const auto& [name, value] : request.headers) message.set(name, value);
   if (!request.content_type.empty()) {
     message.set(http::field::content_type, request.content_type);
@@ -120,7 +114,7 @@ Attempt attempt_once(const ServerUrl& server, const HttpRequest& request, const 
   http::request_serializer<http::string_body> serializer{message};
   beast::error_code send_error;
   while (!serializer.is_done()) {
-    stream.expires_after(kIoTimeout);
+    beast::get_lowest_layer(stream).expires_after(kIoTimeout);
     send_error = run_to_completion(
         io, [&](auto handler) { http::async_write_some(stream, serializer, std::move(handler)); });
     if (send_error) break;
@@ -133,7 +127,7 @@ Attempt attempt_once(const ServerUrl& server, const HttpRequest& request, const 
   header_parser.body_limit(std::numeric_limits<std::uint64_t>::max());
   // A server may answer before it has read the whole body (413) and then close; that answer
   // says more than the broken pipe.
-  stream.expires_after(send_error ? kEarlyAnswerTimeout : kIoTimeout);
+  beast::get_lowest_layer(stream).expires_after(send_error ? kEarlyAnswerTimeout : kIoTimeout);
   const auto header_error = run_to_completion(
       io, [&](auto handler) { http::async_read_header(stream, buffer, header_parser, std::move(handler)); });
   if (header_error) {
@@ -167,8 +161,34 @@ Attempt attempt_once(const ServerUrl& server, const HttpRequest& request, const 
   }
 
   beast::error_code ignored;
-  stream.socket().shutdown(tcp::socket::shutdown_both, ignored);
+  beast::get_lowest_layer(stream).socket().shutdown(tcp::socket::shutdown_both, ignored);
   return attempt;
+}
+
+Attempt attempt_once(const ServerUrl& server, const HttpRequest& request, const tcp::resolver::results_type& endpoints,
+                     const std::filesystem::path* download_to) {
+  asio::io_context io;
+  beast::tcp_stream stream(io);
+  Attempt attempt;
+  stream.expires_after(kConnectTimeout);
+  attempt.network_error =
+      run_to_completion(io, [&](auto handler) { stream.async_connect(endpoints, std::move(handler)); });
+  if (attempt.network_error) {
+    attempt.failed_step = "connect";
+    return attempt;
+  }
+  if (!server.tls) return exchange(io, stream, server, request, download_to);
+
+  const auto context = client_tls_context(server);
+  TlsStream tls(std::move(stream), *context);
+  prepare_tls_stream(tls, server);
+  beast::get_lowest_layer(tls).expires_after(kConnectTimeout);
+  attempt.network_error = run_to_completion(io, [&](auto handler) { tls.async_handshake(asio::ssl::stream_base::client, std::move(handler)); });
+  if (attempt.network_error) {
+    attempt.failed_step = "TLS handshake";
+    return attempt;
+  }
+  return exchange(io, tls, server, request, download_to);
 }
 
 }  // namespace
@@ -218,6 +238,10 @@ HttpResponse HttpClient::send_with_retries(const HttpRequest& request, const std
 
     std::string failure;  // why this attempt is worth another one
     if (attempt.status == 0) {
+      // An untrusted certificate, or a daemon that speaks plain HTTP, will not change on a retry.
+      if (attempt.network_error.category() == asio::error::get_ssl_category() ||
+          attempt.network_error.category() == asio::ssl::error::get_stream_category())
+        throw ClientError(kExitUnreachable, "radbake: " + what + ": " + tls_failure_text(attempt.network_error, server_));
       if (!is_retryable(attempt.network_error))
         throw ClientError(kExitUnreachable, "radbake: " + what + ": bad HTTP answer: " + attempt.network_error.message());
       failure = std::string(attempt.failed_step) + " failed: " + describe(attempt.network_error);

@@ -17,11 +17,20 @@ using namespace radbake::client;
 
 constexpr const char* kDefaultServer = "http://127.0.0.1:8765";
 
-void add_server_option(CLI::App* command, std::string& server) {
-  command->add_option("--server", server, "Daemon URL, http://HOST:PORT[/prefix]")
+struct Credentials {
+  std::string token_file, ca_file;
+};
+
+void add_server_option(CLI::App* command, std::string& server, Credentials& credentials) {
+  command->add_option("--server", server, "Daemon URL, http[s]://HOST:PORT[/prefix]")
       ->type_name("URL")
       ->envname("RADBAKE_SERVER")
       ->default_str(kDefaultServer);
+  command->add_option("--token-file", credentials.token_file, "The daemon's API token, the file's first line (default: $RADBAKE_TOKEN)")
+      ->type_name("FILE");
+  command->add_option("--ca-file", credentials.ca_file, "https: PEM certificates to trust for the daemon (default: the system's)")
+      ->type_name("FILE")
+      ->envname("RADBAKE_CA_FILE");
 }
 
 int run(int argc, char** argv) {
@@ -33,6 +42,7 @@ int run(int argc, char** argv) {
   app.set_version_flag("--version", std::string("radbake ") + RADBAKE_VERSION);
 
   std::string server = kDefaultServer;
+  Credentials credentials;
   std::string job_id;
   bool json = false;
 
@@ -40,7 +50,7 @@ int run(int argc, char** argv) {
   std::string scene, out_dir, name;
   auto* submit_command_line = app.add_subcommand("submit", "Upload a scene as a new bake job and print its id");
   submit_command_line->add_option("SCENE", scene, "The scene: a .glb, or a .gltf (packed with the files beside it)")->required();
-  add_server_option(submit_command_line, server);
+  add_server_option(submit_command_line, server, credentials);
   submit_command_line->add_option("--set", submit.settings, "A bake setting key=value (docs/settings.md); repeatable")
       ->type_name("KEY=VALUE")
       ->allow_extra_args(false);
@@ -54,12 +64,12 @@ int run(int argc, char** argv) {
 
   auto* watch_command_line = app.add_subcommand("watch", "Follow a job's progress to its end; exit with its result");
   watch_command_line->add_option("ID", job_id, "Job id")->required();
-  add_server_option(watch_command_line, server);
+  add_server_option(watch_command_line, server, credentials);
   watch_command_line->add_flag("--json", json, "Print every event as one JSON line on stdout");
 
   auto* status_command_line = app.add_subcommand("status", "Show a job's status");
   status_command_line->add_option("ID", job_id, "Job id")->required();
-  add_server_option(status_command_line, server);
+  add_server_option(status_command_line, server, credentials);
   status_command_line->add_flag("--json", json, "Print the JobStatus as JSON");
 
   auto* fetch_command_line = app.add_subcommand("fetch", "Download a finished job's results into DIR");
@@ -67,17 +77,17 @@ int run(int argc, char** argv) {
   fetch_command_line->add_option("--out", out_dir, "Directory for the results (created when missing)")
       ->type_name("DIR")
       ->required();
-  add_server_option(fetch_command_line, server);
+  add_server_option(fetch_command_line, server, credentials);
 
   auto* cancel_command_line = app.add_subcommand("cancel", "Cancel a job (a running bake keeps what it has)");
   cancel_command_line->add_option("ID", job_id, "Job id")->required();
-  add_server_option(cancel_command_line, server);
+  add_server_option(cancel_command_line, server, credentials);
 
   std::string state_filter;
   auto* list_command_line = app.add_subcommand("list", "List jobs, newest first");
   list_command_line->add_option("--state", state_filter, "Only jobs in this state (QUEUED, RUNNING, CONVERGED, ...)")
       ->type_name("STATE");
-  add_server_option(list_command_line, server);
+  add_server_option(list_command_line, server, credentials);
   list_command_line->add_flag("--json", json, "Print one JobStatus per line as JSON");
 
   std::string pack_out;
@@ -93,7 +103,10 @@ int run(int argc, char** argv) {
   }
 
   if (pack_command_line->parsed()) return pack_command(scene, pack_out);
-  const HttpClient http(parse_server_url(server));
+  ServerUrl server_url = parse_server_url(server);
+  server_url.bearer_token = read_bearer_token(credentials.token_file);
+  server_url.ca_file = credentials.ca_file;
+  const HttpClient http(std::move(server_url));
   if (submit_command_line->parsed()) {
     submit.scene = scene;
     submit.out_dir = out_dir;

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cstdlib>
+#include <fstream>
 
 #include "client_error.h"
 
@@ -10,7 +12,7 @@ namespace {
 
 ClientError bad_url(std::string_view url, std::string_view why) {
   return ClientError(kExitUsage, "radbake: bad server URL '" + std::string(url) + "' (--server or RADBAKE_SERVER): " +
-                                     std::string(why) + "; expected http://HOST:PORT[/prefix]");
+                                     std::string(why) + "; expected http[s]://HOST:PORT[/prefix]");
 }
 
 bool is_unreserved(char c) {
@@ -19,21 +21,39 @@ bool is_unreserved(char c) {
 
 }  // namespace
 
+std::string read_bearer_token(const std::string& token_file) {
+  auto trim = [](std::string text) {
+    const auto first = text.find_first_not_of(" \t\r\n");
+    if (first == std::string::npos) return std::string();
+    return text.substr(first, text.find_last_not_of(" \t\r\n") - first + 1);
+  };
+  if (token_file.empty()) {
+    const char* env = std::getenv("RADBAKE_TOKEN");
+    return env ? trim(env) : std::string();
+  }
+  std::ifstream in(token_file);
+  if (!in) throw ClientError(kExitUsage, "radbake: --token-file " + token_file + ": cannot be read");
+  for (std::string line; std::getline(in, line);) {
+    line = trim(line);
+    if (!line.empty() && line.front() != '#') return line;
+  }
+  throw ClientError(kExitUsage, "radbake: --token-file " + token_file + ": no token in it (one line, the token itself)");
+}
+
 std::string ServerUrl::http_url(std::string_view path_and_query) const {
-  return "http://" + host_header + target(path_and_query);
+  return (tls ? "https://" : "http://") + host_header + target(path_and_query);
 }
 
 std::string ServerUrl::ws_url(std::string_view path_and_query) const {
-  return "ws://" + host_header + target(path_and_query);
+  return (tls ? "wss://" : "ws://") + host_header + target(path_and_query);
 }
 
 std::string ServerUrl::target(std::string_view path_and_query) const { return prefix + std::string(path_and_query); }
 
 ServerUrl parse_server_url(std::string_view url) {
-  constexpr std::string_view kScheme = "http://";
-  if (url.starts_with("https://")) throw bad_url(url, "https is not supported; put a TLS proxy in front of plain http");
-  if (!url.starts_with(kScheme)) throw bad_url(url, "it does not start with http://");
-  std::string_view rest = url.substr(kScheme.size());
+  const bool tls = url.starts_with("https://");
+  if (!tls && !url.starts_with("http://")) throw bad_url(url, "it does not start with http:// or https://");
+  std::string_view rest = url.substr(tls ? 8 : 7);
 
   const auto slash = rest.find('/');
   std::string_view authority = rest.substr(0, slash);
@@ -42,6 +62,7 @@ ServerUrl parse_server_url(std::string_view url) {
   if (authority.find('@') != std::string_view::npos) throw bad_url(url, "user info is not supported");
 
   ServerUrl server;
+  server.tls = tls;
   std::string_view port;
   bool port_given = false;
   if (authority.starts_with('[')) {
@@ -67,7 +88,7 @@ ServerUrl parse_server_url(std::string_view url) {
   if (server.host.empty()) throw bad_url(url, "no host");
 
   if (!port_given) {
-    server.port = "80";
+    server.port = tls ? "443" : "80";
   } else {
     if (port.empty() || port.size() > 5 || !std::all_of(port.begin(), port.end(), [](char c) { return c >= '0' && c <= '9'; }) ||
         std::stoi(std::string(port)) < 1 || std::stoi(std::string(port)) > 65535)

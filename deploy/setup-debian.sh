@@ -16,8 +16,9 @@ packages=(
   libmeshoptimizer-dev gltfpack
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev
-  protobuf-compiler libprotobuf-dev libssl-dev
-  python3
+  protobuf-compiler libprotobuf-dev libssl-dev openssl
+  libnats-dev nats-server
+  python3 python3-yaml
   chromium
 )
 # Node.js (18 or newer) and npm build and test the web page (web/). A machine

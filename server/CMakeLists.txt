@@ -62,8 +62,13 @@ endif()
 
 # The daemon: job service (queue, store, bakes), event fan-out, and the Beast HTTP/WebSocket server.
 find_package(OpenSSL REQUIRED)
+# The farm's queue and store (--queue): NATS JetStream through Debian's libnats-dev.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(NATS REQUIRED IMPORTED_TARGET libnats)
 add_library(radbake_service STATIC
+  service/auth.cpp
   service/event_hub.cpp
+  service/farm.cpp
   service/http_server.cpp
   service/http_util.cpp
   service/job_queue.cpp
@@ -73,5 +78,13 @@ add_library(radbake_service STATIC
   service/sha256.cpp
 )
 target_include_directories(radbake_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/service)
-target_link_libraries(radbake_service PUBLIC radbake_engine radbake_proto Boost::boost Threads::Threads PRIVATE OpenSSL::Crypto)
+target_link_libraries(radbake_service PUBLIC radbake_engine radbake_proto Boost::boost Threads::Threads OpenSSL::SSL PRIVATE OpenSSL::Crypto PkgConfig::NATS)
 target_link_libraries(radbake-server PRIVATE radbake_service)
+
+# `cmake --install`: the daemon in bin/, its page in share/radbake/web (the deploy/ units and the
+# container pass that as --web-dir; docs/farm.md).
+include(GNUInstallDirs)
+install(TARGETS radbake-server RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+if(RADBAKE_WEB_DIR)
+  install(DIRECTORY ${RADBAKE_WEB_DIR}/ DESTINATION ${CMAKE_INSTALL_DATADIR}/radbake/web)
+endif()

@@ -38,9 +38,19 @@ boost::asio::ip::tcp::endpoint parse_listen(const std::string& text) {
 }
 
 int serve(const std::string& listen, const radbake::service::ServiceOptions& options, const radbake::service::HttpOptions& http,
-          int threads) {
+          int threads, bool insecure) {
   using namespace radbake::service;
   const auto endpoint = parse_listen(listen);
+  // Beyond loopback, anyone who reaches the port could submit and cancel: a token is required,
+  // unless the operator says the network itself is trusted.
+  if (!endpoint.address().is_loopback() && !http.auth) {
+    if (!insecure)
+      throw std::runtime_error("--listen " + listen +
+                               " is reachable beyond this machine: give --auth-token-file (docs/farm.md), or --insecure for a trusted network");
+    std::cerr << "warning: --insecure: anyone who reaches " << listen << " may submit, cancel and fetch jobs" << std::endl;
+  }
+  if (!endpoint.address().is_loopback() && http.auth && !http.tls)
+    std::cerr << "warning: without --tls-cert, API tokens cross the network in clear text" << std::endl;
   Metrics metrics;
   JobService jobs(options, metrics);
   std::vector<std::string> log;
@@ -56,7 +66,7 @@ int serve(const std::string& listen, const radbake::service::ServiceOptions& opt
   HttpServer server(io, jobs, metrics, http);
   const auto bound = server.listen(endpoint);
   const std::string url =
-      "http://" + (bound.address().is_v6() ? "[" + bound.address().to_string() + "]" : bound.address().to_string()) + ":" + std::to_string(bound.port());
+      std::string(http.tls ? "https://" : "http://") + (bound.address().is_v6() ? "[" + bound.address().to_string() + "]" : bound.address().to_string()) + ":" + std::to_string(bound.port());
   std::cout << "listening on " << url << std::endl;
   if (http.web_dir.empty()) std::cout << "web page: none: " << http.web_missing_reason << std::endl;
   else std::cout << "web page: " << url << "/ (from " << http.web_dir.string() << ")" << std::endl;
@@ -160,6 +170,25 @@ int main(int argc, char** argv) {
   serve_cmd->add_option("--ws-max-pending-kb", ws_max_pending_kb, "Unsent events a subscriber may fall behind before it is closed, KiB")
       ->check(CLI::Range(std::size_t{1}, std::size_t{1} << 30))->capture_default_str();
   serve_cmd->add_flag("--vulkan-validation", service_options.validation, "Khronos validation layer on (messages to stderr)");
+  serve_cmd->add_option("--queue", service_options.queue_url,
+                        "nats://HOST:PORT: one daemon of a farm on NATS JetStream (docs/farm.md); default: this daemon's own queue")
+      ->envname("RADBAKE_QUEUE");
+  serve_cmd->add_option("--daemon-name", service_options.daemon_name, "This daemon in a farm's records (default: HOSTNAME-PID)");
+  int ack_wait_s = static_cast<int>(service_options.farm_ack_wait.count());
+  serve_cmd->add_option("--farm-ack-wait", ack_wait_s,
+                        "Seconds without a heartbeat after which a farm gives a daemon's job to another")
+      ->check(CLI::Range(2, 3600))
+      ->capture_default_str();
+  std::string auth_token_file;
+  bool insecure = false;
+  serve_cmd->add_option("--auth-token-file", auth_token_file,
+                        "API tokens, one per line (or sha256:<hex> of one): every /v1 request then needs Authorization: Bearer TOKEN")
+      ->check(CLI::ExistingFile);
+  serve_cmd->add_flag("--public-metrics", http_options.public_metrics, "With --auth-token-file: /metrics answers without a token");
+  std::string tls_cert, tls_key;
+  serve_cmd->add_option("--tls-cert", tls_cert, "PEM certificate chain: serve https:// and wss:// only (with --tls-key)")->check(CLI::ExistingFile);
+  serve_cmd->add_option("--tls-key", tls_key, "PEM private key of --tls-cert")->check(CLI::ExistingFile);
+  serve_cmd->add_flag("--insecure", insecure, "Listen beyond loopback without --auth-token-file (a trusted network only)");
   // The page built with the daemon (web/, docs/web.md); a build without Node.js has none.
   std::string web_dir = RADBAKE_WEB_DIR;
   serve_cmd->add_option("--web-dir", web_dir, "The built web page served at / (empty: none)")->capture_default_str();
@@ -201,7 +230,14 @@ int main(int argc, char** argv) {
       } else {
         http_options.web_dir = web_dir;
       }
-      return serve(listen, service_options, http_options, threads);
+      if (!auth_token_file.empty()) {
+        http_options.auth = radbake::service::Authenticator::from_file(auth_token_file);
+        std::cout << "auth: " << http_options.auth->token_count() << " token(s) from " << auth_token_file << std::endl;
+      }
+      service_options.farm_ack_wait = std::chrono::seconds(ack_wait_s);
+      if (tls_cert.empty() != tls_key.empty()) throw std::runtime_error("--tls-cert and --tls-key go together");
+      if (!tls_cert.empty()) http_options.tls = radbake::service::make_tls_context(tls_cert, tls_key);
+      return serve(listen, service_options, http_options, threads, insecure);
     } catch (const std::exception& e) {
       std::cerr << "error: " << e.what() << "\n";
       return 1;

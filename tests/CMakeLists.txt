@@ -54,6 +54,15 @@ target_compile_definitions(radbake_service_tests PRIVATE RADBAKE_SOURCE_DIR="${P
 add_dependencies(radbake_service_tests radbake-server radbake)
 gtest_discover_tests(radbake_service_tests DISCOVERY_TIMEOUT 60
   PROPERTIES ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp" TIMEOUT 600)
+# The farm (issue 18): three daemons on a nats-server the test starts; skipped without nats-server.
+add_executable(radbake_farm_tests integration/farm_test.cpp)
+target_link_libraries(radbake_farm_tests PRIVATE radbake_daemon_support radbake_test_support radbake_proto GTest::gtest_main)
+target_compile_definitions(radbake_farm_tests PRIVATE RADBAKE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>")
+add_dependencies(radbake_farm_tests radbake-server radbake)
+gtest_discover_tests(radbake_farm_tests DISCOVERY_TIMEOUT 60
+  PROPERTIES ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp" TIMEOUT 600)
+
 # The one test that compares two timings runs with nothing beside it.
 add_test(NAME ServiceTimingTest.StalledSubscriberDoesNotSlowTheBake
   COMMAND radbake_service_tests --gtest_filter=ServiceTest.StalledSubscriberDoesNotSlowTheBake)

@@ -14,6 +14,7 @@
 #include <boost/asio/write.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
+#include <boost/beast/ssl.hpp>
 #include <boost/beast/websocket.hpp>
 
 #include "http_util.h"
@@ -27,6 +28,8 @@ namespace beast = boost::beast;
 namespace http = beast::http;
 namespace websocket = beast::websocket;
 using tcp = asio::ip::tcp;
+namespace ssl = asio::ssl;
+using TlsStream = beast::ssl_stream<beast::tcp_stream>;
 using StringResponse = http::response<http::string_body>;
 using Request = http::request<http::string_body>;
 
@@ -76,13 +79,14 @@ bool valid_idempotency_key(std::string_view key) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// One event stream. The hub calls send_* from the bake and preview threads; everything else
-// happens on this session's strand.
-class WebSocketSession final : public Subscriber, public std::enable_shared_from_this<WebSocketSession> {
+// One event stream, over `Stream` (beast::tcp_stream, or TlsStream with --tls-cert). The hub
+// calls send_* from the bake and preview threads; everything else happens on this session's strand.
+template <typename Stream>
+class WebSocketSession final : public Subscriber, public std::enable_shared_from_this<WebSocketSession<Stream>> {
  public:
-  WebSocketSession(tcp::socket socket, std::shared_ptr<EventHub> hub, Subscription subscription, Metrics& metrics,
+  WebSocketSession(Stream stream, std::shared_ptr<EventHub> hub, Subscription subscription, Metrics& metrics,
                    const HttpOptions& options)
-      : ws_(std::move(socket)), timer_(ws_.get_executor()), hub_(std::move(hub)), subscription_(std::move(subscription)),
+      : ws_(std::move(stream)), timer_(ws_.get_executor()), hub_(std::move(hub)), subscription_(std::move(subscription)),
         metrics_(metrics), max_pending_(options.websocket_max_pending_bytes), idle_ping_(options.websocket_idle_ping) {}
 
   ~WebSocketSession() override {
@@ -101,17 +105,17 @@ class WebSocketSession final : public Subscriber, public std::enable_shared_from
     ws_.set_option(timeouts);
     ws_.set_option(websocket::stream_base::decorator(
         [](websocket::response_type& res) { res.set(http::field::server, kServerName); }));
-    ws_.async_accept(req, beast::bind_front_handler(&WebSocketSession::on_accept, shared_from_this()));
+    ws_.async_accept(req, beast::bind_front_handler(&WebSocketSession::on_accept, this->shared_from_this()));
   }
 
   void send_text(std::shared_ptr<const std::string> json) override {
-    asio::post(ws_.get_executor(), [self = shared_from_this(), json = std::move(json)] { self->enqueue_text(json); });
+    asio::post(ws_.get_executor(), [self = this->shared_from_this(), json = std::move(json)] { self->enqueue_text(json); });
   }
   void send_frame(std::shared_ptr<const std::string> frame) override {
-    asio::post(ws_.get_executor(), [self = shared_from_this(), frame = std::move(frame)] { self->enqueue_frame(frame); });
+    asio::post(ws_.get_executor(), [self = this->shared_from_this(), frame = std::move(frame)] { self->enqueue_frame(frame); });
   }
   void finish() override {
-    asio::post(ws_.get_executor(), [self = shared_from_this()] {
+    asio::post(ws_.get_executor(), [self = this->shared_from_this()] {
       self->finishing_ = true;
       self->write_next();
     });
@@ -122,14 +126,14 @@ class WebSocketSession final : public Subscriber, public std::enable_shared_from
     if (ec) return;
     accepted_ = true;
     ++metrics_.websocket_clients;
-    subscription_.subscriber = weak_from_this();
+    subscription_.subscriber = this->weak_from_this();
     hub_->subscribe(subscription_);
     read_next();
   }
 
   // Reading keeps pings, pongs and the client's close flowing; what a client sends is ignored.
   void read_next() {
-    ws_.async_read(incoming_, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+    ws_.async_read(incoming_, [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
       if (ec) {
         self->closed_ = true;
         self->timer_.cancel();
@@ -169,9 +173,9 @@ class WebSocketSession final : public Subscriber, public std::enable_shared_from
     // The close frame waits behind the write in flight, which may never finish for a client
     // that does not read: the timer drops the connection if the close has not gone out.
     ws_.async_close(websocket::close_reason(websocket::close_code::policy_error, "subscriber too slow"),
-                    [self = shared_from_this()](beast::error_code) { self->timer_.cancel(); });
+                    [self = this->shared_from_this()](beast::error_code) { self->timer_.cancel(); });
     timer_.expires_after(std::chrono::seconds(5));
-    timer_.async_wait([self = shared_from_this()](beast::error_code ec) {
+    timer_.async_wait([self = this->shared_from_this()](beast::error_code ec) {
       if (!ec) beast::get_lowest_layer(self->ws_).close();
     });
     return false;
@@ -192,13 +196,13 @@ class WebSocketSession final : public Subscriber, public std::enable_shared_from
       ++metrics_.preview_frames_sent;
     } else if (finishing_) {
       closed_ = true;
-      ws_.async_close(websocket::close_code::normal, [self = shared_from_this()](beast::error_code) {});
+      ws_.async_close(websocket::close_code::normal, [self = this->shared_from_this()](beast::error_code) {});
       return;
     } else {
       return;
     }
     writing_ = true;
-    ws_.async_write(asio::buffer(*message), [self = shared_from_this(), message](beast::error_code ec, std::size_t) {
+    ws_.async_write(asio::buffer(*message), [self = this->shared_from_this(), message](beast::error_code ec, std::size_t) {
       self->writing_ = false;
       if (ec) {
         self->closed_ = true;
@@ -208,7 +212,7 @@ class WebSocketSession final : public Subscriber, public std::enable_shared_from
     });
   }
 
-  websocket::stream<beast::tcp_stream> ws_;
+  websocket::stream<Stream> ws_;
   asio::steady_timer timer_;
   std::shared_ptr<EventHub> hub_;
   Subscription subscription_;
@@ -230,11 +234,15 @@ struct SubmissionPool {
   asio::thread_pool pool;  // how many are posted and not yet answered: Metrics::submissions_pending
 };
 
-class HttpSession final : public std::enable_shared_from_this<HttpSession> {
+// One HTTP connection over `Stream` (beast::tcp_stream, or TlsStream with --tls-cert).
+template <typename Stream>
+class HttpSession final : public std::enable_shared_from_this<HttpSession<Stream>> {
+  static constexpr bool kTls = std::is_same_v<Stream, TlsStream>;
+
  public:
-  HttpSession(tcp::socket socket, JobService& jobs, Metrics& metrics, const HttpOptions& options, std::shared_ptr<SubmissionPool> submissions,
+  HttpSession(Stream stream, JobService& jobs, Metrics& metrics, const HttpOptions& options, std::shared_ptr<SubmissionPool> submissions,
               std::shared_ptr<void> connection_slot)
-      : stream_(std::move(socket)),
+      : stream_(std::move(stream)),
         jobs_(jobs),
         metrics_(metrics),
         options_(options),
@@ -242,15 +250,97 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
         connection_slot_(std::move(connection_slot)) {}
 
   void start() {
-    asio::dispatch(stream_.get_executor(), beast::bind_front_handler(&HttpSession::read_next, shared_from_this()));
+    if constexpr (kTls) {
+      // The handshake counts against the read timeout, so a client that connects and never
+      // speaks TLS is dropped like one that never sends a request.
+      beast::get_lowest_layer(stream_).expires_after(options_.read_timeout);
+      stream_.async_handshake(ssl::stream_base::server, [self = this->shared_from_this()](beast::error_code ec) {
+        if (ec) {
+          ++self->metrics_.tls_handshake_failures;
+          return;
+        }
+        self->read_next();
+      });
+    } else {
+      asio::dispatch(stream_.get_executor(), beast::bind_front_handler(&HttpSession::read_next, this->shared_from_this()));
+    }
   }
 
  private:
+  // The header first: a request from a foreign page, or without credentials, is answered before
+  // its body is read, so an unauthenticated client cannot make the daemon take in an upload.
   void read_next() {
     parser_.emplace();
     parser_->body_limit(options_.max_body_bytes);
-    stream_.expires_after(options_.read_timeout);
-    http::async_read(stream_, buffer_, *parser_, beast::bind_front_handler(&HttpSession::on_read, shared_from_this()));
+    beast::get_lowest_layer(stream_).expires_after(options_.read_timeout);
+    http::async_read_header(stream_, buffer_, *parser_, beast::bind_front_handler(&HttpSession::on_header, this->shared_from_this()));
+  }
+
+  void on_header(beast::error_code ec, std::size_t) {
+    if (ec) return on_read(ec, 0);
+    const auto& header = parser_->get();
+    Request req;  // the header alone, for an answer shaped like the request
+    req.method(header.method());
+    req.target(header.target());
+    req.version(header.version());
+    const bool has_body = !parser_->is_done();
+    std::string refusal_header;
+    if (auto refusal = refuse_before_body(header, refusal_header)) {
+      req.keep_alive(false);
+      discard_before_close_ = has_body;
+      StringResponse res = error_response(req, *refusal);
+      if (!refusal_header.empty()) res.set(http::field::www_authenticate, refusal_header);
+      return send(std::move(res));
+    }
+    if (!has_body) return on_read({}, 0);
+    http::async_read(stream_, buffer_, *parser_, beast::bind_front_handler(&HttpSession::on_read, this->shared_from_this()));
+  }
+
+  // Why the request must be refused before its body is read (403 cross-site, 401 credentials),
+  // or null. A 401's WWW-Authenticate value goes to `authenticate`.
+  template <typename Header>
+  std::optional<ApiError> refuse_before_body(const Header& header, std::string& authenticate) {
+    const http::verb method = header.method();
+    const bool is_upgrade = websocket::is_upgrade(header);
+    const bool state_changing = is_upgrade || method == http::verb::post || method == http::verb::put ||
+                                method == http::verb::patch || method == http::verb::delete_;
+    const auto field = [&](http::field f) {
+      const auto value = header[f];
+      return std::string_view(value.data(), value.size());
+    };
+    const std::string refusal = cross_site_refusal(options_.cross_site, field(http::field::host), field(http::field::origin), state_changing);
+    if (!refusal.empty()) return ApiError(403, "forbidden", refusal, refusal.starts_with("Host") ? "Host" : "Origin");
+    if (!options_.auth) return std::nullopt;
+    Target t;
+    try {
+      t = parse_target(std::string_view(header.target().data(), header.target().size()));
+    } catch (const ApiError& e) {
+      return e;
+    }
+    const auto& s = t.segments;
+    const bool needs_token = (!s.empty() && s[0] == "v1") || (s.size() == 1 && s[0] == "metrics" && !options_.public_metrics);
+    if (!needs_token) return std::nullopt;
+    const std::string_view authorization = field(http::field::authorization);
+    if (!authorization.empty()) {
+      if (options_.auth->accepts_authorization(authorization)) return std::nullopt;
+      authenticate = "Bearer realm=\"radbake\", error=\"invalid_token\"";
+      return ApiError(401, "unauthorized", "the Authorization header names no token this daemon accepts", "Authorization");
+    }
+    // A browser's event stream: a ticket from POST /v1/jobs/{id}/tickets, good once.
+    const bool event_stream = is_upgrade && s.size() == 4 && s[1] == "jobs" && s[3] == "events";
+    if (const std::string* ticket = query_value(t, "ticket"); ticket && event_stream) {
+      if (options_.auth->redeem_ticket(*ticket, s[2])) return std::nullopt;
+      authenticate = "Bearer realm=\"radbake\", error=\"invalid_token\"";
+      return ApiError(401, "unauthorized",
+                      "the ticket is not one for job " + s[2] + ", has expired or was used: POST /v1/jobs/" + s[2] +
+                          "/tickets for a new one",
+                      "ticket");
+    }
+    authenticate = "Bearer realm=\"radbake\"";
+    return ApiError(401, "unauthorized",
+                    "this daemon needs an API token: send Authorization: Bearer TOKEN (the radbake client: --token-file or "
+                    "RADBAKE_TOKEN)",
+                    "Authorization");
   }
 
   void on_read(beast::error_code ec, std::size_t) {
@@ -272,16 +362,6 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
       return send(error_response(req, ApiError(400, "bad_request", "malformed HTTP request: " + ec.message())));
     }
     Request req = parser_->release();
-    const http::verb method = req.method();
-    const bool state_changing = websocket::is_upgrade(req) || method == http::verb::post || method == http::verb::put ||
-                                method == http::verb::patch || method == http::verb::delete_;
-    const auto header = [&](http::field field) {
-      const auto value = req[field];
-      return std::string_view(value.data(), value.size());
-    };
-    const std::string refusal = cross_site_refusal(options_.cross_site, header(http::field::host), header(http::field::origin), state_changing);
-    if (!refusal.empty())
-      return send(error_response(req, ApiError(403, "forbidden", refusal, refusal.starts_with("Host") ? "Host" : "Origin")));
     if (websocket::is_upgrade(req)) return upgrade(std::move(req));
     if (req.method() == http::verb::post && parse_target(std::string_view(req.target().data(), req.target().size())).segments ==
                                                 std::vector<std::string>{"v1", "jobs"})
@@ -299,7 +379,7 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
                                                    " submissions are already being read; retry shortly",
                                                "", 1)));
     }
-    asio::post(submissions_->pool, [self = shared_from_this(), req = std::move(req)] {
+    asio::post(submissions_->pool, [self = this->shared_from_this(), req = std::move(req)] {
       StringResponse res = self->handle(req);
       --self->metrics_.submissions_pending;
       asio::post(self->stream_.get_executor(), [self, res = std::move(res)]() mutable { self->send(std::move(res)); });
@@ -320,7 +400,7 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
       sub.kind.max_size = preview.max_size;
       sub.interval = std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(1.0 / preview.hz));
       metrics_.count_http_response(101);
-      auto ws = std::make_shared<WebSocketSession>(stream_.release_socket(), std::move(hub), std::move(sub), metrics_, options_);
+      auto ws = std::make_shared<WebSocketSession<Stream>>(std::move(stream_), std::move(hub), std::move(sub), metrics_, options_);
       ws->hold(std::move(connection_slot_));
       ws->start(std::move(req));
     } catch (const ApiError& e) {
@@ -383,6 +463,17 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
       }
       if (s.size() == 4 && s[3] == "events")
         throw ApiError(400, "bad_request", "/v1/jobs/" + id + "/events is a WebSocket: send an Upgrade request");
+      if (s.size() == 4 && s[3] == "tickets") {
+        only({http::verb::post});
+        if (!options_.auth)
+          throw ApiError(404, "not_found", "this daemon has no --auth-token-file: its event streams need no ticket");
+        jobs_.status(id);  // 404 for an unknown job
+        v1::EventTicket ticket;
+        ticket.set_ticket(options_.auth->issue_ticket(id));
+        ticket.set_expires_in_s(static_cast<std::int32_t>(Authenticator::kTicketLifetime.count()));
+        ticket.set_events("/v1/jobs/" + id + "/events?ticket=" + ticket.ticket());
+        return json_response(req, http::status::created, ticket);
+      }
       if (s.size() == 5 && s[3] == "result") {
         only({http::verb::get, http::verb::head});
         return file_response(req, jobs_.result_file(id, s[4]), s[4]);
@@ -518,29 +609,47 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession> {
   template <typename Response>
   void write(std::shared_ptr<Response> res) {
     const bool keep_alive = res->keep_alive();
-    http::async_write(stream_, *res, [self = shared_from_this(), res, keep_alive](beast::error_code ec, std::size_t) {
+    http::async_write(stream_, *res, [self = this->shared_from_this(), res, keep_alive](beast::error_code ec, std::size_t) {
       if (ec || !keep_alive) return self->close();
       self->read_next();
     });
   }
 
+  // Plain TCP sends its end of stream first and then reads what the client is still sending;
+  // TLS has no half-close, so it reads that first and then says close_notify.
   void close() {
-    beast::error_code ec;
-    stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
     if (discard_before_close_) {
       discard_before_close_ = false;
-      stream_.expires_after(std::chrono::seconds(5));
-      discard_rest();
+      beast::get_lowest_layer(stream_).expires_after(std::chrono::seconds(5));
+      if constexpr (!kTls) {
+        beast::error_code ec;
+        beast::get_lowest_layer(stream_).socket().shutdown(tcp::socket::shutdown_send, ec);
+      }
+      return discard_rest();
+    }
+    shut_down();
+  }
+
+  void shut_down() {
+    if constexpr (kTls) {
+      beast::get_lowest_layer(stream_).expires_after(std::chrono::seconds(5));
+      stream_.async_shutdown([self = this->shared_from_this()](beast::error_code) {});
+    } else {
+      beast::error_code ec;
+      stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
     }
   }
 
   void discard_rest() {
-    stream_.async_read_some(asio::buffer(scratch_), [self = shared_from_this()](beast::error_code ec, std::size_t) {
-      if (!ec) self->discard_rest();
+    stream_.async_read_some(asio::buffer(scratch_), [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+      if (!ec) return self->discard_rest();
+      if constexpr (kTls) {
+        if (ec != beast::error::timeout) self->shut_down();
+      }
     });
   }
 
-  beast::tcp_stream stream_;
+  Stream stream_;
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::string_body>> parser_;
   JobService& jobs_;
@@ -577,8 +686,14 @@ struct HttpServer::Listener : std::enable_shared_from_this<Listener> {
       } else {
         ++self->metrics.connections_open;
         std::shared_ptr<void> slot(nullptr, [metrics = &self->metrics](void*) { --metrics->connections_open; });
-        std::make_shared<HttpSession>(std::move(socket), self->jobs, self->metrics, self->options, self->submissions, std::move(slot))
-            ->start();
+        if (self->options.tls)
+          std::make_shared<HttpSession<TlsStream>>(TlsStream(std::move(socket), *self->options.tls), self->jobs, self->metrics, self->options,
+                                                   self->submissions, std::move(slot))
+              ->start();
+        else
+          std::make_shared<HttpSession<beast::tcp_stream>>(beast::tcp_stream(std::move(socket)), self->jobs, self->metrics, self->options,
+                                                           self->submissions, std::move(slot))
+              ->start();
       }
       self->accept_next();
     });
@@ -603,12 +718,18 @@ struct HttpServer::Listener : std::enable_shared_from_this<Listener> {
   // connection closed, so the client knows to retry rather than hang.
   void refuse(tcp::socket socket) {
     ++metrics.connections_refused;
+    beast::error_code ignored;
+    if (options.tls) {
+      // An answer would need a handshake, which is the work being refused: the client sees the
+      // connection closed and retries as it would after a reset.
+      socket.close(ignored);
+      return;
+    }
     Request req;  // nothing was read: an HTTP/1.1 answer, and the connection closed after it
     req.version(11);
     req.keep_alive(false);
     const StringResponse res = error_response(
         req, ApiError(503, "busy", std::to_string(options.max_connections) + " connections are open (--max-connections); retry shortly", "", 1));
-    beast::error_code ignored;
     socket.non_blocking(true, ignored);
     http::write(socket, res, ignored);
     socket.shutdown(tcp::socket::shutdown_both, ignored);
@@ -628,6 +749,26 @@ struct HttpServer::Listener : std::enable_shared_from_this<Listener> {
   asio::steady_timer timer{acceptor.get_executor()};
   std::chrono::milliseconds backoff = kFirstBackoff;
 };
+
+std::shared_ptr<ssl::context> make_tls_context(const std::filesystem::path& certificate_chain, const std::filesystem::path& private_key) {
+  auto context = std::make_shared<ssl::context>(ssl::context::tls_server);
+  context->set_options(ssl::context::default_workarounds | ssl::context::no_sslv2 | ssl::context::no_sslv3 | ssl::context::no_tlsv1 |
+                       ssl::context::no_tlsv1_1 | ssl::context::single_dh_use);
+  auto load = [](const char* flag, const std::filesystem::path& file, auto&& step) {
+    beast::error_code ec;
+    step(ec);
+    if (ec) throw std::runtime_error(std::string(flag) + " " + file.string() + ": " + ec.message());
+  };
+  load("--tls-cert", certificate_chain, [&](beast::error_code& ec) { context->use_certificate_chain_file(certificate_chain.string(), ec); });
+  beast::error_code key_error;
+  context->use_private_key_file(private_key.string(), ssl::context::pem, key_error);
+  // OpenSSL compares the key with the certificate as it loads it.
+  if (key_error || SSL_CTX_check_private_key(context->native_handle()) != 1)
+    throw std::runtime_error("--tls-key " + private_key.string() +
+                             (key_error && key_error.message().find("mismatch") == std::string::npos ? ": " + key_error.message()
+                                                                                                      : " is not the key of --tls-cert " + certificate_chain.string()));
+  return context;
+}
 
 HttpServer::HttpServer(asio::io_context& io, JobService& jobs, Metrics& metrics, HttpOptions options)
     : io_(io), jobs_(jobs), metrics_(metrics), options_(options) {}

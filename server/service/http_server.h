@@ -4,15 +4,16 @@
 #pragma once
 
 #include <chrono>
-#include <filesystem>
-#include <string>
 #include <cstddef>
+#include <filesystem>
 #include <memory>
 #include <string>
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/ssl/context.hpp>
 
+#include "auth.h"
 #include "http_util.h"
 #include "job_service.h"
 
@@ -36,7 +37,20 @@ struct HttpOptions {
   int max_connections = 512;
   // Origin and Host checks (http_util.h); `loopback` is set by listen() from the address bound.
   CrossSitePolicy cross_site;
+  // --auth-token-file: every /v1 request needs a token (or, for an event stream, a ticket);
+  // null: the API is open. /livez, /readyz and the web page are always open, /metrics unless
+  // `public_metrics` is false.
+  std::shared_ptr<const Authenticator> auth;
+  bool public_metrics = false;
+  // --tls-cert/--tls-key: every connection is TLS (https, wss); null: plain HTTP.
+  std::shared_ptr<boost::asio::ssl::context> tls;
 };
+
+// A server context for TLS 1.2 and newer from a PEM certificate chain and its private key; throws
+// std::runtime_error naming the file and what OpenSSL said of it (a key that is not the
+// certificate's is refused here, not at the first handshake).
+std::shared_ptr<boost::asio::ssl::context> make_tls_context(const std::filesystem::path& certificate_chain,
+                                                            const std::filesystem::path& private_key);
 
 class HttpServer {
  public:

@@ -1,6 +1,7 @@
 #include "job_service.h"
 
 #include <malloc.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
@@ -9,8 +10,11 @@
 #include <cstdio>
 #include <cstring>
 #include <ctime>
+#include <condition_variable>
 #include <deque>
+#include <fstream>
 #include <future>
+#include <iterator>
 #include <iostream>
 #include <random>
 #include <sstream>
@@ -35,7 +39,9 @@ std::string number_text(double value) {
 using Clock = std::chrono::steady_clock;
 using v1::JobStatus;
 
-enum StopRequest : int { keep_going = 0, stop_cancel = 1 };
+// stop_lost: a farm's job that another daemon took over (this one was silent past AckWait): the
+// bake here stops and writes nothing more.
+enum StopRequest : int { keep_going = 0, stop_cancel = 1, stop_lost = 2 };
 
 // Milliseconds, so that the start order of jobs a few ms apart can be read back.
 std::string rfc3339_now() {
@@ -120,7 +126,55 @@ struct JobService::Job {
   std::atomic<int> stop{keep_going};
   std::shared_ptr<EventHub> hub = std::make_shared<EventHub>();
   Clock::time_point queued_at = Clock::now();
+  // A farm's (--queue), under mutex: whether this daemon bakes the job now, the revision of its
+  // record last written or seen, the work-queue message this daemon claimed it under, and
+  // whether a cancel was asked on some daemon.
+  bool baking_here = false;
+  std::uint64_t revision = 0;
+  std::uint64_t claim = 0;
+  bool cancel_requested = false;
+  bool has_environment = false;
+  std::shared_ptr<Subscriber> relay;  // forwards this bake's progress and previews to the farm
+  Clock::time_point progress_recorded{};  // the last progress written into the record
 };
+
+namespace {
+
+// A bake's subscriber that relays its progress and previews (the default kind, at most once a
+// second) to the farm, for subscribers on other daemons; status goes through the job's record.
+class FarmRelay final : public Subscriber {
+ public:
+  FarmRelay(Farm& farm, std::string job_id) : farm_(farm), job_id_(std::move(job_id)) {}
+  // Progress at most ten times a second: a small scene iterates hundreds of times a second.
+  void send_text(std::shared_ptr<const std::string> json) override {
+    if (!json->starts_with("{\"progress\"")) return;
+    const auto now = Clock::now().time_since_epoch().count();
+    auto last = last_progress_.load();
+    if (now - last < std::chrono::duration_cast<Clock::duration>(std::chrono::milliseconds(100)).count()) return;
+    if (last_progress_.compare_exchange_strong(last, now)) farm_.publish_event(job_id_, "progress", *json);
+  }
+  void send_frame(std::shared_ptr<const std::string> frame) override { farm_.publish_event(job_id_, "frame", *frame); }
+  void finish() override {}
+
+ private:
+  Farm& farm_;
+  std::string job_id_;
+  std::atomic<Clock::rep> last_progress_{0};
+};
+
+std::string default_daemon_name() {
+  char host[256] = {};
+  if (::gethostname(host, sizeof host - 1) != 0) std::snprintf(host, sizeof host, "radbake");
+  return std::string(host) + "-" + std::to_string(::getpid());
+}
+
+// Submission order across the daemons of a farm: microseconds since the epoch.
+std::uint64_t farm_sequence() {
+  return static_cast<std::uint64_t>(
+      std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count());
+}
+
+}  // namespace
 
 const std::vector<std::string>& result_names() {
   static const std::vector<std::string> names(result_file::all.begin(), result_file::all.end());
@@ -139,6 +193,55 @@ JobService::~JobService() {
 }
 
 void JobService::start(std::vector<std::string>& log) {
+  if (!options_.queue_url.empty()) {
+    if (options_.daemon_name.empty()) options_.daemon_name = default_daemon_name();
+    farm_ = std::make_unique<Farm>(FarmOptions{.url = options_.queue_url,
+                                               .daemon_name = options_.daemon_name,
+                                               .max_attempts = options_.max_attempts,
+                                               .ack_wait = options_.farm_ack_wait});
+    farm_->on_cancel([this](const std::string& id) {
+      std::shared_ptr<Job> job;
+      {
+        std::lock_guard lock(jobs_mutex_);
+        if (const auto it = jobs_.find(id); it != jobs_.end()) job = it->second;
+      }
+      if (!job) return;
+      std::lock_guard lock(job->mutex);
+      if (job->baking_here) {
+        job->cancel_requested = true;
+        job->stop = stop_cancel;
+      }
+    });
+    farm_->on_events([this](const std::string& id, const std::string& kind, std::string bytes) {
+      std::shared_ptr<Job> job;
+      {
+        std::lock_guard lock(jobs_mutex_);
+        if (const auto it = jobs_.find(id); it != jobs_.end()) job = it->second;
+      }
+      if (!job || !job->hub->has_subscribers()) return;
+      {
+        std::lock_guard lock(job->mutex);
+        if (job->baking_here) return;  // this daemon's own relay
+      }
+      if (kind == "progress") job->hub->publish_progress(bytes);
+      else if (kind == "frame") job->hub->publish_frame(PreviewKind{}, std::make_shared<const std::string>(std::move(bytes)), true);
+    });
+    farm_->watch_records([this](const v1::FarmRecord& record, std::uint64_t revision) { mirror(record, revision); });
+    log.push_back("farm: daemon " + options_.daemon_name + " on " + options_.queue_url + " (jobs live there; " + options_.data_dir.string() +
+                  " holds working copies)");
+  } else {
+    recover(log);
+  }
+  baker_ = std::make_unique<Baker>(BakerOptions{.device = options_.device,
+                                                .validation = options_.validation,
+                                                .slots = options_.gpu_contexts,
+                                                .pipeline_cache_file = (options_.data_dir / "pipeline_cache.bin").string()});
+  for (const std::string& line : baker_->startup_log()) log.push_back(line);
+  metrics_.gpu_contexts_idle = baker_->usable_slots();
+  for (int i = 0; i < options_.gpu_contexts; ++i) workers_.emplace_back([this, i] { farm_ ? farm_worker(i) : worker(i); });
+}
+
+void JobService::recover(std::vector<std::string>& log) {
   std::vector<std::string> problems;
   std::vector<StoredState> stored = store_->load_all(problems);
   for (const std::string& p : problems) log.push_back("warning: " + p);
@@ -199,14 +302,6 @@ void JobService::start(std::vector<std::string>& log) {
   }
   log.push_back("recovered " + std::to_string(stored.size()) + " jobs from " + options_.data_dir.string() + ", " +
                 std::to_string(requeued) + " queued again");
-
-  baker_ = std::make_unique<Baker>(BakerOptions{.device = options_.device,
-                                                .validation = options_.validation,
-                                                .slots = options_.gpu_contexts,
-                                                .pipeline_cache_file = (options_.data_dir / "pipeline_cache.bin").string()});
-  for (const std::string& line : baker_->startup_log()) log.push_back(line);
-  metrics_.gpu_contexts_idle = baker_->usable_slots();
-  for (int i = 0; i < options_.gpu_contexts; ++i) workers_.emplace_back([this, i] { worker(i); });
 }
 
 std::unique_ptr<ApiError> JobService::not_ready() const {
@@ -324,8 +419,8 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
     std::lock_guard lock(jobs_mutex_);
     if (auto existing = replay_locked(key, !idempotency_key.empty())) return {*existing, true};
   }
-  if (queue_->size() >= options_.max_queue)
-    throw ApiError(429, "queue_full", std::to_string(queue_->size()) + " jobs are queued (--max-queue " +
+  if (const std::size_t queued = queued_count(); queued >= options_.max_queue)
+    throw ApiError(429, "queue_full", std::to_string(queued) + " jobs are queued (--max-queue " +
                                           std::to_string(options_.max_queue) + "); retry later", "", 10);
   if (!baker_) throw ApiError(503, "starting", "the daemon has not started its bake workers yet", "", 1);
   if (const std::optional<BakeRefusal> refusal = baker_->refuse(settings)) {
@@ -355,6 +450,7 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
   st.set_scene_sha256(scene_sha);
   st.set_scene_bytes(static_cast<std::int64_t>(scene_bytes.size()));
   for (const std::string& w : scene.report.warnings) st.add_warnings(w);
+  if (farm_) return farm_submit(job, scene_bytes, environment_bytes, !idempotency_key.empty());
 
   std::lock_guard lock(jobs_mutex_);
   // Checked again under the lock: two identical submissions racing get one job.
@@ -377,6 +473,17 @@ JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec sp
   return {snapshot(*job), false};
 }
 
+std::size_t JobService::queued_count() const {
+  if (!farm_) return queue_->size();
+  std::lock_guard lock(jobs_mutex_);
+  std::size_t queued = 0;
+  for (const auto& [id, job] : jobs_) {
+    std::lock_guard job_lock(job->mutex);
+    queued += job->status.state() == JobStatus::QUEUED;
+  }
+  return queued;
+}
+
 std::optional<JobStatus> JobService::replay_locked(const std::string& key, bool client_key) const {
   const auto it = job_by_key_.find(key);
   if (it == job_by_key_.end()) return std::nullopt;
@@ -388,10 +495,27 @@ std::optional<JobStatus> JobService::replay_locked(const std::string& key, bool 
 }
 
 std::shared_ptr<JobService::Job> JobService::find(const std::string& id) const {
-  std::lock_guard lock(jobs_mutex_);
-  const auto it = jobs_.find(id);
-  if (it == jobs_.end()) throw not_found("no job '" + id + "'");
-  return it->second;
+  {
+    std::lock_guard lock(jobs_mutex_);
+    const auto it = jobs_.find(id);
+    if (it != jobs_.end()) return it->second;
+  }
+  // A farm's job submitted on another daemon a moment ago may not be mirrored yet.
+  if (farm_) {
+    std::optional<Farm::Versioned> current;
+    try {
+      current = farm_->record(id);
+    } catch (const FarmError& e) {
+      throw ApiError(503, "queue_unavailable", std::string("the farm cannot be reached: ") + e.what(), "", 5);
+    }
+    if (current) {
+      // The mirror's own insertion: find() answers for the service, whose state it is.
+      const_cast<JobService*>(this)->mirror(current->record, current->revision);
+      std::lock_guard lock(jobs_mutex_);
+      if (const auto it = jobs_.find(id); it != jobs_.end()) return it->second;
+    }
+  }
+  throw not_found("no job '" + id + "'");
 }
 
 JobStatus JobService::snapshot(const Job& job) const {
@@ -444,6 +568,15 @@ v1::JobList JobService::list(const std::string& state_filter, int page_size, con
 
 JobService::Cancelled JobService::cancel(const std::string& id) {
   const auto job = find(id);
+  if (farm_) {
+    bool baking_here = false;
+    {
+      std::lock_guard lock(job->mutex);
+      baking_here = job->baking_here;
+      if (baking_here) job->cancel_requested = true;
+    }
+    if (!baking_here) return farm_cancel(id);
+  }
   {
     std::unique_lock lock(job->mutex);
     switch (job->status.state()) {
@@ -484,6 +617,7 @@ std::filesystem::path JobService::result_file(const std::string& id, const std::
     std::cerr << "error: " << e.what() << std::endl;
     throw ApiError(500, "result_damaged", std::string("job ") + e.what() + "; bake the job again");
   }
+  if (!file && farm_) return farm_file(id, id + ".result." + name, name);
   if (!file) throw not_found("job '" + id + "': " + name + " is missing from its results");
   return *file;
 }
@@ -491,6 +625,7 @@ std::filesystem::path JobService::result_file(const std::string& id, const std::
 std::filesystem::path JobService::layout_file(const std::string& id) const {
   const JobStatus st = status(id);
   auto file = store_->layout_file(id);
+  if (!file && farm_ && st.texels() > 0) return farm_file(id, id + ".layout", "layout.glb");
   if (!file) throw not_found("job '" + id + "' has no layout yet (" + state_name(st.state()) + "): it is written once the bake has built its atlas");
   return *file;
 }
@@ -516,6 +651,14 @@ void JobService::update_status(Job& job, const std::function<void(JobStatus&)>& 
     store_->save_status(changed);
   } catch (const std::exception& e) {
     std::cerr << "warning: job " << job.stored.id() << ": status.json not saved: " << e.what() << std::endl;
+  }
+  if (farm_) {
+    bool baking_here = false;
+    {
+      std::lock_guard lock(job.mutex);
+      baking_here = job.baking_here;
+    }
+    if (baking_here) write_record(job, changed);
   }
   add_links(changed);
   job.hub->publish_status(wire::to_json(changed));
@@ -545,6 +688,7 @@ void JobService::fail_in_memory(Job& job, const std::string& reason) noexcept {
 
 void JobService::finish(Job& job, JobStatus::State state) {
   store_->discard_checkpoint(job.stored.id());  // finished: nothing to resume
+  if (farm_) farm_->delete_blob(job.stored.id() + ".checkpoint");
   update_status(job, [&](JobStatus& status) {
     status.set_state(state);
     status.set_finished_at(rfc3339_now());
@@ -651,7 +795,9 @@ void JobService::publish_layout(Job& job, const BakeSession& session) {
   const BakeLayout& layout = session.layout();
   // Before the status says the layout exists: a viewer that sees `texels` may fetch it.
   try {
-    store_->save_layout(job.stored.id(), session.layout_glb());
+    const std::string glb = session.layout_glb();
+    store_->save_layout(job.stored.id(), glb);
+    if (farm_) farm_->put_blob(job.stored.id() + ".layout", glb);
   } catch (const std::exception& error) {
     std::cerr << "warning: job " << job.stored.id() << ": layout.glb not written: " << error.what() << std::endl;
   }
@@ -700,6 +846,12 @@ void JobService::publish_progress(Job& job, const BakeSession& session, const So
     job.status.set_eta_s(eta_s);
   }
   ++metrics_.iterations;
+  // A farm's other daemons answer status from the record: its progress every two seconds.
+  if (farm_ && now - job.progress_recorded > std::chrono::seconds(2)) {
+    job.progress_recorded = now;
+    std::lock_guard write_lock(job.status_write_mutex);
+    write_record(job, snapshot(job));
+  }
   // Built only for someone to send it to: this runs once per iteration.
   if (job.hub->has_subscribers()) {
     v1::Event event;
@@ -726,6 +878,8 @@ void JobService::save_checkpoint(Job& job, const std::string& bytes) {
   // Without it a later try starts from the beginning: worth a warning, not the bake.
   try {
     store_->save_checkpoint(job.stored.id(), bytes);
+    // Where the daemon that takes the job over after this one dies finds it.
+    if (farm_) farm_->put_blob(job.stored.id() + ".checkpoint", bytes);
   } catch (const std::exception& e) {
     std::cerr << "warning: job " << job.stored.id() << ": checkpoint not saved: " << e.what() << std::endl;
   }
@@ -737,6 +891,7 @@ void JobService::requeue(Job& job, const BakeSession& session) {
   update_status(job, [](JobStatus& status) {
     status.set_state(JobStatus::QUEUED);
     status.set_eta_s(-1);
+    status.clear_daemon();
   });
 }
 
@@ -745,6 +900,9 @@ void JobService::save_results(Job& job, const BakeSession& session) {
   try {
     session.write_results(store_->begin_results(id));
     store_->commit_results(id);
+    if (farm_) upload_results(id);
+  } catch (const FarmError&) {
+    throw;  // not the disk's fault: the job fails naming the farm
   } catch (const std::exception& e) {
     store_->discard_results(id);  // half-written results give their space back
     // The job's error names the file as the store does, never the server's own path (the log has it).
@@ -815,6 +973,379 @@ void JobService::drain() {
   for (std::thread& w : workers_) w.join();
   workers_.clear();
   drained_ = true;
+}
+
+// ---------------------------------------------------------------------------------------------
+// A farm (--queue; farm.h, docs/farm.md). Every daemon mirrors every job's record and answers for
+// it; the daemon that claims a job's work-queue message bakes it here as a lone daemon would,
+// writing each status change into the record, its checkpoints and results into the farm's blobs.
+
+std::shared_ptr<JobService::Job> JobService::job_from_record(const v1::FarmRecord& record) const {
+  auto job = std::make_shared<Job>();
+  job->stored = record.job();
+  job->status = record.status();
+  job->claim = record.claim();
+  job->cancel_requested = record.cancel_requested();
+  job->has_environment = record.has_environment();
+  return job;
+}
+
+void JobService::mirror(const v1::FarmRecord& record, std::uint64_t revision) {
+  const std::string& id = record.job().id();
+  if (id.empty()) return;
+  std::shared_ptr<Job> job;
+  bool known = false;
+  {
+    std::lock_guard lock(jobs_mutex_);
+    if (const auto it = jobs_.find(id); it != jobs_.end()) {
+      job = it->second;
+      known = true;
+    } else {
+      job = job_from_record(record);
+      job->revision = revision;
+      jobs_[id] = job;
+      jobs_by_sequence_[job->stored.sequence()] = job;
+      if (!record.job().idempotency_key().empty()) job_by_key_[record.job().idempotency_key()] = id;
+    }
+  }
+  if (known) {
+    std::lock_guard lock(job->mutex);
+    // Records arrive in order, but this daemon's own writes may be echoed after newer ones.
+    if (job->baking_here || revision <= job->revision) return;
+    // Progress alone (written every two seconds) is no status event: the stream has progress.
+    const JobStatus& was = job->status;
+    const bool changed = was.state() != record.status().state() || was.texels() != record.status().texels() ||
+                         was.daemon() != record.status().daemon() || was.attempts() != record.status().attempts();
+    job->revision = revision;
+    job->status = record.status();
+    job->claim = record.claim();
+    job->cancel_requested = record.cancel_requested();
+    job->has_environment = record.has_environment();
+    if (!changed) return;
+  }
+  JobStatus published = record.status();
+  add_links(published);
+  job->hub->publish_status(wire::to_json(published));
+  if (wire::is_finished(published.state())) job->hub->finish();
+}
+
+JobService::Submitted JobService::farm_submit(const std::shared_ptr<Job>& job, const std::string& scene_bytes,
+                                              const std::string& environment_bytes, bool client_keyed) {
+  const std::string id = job->stored.id();
+  const std::string key = job->stored.idempotency_key();
+  job->stored.set_sequence(farm_sequence());
+  job->has_environment = !environment_bytes.empty();
+  try {
+    if (const std::string holder = farm_->claim_key(key, id); holder != id) {
+      // Another daemon accepted this submission (or one like it) first.
+      std::optional<JobStatus> existing;
+      for (int wait_ms = 0; !existing && wait_ms <= 5000; wait_ms += 100) {
+        try {
+          existing = status(holder);
+        } catch (const ApiError&) {
+          std::this_thread::sleep_for(std::chrono::milliseconds(100));  // its record is being written
+        }
+      }
+      const bool dead = existing && (existing->state() == JobStatus::FAILED || existing->state() == JobStatus::CANCELLED);
+      if (existing && (client_keyed || !dead)) {
+        // A retry after a failed answer: its job may not have reached the queue (the id dedups).
+        if (existing->state() == JobStatus::QUEUED) farm_->enqueue(holder, holder);
+        return {*existing, true};
+      }
+      farm_->replace_key(key, id);  // a content key whose job failed, or whose submitter died
+    }
+    farm_->put_blob(id + ".scene", scene_bytes);
+    if (!environment_bytes.empty()) farm_->put_blob(id + ".environment", environment_bytes);
+    v1::FarmRecord record;
+    *record.mutable_job() = job->stored;
+    *record.mutable_status() = job->status;
+    record.set_has_environment(!environment_bytes.empty());
+    farm_->create_record(record);
+    {
+      std::lock_guard lock(jobs_mutex_);
+      jobs_.emplace(id, job);
+      jobs_by_sequence_[job->stored.sequence()] = job;
+      job_by_key_[key] = id;
+    }
+    job->hub->publish_status(wire::to_json(job->status));
+    farm_->enqueue(id, id);
+  } catch (const FarmError& e) {
+    std::cerr << "error: submission: " << e.what() << std::endl;
+    throw ApiError(503, "queue_unavailable", std::string("the farm's queue cannot be reached, so the job was not accepted: ") + e.what(), "", 5);
+  }
+  ++metrics_.jobs_submitted;
+  return {snapshot(*job), false};
+}
+
+std::optional<Farm::Versioned> JobService::farm_claim(FarmDelivery& delivery) {
+  const std::string& id = delivery.job_id();
+  for (int tries = 0; tries < 20; ++tries) {
+    const std::optional<Farm::Versioned> current = farm_->record(id);
+    if (!current) {
+      std::cerr << "warning: farm: a queued job " << id << " has no record; dropped" << std::endl;
+      delivery.term();
+      return std::nullopt;
+    }
+    v1::FarmRecord record = current->record;
+    JobStatus& st = *record.mutable_status();
+    if (wire::is_finished(st.state())) {  // its final state was written before its baker could ack
+      delivery.ack();
+      return std::nullopt;
+    }
+    if (st.state() == JobStatus::RUNNING) {
+      // Claimed under another message (a retried submission, a drain racing): that one's baker has it.
+      if (record.claim() != delivery.sequence()) {
+        delivery.ack();
+        return std::nullopt;
+      }
+      // This message came back: the daemon that claimed it died, or was silent past AckWait.
+      std::cerr << "farm: job " << id << ": daemon " << st.daemon() << " stopped answering while baking it; taking it over" << std::endl;
+      st.set_crashed_attempts(st.crashed_attempts() + 1);
+    }
+    const bool given_up = st.crashed_attempts() >= options_.max_attempts || delivery.delivered() > static_cast<std::uint64_t>(options_.max_attempts);
+    if (record.cancel_requested() || given_up) {
+      st.set_state(record.cancel_requested() ? JobStatus::CANCELLED : JobStatus::FAILED);
+      st.set_finished_at(rfc3339_now());
+      st.set_eta_s(0);
+      if (!record.cancel_requested()) {
+        st.mutable_error()->set_code("crashed");
+        st.mutable_error()->set_message("the daemons baking this job ended " + std::to_string(st.crashed_attempts()) +
+                                        " times (--max-attempts " + std::to_string(options_.max_attempts) +
+                                        "), so it is not baked again; its scene or settings may be what ends them");
+      }
+      if (!farm_->update_record(record, current->revision)) continue;
+      if (record.cancel_requested()) delivery.ack();
+      else delivery.term();
+      return std::nullopt;
+    }
+    st.set_state(JobStatus::RUNNING);
+    st.set_daemon(options_.daemon_name);
+    st.set_queue_position(0);
+    record.set_claim(delivery.sequence());
+    if (const std::optional<std::uint64_t> revision = farm_->update_record(record, current->revision))
+      return Farm::Versioned{std::move(record), *revision};
+  }
+  return std::nullopt;  // contended all along: the message comes back after AckWait
+}
+
+void JobService::farm_worker(int slot) {
+  while (!draining_) {
+    std::unique_ptr<FarmDelivery> delivery = farm_->next(std::chrono::seconds(1));
+    if (!delivery || draining_) continue;  // one taken during a drain comes back after AckWait
+    const std::string id = delivery->job_id();
+    try {
+      farm_bake(std::move(delivery), slot);
+    } catch (const std::exception& e) {
+      // The farm is away past its outage budget: the message, not acked, comes back to some daemon.
+      std::cerr << "error: farm: job " << id << ": " << e.what() << std::endl;
+    }
+    ::malloc_trim(0);
+  }
+}
+
+void JobService::farm_bake(std::unique_ptr<FarmDelivery> delivery, int slot) {
+  const std::optional<Farm::Versioned> claimed = farm_claim(*delivery);
+  if (!claimed) return;
+  const v1::FarmRecord& record = claimed->record;
+  const std::string id = record.job().id();
+  std::shared_ptr<Job> job;
+  {
+    std::lock_guard lock(jobs_mutex_);
+    std::shared_ptr<Job>& held = jobs_[id];
+    if (!held) {
+      held = job_from_record(record);
+      jobs_by_sequence_[held->stored.sequence()] = held;
+    }
+    job = held;
+  }
+  {
+    std::lock_guard lock(job->mutex);
+    job->stored = record.job();
+    job->status = record.status();
+    job->revision = claimed->revision;
+    job->claim = record.claim();
+    job->cancel_requested = record.cancel_requested();
+    job->has_environment = record.has_environment();
+    job->baking_here = true;
+    job->stop = keep_going;
+    job->queued_at = Clock::now();
+  }
+  // "Still baking", a few times per AckWait, for as long as the bake runs.
+  std::mutex beat_mutex;
+  std::condition_variable beat;
+  bool baked = false;
+  std::thread heartbeat([&] {
+    std::unique_lock lock(beat_mutex);
+    while (!beat.wait_for(lock, options_.farm_ack_wait / 4, [&] { return baked; })) delivery->in_progress();
+  });
+  const bool usable = baker_->usable(slot);
+  if (usable) {
+    --metrics_.gpu_contexts_idle;
+    ++metrics_.gpu_contexts_busy;
+  }
+  try {
+    // The working copy: the scene (and sky map), and the checkpoint of an attempt that ended.
+    store_->forget(id);
+    const std::optional<std::string> scene = farm_->get_blob(id + ".scene");
+    if (!scene) throw FarmError("farm: job " + id + " has no scene in the farm");
+    std::string environment;
+    if (record.has_environment()) environment = farm_->get_blob(id + ".environment").value_or("");
+    store_->create(record.job(), *scene, record.status(), environment);
+    if (const std::optional<std::string> checkpoint = farm_->get_blob(id + ".checkpoint")) store_->save_checkpoint(id, *checkpoint);
+    job->relay = std::make_shared<FarmRelay>(*farm_, id);
+    Subscription relayed;
+    relayed.subscriber = job->relay;
+    relayed.interval = std::chrono::seconds(1);
+    job->hub->subscribe(relayed);
+    run(*job, slot);
+  } catch (const std::exception& e) {
+    std::cerr << "error: job " << id << ": " << e.what() << std::endl;
+    fail_in_memory(*job, e.what());
+  }
+  for (const std::string& message : baker_->take_validation_messages(slot))
+    std::cerr << "vulkan validation: job " << id << ": " << message << std::endl;
+  if (usable) {
+    ++metrics_.gpu_contexts_idle;
+    --metrics_.gpu_contexts_busy;
+  }
+  {
+    std::lock_guard lock(beat_mutex);
+    baked = true;
+  }
+  beat.notify_all();
+  heartbeat.join();
+  job->relay.reset();
+  int stop = keep_going;
+  JobStatus::State state = JobStatus::STATE_UNSPECIFIED;
+  {
+    std::lock_guard lock(job->mutex);
+    job->baking_here = false;
+    stop = job->stop;
+    state = job->status.state();
+  }
+  if (stop == stop_lost) return;  // the message is another daemon's now: neither acked nor termed here
+  if (wire::is_finished(state)) store_->forget(id);  // served from the farm from now on
+  if (state == JobStatus::QUEUED) {
+    // Drained: a fresh message, so a drain spends none of the job's deliveries.
+    farm_->enqueue(id, id + "." + std::to_string(farm_sequence()));
+  }
+  delivery->ack();
+}
+
+void JobService::write_record(Job& job, const JobStatus& status) {
+  v1::FarmRecord record;
+  std::uint64_t revision = 0;
+  {
+    std::lock_guard lock(job.mutex);
+    if (job.stop == stop_lost) return;
+    *record.mutable_job() = job.stored;
+    record.set_claim(job.claim);
+    record.set_cancel_requested(job.cancel_requested);
+    record.set_has_environment(job.has_environment);
+    revision = job.revision;
+  }
+  *record.mutable_status() = status;
+  record.mutable_status()->clear_links();
+  try {
+    for (int tries = 0; tries < 20; ++tries) {
+      if (const std::optional<std::uint64_t> written = farm_->update_record(record, revision)) {
+        std::lock_guard lock(job.mutex);
+        job.revision = *written;
+        return;
+      }
+      // Changed by another daemon: a cancel, or a takeover.
+      const std::optional<Farm::Versioned> current = farm_->record(job.stored.id());
+      if (!current || current->record.claim() != record.claim() || current->record.status().daemon() != options_.daemon_name) {
+        std::cerr << "warning: job " << job.stored.id() << ": another daemon took it over (this one was silent past AckWait); the bake here stops"
+                  << std::endl;
+        std::lock_guard lock(job.mutex);
+        job.stop = stop_lost;
+        return;
+      }
+      if (current->record.cancel_requested()) {
+        record.set_cancel_requested(true);
+        std::lock_guard lock(job.mutex);
+        job.cancel_requested = true;
+        if (job.stop == keep_going) job.stop = stop_cancel;
+      }
+      revision = current->revision;
+    }
+    std::cerr << "warning: job " << job.stored.id() << ": its record kept changing; this status was not written to the farm" << std::endl;
+  } catch (const FarmError& e) {
+    std::cerr << "warning: job " << job.stored.id() << ": " << e.what() << std::endl;
+  }
+}
+
+JobService::Cancelled JobService::farm_cancel(const std::string& id) {
+  try {
+    for (int tries = 0; tries < 20; ++tries) {
+      const std::optional<Farm::Versioned> current = farm_->record(id);
+      if (!current) throw not_found("no job '" + id + "'");
+      v1::FarmRecord record = current->record;
+      JobStatus& st = *record.mutable_status();
+      switch (st.state()) {
+        case JobStatus::QUEUED:
+          // Its message, when some daemon takes it, finds the job cancelled and is acked.
+          st.set_state(JobStatus::CANCELLED);
+          st.set_finished_at(rfc3339_now());
+          st.set_eta_s(0);
+          record.set_cancel_requested(true);
+          if (const auto revision = farm_->update_record(record, current->revision)) {
+            mirror(record, *revision);
+            metrics_.count_finished(state_name(JobStatus::CANCELLED));
+            return {status(id), false};
+          }
+          continue;
+        case JobStatus::RUNNING:
+          if (!record.cancel_requested()) {
+            record.set_cancel_requested(true);
+            if (!farm_->update_record(record, current->revision)) continue;
+          }
+          farm_->nudge_cancel(id);  // the baker stops at its next iteration, not its next record write
+          return {status(id), true};
+        case JobStatus::CANCELLED:
+          return {status(id), false};
+        default:
+          throw ApiError(409, "conflict", "job '" + id + "' already finished (" + state_name(st.state()) + ")");
+      }
+    }
+  } catch (const FarmError& e) {
+    throw ApiError(503, "queue_unavailable", std::string("the farm cannot be reached: ") + e.what(), "", 5);
+  }
+  throw ApiError(503, "busy", "job '" + id + "': its record keeps changing; retry", "", 1);
+}
+
+void JobService::upload_results(const std::string& id) {
+  // Before the final status names them: a daemon that sees the results listed can fetch them.
+  for (const std::string& name : result_names()) {
+    const std::optional<std::filesystem::path> file = store_->result_file(id, name);
+    if (!file) continue;
+    std::ifstream in(*file, std::ios::binary);
+    const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    if (!in.good() && !in.eof()) throw FarmError("farm: " + id + "/" + name + " could not be read back to upload");
+    farm_->put_blob(id + ".result." + name, bytes);
+  }
+}
+
+std::filesystem::path JobService::farm_file(const std::string& id, const std::string& blob, const std::string& name) const {
+  const std::filesystem::path path = options_.data_dir / "farm-cache" / id / name;
+  std::error_code ec;
+  if (std::filesystem::is_regular_file(path, ec)) return path;
+  std::optional<std::string> bytes;
+  try {
+    bytes = farm_->get_blob(blob);
+  } catch (const FarmError& e) {
+    throw ApiError(503, "queue_unavailable", std::string("the farm cannot be reached: ") + e.what(), "", 5);
+  }
+  if (!bytes) throw not_found("job '" + id + "': " + name + " is not in the farm");
+  std::filesystem::create_directories(path.parent_path(), ec);
+  try {
+    write_file_atomically(path, *bytes);
+  } catch (const StoreError& e) {
+    if (e.disk_full()) throw ApiError(507, "disk_full", "this daemon's data disk is full; fetch it from another daemon", "", 60);
+    throw ApiError(500, "storage", e.what());
+  }
+  return path;
 }
 
 std::string JobService::metrics_text() const {

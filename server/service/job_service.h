@@ -4,6 +4,7 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <filesystem>
 #include <functional>
 #include <map>
@@ -20,6 +21,7 @@
 
 #include "api_error.h"
 #include "event_hub.h"
+#include "farm.h"
 #include "job_queue.h"
 #include "job_store.h"
 #include "metrics.h"
@@ -50,6 +52,12 @@ struct ServiceOptions {
   // The Khronos validation layer on every context; each message is printed to stderr as
   // "vulkan validation: ..." (the service tests fail on any).
   bool validation = false;
+  // --queue nats://HOST:PORT: one daemon of a farm (farm.h, docs/farm.md). The jobs live in
+  // NATS JetStream, and --data-dir holds only working copies of the bakes and fetched results.
+  // Empty: a lone daemon with its own queue and store.
+  std::string queue_url;
+  std::string daemon_name;  // in the farm's records; default: HOSTNAME-PID
+  std::chrono::seconds farm_ack_wait{30};
 };
 
 // The five files a finished job serves (docs/outputs.md).
@@ -101,7 +109,29 @@ class JobService {
  private:
   struct Job;
   struct ProgressClock;
+  // start() for a lone daemon: the jobs in --data-dir served, the unfinished ones queued again.
+  void recover(std::vector<std::string>& log);
   void worker(int slot);
+  // A farm's worker: pulls work-queue messages while a context is free, claims each job in its
+  // record and bakes it (farm_bake), or acks, terms or drops a message it must not bake.
+  void farm_worker(int slot);
+  void farm_bake(std::unique_ptr<FarmDelivery> delivery, int slot);
+  // The claim: the record made RUNNING for this daemon under the delivery's message, or nullopt
+  // when the message is done with (acked or termed here).
+  std::optional<Farm::Versioned> farm_claim(FarmDelivery& delivery);
+  // submit() for a farm: `job` is made and checked; its key, blobs and record go to the farm.
+  Submitted farm_submit(const std::shared_ptr<Job>& job, const std::string& scene_bytes, const std::string& environment_bytes,
+                        bool client_keyed);
+  Cancelled farm_cancel(const std::string& id);
+  // Applies a record every daemon sees (the mirror); `revision` orders them.
+  void mirror(const v1::FarmRecord& record, std::uint64_t revision);
+  // Writes the status a bake here changed into the job's record (update_status, farm only).
+  void write_record(Job& job, const v1::JobStatus& status);
+  // The committed results of a bake here into the farm's blobs (throws FarmError).
+  void upload_results(const std::string& id);
+  // A file of a job baked elsewhere, fetched from the farm's blobs into --data-dir/farm-cache.
+  std::filesystem::path farm_file(const std::string& id, const std::string& blob, const std::string& name) const;
+  std::shared_ptr<Job> job_from_record(const v1::FarmRecord& record) const;
   // One bake on `slot` of the baker, from RUNNING to its final state (or back to QUEUED at a drain).
   void run(Job& job, int slot);
   // run()'s steps, in order.
@@ -127,6 +157,8 @@ class JobService {
   void update_status(Job& job, const std::function<void(v1::JobStatus&)>& change);
   v1::JobStatus snapshot(const Job& job) const;
   std::shared_ptr<Job> find(const std::string& id) const;
+  // Jobs waiting for a context: this daemon's queue, or a farm's QUEUED records.
+  std::size_t queued_count() const;
   // The job an idempotency key already names, if a resubmission should get it (jobs_mutex_ held).
   std::optional<v1::JobStatus> replay_locked(const std::string& key, bool client_key) const;
 
@@ -141,6 +173,7 @@ class JobService {
   std::unordered_map<std::string, std::string> job_by_key_;
   std::uint64_t next_sequence_ = 1;
 
+  std::unique_ptr<Farm> farm_;    // made by start() with --queue
   std::unique_ptr<Baker> baker_;  // made by start(): one slot per --gpu-contexts
   std::vector<std::thread> workers_;
   std::atomic<bool> draining_{false};

@@ -167,6 +167,14 @@ void DirectoryJobStore::discard_results(const std::string& id) noexcept {
   fs::remove_all(jobs_dir_ / id / "results.tmp", ignored);
 }
 
+void DirectoryJobStore::forget(const std::string& id) noexcept {
+  std::error_code ignored;
+  fs::remove_all(job_dir(id), ignored);
+  std::lock_guard lock(checked_mutex_);
+  const std::string dir = (job_dir(id) / "").string();
+  std::erase_if(checked_, [&](const auto& entry) { return entry.first.starts_with(dir); });
+}
+
 bool DirectoryJobStore::out_of_space() const noexcept {
   std::error_code ec;
   const fs::space_info space = fs::space(jobs_dir_, ec);

@@ -67,6 +67,9 @@ class JobStore {
   virtual void discard_results(const std::string& id) noexcept = 0;
   // The store's disk has (almost) no space left: what made a write fail that gave no errno.
   virtual bool out_of_space() const noexcept = 0;
+  // Removes everything of the job. A farm's daemon keeps only a working copy of the jobs it
+  // bakes (the farm holds the job): a new attempt starts from what the farm has.
+  virtual void forget(const std::string& id) noexcept = 0;
 };
 
 class DirectoryJobStore final : public JobStore {
@@ -89,6 +92,7 @@ class DirectoryJobStore final : public JobStore {
   void discard_checkpoint(const std::string& id) noexcept override;
   void discard_results(const std::string& id) noexcept override;
   bool out_of_space() const noexcept override;
+  void forget(const std::string& id) noexcept override;
 
  private:
   std::filesystem::path job_dir(const std::string& id) const;

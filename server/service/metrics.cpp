@@ -91,6 +91,9 @@ std::string Metrics::render(const std::map<std::string, std::size_t>& jobs_by_st
          connections_refused.load());
   single(out, "radbake_accept_errors_total", "counter", "accept() failures (out of file descriptors or memory); the daemon backs off.",
          accept_errors.load());
+  single(out, "radbake_tls_handshake_failures_total", "counter",
+         "Connections closed because the TLS handshake failed (plain HTTP to a TLS port, an untrusted or expired certificate, a timeout).",
+         tls_handshake_failures.load());
   header(out, "radbake_http_requests_total", "counter", "HTTP responses, by status code.");
   {
     std::lock_guard lock(labelled_mutex_);

@@ -40,6 +40,7 @@ struct Metrics {
   std::atomic<std::int64_t> connections_open{0};     // HTTP and WebSocket, each holding a descriptor
   std::atomic<std::uint64_t> connections_refused{0};  // answered 503 at --max-connections
   std::atomic<std::uint64_t> accept_errors{0};        // accept() failed (out of descriptors or memory): the loop backs off
+  std::atomic<std::uint64_t> tls_handshake_failures{0};  // --tls-cert: a client that did not complete the TLS handshake
   Histogram queue_wait_seconds{{0.01, 0.1, 0.5, 1, 5, 15, 60, 300, 900, 3600}};
   Histogram bake_duration_seconds{{0.5, 1, 5, 15, 30, 60, 120, 300, 900, 3600}};
 

@@ -33,6 +33,7 @@
 #include "daemon.h"
 #include "gltf_builder.h"
 #include "job_service.h"
+#include "sha256.h"
 
 namespace radbake::test {
 namespace {
@@ -1251,6 +1252,147 @@ TEST_F(ServiceTest, ClientExitStatusGatesCi) {
   EXPECT_EQ(run_client(d.url(), {"fetch", id, "--out", out.path().string()}).exit_code, 0);
   EXPECT_TRUE(fs::exists(out.path() / "irradiance.exr"));
   EXPECT_EQ(run_client(d.url(), {"status", "j-nope"}).exit_code, 6);
+}
+
+// Issue 18: with --auth-token-file every /v1 request needs a token, checked before the body is
+// read; the probes stay open; a browser's event stream takes a single-use ticket instead.
+TEST_F(ServiceTest, TokensGuardTheApiAndTicketsTheEventStreams) {
+  const std::string token = "farm-token-0123456789abcdef", second = "kept-as-a-digest-0123456789";
+  const fs::path tokens = data_.path() / "tokens";
+  write_file(tokens, "# radbake API tokens\n" + token + "\nsha256:" + service::sha256_hex(second) + "\n");
+  Daemon& d = start({"--auth-token-file", tokens.string()});
+  const std::map<std::string, std::string> bearer = {{"Authorization", "Bearer " + token}};
+
+  EXPECT_EQ(http_request(d.port(), "GET", "/livez").status, 200u);
+  EXPECT_EQ(http_request(d.port(), "GET", "/readyz").status, 200u);
+  for (const std::string target : {"/v1/jobs", "/v1/jobs/j-1", "/metrics"}) {
+    const HttpReply open = http_request(d.port(), "GET", target);
+    EXPECT_EQ(open.status, 401u) << target << ": " << open.body;
+    EXPECT_EQ(parse_error(open).error().code(), "unauthorized") << target;
+    EXPECT_EQ(open.headers.at("www-authenticate"), "Bearer realm=\"radbake\"") << target;
+  }
+  const HttpReply wrong = http_request(d.port(), "GET", "/v1/jobs", {}, {{"Authorization", "Bearer not-" + token}});
+  EXPECT_EQ(wrong.status, 401u);
+  EXPECT_NE(wrong.headers.at("www-authenticate").find("invalid_token"), std::string::npos);
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs", {}, bearer).status, 200u);
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs", {}, {{"Authorization", "bearer " + second}}).status, 200u) << "a digest line";
+  EXPECT_EQ(http_request(d.port(), "GET", "/metrics", {}, bearer).status, 200u);
+
+  // A submission without a token is refused, and made no job.
+  const std::string scene = read_file(kCornell);
+  const HttpReply anonymous = submit(d, kQuickQuery, scene);
+  EXPECT_EQ(anonymous.status, 401u) << anonymous.body;
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs", {}, bearer).body.find("\"id\""), std::string::npos);
+  const HttpReply accepted = submit(d, kQuickQuery, scene, bearer);
+  ASSERT_EQ(accepted.status, 202u) << accepted.body;
+  const std::string id = parse_status(accepted.body).id();
+  EXPECT_EQ(http_request(d.port(), "DELETE", "/v1/jobs/" + id).status, 401u) << "no cancel without a token";
+
+  // The event stream: an upgrade without credentials is refused; a ticket opens it once.
+  const std::map<std::string, std::string> upgrade = {{"Connection", "Upgrade"}, {"Upgrade", "websocket"},
+                                                      {"Sec-WebSocket-Key", "dGhlIHNhbXBsZSBub25jZQ=="}, {"Sec-WebSocket-Version", "13"}};
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs/" + id + "/events", {}, upgrade).status, 401u);
+  EXPECT_EQ(http_request(d.port(), "POST", "/v1/jobs/" + id + "/tickets").status, 401u) << "a ticket needs a token";
+  const HttpReply issued = http_request(d.port(), "POST", "/v1/jobs/" + id + "/tickets", {}, bearer);
+  ASSERT_EQ(issued.status, 201u) << issued.body;
+  v1::EventTicket ticket;
+  wire::from_json(issued.body, ticket);
+  EXPECT_EQ(ticket.expires_in_s(), 60);
+  EXPECT_EQ(ticket.events(), "/v1/jobs/" + id + "/events?ticket=" + ticket.ticket());
+  {
+    WebSocketClient ws(d.port(), ticket.events() + "&preview=none");
+    const auto first = ws.read();
+    ASSERT_TRUE(first.has_value()) << "the ticket opened the stream";
+    EXPECT_NE(first->data.find("\"status\""), std::string::npos) << first->data;
+  }
+  EXPECT_EQ(http_request(d.port(), "GET", ticket.events(), {}, upgrade).status, 401u) << "a ticket is good once";
+  const HttpReply other = http_request(d.port(), "POST", "/v1/jobs/" + id + "/tickets", {}, bearer);
+  wire::from_json(other.body, ticket);
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs/j-other/events?ticket=" + ticket.ticket(), {}, upgrade).status, 401u)
+      << "a ticket names its job";
+  EXPECT_EQ(http_request(d.port(), "GET", "/v1/jobs?ticket=" + ticket.ticket()).status, 401u) << "tickets open event streams only";
+
+  // The client: refused without a token (exit 6, naming what to give), served with either form.
+  const CommandResult refused = run_client(d.url(), {"status", id});
+  EXPECT_EQ(refused.exit_code, 6) << refused.err;
+  EXPECT_NE(refused.err.find("--token-file or RADBAKE_TOKEN"), std::string::npos) << refused.err;
+  EXPECT_EQ(run_client(d.url(), {"watch", id}, {{"RADBAKE_TOKEN", token}}).exit_code, 0) << "the event stream with a header";
+  const fs::path token_file = data_.path() / "client-token";
+  write_file(token_file, token + "\n");
+  const CommandResult status = run_client(d.url(), {"status", id, "--json", "--token-file", token_file.string()});
+  EXPECT_EQ(status.exit_code, 0) << status.err;
+  EXPECT_EQ(parse_status(status.out.substr(0, status.out.find('\n'))).state(), JobStatus::CONVERGED);
+}
+
+// Without tokens the daemon listens on loopback only, unless told the network is trusted; a token
+// file that holds a guessable token, or none, is refused at start naming the line.
+TEST_F(ServiceTest, NoTokensMeansLoopbackOnly) {
+  const CommandResult wide = run_command({RADBAKE_SERVER_BINARY, "serve", "--listen", "0.0.0.0:0", "--data-dir", (data_.path() / "d").string()});
+  EXPECT_EQ(wide.exit_code, 1);
+  EXPECT_NE(wide.err.find("give --auth-token-file"), std::string::npos) << wide.err;
+  const fs::path weak = data_.path() / "weak-tokens";
+  write_file(weak, "# ops\nhunter2\n");
+  const CommandResult short_token =
+      run_command({RADBAKE_SERVER_BINARY, "serve", "--listen", "127.0.0.1:0", "--data-dir", (data_.path() / "d").string(), "--auth-token-file", weak.string()});
+  EXPECT_EQ(short_token.exit_code, 1);
+  EXPECT_NE(short_token.err.find(weak.string() + ":2: a token of 7 characters"), std::string::npos) << short_token.err;
+}
+
+// A self-signed certificate for 127.0.0.1 and its key, made by Debian's openssl for the test.
+struct TestCertificate {
+  fs::path cert, key;
+  TestCertificate(const fs::path& dir, const std::string& name) : cert(dir / (name + ".pem")), key(dir / (name + ".key")) {
+    const CommandResult made = run_command({"/usr/bin/openssl", "req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1",
+                                            "-nodes", "-keyout", key.string(), "-out", cert.string(), "-days", "2", "-subj",
+                                            "/CN=radbake test " + name, "-addext", "subjectAltName=IP:127.0.0.1,DNS:localhost"});
+    if (made.exit_code != 0) throw std::runtime_error("openssl req: " + made.err);
+  }
+};
+
+// Issue 18: --tls-cert/--tls-key serve https and wss; the client checks the certificate against
+// --ca-file and refuses one it cannot trust without retrying; a plain client gets no answer and
+// the daemon keeps serving.
+TEST_F(ServiceTest, TlsCarriesTheWholeApiAndAnUntrustedCertificateIsRefused) {
+  const TestCertificate daemon_cert(data_.path(), "daemon"), stranger(data_.path(), "stranger");
+  const std::string token = "tls-farm-token-0123456789";
+  write_file(data_.path() / "tokens", token + "\n");
+  Daemon& d = start({"--tls-cert", daemon_cert.cert.string(), "--tls-key", daemon_cert.key.string(), "--auth-token-file",
+                     (data_.path() / "tokens").string()});
+  const std::string url = "https://127.0.0.1:" + std::to_string(d.port());
+  const std::map<std::string, std::string> env = {{"RADBAKE_TOKEN", token}, {"RADBAKE_RETRY_SECONDS", "2"}};
+
+  TempDir out("radbake-tls-fetch");
+  std::vector<std::string> args = {"submit", kCornell.string(), "--out", out.path().string(), "--ca-file", daemon_cert.cert.string()};
+  for (const std::string& kv : kQuickSettings) args.insert(args.end(), {"--set", kv});
+  const CommandResult baked = run_client(url, args, env);
+  ASSERT_EQ(baked.exit_code, 0) << "upload, wss event stream and downloads over TLS: " << baked.err;
+  int resolution = 0;
+  EXPECT_FALSE(read_exr(out.path() / "irradiance.exr", &resolution).empty());
+  EXPECT_EQ(resolution, 48);
+
+  const CommandResult untrusted = run_client(url, {"list"}, env);
+  EXPECT_EQ(untrusted.exit_code, 5) << untrusted.err;
+  EXPECT_NE(untrusted.err.find("give --ca-file"), std::string::npos) << untrusted.err;
+  EXPECT_EQ(untrusted.err.find("retrying"), std::string::npos) << "a certificate is not retried: " << untrusted.err;
+  const CommandResult wrong_ca = run_client(url, {"list", "--ca-file", stranger.cert.string()}, env);
+  EXPECT_EQ(wrong_ca.exit_code, 5) << wrong_ca.err;
+  EXPECT_NE(wrong_ca.err.find("not signed by --ca-file"), std::string::npos) << wrong_ca.err;
+  const CommandResult plain_to_tls = run_client("http://127.0.0.1:" + std::to_string(d.port()), {"list"}, env);
+  EXPECT_NE(plain_to_tls.exit_code, 0) << "plain HTTP to a TLS port gets no answer";
+  const CommandResult tls_to_plain = run_client(start().url().replace(0, 4, "https"), {"list", "--ca-file", daemon_cert.cert.string()}, env);
+  EXPECT_EQ(tls_to_plain.exit_code, 5) << tls_to_plain.err;
+  EXPECT_NE(tls_to_plain.err.find("TLS handshake failed"), std::string::npos) << tls_to_plain.err;
+
+  const CommandResult listed = run_client(url, {"list", "--ca-file", daemon_cert.cert.string()}, env);
+  EXPECT_EQ(listed.exit_code, 0) << "still serving after the refused handshakes: " << listed.err;
+  EXPECT_NE(listed.out.find("CONVERGED"), std::string::npos) << listed.out;
+
+  // A key that is not the certificate's is refused at start, naming both files.
+  const CommandResult mismatched = run_command({RADBAKE_SERVER_BINARY, "serve", "--listen", "127.0.0.1:0", "--data-dir",
+                                                (data_.path() / "m").string(), "--tls-cert", daemon_cert.cert.string(), "--tls-key",
+                                                stranger.key.string()});
+  EXPECT_EQ(mismatched.exit_code, 1);
+  EXPECT_NE(mismatched.err.find("is not the key of --tls-cert"), std::string::npos) << mismatched.err;
 }
 
 }  // namespace

@@ -60,11 +60,8 @@ TempDir::~TempDir() {
   fs::remove_all(path_, ec);
 }
 
-namespace {
-
-// fork + exec with stdout and stderr to files; the child gets `env` on top of ours.
-pid_t spawn(const std::vector<std::string>& argv, const fs::path& out, const fs::path& err,
-            const std::map<std::string, std::string>& env) {
+pid_t spawn_process(const std::vector<std::string>& argv, const fs::path& out, const fs::path& err,
+                    const std::map<std::string, std::string>& env) {
   const pid_t pid = ::fork();
   if (pid < 0) throw std::runtime_error("fork failed");
   if (pid == 0) {
@@ -82,6 +79,14 @@ pid_t spawn(const std::vector<std::string>& argv, const fs::path& out, const fs:
   return pid;
 }
 
+unsigned short free_port() {
+  asio::io_context io;
+  tcp::acceptor acceptor(io, tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0));
+  return acceptor.local_endpoint().port();
+}
+
+namespace {
+
 int exit_code_of(int status) {
   if (WIFEXITED(status)) return WEXITSTATUS(status);
   if (WIFSIGNALED(status)) return 128 + WTERMSIG(status);
@@ -96,14 +101,15 @@ Daemon::Daemon(const fs::path& data_dir, std::vector<std::string> extra_args, un
   std::vector<std::string> argv = {RADBAKE_SERVER_BINARY, "serve", "--listen", "127.0.0.1:" + std::to_string(port),
                                    "--data-dir", data_dir.string(), "--vulkan-validation"};
   argv.insert(argv.end(), extra_args.begin(), extra_args.end());
-  pid_ = spawn(argv, log_dir_ / "stdout", log_dir_ / "stderr", {});
+  pid_ = spawn_process(argv, log_dir_ / "stdout", log_dir_ / "stderr", {});
   // The daemon prints its bound address once the socket listens (after recovering its jobs).
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
   while (std::chrono::steady_clock::now() < deadline) {
     const std::string out = read_file(log_dir_ / "stdout");
-    const std::size_t at = out.find("listening on http://127.0.0.1:");
-    if (at != std::string::npos && out.find('\n', at) != std::string::npos) {
-      port_ = static_cast<unsigned short>(std::stoi(out.substr(at + 30)));
+    // http:// or https:// (--tls-cert)
+    const std::size_t at = out.find("://127.0.0.1:", out.find("listening on "));
+    if (out.find("listening on ") != std::string::npos && at != std::string::npos && out.find('\n', at) != std::string::npos) {
+      port_ = static_cast<unsigned short>(std::stoi(out.substr(at + 13)));
       return;
     }
     int status = 0;
@@ -257,7 +263,7 @@ StalledSubscriber::~StalledSubscriber() {
 
 CommandResult run_command(const std::vector<std::string>& argv, const std::map<std::string, std::string>& env) {
   TempDir logs("radbake-cmd");
-  const pid_t pid = spawn(argv, logs.path() / "out", logs.path() / "err", env);
+  const pid_t pid = spawn_process(argv, logs.path() / "out", logs.path() / "err", env);
   int status = 0;
   ::waitpid(pid, &status, 0);
   return {exit_code_of(status), read_file(logs.path() / "out"), read_file(logs.path() / "err")};

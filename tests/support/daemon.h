@@ -92,6 +92,13 @@ class StalledSubscriber {
   int fd_ = -1;
 };
 
+// fork + exec of `argv` (argv[0] a path) with stdout and stderr to files and `env` on top of
+// ours; the caller waits for it (Daemon does, for the daemon).
+pid_t spawn_process(const std::vector<std::string>& argv, const std::filesystem::path& out, const std::filesystem::path& err,
+                    const std::map<std::string, std::string>& env = {});
+// A loopback TCP port nobody listened on a moment ago (for a server that cannot pick its own).
+unsigned short free_port();
+
 struct CommandResult {
   int exit_code = -1;
   std::string out, err;

@@ -1,11 +1,13 @@
 // The daemon's parts that need no process: request parsing, queue order, event fan-out, metrics.
 #include <gtest/gtest.h>
 
+#include "auth.h"
 #include "event_hub.h"
 #include "http_util.h"
 #include "job_queue.h"
 #include "job_service.h"
 #include "metrics.h"
+#include "sha256.h"
 #include "wire.h"
 
 namespace radbake::service {
@@ -102,6 +104,65 @@ TEST(HttpUtilTest, CrossSiteRequestsAreRefusedAndTheOwnPageIsNot) {
   EXPECT_NE(cross_site_refusal(farm, "baker-3:8080", "https://other.example.com", true), "");
   CrossSitePolicy dev{.loopback = true, .allowed_origins = {"*"}, .allowed_hosts = {"radbake.test"}};
   EXPECT_EQ(cross_site_refusal(dev, "radbake.test:8080", "http://localhost:5173", true), "");
+}
+
+TEST(AuthTest, TokenFilesAreReadWithTheirDigestsAndRefuseWhatIsNoToken) {
+  const std::string plain = "correct-horse-battery-staple", hashed = "a-second-token-kept-only-by-its-digest";
+  const auto auth = Authenticator::from_text("# the farm's tokens\n\n  " + plain + "  \r\nsha256:" + sha256_hex(hashed) + "\n", "tokens");
+  EXPECT_EQ(auth->token_count(), 2u);
+  EXPECT_TRUE(auth->accepts(plain));
+  EXPECT_TRUE(auth->accepts(hashed)) << "a token given by its SHA-256";
+  EXPECT_FALSE(auth->accepts(sha256_hex(hashed))) << "the digest itself is no token";
+  EXPECT_FALSE(auth->accepts(plain.substr(1)));
+  EXPECT_FALSE(auth->accepts(""));
+  EXPECT_TRUE(auth->accepts_authorization("Bearer " + plain));
+  EXPECT_TRUE(auth->accepts_authorization("bearer " + hashed)) << "the scheme is case-insensitive";
+  EXPECT_FALSE(auth->accepts_authorization("Basic " + plain));
+  EXPECT_FALSE(auth->accepts_authorization(plain)) << "no scheme";
+  EXPECT_FALSE(auth->accepts_authorization("Bearer "));
+
+  auto refusal = [](const std::string& text) {
+    try {
+      Authenticator::from_text(text, "tokens");
+    } catch (const std::runtime_error& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_EQ(refusal("# only a comment\n\n"), "tokens: no tokens (one per line, or sha256:<hex> of one)");
+  EXPECT_EQ(refusal(plain + "\nshort\n"), "tokens:2: a token of 5 characters; use 16 or more");
+  EXPECT_EQ(refusal("sha256:abc\n"), "tokens:1: sha256: must be followed by 64 hex digits");
+  EXPECT_EQ(refusal("two words-of-a-long-token\n"), "tokens:1: a token is one word (no spaces inside)");
+}
+
+TEST(AuthTest, TicketsAreSingleUseBoundToAJobShortLivedAndGoodOnEveryDaemonOfTheFile) {
+  const std::string a = "first-token-0123456789", b = "second-token-0123456789";
+  const auto daemon_1 = Authenticator::from_text(a + "\n" + b + "\n", "tokens");
+  const auto daemon_2 = Authenticator::from_text(b + "\n" + a + "\n", "tokens");  // the same file, lines in another order
+  const auto other_farm = Authenticator::from_text(a + "\n", "tokens");
+  const auto now = Authenticator::Clock::now();
+
+  const std::string ticket = daemon_1->issue_ticket("j-1", now);
+  EXPECT_EQ(ticket.find_first_not_of("0123456789abcdef."), std::string::npos) << ticket;
+  EXPECT_FALSE(daemon_1->redeem_ticket(ticket, "j-2", now)) << "bound to its job";
+  EXPECT_FALSE(other_farm->redeem_ticket(ticket, "j-1", now)) << "signed with another file's key";
+  EXPECT_TRUE(daemon_2->redeem_ticket(ticket, "j-1", now)) << "any daemon given the same tokens";
+  EXPECT_TRUE(daemon_1->redeem_ticket(ticket, "j-1", now));
+  EXPECT_FALSE(daemon_1->redeem_ticket(ticket, "j-1", now)) << "used once on this daemon";
+
+  const std::string late = daemon_1->issue_ticket("j-1", now);
+  EXPECT_FALSE(daemon_1->redeem_ticket(late, "j-1", now + Authenticator::kTicketLifetime)) << "expired";
+  EXPECT_TRUE(daemon_1->redeem_ticket(late, "j-1", now + Authenticator::kTicketLifetime - std::chrono::seconds(1)));
+
+  // A changed expiry, nonce or signature is refused.
+  std::string forged = daemon_1->issue_ticket("j-1", now);
+  forged[0] = forged[0] == '9' ? '8' : '9';
+  EXPECT_FALSE(daemon_1->redeem_ticket(forged, "j-1", now));
+  std::string flipped = daemon_1->issue_ticket("j-1", now);
+  flipped.back() = flipped.back() == '0' ? '1' : '0';
+  EXPECT_FALSE(daemon_1->redeem_ticket(flipped, "j-1", now));
+  for (const std::string& junk : std::vector<std::string>{"", ".", "..", "1.2.3", "x.y.z", std::string(200, '.')})
+    EXPECT_FALSE(daemon_1->redeem_ticket(junk, "j-1", now)) << "'" << junk << "'";
 }
 
 TEST(JobQueueTest, PriorityThenSubmissionOrder) {

@@ -80,10 +80,149 @@ async function errorFrom(resp) {
   return new ApiError(resp.status, e.code || '', e.message || `${resp.status} ${resp.statusText}`, e.field || '');
 }
 
+// ---- the API token (docs/web.md, "Signing in") ---------------------------
+//
+// A daemon started with --auth-token-file wants `Authorization: Bearer TOKEN`
+// on every /v1 request. The page asks for the token when the daemon first says
+// 401, keeps it in sessionStorage (this tab only, reloads included; never
+// localStorage, so it does not outlive the tab or leak into other tabs), and
+// sends it on every request from then on. Everything below goes through
+// authFetch(), the one place the header is added.
+
+const TOKEN_KEY = 'radbake.token';
+// sessionStorage can be missing or throw (storage disabled): the token then
+// lasts until a reload, which is still one prompt per page load.
+let memoryToken = '';
+let tokenPrompt = null; // (ApiError) => Promise<string>, set by the page (token.js)
+let pendingPrompt = null; // the one prompt every concurrent 401 waits for
+const tokenListeners = new Set();
+
+/** The token this tab knows, or '' for none. */
+export function currentToken() {
+  try {
+    return window.sessionStorage.getItem(TOKEN_KEY) || memoryToken;
+  } catch {
+    return memoryToken;
+  }
+}
+
+function storeToken(token) {
+  memoryToken = token;
+  try {
+    if (token) window.sessionStorage.setItem(TOKEN_KEY, token);
+    else window.sessionStorage.removeItem(TOKEN_KEY);
+  } catch {
+    // no sessionStorage: the in-memory copy is all there is
+  }
+  for (const fn of tokenListeners) fn(token);
+}
+
+/** Forgets the token (the "forget token" control): the next /v1 request asks again. */
+export function forgetToken() {
+  storeToken('');
+}
+
+/** Calls fn(token) whenever the token is set or forgotten; returns the unsubscribe function. */
+export function onTokenChange(fn) {
+  tokenListeners.add(fn);
+  return () => tokenListeners.delete(fn);
+}
+
+/**
+ * Installs the function that asks the user for a token: given the daemon's
+ * 401 (an ApiError, whose message says why) and {refused} (whether it refused
+ * a token the page sent), it resolves to the token typed.
+ */
+export function setTokenPrompt(fn) {
+  tokenPrompt = fn;
+}
+
+/** A copy of `init` with the Authorization header when a token is known. */
+function withToken(init, token) {
+  if (!token) return init;
+  const headers = new Headers(init?.headers);
+  headers.set('Authorization', `Bearer ${token}`);
+  return { ...init, headers };
+}
+
+/**
+ * A request answered 401 having sent `sentToken` ('' for none): drops that
+ * token if it is still the current one (the daemon refused it) and waits for
+ * the user to type one. Every request refused meanwhile shares the same prompt;
+ * one whose token was already replaced while it was in flight just retries.
+ */
+async function needToken(err, sentToken) {
+  if (currentToken() !== sentToken) return;
+  if (sentToken) storeToken('');
+  if (!pendingPrompt) {
+    pendingPrompt = (async () => {
+      try {
+        storeToken(await tokenPrompt(err, { refused: !!sentToken }));
+      } finally {
+        pendingPrompt = null;
+      }
+    })();
+  }
+  await pendingPrompt;
+}
+
+/**
+ * fetch() with the token: adds the Authorization header when a token is known
+ * and, on a 401, asks for a token (once, however many requests were refused)
+ * and sends the request again. A wrong token comes back as another 401, whose
+ * message the prompt shows. Without a prompt installed a 401 is returned as is.
+ */
+export async function authFetch(url, init = {}) {
+  for (;;) {
+    const token = currentToken();
+    const resp = await fetch(url, withToken(init, token));
+    if (resp.status !== 401 || !tokenPrompt) return resp;
+    await needToken(await errorFrom(resp), token);
+  }
+}
+
 async function request(url, init) {
-  const resp = await fetch(url, init);
+  const resp = await authFetch(url, init);
   if (!resp.ok) throw await errorFrom(resp);
   return resp;
+}
+
+/**
+ * A ticket for one connection to the job's event stream, or null when no
+ * token is known (the stream then needs nothing). Browsers cannot set headers
+ * on a WebSocket, so a daemon with tokens lets the page trade its Bearer
+ * header for a single-use ticket (POST /v1/jobs/{id}/tickets, good for 60 s)
+ * that goes in the events URL's query. 404 (a daemon without tokens) is null
+ * too: the stream is then open to all.
+ */
+export async function eventTicket(id) {
+  if (!currentToken()) return null;
+  const resp = await authFetch(`${jobUrl(id)}/tickets`, { method: 'POST', cache: 'no-store' });
+  if (resp.status === 404) return null;
+  if (!resp.ok) throw await errorFrom(resp);
+  const body = await resp.json();
+  if (!body.ticket) throw new Error('the daemon answered POST tickets without a ticket');
+  return body.ticket;
+}
+
+/**
+ * Downloads a result as a file when a token is known. Without one the page
+ * lets the browser follow the plain `<a href download>` link; with one the
+ * link cannot carry the header, so the file is fetched with it and handed to
+ * the browser as an object URL under the link's download name.
+ */
+export async function downloadWithToken(url, filename) {
+  const resp = await request(url, { cache: 'no-store' });
+  const blobUrl = URL.createObjectURL(await resp.blob());
+  const a = document.createElement('a');
+  a.href = blobUrl;
+  a.download = filename;
+  a.hidden = true;
+  document.body.append(a);
+  a.click();
+  a.remove();
+  // The download reads the blob asynchronously: keep it a while.
+  setTimeout(() => URL.revokeObjectURL(blobUrl), 60_000);
 }
 
 /** GET /v1/jobs: the newest page of jobs, newest first. */
@@ -134,7 +273,7 @@ export async function submitJob(file, spec) {
  * anything else so real failures are not mistaken for "not yet".
  */
 export async function fetchOptional(url) {
-  const resp = await fetch(url, { cache: 'no-store' });
+  const resp = await authFetch(url, { cache: 'no-store' });
   if (resp.status === 404) return null;
   if (!resp.ok) throw await errorFrom(resp);
   return resp;

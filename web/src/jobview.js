@@ -8,7 +8,7 @@
 
 import {
   getJob, cancelJob, fetchOptional, hasResults, num, layoutUrl, resultUrl, jobUrl,
-  resultNames, TERMINAL_STATES, ApiError,
+  resultNames, eventTicket, TERMINAL_STATES, ApiError,
 } from './api.js';
 import { JobStream, PREVIEW_FORMAT_PNG } from './stream.js';
 import { ResidualChart } from './residual-chart.js';
@@ -89,6 +89,9 @@ export class JobView {
         this.streamInfo = info;
         this.scheduleRender();
       },
+    }, {
+      // A fresh ticket per connection when the page has a token; null (none needed) otherwise.
+      ticket: () => eventTicket(id),
     });
     if (!initialStatus) {
       getJob(id).then((s) => gen === this.generation && !this.status && this.onStatus(s)).catch((e) => {
@@ -355,7 +358,7 @@ export class JobView {
     const banners = [];
     if (this.streamState === 'reconnecting') {
       const i = this.streamInfo || {};
-      const why = i.code !== undefined ? ` (close code ${i.code}${i.reason ? `: ${i.reason}` : ''})` : '';
+      const why = i.code !== undefined ? ` (close code ${i.code}${i.reason ? `: ${i.reason}` : ''})` : (i.reason ? ` (${i.reason})` : '');
       const when = i.delayMs !== undefined ? `, retrying in ${(i.delayMs / 1000).toFixed(1)} s` : '';
       banners.push(['warn', `stream dropped, reconnecting…${why}${when}`]);
     }
@@ -445,6 +448,7 @@ export class JobView {
       lastFrame: this.lastFrame,
       streamState: this.streamState,
       streamConnects: this.stream?.connects ?? 0,
+      streamTicketed: this.stream?.ticketed ?? 0,
       streamDrops: this.stream?.drops ?? 0,
       // From the model, not the DOM: the DOM follows on the next animation frame.
       banners: this.banners(s).map(([, text]) => text),

@@ -3,10 +3,19 @@
 // shared link shows the same job), and exposes window.radbake, a small
 // read-mostly hook for the browser test and for debugging from the console.
 
-import { cancelJob, ApiError } from './api.js';
+import { cancelJob, setTokenPrompt, ApiError } from './api.js';
 import { JobList } from './jobs.js';
 import { JobView } from './jobview.js';
+import { TokenPrompt, interceptResultDownloads } from './token.js';
 import { UploadForm } from './upload.js';
+
+// First, before anything asks the daemon: a 401 from any request opens this
+// dialog (once for all of them) and the request is retried with the token.
+const tokenPrompt = new TokenPrompt(document.querySelector('#token-dialog'), document.querySelector('#token-box'), {
+  onForget: () => jobList.refresh(), // asks again at once rather than at the next poll
+});
+setTokenPrompt((err, how) => tokenPrompt.ask(err, how));
+interceptResultDownloads(document, (text) => showGlobal(text));
 
 const jobView = new JobView(document.querySelector('#job-view'), {
   onChanged: () => jobList.refresh(),
@@ -61,6 +70,7 @@ window.radbake = {
   state() {
     return {
       ...jobView.snapshot(),
+      ...tokenPrompt.snapshot(),
       uploadError: upload.lastError,
       uploadMessage: document.querySelector('#upload-message').textContent,
       jobsPolls: jobList.polls,

@@ -7,8 +7,13 @@
 // message on every connection is the job's current status (followed by the
 // latest preview frame), a reconnect needs no resume token: that first status
 // resyncs us.
+//
+// A daemon with API tokens wants a ticket on the events URL instead of the
+// Authorization header a browser cannot put on a WebSocket: with
+// options.ticket, every connection, first or re-, first asks it for a fresh
+// one (tickets are single-use) and adds `&ticket=...` to the query.
 
-import { TERMINAL_STATES } from './api.js';
+import { TERMINAL_STATES, onTokenChange } from './api.js';
 
 const PREVIEW_MAGIC = 0x56504252; // "RBPV" read as a little-endian u32
 const HEADER_BYTES = 32;
@@ -43,6 +48,9 @@ export function parsePreviewFrame(buffer) {
  * Callbacks: onStatus(JobStatus, {first}), onProgress(Progress),
  * onPreview(frame), onState(streamState, info) where streamState is
  * 'connecting' | 'open' | 'reconnecting' | 'ended' | 'closed'.
+ *
+ * options.ticket: async () => ticket string, or null to connect without one
+ * (api.js eventTicket: null when the page knows no token).
  */
 export class JobStream {
   constructor(eventsPath, handlers, options = {}) {
@@ -51,6 +59,7 @@ export class JobStream {
     this.query = options.query || 'preview=png&preview_hz=4&preview_size=1024';
     this.minBackoffMs = options.minBackoffMs ?? 500;
     this.maxBackoffMs = options.maxBackoffMs ?? 8000;
+    this.ticket = options.ticket || null;
     this.backoffMs = this.minBackoffMs;
     this.ws = null;
     this.timer = null;
@@ -58,15 +67,27 @@ export class JobStream {
     this.sawTerminal = false;
     this.firstOnSocket = true;
     this.streamState = 'closed';
+    this.attempt = 0; // numbers connect() calls, so a late ticket for an abandoned one is dropped
     // Counters the test hook reports.
     this.connects = 0;
+    this.ticketed = 0; // connections opened with a ticket
     this.drops = 0;
+    // A token typed while we wait to reconnect (the first connection of a
+    // page that did not know it yet was refused): try again now, not after
+    // the backoff.
+    this.unsubscribe = onTokenChange((token) => {
+      if (token && this.timer && !this.closedByUs) {
+        clearTimeout(this.timer);
+        this.connect();
+      }
+    });
     this.connect();
   }
 
-  url() {
+  url(ticket) {
     const proto = location.protocol === 'https:' ? 'wss:' : 'ws:';
-    return `${proto}//${location.host}${this.eventsPath}?${this.query}`;
+    const t = ticket ? `&ticket=${encodeURIComponent(ticket)}` : '';
+    return `${proto}//${location.host}${this.eventsPath}?${this.query}${t}`;
   }
 
   setState(s, info = {}) {
@@ -74,14 +95,28 @@ export class JobStream {
     this.handlers.onState?.(s, info);
   }
 
-  connect() {
+  async connect() {
     this.timer = null;
     this.firstOnSocket = true;
     this.setState(this.connects === 0 ? 'connecting' : 'reconnecting', { attempt: this.connects });
-    const ws = new WebSocket(this.url());
+    const attempt = ++this.attempt;
+    let ticket = null;
+    if (this.ticket) {
+      try {
+        ticket = await this.ticket();
+      } catch (e) {
+        if (this.closedByUs || attempt !== this.attempt) return;
+        this.retry({ reason: `no ticket: ${e.message}` });
+        return;
+      }
+      // close() or a newer connect() while the ticket was on its way.
+      if (this.closedByUs || attempt !== this.attempt) return;
+    }
+    const ws = new WebSocket(this.url(ticket));
     ws.binaryType = 'arraybuffer';
     this.ws = ws;
     this.connects++;
+    if (ticket) this.ticketed++;
     ws.onmessage = (ev) => this.onMessage(ws, ev);
     ws.onclose = (ev) => this.onClose(ws, ev);
     // onerror is always followed by onclose, which does the handling.
@@ -124,13 +159,19 @@ export class JobStream {
     }
     if (ev.code === 1000 && this.sawTerminal) {
       // The normal end: the final status came, nothing more will happen.
+      this.unsubscribe();
       this.setState('ended');
       return;
     }
+    this.retry({ code: ev.code, reason: ev.reason });
+  }
+
+  /** A drop, or a connection that could not be made: try again after the backoff. */
+  retry(info) {
     this.drops++;
     const delay = this.backoffMs;
     this.backoffMs = Math.min(this.backoffMs * 2, this.maxBackoffMs);
-    this.setState('reconnecting', { code: ev.code, reason: ev.reason, delayMs: delay });
+    this.setState('reconnecting', { ...info, delayMs: delay });
     this.timer = setTimeout(() => this.connect(), delay);
   }
 
@@ -145,6 +186,7 @@ export class JobStream {
   /** Ends the stream for good (another job was selected). */
   close() {
     this.closedByUs = true;
+    this.unsubscribe();
     if (this.timer) clearTimeout(this.timer);
     this.timer = null;
     if (this.ws) this.ws.close(1000, 'page closed the view');
