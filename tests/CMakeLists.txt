@@ -105,3 +105,28 @@ if(TARGET radbake_web)
     message(WARNING "radbake: chromium not found: the browser test (BrowserTest.WatchABakeInThePage) is not run; deploy/setup-debian.sh installs it")
   endif()
 endif()
+
+# The deploy/ manifests (docs/farm.md): `systemd-analyze verify` on the units (ExecStart pointed at
+# this build's radbake-server), the Kubernetes manifests parsed and cross-checked, the container
+# recipes read, and every daemon flag they pass found in `radbake-server serve --help`
+# (tests/deploy/check_deploy.py). Debian's python3 first: it is the one python3-yaml is for
+# (deploy/setup-debian.sh). Without systemd-analyze the units are not verified and the test is
+# skipped (exit 77), saying so.
+find_program(RADBAKE_DEPLOY_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+find_program(RADBAKE_DEPLOY_PYTHON NAMES python3)
+find_program(SYSTEMD_ANALYZE_EXECUTABLE NAMES systemd-analyze)
+if(RADBAKE_DEPLOY_PYTHON)
+  set(deploy_check_args --server $<TARGET_FILE:radbake-server> --root ${PROJECT_SOURCE_DIR})
+  if(SYSTEMD_ANALYZE_EXECUTABLE)
+    list(APPEND deploy_check_args --systemd-analyze ${SYSTEMD_ANALYZE_EXECUTABLE})
+  else()
+    # The script looks on PATH itself, finds none either, and skips the units' check.
+    message(WARNING "radbake: systemd-analyze not found: DeployTest.ManifestsAreValid skips the units' check and reports itself skipped")
+  endif()
+  add_test(NAME DeployTest.ManifestsAreValid
+    COMMAND ${RADBAKE_DEPLOY_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_deploy.py ${deploy_check_args})
+  set_tests_properties(DeployTest.ManifestsAreValid PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300
+    ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")
+else()
+  message(WARNING "radbake: python3 not found: the deploy/ manifests' test (DeployTest.ManifestsAreValid) is not run")
+endif()
