@@ -206,9 +206,26 @@ Farm::Farm(FarmOptions options) : options_(std::move(options)), impl_(std::make_
   sub_options.Stream = kStream;
   sub_options.Consumer = nullptr;
   sub_options.Config = consumer;
-  check(js_PullSubscribe(&impl_->queue, impl_->js, kQueueSubject, kConsumer, nullptr, &sub_options, &js_error),
-        std::string("pull subscription ") + kConsumer);
+  if (js_PullSubscribe(&impl_->queue, impl_->js, kQueueSubject, kConsumer, nullptr, &sub_options, &js_error) != NATS_OK) {
+    // The consumer exists with other values (a farm whose daemons were started with different
+    // --max-attempts or --farm-ack-wait): bind to it as it is, and say which values rule.
+    const std::string why = last_error(NATS_ERR);
+    jsSubOptions_Init(&sub_options);
+    sub_options.Stream = kStream;
+    sub_options.Consumer = kConsumer;
+    check(js_PullSubscribe(&impl_->queue, impl_->js, kQueueSubject, kConsumer, nullptr, &sub_options, &js_error),
+          std::string("pull subscription ") + kConsumer);
+    std::cerr << "warning: farm: the consumer " << kConsumer << " keeps the AckWait and MaxDeliver it was made with, not this daemon's ("
+              << why << ")" << std::endl;
+  }
 
+  // The heartbeats follow the consumer's AckWait, whoever made it.
+  jsConsumerInfo* consumer_info = nullptr;
+  if (js_GetConsumerInfo(&consumer_info, impl_->js, kStream, kConsumer, nullptr, &js_error) == NATS_OK) {
+    if (consumer_info->Config && consumer_info->Config->AckWait > 0)
+      options_.ack_wait = std::chrono::duration_cast<std::chrono::seconds>(std::chrono::nanoseconds(consumer_info->Config->AckWait));
+    jsConsumerInfo_Destroy(consumer_info);
+  }
   impl_->jobs = bucket(impl_->js, kJobsBucket, "radbake: every job's spec and status", 1);
   impl_->keys = bucket(impl_->js, kKeysBucket, "radbake: idempotency keys -> job ids", 1);
   impl_->blobs = bucket(impl_->js, kBlobsBucket, "radbake: scenes, checkpoints and results, chunked", 1);

@@ -1176,7 +1176,8 @@ void JobService::farm_bake(std::unique_ptr<FarmDelivery> delivery, int slot) {
   bool baked = false;
   std::thread heartbeat([&] {
     std::unique_lock lock(beat_mutex);
-    while (!beat.wait_for(lock, options_.farm_ack_wait / 4, [&] { return baked; })) delivery->in_progress();
+    const auto interval = std::max<std::chrono::milliseconds>(farm_->options().ack_wait / 4, std::chrono::milliseconds(250));
+    while (!beat.wait_for(lock, interval, [&] { return baked; })) delivery->in_progress();
   });
   const bool usable = baker_->usable(slot);
   if (usable) {
@@ -1191,7 +1192,10 @@ void JobService::farm_bake(std::unique_ptr<FarmDelivery> delivery, int slot) {
     std::string environment;
     if (record.has_environment()) environment = farm_->get_blob(id + ".environment").value_or("");
     store_->create(record.job(), *scene, record.status(), environment);
-    if (const std::optional<std::string> checkpoint = farm_->get_blob(id + ".checkpoint")) store_->save_checkpoint(id, *checkpoint);
+    if (const std::optional<std::string> checkpoint = farm_->get_blob(id + ".checkpoint")) {
+      store_->save_checkpoint(id, *checkpoint);
+      std::cerr << "farm: job " << id << ": resuming from its checkpoint (" << checkpoint->size() << " bytes)" << std::endl;
+    }
     job->relay = std::make_shared<FarmRelay>(*farm_, id);
     Subscription relayed;
     relayed.subscriber = job->relay;

@@ -253,6 +253,11 @@ TEST_F(FarmTest, ADrainSpendsNoAttemptAndACrashAtTheLimitFailsTheJob) {
   const JobStatus second = wait_on(watcher, id, running_off(first.daemon()), 120s);
   EXPECT_EQ(second.crashed_attempts(), 0) << "a drain is no crash";
   EXPECT_EQ(second.attempts(), 2);
+  bool resumed = false;
+  for (int i = 0; i < 200 && !resumed; ++i, std::this_thread::sleep_for(50ms))
+    resumed = by_name(second.daemon()).stderr_text().find("farm: job " + id + ": resuming from its checkpoint") != std::string::npos;
+  EXPECT_TRUE(resumed) << "the drain's checkpoint went through the farm; the drained daemon said:\n"
+                       << drained.stderr_text() << "\nthe next:\n" << by_name(second.daemon()).stderr_text();
 
   by_name(second.daemon()).stop(SIGKILL);
   std::string survivor = "c";
