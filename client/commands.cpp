@@ -122,6 +122,7 @@ void print_status(const v1::JobStatus& status) {
   if (status.attempts() > 1) std::printf("  attempt %d", status.attempts());
   std::printf("\n");
   if (!status.spec().name().empty()) std::printf("  name:      %s\n", status.spec().name().c_str());
+  if (!status.daemon().empty()) std::printf("  daemon:    %s\n", status.daemon().c_str());
   if (status.state() == v1::JobStatus::QUEUED && status.queue_position() > 0)
     std::printf("  queue:     position %d\n", status.queue_position());
   std::printf("  progress:  iteration %lld, residual %.3e, elapsed %.1f s", static_cast<long long>(status.iteration()),
