@@ -237,6 +237,17 @@ int main(int argc, char** argv) {
       service_options.farm_ack_wait = std::chrono::seconds(ack_wait_s);
       if (tls_cert.empty() != tls_key.empty()) throw std::runtime_error("--tls-cert and --tls-key go together");
       if (!tls_cert.empty()) http_options.tls = radbake::service::make_tls_context(tls_cert, tls_key);
+      // Submissions are read into files here. What a daemon that died while reading left is
+      // nobody's. Where the directory cannot be made (a full disk), uploads stay in memory.
+      {
+        const std::filesystem::path uploads = service_options.data_dir / "uploads";
+        std::error_code ec;
+        std::filesystem::create_directories(uploads, ec);
+        for (auto it = std::filesystem::directory_iterator(uploads, ec); !ec && it != std::filesystem::directory_iterator(); it.increment(ec))
+          std::filesystem::remove(it->path(), ec);
+        if (std::filesystem::is_directory(uploads)) http_options.upload_dir = uploads;
+        else std::cerr << "warning: " << uploads.string() << " cannot be made; uploads are held in memory" << std::endl;
+      }
       return serve(listen, service_options, http_options, threads, insecure);
     } catch (const std::exception& e) {
       std::cerr << "error: " << e.what() << "\n";

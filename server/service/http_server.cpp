@@ -7,6 +7,15 @@
 #include <deque>
 #include <iostream>
 
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+
 #include <boost/asio/post.hpp>
 #include <boost/asio/steady_timer.hpp>
 #include <boost/asio/strand.hpp>
@@ -77,6 +86,52 @@ bool valid_idempotency_key(std::string_view key) {
   return !key.empty() && key.size() <= 128 &&
          key.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789-_.:") == std::string_view::npos;
 }
+
+// A submission's body on its way to the job store: a file of its own, removed with this.
+struct Upload {
+  explicit Upload(const std::filesystem::path& dir) {
+    static std::atomic<std::uint64_t> counter{0};
+    path = dir / ("upload-" + std::to_string(::getpid()) + "-" + std::to_string(++counter) + ".part");
+  }
+  ~Upload() {
+    std::error_code ignored;
+    std::filesystem::remove(path, ignored);
+  }
+  Upload(const Upload&) = delete;
+  Upload& operator=(const Upload&) = delete;
+  std::filesystem::path path;
+};
+
+// A file mapped read-only for as long as this lives: the upload's bytes as a view, in the page
+// cache rather than on the heap.
+class MappedFile {
+ public:
+  MappedFile() = default;
+  explicit MappedFile(const std::filesystem::path& path) {
+    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) throw ApiError(500, "storage", std::string("the upload cannot be read back: ") + std::strerror(errno));
+    struct stat st {};
+    if (::fstat(fd, &st) == 0 && st.st_size > 0) {
+      void* at = ::mmap(nullptr, static_cast<std::size_t>(st.st_size), PROT_READ, MAP_PRIVATE, fd, 0);
+      if (at != MAP_FAILED) {
+        data_ = static_cast<const char*>(at);
+        size_ = static_cast<std::size_t>(st.st_size);
+      }
+    }
+    ::close(fd);
+    if (st.st_size > 0 && !data_) throw ApiError(500, "storage", std::string("the upload cannot be mapped: ") + std::strerror(errno));
+  }
+  ~MappedFile() {
+    if (data_) ::munmap(const_cast<char*>(data_), size_);
+  }
+  MappedFile(const MappedFile&) = delete;
+  MappedFile& operator=(const MappedFile&) = delete;
+  std::string_view view() const { return {data_, size_}; }
+
+ private:
+  const char* data_ = nullptr;
+  std::size_t size_ = 0;
+};
 
 // ---------------------------------------------------------------------------------------------
 // One event stream, over `Stream` (beast::tcp_stream, or TlsStream with --tls-cert). The hub
@@ -293,7 +348,80 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession<Stream
       return send(std::move(res));
     }
     if (!has_body) return on_read({}, 0);
+    if (!options_.upload_dir.empty() && is_submission(header)) return read_upload(std::move(req));
     http::async_read(stream_, buffer_, *parser_, beast::bind_front_handler(&HttpSession::on_read, this->shared_from_this()));
+  }
+
+  template <typename Header>
+  static bool is_submission(const Header& header) {
+    return header.method() == http::verb::post &&
+           parse_target(std::string_view(header.target().data(), header.target().size())).segments == std::vector<std::string>{"v1", "jobs"};
+  }
+
+  // A submission's body goes to a file of its own under --data-dir/uploads, not into memory: the
+  // submission thread maps it, and the job store copies the scene from the mapping. Its place
+  // among --max-pending-submissions is taken before a byte of it is read.
+  void read_upload(Request header_only) {
+    if (!take_submission_slot()) {
+      header_only.keep_alive(false);
+      discard_before_close_ = true;
+      return send(busy_response(header_only));
+    }
+    upload_ = std::make_shared<Upload>(options_.upload_dir);
+    upload_parser_.emplace(std::move(*parser_));
+    upload_parser_->body_limit(options_.max_body_bytes);
+    beast::error_code ec;
+    upload_parser_->get().body().open(upload_->path.c_str(), beast::file_mode::write_new, ec);
+    if (ec) return upload_failed(std::move(header_only), ec);
+    http::async_read(stream_, buffer_, *upload_parser_, beast::bind_front_handler(&HttpSession::on_upload, this->shared_from_this()));
+  }
+
+  void on_upload(beast::error_code ec, std::size_t) {
+    Request req(std::move(upload_parser_->get().base()));
+    upload_parser_->get().body().close();
+    upload_parser_.reset();
+    if (ec == http::error::body_limit || is_disk_full(ec)) return upload_failed(std::move(req), ec);
+    if (ec) {  // the client went away, or sent garbage: nobody to answer
+      release_submission_slot();
+      upload_.reset();
+      return close();
+    }
+    submit_off_thread(std::move(req));
+  }
+
+  static bool is_disk_full(const beast::error_code& ec) {
+    return ec == beast::errc::no_space_on_device || ec == beast::errc::file_too_large || ec.value() == EDQUOT;
+  }
+
+  // The upload cannot be kept: answered (413, 507, 500), the rest of the body discarded.
+  void upload_failed(Request req, const beast::error_code& ec) {
+    release_submission_slot();
+    upload_.reset();
+    req.keep_alive(false);
+    discard_before_close_ = true;
+    if (ec == http::error::body_limit)
+      return send(error_response(req, ApiError(413, "body_too_large",
+                                               "request body over the limit of " + std::to_string(options_.max_body_bytes) +
+                                                   " bytes (--max-body-mb)")));
+    if (is_disk_full(ec))
+      return send(error_response(req, ApiError(507, "disk_full",
+                                               "the daemon's data disk is full, so the upload was not accepted; retry later or submit "
+                                               "to another daemon",
+                                               "", 60)));
+    std::cerr << "error: an upload could not be written under " << options_.upload_dir.string() << ": " << ec.message() << std::endl;
+    send(error_response(req, ApiError(500, "storage", "the upload could not be stored: " + ec.message())));
+  }
+
+  bool take_submission_slot() {
+    if (metrics_.submissions_pending.fetch_add(1) < options_.max_pending_submissions) return true;
+    --metrics_.submissions_pending;
+    return false;
+  }
+  void release_submission_slot() { --metrics_.submissions_pending; }
+  StringResponse busy_response(const Request& req) {
+    return error_response(req, ApiError(503, "busy",
+                                        std::to_string(options_.max_pending_submissions) + " submissions are already being read; retry shortly",
+                                        "", 1));
   }
 
   // Why the request must be refused before its body is read (403 cross-site, 401 credentials),
@@ -371,17 +499,13 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession<Stream
 
   // The submission is handled on the submission pool; its answer is sent from this session's
   // strand. The session reads nothing more until then, so nothing else touches it meanwhile.
+  // An upload (upload_) holds its slot already.
   void submit_off_thread(Request req) {
-    if (metrics_.submissions_pending.fetch_add(1) >= options_.max_pending_submissions) {
-      --metrics_.submissions_pending;
-      return send(error_response(req, ApiError(503, "busy",
-                                               std::to_string(options_.max_pending_submissions) +
-                                                   " submissions are already being read; retry shortly",
-                                               "", 1)));
-    }
+    if (!upload_ && !take_submission_slot()) return send(busy_response(req));
     asio::post(submissions_->pool, [self = this->shared_from_this(), req = std::move(req)] {
       StringResponse res = self->handle(req);
-      --self->metrics_.submissions_pending;
+      self->upload_.reset();  // the job store has its copy, or the submission was refused
+      self->release_submission_slot();
       asio::post(self->stream_.get_executor(), [self, res = std::move(res)]() mutable { self->send(std::move(res)); });
     });
   }
@@ -514,6 +638,9 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession<Stream
   }
 
   StringResponse submit(const Request& req, const Target& t) {
+    // The body: the upload's file, mapped, or (without --data-dir uploads) the request's own.
+    const MappedFile mapped = upload_ ? MappedFile(upload_->path) : MappedFile();
+    const std::string_view body = upload_ ? mapped.view() : std::string_view(req.body());
     v1::JobSpec spec;
     // The query carries the spec of a raw-GLB upload; for multipart it is the default the spec
     // part overrides.
@@ -527,16 +654,16 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession<Stream
       }
     }
     const std::string content_type(req[http::field::content_type]);
-    std::string scene, environment;
+    std::string_view scene, environment;
     if (content_type.starts_with("multipart/form-data")) {
       bool have_scene = false;
-      for (const MultipartPart& part : parse_multipart(content_type, req.body())) {
+      for (const MultipartPart& part : parse_multipart(content_type, body)) {
         if (part.name == "scene") {
-          scene.assign(part.body);
+          scene = part.body;
           have_scene = true;
         } else if (part.name == "environment") {
           if (part.body.empty()) throw ApiError(400, "bad_request", "multipart: the 'environment' part is empty", "environment");
-          environment.assign(part.body);
+          environment = part.body;
         } else if (part.name == "spec") {
           v1::JobSpec from_part;
           try {
@@ -554,7 +681,7 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession<Stream
       if (!have_scene) throw ApiError(400, "bad_request", "multipart: no part named 'scene' (the GLB)", "scene");
     } else if (content_type.empty() || content_type.starts_with("model/gltf-binary") ||
                content_type.starts_with("application/octet-stream")) {
-      scene = req.body();
+      scene = body;
     } else {
       throw ApiError(415, "unsupported_media_type",
                      "Content-Type '" + content_type + "': send the GLB as model/gltf-binary, or multipart/form-data", "Content-Type");
@@ -563,7 +690,7 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession<Stream
     const std::string key(req["Idempotency-Key"]);
     if (req.count("Idempotency-Key") && !valid_idempotency_key(key))
       throw ApiError(400, "bad_request", "Idempotency-Key: 1 to 128 of A-Z a-z 0-9 - _ . :", "Idempotency-Key");
-    const JobService::Submitted submitted = jobs_.submit(std::move(scene), std::move(spec), key, std::move(environment));
+    const JobService::Submitted submitted = jobs_.submit(scene, std::move(spec), key, environment);
     StringResponse res = json_response(req, submitted.replayed ? http::status::ok : http::status::accepted, submitted.status);
     res.set(http::field::location, submitted.status.links().self());
     if (submitted.replayed) res.set("Idempotent-Replayed", "true");
@@ -652,6 +779,8 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession<Stream
   Stream stream_;
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::string_body>> parser_;
+  std::optional<http::request_parser<http::file_body>> upload_parser_;
+  std::shared_ptr<Upload> upload_;  // the submission's body on disk, from its header to its answer
   JobService& jobs_;
   Metrics& metrics_;
   const HttpOptions& options_;

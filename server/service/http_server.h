@@ -42,6 +42,9 @@ struct HttpOptions {
   // `public_metrics` is false.
   std::shared_ptr<const Authenticator> auth;
   bool public_metrics = false;
+  // Where submissions' bodies are written while they are read (--data-dir/uploads, emptied at
+  // start); empty: held in memory.
+  std::filesystem::path upload_dir;
   // --tls-cert/--tls-key: every connection is TLS (https, wss); null: plain HTTP.
   std::shared_ptr<boost::asio::ssl::context> tls;
 };

@@ -352,7 +352,7 @@ void check_spec_strings(const v1::JobSpec& spec) {
 // An uploaded sky map is decoded and turned into its lights once at submission, so a map the
 // bake would refuse (not an EXR, too large, a negative pixel) is a 422 naming the part, not a
 // FAILED job later.
-void JobService::check_environment(const std::string& bytes, const Settings& settings) const {
+void JobService::check_environment(std::string_view bytes, const Settings& settings) const {
   if (channel_sum(settings.environment) > 0)
     throw ApiError(422, "bad_settings", "environment: a uniform sky and an uploaded environment map, not both", "environment");
   try {
@@ -385,8 +385,8 @@ void JobService::check_budgets(const BakeCost& cost) const {
     throw over("scene: triangles", cost.triangles, options_.max_triangles, "--max-triangles", "scene");
 }
 
-JobService::Submitted JobService::submit(std::string scene_bytes, v1::JobSpec spec, const std::string& idempotency_key,
-                                         std::string environment_bytes) {
+JobService::Submitted JobService::submit(std::string_view scene_bytes, v1::JobSpec spec, const std::string& idempotency_key,
+                                         std::string_view environment_bytes) {
   if (draining_) throw ApiError(503, "draining", "the daemon is shutting down; submit to another or retry", "", 5);
   if (spec.priority() < -100 || spec.priority() > 100)
     throw ApiError(422, "bad_settings", "priority: must be -100..100, got " + std::to_string(spec.priority()), "priority");
@@ -1029,8 +1029,8 @@ void JobService::mirror(const v1::FarmRecord& record, std::uint64_t revision) {
   if (wire::is_finished(published.state())) job->hub->finish();
 }
 
-JobService::Submitted JobService::farm_submit(const std::shared_ptr<Job>& job, const std::string& scene_bytes,
-                                              const std::string& environment_bytes, bool client_keyed) {
+JobService::Submitted JobService::farm_submit(const std::shared_ptr<Job>& job, std::string_view scene_bytes,
+                                              std::string_view environment_bytes, bool client_keyed) {
   const std::string id = job->stored.id();
   const std::string key = job->stored.idempotency_key();
   job->stored.set_sequence(farm_sequence());

@@ -80,7 +80,9 @@ class JobService {
   // Loads the scene and parses the settings before accepting, so bad input is refused at once.
   // `environment_bytes`: the job's environment.map, an equirectangular EXR uploaded with it
   // (multipart part "environment"); empty for none.
-  Submitted submit(std::string scene_bytes, v1::JobSpec spec, const std::string& idempotency_key, std::string environment_bytes = {});
+  // The bytes are views: of an upload the HTTP layer keeps on disk (mapped) until this returns.
+  Submitted submit(std::string_view scene_bytes, v1::JobSpec spec, const std::string& idempotency_key,
+                   std::string_view environment_bytes = {});
   // The two kinds of key a job is found by, in namespaces of their own so that neither can
   // name the other's job: a client's Idempotency-Key as "client:<key>", and without one the
   // content key "sha256:<hex>" of the scene, the priority and the settings (each part
@@ -120,7 +122,7 @@ class JobService {
   // when the message is done with (acked or termed here).
   std::optional<Farm::Versioned> farm_claim(FarmDelivery& delivery);
   // submit() for a farm: `job` is made and checked; its key, blobs and record go to the farm.
-  Submitted farm_submit(const std::shared_ptr<Job>& job, const std::string& scene_bytes, const std::string& environment_bytes,
+  Submitted farm_submit(const std::shared_ptr<Job>& job, std::string_view scene_bytes, std::string_view environment_bytes,
                         bool client_keyed);
   Cancelled farm_cancel(const std::string& id);
   // Applies a record every daemon sees (the mirror); `revision` orders them.
@@ -148,7 +150,7 @@ class JobService {
   void record_failure(Job& job, const std::exception& e);
   // Throws 422 over_budget when the estimate passes a --max-* limit.
   void check_budgets(const BakeCost& cost) const;
-  void check_environment(const std::string& bytes, const Settings& settings) const;
+  void check_environment(std::string_view bytes, const Settings& settings) const;
   void finish(Job& job, v1::JobStatus::State state);
   // FAILED with `reason`, for what escapes run(): never throws.
   void fail_in_memory(Job& job, const std::string& reason) noexcept;

@@ -49,7 +49,7 @@ void store_operation(const fs::path& path, Operation operation) {
 
 }  // namespace
 
-void write_file_atomically(const fs::path& path, const std::string& bytes) {
+void write_file_atomically(const fs::path& path, std::string_view bytes) {
   try {
     radbake::write_file_atomically(path, bytes);
   } catch (const FileWriteError& e) {
@@ -68,8 +68,8 @@ fs::path DirectoryJobStore::job_dir(const std::string& id) const {
   return jobs_dir_ / id;
 }
 
-void DirectoryJobStore::create(const v1::StoredJob& job, const std::string& scene_bytes, const v1::JobStatus& status,
-                               const std::string& environment_bytes) {
+void DirectoryJobStore::create(const v1::StoredJob& job, std::string_view scene_bytes, const v1::JobStatus& status,
+                               std::string_view environment_bytes) {
   // Everything is written into a hidden directory first; its rename is the moment the job exists.
   const fs::path final_dir = job_dir(job.id());
   const fs::path tmp_dir = jobs_dir_ / (".new-" + job.id());

@@ -9,6 +9,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "radbake.pb.h"
@@ -38,8 +39,8 @@ class JobStore {
   virtual ~JobStore() = default;
   // All or nothing: the job exists afterwards with its scene, spec and status (and its uploaded
   // sky map, where `environment_bytes` is not empty), or not at all.
-  virtual void create(const v1::StoredJob& job, const std::string& scene_bytes, const v1::JobStatus& status,
-                      const std::string& environment_bytes) = 0;
+  virtual void create(const v1::StoredJob& job, std::string_view scene_bytes, const v1::JobStatus& status,
+                      std::string_view environment_bytes) = 0;
   virtual void save_status(const v1::JobStatus& status) = 0;
   virtual std::string read_scene(const std::string& id) const = 0;
   // The job's uploaded environment.map (an EXR), or nullopt when it has none.
@@ -76,8 +77,8 @@ class DirectoryJobStore final : public JobStore {
  public:
   explicit DirectoryJobStore(std::filesystem::path data_dir);
 
-  void create(const v1::StoredJob& job, const std::string& scene_bytes, const v1::JobStatus& status,
-              const std::string& environment_bytes) override;
+  void create(const v1::StoredJob& job, std::string_view scene_bytes, const v1::JobStatus& status,
+              std::string_view environment_bytes) override;
   void save_status(const v1::JobStatus& status) override;
   std::string read_scene(const std::string& id) const override;
   std::optional<std::filesystem::path> environment_file(const std::string& id) const override;
@@ -110,6 +111,6 @@ class DirectoryJobStore final : public JobStore {
 // Writes `bytes` to `path` through a temporary file in the same directory, fsync'd, then renamed:
 // a reader (or a restart after a crash) sees the old file or the new one, never a torn one.
 // Throws StoreError (the temporary file removed) when any step fails.
-void write_file_atomically(const std::filesystem::path& path, const std::string& bytes);
+void write_file_atomically(const std::filesystem::path& path, std::string_view bytes);
 
 }  // namespace radbake::service

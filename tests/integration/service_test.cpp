@@ -851,6 +851,60 @@ TEST_F(ServiceTest, AFullDiskFailsTheJobNotTheDaemon) {
   EXPECT_EQ(wait_finished(d, submit_ok(d, kQuickQuery)).state(), JobStatus::CONVERGED) << "room again: jobs bake";
 }
 
+// Issue 19: a 200 MB upload was held in memory several times over. A submission's body goes to a
+// file under --data-dir/uploads as it arrives, is read from there mapped, and the file is gone once
+// the submission is answered, or once its client has gone.
+TEST_F(ServiceTest, AnUploadGoesToDiskAsItArrivesAndIsGoneOnceAnswered) {
+  Daemon& d = start();
+  const std::string scene = read_file(kCornell);
+  const fs::path uploads = data_.path() / "data" / "uploads";
+  auto part_sizes = [&] {
+    std::vector<std::uintmax_t> sizes;
+    std::error_code ec;
+    for (const auto& entry : fs::directory_iterator(uploads, ec)) sizes.push_back(entry.file_size());
+    return sizes;
+  };
+  auto wait_for = [](const std::function<bool()>& done) {
+    for (int i = 0; i < 200; ++i, std::this_thread::sleep_for(50ms))
+      if (done()) return true;
+    return false;
+  };
+  const std::string header = "POST /v1/jobs?" + kQuickQuery + " HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: model/gltf-binary\r\n" +
+                             "Content-Length: " + std::to_string(scene.size()) + "\r\n\r\n";
+  const std::size_t half = scene.size() / 2;
+  {
+    const int fd = connect_loopback(d.port());
+    const std::string first = header + scene.substr(0, half);
+    ASSERT_EQ(::send(fd, first.data(), first.size(), 0), static_cast<ssize_t>(first.size()));
+    EXPECT_TRUE(wait_for([&] { return part_sizes() == std::vector<std::uintmax_t>{half}; })) << "half the body on disk";
+    const std::string rest = scene.substr(half);
+    ASSERT_EQ(::send(fd, rest.data(), rest.size(), 0), static_cast<ssize_t>(rest.size()));
+    std::string answer;
+    char chunk[4096];
+    timeval timeout{.tv_sec = 30, .tv_usec = 0};
+    ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &timeout, sizeof timeout);
+    while (answer.find("\"links\"") == std::string::npos) {
+      const ssize_t n = ::recv(fd, chunk, sizeof chunk, 0);
+      if (n <= 0) break;
+      answer.append(chunk, static_cast<std::size_t>(n));
+    }
+    ::close(fd);
+    ASSERT_TRUE(answer.starts_with("HTTP/1.1 202")) << answer;
+    const std::string id = parse_status(answer.substr(answer.find("\r\n\r\n") + 4)).id();
+    EXPECT_TRUE(wait_for([&] { return part_sizes().empty(); })) << "the upload's file removed once answered";
+    EXPECT_EQ(wait_finished(d, id).state(), JobStatus::CONVERGED) << "baked from the copy the store made";
+  }
+  {
+    const int fd = connect_loopback(d.port());
+    const std::string first = header + scene.substr(0, half);
+    ASSERT_EQ(::send(fd, first.data(), first.size(), 0), static_cast<ssize_t>(first.size()));
+    EXPECT_TRUE(wait_for([&] { return part_sizes().size() == 1; }));
+    ::close(fd);
+    EXPECT_TRUE(wait_for([&] { return part_sizes().empty(); })) << "a client gone mid-upload leaves nothing";
+  }
+  EXPECT_EQ(http_request(d.port(), "GET", "/livez").status, 200u);
+}
+
 TEST_F(ServiceTest, KillNineLosesNoJob) {
   std::string done, running, queued_1, queued_2, done_bytes;
   unsigned short port = 0;
