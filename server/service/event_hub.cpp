@@ -91,6 +91,12 @@ void EventHub::finish() {
   prune_locked();
 }
 
+void EventHub::forget_frames() {
+  std::lock_guard lock(mutex_);
+  latest_frames_.clear();
+  latest_frames_.shrink_to_fit();
+}
+
 std::size_t EventHub::frames_kept() {
   std::lock_guard lock(mutex_);
   prune_locked();

@@ -61,6 +61,9 @@ class EventHub {
   void publish_frame(const PreviewKind& kind, std::shared_ptr<const std::string> frame, bool force);
   // Ends every stream after the final status; later subscribers get the final state and finish.
   void finish();
+  // Drops the frames kept for late subscribers (a job finished long ago: its preview.png is served
+  // as a result); they get the final status alone.
+  void forget_frames();
   // Lets a publisher skip building events nobody would receive.
   bool has_subscribers();
   // Latest frames held, one per kind (for tests and the metrics of memory held).

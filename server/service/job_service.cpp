@@ -239,6 +239,11 @@ void JobService::start(std::vector<std::string>& log) {
   for (const std::string& line : baker_->startup_log()) log.push_back(line);
   metrics_.gpu_contexts_idle = baker_->usable_slots();
   for (int i = 0; i < options_.gpu_contexts; ++i) workers_.emplace_back([this, i] { farm_ ? farm_worker(i) : worker(i); });
+  janitor_ = std::thread([this] {
+    std::unique_lock lock(janitor_mutex_);
+    while (!janitor_wake_.wait_for(lock, std::chrono::seconds(10), [this] { return janitor_stop_; }))
+      if (metrics_.gpu_contexts_busy.load() == 0) ::malloc_trim(0);
+  });
 }
 
 void JobService::recover(std::vector<std::string>& log) {
@@ -686,6 +691,18 @@ void JobService::fail_in_memory(Job& job, const std::string& reason) noexcept {
   }
 }
 
+void JobService::keep_final_frames(const std::shared_ptr<EventHub>& hub) {
+  std::shared_ptr<EventHub> oldest;
+  {
+    std::lock_guard lock(finished_mutex_);
+    recently_finished_.push_back(hub);
+    if (recently_finished_.size() <= kKeptFinalFrames) return;
+    oldest = recently_finished_.front().lock();
+    recently_finished_.pop_front();
+  }
+  if (oldest) oldest->forget_frames();
+}
+
 void JobService::finish(Job& job, JobStatus::State state) {
   store_->discard_checkpoint(job.stored.id());  // finished: nothing to resume
   if (farm_) farm_->delete_blob(job.stored.id() + ".checkpoint");
@@ -696,6 +713,7 @@ void JobService::finish(Job& job, JobStatus::State state) {
     status.set_queue_position(0);
   });
   job.hub->finish();
+  keep_final_frames(job.hub);
   metrics_.count_finished(state_name(state));
 }
 
@@ -972,6 +990,12 @@ void JobService::drain() {
   queue_->close();
   for (std::thread& w : workers_) w.join();
   workers_.clear();
+  {
+    std::lock_guard janitor_lock(janitor_mutex_);
+    janitor_stop_ = true;
+  }
+  janitor_wake_.notify_all();
+  if (janitor_.joinable()) janitor_.join();
   drained_ = true;
 }
 
@@ -1026,7 +1050,10 @@ void JobService::mirror(const v1::FarmRecord& record, std::uint64_t revision) {
   JobStatus published = record.status();
   add_links(published);
   job->hub->publish_status(wire::to_json(published));
-  if (wire::is_finished(published.state())) job->hub->finish();
+  if (wire::is_finished(published.state())) {
+    job->hub->finish();
+    keep_final_frames(job->hub);
+  }
 }
 
 JobService::Submitted JobService::farm_submit(const std::shared_ptr<Job>& job, std::string_view scene_bytes,

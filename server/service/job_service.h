@@ -4,6 +4,8 @@
 #pragma once
 
 #include <atomic>
+#include <condition_variable>
+#include <deque>
 #include <chrono>
 #include <filesystem>
 #include <functional>
@@ -152,6 +154,8 @@ class JobService {
   void check_budgets(const BakeCost& cost) const;
   void check_environment(std::string_view bytes, const Settings& settings) const;
   void finish(Job& job, v1::JobStatus::State state);
+  // Hands a finished job's hub to the list of the recently finished (kKeptFinalFrames).
+  void keep_final_frames(const std::shared_ptr<EventHub>& hub);
   // FAILED with `reason`, for what escapes run(): never throws.
   void fail_in_memory(Job& job, const std::string& reason) noexcept;
   // Applies `change` to the job's status under its mutex, then saves status.json and publishes
@@ -178,6 +182,17 @@ class JobService {
   std::unique_ptr<Farm> farm_;    // made by start() with --queue
   std::unique_ptr<Baker> baker_;  // made by start(): one slot per --gpu-contexts
   std::vector<std::thread> workers_;
+  // The last kKeptFinalFrames finished jobs keep their final previews for late subscribers; older
+  // ones give them up (each is tens of KB, and a daemon lists thousands of jobs).
+  static constexpr std::size_t kKeptFinalFrames = 32;
+  std::mutex finished_mutex_;
+  std::deque<std::weak_ptr<EventHub>> recently_finished_;
+  // Every 10 s while no bake runs, freed heap pages go back to the system (malloc_trim): the
+  // workers trim when the queue runs dry, but pollers and streams go on freeing after that.
+  std::thread janitor_;
+  std::mutex janitor_mutex_;
+  std::condition_variable janitor_wake_;
+  bool janitor_stop_ = false;
   std::atomic<bool> draining_{false};
   std::mutex drain_mutex_;
   bool drained_ = false;

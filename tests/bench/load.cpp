@@ -213,7 +213,8 @@ int main(int argc, char** argv) {
       if (token.empty()) break;
     }
     const std::set<std::string> submitted(ids.begin(), ids.end());
-    std::this_thread::sleep_for(std::chrono::seconds(5));  // idle: sessions closed, hubs released
+    // Idle: sessions closed, hubs released, and the daemon's idle trim (every 10 s) has run.
+    std::this_thread::sleep_for(std::chrono::seconds(15));
     const long rss_after = rss_kib(daemon.pid());
 
     const int expected = clients * jobs_each;

@@ -256,6 +256,18 @@ TEST(EventHubTest, AKindsFrameGoesWithItsLastSubscriber) {
   hub.finish();
   watcher.reset();
   EXPECT_EQ(hub.frames_kept(), 1u) << "kept for the late subscribers of the finished job";
+  // Once the job is no longer among the recently finished (JobService::kKeptFinalFrames), its
+  // late subscribers get the final status and the end, and no frame.
+  hub.publish_status("{\"state\":\"CONVERGED\"}");
+  hub.forget_frames();
+  EXPECT_EQ(hub.frames_kept(), 0u);
+  auto late = std::make_shared<RecordingSubscriber>();
+  Subscription late_sub;
+  late_sub.subscriber = late;
+  hub.subscribe(late_sub);
+  EXPECT_EQ(late->texts, std::vector<std::string>{"{\"status\":{\"state\":\"CONVERGED\"}}"});
+  EXPECT_TRUE(late->frames.empty());
+  EXPECT_TRUE(late->finished);
 }
 
 TEST(WireTest, PreviewHeaderRoundTripsAndRejectsGarbage) {
