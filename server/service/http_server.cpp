@@ -883,12 +883,9 @@ std::shared_ptr<ssl::context> make_tls_context(const std::filesystem::path& cert
   auto context = std::make_shared<ssl::context>(ssl::context::tls_server);
   context->set_options(ssl::context::default_workarounds | ssl::context::no_sslv2 | ssl::context::no_sslv3 | ssl::context::no_tlsv1 |
                        ssl::context::no_tlsv1_1 | ssl::context::single_dh_use);
-  auto load = [](const char* flag, const std::filesystem::path& file, auto&& step) {
-    beast::error_code ec;
-    step(ec);
-    if (ec) throw std::runtime_error(std::string(flag) + " " + file.string() + ": " + ec.message());
-  };
-  load("--tls-cert", certificate_chain, [&](beast::error_code& ec) { context->use_certificate_chain_file(certificate_chain.string(), ec); });
+  beast::error_code cert_error;
+  context->use_certificate_chain_file(certificate_chain.string(), cert_error);
+  if (cert_error) throw std::runtime_error("--tls-cert " + certificate_chain.string() + ": " + cert_error.message());
   beast::error_code key_error;
   context->use_private_key_file(private_key.string(), ssl::context::pem, key_error);
   // OpenSSL compares the key with the certificate as it loads it.
