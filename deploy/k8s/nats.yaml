@@ -1,6 +1,6 @@
 # NATS with JetStream: the farm's job queue (the work-queue stream RADBAKE_QUEUE, consumer
 # radbake-bakers), and the KV buckets every daemon reads job status, idempotency keys and results
-# from (radbake_jobs, radbake_keys, radbake_results). The daemons create the stream, consumer and
+# from (radbake_jobs, radbake_keys, radbake_blobs). The daemons create the stream, consumer and
 # buckets when they first connect; NATS only needs JetStream on, on storage that outlives the pod.
 #
 # One server. A three-server JetStream cluster (replicated streams, a server may be lost) needs the
@@ -144,7 +144,7 @@ spec:
         name: data
       spec:
         accessModes: ["ReadWriteOnce"]
-        # The results live here too (the radbake_results bucket, in chunks): size it for the
+        # The results live here too (the radbake_blobs bucket, in chunks, with the scenes and checkpoints): size it for the
         # results kept, plus the queue.
         resources:
           requests:

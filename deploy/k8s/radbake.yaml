@@ -126,9 +126,9 @@ spec:
             - name: tmp
               mountPath: /tmp
       volumes:
-        # Gone with the pod: a bake whose pod is deleted mid-way is redelivered by NATS to another
-        # daemon, which starts it again (its checkpoint was in here). For resumable bakes across
-        # pods use a generic ephemeral or shared volume instead.
+        # Gone with the pod, and nothing is lost with it: this holds only working copies (the
+        # upload being read, the bake's scene, fetched results). The jobs, their checkpoints and
+        # results are in NATS, so a bake whose pod goes mid-way resumes on another daemon.
         - name: data
           emptyDir:
             sizeLimit: 50Gi
