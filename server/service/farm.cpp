@@ -71,6 +71,33 @@ std::string random_hex(int digits) {
 // KV keys allow [-/_=.a-zA-Z0-9]; an idempotency key may hold more (':'), so it is hashed.
 std::string key_name(const std::string& key) { return "k" + sha256_hex(key); }
 
+// A blob's manifest (Farm::put_blob): "<generation> <size> <chunks> <sha256>".
+struct Manifest {
+  std::string generation, digest;
+  std::size_t size = 0, chunks = 0;
+  std::string chunk_key(const std::string& name, std::size_t i) const { return name + "." + generation + "." + std::to_string(i); }
+};
+
+std::optional<Manifest> parse_manifest(kvEntry* entry) {
+  std::istringstream in(std::string(static_cast<const char*>(kvEntry_Value(entry)), static_cast<std::size_t>(kvEntry_ValueLen(entry))));
+  Manifest manifest;
+  if (!(in >> manifest.generation >> manifest.size >> manifest.chunks >> manifest.digest)) return std::nullopt;
+  return manifest;
+}
+
+// The manifest now under `name`, or nullopt (none, or unreadable); no retries.
+std::optional<Manifest> current_manifest(kvStore* blobs, const std::string& name) {
+  kvEntry* entry = nullptr;
+  if (kvStore_Get(&entry, blobs, name.c_str()) != NATS_OK) return std::nullopt;
+  std::optional<Manifest> manifest = parse_manifest(entry);
+  kvEntry_Destroy(entry);
+  return manifest;
+}
+
+void delete_chunks(kvStore* blobs, const std::string& name, const Manifest& manifest) {
+  for (std::size_t i = 0; i < manifest.chunks; ++i) kvStore_Delete(blobs, manifest.chunk_key(name, i).c_str());
+}
+
 }  // namespace
 
 struct Farm::Impl {
@@ -407,35 +434,22 @@ void Farm::replace_key(const std::string& key, const std::string& job_id) {
 // <size> <chunks> <sha256>": a reader that finds a manifest finds all its chunks, and one written
 // again (a checkpoint) never mixes with the chunks of the one before.
 void Farm::put_blob(const std::string& name, std::string_view bytes) {
-  const std::string generation = random_hex(12);
-  const std::size_t chunks = std::max<std::size_t>(1, (bytes.size() + kChunkBytes - 1) / kChunkBytes);
+  Manifest written{.generation = random_hex(12), .digest = sha256_hex(bytes), .size = bytes.size(),
+                   .chunks = std::max<std::size_t>(1, (bytes.size() + kChunkBytes - 1) / kChunkBytes)};
   std::uint64_t revision = 0;
-  for (std::size_t i = 0; i < chunks; ++i) {
-    const std::string key = name + "." + generation + "." + std::to_string(i);
+  for (std::size_t i = 0; i < written.chunks; ++i) {
+    const std::string key = written.chunk_key(name, i);
     const std::string_view part = bytes.substr(std::min(bytes.size(), i * kChunkBytes), kChunkBytes);
     check(with_retries(options_, impl_->closing, "writing a blob",
                        [&] { return kvStore_Put(&revision, impl_->blobs, key.c_str(), part.data(), static_cast<int>(part.size())); }),
           "writing " + key);
   }
-  std::optional<std::string> old_manifest;
-  {
-    kvEntry* entry = nullptr;
-    if (kvStore_Get(&entry, impl_->blobs, name.c_str()) == NATS_OK) {
-      old_manifest.emplace(static_cast<const char*>(kvEntry_Value(entry)), static_cast<std::size_t>(kvEntry_ValueLen(entry)));
-      kvEntry_Destroy(entry);
-    }
-  }
-  const std::string manifest = generation + " " + std::to_string(bytes.size()) + " " + std::to_string(chunks) + " " + sha256_hex(bytes);
+  const std::optional<Manifest> replaced = current_manifest(impl_->blobs, name);
+  const std::string manifest = written.generation + " " + std::to_string(written.size) + " " + std::to_string(written.chunks) + " " + written.digest;
   check(with_retries(options_, impl_->closing, "writing a blob",
                      [&] { return kvStore_Put(&revision, impl_->blobs, name.c_str(), manifest.data(), static_cast<int>(manifest.size())); }),
         "writing " + name);
-  if (old_manifest) {
-    std::istringstream in(*old_manifest);
-    std::string old_generation;
-    std::size_t size = 0, old_chunks = 0;
-    in >> old_generation >> size >> old_chunks;
-    for (std::size_t i = 0; i < old_chunks; ++i) kvStore_Delete(impl_->blobs, (name + "." + old_generation + "." + std::to_string(i)).c_str());
-  }
+  if (replaced) delete_chunks(impl_->blobs, name, *replaced);
 }
 
 std::optional<std::string> Farm::get_blob(const std::string& name) {
@@ -443,15 +457,13 @@ std::optional<std::string> Farm::get_blob(const std::string& name) {
   natsStatus status = with_retries(options_, impl_->closing, "reading a blob", [&] { return kvStore_Get(&entry, impl_->blobs, name.c_str()); });
   if (status == NATS_NOT_FOUND) return std::nullopt;
   check(status, "reading " + name);
-  std::istringstream manifest(std::string(static_cast<const char*>(kvEntry_Value(entry)), static_cast<std::size_t>(kvEntry_ValueLen(entry))));
+  const std::optional<Manifest> manifest = parse_manifest(entry);
   kvEntry_Destroy(entry);
-  std::string generation, digest;
-  std::size_t size = 0, chunks = 0;
-  if (!(manifest >> generation >> size >> chunks >> digest)) throw FarmError("farm: blob " + name + ": its manifest does not parse");
+  if (!manifest) throw FarmError("farm: blob " + name + ": its manifest does not parse");
   std::string bytes;
-  bytes.reserve(size);
-  for (std::size_t i = 0; i < chunks; ++i) {
-    const std::string key = name + "." + generation + "." + std::to_string(i);
+  bytes.reserve(manifest->size);
+  for (std::size_t i = 0; i < manifest->chunks; ++i) {
+    const std::string key = manifest->chunk_key(name, i);
     status = with_retries(options_, impl_->closing, "reading a blob", [&] { return kvStore_Get(&entry, impl_->blobs, key.c_str()); });
     // Replaced meanwhile (a newer checkpoint): read the newer one.
     if (status == NATS_NOT_FOUND) return get_blob(name);
@@ -459,22 +471,16 @@ std::optional<std::string> Farm::get_blob(const std::string& name) {
     bytes.append(static_cast<const char*>(kvEntry_Value(entry)), static_cast<std::size_t>(kvEntry_ValueLen(entry)));
     kvEntry_Destroy(entry);
   }
-  if (bytes.size() != size || sha256_hex(bytes) != digest)
-    throw FarmError("farm: blob " + name + ": " + std::to_string(bytes.size()) + " bytes that are not what was written (" + std::to_string(size) +
-                    " bytes, SHA-256 " + digest + ")");
+  if (bytes.size() != manifest->size || sha256_hex(bytes) != manifest->digest)
+    throw FarmError("farm: blob " + name + ": " + std::to_string(bytes.size()) + " bytes that are not what was written (" + std::to_string(manifest->size) +
+                    " bytes, SHA-256 " + manifest->digest + ")");
   return bytes;
 }
 
 void Farm::delete_blob(const std::string& name) noexcept {
-  kvEntry* entry = nullptr;
-  if (kvStore_Get(&entry, impl_->blobs, name.c_str()) != NATS_OK) return;
-  std::istringstream manifest(std::string(static_cast<const char*>(kvEntry_Value(entry)), static_cast<std::size_t>(kvEntry_ValueLen(entry))));
-  kvEntry_Destroy(entry);
-  std::string generation;
-  std::size_t size = 0, chunks = 0;
-  manifest >> generation >> size >> chunks;
+  const std::optional<Manifest> manifest = current_manifest(impl_->blobs, name);
   kvStore_Delete(impl_->blobs, name.c_str());
-  for (std::size_t i = 0; i < chunks; ++i) kvStore_Delete(impl_->blobs, (name + "." + generation + "." + std::to_string(i)).c_str());
+  if (manifest) delete_chunks(impl_->blobs, name, *manifest);
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -399,10 +399,7 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession<Stream
     upload_.reset();
     req.keep_alive(false);
     discard_before_close_ = true;
-    if (ec == http::error::body_limit)
-      return send(error_response(req, ApiError(413, "body_too_large",
-                                               "request body over the limit of " + std::to_string(options_.max_body_bytes) +
-                                                   " bytes (--max-body-mb)")));
+    if (ec == http::error::body_limit) return send(error_response(req, body_too_large()));
     if (is_disk_full(ec))
       return send(error_response(req, ApiError(507, "disk_full",
                                                "the daemon's data disk is full, so the upload was not accepted; retry later or submit "
@@ -410,6 +407,10 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession<Stream
                                                "", 60)));
     std::cerr << "error: an upload could not be written under " << options_.upload_dir.string() << ": " << ec.message() << std::endl;
     send(error_response(req, ApiError(500, "storage", "the upload could not be stored: " + ec.message())));
+  }
+
+  ApiError body_too_large() const {
+    return ApiError(413, "body_too_large", "request body over the limit of " + std::to_string(options_.max_body_bytes) + " bytes (--max-body-mb)");
   }
 
   bool take_submission_slot() {
@@ -479,9 +480,7 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession<Stream
       Request req = parser_->release();
       req.keep_alive(false);
       discard_before_close_ = true;
-      return send(error_response(req, ApiError(413, "body_too_large",
-                                               "request body over the limit of " + std::to_string(options_.max_body_bytes) +
-                                                   " bytes (--max-body-mb)")));
+      return send(error_response(req, body_too_large()));
     }
     if (ec) {
       Request req;
@@ -491,9 +490,7 @@ class HttpSession final : public std::enable_shared_from_this<HttpSession<Stream
     }
     Request req = parser_->release();
     if (websocket::is_upgrade(req)) return upgrade(std::move(req));
-    if (req.method() == http::verb::post && parse_target(std::string_view(req.target().data(), req.target().size())).segments ==
-                                                std::vector<std::string>{"v1", "jobs"})
-      return submit_off_thread(std::move(req));
+    if (is_submission(req)) return submit_off_thread(std::move(req));
     send(handle(req));
   }
 

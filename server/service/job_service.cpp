@@ -1004,13 +1004,23 @@ void JobService::drain() {
 // it; the daemon that claims a job's work-queue message bakes it here as a lone daemon would,
 // writing each status change into the record, its checkpoints and results into the farm's blobs.
 
+namespace {
+
+// What a job's record says of it, into the job (its mutex held, or the job not yet shared).
+template <typename Job>
+void take_record(Job& job, const v1::FarmRecord& record) {
+  job.stored = record.job();
+  job.status = record.status();
+  job.claim = record.claim();
+  job.cancel_requested = record.cancel_requested();
+  job.has_environment = record.has_environment();
+}
+
+}  // namespace
+
 std::shared_ptr<JobService::Job> JobService::job_from_record(const v1::FarmRecord& record) const {
   auto job = std::make_shared<Job>();
-  job->stored = record.job();
-  job->status = record.status();
-  job->claim = record.claim();
-  job->cancel_requested = record.cancel_requested();
-  job->has_environment = record.has_environment();
+  take_record(*job, record);
   return job;
 }
 
@@ -1041,10 +1051,7 @@ void JobService::mirror(const v1::FarmRecord& record, std::uint64_t revision) {
     const bool changed = was.state() != record.status().state() || was.texels() != record.status().texels() ||
                          was.daemon() != record.status().daemon() || was.attempts() != record.status().attempts();
     job->revision = revision;
-    job->status = record.status();
-    job->claim = record.claim();
-    job->cancel_requested = record.cancel_requested();
-    job->has_environment = record.has_environment();
+    take_record(*job, record);
     if (!changed) return;
   }
   JobStatus published = record.status();
@@ -1187,12 +1194,8 @@ void JobService::farm_bake(std::unique_ptr<FarmDelivery> delivery, int slot) {
   }
   {
     std::lock_guard lock(job->mutex);
-    job->stored = record.job();
-    job->status = record.status();
+    take_record(*job, record);
     job->revision = claimed->revision;
-    job->claim = record.claim();
-    job->cancel_requested = record.cancel_requested();
-    job->has_environment = record.has_environment();
     job->baking_here = true;
     job->stop = keep_going;
     job->queued_at = Clock::now();
