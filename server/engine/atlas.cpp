@@ -121,7 +121,7 @@ std::string shared_instances(const Scene& scene) {
 
 }  // namespace
 
-Atlas build_atlas(const Scene& scene, const Settings& settings) {
+Atlas build_atlas(const Scene& scene, const Settings& settings, const SetupStop& stop) {
   const std::string instanced = scene.every_triangle_has_uv1 && settings.lightmap_uv != "generate" ? shared_instances(scene) : "";
   if (settings.lightmap_uv == "texcoord1") {
     if (!scene.every_triangle_has_uv1) {
@@ -165,7 +165,7 @@ Atlas build_atlas(const Scene& scene, const Settings& settings) {
 
   double density = settings.lightmap_texels_per_meter;
   if (density > 0) {
-    packing = pack_charts(charts, density, res, pad);
+    packing = pack_charts(charts, density, res, pad, stop);
     if (!packing)
       throw SettingsError("lightmap.texels_per_meter",
                           std::to_string(density) + " texels per metre does not fit a " + std::to_string(res) +
@@ -176,10 +176,10 @@ Atlas build_atlas(const Scene& scene, const Settings& settings) {
     // on the largest chart) from a quarter of it (6% of the atlas covered), or from "every chart
     // one texel" where even that quarter does not fit.
     double hi = res / std::sqrt(surface), lo = hi / 4;
-    packing = pack_charts(charts, lo, res, pad);
+    packing = pack_charts(charts, lo, res, pad, stop);
     if (!packing) {
       lo = 1e-12;
-      packing = pack_charts(charts, lo, res, pad);
+      packing = pack_charts(charts, lo, res, pad, stop);
     }
     if (!packing)
       throw SettingsError("lightmap.resolution", std::to_string(charts.size()) + " charts cannot fit a " + std::to_string(res) +
@@ -188,7 +188,7 @@ Atlas build_atlas(const Scene& scene, const Settings& settings) {
                                                      number_text(settings.lightmap_chart_angle_deg) + ") for fewer, larger charts");
     while (hi - lo > hi / 2048) {
       const double mid = 0.5 * (lo + hi);
-      if (auto fits = pack_charts(charts, mid, res, pad))
+      if (auto fits = pack_charts(charts, mid, res, pad, stop))
         lo = mid, packing = std::move(fits);
       else
         hi = mid;

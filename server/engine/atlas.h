@@ -13,6 +13,7 @@
 #include "math.h"
 #include "scene.h"
 #include "settings.h"
+#include "setup_stop.h"
 
 namespace radbake {
 
@@ -42,7 +43,8 @@ struct Atlas {
 //   texcoord1: the scene's TEXCOORD_1 (every triangle must have one), instances sharing texels
 //         with a warning; generate: always generated.
 // Throws SettingsError (naming the key) when an explicit density cannot fit the resolution, or
-// texcoord1 is asked of a scene that lacks it.
-Atlas build_atlas(const Scene& scene, const Settings& settings);
+// texcoord1 is asked of a scene that lacks it; SetupCancelled when `stop` says so (per packing
+// tried).
+Atlas build_atlas(const Scene& scene, const Settings& settings, const SetupStop& stop = {});
 
 }  // namespace radbake

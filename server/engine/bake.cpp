@@ -174,9 +174,7 @@ BakeResult bake(Scene scene, const Settings& settings, const ProgressCallback& o
 
 BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* context, std::string_view checkpoint,
                          const std::function<bool()>& keep_going) {
-  const auto check = [&](const char* before) {
-    if (keep_going && !keep_going()) throw SetupCancelled(std::string("cancelled during set-up, before ") + before);
-  };
+  SetupStop stop(keep_going);
   BakeResult& result = result_;
   result.scene = std::move(scene);
   result.settings = settings;
@@ -184,17 +182,17 @@ BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* co
     for (Light& light : result.scene.lights) light.intensity = light.intensity * (1.0 / kLumensPerWatt);
   if (auto warning = light_balance_warning(result.scene, settings)) result.scene.report.warnings.push_back(*warning);
   add_environment(result.scene, settings);  // after the balance test, which is about the glTF's own lights
-  check("the atlas");
+  stop.begin("the atlas");
   auto t0 = std::chrono::steady_clock::now();
-  result.atlas = build_atlas(result.scene, settings);
+  result.atlas = build_atlas(result.scene, settings, stop);
   for (const std::string& warning : result.atlas.warnings) result.scene.report.warnings.push_back(warning);
   result.timings.atlas_ms = ms_since(t0);
-  check("the elements");
+  stop.begin("the elements");
   t0 = std::chrono::steady_clock::now();
   result.elements = build_elements(result.scene, result.atlas,
-                                   settings.lightmap_two_sided == "shared" ? Faces::shared : Faces::separate);
+                                   settings.lightmap_two_sided == "shared" ? Faces::shared : Faces::separate, stop);
   result.timings.elements_ms = ms_since(t0);
-  check("the effect plan");
+  stop.begin("the effect plan");
   t0 = std::chrono::steady_clock::now();
   result.plan = plan_effects(result.scene, result.elements, settings);
   result.timings.plan_ms = ms_since(t0);
@@ -206,8 +204,10 @@ BakeSession::BakeSession(Scene scene, const Settings& settings, gpu::Context* co
         "lightmap is black; export the lights (Blender: Include > Punctual Lights), give a material emission, or set "
         "environment=L for a uniform sky");
   // Nothing emits: the answer is zero, known without a solver (or a GPU).
-  check("the solver");
-  if (result.plan.light) solver_ = make_solver(result.scene, result.elements, settings, context, result.plan);
+  stop.begin("the solver");
+  t0 = std::chrono::steady_clock::now();
+  if (result.plan.light) solver_ = make_solver(result.scene, result.elements, settings, context, result.plan, stop);
+  result.timings.solver_setup_ms = ms_since(t0);
   if (solver_ && !checkpoint.empty()) {
     try {
       Checkpoint saved = decode_checkpoint(checkpoint, identity());
@@ -368,9 +368,9 @@ nlohmann::json make_report(const BakeResult& r) {
       {"resumed", {{"times", r.resume.times}, {"from_iteration", r.resume.from_iteration}}},
       {"converged_by", s.converged_by},
       {"chart_residual", s.chart_residual},
-      {"elapsed_ms", r.timings.atlas_ms + r.timings.elements_ms + r.timings.plan_ms + r.timings.solve_ms},
+      {"elapsed_ms", r.timings.atlas_ms + r.timings.elements_ms + r.timings.plan_ms + r.timings.solver_setup_ms + r.timings.solve_ms},
       {"timings_ms",
-       {{"atlas", r.timings.atlas_ms}, {"elements", r.timings.elements_ms}, {"plan", r.timings.plan_ms}, {"solve", r.timings.solve_ms}}},
+       {{"atlas", r.timings.atlas_ms}, {"elements", r.timings.elements_ms}, {"plan", r.timings.plan_ms}, {"solver_setup", r.timings.solver_setup_ms}, {"solve", r.timings.solve_ms}}},
       {"effects", r.plan.to_json()},
       {"energy_w",
        {{"emitted", s.energy.emitted},

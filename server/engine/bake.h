@@ -16,7 +16,7 @@
 namespace radbake {
 
 struct BakeTimings {
-  double atlas_ms = 0, elements_ms = 0, plan_ms = 0, solve_ms = 0;
+  double atlas_ms = 0, elements_ms = 0, plan_ms = 0, solver_setup_ms = 0, solve_ms = 0;
 };
 
 struct BakeResult {

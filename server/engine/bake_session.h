@@ -28,6 +28,7 @@
 #include <vector>
 
 #include "bake.h"
+#include "setup_stop.h"
 #include "scene.h"
 #include "settings.h"
 #include "solver.h"
@@ -43,13 +44,6 @@ struct BakerOptions {
   // atomically when a bake's set-up compiled pipelines the file did not hold; a file that cannot
   // be read or written only costs compile time (startup_log() and stderr say why).
   std::string pipeline_cache_file = {};
-};
-
-// Thrown by Baker::begin when its `keep_going` says stop between two steps of the set-up (a
-// job cancelled while its atlas, elements or effect plan were being made): nothing to keep.
-class SetupCancelled : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
 };
 
 // Why a job cannot run on this baker, decided from its settings before any work.
@@ -167,7 +161,8 @@ class Baker {
   // error).
   // `checkpoint`: BakeSession::checkpoint() of an earlier try of the same bake, to resume from.
   // `keep_going`, if given, is asked between the set-up's steps (atlas, elements, effect plan,
-  // solver); false there throws SetupCancelled, so a cancelled job does not finish its set-up.
+  // solver) and inside the long ones, per chart or row of texels (setup_stop.h); false throws
+  // SetupCancelled, so a cancelled job does not finish its set-up.
   std::unique_ptr<BakeSession> begin(int slot, Scene scene, const Settings& settings, std::string_view checkpoint = {},
                                      const std::function<bool()>& keep_going = {});
   // The validation layer's messages on `slot` since the last call (empty without validation).

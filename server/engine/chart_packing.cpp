@@ -180,10 +180,13 @@ Vec2 chart_texel(const UvChart& chart, Vec2 corner, double density, bool turned)
   return {0.5 + (corner.x - chart.lo.x) * density, 0.5 + (corner.y - chart.lo.y) * density};
 }
 
-std::optional<ChartPacking> pack_charts(const std::vector<UvChart>& charts, double density, int resolution, int padding) {
+std::optional<ChartPacking> pack_charts(const std::vector<UvChart>& charts, double density, int resolution, int padding,
+                                        const SetupStop& stop) {
   std::vector<std::array<Footprint, 2>> footprints(charts.size());
-  for (std::size_t c = 0; c < charts.size(); ++c)
+  for (std::size_t c = 0; c < charts.size(); ++c) {
+    stop.check();
     for (int turn = 0; turn < 2; ++turn) footprints[c][turn] = rasterise(charts[c], density, turn == 1, padding);
+  }
   std::vector<int> order(charts.size());
   std::iota(order.begin(), order.end(), 0);
   const auto size_of = [&](int c) { return static_cast<long>(footprints[c][0].width) * footprints[c][0].height; };
@@ -195,6 +198,7 @@ std::optional<ChartPacking> pack_charts(const std::vector<UvChart>& charts, doub
   std::vector<int> free_in_row(resolution, resolution);
   std::unordered_map<std::uint64_t, SearchStart> starts;  // by shape
   for (int c : order) {
+    stop.check();
     const Spot upright = lowest_spot(taken, free_in_row, footprints[c][0], resolution, resolution, starts[footprints[c][0].shape]);
     const int upright_top = upright.found ? upright.y + footprints[c][0].height : resolution + 1;
     // The turn only where it sits strictly lower.

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "math.h"
+#include "setup_stop.h"
 #include "uv_charts.h"
 
 namespace radbake {
@@ -33,7 +34,9 @@ struct ChartPacking {
 // `density` texels per metre: its extent's low corner half a texel in from (0, 0).
 Vec2 chart_texel(const UvChart& chart, Vec2 corner, double density, bool turned);
 
-// The placements, or nothing when the charts do not fit a `resolution`^2 atlas.
-std::optional<ChartPacking> pack_charts(const std::vector<UvChart>& charts, double density, int resolution, int padding);
+// The placements, or nothing when the charts do not fit a `resolution`^2 atlas. `stop` is asked
+// per chart.
+std::optional<ChartPacking> pack_charts(const std::vector<UvChart>& charts, double density, int resolution, int padding,
+                                        const SetupStop& stop = {});
 
 }  // namespace radbake

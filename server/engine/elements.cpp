@@ -63,7 +63,7 @@ void clip_to_texel(std::vector<Vec2>& poly, int x, int y, std::vector<Vec2>& scr
   if (poly.size() >= 3) clip(poly, 1, y + 1, false, scratch);
 }
 
-Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_faces) {
+Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_faces, const SetupStop& stop) {
   const int res = atlas.resolution;
   std::vector<Piece> pieces;
   Elements out;
@@ -117,7 +117,8 @@ Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_
     const int x1 = std::min(res - 1, static_cast<int>(std::floor(std::max({p[0].x, p[1].x, p[2].x}))));
     const int y1 = std::min(res - 1, static_cast<int>(std::floor(std::max({p[0].y, p[1].y, p[2].y}))));
     double kept_uv = 0;
-    for (int y = y0; y <= y1; ++y)
+    for (int y = y0; y <= y1; ++y) {
+      stop.check();
       for (int x = x0; x <= x1; ++x) {
         poly.assign(p.begin(), p.end());
         clip_to_texel(poly, x, y, scratch);
@@ -127,6 +128,7 @@ Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_
         kept_uv += a;
         add_piece(x, y, c, a * world_per_uv);
       }
+    }
     // Lost to the atlas's edge, not to rounding: clipping a triangle of a small fraction of a
     // texel (a CAD fillet's facet) loses ~1e-14 texel^2, far more than 1e-9 of its own area.
     if (uv_area - kept_uv > 1e-9 * uv_area + 1e-9) {
@@ -136,7 +138,8 @@ Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_
   }
 
   std::stable_sort(pieces.begin(), pieces.end(), [](const Piece& a, const Piece& b) { return a.texel < b.texel; });
-  for (std::size_t i = 0; i < pieces.size();) {
+  for (std::size_t i = 0, merged = 0; i < pieces.size(); ++merged) {
+    if (merged % 65536 == 0) stop.check();
     std::size_t j = i;
     double area = 0, largest = -1;
     Vec3 position{}, normal{}, reflectance{}, emission{}, dominant_position{};

@@ -17,6 +17,7 @@
 #include "atlas.h"
 #include "math.h"
 #include "scene.h"
+#include "setup_stop.h"
 
 namespace radbake {
 
@@ -53,7 +54,8 @@ struct Elements {
 };
 
 enum class Faces { separate, shared };
-Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_faces = Faces::separate);
+// `stop` is asked per row of each triangle's texels and per 64k texels merged.
+Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_faces = Faces::separate, const SetupStop& stop = {});
 
 // Which element each texel's lightmap value comes from: 1 for the element stored, 0 for the other
 // face of a separate two-sided texel. `mode` (lightmap.two_sided): "front", "back", or "auto":

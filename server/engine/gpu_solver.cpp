@@ -172,7 +172,7 @@ struct GpuSolver::Impl {
     return *context;
   }
 
-  Impl(const Scene& s, const Elements& e, const Settings& st, gpu::Context* given, EffectPlan effect_plan)
+  Impl(const Scene& s, const Elements& e, const Settings& st, gpu::Context* given, EffectPlan effect_plan, const SetupStop& stop)
       : scene(s),
         elements(e),
         settings(st),
@@ -190,6 +190,7 @@ struct GpuSolver::Impl {
     buffers.position_area = upload(context, element_count, [&](std::size_t i) { return v4(el.position(i) - origin, el.area[i]); }, memory);
     buffers.normal_sided = upload(context, element_count, [&](std::size_t i) { return v4(el.normal(i), el.two_sided[i] ? 1 : 0); }, memory);
     buffers.reflectance = upload(context, element_count, [&](std::size_t i) { return v4(el.reflectance(i), 0); }, memory);
+    stop.check();
     // Radiosity and unshot start at the emission; irradiance and the compensations at zero.
     buffers.radiosity = upload(context, element_count, [&](std::size_t i) { return v4(el.emission(i), 0); }, memory);
     // An emitter that reaches nothing (the effect plan's receivers rule) is never shot.
@@ -200,10 +201,12 @@ struct GpuSolver::Impl {
     buffers.irradiance = upload(context, element_count, zero, memory);
     buffers.irradiance_compensation = upload(context, element_count, zero, memory);
     buffers.radiosity_compensation = upload(context, element_count, zero, memory);
+    stop.check();
     buffers.triangle = upload_values(context, std::span<const std::uint32_t>(el.triangle.data(), element_count), memory);
     buffers.area = upload_values(context, std::span<const float>(el.area.data(), element_count), memory);
     shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter), vk::BufferUsageFlagBits::eUniformBuffer);
 
+    stop.check();
     const auto vertices = tessellate(scene, settings.gpu_max_edge * scene.diagonal(), origin);
     std::vector<float> planes;
     std::vector<float> width(scene.triangles.size());
@@ -231,6 +234,7 @@ struct GpuSolver::Impl {
                                                            ? static_cast<float>(settings.gpu_small_piece_pixels)
                                                            : 0.0f,
                                                        settings.gpu_cut_pieces == "cast");
+    stop.check();
     std::vector<std::uint32_t> receiver_list;
     for (std::uint32_t j = 0; j < element_count; ++j)
       if (plan.receiver(j)) receiver_list.push_back(j);
@@ -239,13 +243,15 @@ struct GpuSolver::Impl {
                                                       settings.solver_normalize_shots);
     shot_apply = std::make_unique<gpu::ShotApplyPass>(context, shooters, buffers, element_count, *receivers, *shot_scale);
     if (settings.solver_patch_size > 1 || settings.emitter_patch_size() > 1) {
-      build_patches();
+      stop.check();
+      build_patches(stop);
       patch_power = std::make_unique<gpu::PatchPowerPass>(context, buffers.unshot, buffers.area, patch_first, patch_members, memory);
       selection = std::make_unique<gpu::UnshotPowerPass>(context, patch_power->patch_power(), patch_power->unit_area(),
                                                          patch_power->patch_count(), batch);
     } else {
       selection = std::make_unique<gpu::UnshotPowerPass>(context, buffers.unshot, buffers.area, element_count, batch);
     }
+    stop.check();
     if (context.timestamp_period_ns() > 0)
       timestamps = vk::raii::QueryPool(context.device(), vk::QueryPoolCreateInfo{.queryType = vk::QueryType::eTimestamp, .queryCount = kTimestamps});
 
@@ -258,11 +264,12 @@ struct GpuSolver::Impl {
   // With solver.emitter_patch_size set apart from p, emitting texels form their own patches of
   // that size: their first shots are the direct light, most of the irradiance, and a coarse
   // emitter patch is most of a coarse bake's error floor (docs/accuracy.md "Target error").
-  void build_patches() {
+  void build_patches(const SetupStop& stop) {
     const std::uint32_t p = static_cast<std::uint32_t>(settings.solver_patch_size), res = elements.atlas_resolution;
     const std::uint32_t emitter_p = static_cast<std::uint32_t>(settings.emitter_patch_size());
     std::map<std::tuple<bool, std::uint32_t, std::uint32_t, std::uint32_t>, std::vector<std::uint32_t>> groups;
     for (std::uint32_t i = 0; i < element_count; ++i) {
+      if (i % 65536 == 0) stop.check();
       const bool own_level = emitter_p != p && channel_sum(elements.emission(i)) > 0;
       const std::uint32_t q = own_level ? emitter_p : p;
       const std::uint32_t block = (elements.texel[i] / res / q) * ((res + q - 1) / q) + elements.texel[i] % res / q;
@@ -666,9 +673,10 @@ struct GpuSolver::Impl {
   }
 };
 
-GpuSolver::GpuSolver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context, EffectPlan plan) {
+GpuSolver::GpuSolver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context, EffectPlan plan,
+                     const SetupStop& stop) {
   try {
-    impl_ = std::make_unique<Impl>(scene, elements, settings, context, std::move(plan));
+    impl_ = std::make_unique<Impl>(scene, elements, settings, context, std::move(plan), stop);
   } catch (const vk::SystemError& e) {
     throw gpu::VulkanError("GPU solver setup failed: " + gpu::describe_vulkan_failure(e));
   }

@@ -26,9 +26,10 @@ class GpuSolver final : public Solver {
  public:
   // `context` null: a process-wide context for gpu.device (else $RADBAKE_DEVICE, else the best
   // device), created on first use and shared by later bakes.
-  // `plan`: which effects to simulate (server/engine/effect_plan.h).
+  // `plan`: which effects to simulate (server/engine/effect_plan.h). `stop` is asked between the
+  // uploads and while the patches are grouped (seconds at 16M texels).
   GpuSolver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context,
-            EffectPlan plan = simulate_everything());
+            EffectPlan plan = simulate_everything(), const SetupStop& stop = {});
   ~GpuSolver() override;
 
   Solution solve(const ProgressCallback& on_progress) override;

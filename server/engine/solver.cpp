@@ -183,10 +183,10 @@ void apply_extrapolated_tail(Solution& s, const Elements& elements) {
 }
 
 std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings, gpu::Context* context,
-                                    const EffectPlan& plan) {
+                                    const EffectPlan& plan, const SetupStop& stop) {
   switch (settings.solver_backend) {
     case Backend::reference: return std::make_unique<ReferenceSolver>(scene, elements, settings, plan);
-    case Backend::vulkan: return std::make_unique<GpuSolver>(scene, elements, settings, context, plan);
+    case Backend::vulkan: return std::make_unique<GpuSolver>(scene, elements, settings, context, plan, stop);
   }
   throw SettingsError("solver.backend", "unknown backend");
 }

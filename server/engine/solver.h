@@ -168,9 +168,11 @@ class Solver {
   virtual Solution snapshot() const = 0;
 };
 
-// `context`: the GPU context the vulkan backend runs on; null uses a process-wide one.
+// `context`: the GPU context the vulkan backend runs on; null uses a process-wide one. `stop`:
+// asked during a vulkan solver's set-up.
 std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements, const Settings& settings,
-                                    gpu::Context* context = nullptr, const EffectPlan& plan = simulate_everything());
+                                    gpu::Context* context = nullptr, const EffectPlan& plan = simulate_everything(),
+                                    const SetupStop& stop = {});
 
 // The stop test of solver.stop_chart_residual: the residual of each chart (a surface of the atlas)
 // on its own, the share of its radiosity power it has not shot yet over 1 - rho for the bounces

@@ -73,6 +73,7 @@ int main(int argc, char** argv) {
   int clients = 50, jobs_each = 10, pollers = 200, subscribers = 100, resolution = 32;
   double limit_seconds = 1200;
   int rounds = 1;
+  std::string smaps_prefix;
   app.add_option("--clients", clients)->capture_default_str();
   app.add_option("--jobs", jobs_each, "jobs per client")->capture_default_str();
   app.add_option("--pollers", pollers)->capture_default_str();
@@ -80,6 +81,7 @@ int main(int argc, char** argv) {
   app.add_option("--resolution", resolution, "lightmap.resolution of every job")->capture_default_str();
   app.add_option("--rounds", rounds, "the load again on the same daemon, RSS read after each: a leak grows every round")
       ->capture_default_str();
+  app.add_option("--smaps", smaps_prefix, "copy the daemon's /proc/PID/smaps to PREFIX-before and PREFIX-after-ROUND, to see which mappings grew");
   app.add_option("--limit-seconds", limit_seconds, "give up (exit 1) after this long")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
 
@@ -103,6 +105,11 @@ int main(int argc, char** argv) {
   const v1::JobStatus warm = wait_finished(parse_status(post("warm-up").body).id());
   std::this_thread::sleep_for(std::chrono::seconds(2));
   const long rss_before = rss_kib(daemon.pid());
+  const auto copy_smaps = [&](const std::string& suffix) {
+    if (smaps_prefix.empty()) return;
+    std::ofstream(smaps_prefix + "-" + suffix) << read_file("/proc/" + std::to_string(daemon.pid()) + "/smaps");
+  };
+  copy_smaps("before");
   std::printf("warm-up job %s; daemon RSS %.1f MiB\n", v1::JobStatus::State_Name(warm.state()).c_str(), rss_before / 1024.0);
 
   bool all_ok = true;
@@ -216,6 +223,7 @@ int main(int argc, char** argv) {
     // Idle: sessions closed, hubs released, and the daemon's idle trim (every 10 s) has run.
     std::this_thread::sleep_for(std::chrono::seconds(15));
     const long rss_after = rss_kib(daemon.pid());
+    copy_smaps("after-" + std::to_string(round));
 
     const int expected = clients * jobs_each;
     std::printf("round %d of %d: %d jobs by %d clients (each submitted twice), %d pollers, %d subscribers, Cornell box at %d^2\n", round, rounds, expected, clients,

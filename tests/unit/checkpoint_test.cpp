@@ -6,7 +6,10 @@
 #include <vector>
 
 #include "bake_helpers.h"
+#include "atlas.h"
 #include "bake_session.h"
+#include "elements.h"
+#include "settings.h"
 
 namespace radbake::test {
 namespace {
@@ -101,27 +104,49 @@ TEST_P(CheckpointTest, AForeignOrDamagedCheckpointIsRefusedWithAWarning) {
 }
 
 // Issue 19: DELETE during set-up did nothing until the set-up was done and a shot taken. Baker::
-// begin asks keep_going between its steps and stops at the first false.
-TEST_P(CheckpointTest, ACancelledSetUpStopsAtTheNextStep) {
-  const char* steps[] = {"the atlas", "the elements", "the effect plan", "the solver"};
-  for (int stop_at = 1; stop_at <= 4; ++stop_at) {
+// begin asks keep_going between its steps and inside the long ones, and stops at the first false.
+TEST_P(CheckpointTest, ACancelledSetUpStopsWhereItIsAsked) {
+  int asks = 0;
+  const auto session = validated_baker().begin(0, load_scene_file(cornell_box_path()), settings(), {}, [&] { return ++asks > 0; });
+  session->run({});
+  EXPECT_EQ(session->stop_reason(), StopReason::converged);
+  ASSERT_GT(asks, 4) << "asked only between the four steps";
+  // The first ask is before the atlas, the second inside it (every packing asks per chart), the
+  // last inside the vulkan solver's set-up (its uploads), or before the reference solver.
+  const std::string last = GetParam() == "vulkan" ? "in the solver" : "before the solver";
+  for (const auto& [stop_at, where] : std::vector<std::pair<int, std::string>>{{1, "before the atlas"}, {2, "in the atlas"}, {asks, last}}) {
     int asked = 0;
     try {
       validated_baker().begin(0, load_scene_file(cornell_box_path()), settings(), {}, [&] { return ++asked < stop_at; });
-      ADD_FAILURE() << "set-up went on past a false keep_going at step " << stop_at;
+      ADD_FAILURE() << "set-up went on past a false keep_going at ask " << stop_at;
     } catch (const SetupCancelled& e) {
       EXPECT_EQ(asked, stop_at);
-      EXPECT_NE(std::string(e.what()).find(std::string("before ") + steps[stop_at - 1]), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(where), std::string::npos) << e.what();
     }
   }
-  int asked = 0;
-  const auto session = validated_baker().begin(0, load_scene_file(cornell_box_path()), settings(), {}, [&] { return ++asked > 0; });
-  EXPECT_EQ(asked, 4);
-  session->run({});
-  EXPECT_EQ(session->stop_reason(), StopReason::converged);
 }
 
 INSTANTIATE_TEST_SUITE_P(Backends, CheckpointTest, ::testing::Values("vulkan", "reference"));
+
+// The elements of a 1024^2 atlas take a second or more: they ask per row of a triangle's texels,
+// so a cancel is seen within a row's work, not at the end of the step.
+TEST(SetupStopTest, TheElementsAskPerRowAndStopInside) {
+  const Scene scene = load_scene_file(cornell_box_path());
+  const Atlas atlas = build_atlas(scene, parse_settings({"lightmap.resolution=1024"}));
+  int asks = 0;
+  const Elements all = build_elements(scene, atlas, Faces::separate, SetupStop([&] { return ++asks > 0; }));
+  EXPECT_GE(asks, 1024) << "fewer asks than the atlas has rows";
+  EXPECT_GE(asks, static_cast<int>(all.size() / 65536)) << "the merge asks per 64k texels";
+  SetupStop stop([&, asked = 0]() mutable { return ++asked < asks / 2; });
+  stop.begin("the elements");
+  try {
+    build_elements(scene, atlas, Faces::separate, stop);
+    ADD_FAILURE() << "build_elements went on past a false keep_going";
+  } catch (const SetupCancelled& e) {
+    EXPECT_EQ(std::string(e.what()), "cancelled during set-up, in the elements");
+  }
+}
+
 
 }  // namespace
 }  // namespace radbake::test
