@@ -1,6 +1,7 @@
 // radbake-server: `serve` runs the daemon (docs/api.md); `bake` runs one bake in-process and
 // writes its outputs.
 #include <dlfcn.h>
+#include <malloc.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -51,6 +52,12 @@ int serve(const std::string& listen, const radbake::service::ServiceOptions& opt
   }
   if (!endpoint.address().is_loopback() && http.auth && !http.tls)
     std::cerr << "warning: without --tls-cert, API tokens cross the network in clear text" << std::endl;
+  // glibc raises its mmap threshold (from 128 KiB up to 32 MiB) each time an mmapped block is
+  // freed, after which a daemon's large transient buffers (uploads, snapshots, encoded frames)
+  // come from the arenas, where what stays allocated beside them keeps their pages resident:
+  // radbake_load ended 23.8 MiB above its start. A fixed threshold keeps them in mmap, returned
+  // when freed: +12.9 MiB (docs/reliability.md "Load").
+  ::mallopt(M_MMAP_THRESHOLD, 128 * 1024);
   Metrics metrics;
   JobService jobs(options, metrics);
   std::vector<std::string> log;

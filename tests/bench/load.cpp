@@ -74,6 +74,7 @@ int main(int argc, char** argv) {
   double limit_seconds = 1200;
   int rounds = 1;
   std::string smaps_prefix;
+  double hold_seconds = 0;
   app.add_option("--clients", clients)->capture_default_str();
   app.add_option("--jobs", jobs_each, "jobs per client")->capture_default_str();
   app.add_option("--pollers", pollers)->capture_default_str();
@@ -82,6 +83,9 @@ int main(int argc, char** argv) {
   app.add_option("--rounds", rounds, "the load again on the same daemon, RSS read after each: a leak grows every round")
       ->capture_default_str();
   app.add_option("--smaps", smaps_prefix, "copy the daemon's /proc/PID/smaps to PREFIX-before and PREFIX-after-ROUND, to see which mappings grew");
+  app.add_option("--hold-seconds", hold_seconds,
+                 "wait this long after the warm-up and after the last round, the daemon's pid printed, to attach a profiler "
+                 "(heaptrack -p PID) or a debugger");
   app.add_option("--limit-seconds", limit_seconds, "give up (exit 1) after this long")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
 
@@ -110,6 +114,13 @@ int main(int argc, char** argv) {
     std::ofstream(smaps_prefix + "-" + suffix) << read_file("/proc/" + std::to_string(daemon.pid()) + "/smaps");
   };
   copy_smaps("before");
+  const auto hold = [&](const char* when) {
+    if (!(hold_seconds > 0)) return;
+    std::printf("holding %.0f s %s: daemon pid %d\n", hold_seconds, when, static_cast<int>(daemon.pid()));
+    std::fflush(stdout);
+    std::this_thread::sleep_for(std::chrono::duration<double>(hold_seconds));
+  };
+  hold("before the load");
   std::printf("warm-up job %s; daemon RSS %.1f MiB\n", v1::JobStatus::State_Name(warm.state()).c_str(), rss_before / 1024.0);
 
   bool all_ok = true;
@@ -244,6 +255,7 @@ int main(int argc, char** argv) {
     all_ok = all_ok && flat && !lost && all_converged && baked_once && replay_mismatches == 0 && failures == 0 && finished_streams == subscribers &&
                     bake_seconds < limit_seconds && daemon.running();
   }
+  hold("after the load");
   const bool ok = all_ok;
   std::printf("%s\n", ok ? "PASS" : "FAIL");
   return ok ? 0 : 1;
