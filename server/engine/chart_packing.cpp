@@ -80,6 +80,10 @@ Footprint rasterise(const UvChart& chart, double density, bool turned, int paddi
       for (int x = x0; x <= x1; ++x) {
         std::uint8_t& c = covered[static_cast<std::size_t>(y) * w + x];
         if (c) continue;
+        if (texel_inside(p, x, y)) {
+          c = 1;
+          continue;
+        }
         poly.assign(p.begin(), p.end());
         clip_to_texel(poly, x, y, scratch);
         if (poly.size() >= 3) c = 1;  // a superset of the pieces with area

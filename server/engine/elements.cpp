@@ -63,6 +63,16 @@ void clip_to_texel(std::vector<Vec2>& poly, int x, int y, std::vector<Vec2>& scr
   if (poly.size() >= 3) clip(poly, 1, y + 1, false, scratch);
 }
 
+bool texel_inside(const std::array<Vec2, 3>& p, int x, int y) {
+  const double winding = cross(p[1] - p[0], p[2] - p[0]) > 0 ? 1.0 : -1.0;
+  for (int k = 0; k < 3; ++k) {
+    const Vec2 a = p[k], edge = p[(k + 1) % 3] - a;
+    for (const Vec2 corner : {Vec2{double(x), double(y)}, Vec2{x + 1.0, double(y)}, Vec2{double(x), y + 1.0}, Vec2{x + 1.0, y + 1.0}})
+      if (!(winding * cross(edge, corner - a) > 0)) return false;
+  }
+  return true;
+}
+
 Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_faces, const SetupStop& stop) {
   const int res = atlas.resolution;
   std::vector<Piece> pieces;

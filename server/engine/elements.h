@@ -10,6 +10,7 @@
 // Struct-of-arrays in 32-bit types so a GPU backend uploads the arrays as they are.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -67,5 +68,12 @@ std::vector<std::uint8_t> stored_faces(const Elements& elements, const std::vect
 // inside texel (x, y), in place: fewer than three points when they do not overlap. `scratch`
 // is working space. The clipping build_elements does, for tools that check an atlas the same way.
 void clip_to_texel(std::vector<Vec2>& poly, int x, int y, std::vector<Vec2>& scratch);
+
+// Whether texel (x, y) lies wholly inside triangle `p` (texel units, either winding): its four
+// corners strictly on the inner side of every edge, so clipping would keep all of it. The
+// packing's footprints skip the clipping there (most texels of a large chart). build_elements
+// still clips them: the same speed there (its time is the pieces' memory and sort), and the
+// clipped corners' rounding is part of the elements every reference was made with.
+bool texel_inside(const std::array<Vec2, 3>& p, int x, int y);
 
 }  // namespace radbake
