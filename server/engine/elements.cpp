@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 
 namespace radbake {
 namespace {
@@ -147,25 +148,35 @@ Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_
     }
   }
 
-  std::stable_sort(pieces.begin(), pieces.end(), [](const Piece& a, const Piece& b) { return a.texel < b.texel; });
-  for (std::size_t i = 0, merged = 0; i < pieces.size(); ++merged) {
+  // The pieces by texel, each texel's in the order they were made: a counting sort, stable as
+  // the std::stable_sort it replaced (so the elements are the same to the bit), linear, and 4
+  // bytes of index a piece where the sort moved 88-byte pieces through a buffer as large as all
+  // of them. start[t] .. start[t + 1] end up holding texel t's pieces.
+  std::vector<std::uint32_t> start(static_cast<std::size_t>(res) * res + 1, 0);
+  for (const Piece& pc : pieces) ++start[pc.texel + 1];
+  std::partial_sum(start.begin(), start.end(), start.begin());
+  std::vector<std::uint32_t> by_texel(pieces.size());
+  for (std::size_t k = pieces.size(); k-- > 0;) by_texel[--start[pieces[k].texel + 1]] = static_cast<std::uint32_t>(k);
+  stop.check();
+  for (std::size_t i = 0, merged = 0; i < by_texel.size(); ++merged) {
     if (merged % 65536 == 0) stop.check();
     std::size_t j = i;
     double area = 0, largest = -1;
     Vec3 position{}, normal{}, reflectance{}, emission{}, dominant_position{};
-    std::uint32_t dominant = pieces[i].triangle;
+    const Piece& first = pieces[by_texel[i]];
+    std::uint32_t dominant = first.triangle;
     bool one_plane = true;
-    for (; j < pieces.size() && pieces[j].texel == pieces[i].texel; ++j) {
-      const Piece& pc = pieces[j];
+    for (; j < by_texel.size() && pieces[by_texel[j]].texel == first.texel; ++j) {
+      const Piece& pc = pieces[by_texel[j]];
       area += pc.area;
       position += pc.position * pc.area;
       normal += scene.triangles[pc.triangle].normal() * pc.area;
       reflectance += pc.reflectance * pc.area;
       emission += pc.emission * pc.area;
       if (pc.area > largest) largest = pc.area, dominant = pc.triangle, dominant_position = pc.position;
-      one_plane = one_plane && dot(scene.triangles[pc.triangle].normal(), scene.triangles[pieces[i].triangle].normal()) > 1 - 1e-9;
+      one_plane = one_plane && dot(scene.triangles[pc.triangle].normal(), scene.triangles[first.triangle].normal()) > 1 - 1e-9;
     }
-    const std::uint32_t texel = pieces[i].texel;
+    const std::uint32_t texel = first.texel;
     i = j;
     if (!(area > 0)) continue;
     // Pieces on one plane: their centroid lies on it. Pieces on a fold (a curved chart's texel

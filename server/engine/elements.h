@@ -72,7 +72,7 @@ void clip_to_texel(std::vector<Vec2>& poly, int x, int y, std::vector<Vec2>& scr
 // Whether texel (x, y) lies wholly inside triangle `p` (texel units, either winding): its four
 // corners strictly on the inner side of every edge, so clipping would keep all of it. The
 // packing's footprints skip the clipping there (most texels of a large chart). build_elements
-// still clips them: the same speed there (its time is the pieces' memory and sort), and the
+// still clips them: the same speed there (its time is the pieces' memory), and the
 // clipped corners' rounding is part of the elements every reference was made with.
 bool texel_inside(const std::array<Vec2, 3>& p, int x, int y);
 
