@@ -766,7 +766,7 @@ void JobService::run(Job& job, int slot) {
     // The daemon's wall-time budget: a job that gave no time of its own stops there.
     if (options_.max_job_seconds > 0 && !(settings.solver_max_seconds > 0)) settings.solver_max_seconds = options_.max_job_seconds;
     if (const auto sky = store_->environment_file(job.stored.id())) settings.environment_map = sky->string();
-    // DELETE during set-up (a large atlas takes seconds to lay out) ends it between its steps.
+    // DELETE during set-up (a large atlas takes seconds to lay out) ends it where the set-up next asks (setup_stop.h).
     const auto session = baker_->begin(slot, stored_scene(job), settings, store_->read_checkpoint(job.stored.id()),
                                        [&] { return job.stop == keep_going; });
     session->set_checkpoint_sink([&](const std::string& bytes) { save_checkpoint(job, bytes); });
