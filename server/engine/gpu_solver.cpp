@@ -243,7 +243,6 @@ struct GpuSolver::Impl {
                                                       settings.solver_normalize_shots);
     shot_apply = std::make_unique<gpu::ShotApplyPass>(context, shooters, buffers, element_count, *receivers, *shot_scale);
     if (settings.solver_patch_size > 1 || settings.emitter_patch_size() > 1) {
-      stop.check();
       build_patches(stop);
       patch_power = std::make_unique<gpu::PatchPowerPass>(context, buffers.unshot, buffers.area, patch_first, patch_members, memory);
       selection = std::make_unique<gpu::UnshotPowerPass>(context, patch_power->patch_power(), patch_power->unit_area(),

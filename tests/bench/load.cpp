@@ -120,8 +120,8 @@ int main(int argc, char** argv) {
     std::fflush(stdout);
     std::this_thread::sleep_for(std::chrono::duration<double>(hold_seconds));
   };
-  hold("before the load");
   std::printf("warm-up job %s; daemon RSS %.1f MiB\n", v1::JobStatus::State_Name(warm.state()).c_str(), rss_before / 1024.0);
+  hold("before the load");
 
   bool all_ok = true;
   for (int round = 1; round <= rounds; ++round) {
