@@ -154,7 +154,7 @@ Atlas build_atlas(const Scene& scene, const Settings& settings, const SetupStop&
   atlas.generated = true;
   atlas.resolution = settings.lightmap_resolution;
   // Charts under 64 texels at the density that would fill the atlas (some 25 at the density a
-  // packing reaches) join their neighbours where they can: each costs its ring of padding.
+  // packing reaches) join their neighbours where they can: each costs the ring its lookups read.
   double surface = 0;
   for (const Triangle& t : scene.triangles) surface += t.area();
   const double min_chart_area = 64 * surface / (static_cast<double>(settings.lightmap_resolution) * settings.lightmap_resolution);

@@ -3,8 +3,8 @@
 // If every triangle has TEXCOORD_1 it is used as the atlas (one shared [0,1]^2 layout).
 // Otherwise charts are generated (uv_charts.h: grown within lightmap.chart_angle_deg of their
 // average normal, small ones joined, flat ones projected and curved ones flattened by LSCM),
-// laid out at lightmap.texels_per_meter (or the densest that fits) and packed by the texels they
-// cover, lightmap.padding empty texels between them (chart_packing.h).
+// laid out at lightmap.texels_per_meter (or the densest that fits) and packed by the texels their
+// bilinear lookups read, kept apart by lightmap.padding (chart_packing.h).
 #pragma once
 
 #include <array>
@@ -32,7 +32,7 @@ struct Atlas {
   AtlasStretch stretch;
   std::vector<std::array<Vec2, 3>> uv;  // per scene triangle, atlas UV in [0,1]^2
   std::vector<int> chart;               // per scene triangle
-  double used_fraction = 0;             // generated: texels the charts and their padding take / atlas area
+  double used_fraction = 0;             // generated: texels the charts' lookups and padding take / atlas area
   std::vector<std::string> warnings;    // for report.json and the client: what was decided about the UVs
 };
 

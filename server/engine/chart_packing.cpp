@@ -47,10 +47,12 @@ class BitRows {
   std::vector<std::uint64_t> bits_;
 };
 
-// One turn of one chart at one density: the texels it covers, and the same grown by the padding.
+// One turn of one chart at one density: the texels it covers, the texels its bilinear lookups
+// read (its support, a superset), and the support grown by padding - 1.
 struct Footprint {
-  int width = 0, height = 0;               // of the grown mask, texels
-  std::vector<std::pair<int, int>> texels;  // covered, in the grown mask's frame
+  int width = 0, height = 0;                // of the grown mask, texels
+  std::vector<std::pair<int, int>> texels;  // the support, in the grown mask's frame
+  long covered = 0;                         // texels the chart's triangles cover
   BitRows grown{0, 0};
   // Per row of the grown mask: its first run of set columns [first, last], or first = -1, and
   // how many columns are set.
@@ -64,7 +66,10 @@ Footprint rasterise(const UvChart& chart, double density, bool turned, int paddi
   // Corners lie in [0.5, 0.5 + extent * density] (rounding is monotone), so these hold them.
   const int w = static_cast<int>(std::floor(0.5 + (turned ? extent.y : extent.x) * density)) + 1;
   const int h = static_cast<int>(std::floor(0.5 + (turned ? extent.x : extent.y) * density)) + 1;
-  std::vector<std::uint8_t> covered(static_cast<std::size_t>(w) * h, 0);
+  // The support reaches at most one texel past the covered ones: frame texel (x + 1, y + 1) is
+  // the chart's texel (x, y).
+  const int sw = w + 2, sh = h + 2;
+  std::vector<std::uint8_t> covered(static_cast<std::size_t>(w) * h, 0), support(static_cast<std::size_t>(sw) * sh, 0);
   std::vector<Vec2> poly, scratch;
   for (const auto& corners : chart.corners) {
     std::array<Vec2, 3> p;
@@ -74,8 +79,9 @@ Footprint rasterise(const UvChart& chart, double density, bool turned, int paddi
     // A triangle without extent goes whole to the texel under its centroid (build_elements).
     const Vec2 centroid = (p[0] + p[1] + p[2]) * (1.0 / 3);
     covered[static_cast<std::size_t>(in_h(centroid.y)) * w + in_w(centroid.x)] = 1;
-    const int x0 = in_w(std::min({p[0].x, p[1].x, p[2].x})), x1 = in_w(std::max({p[0].x, p[1].x, p[2].x}));
-    const int y0 = in_h(std::min({p[0].y, p[1].y, p[2].y})), y1 = in_h(std::max({p[0].y, p[1].y, p[2].y}));
+    const double min_x = std::min({p[0].x, p[1].x, p[2].x}), max_x = std::max({p[0].x, p[1].x, p[2].x});
+    const double min_y = std::min({p[0].y, p[1].y, p[2].y}), max_y = std::max({p[0].y, p[1].y, p[2].y});
+    const int x0 = in_w(min_x), x1 = in_w(max_x), y0 = in_h(min_y), y1 = in_h(max_y);
     for (int y = y0; y <= y1; ++y)
       for (int x = x0; x <= x1; ++x) {
         std::uint8_t& c = covered[static_cast<std::size_t>(y) * w + x];
@@ -88,24 +94,41 @@ Footprint rasterise(const UvChart& chart, double density, bool turned, int paddi
         clip_to_texel(poly, x, y, scratch);
         if (poly.size() >= 3) c = 1;  // a superset of the pieces with area
       }
+    // Texels whose centres lie within one texel of the triangle: x + 0.5 in (min_x - 1, max_x + 1).
+    const int sx0 = std::max(-1, static_cast<int>(std::floor(min_x - 1.5)) + 1), sx1 = std::min(w, static_cast<int>(std::ceil(max_x + 0.5)) - 1);
+    const int sy0 = std::max(-1, static_cast<int>(std::floor(min_y - 1.5)) + 1), sy1 = std::min(h, static_cast<int>(std::ceil(max_y + 0.5)) - 1);
+    for (int y = sy0; y <= sy1; ++y)
+      for (int x = sx0; x <= sx1; ++x) {
+        std::uint8_t& s = support[static_cast<std::size_t>(y + 1) * sw + (x + 1)];
+        if (!s && lookup_reads_texel(p, x, y)) s = 1;
+      }
   }
 
   Footprint f;
-  f.width = w + 2 * padding;
-  f.height = h + 2 * padding;
-  // Grown by `padding` along rows, then along columns (a square of side 2 padding + 1).
-  std::vector<std::uint8_t> along_rows(static_cast<std::size_t>(f.width) * h, 0);
+  // Frame: the support's frame and padding - 1 around it, so chart texel (0, 0) is frame texel
+  // (padding, padding).
+  const int grow = padding - 1;
+  f.width = sw + 2 * grow;
+  f.height = sh + 2 * grow;
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x)
       if (covered[static_cast<std::size_t>(y) * w + x]) {
-        f.texels.push_back({x + padding, y + padding});
-        std::fill_n(&along_rows[static_cast<std::size_t>(y) * f.width + x], 2 * padding + 1, 1);
+        ++f.covered;
+        support[static_cast<std::size_t>(y + 1) * sw + (x + 1)] = 1;  // already there: a covered texel's centre is in its triangle's reach
+      }
+  // Grown by `grow` along rows, then along columns (a square of side 2 grow + 1).
+  std::vector<std::uint8_t> along_rows(static_cast<std::size_t>(f.width) * sh, 0);
+  for (int y = 0; y < sh; ++y)
+    for (int x = 0; x < sw; ++x)
+      if (support[static_cast<std::size_t>(y) * sw + x]) {
+        f.texels.push_back({x + grow, y + grow});
+        std::fill_n(&along_rows[static_cast<std::size_t>(y) * f.width + x], 2 * grow + 1, 1);
       }
   f.grown = BitRows(f.width, f.height);
-  for (int y = 0; y < h; ++y)
+  for (int y = 0; y < sh; ++y)
     for (int x = 0; x < f.width; ++x)
       if (along_rows[static_cast<std::size_t>(y) * f.width + x])
-        for (int d = 0; d <= 2 * padding; ++d) f.grown.set(x, y + d);
+        for (int d = 0; d <= 2 * grow; ++d) f.grown.set(x, y + d);
   f.first_run.assign(f.height, {-1, -1});
   f.row_count.assign(f.height, 0);
   for (int y = 0; y < f.height; ++y) {
@@ -216,7 +239,7 @@ std::optional<ChartPacking> pack_charts(const std::vector<UvChart>& charts, doub
     for (int r = 0; r < f.height; ++r)
       for (int x = 0; x < f.width; ++x)
         if (f.grown.test(x, r) && !grown_taken.test(spot.x + x, spot.y + r)) grown_taken.set(spot.x + x, spot.y + r), ++out.taken_texels;
-    out.covered_texels += static_cast<long>(f.texels.size());
+    out.covered_texels += f.covered;
   }
   return out;
 }

@@ -3,11 +3,16 @@
 // texels a chart leaves empty are where smaller charts go.
 //
 // At a given density every chart is rasterised the way build_elements will (each triangle
-// clipped against each texel it overlaps, elements.h), in both of its quarter turns; the mask is
-// grown by `padding` texels in every direction (diagonals too) and placed where the grown mask
-// meets no texel of a chart already placed, so two charts always keep `padding` empty texels
-// between them and the atlas's edge. Charts go largest first, each at the lowest position (then
-// leftmost) of whichever turn keeps its top lower.
+// clipped against each texel it overlaps, elements.h), in both of its quarter turns. What a
+// chart must keep to itself is its support: the texels its bilinear lookups read, those whose
+// centres lie within a texel of its UVs along both axes (lookup_reads_texel), a superset of
+// the texels it covers. The support is grown by `padding` - 1 texels in every direction and
+// placed where it meets no support of a chart already placed and stays inside the atlas; so at
+// padding 1 no lookup on one chart reads a texel of another (the dilation fills each support
+// from its own chart, outputs.cpp), and each further texel of padding puts an empty ring between
+// supports (for mipmaps or block compression). Two charts' covered texels may touch where
+// neither's lookups reach past its edge texels' centres. Charts go largest first, each at the
+// lowest position (then leftmost) of whichever turn keeps its top lower.
 #pragma once
 
 #include <optional>
@@ -27,7 +32,7 @@ struct ChartPlacement {
 struct ChartPacking {
   std::vector<ChartPlacement> placement;  // per chart
   long covered_texels = 0;                // texels the charts' triangles touch
-  long taken_texels = 0;                  // those and the padding around them
+  long taken_texels = 0;                  // their supports, grown by the padding - 1
 };
 
 // Where `corner` (metres, in the chart's plane) of `chart` lies in the chart's own texel grid at

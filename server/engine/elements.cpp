@@ -74,6 +74,49 @@ bool texel_inside(const std::array<Vec2, 3>& p, int x, int y) {
   return true;
 }
 
+bool lookup_reads_texel(const std::array<Vec2, 3>& p, int x, int y) {
+  // Separating axes of the closed triangle and the open square of side 2 around the centre:
+  // the two coordinate axes and the edges' normals (a zero edge has none). The square is a
+  // millionth of a texel smaller, so a chart whose corner lies exactly on its edge does not read
+  // the texel after UVs' rounding (weights that small change nothing).
+  const Vec2 centre{x + 0.5, y + 0.5};
+  const auto apart = [&](Vec2 axis) {
+    const double c = dot(centre, axis), reach = (1 - 1e-6) * (std::abs(axis.x) + std::abs(axis.y));
+    const double a = dot(p[0], axis), b = dot(p[1], axis), d = dot(p[2], axis);
+    return std::max({a, b, d}) <= c - reach || std::min({a, b, d}) >= c + reach;
+  };
+  if (apart({1, 0}) || apart({0, 1})) return false;
+  for (int k = 0; k < 3; ++k) {
+    const Vec2 edge = p[(k + 1) % 3] - p[k];
+    if ((edge.x != 0 || edge.y != 0) && apart({-edge.y, edge.x})) return false;
+  }
+  return true;
+}
+
+std::vector<std::int32_t> lookup_owners(const Atlas& atlas) {
+  const int res = atlas.resolution;
+  std::vector<std::int32_t> owner(static_cast<std::size_t>(res) * res, kNoChart);
+  for (std::size_t t = 0; t < atlas.uv.size(); ++t) {
+    std::array<Vec2, 3> p;
+    for (int k = 0; k < 3; ++k) p[k] = atlas.uv[t][k] * static_cast<double>(res);
+    const auto [min_x, max_x] = std::minmax({p[0].x, p[1].x, p[2].x});
+    const auto [min_y, max_y] = std::minmax({p[0].y, p[1].y, p[2].y});
+    // Centres x + 0.5 within (min - 1, max + 1); NaN UVs (refused at load) would read nothing.
+    if (!(max_x > -1.5 && min_x < res + 1.5 && max_y > -1.5 && min_y < res + 1.5)) continue;
+    const auto first = [](double low) { return static_cast<int>(std::max(0.0, std::floor(low - 1.5) + 1)); };
+    const auto last = [res](double high) { return static_cast<int>(std::min(res - 1.0, std::ceil(high + 0.5) - 1)); };
+    const int x0 = first(min_x), x1 = last(max_x), y0 = first(min_y), y1 = last(max_y);
+    const auto chart = static_cast<std::int32_t>(atlas.chart[t]);
+    for (int y = y0; y <= y1; ++y)
+      for (int x = x0; x <= x1; ++x) {
+        std::int32_t& o = owner[static_cast<std::size_t>(y) * res + x];
+        if (o == chart || o == kManyCharts || !lookup_reads_texel(p, x, y)) continue;
+        o = o == kNoChart ? chart : kManyCharts;
+      }
+  }
+  return owner;
+}
+
 Elements build_elements(const Scene& scene, const Atlas& atlas, Faces two_sided_faces, const SetupStop& stop) {
   const int res = atlas.resolution;
   std::vector<Piece> pieces;

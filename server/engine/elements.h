@@ -76,4 +76,17 @@ void clip_to_texel(std::vector<Vec2>& poly, int x, int y, std::vector<Vec2>& scr
 // clipped corners' rounding is part of the elements every reference was made with.
 bool texel_inside(const std::array<Vec2, 3>& p, int x, int y);
 
+// Whether a bilinear lookup somewhere on triangle `p` (texel units, either winding, degenerate
+// allowed) reads texel (x, y) with a weight above zero: some point of the triangle lies less than
+// one texel from the texel's centre along both axes. The texels of a chart's lookups are its
+// support; the packing keeps two charts' supports apart (chart_packing.h) and the dilation fills
+// the support's empty texels from its own chart (outputs.cpp).
+bool lookup_reads_texel(const std::array<Vec2, 3>& p, int x, int y);
+
+// Per atlas texel (y * resolution + x), the chart (Atlas::chart) whose bilinear lookups read it:
+// kNoChart where none does, kManyCharts where two or more do (never in a generated atlas; a
+// scene's own TEXCOORD_1 may pack its charts closer).
+constexpr std::int32_t kNoChart = -1, kManyCharts = -2;
+std::vector<std::int32_t> lookup_owners(const Atlas& atlas);
+
 }  // namespace radbake

@@ -57,15 +57,14 @@ std::vector<std::uint8_t> tonemap(const std::vector<float>& rgba, float* exposur
   return out;
 }
 
-// The lightmap a viewer applies: irradiance H scaled by 1/intensity into [0, 1] (the 99.9th
-// percentile of covered texels lands at 1) and sRGB-encoded for precision in 8 bits. A viewer
-// decodes sRGB and multiplies by `intensity` to get H in W/m^2.
 // Fills the empty texels (alpha 0) within `rings` texels of a chart, ring by ring, with the mean
 // of their filled 8-neighbours; alpha is left as it was, so it still marks coverage. A bilinear
 // lookup at a chart's edge reads texels whose centres lie outside the chart: without this they
-// are black and the lookup darkens (a median 0.83 of the texel on chart edges). Padding texels
-// between two charts take their nearer chart's value where the padding allows (two texels or more).
-void dilate_charts(std::vector<float>& rgba, int res, int rings) {
+// are black and the lookup darkens (a median 0.83 of the texel on chart edges). An empty texel
+// that one chart's lookups read (`owner`, lookup_owners) takes only that chart's neighbours: a
+// generated atlas packs charts so close that it may touch another chart's texels too. Every
+// such texel lies next to a covered texel of its chart, so the first ring fills it.
+void dilate_charts(std::vector<float>& rgba, int res, int rings, const std::vector<std::int32_t>& owner) {
   const std::size_t texels = static_cast<std::size_t>(res) * static_cast<std::size_t>(res);
   std::vector<std::uint8_t> filled(texels);
   for (std::size_t p = 0; p < texels; ++p) filled[p] = rgba[p * 4 + 3] > 0 ? 1 : 0;
@@ -76,19 +75,22 @@ void dilate_charts(std::vector<float>& rgba, int res, int rings) {
       for (int x = 0; x < res; ++x) {
         const std::size_t p = static_cast<std::size_t>(y) * res + x;
         if (filled[p]) continue;
-        float sum[3] = {0, 0, 0};
-        int n = 0;
+        float sum[3] = {0, 0, 0}, own_sum[3] = {0, 0, 0};
+        int n = 0, own_n = 0;
         for (int dy = -1; dy <= 1; ++dy)
           for (int dx = -1; dx <= 1; ++dx) {
             const int nx = x + dx, ny = y + dy;
             if (nx < 0 || ny < 0 || nx >= res || ny >= res) continue;
             const std::size_t q = static_cast<std::size_t>(ny) * res + nx;
             if (!filled[q]) continue;
-            for (int c = 0; c < 3; ++c) sum[c] += rgba[q * 4 + c];
-            ++n;
+            const bool own = owner[p] >= 0 && owner[q] == owner[p];
+            for (int c = 0; c < 3; ++c) sum[c] += rgba[q * 4 + c], own_sum[c] += own ? rgba[q * 4 + c] : 0.0f;
+            ++n, own_n += own ? 1 : 0;
           }
         if (n == 0) continue;
-        for (int c = 0; c < 3; ++c) rgba[p * 4 + c] = sum[c] / static_cast<float>(n);
+        // Without a neighbour of its own chart (a degenerate triangle's lookups), all of them.
+        const float* from = own_n > 0 ? own_sum : sum;
+        for (int c = 0; c < 3; ++c) rgba[p * 4 + c] = from[c] / static_cast<float>(own_n > 0 ? own_n : n);
         ring.push_back(p);
       }
     if (ring.empty()) break;
@@ -96,6 +98,9 @@ void dilate_charts(std::vector<float>& rgba, int res, int rings) {
   }
 }
 
+// The lightmap a viewer applies: irradiance H scaled by 1/intensity into [0, 1] (the 99.9th
+// percentile of covered texels lands at 1) and sRGB-encoded for precision in 8 bits. A viewer
+// decodes sRGB and multiplies by `intensity` to get H in W/m^2.
 std::string lightmap_png(const Elements& elements, const std::vector<float>& irradiance_rgba, double* intensity) {
   std::vector<float> peaks;
   for (std::size_t p = 0; p < irradiance_rgba.size() / 4; ++p)
@@ -625,8 +630,9 @@ void write_outputs(const BakeResult& result, const fs::path& dir) {
   std::vector<float> radiosity = atlas_image(result.elements, result.solution.radiosity, stored);
   // The preview shows the atlas as solved; the files an engine samples are dilated.
   const std::vector<uint8_t> preview = tonemap(radiosity);
-  dilate_charts(irradiance, res, kDilationRings);
-  dilate_charts(radiosity, res, kDilationRings);
+  const std::vector<std::int32_t> owner = lookup_owners(result.atlas);
+  dilate_charts(irradiance, res, kDilationRings, owner);
+  dilate_charts(radiosity, res, kDilationRings, owner);
   nlohmann::json report = make_report(result);
   if (result.settings.lightmap_stitch_seams) report["seams"] = stitch_lightmap_seams(result, stored, irradiance, radiosity);
   write_file_atomically(dir / result_file::irradiance, image::encode_exr(res, res, irradiance.data()));

@@ -48,7 +48,7 @@ struct Settings {
   // lightmap.*
   int lightmap_resolution = 256;         // atlas width = height, texels
   double lightmap_texels_per_meter = 0;  // generated atlases; 0 = densest that fits
-  int lightmap_padding = 2;              // texels between generated charts
+  int lightmap_padding = 1;              // generated charts: 1 keeps their bilinear lookups apart, each more a ring between them
   double lightmap_chart_angle_deg = 45;  // a chart's normals lie within this angle of its average (uv_charts.h)
   std::string lightmap_uv = "auto";      // auto, texcoord1 or generate: where the atlas comes from (atlas.h)
   // auto, front, back or shared: a doubleSided texel's two faces (elements.h "Two-sided texels")

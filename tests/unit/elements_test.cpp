@@ -34,29 +34,61 @@ void expect_areas_match(const Scene& scene, const Atlas& atlas, const Elements& 
     EXPECT_NEAR(element_area[chart], area, tolerance * area + 1e-12) << "chart " << chart;
 }
 
-// Texels of two charts keep `padding` empty texels between them, in every direction (bilinear
-// lookups read the diagonal too), and every chart keeps them from the atlas's edge: the packing's
-// promise, so each chart has its own ring of dilation (outputs.h).
-void expect_padding_kept(const Elements& elements, int padding) {
-  const int res = elements.atlas_resolution;
-  std::vector<int> chart_at(static_cast<std::size_t>(res) * res, -1);
-  for (std::size_t i = 0; i < elements.size(); ++i) chart_at[elements.texel[i]] = static_cast<int>(elements.chart[i] % elements.front_charts);
-  int too_close = 0, at_edge = 0;
+// The packing's promise (chart_packing.h): the texels a chart's bilinear lookups read are its
+// own, grown by `padding` - 1 they meet no texel another chart's lookups read, and they stay
+// `padding` - 1 from the atlas's edge. Checked two ways: lookup_owners' exact supports, and
+// lookups sampled over every triangle (GL's filter: the four texels around u * res - 0.5), each
+// of whose texels must be inside the atlas and owned by the triangle's chart. The elements'
+// texels must be owned by their own chart too.
+void expect_lookups_apart(const Atlas& atlas, const Elements& elements, int padding) {
+  const int res = atlas.resolution, grow = padding - 1;
+  const std::vector<std::int32_t> owner = lookup_owners(atlas);
+  int shared = 0, too_close = 0, at_edge = 0;
   for (int y = 0; y < res; ++y)
     for (int x = 0; x < res; ++x) {
-      const int chart = chart_at[static_cast<std::size_t>(y) * res + x];
+      const int chart = owner[static_cast<std::size_t>(y) * res + x];
+      if (chart == kManyCharts) ++shared;
       if (chart < 0) continue;
-      if (x < padding || y < padding || x >= res - padding || y >= res - padding) ++at_edge;
-      for (int dy = -padding; dy <= padding; ++dy)
-        for (int dx = -padding; dx <= padding; ++dx) {
+      if (x < grow || y < grow || x >= res - grow || y >= res - grow) ++at_edge;
+      for (int dy = -grow; dy <= grow; ++dy)
+        for (int dx = -grow; dx <= grow; ++dx) {
           const int nx = x + dx, ny = y + dy;
           if (nx < 0 || ny < 0 || nx >= res || ny >= res) continue;
-          const int other = chart_at[static_cast<std::size_t>(ny) * res + nx];
+          const int other = owner[static_cast<std::size_t>(ny) * res + nx];
           if (other >= 0 && other != chart) ++too_close;
         }
     }
-  EXPECT_EQ(too_close, 0) << "texels of two charts within " << padding << " of each other";
-  EXPECT_EQ(at_edge, 0) << "texels within " << padding << " of the atlas's edge";
+  EXPECT_EQ(shared, 0) << "texels read by lookups of two charts";
+  EXPECT_EQ(too_close, 0) << "texels of two charts' lookups within " << grow << " of each other";
+  EXPECT_EQ(at_edge, 0) << "texels of lookups within " << grow << " of the atlas's edge";
+
+  int outside = 0, not_owned = 0;
+  const int steps = 12;
+  for (std::size_t t = 0; t < atlas.uv.size(); ++t)
+    for (int i = 0; i <= steps; ++i)
+      for (int j = 0; i + j <= steps; ++j) {
+        const double a = double(i) / steps, b = double(j) / steps;
+        const Vec2 uv = atlas.uv[t][0] * (1 - a - b) + atlas.uv[t][1] * a + atlas.uv[t][2] * b;
+        const double fx = uv.x * res - 0.5, fy = uv.y * res - 0.5;
+        const int x = static_cast<int>(std::floor(fx)), y = static_cast<int>(std::floor(fy));
+        for (int dy = 0; dy <= 1; ++dy)
+          for (int dx = 0; dx <= 1; ++dx) {
+            const double weight_x = dx ? fx - x : 1 - (fx - x), weight_y = dy ? fy - y : 1 - (fy - y);
+            if (!(weight_x > 1e-5 && weight_y > 1e-5)) continue;  // lookup_reads_texel's tolerance is 1e-6
+            const int tx = x + dx, ty = y + dy;
+            if (tx < 0 || ty < 0 || tx >= res || ty >= res) {
+              ++outside;
+              continue;
+            }
+            if (owner[static_cast<std::size_t>(ty) * res + tx] != atlas.chart[t]) ++not_owned;
+          }
+      }
+  EXPECT_EQ(outside, 0) << "lookups reading past the atlas's edge";
+  EXPECT_EQ(not_owned, 0) << "lookups reading a texel that is not their own chart's";
+  int elements_not_owned = 0;
+  for (std::size_t i = 0; i < elements.size(); ++i)
+    if (owner[elements.texel[i]] != static_cast<std::int32_t>(elements.chart[i] % elements.front_charts)) ++elements_not_owned;
+  EXPECT_EQ(elements_not_owned, 0) << "elements on a texel their chart's lookups do not own";
 }
 
 TEST(Elements, GeneratedAtlasAreasSumToTriangleAreas) {
@@ -68,7 +100,7 @@ TEST(Elements, GeneratedAtlasAreasSumToTriangleAreas) {
   const Elements elements = build_elements(scene, atlas);
   EXPECT_EQ(elements.clipped_triangles, 0u);
   expect_areas_match(scene, atlas, elements, 1e-5);
-  expect_padding_kept(elements, 2);
+  expect_lookups_apart(atlas, elements, settings.lightmap_padding);
   // Every element lies on its surface: position within the scene bounds, unit normal.
   for (std::size_t i = 0; i < elements.size(); ++i) {
     EXPECT_NEAR(length(elements.normal(i)), 1, 1e-5);
@@ -83,10 +115,10 @@ TEST(Elements, ChartsDoNotShareTexels) {
   // Each texel is one element (texels ascend), and the Cornell box's 16 flat faces are 16 charts.
   for (std::size_t i = 1; i < elements.size(); ++i) ASSERT_LT(elements.texel[i - 1], elements.texel[i]);
   EXPECT_EQ(atlas.chart_count, 16);
-  for (const int padding : {1, 3}) {
+  for (const int padding : {1, 2, 4}) {
     SCOPED_TRACE("lightmap.padding=" + std::to_string(padding));
-    expect_padding_kept(build_elements(scene, build_atlas(scene, parse_settings({"lightmap.resolution=64", "lightmap.padding=" + std::to_string(padding)}))),
-                        padding);
+    const Atlas padded = build_atlas(scene, parse_settings({"lightmap.resolution=64", "lightmap.padding=" + std::to_string(padding)}));
+    expect_lookups_apart(padded, build_elements(scene, padded), padding);
   }
 }
 
@@ -162,7 +194,7 @@ TEST(Elements, CurvedMeshesGetFewChartsOfEvenDensityThatNeverOverlap) {
     EXPECT_EQ(overlaps, 0) << c.name;
     const Elements elements = build_elements(scene, atlas);
     expect_areas_match(scene, atlas, elements, 1e-5);
-    expect_padding_kept(elements, settings.lightmap_padding);
+    expect_lookups_apart(atlas, elements, settings.lightmap_padding);
     const double covered = static_cast<double>(elements.size()) / (static_cast<double>(res) * res);
     std::printf("%s: %.3f of the atlas covered\n", c.name, covered);
     // Packed by the texels they cover (chart_packing.h), round charts included.

@@ -23,6 +23,7 @@
 #include <tiny_gltf.h>
 
 #include "bake_helpers.h"
+#include "elements.h"
 #include "image_io.h"
 #include "outputs.h"
 
@@ -78,6 +79,42 @@ std::pair<std::vector<double>, std::vector<double>> chart_edge_ratios(const Bake
   }
   EXPECT_EQ(covered, static_cast<int>(r.elements.size()));
   EXPECT_GT(filled, 0);
+
+  // An empty texel that one chart's lookups read holds a mean of that chart's covered
+  // neighbours, never of another's, though the packing lets another chart's texels touch it.
+  const std::vector<std::int32_t> owner = lookup_owners(r.atlas);
+  std::vector<std::int32_t> chart_at(solved.size() / 4, kNoChart);
+  for (std::size_t i = 0; i < r.elements.size(); ++i)
+    chart_at[r.elements.texel[i]] = static_cast<std::int32_t>(r.elements.chart[i] % r.elements.front_charts);
+  int owned_dilated = 0, beside_another = 0, out_of_range = 0;
+  for (int y = 0; y < res; ++y)
+    for (int x = 0; x < res; ++x) {
+      const std::size_t p = static_cast<std::size_t>(y) * res + x;
+      if (solved[p * 4 + 3] > 0 || owner[p] < 0 || may_change.count(p)) continue;
+      float low[3] = {INFINITY, INFINITY, INFINITY}, high[3] = {-INFINITY, -INFINITY, -INFINITY};
+      bool own_neighbour = false, other_neighbour = false;
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) {
+          const int nx = x + dx, ny = y + dy;
+          if (nx < 0 || ny < 0 || nx >= res || ny >= res) continue;
+          const std::size_t q = static_cast<std::size_t>(ny) * res + nx;
+          if (chart_at[q] == kNoChart) continue;
+          if (chart_at[q] != owner[p]) {
+            other_neighbour = true;
+            continue;
+          }
+          own_neighbour = true;
+          for (int c = 0; c < 3; ++c) low[c] = std::min(low[c], solved[q * 4 + c]), high[c] = std::max(high[c], solved[q * 4 + c]);
+        }
+      if (!own_neighbour) continue;
+      ++owned_dilated, beside_another += other_neighbour ? 1 : 0;
+      for (int c = 0; c < 3; ++c)
+        if (!(exr.pixels[p * 4 + c] >= low[c] * (1 - 1e-6f) && exr.pixels[p * 4 + c] <= high[c] * (1 + 1e-6f))) ++out_of_range;
+    }
+  EXPECT_GT(owned_dilated, 0) << name;
+  EXPECT_EQ(out_of_range, 0) << name << ": dilated texels outside their own chart's neighbours' range";
+  std::printf("%s: %d dilated texels read by one chart's lookups, %d of them beside another chart's texels\n", name.c_str(), owned_dilated,
+              beside_another);
 
   // The charts' boundary edges: UV edges that no other triangle of the same chart shares.
   std::map<std::tuple<int, double, double, double, double>, int> edge_uses;
