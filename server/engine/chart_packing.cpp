@@ -53,6 +53,7 @@ struct Footprint {
   int width = 0, height = 0;                // of the grown mask, texels
   std::vector<std::pair<int, int>> texels;  // the support, in the grown mask's frame
   long covered = 0;                         // texels the chart's triangles cover
+  int origin_x = 0, origin_y = 0;           // the chart's own texel (0, 0) in the frame
   BitRows grown{0, 0};
   // Per row of the grown mask: its first run of set columns [first, last], or first = -1, and
   // how many columns are set.
@@ -105,27 +106,33 @@ Footprint rasterise(const UvChart& chart, double density, bool turned, int paddi
   }
 
   Footprint f;
-  // Frame: the support's frame and padding - 1 around it, so chart texel (0, 0) is frame texel
-  // (padding, padding).
-  const int grow = padding - 1;
-  f.width = sw + 2 * grow;
-  f.height = sh + 2 * grow;
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x)
       if (covered[static_cast<std::size_t>(y) * w + x]) {
         ++f.covered;
         support[static_cast<std::size_t>(y + 1) * sw + (x + 1)] = 1;  // already there: a covered texel's centre is in its triangle's reach
       }
-  // Grown by `grow` along rows, then along columns (a square of side 2 grow + 1).
-  std::vector<std::uint8_t> along_rows(static_cast<std::size_t>(f.width) * sh, 0);
+  // The frame: the support's bounding box and padding - 1 around it (a chart's lookups never
+  // reach below its texel 0, whose centre its UVs start on, and seldom past its last).
+  int bx0 = sw, bx1 = -1, by0 = sh, by1 = -1;
   for (int y = 0; y < sh; ++y)
     for (int x = 0; x < sw; ++x)
+      if (support[static_cast<std::size_t>(y) * sw + x]) bx0 = std::min(bx0, x), bx1 = std::max(bx1, x), by0 = std::min(by0, y), by1 = std::max(by1, y);
+  const int grow = padding - 1;
+  f.width = bx1 - bx0 + 1 + 2 * grow;
+  f.height = by1 - by0 + 1 + 2 * grow;
+  f.origin_x = 1 - bx0 + grow;
+  f.origin_y = 1 - by0 + grow;
+  // Grown by `grow` along rows, then along columns (a square of side 2 grow + 1).
+  std::vector<std::uint8_t> along_rows(static_cast<std::size_t>(f.width) * (by1 - by0 + 1), 0);
+  for (int y = by0; y <= by1; ++y)
+    for (int x = bx0; x <= bx1; ++x)
       if (support[static_cast<std::size_t>(y) * sw + x]) {
-        f.texels.push_back({x + grow, y + grow});
-        std::fill_n(&along_rows[static_cast<std::size_t>(y) * f.width + x], 2 * grow + 1, 1);
+        f.texels.push_back({x - bx0 + grow, y - by0 + grow});
+        std::fill_n(&along_rows[static_cast<std::size_t>(y - by0) * f.width + (x - bx0)], 2 * grow + 1, 1);
       }
   f.grown = BitRows(f.width, f.height);
-  for (int y = 0; y < sh; ++y)
+  for (int y = 0; y <= by1 - by0; ++y)
     for (int x = 0; x < f.width; ++x)
       if (along_rows[static_cast<std::size_t>(y) * f.width + x])
         for (int d = 0; d <= 2 * grow; ++d) f.grown.set(x, y + d);
@@ -234,7 +241,7 @@ std::optional<ChartPacking> pack_charts(const std::vector<UvChart>& charts, doub
     const bool turn = turned.found;
     const Spot spot = turn ? turned : upright;
     const Footprint& f = footprints[c][turn ? 1 : 0];
-    out.placement[c] = {spot.x + padding, spot.y + padding, turn};
+    out.placement[c] = {spot.x + f.origin_x, spot.y + f.origin_y, turn};
     for (const auto& [x, y] : f.texels) taken.set(spot.x + x, spot.y + y), --free_in_row[spot.y + y];
     for (int r = 0; r < f.height; ++r)
       for (int x = 0; x < f.width; ++x)

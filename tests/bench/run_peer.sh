@@ -20,7 +20,9 @@ LONG_SAMPLES=${LONG_SAMPLES:-4096}
 TARGETS=${TARGETS:-0.1 0.05 0.02}
 PRESETS=${PRESETS:-draft preview production}
 THREADS=${THREADS:-$(nproc)}
-command -v blender >/dev/null || { echo "run_peer.sh: needs blender (apt-get install blender)" >&2; exit 1; }
+command -v blender >/dev/null || { echo "run_peer.sh: needs blender (apt-get install blender python3-numpy)" >&2; exit 1; }
+# cycles_bake.py reads the baked image with numpy, which Debian's blender neither depends on nor recommends.
+python3 -c "import numpy" 2>/dev/null || { echo "run_peer.sh: needs numpy for Blender's Python (apt-get install python3-numpy)" >&2; exit 1; }
 cmake --build "$build" --target radbake-server radbake_converge >/dev/null
 server=$build/server/radbake-server
 converge=$build/tests/bench/radbake_converge

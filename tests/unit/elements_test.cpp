@@ -197,8 +197,9 @@ TEST(Elements, CurvedMeshesGetFewChartsOfEvenDensityThatNeverOverlap) {
     expect_lookups_apart(atlas, elements, settings.lightmap_padding);
     const double covered = static_cast<double>(elements.size()) / (static_cast<double>(res) * res);
     std::printf("%s: %.3f of the atlas covered\n", c.name, covered);
-    // Packed by the texels they cover (chart_packing.h), round charts included.
-    EXPECT_GE(covered, 0.5) << c.name;
+    // Packed by the texels their lookups read (chart_packing.h), round charts included: 0.655
+    // and 0.613 (0.52 and 0.56 when covered texels were kept two apart).
+    EXPECT_GE(covered, 0.6) << c.name;
   }
 }
 
