@@ -29,12 +29,27 @@ std::vector<float> read_exr(const std::string& path, int& resolution) {
   return std::move(exr.pixels);
 }
 
+// The bake's texels the reference holds no value for (alpha 0): a supersampled Cycles reference
+// (cycles_bake.py --supersample) leaves out a sliver texel none of whose pixels lies on a
+// triangle. They are left out of both measures.
+void report_unsampled_texels(const radbake::Elements& e, const std::vector<float>& reference) {
+  std::size_t count = 0;
+  double area = 0, total = 0;
+  for (std::size_t i = 0; i < e.size(); ++i) {
+    total += e.area[i];
+    if (reference[static_cast<std::size_t>(e.texel[i]) * 4 + 3] > 0) continue;
+    ++count, area += e.area[i];
+  }
+  if (count > 0) std::printf("reference: no value for %zu of the bake's %zu texels (%.3f%% of its area), left out\n", count, e.size(), 100 * area / total);
+}
+
 // Relative RMS of the channel-summed irradiance (area-weighted), the measure of docs/accuracy.md.
 double relative_rms(const radbake::Elements& e, const std::vector<float>& reference, const std::vector<double>& irradiance,
                     const std::vector<double>* tail) {
   double diff = 0, truth = 0;
   for (std::size_t i = 0; i < e.size(); ++i) {
     const float* px = &reference[static_cast<std::size_t>(e.texel[i]) * 4];
+    if (!(px[3] > 0)) continue;  // a texel the reference has no value for (unsampled_texels)
     const double t = double(px[0]) + px[1] + px[2];
     double h = irradiance[3 * i] + irradiance[3 * i + 1] + irradiance[3 * i + 2];
     if (tail && tail->size() == irradiance.size()) h += (*tail)[3 * i] + (*tail)[3 * i + 1] + (*tail)[3 * i + 2];
@@ -51,12 +66,14 @@ double texel_rms(const radbake::Elements& e, const std::vector<float>& reference
   double mean = 0, area = 0;
   for (std::size_t i = 0; i < e.size(); ++i) {
     const float* px = &reference[static_cast<std::size_t>(e.texel[i]) * 4];
+    if (!(px[3] > 0)) continue;
     mean += (double(px[0]) + px[1] + px[2]) * e.area[i], area += e.area[i];
   }
   mean /= area;
   double sum = 0;
   for (std::size_t i = 0; i < e.size(); ++i) {
     const float* px = &reference[static_cast<std::size_t>(e.texel[i]) * 4];
+    if (!(px[3] > 0)) continue;
     const double t = std::max(double(px[0]) + px[1] + px[2], 0.01 * mean);
     const double h = irradiance[3 * i] + irradiance[3 * i + 1] + irradiance[3 * i + 2];
     sum += (h - t) / t * (h - t) / t * e.area[i];
@@ -90,6 +107,7 @@ int main(int argc, char** argv) {
     if (!compare_paths.empty()) {
       const radbake::Scene scene = radbake::load_scene_file(scene_path);
       const radbake::Elements elements = radbake::build_elements(scene, radbake::build_atlas(scene, parsed));
+      report_unsampled_texels(elements, reference);
       for (const std::string& path : compare_paths) {
         int resolution = 0;
         const std::vector<float> pixels = read_exr(path, resolution);
@@ -106,7 +124,10 @@ int main(int argc, char** argv) {
     const radbake::Solver* solver = nullptr;
     const radbake::Elements* elements = nullptr;
     double next = 1, readback_ms = 0;
-    const auto on_ready = [&](const radbake::Solver* s, const radbake::BakeResult& so_far) { solver = s, elements = &so_far.elements; };
+    const auto on_ready = [&](const radbake::Solver* s, const radbake::BakeResult& so_far) {
+      solver = s, elements = &so_far.elements;
+      report_unsampled_texels(so_far.elements, reference);
+    };
     const auto on_progress = [&](const radbake::SolverProgress& p) {
       if (!solver || double(p.iteration) < next) return true;
       next = std::max(next * step, next + 1);

@@ -3,7 +3,7 @@
 # same reference as radbake's own bakes. Run by tests/bench/run_peer.sh, never by the tests.
 #
 #   blender -b --factory-startup --python-exit-code 1 -P tests/bench/cycles_bake.py -- \
-#       --scene SCENE.glb --resolution 256 --samples 1024 --out irradiance.exr [--seed 0] [--threads 2]
+#       --scene SCENE.glb --resolution 256 --samples 1024 --out irradiance.exr [--seed 0] [--threads 2] [--supersample 4]
 #   blender -b --factory-startup --python-exit-code 1 -P tests/bench/cycles_bake.py -- --self-check
 #
 # What it takes from the scene, and why:
@@ -47,6 +47,9 @@ def parse_args():
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", help="irradiance EXR to write (W/m^2, RGBA float)")
     p.add_argument("--direct-only", action="store_true", help="bake direct light only")
+    p.add_argument("--supersample", type=int, default=1,
+                   help="bake S x S pixels per texel with no margin and give each texel the mean of its pixels that lie on a "
+                        "triangle (for references: an element's value is the mean over its pieces)")
     p.add_argument("--self-check", action="store_true", help="check the units against analytic cases and exit")
     a = p.parse_args(argv)
     if not a.self_check and not (a.scene and a.out):
@@ -132,7 +135,7 @@ def gltf_material(mat_json):
     return rho, emission
 
 
-def set_up_cycles(samples, seed, threads, direct_only):
+def set_up_cycles(samples, seed, threads, direct_only, margin=2):
     scene = bpy.context.scene
     scene.render.engine = "CYCLES"
     c = scene.cycles
@@ -154,7 +157,7 @@ def set_up_cycles(samples, seed, threads, direct_only):
     world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
     scene.world = world
     bake = scene.render.bake
-    bake.margin = 2
+    bake.margin = margin
     bake.use_clear = True
 
 
@@ -231,10 +234,26 @@ def bake_scene(a):
     bpy.context.view_layer.objects.active = meshes[0]
     if len(meshes) > 1:
         bpy.ops.object.join()
-    set_up_cycles(a.samples, a.seed, a.threads, a.direct_only)
-    pixels, bake_s, image = bake_irradiance(bpy.context.view_layer.objects.active, a.resolution, a.direct_only)
+    s = a.supersample
+    set_up_cycles(a.samples, a.seed, a.threads, a.direct_only, margin=2 if s == 1 else 0)
+    pixels, bake_s, image = bake_irradiance(bpy.context.view_layer.objects.active, a.resolution * s, a.direct_only)
+    if s > 1:
+        # A texel at a chart's edge has its centre off the chart. At one pixel per texel Cycles
+        # fills it from the nearest baked pixel (its margin), which in a tightly packed atlas may
+        # be another chart's. Here it is the mean of its own pixels on a triangle (no margin:
+        # unbaked pixels keep alpha 0); a texel with none keeps alpha 0, and radbake_converge
+        # leaves it out.
+        blocks = pixels.reshape(a.resolution, s, a.resolution, s, 4)
+        baked = (blocks[..., 3] > 0).astype(np.float32)
+        count = baked.sum(axis=(1, 3))
+        total = (blocks[..., :3] * baked[..., None]).sum(axis=(1, 3))
+        pixels = np.zeros((a.resolution, a.resolution, 4), dtype=np.float32)
+        pixels[..., :3] = total / np.maximum(count, 1)[..., None]
+        pixels[..., 3] = (count > 0).astype(np.float32)
+        image = bpy.data.images.new("lightmap_texels", a.resolution, a.resolution, alpha=True, float_buffer=True)
+        image.colorspace_settings.name = "Non-Color"
     save_exr(image, pixels, a.out)
-    print(json.dumps({"scene": a.scene, "samples": a.samples, "seed": a.seed, "threads": a.threads, "resolution": a.resolution,
+    print(json.dumps({"scene": a.scene, "samples": a.samples, "seed": a.seed, "threads": a.threads, "resolution": a.resolution, "supersample": s,
                       "import_s": round(import_s, 3), "bake_s": round(bake_s, 3), "out": a.out}), flush=True)
 
 
