@@ -49,7 +49,7 @@ double relative_rms(const radbake::Elements& e, const std::vector<float>& refere
   double diff = 0, truth = 0;
   for (std::size_t i = 0; i < e.size(); ++i) {
     const float* px = &reference[static_cast<std::size_t>(e.texel[i]) * 4];
-    if (!(px[3] > 0)) continue;  // a texel the reference has no value for (unsampled_texels)
+    if (!(px[3] > 0)) continue;  // a texel the reference has no value for (report_unsampled_texels)
     const double t = double(px[0]) + px[1] + px[2];
     double h = irradiance[3 * i] + irradiance[3 * i + 1] + irradiance[3 * i + 2];
     if (tail && tail->size() == irradiance.size()) h += (*tail)[3 * i] + (*tail)[3 * i + 1] + (*tail)[3 * i + 2];
