@@ -438,6 +438,23 @@ TEST_F(GpuSolverTest, DeviceMemoryGivesTheSameAnswerAsHostMemory) {
   }
 }
 
+TEST_F(GpuSolverTest, ASecondBakeOnTheContextMakesNoPipelinesAndGivesTheSameAnswer) {
+  // The context keeps the layouts, pipelines and render pass its bakes make (Context::kept): a
+  // later bake builds its passes from them and makes none, and its answer is the same to the
+  // bit, since the same passes run on the same numbers.
+  gpu::Context& context = validated_context();
+  const Settings settings = parse_settings({"quality=custom", "solver.backend=vulkan", "lightmap.resolution=32", "solver.patch_size=4",
+                                            "solver.max_iterations=3"});
+  const BakeResult first = bake(load_scene_file(cornell_box_path()), settings, {}, &context);
+  const std::size_t made = context.kept_made();
+  EXPECT_GE(made, 15u);  // every pass's pipeline and layouts, the render pass
+  const BakeResult second = bake(load_scene_file(cornell_box_path()), settings, {}, &context);
+  EXPECT_EQ(context.kept_made(), made) << "the second bake made objects the first had made";
+  ASSERT_EQ(first.solution.irradiance.size(), second.solution.irradiance.size());
+  EXPECT_EQ(first.solution.last.shots, second.solution.last.shots);
+  EXPECT_TRUE(first.solution.irradiance == second.solution.irradiance);
+}
+
 // RADBAKE_GPU_DUMP (docs/gpu.md): each pass's written buffers, copied as the pass left them. After
 // one batch, the irradiance shot_apply wrote is the bake's answer.
 TEST_F(GpuSolverTest, TheBufferDumpHoldsWhatEachPassWrote) {

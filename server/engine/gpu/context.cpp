@@ -330,6 +330,11 @@ void Context::fill(const Buffer& buffer, std::uint32_t value) const {
   });
 }
 
+std::string kept_key(std::span<const std::uint32_t> spirv) {
+  const std::string_view words(reinterpret_cast<const char*>(spirv.data()), spirv.size_bytes());
+  return "spirv:" + std::to_string(spirv.size()) + ":" + std::to_string(std::hash<std::string_view>{}(words));
+}
+
 vk::raii::ShaderModule Context::create_shader(std::span<const std::uint32_t> spirv) const {
   return vk::raii::ShaderModule(device_, vk::ShaderModuleCreateInfo{.codeSize = spirv.size_bytes(), .pCode = spirv.data()});
 }

@@ -5,10 +5,14 @@
 
 #include <cstdint>
 #include <functional>
+#include <map>
+#include <memory>
 #include <mutex>
 #include <span>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
+#include <typeinfo>
 #include <vector>
 
 #define VULKAN_HPP_NO_CONSTRUCTORS
@@ -84,6 +88,15 @@ struct Buffer {
   std::span<T> as() const { return {static_cast<T*>(mapped), static_cast<std::size_t>(size / sizeof(T))}; }
 };
 
+// A key for Context::kept that stands for SPIR-V words: their count and a hash of them (the
+// words themselves may be a temporary a test compiled, so not their address).
+std::string kept_key(std::span<const std::uint32_t> spirv);
+// A key for a Vulkan handle kept by the context (its value is stable while the context lives).
+template <typename Handle>
+std::string kept_key(Handle handle) {
+  return std::to_string(reinterpret_cast<std::uintptr_t>(static_cast<typename Handle::CType>(handle)));
+}
+
 class Context {
  public:
   explicit Context(const ContextOptions& options = {});
@@ -132,6 +145,30 @@ class Context {
   std::vector<std::byte> pipeline_cache_data() const;
   // How the cache started: "empty", "N bytes given", or why given data was ignored.
   const std::string& pipeline_cache_origin() const { return pipeline_cache_origin_; }
+
+  // The objects every bake on this context makes alike (descriptor set layouts, pipeline
+  // layouts, pipelines, a render pass), made once and kept as long as the context, so a later
+  // bake makes none. Not only for the compile time: lavapipe keeps part of what each pipeline's
+  // creation allocates after the pipeline is gone, and a daemon creating a bake's pipelines
+  // anew for every job grew by several MiB under load (docs/reliability.md "Load").
+  // `key` must name everything that goes into the object (kept_key() for SPIR-V); the first
+  // call with a key makes it by `make`, later ones return the same handle.
+  template <typename Raii>
+  auto kept(const std::string& key, const std::function<Raii()>& make) const {
+    using Handle = std::remove_cvref_t<decltype(*std::declval<const Raii&>())>;
+    std::lock_guard lock(kept_mutex_);
+    std::unique_ptr<KeptObject>& slot = kept_[std::string(typeid(Raii).name()) + "|" + key];
+    if (!slot) {
+      slot = std::make_unique<Kept<Raii>>(make());
+      ++kept_made_;
+    }
+    return Handle(*static_cast<const Kept<Raii>&>(*slot).object);
+  }
+  // How many objects kept() has made (each call of a `make`).
+  std::size_t kept_made() const {
+    std::lock_guard lock(kept_mutex_);
+    return kept_made_;
+  }
   // A device-local 2D image with `layers` array layers, bound to fresh memory.
   struct Image {
     vk::raii::Image image = nullptr;
@@ -164,6 +201,17 @@ class Context {
   vk::raii::Fence fence_ = nullptr;
   vk::raii::PipelineCache pipeline_cache_ = nullptr;
   std::string pipeline_cache_origin_;
+  struct KeptObject {
+    virtual ~KeptObject() = default;
+  };
+  template <typename Raii>
+  struct Kept : KeptObject {
+    explicit Kept(Raii made) : object(std::move(made)) {}
+    Raii object;
+  };
+  mutable std::mutex kept_mutex_;
+  mutable std::map<std::string, std::unique_ptr<KeptObject>> kept_;  // destroyed before the device
+  mutable std::size_t kept_made_ = 0;
   mutable std::mutex submit_mutex_;
   std::uint32_t queue_family_ = 0;
   double timestamp_period_ns_ = 0;

@@ -54,14 +54,19 @@ DescriptorSet::DescriptorSet(const Context& context, std::string pass_name, std:
   }
   std::vector<vk::DescriptorSetLayoutBinding> layout_bindings;
   std::map<vk::DescriptorType, std::uint32_t> counts;
+  std::string layout_key;  // the bindings, which are all that makes the layout
   for (const auto& [number, binding] : bindings_) {
     layout_bindings.push_back({.binding = number, .descriptorType = binding.type, .descriptorCount = 1, .stageFlags = binding.stages});
     ++counts[binding.type];
+    layout_key += std::to_string(number) + ":" + std::to_string(static_cast<int>(binding.type)) + ":" +
+                  std::to_string(static_cast<VkShaderStageFlags>(binding.stages)) + ";";
   }
   const auto& device = context.device();
-  layout_ = vk::raii::DescriptorSetLayout(
-      device, vk::DescriptorSetLayoutCreateInfo{.bindingCount = static_cast<std::uint32_t>(layout_bindings.size()),
-                                                .pBindings = layout_bindings.data()});
+  layout_ = context.kept<vk::raii::DescriptorSetLayout>(layout_key, [&] {
+    return vk::raii::DescriptorSetLayout(
+        device, vk::DescriptorSetLayoutCreateInfo{.bindingCount = static_cast<std::uint32_t>(layout_bindings.size()),
+                                                  .pBindings = layout_bindings.data()});
+  });
   std::vector<vk::DescriptorPoolSize> sizes;
   for (const auto& [type, count] : counts) sizes.push_back({.type = type, .descriptorCount = count});
   if (sizes.empty()) sizes.push_back({.type = vk::DescriptorType::eStorageBuffer, .descriptorCount = 1});
@@ -69,7 +74,7 @@ DescriptorSet::DescriptorSet(const Context& context, std::string pass_name, std:
                                                                         .maxSets = 1,
                                                                         .poolSizeCount = static_cast<std::uint32_t>(sizes.size()),
                                                                         .pPoolSizes = sizes.data()});
-  const vk::DescriptorSetLayout handle = *layout_;
+  const vk::DescriptorSetLayout handle = layout_;
   set_ = std::move(vk::raii::DescriptorSets(device, vk::DescriptorSetAllocateInfo{.descriptorPool = *pool_,
                                                                                   .descriptorSetCount = 1,
                                                                                   .pSetLayouts = &handle})[0]);
@@ -125,24 +130,44 @@ void DescriptorSet::write_image(std::uint32_t binding, vk::ImageView view, vk::S
                                          nullptr);
 }
 
-vk::raii::PipelineLayout make_pipeline_layout(const Context& context, const DescriptorSet& set, vk::ShaderStageFlags push_stages,
-                                              std::uint32_t push_size) {
-  const vk::PushConstantRange push{.stageFlags = push_stages, .offset = 0, .size = push_size};
-  const vk::DescriptorSetLayout layout = *set.layout();
-  return vk::raii::PipelineLayout(context.device(), vk::PipelineLayoutCreateInfo{.setLayoutCount = 1, .pSetLayouts = &layout,
-                                                                                 .pushConstantRangeCount = 1,
-                                                                                 .pPushConstantRanges = &push});
+vk::PipelineLayout make_pipeline_layout(const Context& context, const DescriptorSet& set, vk::ShaderStageFlags push_stages,
+                                        std::uint32_t push_size) {
+  const std::string key = "set:" + kept_key(set.layout()) + "|push:" + std::to_string(static_cast<VkShaderStageFlags>(push_stages)) +
+                          ":" + std::to_string(push_size);
+  return context.kept<vk::raii::PipelineLayout>(key, [&] {
+    const vk::PushConstantRange push{.stageFlags = push_stages, .offset = 0, .size = push_size};
+    const vk::DescriptorSetLayout layout = set.layout();
+    return vk::raii::PipelineLayout(context.device(), vk::PipelineLayoutCreateInfo{.setLayoutCount = 1, .pSetLayouts = &layout,
+                                                                                   .pushConstantRangeCount = 1,
+                                                                                   .pPushConstantRanges = &push});
+  });
 }
 
-vk::raii::Pipeline make_compute_pipeline(const Context& context, const vk::raii::PipelineLayout& layout,
-                                         std::span<const std::uint32_t> spirv, const vk::SpecializationInfo* specialization) {
-  const vk::raii::ShaderModule module = context.create_shader(spirv);
-  return vk::raii::Pipeline(context.device(), context.pipeline_cache(),
-                            vk::ComputePipelineCreateInfo{.stage = {.stage = vk::ShaderStageFlagBits::eCompute,
-                                                                    .module = *module,
-                                                                    .pName = "main",
-                                                                    .pSpecializationInfo = specialization},
-                                                          .layout = *layout});
+std::string specialization_key(const vk::SpecializationInfo* specialization) {
+  if (!specialization) return "none";
+  std::string key;
+  for (std::uint32_t e = 0; e < specialization->mapEntryCount; ++e) {
+    const vk::SpecializationMapEntry& entry = specialization->pMapEntries[e];
+    key += std::to_string(entry.constantID) + "@" + std::to_string(entry.offset) + "+" + std::to_string(entry.size) + ",";
+  }
+  const auto* data = static_cast<const unsigned char*>(specialization->pData);
+  static constexpr char kHex[] = "0123456789abcdef";
+  for (std::size_t b = 0; b < specialization->dataSize; ++b) key += {kHex[data[b] >> 4], kHex[data[b] & 15]};
+  return key;
+}
+
+vk::Pipeline make_compute_pipeline(const Context& context, vk::PipelineLayout layout, std::span<const std::uint32_t> spirv,
+                                   const vk::SpecializationInfo* specialization) {
+  const std::string key = "layout:" + kept_key(layout) + "|" + kept_key(spirv) + "|spec:" + specialization_key(specialization);
+  return context.kept<vk::raii::Pipeline>(key, [&] {
+    const vk::raii::ShaderModule module = context.create_shader(spirv);
+    return vk::raii::Pipeline(context.device(), context.pipeline_cache(),
+                              vk::ComputePipelineCreateInfo{.stage = {.stage = vk::ShaderStageFlagBits::eCompute,
+                                                                      .module = *module,
+                                                                      .pName = "main",
+                                                                      .pSpecializationInfo = specialization},
+                                                            .layout = layout});
+  });
 }
 
 }  // namespace radbake::gpu

@@ -31,14 +31,15 @@ struct BufferUse {
   vk::AccessFlags reads, writes;  // empty where it does not
 };
 
-// One descriptor set with its own layout and pool. A binding the stages declare alike is one
-// binding seen by all of them; declared with different types it is an error. A binding left
-// unwritten makes set() throw, naming the pass and the binding.
+// One descriptor set with its own pool; its layout is kept by the context (Context::kept). A
+// binding the stages declare alike is one binding seen by all of them; declared with different
+// types it is an error. A binding left unwritten makes set() throw, naming the pass and the
+// binding.
 class DescriptorSet {
  public:
   DescriptorSet(const Context& context, std::string pass_name, std::initializer_list<ShaderStage> stages);
 
-  const vk::raii::DescriptorSetLayout& layout() const { return layout_; }
+  vk::DescriptorSetLayout layout() const { return layout_; }  // kept by the context
   vk::DescriptorSet set() const;
 
   void write_buffer(std::uint32_t binding, const Buffer& buffer) const;
@@ -62,18 +63,22 @@ class DescriptorSet {
   const Context& context_;
   std::string pass_name_;
   mutable std::map<std::uint32_t, Binding> bindings_;
-  vk::raii::DescriptorSetLayout layout_ = nullptr;
+  vk::DescriptorSetLayout layout_;
   vk::raii::DescriptorPool pool_ = nullptr;
   vk::raii::DescriptorSet set_ = nullptr;
 };
 
-// A pipeline layout of one set and one push-constant range of `push_size` bytes.
-vk::raii::PipelineLayout make_pipeline_layout(const Context& context, const DescriptorSet& set, vk::ShaderStageFlags push_stages,
-                                              std::uint32_t push_size);
+// A pipeline layout of one set and one push-constant range of `push_size` bytes, kept by the
+// context (Context::kept): the same set layout and range give the same handle in every bake.
+vk::PipelineLayout make_pipeline_layout(const Context& context, const DescriptorSet& set, vk::ShaderStageFlags push_stages,
+                                        std::uint32_t push_size);
 
-// A compute pipeline from embedded SPIR-V; `specialization` sets its constant_id values.
-vk::raii::Pipeline make_compute_pipeline(const Context& context, const vk::raii::PipelineLayout& layout,
-                                         std::span<const std::uint32_t> spirv,
-                                         const vk::SpecializationInfo* specialization = nullptr);
+// What a specialization sets, as part of a key for Context::kept: its entries and its bytes.
+std::string specialization_key(const vk::SpecializationInfo* specialization);
+
+// A compute pipeline from embedded SPIR-V; `specialization` sets its constant_id values. Kept by
+// the context, so only a context's first bake compiles it.
+vk::Pipeline make_compute_pipeline(const Context& context, vk::PipelineLayout layout, std::span<const std::uint32_t> spirv,
+                                   const vk::SpecializationInfo* specialization = nullptr);
 
 }  // namespace radbake::gpu

@@ -32,9 +32,9 @@ PatchPowerPass::PatchPowerPass(const Context& context, const Buffer& unshot, con
 
 void PatchPowerPass::record(const vk::raii::CommandBuffer& cmd) const {
   const PatchPowerPush push{.patch_count = patch_count_, .pad0 = 0, .pad1 = 0, .pad2 = 0};
-  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *pipeline_);
-  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
-  cmd.pushConstants<PatchPowerPush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, pipeline_);
+  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, pipeline_layout_, 0, set_.set(), nullptr);
+  cmd.pushConstants<PatchPowerPush>(pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
   cmd.dispatch((patch_count_ + PATCH_POWER_GROUP_SIZE - 1) / PATCH_POWER_GROUP_SIZE, 1, 1);
 }
 

@@ -28,8 +28,8 @@ class PatchPowerPass {
  private:
   std::uint32_t patch_count_;
   DescriptorSet set_;
-  vk::raii::PipelineLayout pipeline_layout_ = nullptr;
-  vk::raii::Pipeline pipeline_ = nullptr;
+  vk::PipelineLayout pipeline_layout_;  // kept by the context
+  vk::Pipeline pipeline_;
   Buffer first_, members_, patch_power_, unit_area_;
 };
 

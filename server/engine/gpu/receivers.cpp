@@ -43,9 +43,9 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
 
 void ReceiverPass::record(const vk::raii::CommandBuffer& cmd, ReceiverPush push) const {
   push.receiver_count = receiver_count_;
-  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *pipeline_);
-  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
-  cmd.pushConstants<ReceiverPush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, pipeline_);
+  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, pipeline_layout_, 0, set_.set(), nullptr);
+  cmd.pushConstants<ReceiverPush>(pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
   cmd.dispatch(groups_, 1, 1);
 }
 

@@ -41,8 +41,8 @@ class ReceiverPass {
  private:
   std::uint32_t receiver_count_, groups_;
   DescriptorSet set_;
-  vk::raii::PipelineLayout pipeline_layout_ = nullptr;
-  vk::raii::Pipeline pipeline_ = nullptr;
+  vk::PipelineLayout pipeline_layout_;  // kept by the context
+  vk::Pipeline pipeline_;
   Buffer shot_factor_, group_gathered_, receiver_index_, receiver_slots_;
 };
 

@@ -42,9 +42,9 @@ void ShotApplyPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sho
                            .pad0 = 0,
                            .pad1 = 0,
                            .pad2 = 0};
-  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *pipeline_);
-  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
-  cmd.pushConstants<ShotApplyPush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, pipeline_);
+  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, pipeline_layout_, 0, set_.set(), nullptr);
+  cmd.pushConstants<ShotApplyPush>(pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
   cmd.dispatch(groups_, 1, 1);
 }
 

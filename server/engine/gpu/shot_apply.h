@@ -27,8 +27,8 @@ class ShotApplyPass {
  private:
   std::uint32_t element_count_, receiver_count_, groups_;
   DescriptorSet set_;
-  vk::raii::PipelineLayout pipeline_layout_ = nullptr;
-  vk::raii::Pipeline pipeline_ = nullptr;
+  vk::PipelineLayout pipeline_layout_;  // kept by the context
+  vk::Pipeline pipeline_;
   Buffer group_delivered_;
 };
 

@@ -30,9 +30,9 @@ void ShotScalePass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sho
                            .normalize = normalize_ ? 1u : 0u,
                            .closed_override = closed_override,
                            .pad0 = 0};
-  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *pipeline_);
-  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
-  cmd.pushConstants<ShotScalePush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, pipeline_);
+  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, pipeline_layout_, 0, set_.set(), nullptr);
+  cmd.pushConstants<ShotScalePush>(pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
   cmd.dispatch(shooter_count, 1, 1);
 }
 

@@ -40,8 +40,8 @@ class ShotScalePass {
   std::uint32_t group_count_;
   bool normalize_;
   DescriptorSet set_;
-  vk::raii::PipelineLayout pipeline_layout_ = nullptr;
-  vk::raii::Pipeline pipeline_ = nullptr;
+  vk::PipelineLayout pipeline_layout_;  // kept by the context
+  vk::Pipeline pipeline_;
   Buffer scales_;
 };
 

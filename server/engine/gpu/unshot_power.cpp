@@ -29,9 +29,9 @@ UnshotPowerPass::UnshotPowerPass(const Context& context, const Buffer& unshot, c
 
 void UnshotPowerPass::record(const vk::raii::CommandBuffer& cmd) const {
   const UnshotPowerPush push{.element_count = element_count_, .span = span_, .pad0 = 0, .pad1 = 0};
-  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *pipeline_);
-  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *pipeline_layout_, 0, set_.set(), nullptr);
-  cmd.pushConstants<UnshotPowerPush>(*pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, pipeline_);
+  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, pipeline_layout_, 0, set_.set(), nullptr);
+  cmd.pushConstants<UnshotPowerPush>(pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
   cmd.dispatch(groups_, 1, 1);
 }
 

@@ -34,8 +34,8 @@ class UnshotPowerPass {
  private:
   std::uint32_t element_count_ = 0, span_ = 0, spans_ = 0, groups_ = 0;
   DescriptorSet set_;
-  vk::raii::PipelineLayout pipeline_layout_ = nullptr;
-  vk::raii::Pipeline pipeline_ = nullptr;
+  vk::PipelineLayout pipeline_layout_;  // kept by the context
+  vk::Pipeline pipeline_;
   Buffer group_max_;
 };
 

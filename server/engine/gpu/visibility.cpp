@@ -194,77 +194,80 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
       vk::SubpassDependency{.srcSubpass = 0, .dstSubpass = VK_SUBPASS_EXTERNAL,
                             .srcStageMask = attachment_stages, .dstStageMask = vk::PipelineStageFlagBits::eComputeShader,
                             .srcAccessMask = attachment_writes, .dstAccessMask = vk::AccessFlagBits::eShaderRead}};
-  render_pass_ = vk::raii::RenderPass(device, vk::RenderPassCreateInfo{.attachmentCount = attachments.size(),
-                                                                       .pAttachments = attachments.data(),
-                                                                       .subpassCount = 1,
-                                                                       .pSubpasses = &subpass,
-                                                                       .dependencyCount = dependencies.size(),
-                                                                       .pDependencies = dependencies.data()});
+  // Everything above is constant, so one render pass serves every bake on the context.
+  render_pass_ = context.kept<vk::raii::RenderPass>("visibility", [&] {
+    return vk::raii::RenderPass(device, vk::RenderPassCreateInfo{.attachmentCount = attachments.size(),
+                                                                 .pAttachments = attachments.data(),
+                                                                 .subpassCount = 1,
+                                                                 .pSubpasses = &subpass,
+                                                                 .dependencyCount = dependencies.size(),
+                                                                 .pDependencies = dependencies.data()});
+  });
   for (std::uint32_t layer = 0; layer < layers; ++layer) {
     layer_views_.push_back(make_view(context, *id_.image, kIdFormat, vk::ImageAspectFlagBits::eColor, vk::ImageViewType::e2D, layer, 1));
     layer_views_.push_back(make_view(context, *depth_.image, kDepthFormat, vk::ImageAspectFlagBits::eDepth, vk::ImageViewType::e2D, layer, 1));
     const std::array<vk::ImageView, 2> views = {*layer_views_[2 * layer], *layer_views_[2 * layer + 1]};
-    framebuffers_.emplace_back(device, vk::FramebufferCreateInfo{.renderPass = *render_pass_, .attachmentCount = views.size(),
+    framebuffers_.emplace_back(device, vk::FramebufferCreateInfo{.renderPass = render_pass_, .attachmentCount = views.size(),
                                                                  .pAttachments = views.data(), .width = resolution,
                                                                  .height = resolution, .layers = 1});
   }
 
   pipeline_layout_ = make_pipeline_layout(context, set_, kPushStages, sizeof(VisibilityPush));
-  const vk::raii::ShaderModule vertex_shader = context.create_shader(visibility_vert_spv);
-  const vk::raii::ShaderModule whole_vertex_shader = context.create_shader(visibility_whole_vert_spv);
-  const vk::raii::ShaderModule control_shader = context.create_shader(visibility_tesc_spv);
-  const vk::raii::ShaderModule evaluation_shader = context.create_shader(visibility_tese_spv);
-  const vk::raii::ShaderModule fragment_shader = context.create_shader(visibility_frag_spv);
-  const std::array<vk::PipelineShaderStageCreateInfo, 4> cut_stages = {
-      vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eVertex, .module = *vertex_shader, .pName = "main"},
-      vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eTessellationControl, .module = *control_shader, .pName = "main"},
-      vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eTessellationEvaluation, .module = *evaluation_shader,
-                                        .pName = "main"},
-      vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eFragment, .module = *fragment_shader, .pName = "main"}};
-  const std::array<vk::PipelineShaderStageCreateInfo, 2> whole_stages = {
-      vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eVertex, .module = *whole_vertex_shader, .pName = "main"},
-      cut_stages[3]};
-  // The vertex shaders pull their corners from storage buffers (visibility_pull.h).
-  const vk::PipelineVertexInputStateCreateInfo vertex_input{};
-  // The cut path: each piece one 3-point patch, cut per shooter by visibility.tesc.glsl.
-  const vk::PipelineInputAssemblyStateCreateInfo patches{.topology = vk::PrimitiveTopology::ePatchList};
-  const vk::PipelineInputAssemblyStateCreateInfo triangles{.topology = vk::PrimitiveTopology::eTriangleList};
-  const vk::PipelineTessellationStateCreateInfo tessellation{.patchControlPoints = 3};
-  // Each map is drawn at its shooter's own side (info.w), in that corner of its layer.
-  const vk::PipelineViewportStateCreateInfo viewport_state{.viewportCount = 1, .scissorCount = 1};
-  const std::array<vk::DynamicState, 2> dynamic_states = {vk::DynamicState::eViewport, vk::DynamicState::eScissor};
-  const vk::PipelineDynamicStateCreateInfo dynamic{.dynamicStateCount = dynamic_states.size(), .pDynamicStates = dynamic_states.data()};
-  // No culling: a one-sided surface still blocks light from behind (as in the reference).
-  const vk::PipelineRasterizationStateCreateInfo raster{.polygonMode = vk::PolygonMode::eFill, .cullMode = vk::CullModeFlagBits::eNone,
-                                                        .frontFace = vk::FrontFace::eCounterClockwise, .lineWidth = 1.0f};
-  const vk::PipelineMultisampleStateCreateInfo multisample{.rasterizationSamples = vk::SampleCountFlagBits::e1};
-  const vk::PipelineDepthStencilStateCreateInfo depth_state{.depthTestEnable = VK_TRUE, .depthWriteEnable = VK_TRUE,
-                                                            .depthCompareOp = vk::CompareOp::eLess};
-  const vk::PipelineColorBlendAttachmentState blend_attachment{.blendEnable = VK_FALSE, .colorWriteMask = vk::ColorComponentFlagBits::eR};
-  const vk::PipelineColorBlendStateCreateInfo blend{.attachmentCount = 1, .pAttachments = &blend_attachment};
-  vk::GraphicsPipelineCreateInfo info{.stageCount = cut_stages.size(), .pStages = cut_stages.data(),
-                                      .pVertexInputState = &vertex_input, .pInputAssemblyState = &patches,
-                                      .pTessellationState = &tessellation,
-                                      .pViewportState = &viewport_state, .pRasterizationState = &raster,
-                                      .pMultisampleState = &multisample, .pDepthStencilState = &depth_state,
-                                      .pColorBlendState = &blend, .pDynamicState = &dynamic, .layout = *pipeline_layout_,
-                                      .renderPass = *render_pass_, .subpass = 0};
-  cut_pipeline_ = vk::raii::Pipeline(device, context.pipeline_cache(), info);
-  info.stageCount = whole_stages.size();
-  info.pStages = whole_stages.data();
-  info.pInputAssemblyState = &triangles;
-  info.pTessellationState = nullptr;
-  whole_pipeline_ = vk::raii::Pipeline(device, context.pipeline_cache(), info);
-  if (rasterises()) {
-    // The merge draw: one triangle over the map whose fragments offer the small pieces' nearest.
-    const vk::raii::ShaderModule merge_vertex_shader = context.create_shader(visibility_merge_vert_spv);
-    const vk::raii::ShaderModule merge_fragment_shader = context.create_shader(visibility_merge_frag_spv);
-    const std::array<vk::PipelineShaderStageCreateInfo, 2> merge_stages = {
-        vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eVertex, .module = *merge_vertex_shader, .pName = "main"},
-        vk::PipelineShaderStageCreateInfo{.stage = vk::ShaderStageFlagBits::eFragment, .module = *merge_fragment_shader, .pName = "main"}};
-    info.pStages = merge_stages.data();
-    merge_pipeline_ = vk::raii::Pipeline(device, context.pipeline_cache(), info);
-  }
+  // The three draws' pipelines differ only in their stages (and so topology); the rest of
+  // their state is constant. Each is kept by the context, keyed by its stages' SPIR-V.
+  const auto graphics_pipeline = [&](const char* name, std::initializer_list<ShaderStage> stages) {
+    std::string key = std::string(name) + "|layout:" + kept_key(pipeline_layout_) + "|render_pass:" + kept_key(render_pass_);
+    for (const ShaderStage& stage : stages) key += "|" + kept_key(stage.spirv);
+    return context.kept<vk::raii::Pipeline>(key, [&] {
+      std::vector<vk::raii::ShaderModule> modules;
+      std::vector<vk::PipelineShaderStageCreateInfo> stage_infos;
+      bool tessellated = false;
+      for (const ShaderStage& stage : stages) {
+        modules.push_back(context.create_shader(stage.spirv));
+        stage_infos.push_back({.stage = stage.stage, .module = *modules.back(), .pName = "main"});
+        tessellated = tessellated || stage.stage == vk::ShaderStageFlagBits::eTessellationControl;
+      }
+      // The vertex shaders pull their corners from storage buffers (visibility_pull.h).
+      const vk::PipelineVertexInputStateCreateInfo vertex_input{};
+      // The cut path: each piece one 3-point patch, cut per shooter by visibility.tesc.glsl.
+      const vk::PipelineInputAssemblyStateCreateInfo assembly{.topology = tessellated ? vk::PrimitiveTopology::ePatchList
+                                                                                      : vk::PrimitiveTopology::eTriangleList};
+      const vk::PipelineTessellationStateCreateInfo tessellation{.patchControlPoints = 3};
+      // Each map is drawn at its shooter's own side (info.w), in that corner of its layer.
+      const vk::PipelineViewportStateCreateInfo viewport_state{.viewportCount = 1, .scissorCount = 1};
+      const std::array<vk::DynamicState, 2> dynamic_states = {vk::DynamicState::eViewport, vk::DynamicState::eScissor};
+      const vk::PipelineDynamicStateCreateInfo dynamic{.dynamicStateCount = dynamic_states.size(), .pDynamicStates = dynamic_states.data()};
+      // No culling: a one-sided surface still blocks light from behind (as in the reference).
+      const vk::PipelineRasterizationStateCreateInfo raster{.polygonMode = vk::PolygonMode::eFill,
+                                                            .cullMode = vk::CullModeFlagBits::eNone,
+                                                            .frontFace = vk::FrontFace::eCounterClockwise, .lineWidth = 1.0f};
+      const vk::PipelineMultisampleStateCreateInfo multisample{.rasterizationSamples = vk::SampleCountFlagBits::e1};
+      const vk::PipelineDepthStencilStateCreateInfo depth_state{.depthTestEnable = VK_TRUE, .depthWriteEnable = VK_TRUE,
+                                                                .depthCompareOp = vk::CompareOp::eLess};
+      const vk::PipelineColorBlendAttachmentState blend_attachment{.blendEnable = VK_FALSE,
+                                                                   .colorWriteMask = vk::ColorComponentFlagBits::eR};
+      const vk::PipelineColorBlendStateCreateInfo blend{.attachmentCount = 1, .pAttachments = &blend_attachment};
+      return vk::raii::Pipeline(device, context.pipeline_cache(),
+                                vk::GraphicsPipelineCreateInfo{.stageCount = static_cast<std::uint32_t>(stage_infos.size()),
+                                                               .pStages = stage_infos.data(),
+                                                               .pVertexInputState = &vertex_input, .pInputAssemblyState = &assembly,
+                                                               .pTessellationState = tessellated ? &tessellation : nullptr,
+                                                               .pViewportState = &viewport_state, .pRasterizationState = &raster,
+                                                               .pMultisampleState = &multisample, .pDepthStencilState = &depth_state,
+                                                               .pColorBlendState = &blend, .pDynamicState = &dynamic,
+                                                               .layout = pipeline_layout_, .renderPass = render_pass_, .subpass = 0});
+    });
+  };
+  using Stage = vk::ShaderStageFlagBits;
+  cut_pipeline_ = graphics_pipeline("visibility cut", {{Stage::eVertex, visibility_vert_spv},
+                                                       {Stage::eTessellationControl, visibility_tesc_spv},
+                                                       {Stage::eTessellationEvaluation, visibility_tese_spv},
+                                                       {Stage::eFragment, visibility_frag_spv}});
+  whole_pipeline_ = graphics_pipeline("visibility whole", {{Stage::eVertex, visibility_whole_vert_spv}, {Stage::eFragment, visibility_frag_spv}});
+  // The merge draw: one triangle over the map whose fragments offer the small pieces' nearest.
+  if (rasterises())
+    merge_pipeline_ = graphics_pipeline("visibility merge",
+                                        {{Stage::eVertex, visibility_merge_vert_spv}, {Stage::eFragment, visibility_merge_frag_spv}});
   sampler_ = vk::raii::Sampler(device, vk::SamplerCreateInfo{.magFilter = vk::Filter::eNearest, .minFilter = vk::Filter::eNearest,
                                                              .mipmapMode = vk::SamplerMipmapMode::eNearest,
                                                              .addressModeU = vk::SamplerAddressMode::eClampToEdge,
@@ -297,21 +300,21 @@ void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32
                                 .draws_per_list = draws_per_list_, .small_pixels = small_pixels_, .resolution = resolution_,
                                 .shooter_count = shooter_count, .cast_cut = cast_cut_ ? 1u : 0u, .pad0 = 0, .pad1 = 0};
   const vk::MemoryBarrier step{.srcAccessMask = vk::AccessFlagBits::eShaderWrite, .dstAccessMask = vk::AccessFlagBits::eShaderRead};
-  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, *sort_layout_, 0, sort_set_.set(), nullptr);
-  cmd.pushConstants<VisibilitySortPush>(*sort_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
-  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *sort_count_pipeline_);
+  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, sort_layout_, 0, sort_set_.set(), nullptr);
+  cmd.pushConstants<VisibilitySortPush>(sort_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, sort_count_pipeline_);
   cmd.dispatch(sort_groups_, shooter_count, 1);
   cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eComputeShader, {}, step, nullptr, nullptr);
-  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *scan_pipeline_);
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, scan_pipeline_);
   cmd.dispatch(shooter_count, 1, 1);
   cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eComputeShader, {}, step, nullptr, nullptr);
-  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *sort_write_pipeline_);
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, sort_write_pipeline_);
   cmd.dispatch(sort_groups_, shooter_count, 1);
   if (small_pixels_ > 0) {
     // The small pieces, on the same grid, from the count run's bits (the writing run declares
     // them too, so they are ordered after it as well).
     cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eComputeShader, {}, step, nullptr, nullptr);
-    cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *raster_pipeline_);
+    cmd.bindPipeline(vk::PipelineBindPoint::eCompute, raster_pipeline_);
     cmd.dispatch(cluster_count_, 1, 1);
   }
   if (cast_cut_) {
@@ -323,7 +326,7 @@ void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32
                                                     vk::AccessFlagBits::eIndirectCommandRead};
     cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader,
                         vk::PipelineStageFlagBits::eComputeShader | vk::PipelineStageFlagBits::eDrawIndirect, {}, listed, nullptr, nullptr);
-    cmd.bindPipeline(vk::PipelineBindPoint::eCompute, *cast_pipeline_);
+    cmd.bindPipeline(vk::PipelineBindPoint::eCompute, cast_pipeline_);
     cmd.dispatchIndirect(*cast_work_.buffer, 0);
   }
   // The draws read the lists; the merge draw reads and empties the small maps.
@@ -357,28 +360,28 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
     // Only the map's own corner is cleared and drawn: a smaller map costs what its pixels cost.
     const std::uint32_t side = slot < sides.size() ? std::clamp(sides[slot], 1u, resolution_) : resolution_;
     const vk::Rect2D area{.offset = {0, 0}, .extent = {side, side}};
-    cmd.beginRenderPass(vk::RenderPassBeginInfo{.renderPass = *render_pass_, .framebuffer = *framebuffers_[slot], .renderArea = area,
+    cmd.beginRenderPass(vk::RenderPassBeginInfo{.renderPass = render_pass_, .framebuffer = *framebuffers_[slot], .renderArea = area,
                                                 .clearValueCount = clears.size(), .pClearValues = clears.data()},
                         vk::SubpassContents::eInline);
     cmd.setViewport(0, vk::Viewport{.x = 0, .y = 0, .width = float(side), .height = float(side), .minDepth = 0, .maxDepth = 1});
     cmd.setScissor(0, area);
-    cmd.bindDescriptorSets(vk::PipelineBindPoint::eGraphics, *pipeline_layout_, 0, set_.set(), nullptr);
+    cmd.bindDescriptorSets(vk::PipelineBindPoint::eGraphics, pipeline_layout_, 0, set_.set(), nullptr);
     // An edge cut into segments of angle a misplaces its outline by about side x a^2 pixels, so a
     // smaller map keeps the same error in pixels with segments sqrt(resolution / side) as wide. (The
     // sort's whole-or-cut choice keeps the full map's angle, which only cuts more.)
     const float edge_angle = max_edge_angle_ * std::sqrt(float(resolution_) / float(side));
     const VisibilityPush push{.slot = slot, .map_resolution = side, .max_edge_angle = edge_angle, .piece_count = piece_count_,
                               .resolution = resolution_, .pad0 = 0, .pad1 = 0, .pad2 = 0};
-    cmd.pushConstants<VisibilityPush>(*pipeline_layout_, kPushStages, 0, push);
+    cmd.pushConstants<VisibilityPush>(pipeline_layout_, kPushStages, 0, push);
     // The whole pieces, then the cut ones: each list's draws as visibility_scan.comp.glsl wrote them.
-    const std::array<const vk::raii::Pipeline*, 2> paths = {&whole_pipeline_, &cut_pipeline_};
+    const std::array<vk::Pipeline, 2> paths = {whole_pipeline_, cut_pipeline_};
     for (std::uint32_t list = 0; list < 2; ++list) {
-      cmd.bindPipeline(vk::PipelineBindPoint::eGraphics, **paths[list]);
+      cmd.bindPipeline(vk::PipelineBindPoint::eGraphics, paths[list]);
       for (std::uint32_t d = 0; d < draws_per_list_; ++d)
         cmd.drawIndirect(*draws_.buffer, ((slot * 2 + list) * draws_per_list_ + d) * kDrawStride, 1, kDrawStride);
     }
     if (rasterises()) {
-      cmd.bindPipeline(vk::PipelineBindPoint::eGraphics, *merge_pipeline_);
+      cmd.bindPipeline(vk::PipelineBindPoint::eGraphics, merge_pipeline_);
       cmd.draw(3, 1, 0, 0);
     }
     cmd.endRenderPass();

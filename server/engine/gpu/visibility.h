@@ -78,11 +78,11 @@ class VisibilityPass {
   vk::raii::ImageView id_array_view_ = nullptr;
   std::vector<vk::raii::ImageView> layer_views_;
   std::vector<vk::raii::Framebuffer> framebuffers_;
-  vk::raii::RenderPass render_pass_ = nullptr;
-  vk::raii::PipelineLayout pipeline_layout_ = nullptr, sort_layout_ = nullptr;
-  vk::raii::Pipeline whole_pipeline_ = nullptr, cut_pipeline_ = nullptr, merge_pipeline_ = nullptr;
-  vk::raii::Pipeline sort_count_pipeline_ = nullptr, sort_write_pipeline_ = nullptr, scan_pipeline_ = nullptr, raster_pipeline_ = nullptr,
-                     cast_pipeline_ = nullptr;
+  // Kept by the context (Context::kept), alike for every bake on it.
+  vk::RenderPass render_pass_;
+  vk::PipelineLayout pipeline_layout_, sort_layout_;
+  vk::Pipeline whole_pipeline_, cut_pipeline_, merge_pipeline_;
+  vk::Pipeline sort_count_pipeline_, sort_write_pipeline_, scan_pipeline_, raster_pipeline_, cast_pipeline_;
   vk::raii::Sampler sampler_ = nullptr;
 };
 
