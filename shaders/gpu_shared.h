@@ -60,7 +60,7 @@ struct VisibilityPush {
   uint map_resolution;   // pixels per side: the shooter's info.w (the map fills that corner of its layer)
   float max_edge_angle;  // radians: edges are cut until no segment subtends more at the eye
   uint piece_count;      // pieces in the scene; slot s's drawn pieces start at s * piece_count
-  uint resolution;       // the maps' allocated side: the small maps' row stride (visibility_merge.frag)
+  uint resolution;       // the maps' allocated side: their row stride
   uint pad0, pad1, pad2;
 };
 
@@ -84,7 +84,7 @@ struct VisibilitySortPush {
   uint pieces_per_draw;  // the scan splits each list into draws of at most this many pieces
   uint draws_per_list;   // ceil(piece_count / pieces_per_draw)
   float small_pixels;    // pieces wholly in front spanning fewer map pixels each way are PIECE_SMALL (0: none)
-  uint resolution;       // the maps' allocated side (a shooter's map side where its info.w is 0; the small maps' row stride)
+  uint resolution;       // the maps' allocated side (a shooter's map side where its info.w is 0; the maps' row stride)
   uint shooter_count;    // the batch's (the rasteriser loops over them)
   uint cast_cut;         // 1: the pieces that bend are PIECE_CAST, not PIECE_CUT
   uint pad0, pad1;
@@ -100,7 +100,8 @@ struct ReceiverPush {
   float depth_bias;       // relative depth tolerance of the visibility test (docs/gpu.md)
   uint test_visibility;   // 0: the effect plan skipped the maps, every facing receiver sees the shooter (docs/effects.md)
   uint receiver_count;    // invocation k computes element receiver_index[k] (the effect plan's receivers)
-  uint pad0, pad1, pad2, pad3;
+  uint map_resolution;    // the maps' allocated side: their row stride (VisibilityPass::resolution)
+  uint pad1, pad2, pad3;
 };
 #define RECEIVER_GROUP_SIZE 64
 #define MAX_SUBDISKS 32u  // per side, near a large patch
@@ -112,7 +113,7 @@ struct ShotScalePush {
   uint group_count;     // receiver workgroups, each with one partial sum per slot
   uint normalize;       // 0: scale 1 (solver.normalize_shots=off); the sums are still reported
   uint closed_override; // SHOT_CLOSED_FROM_MAP, or with no maps (docs/effects.md) SHOT_CLOSED / SHOT_OPEN
-  uint pad0;
+  uint map_resolution;  // the maps' allocated side: their row stride
 };
 #define SHOT_CLOSED_FROM_MAP 0u
 #define SHOT_CLOSED 1u

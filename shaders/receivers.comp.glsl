@@ -19,7 +19,9 @@ layout(std430, binding = 1) readonly buffer PositionArea { vec4 position_area[];
 layout(std430, binding = 2) readonly buffer NormalSided { vec4 normal_sided[]; };        // xyz, 1 if two-sided
 layout(std430, binding = 3) readonly buffer Triangle { uint element_triangle[]; };
 layout(std430, binding = 4) readonly buffer VisibleMask { uint visible_mask[]; };
-layout(binding = 5) uniform usampler2DArray id_maps;
+// The visibility maps, [slot * res^2 + y * res + x] for res = map_resolution: x the triangle
+// (all ones where empty), y its depth's bits (visibility_compute_maps.h).
+layout(std430, binding = 5) readonly buffer IdMaps { uvec2 id_maps[]; };
 layout(std430, binding = 6) readonly buffer Planes { vec4 planes[]; };  // per scene triangle
 layout(std430, binding = 7) readonly buffer TriangleWidth { float triangle_width[]; };  // smallest altitude, m
 layout(std430, binding = 8) writeonly buffer ShotFactor { float shot_factor[]; };  // [slot * element_count + j]
@@ -86,7 +88,8 @@ View view_from(const Shooter s, vec3 point) {
 // an occluder even 0.1 mm in front still shadows. Only the pixel's choice of T is quantised.
 bool visible(const View v, uint slot, uint map_side, uint triangle) {
   const ivec2 pixel = clamp(ivec2((v.map_xy * 0.5 + 0.5) * float(map_side)), ivec2(0), ivec2(map_side - 1u));
-  const uint stored_id = texelFetch(id_maps, ivec3(pixel, slot), 0).r;
+  const uint res = params.map_resolution;
+  const uint stored_id = id_maps[(slot * res + uint(pixel.y)) * res + uint(pixel.x)].x;
   if (stored_id == triangle || stored_id == 0xffffffffu) return true;
   const vec4 plane = planes[stored_id];
   const float tolerance = v.depth * params.depth_bias + params.receiver_offset;

@@ -28,7 +28,8 @@ layout(local_size_x = SHOT_SCALE_GROUP_SIZE) in;
 
 #include "shooters.h"
 layout(std430, binding = 1) readonly buffer GroupGathered { float group_gathered[]; };  // [group * GPU_MAX_BATCH + slot]
-layout(binding = 2) uniform usampler2DArray id_maps;
+// The visibility maps, as receivers.comp.glsl reads them: x the triangle, all ones where empty.
+layout(std430, binding = 2) readonly buffer IdMaps { uvec2 id_maps[]; };
 layout(std430, binding = 3) writeonly buffer ShotScales { vec4 shot_scale[]; };  // one per slot (gpu_shared.h)
 layout(std430, binding = 4) readonly buffer Planes { vec4 planes[]; };  // per scene triangle: unit normal, n . p
 layout(std430, binding = 5) readonly buffer TriangleTwoSided { uint triangle_two_sided[]; };
@@ -46,7 +47,8 @@ const float kOpenTolerance = 1e-2;
 // of a single-sided one? (The back of a single-sided face blocks light and absorbs it, so light
 // sent there is lost, not redistributed: a floor texel under a box sees only the box's backs.)
 bool shows_receiver(ivec2 pixel, uint slot, vec3 eye) {
-  const uint id = texelFetch(id_maps, ivec3(pixel, slot), 0).r;
+  const uint res = params.map_resolution;
+  const uint id = id_maps[(slot * res + uint(pixel.y)) * res + uint(pixel.x)].x;
   if (id == 0xffffffffu) return false;
   return triangle_two_sided[id] != 0u || dot(planes[id].xyz, eye) > planes[id].w;
 }

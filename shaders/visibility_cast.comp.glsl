@@ -7,8 +7,8 @@
 // bent by the stereographic map, needs no segments: no chords at the map's rim, and no draw
 // stages, which lavapipe runs on one thread (0.5 ms a map for the Cornell box's walls next to the
 // shooter, docs/performance.md). The depth is the ray's exact distance to the piece's plane, as
-// the fragment stage's (map_depth). Pixels go to the small maps with the compute rasteriser's
-// 64-bit atomicMin (visibility_raster.comp.glsl) and reach the map through its merge draw.
+// the fragment stage's (map_depth). Pixels go to the map with the compute rasteriser's 64-bit
+// atomicMin (visibility_raster.comp.glsl).
 //
 // Which pixels to test: the box of the piece's image, bounded by the images of its three edges,
 // which the stereographic map takes to circular arcs (add_arc). One workgroup per (slot,
@@ -121,7 +121,7 @@ void main() {
           const uint64_t packed = (uint64_t(floatBitsToUint(depth)) << 32) | uint64_t(triangle);
           // Read first: a pixel some nearer piece already holds needs no atomic (lane by lane on the CPU).
           const uint index = map_base + uint(pixel.y) * params.resolution + uint(pixel.x);
-          if (packed < small_maps[index]) atomicMin(small_maps[index], packed);
+          if (packed < id_maps[index]) atomicMin(id_maps[index], packed);
           covered_any = true;
         }
       }

@@ -8,8 +8,9 @@ layout(std430, binding = 2) readonly buffer Planes { vec4 planes[]; };  // unit 
 layout(std430, binding = 3) readonly buffer Corners { vec4 corners[]; };  // as visibility_pull.h
 // The sort's: [PIECE_CLASS_WORDS (slot, cluster) + c], bit k: piece first + k; c = 0 small, 3 cast
 layout(std430, binding = 9) readonly buffer PieceClasses { uvec2 piece_classes[]; };
-// [slot * resolution^2 + y * resolution + x]: depth bits << 32 | triangle; all ones where empty
-layout(std430, binding = 10) buffer SmallMaps { uint64_t small_maps[]; };
+// The maps, [slot * resolution^2 + y * resolution + x]: depth bits << 32 | triangle; all ones
+// where empty. The draws' fragment stage writes the same buffer alike (visibility.frag.glsl).
+layout(std430, binding = 10) buffer IdMaps { uint64_t id_maps[]; };
 
 layout(push_constant) uniform Push { VisibilitySortPush params; };
 

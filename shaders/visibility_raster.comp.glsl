@@ -10,10 +10,9 @@
 // triangle (edges inclusive, so two small pieces sharing an edge leave no pixel between them)
 // gets the piece's depth, as the fragment stage computes it (stereographic.h map_depth), packed
 // above its triangle's id: one 64-bit atomicMin keeps the nearest, and the smaller id at equal
-// depths, whatever the order. The merge draw (visibility_merge.frag.glsl) then writes each
-// pixel's nearest into the map through the depth test, so the map holds whichever of the two
-// paths is nearer; it also empties the small map for the next batch. The visible-triangle mask
-// gets the shooter's bit from every piece that covered a centre, as the fragment stage sets it.
+// depths, whatever the order. The draws' fragment stage and the cut pieces' pass write the same
+// map alike, so it holds the nearest of every path. The visible-triangle mask gets the shooter's
+// bit from every piece that covered a centre, as the fragment stage sets it.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #extension GL_EXT_shader_atomic_int64 : require
@@ -79,7 +78,7 @@ void main() {
         const float interpolated = (e0 * z[0] + e1 * z[1] + e2 * z[2]) / abs(area2);
         const float depth = map_depth(s, centre / pixels * 2.0 - 1.0, plane, clamp(interpolated, 0.0, 1.0));
         const uint64_t packed = (uint64_t(floatBitsToUint(depth)) << 32) | uint64_t(triangle);
-        atomicMin(small_maps[map_base + uint(pixel.y) * params.resolution + uint(pixel.x)], packed);
+        atomicMin(id_maps[map_base + uint(pixel.y) * params.resolution + uint(pixel.x)], packed);
         covered_any = true;
       }
     }

@@ -113,11 +113,11 @@ BakeCost Baker::estimate(const Scene& scene, const Settings& settings, std::size
   // "Budgets"): the Cornell box at 256^2 to 2048^2 atlases and the 138k-triangle atrium at 512^2.
   // Per atlas texel about 550 B where a texel is filled (the atlas, the elements, the solver's
   // double arrays and the GPU buffers, which lavapipe keeps in host memory); counted for every
-  // texel of the square, filled or not, so that the estimate is a bound. The visibility maps: an
-  // id and a depth per pixel, one layer per shooter of a batch.
+  // texel of the square, filled or not, so that the estimate is a bound. The visibility maps: a
+  // 64-bit (depth, id) per pixel, one layer per shooter of a batch (16 bytes before 2026-12-24,
+  // when an id and a depth attachment sat beside the compute passes' 64-bit maps).
   constexpr std::int64_t kBase = 256ll << 20;  // the process, the Vulkan driver, fixed buffers
-  // A map pixel: its id and depth, and the compute passes' 64-bit nearest (the small maps).
-  constexpr std::int64_t kPerTexel = 560, kPerTriangle = 1000, kPerMapPixel = 16, kPerSceneByte = 3;
+  constexpr std::int64_t kPerTexel = 560, kPerTriangle = 1000, kPerMapPixel = 8, kPerSceneByte = 3;
   constexpr std::int64_t kOutputPerTexel = 16, kOutputPerSceneByte = 2;  // two EXRs and a PNG; scene.glb
   const std::int64_t side = settings.lightmap_resolution, map = settings.gpu_visibility_resolution;
   BakeCost cost;

@@ -47,9 +47,8 @@ using gpu::Shooter;
 
 constexpr int kMaxSplitsPerEdge = 64;
 constexpr std::uint32_t kTimestamps = 6;  // per batch: start and the end of each of five passes
-// Below this many pieces no cluster is far and small enough for the visibility pass's compute
-// rasteriser to pay for its merge draws (the Cornell box's maps are all near pieces), so the
-// maps of such scenes are drawn as they always were, to the bit.
+// Below this many pieces few clusters are far and small enough for the visibility pass's compute
+// rasteriser (the Cornell box's maps are all near pieces), and its dispatch is left out.
 constexpr std::size_t kMinPiecesToRaster = 16384;
 
 gpu::vec4 v4(Vec3 v, double w) {
@@ -451,7 +450,7 @@ struct GpuSolver::Impl {
                                      .depth_bias = static_cast<float>(settings.gpu_depth_bias),
                                      .test_visibility = plan.visibility ? 1u : 0u,
                                      .receiver_count = 0,  // the pass fills it in
-                                     .pad0 = 0,
+                                     .map_resolution = 0,  // and this
                                      .pad1 = 0,
                                      .pad2 = 0,
                                      .pad3 = 0};

@@ -41,13 +41,14 @@ TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
   ASSERT_EQ(receivers.size(), 13u) << "receivers.comp.glsl declares bindings 0 to 12";
   for (std::uint32_t b = 0; b < receivers.size(); ++b) {
     EXPECT_EQ(receivers[b].binding, b);
-    const ResourceKind expected = b == 0   ? ResourceKind::uniform_buffer  // the shooters
-                                  : b == 5 ? ResourceKind::sampled_image   // the id maps
-                                           : ResourceKind::storage_buffer;
+    const ResourceKind expected = b == 0 ? ResourceKind::uniform_buffer  // the shooters
+                                         : ResourceKind::storage_buffer;
     EXPECT_EQ(receivers[b].kind, expected) << "binding " << b;
   }
   EXPECT_EQ(receivers[0].name, "Shooters");
-  EXPECT_EQ(receivers[5].name, "id_maps");
+  EXPECT_EQ(receivers[5].name, "IdMaps");
+  EXPECT_TRUE(receivers[5].reads) << "readonly buffer IdMaps";
+  EXPECT_FALSE(receivers[5].writes);
   EXPECT_EQ(receivers[8].name, "ShotFactor");
   EXPECT_TRUE(receivers[8].writes) << "writeonly buffer ShotFactor";
   EXPECT_FALSE(receivers[8].reads);
@@ -55,7 +56,7 @@ TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
   EXPECT_FALSE(receivers[1].writes);
   // The generated constants are the reflected numbers.
   EXPECT_EQ(receivers_comp_binding::ShotFactor, 8u);
-  EXPECT_EQ(receivers_comp_binding::id_maps, 5u);
+  EXPECT_EQ(receivers_comp_binding::IdMaps, 5u);
   EXPECT_EQ(visibility_frag_binding::VisibleMask, 1u);
 
   const auto vertex = spirv::reflect(visibility_vert_spv, "visibility.vert");
@@ -63,9 +64,12 @@ TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
   EXPECT_EQ(vertex[0].binding, 3u);
   EXPECT_EQ(vertex[1].kind, ResourceKind::storage_buffer);
   const auto fragment = spirv::reflect(visibility_frag_spv, "visibility.frag");
-  ASSERT_EQ(fragment.size(), 3u) << "the shooters, the visible-triangle mask and the planes";
+  ASSERT_EQ(fragment.size(), 4u) << "the shooters, the visible-triangle mask, the planes and the maps";
   EXPECT_EQ(fragment[0].kind, ResourceKind::uniform_buffer);
   EXPECT_TRUE(fragment[1].reads && fragment[1].writes) << "the mask is read and written (atomicOr)";
+  EXPECT_EQ(fragment[3].name, "IdMaps");
+  EXPECT_EQ(fragment[3].binding, 10u);
+  EXPECT_TRUE(fragment[3].reads && fragment[3].writes) << "the maps are read and written (atomicMin)";
 
   const std::vector<std::uint32_t> truncated(receivers_comp_spv, receivers_comp_spv + 40);
   try {
@@ -144,7 +148,6 @@ TEST_F(GpuTest, AnUnwrittenBindingFailsWithThePassAndBindingNamed) {
   } catch (const VulkanError& e) {
     EXPECT_NE(std::string(e.what()).find("receivers.comp: binding 5"), std::string::npos) << e.what();
   }
-  EXPECT_THROW(set.write_buffer(5, buffer), VulkanError) << "binding 5 is an image";
   EXPECT_THROW(set.write_buffer(13, buffer), VulkanError) << "no stage declares binding 13";
 }
 
@@ -312,7 +315,6 @@ TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
   // many pixels of the 64-pixel map each way.
   constexpr float kSmallPixels = 6.0f;
   const VisibilityPass rasterising(context, corners, planes, 64, kShooters, shooters, max_edge_angle, Memory::host, kSmallPixels);
-  if (!context.int64_atomics()) GTEST_SKIP() << "the device has no 64-bit atomics";
   context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
     PassSequence passes(context, cmd);
     passes.run("visibility", rasterising.uses(), [&] { rasterising.record(cmd, kShooters); });

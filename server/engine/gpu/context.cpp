@@ -150,25 +150,26 @@ Context::Context(const ContextOptions& options) {
   if (!(subgroups.supportedStages & vk::ShaderStageFlagBits::eCompute) ||
       !(subgroups.supportedOperations & vk::SubgroupFeatureFlagBits::eArithmetic))
     throw VulkanError(device_name_ + ": needs subgroup arithmetic in compute shaders (Vulkan 1.1 subgroup operations)");
-  // The small pieces' rasteriser (visibility_raster.comp.glsl) keeps the nearest triangle per
-  // pixel with a 64-bit atomicMin, where the device has it.
+  // The visibility maps are buffers in which every path (the draws' fragment stage and both
+  // compute rasterisers) keeps the nearest triangle per pixel with a 64-bit atomicMin.
   const auto device_extension_list = physical_.enumerateDeviceExtensionProperties();
   const bool has_atomic_int64 = std::any_of(device_extension_list.begin(), device_extension_list.end(), [](const vk::ExtensionProperties& e) {
     return std::string_view(e.extensionName.data()) == VK_KHR_SHADER_ATOMIC_INT64_EXTENSION_NAME;
   });
-  if (has_atomic_int64 && available.shaderInt64) {
-    const auto chain = physical_.getFeatures2<vk::PhysicalDeviceFeatures2, vk::PhysicalDeviceShaderAtomicInt64Features>();
-    int64_atomics_ = chain.get<vk::PhysicalDeviceShaderAtomicInt64Features>().shaderBufferInt64Atomics == VK_TRUE;
-  }
+  if (!has_atomic_int64 || !available.shaderInt64 ||
+      physical_.getFeatures2<vk::PhysicalDeviceFeatures2, vk::PhysicalDeviceShaderAtomicInt64Features>()
+              .get<vk::PhysicalDeviceShaderAtomicInt64Features>()
+              .shaderBufferInt64Atomics != VK_TRUE)
+    throw VulkanError(device_name_ + ": needs 64-bit storage-buffer atomics (VK_KHR_shader_atomic_int64, shaderBufferInt64Atomics)");
   const vk::PhysicalDeviceFeatures features{.tessellationShader = VK_TRUE, .fragmentStoresAndAtomics = VK_TRUE,
-                                            .shaderClipDistance = VK_TRUE, .shaderInt64 = int64_atomics_ ? VK_TRUE : VK_FALSE};
+                                            .shaderClipDistance = VK_TRUE, .shaderInt64 = VK_TRUE};
   const vk::PhysicalDeviceShaderAtomicInt64Features atomic_int64{.shaderBufferInt64Atomics = VK_TRUE};
   const std::array<const char*, 1> device_extensions = {VK_KHR_SHADER_ATOMIC_INT64_EXTENSION_NAME};
   const float priority = 1.0f;
   const vk::DeviceQueueCreateInfo queue_info{.queueFamilyIndex = queue_family_, .queueCount = 1, .pQueuePriorities = &priority};
-  device_ = vk::raii::Device(physical_, vk::DeviceCreateInfo{.pNext = int64_atomics_ ? &atomic_int64 : nullptr,
+  device_ = vk::raii::Device(physical_, vk::DeviceCreateInfo{.pNext = &atomic_int64,
                                                              .queueCreateInfoCount = 1, .pQueueCreateInfos = &queue_info,
-                                                             .enabledExtensionCount = int64_atomics_ ? 1u : 0u,
+                                                             .enabledExtensionCount = 1u,
                                                              .ppEnabledExtensionNames = device_extensions.data(),
                                                              .pEnabledFeatures = &features});
   queue_ = device_.getQueue(queue_family_, 0);
@@ -208,33 +209,6 @@ std::string describe_vulkan_failure(const std::exception& error) {
       return std::string("the GPU ran out of memory (") + error.what() + "); try a smaller lightmap.resolution or gpu.visibility_resolution";
   }
   return error.what();
-}
-
-Context::Image Context::create_image(vk::Format format, std::uint32_t width, std::uint32_t height, std::uint32_t layers,
-                                     vk::ImageUsageFlags usage) const {
-  Image out;
-  out.image = vk::raii::Image(device_, vk::ImageCreateInfo{.imageType = vk::ImageType::e2D,
-                                                           .format = format,
-                                                           .extent = {width, height, 1},
-                                                           .mipLevels = 1,
-                                                           .arrayLayers = layers,
-                                                           .samples = vk::SampleCountFlagBits::e1,
-                                                           .tiling = vk::ImageTiling::eOptimal,
-                                                           .usage = usage,
-                                                           .sharingMode = vk::SharingMode::eExclusive,
-                                                           .initialLayout = vk::ImageLayout::eUndefined});
-  const vk::MemoryRequirements needs = out.image.getMemoryRequirements();
-  const auto memory = physical_.getMemoryProperties();
-  std::uint32_t type = UINT32_MAX;
-  for (std::uint32_t i = 0; i < memory.memoryTypeCount && type == UINT32_MAX; ++i)
-    if ((needs.memoryTypeBits & (1u << i)) && (memory.memoryTypes[i].propertyFlags & vk::MemoryPropertyFlagBits::eDeviceLocal))
-      type = i;
-  for (std::uint32_t i = 0; i < memory.memoryTypeCount && type == UINT32_MAX; ++i)
-    if (needs.memoryTypeBits & (1u << i)) type = i;
-  if (type == UINT32_MAX) throw VulkanError(device_name_ + ": no memory type for an image");
-  out.memory = vk::raii::DeviceMemory(device_, vk::MemoryAllocateInfo{.allocationSize = needs.size, .memoryTypeIndex = type});
-  out.image.bindMemory(*out.memory, 0);
-  return out;
 }
 
 Buffer Context::create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage, Memory memory) const {

@@ -122,9 +122,6 @@ class Context {
   void fill(const Buffer& buffer, std::uint32_t value) const;
   // A discrete GPU: gpu.memory=auto puts the large buffers in device memory there.
   bool discrete() const { return discrete_; }
-  // 64-bit storage-buffer atomics (VK_KHR_shader_atomic_int64), which the visibility pass's
-  // small-piece rasteriser needs; without them every piece goes through the draw stages.
-  bool int64_atomics() const { return int64_atomics_; }
 
   template <typename T>
   void upload(const Buffer& buffer, std::span<const T> values, vk::DeviceSize offset = 0) const {
@@ -169,14 +166,6 @@ class Context {
     std::lock_guard lock(kept_mutex_);
     return kept_made_;
   }
-  // A device-local 2D image with `layers` array layers, bound to fresh memory.
-  struct Image {
-    vk::raii::Image image = nullptr;
-    vk::raii::DeviceMemory memory = nullptr;
-  };
-  Image create_image(vk::Format format, std::uint32_t width, std::uint32_t height, std::uint32_t layers,
-                     vk::ImageUsageFlags usage) const;
-
   // Records commands into a command buffer, submits them and waits for the fence. One
   // submission at a time per context (a context serves one bake at a time).
   void submit_and_wait(const std::function<void(const vk::raii::CommandBuffer&)>& record) const;
@@ -216,7 +205,6 @@ class Context {
   std::uint32_t queue_family_ = 0;
   double timestamp_period_ns_ = 0;
   bool discrete_ = false;
-  bool int64_atomics_ = false;
   bool labels_ = false;
   std::string device_name_;
   mutable std::mutex messages_mutex_;

@@ -80,14 +80,10 @@ DescriptorSet::DescriptorSet(const Context& context, std::string pass_name, std:
                                                                                   .pSetLayouts = &handle})[0]);
 }
 
-DescriptorSet::Binding& DescriptorSet::binding_for(std::uint32_t binding, bool image) const {
+DescriptorSet::Binding& DescriptorSet::buffer_binding(std::uint32_t binding) const {
   const auto it = bindings_.find(binding);
   if (it == bindings_.end())
     throw VulkanError(pass_name_ + ": binding " + std::to_string(binding) + " is written but no shader stage declares it");
-  const bool is_image = it->second.type == vk::DescriptorType::eCombinedImageSampler;
-  if (is_image != image)
-    throw VulkanError(pass_name_ + ": binding " + std::to_string(binding) + " is a " + vk::to_string(it->second.type) + ", written as " +
-                      (image ? "an image" : "a buffer"));
   it->second.written = true;
   return it->second;
 }
@@ -114,19 +110,11 @@ vk::DescriptorSet DescriptorSet::set() const {
 }
 
 void DescriptorSet::write_buffer(std::uint32_t binding, const Buffer& buffer) const {
-  Binding& declared = binding_for(binding, false);
+  Binding& declared = buffer_binding(binding);
   declared.buffer = &buffer;
   const vk::DescriptorBufferInfo info{.buffer = *buffer.buffer, .offset = 0, .range = VK_WHOLE_SIZE};
   context_.device().updateDescriptorSets(vk::WriteDescriptorSet{.dstSet = *set_, .dstBinding = binding, .descriptorCount = 1,
                                                                 .descriptorType = declared.type, .pBufferInfo = &info},
-                                         nullptr);
-}
-
-void DescriptorSet::write_image(std::uint32_t binding, vk::ImageView view, vk::Sampler sampler, vk::ImageLayout layout) const {
-  const Binding& declared = binding_for(binding, true);
-  const vk::DescriptorImageInfo info{.sampler = sampler, .imageView = view, .imageLayout = layout};
-  context_.device().updateDescriptorSets(vk::WriteDescriptorSet{.dstSet = *set_, .dstBinding = binding, .descriptorCount = 1,
-                                                                .descriptorType = declared.type, .pImageInfo = &info},
                                          nullptr);
 }
 

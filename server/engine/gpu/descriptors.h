@@ -1,6 +1,6 @@
 // Small helpers for descriptor sets: a pass names its shader stages, and its layout (each
 // binding's type, stages and whether the shader reads or writes it) is reflected from their
-// SPIR-V, so a binding is declared once, in the GLSL. The C++ writes buffers and images by the
+// SPIR-V, so a binding is declared once, in the GLSL. The C++ writes its buffers by the
 // binding constants the build generates from the same SPIR-V (shaders/CMakeLists.txt):
 //     set_.write_buffer(receivers_comp_binding::ShotFactor, shot_factor_);
 // and the set knows what it holds, so that the orchestrator can place the barriers between passes
@@ -43,10 +43,8 @@ class DescriptorSet {
   vk::DescriptorSet set() const;
 
   void write_buffer(std::uint32_t binding, const Buffer& buffer) const;
-  void write_image(std::uint32_t binding, vk::ImageView view, vk::Sampler sampler, vk::ImageLayout layout) const;
 
-  // The buffers bound, with how the shaders use them. (Images are left out: the id maps are the
-  // only ones, and the visibility render pass's subpass dependencies order them.)
+  // The buffers bound, with how the shaders use them.
   std::vector<BufferUse> buffer_uses() const;
 
  private:
@@ -58,7 +56,7 @@ class DescriptorSet {
     const Buffer* buffer = nullptr;
     bool written = false;
   };
-  Binding& binding_for(std::uint32_t binding, bool image) const;  // marks it written
+  Binding& buffer_binding(std::uint32_t binding) const;  // marks it written
 
   const Context& context_;
   std::string pass_name_;

@@ -12,6 +12,7 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
                            std::span<const std::uint32_t> receivers, Memory memory)
     : receiver_count_(static_cast<std::uint32_t>(receivers.size())),
       groups_(std::max<std::uint32_t>((receiver_count_ + RECEIVER_GROUP_SIZE - 1) / RECEIVER_GROUP_SIZE, 1)),
+      map_resolution_(visibility.resolution()),
       set_(context, "receivers.comp", {{vk::ShaderStageFlagBits::eCompute, receivers_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ReceiverPush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, receivers_comp_spv);
@@ -30,7 +31,7 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   set_.write_buffer(binding::NormalSided, elements.normal_sided);
   set_.write_buffer(binding::Triangle, elements.triangle);
   set_.write_buffer(binding::VisibleMask, visibility.visible_mask());
-  set_.write_image(binding::id_maps, visibility.id_view(), visibility.sampler(), vk::ImageLayout::eShaderReadOnlyOptimal);
+  set_.write_buffer(binding::IdMaps, visibility.id_maps());
   set_.write_buffer(binding::Planes, visibility.planes());
   set_.write_buffer(binding::TriangleWidth, elements.triangle_width);
   set_.write_buffer(binding::TriangleCorners, elements.triangle_corners);
@@ -43,6 +44,7 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
 
 void ReceiverPass::record(const vk::raii::CommandBuffer& cmd, ReceiverPush push) const {
   push.receiver_count = receiver_count_;
+  push.map_resolution = map_resolution_;
   cmd.bindPipeline(vk::PipelineBindPoint::eCompute, pipeline_);
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, pipeline_layout_, 0, set_.set(), nullptr);
   cmd.pushConstants<ReceiverPush>(pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);

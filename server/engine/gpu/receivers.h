@@ -40,6 +40,7 @@ class ReceiverPass {
 
  private:
   std::uint32_t receiver_count_, groups_;
+  std::uint32_t map_resolution_;  // the visibility maps' row stride
   DescriptorSet set_;
   vk::PipelineLayout pipeline_layout_;  // kept by the context
   vk::Pipeline pipeline_;

@@ -11,6 +11,7 @@ ShotScalePass::ShotScalePass(const Context& context, const Buffer& shooters, con
                              const VisibilityPass& visibility, const Buffer& triangle_two_sided, std::uint32_t max_shooters,
                              bool normalize)
     : group_count_(receivers.group_count()),
+      map_resolution_(visibility.resolution()),
       normalize_(normalize),
       set_(context, "shot_scale.comp", {{vk::ShaderStageFlagBits::eCompute, shot_scale_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ShotScalePush));
@@ -19,7 +20,7 @@ ShotScalePass::ShotScalePass(const Context& context, const Buffer& shooters, con
   namespace binding = shot_scale_comp_binding;
   set_.write_buffer(binding::Shooters, shooters);
   set_.write_buffer(binding::GroupGathered, receivers.group_gathered());
-  set_.write_image(binding::id_maps, visibility.id_view(), visibility.sampler(), vk::ImageLayout::eShaderReadOnlyOptimal);
+  set_.write_buffer(binding::IdMaps, visibility.id_maps());
   set_.write_buffer(binding::ShotScales, scales_);
   set_.write_buffer(binding::Planes, visibility.planes());
   set_.write_buffer(binding::TriangleTwoSided, triangle_two_sided);
@@ -29,7 +30,7 @@ void ShotScalePass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sho
   const ShotScalePush push{.group_count = group_count_,
                            .normalize = normalize_ ? 1u : 0u,
                            .closed_override = closed_override,
-                           .pad0 = 0};
+                           .map_resolution = map_resolution_};
   cmd.bindPipeline(vk::PipelineBindPoint::eCompute, pipeline_);
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, pipeline_layout_, 0, set_.set(), nullptr);
   cmd.pushConstants<ShotScalePush>(pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);

@@ -38,6 +38,7 @@ class ShotScalePass {
 
  private:
   std::uint32_t group_count_;
+  std::uint32_t map_resolution_;  // the maps' row stride
   bool normalize_;
   DescriptorSet set_;
   vk::PipelineLayout pipeline_layout_;  // kept by the context

@@ -11,8 +11,6 @@
 #include "shaders/visibility.tesc.h"
 #include "shaders/visibility.tese.h"
 #include "shaders/visibility.vert.h"
-#include "shaders/visibility_merge.frag.h"
-#include "shaders/visibility_merge.vert.h"
 #include "shaders/visibility_raster.comp.h"
 #include "shaders/visibility_scan.comp.h"
 #include "shaders/visibility_sort.comp.h"
@@ -34,19 +32,6 @@ constexpr std::uint32_t kPiecesPerDraw = std::numeric_limits<std::uint32_t>::max
 #endif
 
 
-vk::raii::ImageView make_view(const Context& context, vk::Image image, vk::Format format, vk::ImageAspectFlags aspect,
-                              vk::ImageViewType type, std::uint32_t first_layer, std::uint32_t layer_count) {
-  return vk::raii::ImageView(context.device(),
-                             vk::ImageViewCreateInfo{.image = image,
-                                                     .viewType = type,
-                                                     .format = format,
-                                                     .subresourceRange = {.aspectMask = aspect,
-                                                                          .baseMipLevel = 0,
-                                                                          .levelCount = 1,
-                                                                          .baseArrayLayer = first_layer,
-                                                                          .layerCount = layer_count}});
-}
-
 }  // namespace
 
 VisibilityPass::VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
@@ -55,8 +40,8 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
     : resolution_(resolution),
       layers_(layers),
       max_edge_angle_(max_edge_angle),
-      small_pixels_(context.int64_atomics() ? small_pixels : 0.0f),
-      cast_cut_(context.int64_atomics() && cast_cut),
+      small_pixels_(small_pixels),
+      cast_cut_(cast_cut),
       piece_count_(static_cast<std::uint32_t>(vertices.size() / 3)),
       cluster_count_((piece_count_ + SORT_CLUSTER_PIECES - 1) / SORT_CLUSTER_PIECES),
       sort_groups_(std::max<std::uint32_t>((cluster_count_ + VISIBILITY_SORT_GROUP_SIZE - 1) / VISIBILITY_SORT_GROUP_SIZE, 1)),
@@ -67,9 +52,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
             {vk::ShaderStageFlagBits::eVertex, visibility_whole_vert_spv},
             {vk::ShaderStageFlagBits::eTessellationControl, visibility_tesc_spv},
             {vk::ShaderStageFlagBits::eTessellationEvaluation, visibility_tese_spv},
-            {vk::ShaderStageFlagBits::eFragment, visibility_frag_spv},
-            {vk::ShaderStageFlagBits::eVertex, visibility_merge_vert_spv},
-            {vk::ShaderStageFlagBits::eFragment, visibility_merge_frag_spv}}),
+            {vk::ShaderStageFlagBits::eFragment, visibility_frag_spv}}),
       sort_set_(context, "visibility sort",
                 {{vk::ShaderStageFlagBits::eCompute, visibility_sort_comp_spv},
                  {vk::ShaderStageFlagBits::eCompute, visibility_scan_comp_spv},
@@ -92,14 +75,14 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   group_offsets_ = context.create_buffer(std::size_t{layers} * sort_groups_ * 2 * sizeof(std::uint32_t), storage, memory);
   draws_ = context.create_buffer(std::size_t{layers} * 2 * draws_per_list_ * sizeof(vk::DrawIndirectCommand),
                                  storage | vk::BufferUsageFlagBits::eIndirectBuffer, memory);
-  // Per layer: each cluster's pieces by class (the sort's: a bit each, three classes), and with the rasteriser a
-  // small map of 64-bit (depth, triangle) values as large as the maps, all ones when empty (the
-  // merge draw empties each pixel it reads).
+  // Per layer: each cluster's pieces by class (the sort's: a bit each, three classes), and the
+  // map: 64-bit (depth, triangle) values, all ones when empty, which the draws and both compute
+  // rasterisers keep the nearest of by atomicMin (visibility_compute_maps.h).
   piece_classes_ = context.create_buffer(std::size_t{layers} * sort_groups_ * VISIBILITY_SORT_GROUP_SIZE * PIECE_CLASS_WORDS * 2 * sizeof(std::uint32_t),
                                          storage, memory);
-  const std::size_t small_map_bytes = rasterises() ? std::size_t{layers} * resolution * resolution * sizeof(std::uint64_t) : 16;
-  small_maps_ = context.create_buffer(small_map_bytes, storage | vk::BufferUsageFlagBits::eTransferDst, memory);
-  context.fill(small_maps_, 0xffffffffu);
+  id_maps_ = context.create_buffer(std::size_t{layers} * resolution * resolution * sizeof(std::uint64_t),
+                                   storage | vk::BufferUsageFlagBits::eTransferDst, memory);
+  context.fill(id_maps_, 0xffffffffu);
   // The dispatch, then at most one entry per (slot, cluster).
   cast_work_ = context.create_buffer((4 + std::size_t{layers} * std::max<std::uint32_t>(cluster_count_, 1)) * sizeof(std::uint32_t),
                                      storage | vk::BufferUsageFlagBits::eIndirectBuffer | vk::BufferUsageFlagBits::eTransferDst, memory);
@@ -109,7 +92,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   set_.write_buffer(visibility_frag_binding::Planes, planes_);
   set_.write_buffer(visibility_vert_binding::Corners, corners_);
   set_.write_buffer(visibility_vert_binding::DrawnPieces, drawn_pieces_);
-  set_.write_buffer(visibility_merge_frag_binding::SmallMaps, small_maps_);
+  set_.write_buffer(visibility_frag_binding::IdMaps, id_maps_);
   // Each cluster's bounding sphere (the box's centre, and the farthest corner from it) and its
   // longest edge, for the sort's whole-cluster tests.
   std::vector<float> bounds(std::size_t{std::max<std::uint32_t>(cluster_count_, 1)} * 8);
@@ -145,7 +128,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   sort_set_.write_buffer(sort::PieceClasses, piece_classes_);
   sort_set_.write_buffer(sort::CastWork, cast_work_);
   namespace small = visibility_raster_comp_binding;
-  sort_set_.write_buffer(small::SmallMaps, small_maps_);
+  sort_set_.write_buffer(small::IdMaps, id_maps_);
   sort_set_.write_buffer(small::VisibleMask, visible_mask_);
   sort_set_.write_buffer(small::Planes, planes_);
   sort_layout_ = make_pipeline_layout(context, sort_set_, vk::ShaderStageFlagBits::eCompute, sizeof(VisibilitySortPush));
@@ -159,61 +142,18 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   if (small_pixels_ > 0) raster_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_raster_comp_spv);
   if (cast_cut_) cast_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_cast_comp_spv);
 
-  // Depth only orders the fragments; the receivers read the id map (and the triangles' planes).
-  depth_ = context.create_image(kDepthFormat, resolution, resolution, layers, vk::ImageUsageFlagBits::eDepthStencilAttachment);
-  id_ = context.create_image(kIdFormat, resolution, resolution, layers,
-                             vk::ImageUsageFlagBits::eColorAttachment | vk::ImageUsageFlagBits::eSampled);
-  id_array_view_ = make_view(context, *id_.image, kIdFormat, vk::ImageAspectFlagBits::eColor, vk::ImageViewType::e2DArray, 0, layers);
-
-  // The id attachment is cleared, written, and left ready for the receivers' texelFetch; depth is
-  // cleared and thrown away.
-  const std::array<vk::AttachmentDescription, 2> attachments = {
-      vk::AttachmentDescription{.format = kIdFormat, .samples = vk::SampleCountFlagBits::e1,
-                                .loadOp = vk::AttachmentLoadOp::eClear, .storeOp = vk::AttachmentStoreOp::eStore,
-                                .stencilLoadOp = vk::AttachmentLoadOp::eDontCare, .stencilStoreOp = vk::AttachmentStoreOp::eDontCare,
-                                .initialLayout = vk::ImageLayout::eUndefined, .finalLayout = vk::ImageLayout::eShaderReadOnlyOptimal},
-      vk::AttachmentDescription{.format = kDepthFormat, .samples = vk::SampleCountFlagBits::e1,
-                                .loadOp = vk::AttachmentLoadOp::eClear, .storeOp = vk::AttachmentStoreOp::eDontCare,
-                                .stencilLoadOp = vk::AttachmentLoadOp::eDontCare, .stencilStoreOp = vk::AttachmentStoreOp::eDontCare,
-                                .initialLayout = vk::ImageLayout::eUndefined,
-                                .finalLayout = vk::ImageLayout::eDepthStencilAttachmentOptimal}};
-  const vk::AttachmentReference id_ref{.attachment = 0, .layout = vk::ImageLayout::eColorAttachmentOptimal};
-  const vk::AttachmentReference depth_ref{.attachment = 1, .layout = vk::ImageLayout::eDepthStencilAttachmentOptimal};
-  const vk::SubpassDescription subpass{.pipelineBindPoint = vk::PipelineBindPoint::eGraphics, .colorAttachmentCount = 1,
-                                       .pColorAttachments = &id_ref, .pDepthStencilAttachment = &depth_ref};
-  const auto attachment_stages = vk::PipelineStageFlagBits::eEarlyFragmentTests | vk::PipelineStageFlagBits::eLateFragmentTests |
-                                 vk::PipelineStageFlagBits::eColorAttachmentOutput;
-  const auto attachment_writes = vk::AccessFlagBits::eDepthStencilAttachmentWrite | vk::AccessFlagBits::eDepthStencilAttachmentRead |
-                                 vk::AccessFlagBits::eColorAttachmentWrite;
-  const std::array<vk::SubpassDependency, 2> dependencies = {
-      // The previous batch's receivers read these layers, and its depth writes must land first.
-      vk::SubpassDependency{.srcSubpass = VK_SUBPASS_EXTERNAL, .dstSubpass = 0,
-                            .srcStageMask = vk::PipelineStageFlagBits::eComputeShader | attachment_stages,
-                            .dstStageMask = attachment_stages,
-                            .srcAccessMask = vk::AccessFlagBits::eDepthStencilAttachmentWrite, .dstAccessMask = attachment_writes},
-      vk::SubpassDependency{.srcSubpass = 0, .dstSubpass = VK_SUBPASS_EXTERNAL,
-                            .srcStageMask = attachment_stages, .dstStageMask = vk::PipelineStageFlagBits::eComputeShader,
-                            .srcAccessMask = attachment_writes, .dstAccessMask = vk::AccessFlagBits::eShaderRead}};
-  // Everything above is constant, so one render pass serves every bake on the context.
-  render_pass_ = context.kept<vk::raii::RenderPass>("visibility", [&] {
-    return vk::raii::RenderPass(device, vk::RenderPassCreateInfo{.attachmentCount = attachments.size(),
-                                                                 .pAttachments = attachments.data(),
-                                                                 .subpassCount = 1,
-                                                                 .pSubpasses = &subpass,
-                                                                 .dependencyCount = dependencies.size(),
-                                                                 .pDependencies = dependencies.data()});
+  // The draws write the map buffer, not attachments: a render pass without any, one framebuffer
+  // the size of a map for all of them. Buffer accesses are ordered by pipeline barriers (here and
+  // pass_sequence.h), so the render pass needs no dependencies.
+  const vk::SubpassDescription subpass{.pipelineBindPoint = vk::PipelineBindPoint::eGraphics};
+  render_pass_ = context.kept<vk::raii::RenderPass>("visibility, no attachments", [&] {
+    return vk::raii::RenderPass(device, vk::RenderPassCreateInfo{.subpassCount = 1, .pSubpasses = &subpass});
   });
-  for (std::uint32_t layer = 0; layer < layers; ++layer) {
-    layer_views_.push_back(make_view(context, *id_.image, kIdFormat, vk::ImageAspectFlagBits::eColor, vk::ImageViewType::e2D, layer, 1));
-    layer_views_.push_back(make_view(context, *depth_.image, kDepthFormat, vk::ImageAspectFlagBits::eDepth, vk::ImageViewType::e2D, layer, 1));
-    const std::array<vk::ImageView, 2> views = {*layer_views_[2 * layer], *layer_views_[2 * layer + 1]};
-    framebuffers_.emplace_back(device, vk::FramebufferCreateInfo{.renderPass = render_pass_, .attachmentCount = views.size(),
-                                                                 .pAttachments = views.data(), .width = resolution,
-                                                                 .height = resolution, .layers = 1});
-  }
+  framebuffer_ = vk::raii::Framebuffer(device, vk::FramebufferCreateInfo{.renderPass = render_pass_, .attachmentCount = 0,
+                                                                        .width = resolution, .height = resolution, .layers = 1});
 
   pipeline_layout_ = make_pipeline_layout(context, set_, kPushStages, sizeof(VisibilityPush));
-  // The three draws' pipelines differ only in their stages (and so topology); the rest of
+  // The two draws' pipelines differ only in their stages (and so topology); the rest of
   // their state is constant. Each is kept by the context, keyed by its stages' SPIR-V.
   const auto graphics_pipeline = [&](const char* name, std::initializer_list<ShaderStage> stages) {
     std::string key = std::string(name) + "|layout:" + kept_key(pipeline_layout_) + "|render_pass:" + kept_key(render_pass_);
@@ -242,19 +182,13 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
                                                             .cullMode = vk::CullModeFlagBits::eNone,
                                                             .frontFace = vk::FrontFace::eCounterClockwise, .lineWidth = 1.0f};
       const vk::PipelineMultisampleStateCreateInfo multisample{.rasterizationSamples = vk::SampleCountFlagBits::e1};
-      const vk::PipelineDepthStencilStateCreateInfo depth_state{.depthTestEnable = VK_TRUE, .depthWriteEnable = VK_TRUE,
-                                                                .depthCompareOp = vk::CompareOp::eLess};
-      const vk::PipelineColorBlendAttachmentState blend_attachment{.blendEnable = VK_FALSE,
-                                                                   .colorWriteMask = vk::ColorComponentFlagBits::eR};
-      const vk::PipelineColorBlendStateCreateInfo blend{.attachmentCount = 1, .pAttachments = &blend_attachment};
       return vk::raii::Pipeline(device, context.pipeline_cache(),
                                 vk::GraphicsPipelineCreateInfo{.stageCount = static_cast<std::uint32_t>(stage_infos.size()),
                                                                .pStages = stage_infos.data(),
                                                                .pVertexInputState = &vertex_input, .pInputAssemblyState = &assembly,
                                                                .pTessellationState = tessellated ? &tessellation : nullptr,
                                                                .pViewportState = &viewport_state, .pRasterizationState = &raster,
-                                                               .pMultisampleState = &multisample, .pDepthStencilState = &depth_state,
-                                                               .pColorBlendState = &blend, .pDynamicState = &dynamic,
+                                                               .pMultisampleState = &multisample, .pDynamicState = &dynamic,
                                                                .layout = pipeline_layout_, .renderPass = render_pass_, .subpass = 0});
     });
   };
@@ -264,29 +198,6 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
                                                        {Stage::eTessellationEvaluation, visibility_tese_spv},
                                                        {Stage::eFragment, visibility_frag_spv}});
   whole_pipeline_ = graphics_pipeline("visibility whole", {{Stage::eVertex, visibility_whole_vert_spv}, {Stage::eFragment, visibility_frag_spv}});
-  // The merge draw: one triangle over the map whose fragments offer the small pieces' nearest.
-  if (rasterises())
-    merge_pipeline_ = graphics_pipeline("visibility merge",
-                                        {{Stage::eVertex, visibility_merge_vert_spv}, {Stage::eFragment, visibility_merge_frag_spv}});
-  sampler_ = vk::raii::Sampler(device, vk::SamplerCreateInfo{.magFilter = vk::Filter::eNearest, .minFilter = vk::Filter::eNearest,
-                                                             .mipmapMode = vk::SamplerMipmapMode::eNearest,
-                                                             .addressModeU = vk::SamplerAddressMode::eClampToEdge,
-                                                             .addressModeV = vk::SamplerAddressMode::eClampToEdge,
-                                                             .addressModeW = vk::SamplerAddressMode::eClampToEdge,
-                                                             .maxLod = 0});
-
-  // Every layer starts in the layout the receivers read, so a batch with fewer shooters than
-  // layers never samples an image in an undefined layout.
-  context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
-    const std::array<vk::ImageMemoryBarrier, 1> barriers = {
-        vk::ImageMemoryBarrier{.srcAccessMask = {}, .dstAccessMask = vk::AccessFlagBits::eShaderRead,
-                               .oldLayout = vk::ImageLayout::eUndefined, .newLayout = vk::ImageLayout::eShaderReadOnlyOptimal,
-                               .srcQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED, .dstQueueFamilyIndex = VK_QUEUE_FAMILY_IGNORED,
-                               .image = *id_.image,
-                               .subresourceRange = {vk::ImageAspectFlagBits::eColor, 0, 1, 0, layers}}};
-    cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTopOfPipe, vk::PipelineStageFlagBits::eComputeShader, {}, nullptr, nullptr,
-                        barriers);
-  });
 }
 
 void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count) const {
@@ -345,6 +256,12 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
   // The previous batch's receivers read the mask; the barrier that starts the submission puts the
   // clear after them. The steps below depend on each other, inside the pass.
   cmd.fillBuffer(*visible_mask_.buffer, 0, VK_WHOLE_SIZE, 0);
+  // Each map emptied: the rows of its layer its side uses (a smaller map, fewer bytes).
+  for (std::uint32_t slot = 0; slot < shooter_count; ++slot) {
+    const std::uint32_t side = slot < sides.size() ? std::clamp(sides[slot], 1u, resolution_) : resolution_;
+    const vk::DeviceSize row = vk::DeviceSize{resolution_} * sizeof(std::uint64_t);
+    cmd.fillBuffer(*id_maps_.buffer, vk::DeviceSize{slot} * resolution_ * row, side * row, 0xffffffffu);
+  }
   // The cast pass's dispatch: no workgroups until the sort lists some.
   cmd.updateBuffer<std::uint32_t>(*cast_work_.buffer, 0, std::array<std::uint32_t, 4>{0, 1, 1, 0});
   const vk::MemoryBarrier after_clear{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
@@ -353,15 +270,12 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
                       {}, after_clear, nullptr, nullptr);
   if (shooter_count > 0) record_sort(cmd, shooter_count);
 
-  const std::array<vk::ClearValue, 2> clears = {vk::ClearValue{.color = {.uint32 = std::array<std::uint32_t, 4>{0xffffffffu, 0, 0, 0}}},
-                                                vk::ClearValue{.depthStencil = {.depth = 1.0f, .stencil = 0}}};
   constexpr vk::DeviceSize kDrawStride = sizeof(vk::DrawIndirectCommand);
   for (std::uint32_t slot = 0; slot < shooter_count; ++slot) {
-    // Only the map's own corner is cleared and drawn: a smaller map costs what its pixels cost.
+    // Only the map's own corner is drawn: a smaller map costs what its pixels cost.
     const std::uint32_t side = slot < sides.size() ? std::clamp(sides[slot], 1u, resolution_) : resolution_;
     const vk::Rect2D area{.offset = {0, 0}, .extent = {side, side}};
-    cmd.beginRenderPass(vk::RenderPassBeginInfo{.renderPass = render_pass_, .framebuffer = *framebuffers_[slot], .renderArea = area,
-                                                .clearValueCount = clears.size(), .pClearValues = clears.data()},
+    cmd.beginRenderPass(vk::RenderPassBeginInfo{.renderPass = render_pass_, .framebuffer = *framebuffer_, .renderArea = area},
                         vk::SubpassContents::eInline);
     cmd.setViewport(0, vk::Viewport{.x = 0, .y = 0, .width = float(side), .height = float(side), .minDepth = 0, .maxDepth = 1});
     cmd.setScissor(0, area);
@@ -379,10 +293,6 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
       cmd.bindPipeline(vk::PipelineBindPoint::eGraphics, paths[list]);
       for (std::uint32_t d = 0; d < draws_per_list_; ++d)
         cmd.drawIndirect(*draws_.buffer, ((slot * 2 + list) * draws_per_list_ + d) * kDrawStride, 1, kDrawStride);
-    }
-    if (rasterises()) {
-      cmd.bindPipeline(vk::PipelineBindPoint::eGraphics, merge_pipeline_);
-      cmd.draw(3, 1, 0, 0);
     }
     cmd.endRenderPass();
   }
@@ -402,6 +312,8 @@ std::vector<BufferUse> VisibilityPass::uses() const {
   for (const BufferUse& use : set_.buffer_uses()) add(use);
   for (const BufferUse& use : sort_set_.buffer_uses()) add(use);
   add({.buffer = &visible_mask_, .name = "VisibleMask", .stages = vk::PipelineStageFlagBits::eTransfer,
+       .reads = {}, .writes = vk::AccessFlagBits::eTransferWrite});  // the clear
+  add({.buffer = &id_maps_, .name = "IdMaps", .stages = vk::PipelineStageFlagBits::eTransfer,
        .reads = {}, .writes = vk::AccessFlagBits::eTransferWrite});  // the clear
   add({.buffer = &cast_work_, .name = "CastWork", .stages = vk::PipelineStageFlagBits::eTransfer | vk::PipelineStageFlagBits::eDrawIndirect,
        .reads = vk::AccessFlagBits::eIndirectCommandRead, .writes = vk::AccessFlagBits::eTransferWrite});  // the reset, the dispatch

@@ -1,6 +1,6 @@
 // The visibility pass (shaders/visibility*.glsl): for each shooter of a batch, the scene rendered
-// through the stereographic projection of the shooter's hemisphere into one layer of a
-// triangle-id + depth array image, and the shooter's bit set in a visible-triangle mask. A sort
+// through the stereographic projection of the shooter's hemisphere into one layer of a buffer
+// of (depth, triangle id) pixels, and the shooter's bit set in a visible-triangle mask. A sort
 // (visibility_sort.comp.glsl, visibility_scan.comp.glsl) first lists per shooter the pieces its
 // map draws: none wholly behind the shooter's plane, and only those with an edge that bends
 // through the tessellation stages; the rest are drawn whole, which costs lavapipe a quarter.
@@ -25,10 +25,9 @@ class VisibilityPass {
   // scene triangle, which also sizes the mask. `vertices` is a triangle list (its pieces); each
   // piece is cut, per shooter, until no edge segment subtends more than `max_edge_angle` radians.
   // Pieces wholly in front that span fewer than `small_pixels` pixels of a map are rasterised in
-  // compute (visibility_raster.comp.glsl); 0, or a device without 64-bit atomics, draws every piece.
+  // compute (visibility_raster.comp.glsl); 0 draws every piece.
   // `cast_cut`: the pieces that would be cut are found pixel by pixel in compute instead
-  // (visibility_cast.comp.glsl), on a device with 64-bit atomics; else they go through the
-  // tessellation stages.
+  // (visibility_cast.comp.glsl); else they go through the tessellation stages.
   VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
                  std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle,
                  Memory memory = Memory::host, float small_pixels = 0.0f, bool cast_cut = false);
@@ -43,8 +42,9 @@ class VisibilityPass {
 
   const Buffer& visible_mask() const { return visible_mask_; }
   const Buffer& planes() const { return planes_; }
-  vk::ImageView id_view() const { return *id_array_view_; }
-  vk::Sampler sampler() const { return *sampler_; }
+  // The maps: per layer resolution() x resolution() 64-bit values, depth bits << 32 | triangle,
+  // all ones where empty (a map of side n uses the top-left n x n of its layer).
+  const Buffer& id_maps() const { return id_maps_; }
   std::uint32_t resolution() const { return resolution_; }  // the maps' allocated side, the largest a map may use
   std::uint32_t piece_count() const { return piece_count_; }
   // What the last batch's sort listed (for tests, in host memory): per slot, the WHOLE then the CUT pieces, and
@@ -56,8 +56,6 @@ class VisibilityPass {
   // Per slot and cluster, PIECE_CLASS_WORDS uvec2 of a bit per piece: rasterised, whole, cut, cast (the sort's, for tests).
   const Buffer& piece_classes() const { return piece_classes_; }
 
-  static constexpr vk::Format kDepthFormat = vk::Format::eD32Sfloat;
-  static constexpr vk::Format kIdFormat = vk::Format::eR32Uint;
   // The graphics stages read the shooter (binding 0) and the push constants.
   static constexpr vk::ShaderStageFlags kPushStages = vk::ShaderStageFlagBits::eVertex | vk::ShaderStageFlagBits::eTessellationControl |
                                                       vk::ShaderStageFlagBits::eTessellationEvaluation |
@@ -69,21 +67,16 @@ class VisibilityPass {
   std::uint32_t resolution_, layers_;
   float max_edge_angle_, small_pixels_;
   bool cast_cut_;
-  bool rasterises() const { return small_pixels_ > 0 || cast_cut_; }  // anything goes through the small maps
   std::uint32_t piece_count_, cluster_count_, sort_groups_, pieces_per_draw_, draws_per_list_;
   DescriptorSet set_, sort_set_;
   Buffer corners_, planes_, visible_mask_;
-  Buffer cluster_bounds_, drawn_pieces_, group_counts_, group_offsets_, draws_, piece_classes_, small_maps_, cast_work_;
-  Context::Image depth_, id_;
-  vk::raii::ImageView id_array_view_ = nullptr;
-  std::vector<vk::raii::ImageView> layer_views_;
-  std::vector<vk::raii::Framebuffer> framebuffers_;
+  Buffer cluster_bounds_, drawn_pieces_, group_counts_, group_offsets_, draws_, piece_classes_, id_maps_, cast_work_;
+  vk::raii::Framebuffer framebuffer_ = nullptr;
   // Kept by the context (Context::kept), alike for every bake on it.
   vk::RenderPass render_pass_;
   vk::PipelineLayout pipeline_layout_, sort_layout_;
-  vk::Pipeline whole_pipeline_, cut_pipeline_, merge_pipeline_;
+  vk::Pipeline whole_pipeline_, cut_pipeline_;
   vk::Pipeline sort_count_pipeline_, sort_write_pipeline_, scan_pipeline_, raster_pipeline_, cast_pipeline_;
-  vk::raii::Sampler sampler_ = nullptr;
 };
 
 }  // namespace radbake::gpu
