@@ -116,8 +116,10 @@ BakeCost Baker::estimate(const Scene& scene, const Settings& settings, std::size
   // texel of the square, filled or not, so that the estimate is a bound. The visibility maps: a
   // 64-bit (depth, id) per pixel, one layer per shooter of a batch (16 bytes before 2026-12-24,
   // when an id and a depth attachment sat beside the compute passes' 64-bit maps).
-  constexpr std::int64_t kBase = 256ll << 20;  // the process, the Vulkan driver, fixed buffers
-  constexpr std::int64_t kPerTexel = 560, kPerTriangle = 1000, kPerMapPixel = 8, kPerSceneByte = 3;
+  // The process, the Vulkan driver and fixed buffers: a 32^2 bake peaks at 106 MiB, 16 of them its
+  // maps (256 MiB until 2026-12-18, when OpenImageIO and its 250 libraries left the process).
+  constexpr std::int64_t kBase = 112ll << 20;
+  constexpr std::int64_t kPerTexel = 560, kPerTriangle = 1600, kPerMapPixel = 8, kPerSceneByte = 3;
   constexpr std::int64_t kOutputPerTexel = 16, kOutputPerSceneByte = 2;  // two EXRs and a PNG; scene.glb
   const std::int64_t side = settings.lightmap_resolution, map = settings.gpu_visibility_resolution;
   BakeCost cost;
