@@ -7,7 +7,11 @@
 # that both see the same machine; times are the median of the whole process (set-up, bake and
 # writing the lightmap: radbake-server bake against blender -b with its start-up and import).
 # Cycles bakes with as many threads as radbake has CPU cores for lavapipe (THREADS, default
-# nproc). Writes docs/performance/peer_cornell.csv and, with python3-matplotlib, the plot
+# nproc), and as the reference was made: SUPERSAMPLE x SUPERSAMPLE pixels per texel (default 4),
+# each texel the mean of its pixels on a triangle, so that "N spp" is N samples per texel
+# (N / SUPERSAMPLE^2 per pixel). At one pixel per texel Cycles fills a chart's edge texels from
+# the nearest baked pixel, in radbake's tight atlas often another chart's: 2.5% from the
+# reference at 1024 samples, where its noise alone is about 1%. Writes docs/performance/peer_cornell.csv and, with python3-matplotlib, the plot
 # docs/performance/peer_cornell.png; also radbake's own curve as it converges
 # (docs/performance/peer_cornell_curve.csv). ~30 minutes on two cores.
 set -euo pipefail
@@ -20,6 +24,7 @@ LONG_SAMPLES=${LONG_SAMPLES:-4096}
 TARGETS=${TARGETS:-0.1 0.05 0.02}
 PRESETS=${PRESETS:-draft preview production}
 THREADS=${THREADS:-$(nproc)}
+SUPERSAMPLE=${SUPERSAMPLE:-4}
 command -v blender >/dev/null || { echo "run_peer.sh: needs blender (apt-get install blender python3-numpy)" >&2; exit 1; }
 # cycles_bake.py reads the baked image with numpy, which Debian's blender neither depends on nor recommends.
 python3 -c "import numpy" 2>/dev/null || { echo "run_peer.sh: needs numpy for Blender's Python (apt-get install python3-numpy)" >&2; exit 1; }
@@ -40,12 +45,13 @@ blender -b --factory-startup --python-exit-code 1 -P tests/bench/cycles_bake.py 
 atlas_glb=$work/atlas/scene.glb
 
 seconds() { local t0 t1; t0=$(date +%s.%N); "$@" >/dev/null 2>&1; t1=$(date +%s.%N); awk "BEGIN { printf \"%.2f\", $t1 - $t0 }"; }
-rms() { "$converge" "$scene" --reference "$reference" --compare "$1" | awk '{print $3}'; }
+# The last line is the figure ("FILE rms X"); one before it may say which texels the reference leaves out.
+rms() { "$converge" "$scene" --reference "$reference" --compare "$1" | tail -n 1 | awk '{print $3}'; }
 echo "baker,config,run,seconds,rms" > "$csv"
 run_cycles() {  # samples run
   local out=$work/cycles_$1_$2.exr s
   s=$(seconds blender -b --factory-startup --python-exit-code 1 -P tests/bench/cycles_bake.py -- --scene "$atlas_glb" \
-      --resolution 256 --samples "$1" --seed "$2" --threads "$THREADS" --out "$out")
+      --resolution 256 --samples "$(($1 / (SUPERSAMPLE * SUPERSAMPLE)))" --supersample "$SUPERSAMPLE" --seed "$2" --threads "$THREADS" --out "$out")
   echo "cycles,$1 spp,$2,$s,$(rms "$out")" | tee -a "$csv"
 }
 run_radbake() {  # label run settings...
