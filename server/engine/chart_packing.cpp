@@ -95,11 +95,10 @@ Footprint rasterise(const UvChart& chart, double density, bool turned, int paddi
         clip_to_texel(poly, x, y, scratch);
         if (poly.size() >= 3) c = 1;  // a superset of the pieces with area
       }
-    // Texels whose centres lie within one texel of the triangle: x + 0.5 in (min_x - 1, max_x + 1).
-    const int sx0 = std::max(-1, static_cast<int>(std::floor(min_x - 1.5)) + 1), sx1 = std::min(w, static_cast<int>(std::ceil(max_x + 0.5)) - 1);
-    const int sy0 = std::max(-1, static_cast<int>(std::floor(min_y - 1.5)) + 1), sy1 = std::min(h, static_cast<int>(std::ceil(max_y + 0.5)) - 1);
-    for (int y = sy0; y <= sy1; ++y)
-      for (int x = sx0; x <= sx1; ++x) {
+    // Texels whose centres lie within one texel of the triangle, in the support's frame.
+    const TexelSpan xs = lookup_reach(min_x, max_x, -1, w), ys = lookup_reach(min_y, max_y, -1, h);
+    for (int y = ys.first; y <= ys.last; ++y)
+      for (int x = xs.first; x <= xs.last; ++x) {
         std::uint8_t& s = support[static_cast<std::size_t>(y + 1) * sw + (x + 1)];
         if (!s && lookup_reads_texel(p, x, y)) s = 1;
       }

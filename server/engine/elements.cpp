@@ -93,6 +93,12 @@ bool lookup_reads_texel(const std::array<Vec2, 3>& p, int x, int y) {
   return true;
 }
 
+TexelSpan lookup_reach(double low, double high, int lowest, int highest) {
+  // Clamped as doubles, so that a far-off coordinate cannot overflow the cast.
+  return {static_cast<int>(std::max<double>(lowest, std::floor(low - 1.5) + 1)),
+          static_cast<int>(std::min<double>(highest, std::ceil(high + 0.5) - 1))};
+}
+
 std::vector<std::int32_t> lookup_owners(const Atlas& atlas) {
   const int res = atlas.resolution;
   std::vector<std::int32_t> owner(static_cast<std::size_t>(res) * res, kNoChart);
@@ -103,12 +109,10 @@ std::vector<std::int32_t> lookup_owners(const Atlas& atlas) {
     const auto [min_y, max_y] = std::minmax({p[0].y, p[1].y, p[2].y});
     // Centres x + 0.5 within (min - 1, max + 1); NaN UVs (refused at load) would read nothing.
     if (!(max_x > -1.5 && min_x < res + 1.5 && max_y > -1.5 && min_y < res + 1.5)) continue;
-    const auto first = [](double low) { return static_cast<int>(std::max(0.0, std::floor(low - 1.5) + 1)); };
-    const auto last = [res](double high) { return static_cast<int>(std::min(res - 1.0, std::ceil(high + 0.5) - 1)); };
-    const int x0 = first(min_x), x1 = last(max_x), y0 = first(min_y), y1 = last(max_y);
+    const TexelSpan xs = lookup_reach(min_x, max_x, 0, res - 1), ys = lookup_reach(min_y, max_y, 0, res - 1);
     const auto chart = static_cast<std::int32_t>(atlas.chart[t]);
-    for (int y = y0; y <= y1; ++y)
-      for (int x = x0; x <= x1; ++x) {
+    for (int y = ys.first; y <= ys.last; ++y)
+      for (int x = xs.first; x <= xs.last; ++x) {
         std::int32_t& o = owner[static_cast<std::size_t>(y) * res + x];
         if (o == chart || o == kManyCharts || !lookup_reads_texel(p, x, y)) continue;
         o = o == kNoChart ? chart : kManyCharts;

@@ -83,6 +83,15 @@ bool texel_inside(const std::array<Vec2, 3>& p, int x, int y);
 // the support's empty texels from its own chart (outputs.cpp).
 bool lookup_reads_texel(const std::array<Vec2, 3>& p, int x, int y);
 
+// Along one axis, the texels whose centres lie less than one texel from [low, high] (texel
+// units): x + 0.5 in (low - 1, high + 1), clamped to [lowest, highest]. The only texels
+// lookup_reads_texel can accept for a triangle spanning [low, high]; the packer and
+// lookup_owners both take their candidates from here, so that they agree on the supports.
+struct TexelSpan {
+  int first, last;  // empty when first > last
+};
+TexelSpan lookup_reach(double low, double high, int lowest, int highest);
+
 // Per atlas texel (y * resolution + x), the chart (Atlas::chart) whose bilinear lookups read it:
 // kNoChart where none does, kManyCharts where two or more do (never in a generated atlas; a
 // scene's own TEXCOORD_1 may pack its charts closer).
