@@ -253,12 +253,13 @@ void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32
 void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count,
                             std::span<const std::uint32_t> sides) const {
   shooter_count = std::min(shooter_count, layers_);
+  const auto side_of = [&](std::uint32_t slot) { return slot < sides.size() ? std::clamp(sides[slot], 1u, resolution_) : resolution_; };
   // The previous batch's receivers read the mask; the barrier that starts the submission puts the
   // clear after them. The steps below depend on each other, inside the pass.
   cmd.fillBuffer(*visible_mask_.buffer, 0, VK_WHOLE_SIZE, 0);
   // Each map emptied: the rows of its layer its side uses (a smaller map, fewer bytes).
   for (std::uint32_t slot = 0; slot < shooter_count; ++slot) {
-    const std::uint32_t side = slot < sides.size() ? std::clamp(sides[slot], 1u, resolution_) : resolution_;
+    const std::uint32_t side = side_of(slot);
     const vk::DeviceSize row = vk::DeviceSize{resolution_} * sizeof(std::uint64_t);
     cmd.fillBuffer(*id_maps_.buffer, vk::DeviceSize{slot} * resolution_ * row, side * row, 0xffffffffu);
   }
@@ -273,7 +274,7 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
   constexpr vk::DeviceSize kDrawStride = sizeof(vk::DrawIndirectCommand);
   for (std::uint32_t slot = 0; slot < shooter_count; ++slot) {
     // Only the map's own corner is drawn: a smaller map costs what its pixels cost.
-    const std::uint32_t side = slot < sides.size() ? std::clamp(sides[slot], 1u, resolution_) : resolution_;
+    const std::uint32_t side = side_of(slot);
     const vk::Rect2D area{.offset = {0, 0}, .extent = {side, side}};
     cmd.beginRenderPass(vk::RenderPassBeginInfo{.renderPass = render_pass_, .framebuffer = *framebuffer_, .renderArea = area},
                         vk::SubpassContents::eInline);
