@@ -43,7 +43,7 @@ target_compile_options(radbake_unit_tests PRIVATE -Wno-missing-field-initializer
 # The service end to end: real daemon and client processes on loopback (tests/integration).
 add_library(radbake_daemon_support STATIC support/daemon.cpp)
 target_include_directories(radbake_daemon_support PUBLIC support)
-target_link_libraries(radbake_daemon_support PUBLIC Boost::boost Threads::Threads)
+target_link_libraries(radbake_daemon_support PUBLIC Boost::boost Threads::Threads GTest::gtest)
 target_compile_definitions(radbake_daemon_support PRIVATE
   RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>" RADBAKE_CLIENT_BINARY="$<TARGET_FILE:radbake>")
 

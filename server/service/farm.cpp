@@ -110,8 +110,8 @@ struct Farm::Impl {
   kvStore* blobs = nullptr;
   std::vector<natsSubscription*> subscriptions;
   std::atomic<bool> closing{false};
-  std::atomic<std::uint64_t> reconnects{0};
   std::thread watcher;
+  kvWatcher* records_watcher = nullptr;  // the watcher thread's; destroyed with the connection closed
   std::function<void(const std::string&, const std::string&, std::string)> event_handler;
   std::function<void(const std::string&)> cancel_handler;
 
@@ -128,10 +128,12 @@ struct Farm::Impl {
     if (keys) kvStore_Destroy(keys);
     if (blobs) kvStore_Destroy(blobs);
     if (js) jsCtx_Destroy(js);
-    if (connection) {
-      natsConnection_Close(connection);
-      natsConnection_Destroy(connection);
-    }
+    if (connection) natsConnection_Close(connection);
+    // With the connection closed its unsubscription fails before it would delete the consumer,
+    // so no mending thread of libnats can race it (watch_records); the server forgets the
+    // consumer once nobody listens.
+    if (records_watcher) kvWatcher_Destroy(records_watcher);
+    if (connection) natsConnection_Destroy(connection);
   }
 };
 
@@ -161,8 +163,6 @@ void check(natsStatus status, const std::string& what) {
   if (status != NATS_OK) throw FarmError("farm: " + what + ": " + last_error(status));
 }
 
-void on_reconnected(natsConnection*, void* closure) { ++static_cast<Farm::Impl*>(closure)->reconnects; }
-
 kvStore* bucket(jsCtx* js, const char* name, const char* description, std::uint8_t history) {
   kvStore* kv = nullptr;
   if (js_KeyValue(&kv, js, name) == NATS_OK) return kv;
@@ -188,7 +188,6 @@ Farm::Farm(FarmOptions options) : options_(std::move(options)), impl_(std::make_
   natsOptions_SetMaxReconnect(nats_options, -1);
   natsOptions_SetReconnectWait(nats_options, 250);
   natsOptions_SetTimeout(nats_options, 5000);
-  natsOptions_SetReconnectedCB(nats_options, on_reconnected, impl_.get());
   const natsStatus connected = natsConnection_Connect(&impl_->connection, nats_options);
   if (connected != NATS_OK)
     throw FarmError("--queue " + options_.url + ": cannot reach NATS (" + last_error(connected) + "); is nats-server running with -js?");
@@ -368,35 +367,50 @@ std::optional<std::uint64_t> Farm::update_record(const v1::FarmRecord& record, s
 void Farm::watch_records(std::function<void(const v1::FarmRecord&, std::uint64_t)> on_change) {
   impl_->watcher = std::thread([this, on_change = std::move(on_change)] {
     Impl& impl = *impl_;
+    // A watcher is an ordered consumer, and libnats mends it on its own: after a reconnection,
+    // a gap or missed heartbeats it makes the consumer anew from the next record, on a thread of
+    // its own. So a watcher is never destroyed while the connection is up: destroying deletes
+    // the consumer by a name that the mending thread frees and replaces meanwhile (libnats 3.4,
+    // jsSub_deleteConsumer: ASan caught the use after free when a reconnection and the
+    // destruction met). Only a watcher that libnats itself ended (its subscription closed) is
+    // made again; the last one is destroyed after the connection closes (~Impl).
+    bool said = false;
     while (!impl.closing) {
-      // A watcher is an ephemeral consumer, which a restarted NATS server has forgotten: after
-      // every reconnection it is made again, and replays every record (the mirror takes them
-      // as updates).
-      kvWatcher* watcher = nullptr;
-      if (kvStore_WatchAll(&watcher, impl.jobs, nullptr) != NATS_OK) {
+      if (impl.records_watcher == nullptr && kvStore_WatchAll(&impl.records_watcher, impl.jobs, nullptr) != NATS_OK) {
+        impl.records_watcher = nullptr;
         std::this_thread::sleep_for(500ms);
         continue;
       }
-      const std::uint64_t reconnects = impl.reconnects;
-      while (!impl.closing && impl.reconnects == reconnects) {
-        kvEntry* entry = nullptr;
-        const natsStatus status = kvWatcher_Next(&entry, watcher, 250);
-        if (status == NATS_TIMEOUT) continue;
-        if (status != NATS_OK) break;
-        if (entry == nullptr) continue;  // the end of the initial values
-        if (kvEntry_Operation(entry) == kvOp_Put) {
-          v1::FarmRecord record;
-          try {
-            wire::from_json(std::string_view(static_cast<const char*>(kvEntry_Value(entry)), static_cast<std::size_t>(kvEntry_ValueLen(entry))),
-                            record, wire::UnknownFields::ignore);
-            on_change(record, kvEntry_Revision(entry));
-          } catch (const std::exception& e) {
-            std::cerr << "warning: farm: record " << kvEntry_Key(entry) << " skipped: " << e.what() << std::endl;
-          }
-        }
-        kvEntry_Destroy(entry);
+      kvEntry* entry = nullptr;
+      const natsStatus status = kvWatcher_Next(&entry, impl.records_watcher, 250);
+      if (status == NATS_TIMEOUT) continue;
+      if (status == NATS_INVALID_SUBSCRIPTION || status == NATS_ILLEGAL_STATE) {
+        // Ended: nothing is left to mend it, so no thread can race its destruction.
+        kvWatcher_Destroy(impl.records_watcher);
+        impl.records_watcher = nullptr;
+        continue;
       }
-      kvWatcher_Destroy(watcher);
+      if (status != NATS_OK) {
+        // Dropped messages (a slow consumer) or a connection away: libnats resumes the
+        // consumer from the last record it delivered.
+        if (!said) std::cerr << "warning: farm: watching the job records: " << last_error(status) << "; resuming" << std::endl;
+        said = true;
+        std::this_thread::sleep_for(100ms);
+        continue;
+      }
+      said = false;
+      if (entry == nullptr) continue;  // the end of the initial values
+      if (kvEntry_Operation(entry) == kvOp_Put) {
+        v1::FarmRecord record;
+        try {
+          wire::from_json(std::string_view(static_cast<const char*>(kvEntry_Value(entry)), static_cast<std::size_t>(kvEntry_ValueLen(entry))),
+                          record, wire::UnknownFields::ignore);
+          on_change(record, kvEntry_Revision(entry));
+        } catch (const std::exception& e) {
+          std::cerr << "warning: farm: record " << kvEntry_Key(entry) << " skipped: " << e.what() << std::endl;
+        }
+      }
+      kvEntry_Destroy(entry);
     }
   });
 }

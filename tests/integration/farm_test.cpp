@@ -274,6 +274,32 @@ TEST_F(FarmTest, ADrainSpendsNoAttemptAndACrashAtTheLimitFailsTheJob) {
   EXPECT_EQ(later.attempts(), failed.attempts());
 }
 
+// Each daemon mirrors the others' records through a watcher, which libnats mends by itself after
+// a reconnection. Three NATS restarts in a row: after each, jobs submitted on one daemon finish on
+// both mirrors, and both daemons still run. Whichever daemon bakes a job, the other learns of its
+// end only through its watcher (the first GET of a job it does not hold reads NATS directly, so
+// each job is asked for on the other daemon at once). (The daemons used to make their watcher anew after
+// every reconnection, racing libnats' own mending: a use after free that ASan caught under load.)
+TEST_F(FarmTest, MirrorsFollowTheRecordsAcrossThreeNatsRestarts) {
+  std::vector<Daemon*> farm = {&start_daemon("baker-a"), &start_daemon("baker-b")};
+  for (int round = 0; round < 3; ++round) {
+    nats_->stop(SIGTERM);
+    std::this_thread::sleep_for(300ms);
+    nats_->start();
+    std::vector<std::string> ids;
+    for (int i = 0; i < 2; ++i) {
+      ids.push_back(submit_on(*farm[i], "restart-" + std::to_string(round) + "-" + std::to_string(i)));
+      status_on(*farm[1 - i], ids.back());  // the other daemon takes the record now, long before the bake ends
+    }
+    for (const std::string& id : ids)
+      for (Daemon* d : farm) {
+        const JobStatus st = wait_on(*d, id, [](const JobStatus& s) { return wire::is_finished(s.state()); }, 120s);
+        EXPECT_EQ(st.state(), JobStatus::CONVERGED) << id << " on port " << d->port() << ", round " << round;
+      }
+    for (Daemon* d : farm) ASSERT_TRUE(d->running()) << "a daemon ended after NATS restart " << round + 1 << ":\n" << d->stderr_text();
+  }
+}
+
 // A daemon cannot join a farm whose NATS has no JetStream, and says so.
 TEST_F(FarmTest, AQueueWithoutJetStreamIsRefusedAtStart) {
   const unsigned short port = free_port();

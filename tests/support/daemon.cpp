@@ -8,11 +8,14 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cstdio>
 #include <fstream>
 #include <random>
 #include <sstream>
 #include <stdexcept>
 #include <thread>
+
+#include <gtest/gtest.h>
 
 #include <boost/asio/connect.hpp>
 #include <boost/asio/io_context.hpp>
@@ -123,10 +126,24 @@ Daemon::Daemon(const fs::path& data_dir, std::vector<std::string> extra_args, un
 }
 
 Daemon::~Daemon() {
+  // A daemon that ended on its own, or one in a failed test, says why on the test's output before
+  // its log goes: a reset connection alone does not tell a crash from a dropped request.
+  std::string ended_on_its_own;
   if (pid_ > 0) {
-    ::kill(pid_, SIGKILL);
     int status = 0;
-    ::waitpid(pid_, &status, 0);
+    if (::waitpid(pid_, &status, WNOHANG) == pid_) {
+      ended_on_its_own = "it had exited with " + std::to_string(exit_code_of(status));
+    } else {
+      ::kill(pid_, SIGKILL);
+      ::waitpid(pid_, &status, 0);
+    }
+  }
+  if (!ended_on_its_own.empty() || ::testing::Test::HasFailure()) {
+    const std::string err = read_file(log_dir_ / "stderr");
+    constexpr std::size_t kTail = 16384;
+    std::fprintf(stderr, "--- radbake-server on port %u (%s), the end of its stderr:\n%s\n--- end\n", static_cast<unsigned>(port_),
+                 ended_on_its_own.empty() ? "killed by the test" : ended_on_its_own.c_str(),
+                 err.size() > kTail ? err.substr(err.size() - kTail).c_str() : err.c_str());
   }
   std::error_code ec;
   fs::remove_all(log_dir_, ec);
