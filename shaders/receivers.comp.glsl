@@ -54,16 +54,10 @@ struct View {
   vec2 map_xy;                     // where it looks itself up: its map position, moved inside the rim
 };
 
-View view_from(const Shooter s, vec3 point) {
+// From the eye of an element, point or spot shooter.
+View view_from_eye(const Shooter s, vec3 point) {
   View v;
   const vec3 local = to_shooter_frame(s, point);
-  if (s.info.x == SHOOTER_DIRECTIONAL) {
-    v.map_xy = local.xy / s.axis_x.w;
-    v.depth = -local.z;
-    v.ray_direction = -s.axis_z.xyz;
-    v.ray_origin = point - v.ray_direction * v.depth;
-    return v;
-  }
   v.depth = length(local);
   const float inv_depth = 1.0 / max(v.depth, 1e-30);
   // direction_to_map(local / depth) with one division: d.xy / (1 + d.z) = local.xy / (depth + local.z).
@@ -79,6 +73,17 @@ View view_from(const Shooter s, vec3 point) {
   return v;
 }
 
+View view_from(const Shooter s, vec3 point) {
+  if (s.info.x != SHOOTER_DIRECTIONAL) return view_from_eye(s, point);
+  View v;
+  const vec3 local = to_shooter_frame(s, point);
+  v.map_xy = local.xy / s.axis_x.w;
+  v.depth = -local.z;
+  v.ray_direction = -s.axis_z.xyz;
+  v.ray_origin = point - v.ray_direction * v.depth;
+  return v;
+}
+
 // Is the receiver on `triangle`, seen as `v`, visible in shooter `slot`'s map? The receiver looks
 // itself up: if the pixel shows its own triangle it is visible; otherwise the pixel shows some
 // other triangle T, and the receiver is hidden when T's plane crosses the receiver's own ray in
@@ -86,7 +91,7 @@ View view_from(const Shooter s, vec3 point) {
 // depth sampled at the pixel centre, needs no slope bias: a coplanar neighbouring triangle
 // meets the ray at the receiver itself, so a wall cut into many triangles shows no seams, while
 // an occluder even 0.1 mm in front still shadows. Only the pixel's choice of T is quantised.
-bool visible(const View v, uint slot, uint map_side, uint triangle) {
+bool visible(const View v, uint slot, uint map_side, uint triangle, vec4 own) {
   const ivec2 pixel = clamp(ivec2((v.map_xy * 0.5 + 0.5) * float(map_side)), ivec2(0), ivec2(map_side - 1u));
   const uint res = params.map_resolution;
   const uint stored_id = id_maps[(slot * res + uint(pixel.y)) * res + uint(pixel.x)].x;
@@ -106,7 +111,6 @@ bool visible(const View v, uint slot, uint map_side, uint triangle) {
   // behind it, yet its plane, extended over the receiver, crosses every ray to it: without this,
   // wherever a map pixel near the shared edge shows the neighbour the texel went black, in bands
   // along every facet edge of a curved mesh (docs/gpu.md "Convex folds").
-  const vec4 own = planes[triangle];
   const float eye_side = -dot(own.xyz, v.ray_direction);
   if (abs(eye_side) < 1e-4) return false;
   const float toward_eye = sign(eye_side);
@@ -147,63 +151,71 @@ float subdisk_sum(const Shooter s, vec3 pj, vec3 nj, uint m) {
   return sum * sub_area * max(cos_i_numerator, 0.0);
 }
 
-// Irradiance per unit U (element) or intensity (light) at receiver j from shooter `slot`.
-float gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangle) {
+// Irradiance per unit U at receiver j from element shooter `slot`. Element and light shooters
+// have a function each, called from a loop each in main(): lavapipe executes both sides of every
+// branch, so one function for both paid the lights' path on every element's shot.
+float gather_element(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangle, vec4 own_plane) {
+  const Shooter s = shooters[slot];
+  const vec3 ci = s.origin.xyz, ni = s.axis_z.xyz;
+  const vec3 to_shooter = ci - pj;
+  const float side_j = facing(nj, two_sided_j, to_shooter);
+  // In front by more than the eye's offset, not by rounding: the two faces of a two-sided
+  // texel lie in one plane, facing opposite ways, and a rounding-positive height made each the
+  // other's receiver at r ~ 0 (an infinite factor; docs/elements.md "Sidedness"). A receiver
+  // below the eye's height is outside the hemisphere the map shows anyway.
+  const bool in_front = -dot(ni, to_shooter) > params.receiver_offset && side_j != 0.0 && j != s.info.y;
+  if (!in_front) return 0.0;
+  const float area_i = s.axis_z.w, side_x = s.shape.y, side_y = s.shape.z;
+  // Near field (within two shooter widths): the disk approximation saturates; split finer, and
+  // for a patch finer still, so no sub-disk is wider than half the receiver's distance to the
+  // nearest point of the shooter's rectangle.
+  const float r2_centre = dot(to_shooter, to_shooter);
+  const uint near = r2_centre < 4.0 * area_i ? max(params.subdisks, params.near_subdisks) : params.subdisks;
+  const vec3 rel = -to_shooter;
+  const vec2 outside = max(abs(vec2(dot(rel, s.axis_x.xyz), dot(rel, s.axis_y.xyz))) - 0.5 * vec2(side_x, side_y), vec2(0.0));
+  const float r_near = sqrt(dot(outside, outside) + dot(rel, ni) * dot(rel, ni));
+  const float wanted = 2.0 * max(side_x, side_y) / max(r_near, 1e-30);
+  const uint m = max(near, uint(min(ceil(wanted), float(MAX_SUBDISKS))));
+  // F(dA_j -> A_i) is a share of j's hemisphere, at most 1. The point-to-disk sum is not bounded
+  // so: each sub-disk tends to 1 as the receiver nears it, and a sliver texel at a chart's
+  // corner, a fraction of a millimetre from a neighbouring face's sliver, got m^2 (6e5 W/m^2
+  // in the two-sided room of tests/unit/two_sided_test.cpp, on 1e-11 m^2).
+  const float factor = min(subdisk_sum(s, pj, nj * side_j, m), 1.0) * s.axis_y.w;
+  if (!(factor > 0.0)) return 0.0;
+  if (params.test_visibility != 0u && !visible(view_from_eye(s, pj), slot, s.info.w, triangle, own_plane)) return 0.0;
+  return factor;
+}
+
+// Irradiance per unit intensity at receiver j from light shooter `slot` (point, spot or
+// directional): Lambert's law.
+float gather_light(uint slot, vec3 pj, vec3 nj, bool two_sided_j, uint triangle, vec4 own_plane) {
   const Shooter s = shooters[slot];
   const uint type = s.info.x;
-  float factor = 0.0;
-  if (type == SHOOTER_ELEMENT) {
-    const vec3 ci = s.origin.xyz, ni = s.axis_z.xyz;
-    const vec3 to_shooter = ci - pj;
-    const float side_j = facing(nj, two_sided_j, to_shooter);
-    // In front by more than the eye's offset, not by rounding: the two faces of a two-sided
-    // texel lie in one plane, facing opposite ways, and a rounding-positive height made each the
-    // other's receiver at r ~ 0 (an infinite factor; docs/elements.md "Sidedness"). A receiver
-    // below the eye's height is outside the hemisphere the map shows anyway.
-    const bool in_front = -dot(ni, to_shooter) > params.receiver_offset && side_j != 0.0 && j != s.info.y;
-    if (!in_front) return 0.0;
-    const float area_i = s.axis_z.w, side_x = s.shape.y, side_y = s.shape.z;
-    // Near field (within two shooter widths): the disk approximation saturates; split finer, and
-    // for a patch finer still, so no sub-disk is wider than half the receiver's distance to the
-    // nearest point of the shooter's rectangle.
-    const float r2_centre = dot(to_shooter, to_shooter);
-    const uint near = r2_centre < 4.0 * area_i ? max(params.subdisks, params.near_subdisks) : params.subdisks;
-    const vec3 rel = -to_shooter;
-    const vec2 outside = max(abs(vec2(dot(rel, s.axis_x.xyz), dot(rel, s.axis_y.xyz))) - 0.5 * vec2(side_x, side_y), vec2(0.0));
-    const float r_near = sqrt(dot(outside, outside) + dot(rel, ni) * dot(rel, ni));
-    const float wanted = 2.0 * max(side_x, side_y) / max(r_near, 1e-30);
-    const uint m = max(near, uint(min(ceil(wanted), float(MAX_SUBDISKS))));
-    // F(dA_j -> A_i) is a share of j's hemisphere, at most 1. The point-to-disk sum is not bounded
-    // so: each sub-disk tends to 1 as the receiver nears it, and a sliver texel at a chart's
-    // corner, a fraction of a millimetre from a neighbouring face's sliver, got m^2 (6e5 W/m^2
-    // in the two-sided room of tests/unit/two_sided_test.cpp, on 1e-11 m^2).
-    factor = min(subdisk_sum(s, pj, nj * side_j, m), 1.0) * s.axis_y.w;
+  vec3 to_light;
+  float scale = 1.0;
+  if (type == SHOOTER_DIRECTIONAL) {
+    to_light = s.axis_z.xyz;
   } else {
-    vec3 to_light;
-    float scale = 1.0;
-    if (type == SHOOTER_DIRECTIONAL) {
-      to_light = s.axis_z.xyz;
-    } else {
-      const vec3 rel = s.origin.xyz - pj;
-      const float r2 = dot(rel, rel);
-      to_light = rel * inversesqrt(r2);
-      scale = 1.0 / r2;
-      // This shooter is one hemisphere of the light: the receiver must lie in it.
-      const float dz = -dot(to_light, s.axis_z.xyz);
-      if (dz < 0.0 || (dz == 0.0 && s.info.z == 0u)) return 0.0;
-      if (type == SHOOTER_SPOT) scale *= spot_falloff(s, -to_light);
-    }
-    const float side_j = facing(nj, two_sided_j, to_light);
-    if (side_j == 0.0 || scale <= 0.0) return 0.0;
-    factor = scale * dot(nj * side_j, to_light);
+    const vec3 rel = s.origin.xyz - pj;
+    const float r2 = dot(rel, rel);
+    to_light = rel * inversesqrt(r2);
+    scale = 1.0 / r2;
+    // This shooter is one hemisphere of the light: the receiver must lie in it.
+    const float dz = -dot(to_light, s.axis_z.xyz);
+    if (dz < 0.0 || (dz == 0.0 && s.info.z == 0u)) return 0.0;
+    if (type == SHOOTER_SPOT) scale *= spot_falloff(s, -to_light);
   }
+  const float side_j = facing(nj, two_sided_j, to_light);
+  if (side_j == 0.0 || scale <= 0.0) return 0.0;
+  const float factor = scale * dot(nj * side_j, to_light);
   if (!(factor > 0.0)) return 0.0;
-  if (params.test_visibility != 0u && !visible(view_from(s, pj), slot, s.info.w, triangle)) return 0.0;
+  if (params.test_visibility != 0u && !visible(view_from(s, pj), slot, s.info.w, triangle, own_plane)) return 0.0;
   return factor;
 }
 
 // Can shooter `slot` send receiver j anything? A few operations per shooter, against the full
-// form factor and visibility test, and false only where gather() would return 0:
+// form factor and visibility test, and false only where gather_element() or gather_light()
+// would return 0:
 //   - facing: the receiver lies behind an element shooter's plane, is the shooter itself, lies
 //     outside a light's hemisphere, or shows the shooter a face that does not receive;
 //   - culling: the map did not show the receiver's triangle, and the triangle is wide enough
@@ -215,13 +227,34 @@ float gather(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangl
 //     them lost a light's brightest row of texels in a closed box; the closed shot then scaled
 //     the rest up by 19%.)
 // Distances are compared squared, so no square root is taken.
-bool could_reach(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, bool seen, float width) {
+bool unculled(const Shooter s, vec3 pj, bool seen, float width) {
+  if (params.test_visibility == 0u || seen) return true;
+  const vec3 rel = pj - shooter_eye(s);
+  const float height = dot(rel, s.axis_z.xyz);
+  const float res = float(s.info.w);
+  if (s.info.x == SHOOTER_DIRECTIONAL) return !(width > -height * 16.0 / res);
+  // Within the rim band: the map radius of direction d, sqrt((1 - d.z) / (1 + d.z)), exceeds
+  // 1 - 3 / res exactly when d.z < (1 - inner^2) / (1 + inner^2).
+  const float inner = 1.0 - 3.0 / res, rim_dz = (1.0 - inner * inner) / (1.0 + inner * inner);
+  const float depth2 = dot(rel, rel);
+  const bool near_rim = height < 0.0 || height * height < rim_dz * rim_dz * depth2;
+  const float wide = 16.0 / res;
+  return near_rim || !(width * width > depth2 * wide * wide);
+}
+
+// could_reach for an element shooter, and for a light (as gather_element and gather_light).
+bool could_reach_element(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, bool seen, float width) {
+  const Shooter s = shooters[slot];
+  const vec3 to_shooter = s.origin.xyz - pj;
+  if (!(dot(s.axis_z.xyz, to_shooter) < 0.0) || j == s.info.y || facing(nj, two_sided_j, to_shooter) == 0.0) return false;
+  return unculled(s, pj, seen, width);
+}
+
+bool could_reach_light(uint slot, vec3 pj, vec3 nj, bool two_sided_j, bool seen, float width) {
   const Shooter s = shooters[slot];
   const uint type = s.info.x;
   const vec3 to_shooter = s.origin.xyz - pj;  // directional: unused
-  if (type == SHOOTER_ELEMENT) {
-    if (!(dot(s.axis_z.xyz, to_shooter) < 0.0) || j == s.info.y || facing(nj, two_sided_j, to_shooter) == 0.0) return false;
-  } else if (type == SHOOTER_DIRECTIONAL) {
+  if (type == SHOOTER_DIRECTIONAL) {
     if (facing(nj, two_sided_j, s.axis_z.xyz) == 0.0) return false;
   } else {
     const float dz = dot(to_shooter, s.axis_z.xyz);  // minus the receiver's height over the hemisphere's plane
@@ -233,18 +266,15 @@ bool could_reach(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, bool see
       if (along <= 0.0 || along * along <= s.spot.w * s.spot.w * dot(to_shooter, to_shooter)) return false;
     }
   }
-  if (params.test_visibility == 0u || seen) return true;
-  const vec3 rel = pj - shooter_eye(s);
-  const float height = dot(rel, s.axis_z.xyz);
-  const float res = float(s.info.w);
-  if (type == SHOOTER_DIRECTIONAL) return !(width > -height * 16.0 / res);
-  // Within the rim band: the map radius of direction d, sqrt((1 - d.z) / (1 + d.z)), exceeds
-  // 1 - 3 / res exactly when d.z < (1 - inner^2) / (1 + inner^2).
-  const float inner = 1.0 - 3.0 / res, rim_dz = (1.0 - inner * inner) / (1.0 + inner * inner);
-  const float depth2 = dot(rel, rel);
-  const bool near_rim = height < 0.0 || height * height < rim_dz * rim_dz * depth2;
-  const float wide = 16.0 / res;
-  return near_rim || !(width * width > depth2 * wide * wide);
+  return unculled(s, pj, seen, width);
+}
+
+// One slot's factors, gathered: stored where this invocation computed one, and summed (f A) over
+// the subgroup into shared memory.
+void keep_factor(uint slot, uint j, bool mine, float f, float area) {
+  if (mine) shot_factor[slot * params.element_count + j] = f;
+  const float subgroup_sum = subgroupAdd(f * area);
+  if (subgroupElect()) shared_gathered[slot][gl_SubgroupID] = subgroup_sum;
 }
 
 void main() {
@@ -260,27 +290,44 @@ void main() {
   // One load each for the whole batch (the mask holds a bit per slot), not one per shooter.
   const uint seen_bits = live ? visible_mask[triangle] : 0u;
   const float width = live ? triangle_width[triangle] : 0.0;
+  // The receiver's own plane, for the convex-fold test of visible(): one load per texel, not one
+  // per shooter (a storage-buffer load costs lavapipe a load per lane and component).
+  const vec4 own_plane = live ? planes[triangle] : vec4(0.0);
   // The shooters that can reach this texel, then those any invocation of the subgroup needs:
   // only they get the full form factor and visibility test. lavapipe executes both sides of
   // every branch, so skipping work needs a loop whose trip count shrinks: the loop below runs
   // once per shooter that some texel of the subgroup can receive from. Only the factors of the
   // shooters in `reachable` are written, and receiver_slots tells shot_apply.comp which.
-  uint reachable = 0u;
+  uint element_slots = 0u;  // the same for every invocation
   for (uint slot = 0; slot < params.shooter_count; ++slot)
-    if (live && could_reach(slot, j, pa.xyz, ns.xyz, ns.w != 0.0, ((seen_bits >> slot) & 1u) != 0u, width)) reachable |= 1u << slot;
+    if (shooters[slot].info.x == SHOOTER_ELEMENT) element_slots |= 1u << slot;
+  const uint all_slots = params.shooter_count >= 32u ? 0xffffffffu : (1u << params.shooter_count) - 1u;
+  const uint light_slots = all_slots & ~element_slots;
+  const bool two_sided = ns.w != 0.0;
+  uint reachable = 0u;
+  for (uint todo = element_slots; todo != 0u; todo &= todo - 1u) {
+    const uint slot = findLSB(todo);
+    if (live && could_reach_element(slot, j, pa.xyz, ns.xyz, two_sided, ((seen_bits >> slot) & 1u) != 0u, width)) reachable |= 1u << slot;
+  }
+  for (uint todo = light_slots; todo != 0u; todo &= todo - 1u) {
+    const uint slot = findLSB(todo);
+    if (live && could_reach_light(slot, pa.xyz, ns.xyz, two_sided, ((seen_bits >> slot) & 1u) != 0u, width)) reachable |= 1u << slot;
+  }
   if (live) receiver_slots[k] = reachable;
   const uint subgroup_slots = subgroupOr(reachable);
   if (subgroupElect()) shared_slots[gl_SubgroupID] = subgroup_slots;
   // The workgroup's sum of f A per slot: within each subgroup by subgroupAdd, then across the
   // subgroups through shared memory, behind one barrier (a tree over shared memory took six,
   // and each barrier costs llvmpipe a switch of every invocation).
-  for (uint todo = subgroup_slots; todo != 0u; todo &= todo - 1u) {
+  for (uint todo = subgroup_slots & element_slots; todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
     const bool mine = ((reachable >> slot) & 1u) != 0u;
-    const float f = mine ? gather(slot, j, pa.xyz, ns.xyz, ns.w != 0.0, triangle) : 0.0;
-    if (mine) shot_factor[slot * params.element_count + j] = f;
-    const float subgroup_sum = subgroupAdd(f * pa.w);
-    if (subgroupElect()) shared_gathered[slot][gl_SubgroupID] = subgroup_sum;
+    keep_factor(slot, j, mine, mine ? gather_element(slot, j, pa.xyz, ns.xyz, two_sided, triangle, own_plane) : 0.0, pa.w);
+  }
+  for (uint todo = subgroup_slots & light_slots; todo != 0u; todo &= todo - 1u) {
+    const uint slot = findLSB(todo);
+    const bool mine = ((reachable >> slot) & 1u) != 0u;
+    keep_factor(slot, j, mine, mine ? gather_light(slot, pa.xyz, ns.xyz, two_sided, triangle, own_plane) : 0.0, pa.w);
   }
   barrier();
   if (lane < params.shooter_count) {
