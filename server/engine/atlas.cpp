@@ -1,6 +1,7 @@
 #include "atlas.h"
 
 #include "chart_packing.h"
+#include "number_text.h"
 #include "uv_charts.h"
 
 #include <algorithm>
@@ -26,12 +27,6 @@ struct UnionFind {
   }
   void unite(int a, int b) { parent[find(a)] = find(b); }
 };
-
-std::string number_text(double v) {
-  char text[32];
-  std::snprintf(text, sizeof text, "%g", v);
-  return text;
-}
 
 // "; lightmap.resolution=N fits" with the smallest power of two that would, for a refusal.
 std::string fitting_resolution(const std::vector<UvChart>& charts, double density, int resolution, int padding) {

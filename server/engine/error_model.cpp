@@ -6,6 +6,7 @@
 #include <optional>
 #include <vector>
 
+#include "number_text.h"
 #include "settings.h"
 #include "solver.h"
 
@@ -59,12 +60,6 @@ namespace {
 // 5% (docs/performance.md "Maps sized by their shot's power"). Not the default outside target
 // mode: small maps let light out of a box floating over a floor (docs/gpu.md "Map sides").
 int half_side(int full) { return std::max(full / 2, std::min(64, full)); }
-
-std::string format_number(double value) {
-  char text[32];
-  std::snprintf(text, sizeof text, "%.3g", value);
-  return text;
-}
 
 // The patches' terms fall as 1 / res: the atlas resolution at which the floor of these settings
 // comes within 0.95 of the target (where apply_target_error would pick them), or 0 when their maps'
@@ -136,10 +131,10 @@ std::string apply_target_error(Settings& settings, const std::vector<std::string
     // The finest settings' floor over 0.8, which leaves the residual term 0.6 of the raised target.
     const ErrorEstimate finest = estimate_error(inputs(patches.front(), emitter_patches.front()), 0, 0);
     const double reachable = finest.floor / 0.8;
-    raised = "quality=" + settings.quality + " aims at " + format_number(target) + ", below the error floor " + format_number(finest.floor) +
-             " at lightmap.resolution " + std::to_string(res) + "; this bake aims at " + format_number(reachable);
+    raised = "quality=" + settings.quality + " aims at " + number_text(target, 3) + ", below the error floor " + number_text(finest.floor, 3) +
+             " at lightmap.resolution " + std::to_string(res) + "; this bake aims at " + number_text(reachable, 3);
     if (const int needed = resolution_reaching(finest, res, target))
-      raised += " (lightmap.resolution " + std::to_string(needed) + " would reach " + format_number(target) + ")";
+      raised += " (lightmap.resolution " + std::to_string(needed) + " would reach " + number_text(target, 3) + ")";
     target = settings.quality_target_error = reachable;
     chosen = cheapest(target);
   }

@@ -23,18 +23,12 @@
 
 #include "atomic_file.h"
 #include "bake_session.h"
+#include "number_text.h"
 #include "sha256.h"
 #include "wire.h"
 
 namespace radbake::service {
 namespace {
-
-// A number as a person would write it in a message: 3600, 0.5, 1e+07.
-std::string number_text(double value) {
-  std::ostringstream text;
-  text << value;
-  return text.str();
-}
 
 using Clock = std::chrono::steady_clock;
 using v1::JobStatus;
