@@ -712,7 +712,6 @@ void JobService::finish(Job& job, JobStatus::State state) {
 }
 
 void JobService::worker(int slot) {
-  const bool usable = baker_->usable(slot);
   while (auto next = queue_->pop()) {
     std::shared_ptr<Job> job;
     {
@@ -721,29 +720,34 @@ void JobService::worker(int slot) {
       if (it == jobs_.end()) continue;
       job = it->second;
     }
-    if (usable) {
-      --metrics_.gpu_contexts_idle;
-      ++metrics_.gpu_contexts_busy;
-    }
-    try {
-      run(*job, slot);
-    } catch (const std::exception& e) {
-      // run() handles the bake's own errors; whatever escapes it (the store, the hub) fails
-      // this job, never the daemon.
-      std::cerr << "error: job " << next->id << ": " << e.what() << std::endl;
-      fail_in_memory(*job, e.what());
-    }
-    for (const std::string& message : baker_->take_validation_messages(slot))
-      std::cerr << "vulkan validation: job " << next->id << ": " << message << std::endl;
-    if (usable) {
-      ++metrics_.gpu_contexts_idle;
-      --metrics_.gpu_contexts_busy;
-    }
+    bake_on_slot(*job, next->id, slot, [&] { run(*job, slot); });
     // A bake frees its atlas, elements and images, but glibc keeps freed pages of its thread
     // arenas mapped: without this, RSS stays at the high-water mark of the busiest moment
     // (radbake_load: +65 MiB after 200 small jobs, flat over later rounds). When the queue has
     // run dry, hand them back (a few milliseconds).
     if (queue_->size() == 0) ::malloc_trim(0);
+  }
+}
+
+void JobService::bake_on_slot(Job& job, const std::string& id, int slot, const std::function<void()>& bake) {
+  const bool usable = baker_->usable(slot);
+  if (usable) {
+    --metrics_.gpu_contexts_idle;
+    ++metrics_.gpu_contexts_busy;
+  }
+  try {
+    bake();
+  } catch (const std::exception& e) {
+    // run() handles the bake's own errors; whatever escapes it (the store, the hub, the farm's
+    // blobs) fails this job, never the daemon.
+    std::cerr << "error: job " << id << ": " << e.what() << std::endl;
+    fail_in_memory(job, e.what());
+  }
+  for (const std::string& message : baker_->take_validation_messages(slot))
+    std::cerr << "vulkan validation: job " << id << ": " << message << std::endl;
+  if (usable) {
+    ++metrics_.gpu_contexts_idle;
+    --metrics_.gpu_contexts_busy;
   }
 }
 
@@ -1203,12 +1207,7 @@ void JobService::farm_bake(std::unique_ptr<FarmDelivery> delivery, int slot) {
     const auto interval = std::max<std::chrono::milliseconds>(farm_->options().ack_wait / 4, std::chrono::milliseconds(250));
     while (!beat.wait_for(lock, interval, [&] { return baked; })) delivery->in_progress();
   });
-  const bool usable = baker_->usable(slot);
-  if (usable) {
-    --metrics_.gpu_contexts_idle;
-    ++metrics_.gpu_contexts_busy;
-  }
-  try {
+  bake_on_slot(*job, id, slot, [&] {
     // The working copy: the scene (and sky map), and the checkpoint of an attempt that ended.
     store_->forget(id);
     const std::optional<std::string> scene = farm_->get_blob(id + ".scene");
@@ -1226,16 +1225,7 @@ void JobService::farm_bake(std::unique_ptr<FarmDelivery> delivery, int slot) {
     relayed.interval = std::chrono::seconds(1);
     job->hub->subscribe(relayed);
     run(*job, slot);
-  } catch (const std::exception& e) {
-    std::cerr << "error: job " << id << ": " << e.what() << std::endl;
-    fail_in_memory(*job, e.what());
-  }
-  for (const std::string& message : baker_->take_validation_messages(slot))
-    std::cerr << "vulkan validation: job " << id << ": " << message << std::endl;
-  if (usable) {
-    ++metrics_.gpu_contexts_idle;
-    --metrics_.gpu_contexts_busy;
-  }
+  });
   {
     std::lock_guard lock(beat_mutex);
     baked = true;

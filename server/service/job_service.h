@@ -138,6 +138,9 @@ class JobService {
   std::shared_ptr<Job> job_from_record(const v1::FarmRecord& record) const;
   // One bake on `slot` of the baker, from RUNNING to its final state (or back to QUEUED at a drain).
   void run(Job& job, int slot);
+  // `bake` (which ends in run()) on context `slot`, counted busy meanwhile: whatever escapes it
+  // fails the job, never the daemon, and the context's validation messages are written after.
+  void bake_on_slot(Job& job, const std::string& id, int slot, const std::function<void()>& bake);
   // run()'s steps, in order.
   v1::JobSpec mark_running(Job& job);
   Scene stored_scene(const Job& job) const;
