@@ -194,9 +194,13 @@ constexpr const char* kSizesFile = "sizes.txt";
 void DirectoryJobStore::commit_results(const std::string& id) {
   const fs::path dir = job_dir(id);
   std::string digests;
+  std::map<std::string, Checked> hashed;  // by name: each file as it was when hashed
   for (const fs::directory_entry& entry : fs::directory_iterator(dir / "results.tmp"))
-    if (entry.is_regular_file())
-      digests += std::to_string(entry.file_size()) + " " + sha256_file_hex(entry.path()) + " " + entry.path().filename().string() + "\n";
+    if (entry.is_regular_file()) {
+      const Checked before{entry.file_size(), fs::last_write_time(entry.path())};
+      digests += std::to_string(before.size) + " " + sha256_file_hex(entry.path()) + " " + entry.path().filename().string() + "\n";
+      hashed[entry.path().filename().string()] = before;
+    }
   write_file_atomically(dir / "results.tmp" / kDigestsFile, digests);
   // rename() cannot replace a non-empty directory: move the old one aside first.
   if (fs::exists(dir / "results")) {
@@ -207,6 +211,16 @@ void DirectoryJobStore::commit_results(const std::string& id) {
   std::error_code ignored;
   fs::remove_all(dir / "results.old", ignored);
   fsync_directory(dir);
+  // Just hashed: result_file need not read them again (the farm's upload reads each at once).
+  // Only a file unchanged since its hash counts (a rename keeps the time of last write).
+  std::lock_guard lock(checked_mutex_);
+  for (const auto& [name, before] : hashed) {
+    const fs::path file = dir / "results" / name;
+    std::error_code ec;
+    const std::uintmax_t size = fs::file_size(file, ec);
+    const fs::file_time_type modified = ec ? fs::file_time_type{} : fs::last_write_time(file, ec);
+    if (!ec && size == before.size && modified == before.modified) checked_[file.string()] = before;
+  }
 }
 
 std::optional<fs::path> DirectoryJobStore::result_file(const std::string& id, const std::string& name) const {
