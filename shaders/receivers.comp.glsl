@@ -152,8 +152,10 @@ float subdisk_sum(const Shooter s, vec3 pj, vec3 nj, uint m) {
 }
 
 // Irradiance per unit U at receiver j from element shooter `slot`. Element and light shooters
-// have a function each, called from a loop each in main(): lavapipe executes both sides of every
-// branch, so one function for both paid the lights' path on every element's shot.
+// have a function each, called from a loop each in main(): one function for both, branching on
+// the type, made the receivers 7% slower on lavapipe although the branch is uniform and lavapipe
+// skips a side no lane takes (docs/performance.md, 2026-12-24): the smaller loop bodies are the
+// likelier cause.
 float gather_element(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangle, vec4 own_plane) {
   const Shooter s = shooters[slot];
   const vec3 ci = s.origin.xyz, ni = s.axis_z.xyz;
@@ -294,9 +296,9 @@ void main() {
   // per shooter (a storage-buffer load costs lavapipe a load per lane and component).
   const vec4 own_plane = live ? planes[triangle] : vec4(0.0);
   // The shooters that can reach this texel, then those any invocation of the subgroup needs:
-  // only they get the full form factor and visibility test. lavapipe executes both sides of
-  // every branch, so skipping work needs a loop whose trip count shrinks: the loop below runs
-  // once per shooter that some texel of the subgroup can receive from. Only the factors of the
+  // only they get the full form factor and visibility test. A SIMD device runs a branch for
+  // the whole subgroup when any lane takes it (lavapipe skips it only when none does), so the
+  // loop below runs once per shooter that some texel of the subgroup can receive from. Only the factors of the
   // shooters in `reachable` are written, and receiver_slots tells shot_apply.comp which.
   uint element_slots = 0u;  // the same for every invocation
   for (uint slot = 0; slot < params.shooter_count; ++slot)

@@ -31,8 +31,8 @@ shared float shared_delivered[SHOT_APPLY_GROUP_SIZE];
 
 // The batch's irradiance at receiver k (element j): the sum over the shooters it can receive
 // from (receiver_slots, written by receivers.comp.glsl; the other factors are zero and may be
-// stale). Like the receivers pass, the loop runs over the subgroup's shooters only, since
-// lavapipe executes both sides of every branch. Grey scenes (effects.colour): the red channel's
+// stale). Like the receivers pass, the loop runs over the subgroup's shooters only: a SIMD
+// device pays for a shooter any lane of the subgroup needs. Grey scenes (effects.colour): the red channel's
 // sum is every channel's.
 vec3 batch_irradiance(uint k, uint j, bool live) {
   const uint mine = live ? receiver_slots[k] : 0u;
