@@ -7,7 +7,6 @@
 #include <unistd.h>
 
 #include <chrono>
-#include <cstdio>
 #include <filesystem>
 #include <functional>
 #include <map>
@@ -78,10 +77,7 @@ class FarmTest : public ::testing::Test {
   }
   void TearDown() override {
     // A failure's NATS side too (a daemon's reconnection shows there as a closed client).
-    if (HasFailure() && nats_) {
-      const std::string log = read_file(dir_.path() / "nats.err");
-      std::fprintf(stderr, "--- nats-server, the end of its log:\n%s\n--- end\n", log.substr(log.size() > 8192 ? log.size() - 8192 : 0).c_str());
-    }
+    if (HasFailure() && nats_) print_log_tail("nats-server, the end of its log", dir_.path() / "nats.err", 8192);
     for (auto& d : daemons_)
       if (d) {
         EXPECT_EQ(d->stderr_text().find("vulkan validation"), std::string::npos) << d->stderr_text();

@@ -52,6 +52,11 @@ void write_file(const fs::path& path, const std::string& bytes) {
   if (!out) throw std::runtime_error("cannot write " + path.string());
 }
 
+void print_log_tail(const std::string& heading, const fs::path& log, std::size_t bytes) {
+  const std::string text = read_file(log);
+  std::fprintf(stderr, "--- %s:\n%s\n--- end\n", heading.c_str(), text.substr(text.size() > bytes ? text.size() - bytes : 0).c_str());
+}
+
 TempDir::TempDir(const std::string& prefix) {
   std::random_device random;
   path_ = fs::temp_directory_path() / (prefix + "-" + std::to_string(::getpid()) + "-" + std::to_string(random()));
@@ -138,13 +143,10 @@ Daemon::~Daemon() {
       ::waitpid(pid_, &status, 0);
     }
   }
-  if (!ended_on_its_own.empty() || ::testing::Test::HasFailure()) {
-    const std::string err = read_file(log_dir_ / "stderr");
-    constexpr std::size_t kTail = 16384;
-    std::fprintf(stderr, "--- radbake-server on port %u (%s), the end of its stderr:\n%s\n--- end\n", static_cast<unsigned>(port_),
-                 ended_on_its_own.empty() ? "killed by the test" : ended_on_its_own.c_str(),
-                 err.size() > kTail ? err.substr(err.size() - kTail).c_str() : err.c_str());
-  }
+  if (!ended_on_its_own.empty() || ::testing::Test::HasFailure())
+    print_log_tail("radbake-server on port " + std::to_string(port_) + " (" +
+                       (ended_on_its_own.empty() ? "killed by the test" : ended_on_its_own) + "), the end of its stderr",
+                   log_dir_ / "stderr");
   std::error_code ec;
   fs::remove_all(log_dir_, ec);
 }

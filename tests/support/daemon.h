@@ -111,5 +111,8 @@ CommandResult run_command(const std::vector<std::string>& argv, const std::map<s
 
 std::string read_file(const std::filesystem::path& path);
 void write_file(const std::filesystem::path& path, const std::string& bytes);
+// The last `bytes` of a log, on the test's stderr between "--- HEADING:" and "--- end", so that
+// a failure says what the process behind it said before its directory goes.
+void print_log_tail(const std::string& heading, const std::filesystem::path& log, std::size_t bytes = 16384);
 
 }  // namespace radbake::test
