@@ -84,17 +84,22 @@ View view_from(const Shooter s, vec3 point) {
   return v;
 }
 
-// Is the receiver on `triangle`, seen as `v`, visible in shooter `slot`'s map? The receiver looks
-// itself up: if the pixel shows its own triangle it is visible; otherwise the pixel shows some
+// The triangle shooter `slot`'s map shows where the receiver seen as `v` looks itself up (all
+// ones where the map shows nothing).
+uint map_id(const View v, uint slot, uint map_side) {
+  const ivec2 pixel = clamp(ivec2((v.map_xy * 0.5 + 0.5) * float(map_side)), ivec2(0), ivec2(map_side - 1u));
+  const uint res = params.map_resolution;
+  return id_maps[(slot * res + uint(pixel.y)) * res + uint(pixel.x)].x;
+}
+
+// Is the receiver on `triangle`, seen as `v`, visible where its map shows `stored_id`
+// (map_id)? If the pixel shows its own triangle it is visible; otherwise the pixel shows some
 // other triangle T, and the receiver is hidden when T's plane crosses the receiver's own ray in
 // front of it. Testing against T's plane along the receiver's exact ray, rather than against a
 // depth sampled at the pixel centre, needs no slope bias: a coplanar neighbouring triangle
 // meets the ray at the receiver itself, so a wall cut into many triangles shows no seams, while
 // an occluder even 0.1 mm in front still shadows. Only the pixel's choice of T is quantised.
-bool visible(const View v, uint slot, uint map_side, uint triangle, vec4 own) {
-  const ivec2 pixel = clamp(ivec2((v.map_xy * 0.5 + 0.5) * float(map_side)), ivec2(0), ivec2(map_side - 1u));
-  const uint res = params.map_resolution;
-  const uint stored_id = id_maps[(slot * res + uint(pixel.y)) * res + uint(pixel.x)].x;
+bool visible(const View v, uint stored_id, uint triangle, vec4 own) {
   if (stored_id == triangle || stored_id == 0xffffffffu) return true;
   const vec4 plane = planes[stored_id];
   const float tolerance = v.depth * params.depth_bias + params.receiver_offset;
@@ -167,6 +172,12 @@ float gather_element(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint
   // below the eye's height is outside the hemisphere the map shows anyway.
   const bool in_front = -dot(ni, to_shooter) > params.receiver_offset && side_j != 0.0 && j != s.info.y;
   if (!in_front) return 0.0;
+  // The map is looked up before the form factor is computed, not after: the lookup misses the
+  // cache more often than not (a batch's maps are 16 MiB at 256^2), and computed first its load
+  // is under way while the form factor's arithmetic runs. On lavapipe that made the receivers 5%
+  // faster (docs/performance.md, 2026-12-24), with the same answers bit for bit.
+  const View v = view_from_eye(s, pj);
+  const uint stored_id = params.test_visibility != 0u ? map_id(v, slot, s.info.w) : 0xffffffffu;
   const float area_i = s.axis_z.w, side_x = s.shape.y, side_y = s.shape.z;
   // Near field (within two shooter widths): the disk approximation saturates; split finer, and
   // for a patch finer still, so no sub-disk is wider than half the receiver's distance to the
@@ -184,7 +195,7 @@ float gather_element(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint
   // in the two-sided room of tests/unit/two_sided_test.cpp, on 1e-11 m^2).
   const float factor = min(subdisk_sum(s, pj, nj * side_j, m), 1.0) * s.axis_y.w;
   if (!(factor > 0.0)) return 0.0;
-  if (params.test_visibility != 0u && !visible(view_from_eye(s, pj), slot, s.info.w, triangle, own_plane)) return 0.0;
+  if (!visible(v, stored_id, triangle, own_plane)) return 0.0;
   return factor;
 }
 
@@ -211,7 +222,10 @@ float gather_light(uint slot, vec3 pj, vec3 nj, bool two_sided_j, uint triangle,
   if (side_j == 0.0 || scale <= 0.0) return 0.0;
   const float factor = scale * dot(nj * side_j, to_light);
   if (!(factor > 0.0)) return 0.0;
-  if (params.test_visibility != 0u && !visible(view_from(s, pj), slot, s.info.w, triangle, own_plane)) return 0.0;
+  if (params.test_visibility != 0u) {
+    const View v = view_from(s, pj);
+    if (!visible(v, map_id(v, slot, s.info.w), triangle, own_plane)) return 0.0;
+  }
   return factor;
 }
 
