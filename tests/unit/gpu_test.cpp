@@ -253,7 +253,7 @@ TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
       EXPECT_EQ(draw.vertexCount % 3, 0u);
       EXPECT_LE(draw.vertexCount / 3, per_draw);
       EXPECT_EQ(draw.instanceCount, 1u);
-      if (draw.vertexCount > 0) EXPECT_EQ(draw.firstVertex, 3 * (start + k * per_draw)) << "shooter " << s << " list " << list;
+      if (draw.vertexCount > 0) { EXPECT_EQ(draw.firstVertex, 3 * (start + k * per_draw)) << "shooter " << s << " list " << list; }
       length += draw.vertexCount / 3;
     }
     return length;
@@ -269,7 +269,7 @@ TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
       ASSERT_LT(list[k], pieces);
       EXPECT_EQ(path[list[k]], 0) << "piece " << list[k] << " listed twice for shooter " << s;
       path[list[k]] = k < whole ? 1 : 2;
-      if (k > 0 && k != whole) EXPECT_LT(list[k - 1], list[k]) << "shooter " << s << ": the list left the mesh's order";
+      if (k > 0 && k != whole) { EXPECT_LT(list[k - 1], list[k]) << "shooter " << s << ": the list left the mesh's order"; }
     }
     const auto& [eye, ax, ay, az] = frames[s];
     for (std::uint32_t t = 0; t < pieces; ++t) {
@@ -296,12 +296,13 @@ TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
       }
       // Wholly behind: left out, or drawn whole in a far cluster that crosses the plane (the
       // clipper removes it); never sent to be cut.
-      if (highest < -1e-4) EXPECT_NE(path[t], 2) << "shooter " << s << ": piece " << t << " lies wholly behind the plane";
+      if (highest < -1e-4) { EXPECT_NE(path[t], 2) << "shooter " << s << ": piece " << t << " lies wholly behind the plane"; }
       behind_drawn += highest < -1e-4 && path[t] != 0;
       behind += highest < -1e-4;
-      if (highest > 1e-4) EXPECT_NE(path[t], 0) << "shooter " << s << ": piece " << t << " reaches in front and was left out";
-      if (path[t] != 0 && widest > 1.001 * max_edge_angle)
+      if (highest > 1e-4) { EXPECT_NE(path[t], 0) << "shooter " << s << ": piece " << t << " reaches in front and was left out"; }
+      if (path[t] != 0 && widest > 1.001 * max_edge_angle) {
         EXPECT_EQ(path[t], 2) << "shooter " << s << ": piece " << t << " spans " << widest << " rad and was drawn whole";
+      }
     }
   }
   // Both paths and the culling were exercised.
@@ -351,9 +352,9 @@ TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
         lo = {std::min(lo[0], mx), std::min(lo[1], my)}, hi = {std::max(hi[0], mx), std::max(hi[1], my)};
         lowest = std::min(lowest, local[2]), highest = std::max(highest, local[2]);
       }
-      if (highest > 1e-4 || s == kShooters - 1) EXPECT_EQ(listed[t] + int(small), 1) << "shooter " << s << ": piece " << t << " reaches in front and was left out";
+      if (highest > 1e-4 || s == kShooters - 1) { EXPECT_EQ(listed[t] + int(small), 1) << "shooter " << s << ": piece " << t << " reaches in front and was left out"; }
       if (!small) continue;
-      if (s != kShooters - 1) EXPECT_GT(lowest, -1e-5) << "shooter " << s << ": rasterised piece " << t << " reaches behind the plane";
+      if (s != kShooters - 1) { EXPECT_GT(lowest, -1e-5) << "shooter " << s << ": rasterised piece " << t << " reaches behind the plane"; }
       EXPECT_LT(std::max(hi[0] - lo[0], hi[1] - lo[1]) * 32, kSmallPixels * 1.001) << "shooter " << s << ": rasterised piece " << t;
     }
   }
