@@ -33,7 +33,8 @@ struct Construct {
 };
 
 // The kernel's constructs, in its order. 10 to 12 loop over a batch of 32 slots instead, and
-// their figures are per invocation and slot.
+// their figures are per invocation and slot. 13 to 15 write a 16 MiB map of 64-bit pixels
+// (all ones before each dispatch, so every atomicMin stores).
 constexpr Construct kConstructs[] = {
     {0, "baseline: one dependent multiply-add"},
     {1, "uniform block, vec4 at a loop index (lavapipe reads it lane by lane)"},
@@ -48,6 +49,9 @@ constexpr Construct kConstructs[] = {
     {10, "an 8-vec4 record per slot of a loop: read field by field"},
     {11, "the same record at a constant slot"},
     {12, "the same record, one vec4 per invocation and subgroupBroadcast"},
+    {13, "64-bit atomicMin, consecutive pixels (as the visibility maps are written)"},
+    {14, "the same behind a read of the pixel that always passes"},
+    {15, "a plain 64-bit store to the same pixels"},
 };
 
 std::vector<std::uint32_t> compile(const std::string& glslang, const std::string& source, int construct) {
@@ -103,6 +107,7 @@ int main(int argc, char** argv) {
     const vk::Pipeline pipeline = radbake::gpu::make_compute_pipeline(context, layout, spirv);
     double best = 1e30;
     for (int repeat = 0; repeat <= repeats; ++repeat) {
+      if (construct.number >= 13) context.fill(scattered, 0xffffffffu);  // an empty map, outside the timing
       const auto start = std::chrono::steady_clock::now();
       context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
         cmd.bindPipeline(vk::PipelineBindPoint::eCompute, pipeline);

@@ -5,9 +5,15 @@
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_ballot : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+#extension GL_EXT_shader_atomic_int64 : require
 layout(local_size_x = 64) in;
 layout(std140, binding = 0) uniform Table { vec4 table[256]; };  // all ones
+#if CONSTRUCT < 13
 layout(std430, binding = 1) buffer Scattered { float scattered[]; };  // 16 MiB of ones
+#else
+layout(std430, binding = 1) buffer Packed { uint64_t packed_values[]; };  // the same, as a map of 64-bit pixels
+#endif
 layout(std430, binding = 2) buffer Results { vec4 results[]; };  // one per invocation
 layout(push_constant) uniform Push { uint n; uint slot; uint pad0, pad1; } push;
 shared float shared_values[64];
@@ -38,7 +44,7 @@ void main() {
   shared_values[gl_LocalInvocationID.x] = 1.0;
   barrier();
 #endif
-#if CONSTRUCT >= 10
+#if CONSTRUCT >= 10 && CONSTRUCT <= 12
   // Per slot of a batch of 32, as the receivers loop (n / 32 batches).
   for (uint batch = 0u; batch < push.n / 32u; ++batch)
     for (uint todo = 0xffffffffu; todo != 0u; todo &= todo - 1u) {
@@ -75,6 +81,21 @@ void main() {
     acc = acc * 0.999 + subgroupAdd(acc);
 #elif CONSTRUCT == 9
     acc = acc * 0.999 + shared_values[gl_LocalInvocationID.x ^ (i & 63u)];
+#elif CONSTRUCT == 13
+    // As the visibility maps are written: a 64-bit atomicMin per pixel, consecutive pixels.
+    atomicMin(packed_values[(k + i * 46976u) & 0x1fffffu], uint64_t(floatBitsToUint(acc)) << 32 | uint64_t(i));
+    acc = acc * 0.999 + 1.0;
+#elif CONSTRUCT == 14
+    // The same behind a read (visibility_cast.comp's "read first"), where the read finds the
+    // pixel nearer (the map is all ones: every read passes, so every atomic runs).
+    const uint pixel = (k + i * 46976u) & 0x1fffffu;
+    const uint64_t value = uint64_t(floatBitsToUint(acc)) << 32 | uint64_t(i);
+    if (value < packed_values[pixel]) atomicMin(packed_values[pixel], value);
+    acc = acc * 0.999 + 1.0;
+#elif CONSTRUCT == 15
+    // A plain 64-bit store to the same pixels.
+    packed_values[(k + i * 46976u) & 0x1fffffu] = uint64_t(floatBitsToUint(acc)) << 32 | uint64_t(i);
+    acc = acc * 0.999 + 1.0;
 #endif
   }
 #endif
