@@ -144,12 +144,14 @@ Context::Context(const ContextOptions& options) {
   const vk::PhysicalDeviceFeatures available = physical_.getFeatures();
   if (!available.tessellationShader || !available.shaderClipDistance || !available.fragmentStoresAndAtomics)
     throw VulkanError(device_name_ + ": needs tessellationShader, shaderClipDistance and fragmentStoresAndAtomics");
-  // The receivers pass sums each workgroup's factors with subgroupAdd (shaders/receivers.comp.glsl).
+  // The receivers pass sums each workgroup's factors with subgroupAdd (shaders/receivers.comp.glsl);
+  // the selection reduces its spans by subgroupShuffleDown (shaders/unshot_power.comp.glsl).
   const auto subgroups = physical_.getProperties2<vk::PhysicalDeviceProperties2, vk::PhysicalDeviceSubgroupProperties>()
                              .get<vk::PhysicalDeviceSubgroupProperties>();
   if (!(subgroups.supportedStages & vk::ShaderStageFlagBits::eCompute) ||
-      !(subgroups.supportedOperations & vk::SubgroupFeatureFlagBits::eArithmetic))
-    throw VulkanError(device_name_ + ": needs subgroup arithmetic in compute shaders (Vulkan 1.1 subgroup operations)");
+      !(subgroups.supportedOperations & vk::SubgroupFeatureFlagBits::eArithmetic) ||
+      !(subgroups.supportedOperations & vk::SubgroupFeatureFlagBits::eShuffleRelative))
+    throw VulkanError(device_name_ + ": needs subgroup arithmetic and relative shuffles in compute shaders (Vulkan 1.1 subgroup operations)");
   // The visibility maps are buffers in which every path (the draws' fragment stage and both
   // compute rasterisers) keeps the nearest triangle per pixel with a 64-bit atomicMin.
   const auto device_extension_list = physical_.enumerateDeviceExtensionProperties();
