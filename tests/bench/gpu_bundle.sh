@@ -17,15 +17,15 @@ mkdir -p "$stage/radbake/bin" "$stage/radbake/lib"
 binaries=("$build/server/radbake-server" "$build/tests/bench/radbake_perf" "$build/tests/bench/radbake_atrium")
 for binary in "${binaries[@]}"; do
   strip -o "$stage/radbake/bin/$(basename "$binary")" "$binary"
-  # Every library the dynamic loader resolves for it (the vdso has no file and is skipped).
+  # Every library the dynamic loader resolves for it, and the loader itself (ldd's line
+  # /lib64/ld-linux-x86-64.so.2, the name run_gpu.sh calls it by); the vdso has no file.
   ldd "$binary" | awk '$2 == "=>" && $3 ~ /^\// {print $3} $1 ~ /^\// {print $1}' >> "$stage/libraries"
 done
-ls /usr/lib/x86_64-linux-gnu/libvulkan.so.1 >> "$stage/libraries"
+# The Vulkan loader, which vulkan.hpp opens at run time, so ldd does not list it.
+echo /usr/lib/x86_64-linux-gnu/libvulkan.so.1 >> "$stage/libraries"
 sort -u "$stage/libraries" | while read -r library; do
   cp -L "$library" "$stage/radbake/lib/$(basename "$library")"
 done
-# The loader under the name run_gpu.sh calls it by.
-cp -L /lib64/ld-linux-x86-64.so.2 "$stage/radbake/lib/ld-linux-x86-64.so.2"
 git rev-parse HEAD > "$stage/radbake/commit"
 mkdir -p .gpu_bundle
 tar -C "$stage" -czf .gpu_bundle/radbake.tar.gz radbake
