@@ -104,6 +104,7 @@ struct ReceiverPush {
   uint pad1, pad2, pad3;
 };
 #define RECEIVER_GROUP_SIZE 64
+#define RECEIVER_TEXELS 2  // receivers per invocation: a workgroup covers RECEIVER_GROUP_SIZE x this
 #define MAX_SUBDISKS 32u  // per side, near a large patch
 
 // ---- shaders/shot_scale.comp.glsl: what each shot may deliver (docs/gpu.md "Conservation") ---

@@ -125,6 +125,34 @@ bool visible(const View v, uint stored_id, uint triangle, vec4 own) {
   return true;
 }
 
+// One receiver's record, loaded once for the whole batch.
+struct Receiver {
+  vec4 position_area;  // xyz, area
+  vec4 normal_sided;   // xyz, 1 if two-sided
+  vec4 own_plane;      // its triangle's plane, for the convex-fold test of visible()
+  uint j, triangle, seen_bits;
+  float width;
+  bool live;
+};
+
+Receiver load_receiver(uint k) {
+  Receiver r;
+  r.live = k < params.receiver_count;
+  r.j = r.live ? receiver_index[k] : 0u;
+  r.position_area = r.live ? position_area[r.j] : vec4(0.0);
+  r.normal_sided = r.live ? normal_sided[r.j] : vec4(0.0, 0.0, 1.0, 0.0);
+  r.triangle = r.live ? element_triangle[r.j] : 0u;
+  // One load each for the whole batch (the mask holds a bit per slot), not one per shooter.
+  r.seen_bits = r.live ? visible_mask[r.triangle] : 0u;
+  r.width = r.live ? triangle_width[r.triangle] : 0.0;
+  // One load per texel, not one per shooter (a storage-buffer load costs lavapipe a load per
+  // lane and component).
+  r.own_plane = r.live ? planes[r.triangle] : vec4(0.0);
+  return r;
+}
+
+bool has_slot(uint slots, uint slot) { return ((slots >> slot) & 1u) != 0u; }
+
 // The point-to-disk sum over the m x m sub-disks of element shooter s, seen from receiver point
 // pj with (facing) normal nj. Sub-disk (a, c) sits at d(a, c) = d0 + a du + c dv from the receiver,
 // with du, dv the sub-disk steps along the shooter's tangent axes, so everything a sub-disk needs
@@ -161,16 +189,16 @@ float subdisk_sum(const Shooter s, vec3 pj, vec3 nj, uint m) {
 // the type, made the receivers 7% slower on lavapipe although the branch is uniform and lavapipe
 // skips a side no lane takes (docs/performance.md, 2026-12-24): the smaller loop bodies are the
 // likelier cause.
-float gather_element(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint triangle, vec4 own_plane) {
-  const Shooter s = shooters[slot];
+float gather_element(const Shooter s, uint slot, const Receiver r) {
+  const vec3 pj = r.position_area.xyz, nj = r.normal_sided.xyz;
   const vec3 ci = s.origin.xyz, ni = s.axis_z.xyz;
   const vec3 to_shooter = ci - pj;
-  const float side_j = facing(nj, two_sided_j, to_shooter);
+  const float side_j = facing(nj, r.normal_sided.w != 0.0, to_shooter);
   // In front by more than the eye's offset, not by rounding: the two faces of a two-sided
   // texel lie in one plane, facing opposite ways, and a rounding-positive height made each the
   // other's receiver at r ~ 0 (an infinite factor; docs/elements.md "Sidedness"). A receiver
   // below the eye's height is outside the hemisphere the map shows anyway.
-  const bool in_front = -dot(ni, to_shooter) > params.receiver_offset && side_j != 0.0 && j != s.info.y;
+  const bool in_front = -dot(ni, to_shooter) > params.receiver_offset && side_j != 0.0 && r.j != s.info.y;
   if (!in_front) return 0.0;
   // The map is looked up before the form factor is computed, not after: the lookup misses the
   // cache more often than not (a batch's maps are 16 MiB at 256^2), and computed first its load
@@ -195,14 +223,14 @@ float gather_element(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, uint
   // in the two-sided room of tests/unit/two_sided_test.cpp, on 1e-11 m^2).
   const float factor = min(subdisk_sum(s, pj, nj * side_j, m), 1.0) * s.axis_y.w;
   if (!(factor > 0.0)) return 0.0;
-  if (!visible(v, stored_id, triangle, own_plane)) return 0.0;
+  if (!visible(v, stored_id, r.triangle, r.own_plane)) return 0.0;
   return factor;
 }
 
 // Irradiance per unit intensity at receiver j from light shooter `slot` (point, spot or
 // directional): Lambert's law.
-float gather_light(uint slot, vec3 pj, vec3 nj, bool two_sided_j, uint triangle, vec4 own_plane) {
-  const Shooter s = shooters[slot];
+float gather_light(const Shooter s, uint slot, const Receiver r) {
+  const vec3 pj = r.position_area.xyz, nj = r.normal_sided.xyz;
   const uint type = s.info.x;
   vec3 to_light;
   float scale = 1.0;
@@ -218,13 +246,13 @@ float gather_light(uint slot, vec3 pj, vec3 nj, bool two_sided_j, uint triangle,
     if (dz < 0.0 || (dz == 0.0 && s.info.z == 0u)) return 0.0;
     if (type == SHOOTER_SPOT) scale *= spot_falloff(s, -to_light);
   }
-  const float side_j = facing(nj, two_sided_j, to_light);
+  const float side_j = facing(nj, r.normal_sided.w != 0.0, to_light);
   if (side_j == 0.0 || scale <= 0.0) return 0.0;
   const float factor = scale * dot(nj * side_j, to_light);
   if (!(factor > 0.0)) return 0.0;
   if (params.test_visibility != 0u) {
     const View v = view_from(s, pj);
-    if (!visible(v, map_id(v, slot, s.info.w), triangle, own_plane)) return 0.0;
+    if (!visible(v, map_id(v, slot, s.info.w), r.triangle, r.own_plane)) return 0.0;
   }
   return factor;
 }
@@ -259,15 +287,15 @@ bool unculled(const Shooter s, vec3 pj, bool seen, float width) {
 }
 
 // could_reach for an element shooter, and for a light (as gather_element and gather_light).
-bool could_reach_element(uint slot, uint j, vec3 pj, vec3 nj, bool two_sided_j, bool seen, float width) {
-  const Shooter s = shooters[slot];
-  const vec3 to_shooter = s.origin.xyz - pj;
-  if (!(dot(s.axis_z.xyz, to_shooter) < 0.0) || j == s.info.y || facing(nj, two_sided_j, to_shooter) == 0.0) return false;
-  return unculled(s, pj, seen, width);
+bool could_reach_element(const Shooter s, uint slot, const Receiver r) {
+  const vec3 pj = r.position_area.xyz, to_shooter = s.origin.xyz - pj;
+  if (!(dot(s.axis_z.xyz, to_shooter) < 0.0) || r.j == s.info.y || facing(r.normal_sided.xyz, r.normal_sided.w != 0.0, to_shooter) == 0.0) return false;
+  return unculled(s, pj, has_slot(r.seen_bits, slot), r.width);
 }
 
-bool could_reach_light(uint slot, vec3 pj, vec3 nj, bool two_sided_j, bool seen, float width) {
-  const Shooter s = shooters[slot];
+bool could_reach_light(const Shooter s, uint slot, const Receiver r) {
+  const vec3 pj = r.position_area.xyz, nj = r.normal_sided.xyz;
+  const bool two_sided_j = r.normal_sided.w != 0.0;
   const uint type = s.info.x;
   const vec3 to_shooter = s.origin.xyz - pj;  // directional: unused
   if (type == SHOOTER_DIRECTIONAL) {
@@ -282,68 +310,83 @@ bool could_reach_light(uint slot, vec3 pj, vec3 nj, bool two_sided_j, bool seen,
       if (along <= 0.0 || along * along <= s.spot.w * s.spot.w * dot(to_shooter, to_shooter)) return false;
     }
   }
-  return unculled(s, pj, seen, width);
+  return unculled(s, pj, has_slot(r.seen_bits, slot), r.width);
 }
 
-// One slot's factors, gathered: stored where this invocation computed one, and summed (f A) over
-// the subgroup into shared memory.
-void keep_factor(uint slot, uint j, bool mine, float f, float area) {
-  if (mine) shot_factor[slot * params.element_count + j] = f;
-  const float subgroup_sum = subgroupAdd(f * area);
-  if (subgroupElect()) shared_gathered[slot][gl_SubgroupID] = subgroup_sum;
+
+// One slot's factor for receiver r, stored where r can receive from the slot (`reachable`), and
+// returned as f A for the workgroup's sum. Element and light shooters have a function each, in
+// loops of their own: see gather_element().
+float keep_element(const Shooter s, uint slot, const Receiver r, uint reachable) {
+  const bool mine = has_slot(reachable, slot);
+  const float f = mine ? gather_element(s, slot, r) : 0.0;
+  if (mine) shot_factor[slot * params.element_count + r.j] = f;
+  return f * r.position_area.w;
+}
+
+float keep_light(const Shooter s, uint slot, const Receiver r, uint reachable) {
+  const bool mine = has_slot(reachable, slot);
+  const float f = mine ? gather_light(s, slot, r) : 0.0;
+  if (mine) shot_factor[slot * params.element_count + r.j] = f;
+  return f * r.position_area.w;
 }
 
 void main() {
+  // Each invocation computes two receivers, a workgroup's width apart (so each subgroup's lanes
+  // still hold consecutive receivers), reading each shooter once for both and summing their
+  // f A before the subgroup's sum: on lavapipe the receivers pass took 15% less time than with
+  // one receiver per invocation, and 7% more with four, whose state no longer fits the
+  // registers (docs/performance.md, 2026-12-24). The pair is written out: the same as a loop
+  // over two-element arrays, marked [[unroll]], ran 15% slower than one receiver per invocation.
+  const uint first = gl_WorkGroupID.x * (RECEIVER_GROUP_SIZE * RECEIVER_TEXELS) + gl_LocalInvocationID.x;
+  const uint second = first + RECEIVER_GROUP_SIZE;
+  const uint lane = gl_LocalInvocationID.x;
   // The effect plan may leave out elements no source can reach (docs/effects.md): their factors
   // stay zero and are never read.
-  const uint k = gl_GlobalInvocationID.x;
-  const uint lane = gl_LocalInvocationID.x;
-  const bool live = k < params.receiver_count;
-  const uint j = live ? receiver_index[k] : 0u;
-  const vec4 pa = live ? position_area[j] : vec4(0.0);
-  const vec4 ns = live ? normal_sided[j] : vec4(0.0, 0.0, 1.0, 0.0);
-  const uint triangle = live ? element_triangle[j] : 0u;
-  // One load each for the whole batch (the mask holds a bit per slot), not one per shooter.
-  const uint seen_bits = live ? visible_mask[triangle] : 0u;
-  const float width = live ? triangle_width[triangle] : 0.0;
-  // The receiver's own plane, for the convex-fold test of visible(): one load per texel, not one
-  // per shooter (a storage-buffer load costs lavapipe a load per lane and component).
-  const vec4 own_plane = live ? planes[triangle] : vec4(0.0);
-  // The shooters that can reach this texel, then those any invocation of the subgroup needs:
+  const Receiver r0 = load_receiver(first), r1 = load_receiver(second);
+  // The shooters that can reach each receiver, then those any invocation of the subgroup needs:
   // only they get the full form factor and visibility test. A SIMD device runs a branch for
   // the whole subgroup when any lane takes it (lavapipe skips it only when none does), so the
-  // loop below runs once per shooter that some texel of the subgroup can receive from. Only the factors of the
-  // shooters in `reachable` are written, and receiver_slots tells shot_apply.comp which.
+  // loops below run once per shooter that some receiver of the subgroup can receive from. Only
+  // the factors of the shooters in `reachable` are written, and receiver_slots tells
+  // shot_apply.comp which.
   uint element_slots = 0u;  // the same for every invocation
   for (uint slot = 0; slot < params.shooter_count; ++slot)
     if (shooters[slot].info.x == SHOOTER_ELEMENT) element_slots |= 1u << slot;
   const uint all_slots = params.shooter_count >= 32u ? 0xffffffffu : (1u << params.shooter_count) - 1u;
   const uint light_slots = all_slots & ~element_slots;
-  const bool two_sided = ns.w != 0.0;
-  uint reachable = 0u;
+  uint reachable0 = 0u, reachable1 = 0u;
+  // A loop per shooter type, as below: one loop branching on the type was 5% slower.
   for (uint todo = element_slots; todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
-    if (live && could_reach_element(slot, j, pa.xyz, ns.xyz, two_sided, ((seen_bits >> slot) & 1u) != 0u, width)) reachable |= 1u << slot;
+    const Shooter s = shooters[slot];
+    if (r0.live && could_reach_element(s, slot, r0)) reachable0 |= 1u << slot;
+    if (r1.live && could_reach_element(s, slot, r1)) reachable1 |= 1u << slot;
   }
   for (uint todo = light_slots; todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
-    if (live && could_reach_light(slot, pa.xyz, ns.xyz, two_sided, ((seen_bits >> slot) & 1u) != 0u, width)) reachable |= 1u << slot;
+    const Shooter s = shooters[slot];
+    if (r0.live && could_reach_light(s, slot, r0)) reachable0 |= 1u << slot;
+    if (r1.live && could_reach_light(s, slot, r1)) reachable1 |= 1u << slot;
   }
-  if (live) receiver_slots[k] = reachable;
-  const uint subgroup_slots = subgroupOr(reachable);
+  if (r0.live) receiver_slots[first] = reachable0;
+  if (r1.live) receiver_slots[second] = reachable1;
+  const uint subgroup_slots = subgroupOr(reachable0 | reachable1);
   if (subgroupElect()) shared_slots[gl_SubgroupID] = subgroup_slots;
-  // The workgroup's sum of f A per slot: within each subgroup by subgroupAdd, then across the
-  // subgroups through shared memory, behind one barrier (a tree over shared memory took six,
-  // and each barrier costs llvmpipe a switch of every invocation).
+  // The workgroup's sum of f A per slot: over the pair, within each subgroup by subgroupAdd,
+  // then across the subgroups through shared memory, behind one barrier (a tree over shared
+  // memory took six, and each barrier costs llvmpipe a switch of every invocation).
   for (uint todo = subgroup_slots & element_slots; todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
-    const bool mine = ((reachable >> slot) & 1u) != 0u;
-    keep_factor(slot, j, mine, mine ? gather_element(slot, j, pa.xyz, ns.xyz, two_sided, triangle, own_plane) : 0.0, pa.w);
+    const Shooter s = shooters[slot];
+    const float subgroup_sum = subgroupAdd(keep_element(s, slot, r0, reachable0) + keep_element(s, slot, r1, reachable1));
+    if (subgroupElect()) shared_gathered[slot][gl_SubgroupID] = subgroup_sum;
   }
   for (uint todo = subgroup_slots & light_slots; todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
-    const bool mine = ((reachable >> slot) & 1u) != 0u;
-    keep_factor(slot, j, mine, mine ? gather_light(slot, pa.xyz, ns.xyz, two_sided, triangle, own_plane) : 0.0, pa.w);
+    const Shooter s = shooters[slot];
+    const float subgroup_sum = subgroupAdd(keep_light(s, slot, r0, reachable0) + keep_light(s, slot, r1, reachable1));
+    if (subgroupElect()) shared_gathered[slot][gl_SubgroupID] = subgroup_sum;
   }
   barrier();
   if (lane < params.shooter_count) {

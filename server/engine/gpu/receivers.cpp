@@ -11,7 +11,7 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
                            std::uint32_t element_count, std::uint32_t max_shooters, const VisibilityPass& visibility,
                            std::span<const std::uint32_t> receivers, Memory memory)
     : receiver_count_(static_cast<std::uint32_t>(receivers.size())),
-      groups_(std::max<std::uint32_t>((receiver_count_ + RECEIVER_GROUP_SIZE - 1) / RECEIVER_GROUP_SIZE, 1)),
+      groups_(std::max<std::uint32_t>((receiver_count_ + RECEIVER_GROUP_SIZE * RECEIVER_TEXELS - 1) / (RECEIVER_GROUP_SIZE * RECEIVER_TEXELS), 1)),
       map_resolution_(visibility.resolution()),
       set_(context, "receivers.comp", {{vk::ShaderStageFlagBits::eCompute, receivers_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ReceiverPush));
