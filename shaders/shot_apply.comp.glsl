@@ -11,7 +11,7 @@
 layout(local_size_x = SHOT_APPLY_GROUP_SIZE) in;
 
 #include "shooters.h"
-layout(std430, binding = 1) readonly buffer ShotScales { vec4 shot_scale[]; };
+layout(std140, binding = 1) uniform ShotScales { vec4 shot_scale[GPU_MAX_BATCH]; };
 layout(std430, binding = 2) readonly buffer ShotFactor { float shot_factor[]; };  // [slot * element_count + j]
 layout(std430, binding = 3) readonly buffer PositionArea { vec4 position_area[]; };  // xyz, area
 layout(std430, binding = 4) readonly buffer Reflectance { vec4 reflectance[]; };     // rgb

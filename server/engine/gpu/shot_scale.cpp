@@ -16,7 +16,11 @@ ShotScalePass::ShotScalePass(const Context& context, const Buffer& shooters, con
       set_(context, "shot_scale.comp", {{vk::ShaderStageFlagBits::eCompute, shot_scale_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ShotScalePush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, shot_scale_comp_spv);
-  scales_ = context.create_buffer(std::max<std::uint32_t>(max_shooters, 1) * sizeof(ShotScale));
+  // Written here as a storage buffer, read by shot_apply.comp as a uniform block (all GPU_MAX_BATCH
+  // slots of it): at a slot from a loop lavapipe reads a uniform block in straight-line code, a
+  // storage buffer lane by lane in a loop (docs/performance.md, 2026-12-24).
+  scales_ = context.create_buffer(std::max<std::uint32_t>(max_shooters, GPU_MAX_BATCH) * sizeof(ShotScale),
+                                  vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eUniformBuffer);
   namespace binding = shot_scale_comp_binding;
   set_.write_buffer(binding::Shooters, shooters);
   set_.write_buffer(binding::GroupGathered, receivers.group_gathered());
