@@ -11,15 +11,28 @@
 // atomicMin (visibility_raster.comp.glsl).
 //
 // Which pixels to test: the box of the piece's image, bounded by the images of its three edges,
-// which the stereographic map takes to circular arcs (add_arc). One workgroup per (slot,
-// cluster) with such pieces, as the sort listed them (an indirect dispatch, so a large mesh pays
-// nothing for its far clusters): its pieces one after another, the invocations over the box's pixels.
+// which the stereographic map takes to circular arcs (add_arc). Workgroups per (slot, cluster)
+// with such pieces, as the sort listed them (an indirect dispatch, so a large mesh pays nothing
+// for its far clusters): its pieces one after another, the invocations over the box's pixels,
+// each workgroup over its own chunk of kChunkPixels of every box.
+//
+// Why chunks: lavapipe ends every loop of an invocation once all its loops together have run
+// 65535 iterations (LP_MAX_TGSI_LOOP_ITERATIONS, one counter for the whole shader), silently.
+// One workgroup per (slot, cluster) over whole boxes made 64k iterations per piece that fills a
+// 2048^2 map, so a closed box's maps came out 40% empty there and light escaped, and the
+// Cornell box lost pieces at 1024^2 (tests/unit/analytic_test.cpp). Now each iteration tests
+// kPixelsPerStep pixels, and a workgroup at most kChunkPixels of each box: at most
+// CAST_STEPS_PER_PIECE (896) iterations per piece, about 57k for a record's 64 pieces.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #extension GL_EXT_shader_atomic_int64 : require
 #include "gpu_shared.h"
 
 layout(local_size_x = SORT_CLUSTER_PIECES) in;
+// Pixels per iteration (at most 8): more halves the iterations, fewer is faster where a box
+// needs few (VisibilityPass::VisibilityPass picks it from the maps' side).
+layout(constant_id = 0) const uint kPixelsPerStep = 2u;
+const uint kChunkPixels = CAST_STEPS_PER_PIECE * kPixelsPerStep * SORT_CLUSTER_PIECES;
 
 #include "shooters.h"
 #include "visibility_compute_maps.h"
@@ -51,13 +64,56 @@ void add_arc(vec3 a, vec3 b, vec3 n, inout vec2 lo, inout vec2 hi) {
   }
 }
 
+// One piece as its pixel tests need it, set up once per piece.
+struct CastPiece {
+  ivec2 from;           // its box's first pixel
+  int width;            // the box's width, pixels
+  float inverse_width;  // 1 / width
+  float pixels;         // the map's side
+  vec3 n0, n1, n2;      // the planes through the eye and each edge, in the shooter's frame
+  vec3 margins;         // each edge's inclusive margin, in the units of its plane's normal
+  float orientation;    // the sign that puts the planes' normals inside
+  vec3 plane_normal;    // the piece's plane in the shooter's frame: plane_normal . x = plane_offset
+  float plane_offset;
+  float depth_range;    // the shooter's (Shooter.power.w)
+  uint triangle, map_base;
+};
+
+// Tests pixel q of the piece's box (row by row) and keeps the piece there where it is the
+// nearest yet; true where the piece covers the pixel.
+bool cast_pixel(const CastPiece c, uint q) {
+  // The row without an integer division (a SIMD division is lane by lane on the CPU): from a
+  // float reciprocal, corrected by one either way.
+  int row = int(float(q) * c.inverse_width);
+  row -= int(row * c.width > int(q));
+  row += int((row + 1) * c.width <= int(q));
+  const ivec2 pixel = c.from + ivec2(int(q) - row * c.width, row);
+  const vec2 xy = (vec2(pixel) + 0.5) / c.pixels * 2.0 - 1.0;
+  // The unit direction of the pixel's ray; the map's disk only.
+  const float r2 = dot(xy, xy);
+  const vec3 ray = map_to_direction(xy);
+  const float towards = dot(c.plane_normal, ray);
+  const bool inside = r2 < 1.0 && dot(ray, c.n0) * c.orientation >= -c.margins.x && dot(ray, c.n1) * c.orientation >= -c.margins.y &&
+                      dot(ray, c.n2) * c.orientation >= -c.margins.z && abs(towards) > 1e-4;
+  if (!inside) return false;
+  const float depth = clamp(c.plane_offset / towards / c.depth_range, 0.0, 1.0);
+  const uint64_t packed = (uint64_t(floatBitsToUint(depth)) << 32) | uint64_t(c.triangle);
+  // Read first: a pixel some nearer piece already holds needs no atomic (lane by lane on the CPU).
+  const uint index = c.map_base + uint(pixel.y) * params.resolution + uint(pixel.x);
+  if (packed < id_maps[index]) atomicMin(id_maps[index], packed);
+  return true;
+}
+
 void main() {
   const uint lane = gl_LocalInvocationID.x;
-  for (uint entry = gl_WorkGroupID.x; entry < cast_dispatch.w; entry += gl_NumWorkGroups.x) {
+  // One record per workgroup (no loop over records: see above), and one chunk of its boxes.
+  const uint entry = gl_WorkGroupID.z * 65535u + gl_WorkGroupID.x;
+  const uint chunk_first = gl_WorkGroupID.y * kChunkPixels;
+  if (entry < cast_dispatch.w) {
     const uint slot = cast_work[entry] >> 27, cluster = cast_work[entry] & 0x7ffffffu;
     const uvec2 cut = piece_classes[PIECE_CLASS_WORDS * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster) + 3u];
     const Shooter s = shooters[slot];
-    if (s.info.x == SHOOTER_DIRECTIONAL) continue;  // an orthographic map bends nothing: never cut
+    if (s.info.x == SHOOTER_DIRECTIONAL) return;  // an orthographic map bends nothing: never cut
     const uint side = shooter_map_side(s, params.resolution);
     const float pixels = float(side);
     const uint map_base = slot * params.resolution * params.resolution;
@@ -99,31 +155,17 @@ void main() {
       const ivec2 from = max(ivec2(floor((lo * 0.5 + 0.5) * pixels - 1.5)), ivec2(0));
       const ivec2 to = min(ivec2(ceil((hi * 0.5 + 0.5) * pixels + 0.5)), ivec2(int(side) - 1));
       const ivec2 span = max(to - from + 1, ivec2(0));
-      const uint candidates = abs(volume) > 0.0 ? uint(span.x * span.y) : 0u;
+      const uint candidates = abs(volume) > 0.0 ? min(uint(span.x * span.y), chunk_first + kChunkPixels) : 0u;
       bool covered_any = false;
-      // The box's pixels row by row, without an integer division per pixel (a SIMD division is
-      // lane by lane on the CPU): the row from a float reciprocal, corrected by one either way.
-      const float inverse_width = 1.0 / float(max(span.x, 1));
-      for (uint q = lane; q < candidates; q += SORT_CLUSTER_PIECES) {
-        int row = int(float(q) * inverse_width);
-        row -= int(row * span.x > int(q));
-        row += int((row + 1) * span.x <= int(q));
-        const ivec2 pixel = from + ivec2(int(q) - row * span.x, row);
-        const vec2 xy = (vec2(pixel) + 0.5) / pixels * 2.0 - 1.0;
-        // The unit direction of the pixel's ray; the map's disk only.
-        const float r2 = dot(xy, xy);
-        const vec3 ray = map_to_direction(xy);
-        const float towards = dot(plane_normal, ray);
-        const bool inside = r2 < 1.0 && dot(ray, n0) * orientation >= -m0 && dot(ray, n1) * orientation >= -m1 &&
-                            dot(ray, n2) * orientation >= -m2 && abs(towards) > 1e-4;
-        if (inside) {
-          const float depth = clamp(plane_offset / towards / s.power.w, 0.0, 1.0);
-          const uint64_t packed = (uint64_t(floatBitsToUint(depth)) << 32) | uint64_t(triangle);
-          // Read first: a pixel some nearer piece already holds needs no atomic (lane by lane on the CPU).
-          const uint index = map_base + uint(pixel.y) * params.resolution + uint(pixel.x);
-          if (packed < id_maps[index]) atomicMin(id_maps[index], packed);
-          covered_any = true;
-        }
+      const CastPiece piece_setup = CastPiece(from, span.x, 1.0 / float(max(span.x, 1)), pixels, n0, n1, n2, vec3(m0, m1, m2),
+                                              orientation, plane_normal, plane_offset, s.power.w, triangle, map_base);
+      // kPixelsPerStep pixels per iteration, written out (the compiler drops those past it): fewer
+      // iterations for lavapipe to count against its limit (above).
+      for (uint q = chunk_first + lane; q < candidates; q += kPixelsPerStep * SORT_CLUSTER_PIECES) {
+#define CAST_AT(k) \
+  if ((k) < kPixelsPerStep && q + (k) * SORT_CLUSTER_PIECES < candidates && cast_pixel(piece_setup, q + (k) * SORT_CLUSTER_PIECES)) covered_any = true;
+        CAST_AT(0u) CAST_AT(1u) CAST_AT(2u) CAST_AT(3u) CAST_AT(4u) CAST_AT(5u) CAST_AT(6u) CAST_AT(7u)
+#undef CAST_AT
       }
       if (covered_any && (visible_mask[triangle] & bit) == 0u) atomicOr(visible_mask[triangle], bit);
     }

@@ -45,8 +45,10 @@ layout(std430, binding = 8) readonly buffer ClusterBounds { vec4 cluster_bounds[
 // 2: cut; 3: cast (the last three only for a cluster decided piece by piece)
 layout(std430, binding = 9) buffer PieceClasses { uvec2 piece_classes[]; };
 // The (slot, cluster) records with PIECE_CAST pieces, for visibility_cast.comp.glsl's indirect
-// dispatch: w counts them, x is the dispatch's workgroups, at most 65535 (both reset to 0 before
-// the counting run); entries slot << 27 | cluster.
+// dispatch: w counts them; record e is the workgroups (e % 65535, c, e / 65535) for every chunk
+// c < y, so x is at most 65535 (the smallest maxComputeWorkGroupCount allowed) and z counts the
+// runs of 65535 (x, z and w reset to 0 and y to the chunks before the counting run); entries
+// slot << 27 | cluster.
 layout(std430, binding = 11) buffer CastWork { uvec4 cast_dispatch; uint cast_work[]; };
 
 layout(push_constant) uniform Push { VisibilitySortPush params; };
@@ -141,7 +143,8 @@ void main() {
     if (cast_bits != uvec2(0u)) {
       const uint entry = atomicAdd(cast_dispatch.w, 1u);
       cast_work[entry] = slot << 27 | cluster;
-      atomicMax(cast_dispatch.x, min(entry + 1u, 65535u));  // the smallest maxComputeWorkGroupCount allowed
+      atomicMax(cast_dispatch.x, min(entry + 1u, 65535u));
+      atomicMax(cast_dispatch.z, entry / 65535u + 1u);
     }
   } else if (one_by_one > 0u) {
     whole_bits = piece_classes[record + 1u];

@@ -91,6 +91,22 @@ double furnace_form_factor_sum(const std::string& backend) {
   return sums[backend];
 }
 
+// The cast pass (visibility_cast.comp.glsl) at the largest maps: lavapipe silently ends all of
+// an invocation's loops after 65535 iterations in all, and one workgroup's loops over the boxes
+// of pieces filling a 2048^2 map ran past that, so the maps of a closed box came out 40% empty
+// and 0.7% of the light escaped in three iterations. A box inside makes the maps needed (an
+// empty box needs none: docs/effects.md); nothing may escape.
+TEST(CastPass, MapsOfAClosedBoxLoseNothingAt2048) {
+  SceneBuilder b;
+  const int wall = b.add_material({.name = "black", .base_color = {0, 0, 0}, .emissive = {1, 1, 1}});
+  b.add_box_interior({0, 0, 0}, {1, 1, 1}, wall);
+  b.add_box({0.4, 0.4, 0.4}, {0.6, 0.6, 0.6}, wall);
+  const BakeResult r = bake_on("vulkan", b, {"lightmap.resolution=64", "lightmap.texels_per_meter=8", "solver.max_iterations=3",
+                                             "gpu.batch=4", "gpu.visibility_resolution=2048", "gpu.visibility_min_resolution=2048"});
+  ASSERT_GT(r.solution.energy.emitted, 0);
+  EXPECT_LT(r.solution.energy.escaped / r.solution.energy.emitted, 1e-6);
+}
+
 class Furnace : public BackendTest {};
 
 TEST_P(Furnace, FormFactorsOfAClosedBoxSumToOne) { EXPECT_NEAR(furnace_form_factor_sum(backend()), 1, 1e-5); }

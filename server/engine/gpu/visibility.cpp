@@ -42,6 +42,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
       max_edge_angle_(max_edge_angle),
       small_pixels_(small_pixels),
       cast_cut_(cast_cut),
+      cast_pixels_per_step_(std::uint64_t{resolution} * resolution <= std::uint64_t{CAST_STEPS_PER_PIECE} * 2 * SORT_CLUSTER_PIECES ? 2 : 8),
       piece_count_(static_cast<std::uint32_t>(vertices.size() / 3)),
       cluster_count_((piece_count_ + SORT_CLUSTER_PIECES - 1) / SORT_CLUSTER_PIECES),
       sort_groups_(std::max<std::uint32_t>((cluster_count_ + VISIBILITY_SORT_GROUP_SIZE - 1) / VISIBILITY_SORT_GROUP_SIZE, 1)),
@@ -140,7 +141,12 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   sort_write_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_sort_comp_spv, &write_spec);
   scan_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_scan_comp_spv);
   if (small_pixels_ > 0) raster_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_raster_comp_spv);
-  if (cast_cut_) cast_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_cast_comp_spv);
+  if (cast_cut_) {
+    const vk::SpecializationMapEntry step_entry{.constantID = 0, .offset = 0, .size = sizeof(std::uint32_t)};
+    const vk::SpecializationInfo step_spec{.mapEntryCount = 1, .pMapEntries = &step_entry, .dataSize = sizeof(cast_pixels_per_step_),
+                                           .pData = &cast_pixels_per_step_};
+    cast_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_cast_comp_spv, &step_spec);
+  }
 
   // The draws write the map buffer, not attachments: a render pass without any, one framebuffer
   // the size of a map for all of them. Buffer accesses are ordered by pipeline barriers (here and
@@ -263,8 +269,11 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
     const vk::DeviceSize row = vk::DeviceSize{resolution_} * sizeof(std::uint64_t);
     cmd.fillBuffer(*id_maps_.buffer, vk::DeviceSize{slot} * resolution_ * row, side * row, 0xffffffffu);
   }
-  // The cast pass's dispatch: no workgroups until the sort lists some.
-  cmd.updateBuffer<std::uint32_t>(*cast_work_.buffer, 0, std::array<std::uint32_t, 4>{0, 1, 1, 0});
+  // The cast pass's dispatch: no workgroups until the sort lists some; each record's boxes in
+  // chunks enough for the largest map (visibility_cast.comp.glsl says why).
+  const std::uint64_t chunk_pixels = std::uint64_t{CAST_STEPS_PER_PIECE} * cast_pixels_per_step_ * SORT_CLUSTER_PIECES;
+  const auto chunks = static_cast<std::uint32_t>((std::uint64_t{resolution_} * resolution_ + chunk_pixels - 1) / chunk_pixels);
+  cmd.updateBuffer<std::uint32_t>(*cast_work_.buffer, 0, std::array<std::uint32_t, 4>{0, chunks, 0, 0});
   const vk::MemoryBarrier after_clear{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
                                       .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
   cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eFragmentShader | vk::PipelineStageFlagBits::eComputeShader,
