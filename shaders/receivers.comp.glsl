@@ -1,7 +1,7 @@
 #version 450
-// Receivers: one invocation per texel element computes what each of the batch's shooters would
-// send it, per unit of the shooter's power. For an element shooter i (w_i = 1/2 per face of a
-// two-sided shooter) receiver j's factor is
+// Receivers: one invocation per two texel elements (main) computes what each of the batch's
+// shooters would send them, per unit of the shooter's power. For an element shooter i (w_i =
+// 1/2 per face of a two-sided shooter) receiver j's factor is
 //     f_ij = w_i * sum over sub-disks s of a cos(t_j) cos(t_i) / (pi r^2 + a),  a = A_i / m^2
 // if j is visible in i's stereographic map; for a light, Lambert's law: cos(t_j) / r^2 (spot:
 // times the cone falloff), or cos(t_j) for a directional light. The factors go to shot_factor
@@ -313,7 +313,6 @@ bool could_reach_light(const Shooter s, uint slot, const Receiver r) {
   return unculled(s, pj, has_slot(r.seen_bits, slot), r.width);
 }
 
-
 // One slot's factor for receiver r, stored where r can receive from the slot (`reachable`), and
 // returned as f A for the workgroup's sum. Element and light shooters have a function each, in
 // loops of their own: see gather_element().
@@ -338,6 +337,9 @@ void main() {
   // one receiver per invocation, and 7% more with four, whose state no longer fits the
   // registers (docs/performance.md, 2026-12-24). The pair is written out: the same as a loop
   // over two-element arrays, marked [[unroll]], ran 15% slower than one receiver per invocation.
+  // Lavapipe ends an invocation's loops after 65535 iterations in all (docs/gpu.md "Cut
+  // pieces"): per slot and receiver the sub-disk loops run at most m + m^2 (m <= MAX_SUBDISKS),
+  // and only near-field slots come near that, so a pair stays far below it.
   const uint first = gl_WorkGroupID.x * (RECEIVER_GROUP_SIZE * RECEIVER_TEXELS) + gl_LocalInvocationID.x;
   const uint second = first + RECEIVER_GROUP_SIZE;
   const uint lane = gl_LocalInvocationID.x;
