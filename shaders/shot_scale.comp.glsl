@@ -57,7 +57,7 @@ bool near_receiver(ivec2 pixel, uint slot, int last, vec3 eye) {
   if (shows_receiver(pixel, slot, eye)) return true;
   for (int dy = -1; dy <= 1; ++dy)
     for (int dx = -1; dx <= 1; ++dx)
-      if (shows_receiver(clamp(pixel + ivec2(dx, dy), ivec2(0), ivec2(last)), slot, eye)) return true;
+      if ((dx != 0 || dy != 0) && shows_receiver(clamp(pixel + ivec2(dx, dy), ivec2(0), ivec2(last)), slot, eye)) return true;
   return false;
 }
 
