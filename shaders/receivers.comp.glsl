@@ -13,6 +13,9 @@
 #include "gpu_shared.h"
 
 layout(local_size_x = RECEIVER_GROUP_SIZE) in;
+#if RECEIVER_TEXELS != 2
+#error "main() writes out a pair of receivers; receivers.cpp sizes the dispatch by RECEIVER_TEXELS"
+#endif
 
 #include "shooters.h"
 layout(std430, binding = 1) readonly buffer PositionArea { vec4 position_area[]; };      // xyz, area

@@ -43,6 +43,10 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
       small_pixels_(small_pixels),
       cast_cut_(cast_cut),
       cast_pixels_per_step_(std::uint64_t{resolution} * resolution <= std::uint64_t{CAST_STEPS_PER_PIECE} * 2 * SORT_CLUSTER_PIECES ? 2 : 8),
+      cast_chunks_([&] {
+        const std::uint64_t chunk_pixels = std::uint64_t{CAST_STEPS_PER_PIECE} * cast_pixels_per_step_ * SORT_CLUSTER_PIECES;
+        return static_cast<std::uint32_t>((std::uint64_t{resolution} * resolution + chunk_pixels - 1) / chunk_pixels);
+      }()),
       piece_count_(static_cast<std::uint32_t>(vertices.size() / 3)),
       cluster_count_((piece_count_ + SORT_CLUSTER_PIECES - 1) / SORT_CLUSTER_PIECES),
       sort_groups_(std::max<std::uint32_t>((cluster_count_ + VISIBILITY_SORT_GROUP_SIZE - 1) / VISIBILITY_SORT_GROUP_SIZE, 1)),
@@ -271,9 +275,7 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
   }
   // The cast pass's dispatch: no workgroups until the sort lists some; each record's boxes in
   // chunks enough for the largest map (visibility_cast.comp.glsl says why).
-  const std::uint64_t chunk_pixels = std::uint64_t{CAST_STEPS_PER_PIECE} * cast_pixels_per_step_ * SORT_CLUSTER_PIECES;
-  const auto chunks = static_cast<std::uint32_t>((std::uint64_t{resolution_} * resolution_ + chunk_pixels - 1) / chunk_pixels);
-  cmd.updateBuffer<std::uint32_t>(*cast_work_.buffer, 0, std::array<std::uint32_t, 4>{0, chunks, 0, 0});
+  cmd.updateBuffer<std::uint32_t>(*cast_work_.buffer, 0, std::array<std::uint32_t, 4>{0, cast_chunks_, 0, 0});
   const vk::MemoryBarrier after_clear{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
                                       .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
   cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eFragmentShader | vk::PipelineStageFlagBits::eComputeShader,

@@ -71,6 +71,7 @@ class VisibilityPass {
   // two (maps to 338^2, so the default 256^2; fastest there), else 8, so fewer workgroups share
   // a box (a 512^2 map's fit one; visibility_cast.comp.glsl).
   std::uint32_t cast_pixels_per_step_;
+  std::uint32_t cast_chunks_;  // workgroups per record: enough chunks for the largest map's box
   std::uint32_t piece_count_, cluster_count_, sort_groups_, pieces_per_draw_, draws_per_list_;
   DescriptorSet set_, sort_set_;
   Buffer corners_, planes_, visible_mask_;
