@@ -29,8 +29,8 @@ layout(std430, binding = 6) readonly buffer Planes { vec4 planes[]; };  // per s
 layout(std430, binding = 7) readonly buffer TriangleWidth { float triangle_width[]; };  // smallest altitude, m
 layout(std430, binding = 8) writeonly buffer ShotFactor { float shot_factor[]; };  // [slot * element_count + j]
 layout(std430, binding = 9) writeonly buffer GroupGathered { float group_gathered[]; };  // [group * GPU_MAX_BATCH + slot]
-layout(std430, binding = 10) readonly buffer ReceiverIndex { uint receiver_index[]; };  // the elements that can receive
-layout(std430, binding = 11) writeonly buffer ReceiverSlots { uint receiver_slots[]; };  // [k]: bit slot set where shot_factor was written
+layout(std430, binding = 10) readonly buffer ReceiverIndex { uint receiver_index[]; };  // the elements that can receive, in chart order
+layout(std430, binding = 11) writeonly buffer ReceiverSlots { uint receiver_slots[]; };  // [j]: bit slot set where shot_factor was written
 layout(std430, binding = 12) readonly buffer TriangleCorners { vec4 triangle_corners[]; };  // per scene triangle: 3 corners, xyz
 
 layout(push_constant) uniform Push { ReceiverPush params; };
@@ -374,8 +374,8 @@ void main() {
     if (r0.live && could_reach_light(s, slot, r0)) reachable0 |= 1u << slot;
     if (r1.live && could_reach_light(s, slot, r1)) reachable1 |= 1u << slot;
   }
-  if (r0.live) receiver_slots[first] = reachable0;
-  if (r1.live) receiver_slots[second] = reachable1;
+  if (r0.live) receiver_slots[r0.j] = reachable0;
+  if (r1.live) receiver_slots[r1.j] = reachable1;
   const uint subgroup_slots = subgroupOr(reachable0 | reachable1);
   if (subgroupElect()) shared_slots[gl_SubgroupID] = subgroup_slots;
   // The workgroup's sum of f A per slot: over the pair, within each subgroup by subgroupAdd,

@@ -21,21 +21,21 @@ layout(std430, binding = 7) buffer Radiosity { vec4 radiosity[]; };
 layout(std430, binding = 8) buffer RadiosityCompensation { vec4 radiosity_compensation[]; };
 layout(std430, binding = 9) buffer Unshot { vec4 unshot[]; };
 layout(std430, binding = 10) writeonly buffer GroupDelivered { float group_delivered[]; };  // W per workgroup
-layout(std430, binding = 11) readonly buffer ReceiverIndex { uint receiver_index[]; };    // the elements that can receive
-layout(std430, binding = 12) readonly buffer ReceiverSlots { uint receiver_slots[]; };    // [k]: the slots whose factor was written
+layout(std430, binding = 11) readonly buffer ReceiverIndex { uint receiver_index[]; };    // the elements that can receive, ascending
+layout(std430, binding = 12) readonly buffer ReceiverSlots { uint receiver_slots[]; };    // [j]: the slots whose factor was written
 
 layout(push_constant) uniform Push { ShotApplyPush params; };
 
 // Per subgroup (at most one per invocation): the delivered power, added up behind one barrier.
 shared float shared_delivered[SHOT_APPLY_GROUP_SIZE];
 
-// The batch's irradiance at receiver k (element j): the sum over the shooters it can receive
+// The batch's irradiance at receiver element j: the sum over the shooters it can receive
 // from (receiver_slots, written by receivers.comp.glsl; the other factors are zero and may be
 // stale). Like the receivers pass, the loop runs over the subgroup's shooters only: a SIMD
 // device pays for a shooter any lane of the subgroup needs. Grey scenes (effects.colour): the red channel's
 // sum is every channel's.
-vec3 batch_irradiance(uint k, uint j, bool live) {
-  const uint mine = live ? receiver_slots[k] : 0u;
+vec3 batch_irradiance(uint j, bool live) {
+  const uint mine = live ? receiver_slots[j] : 0u;
   vec3 dh = vec3(0.0);
   for (uint todo = subgroupOr(mine); todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
@@ -55,7 +55,7 @@ void main() {
   float delivered = 0.0;
   const bool live = k < params.receiver_count;
   const uint j = live ? receiver_index[k] : 0u;
-  const vec3 dh = batch_irradiance(k, j, live);
+  const vec3 dh = batch_irradiance(j, live);
   if (live && dh != vec3(0.0)) {
     const vec3 rho = reflectance[j].rgb;
     // Kahan: the compensation holds what the last addition lost (precise: no reassociation).

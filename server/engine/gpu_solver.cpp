@@ -51,6 +51,19 @@ constexpr std::uint32_t kTimestamps = 6;  // per batch: start and the end of eac
 // rasteriser (the Cornell box's maps are all near pieces), and its dispatch is left out.
 constexpr std::size_t kMinPiecesToRaster = 16384;
 
+// The receivers in the order the receivers pass reads them: by chart, and by texel within each
+// chart (element order interleaves every chart that crosses an atlas row). A subgroup's lanes
+// then hold neighbouring texels of one surface, which mostly agree on whether a shooter can
+// reach them (which side of its plane they lie, which face they show it), and a subgroup runs a
+// shooter's form factor and visibility test when any of its lanes needs them. On the Cornell box
+// the receivers pass took 10-12% less time (docs/performance.md, 2026-12-24).
+std::vector<std::uint32_t> chart_order(const Elements& el, std::vector<std::uint32_t> receivers) {
+  std::stable_sort(receivers.begin(), receivers.end(), [&](std::uint32_t a, std::uint32_t b) {
+    return std::pair(el.chart[a], el.texel[a]) < std::pair(el.chart[b], el.texel[b]);
+  });
+  return receivers;
+}
+
 gpu::vec4 v4(Vec3 v, double w) {
   return {static_cast<float>(v.x), static_cast<float>(v.y), static_cast<float>(v.z), static_cast<float>(w)};
 }
@@ -237,6 +250,7 @@ struct GpuSolver::Impl {
     std::vector<std::uint32_t> receiver_list;
     for (std::uint32_t j = 0; j < element_count; ++j)
       if (plan.receiver(j)) receiver_list.push_back(j);
+    receiver_list = chart_order(el, std::move(receiver_list));
     receivers = std::make_unique<gpu::ReceiverPass>(context, shooters, buffers, element_count, map_layers(), *visibility, receiver_list, memory);
     shot_scale = std::make_unique<gpu::ShotScalePass>(context, shooters, *receivers, *visibility, buffers.triangle_two_sided, map_layers(),
                                                       settings.solver_normalize_shots);

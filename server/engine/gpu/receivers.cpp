@@ -1,5 +1,6 @@
 #include "receivers.h"
 
+#include <algorithm>
 #include <cstring>
 
 #include "gpu_shared.h"
@@ -22,8 +23,15 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   const auto storage = vk::BufferUsageFlagBits::eStorageBuffer;
   shot_factor_ = context.create_buffer(factor_bytes, storage, memory);
   context.fill(shot_factor_, 0);
+  gather_index_ = context.create_buffer(std::max<std::size_t>(receivers.size_bytes(), 4), storage, memory);
+  context.upload(gather_index_, receivers);
+  // The apply pass reads the receivers in element order. In the order given here (gpu_solver.cpp
+  // chart_order) it took 20-30% longer on lavapipe (docs/performance.md, 2026-12-24), so it
+  // gets its own list, and the reachable slots are kept per element, not per list position.
+  std::vector<std::uint32_t> ascending(receivers.begin(), receivers.end());
+  std::sort(ascending.begin(), ascending.end());
   receiver_index_ = context.create_buffer(std::max<std::size_t>(receivers.size_bytes(), 4), storage, memory);
-  context.upload(receiver_index_, receivers);
+  context.upload(receiver_index_, std::span<const std::uint32_t>(ascending));
   group_gathered_ = context.create_buffer(std::max<std::uint32_t>(groups_, 1) * GPU_MAX_BATCH * sizeof(float), storage, memory);
   namespace binding = receivers_comp_binding;
   set_.write_buffer(binding::Shooters, shooters);
@@ -37,8 +45,8 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   set_.write_buffer(binding::TriangleCorners, elements.triangle_corners);
   set_.write_buffer(binding::ShotFactor, shot_factor_);
   set_.write_buffer(binding::GroupGathered, group_gathered_);
-  set_.write_buffer(binding::ReceiverIndex, receiver_index_);
-  receiver_slots_ = context.create_buffer(std::max<std::size_t>(receivers.size(), 1) * sizeof(std::uint32_t), storage, memory);
+  set_.write_buffer(binding::ReceiverIndex, gather_index_);
+  receiver_slots_ = context.create_buffer(std::max<std::size_t>(element_count, 1) * sizeof(std::uint32_t), storage, memory);
   set_.write_buffer(binding::ReceiverSlots, receiver_slots_);
 }
 

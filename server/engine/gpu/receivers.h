@@ -5,6 +5,7 @@
 #pragma once
 
 #include <span>
+#include <vector>
 
 #include "context.h"
 #include "descriptors.h"
@@ -18,7 +19,8 @@ struct ReceiverPush;
 class ReceiverPass {
  public:
   // Room for `max_shooters` factors per element. `receivers`: the elements that compute factors
-  // (the effect plan's receivers rule, docs/effects.md); the others' factors stay zero.
+  // (the effect plan's receivers rule, docs/effects.md), in the order the pass reads them; the
+  // others' factors stay zero. The order changes only the rounding of the workgroups' sums.
   ReceiverPass(const Context& context, const Buffer& shooters, const ElementBuffers& elements, std::uint32_t element_count,
                std::uint32_t max_shooters, const VisibilityPass& visibility, std::span<const std::uint32_t> receivers,
                Memory memory = Memory::host);
@@ -31,9 +33,11 @@ class ReceiverPass {
 
   const Buffer& shot_factor() const { return shot_factor_; }        // float [slot * element_count + j]
   const Buffer& group_gathered() const { return group_gathered_; }  // float [group * GPU_MAX_BATCH + slot]
-  const Buffer& receiver_index() const { return receiver_index_; }  // uint per receiver: its element
-  // uint per receiver: bit `slot` set when shot_factor holds this batch's factor from that shooter
-  // (the others were not written and are zero).
+  // uint per receiver: its element, ascending (ShotApplyPass reads the receivers in this order,
+  // not in the pass's own: see receivers.cpp).
+  const Buffer& receiver_index() const { return receiver_index_; }
+  // uint per element: bit `slot` set when shot_factor holds this batch's factor from that shooter
+  // (the others were not written and are zero). Only receivers' entries are written.
   const Buffer& receiver_slots() const { return receiver_slots_; }
   std::uint32_t receiver_count() const { return receiver_count_; }
   std::uint32_t group_count() const { return groups_; }
@@ -44,7 +48,7 @@ class ReceiverPass {
   DescriptorSet set_;
   vk::PipelineLayout pipeline_layout_;  // kept by the context
   vk::Pipeline pipeline_;
-  Buffer shot_factor_, group_gathered_, receiver_index_, receiver_slots_;
+  Buffer shot_factor_, group_gathered_, gather_index_, receiver_index_, receiver_slots_;
 };
 
 }  // namespace radbake::gpu
