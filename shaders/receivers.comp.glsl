@@ -173,6 +173,20 @@ float subdisk_sum(const Shooter s, vec3 pj, vec3 nj, uint m) {
   const float uu = dot(du, du), vv = dot(dv, dv), d0u = 2.0 * dot(d0, du), d0v = 2.0 * dot(d0, dv);
   const float nd0 = dot(nj, d0), ndu = dot(nj, du), ndv = dot(nj, dv);
   float sum = 0.0;
+  if (m == 2u) {
+    // The default split, written out: the same sums in the same order as the loops below, so the
+    // same answers bit for bit, without their iterations (on lavapipe each runs the lanes' mask
+    // and loop-limit bookkeeping, and the two loops took 14% of this pass; docs/performance.md,
+    // 2026-12-24).
+    const float r2_0 = dot(d0, d0), r2_1 = r2_0 + (d0u + uu);
+    const float r2_00 = r2_0, r2_01 = r2_0 + (d0v + vv), r2_10 = r2_1, r2_11 = r2_1 + (d0v + vv);
+    const float cos_1 = nd0 + ndu;
+    sum += max(nd0, 0.0) / (r2_00 * (kPi * r2_00 + sub_area));
+    sum += max(nd0 + ndv, 0.0) / (r2_01 * (kPi * r2_01 + sub_area));
+    sum += max(cos_1, 0.0) / (r2_10 * (kPi * r2_10 + sub_area));
+    sum += max(cos_1 + ndv, 0.0) / (r2_11 * (kPi * r2_11 + sub_area));
+    return sum * sub_area * max(cos_i_numerator, 0.0);
+  }
   for (uint a = 0; a < m; ++a) {
     const float fa = float(a);
     const float r2_a = dot(d0, d0) + fa * (d0u + fa * uu);
