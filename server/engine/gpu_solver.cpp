@@ -56,7 +56,8 @@ constexpr std::size_t kMinPiecesToRaster = 16384;
 // then hold neighbouring texels of one surface, which mostly agree on whether a shooter can
 // reach them (which side of its plane they lie, which face they show it), and a subgroup runs a
 // shooter's form factor and visibility test when any of its lanes needs them. On the Cornell box
-// the receivers pass took 10-12% less time (docs/performance.md, 2026-12-24).
+// the receivers pass took 11% less time at a 256^2 atlas and 18-23% at 640^2 (docs/performance.md,
+// 2026-12-24).
 std::vector<std::uint32_t> chart_order(const Elements& el, std::vector<std::uint32_t> receivers) {
   std::stable_sort(receivers.begin(), receivers.end(), [&](std::uint32_t a, std::uint32_t b) {
     return std::pair(el.chart[a], el.texel[a]) < std::pair(el.chart[b], el.texel[b]);

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <vector>
 
 #include "gpu_shared.h"
 #include "shaders/receivers.comp.h"
