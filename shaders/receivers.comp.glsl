@@ -156,6 +156,11 @@ Receiver load_receiver(uint k) {
 
 bool has_slot(uint slots, uint slot) { return ((slots >> slot) & 1u) != 0u; }
 
+// One sub-disk's term, from its r^2 and the receiver's cosine numerator (nj . d).
+float subdisk_term(float r2, float cos_j_numerator, float sub_area) {
+  return max(cos_j_numerator, 0.0) / (r2 * (kPi * r2 + sub_area));
+}
+
 // The point-to-disk sum over the m x m sub-disks of element shooter s, seen from receiver point
 // pj with (facing) normal nj. Sub-disk (a, c) sits at d(a, c) = d0 + a du + c dv from the receiver,
 // with du, dv the sub-disk steps along the shooter's tangent axes, so everything a sub-disk needs
@@ -181,10 +186,10 @@ float subdisk_sum(const Shooter s, vec3 pj, vec3 nj, uint m) {
     const float r2_0 = dot(d0, d0), r2_1 = r2_0 + (d0u + uu);
     const float r2_00 = r2_0, r2_01 = r2_0 + (d0v + vv), r2_10 = r2_1, r2_11 = r2_1 + (d0v + vv);
     const float cos_1 = nd0 + ndu;
-    sum += max(nd0, 0.0) / (r2_00 * (kPi * r2_00 + sub_area));
-    sum += max(nd0 + ndv, 0.0) / (r2_01 * (kPi * r2_01 + sub_area));
-    sum += max(cos_1, 0.0) / (r2_10 * (kPi * r2_10 + sub_area));
-    sum += max(cos_1 + ndv, 0.0) / (r2_11 * (kPi * r2_11 + sub_area));
+    sum += subdisk_term(r2_00, nd0, sub_area);
+    sum += subdisk_term(r2_01, nd0 + ndv, sub_area);
+    sum += subdisk_term(r2_10, cos_1, sub_area);
+    sum += subdisk_term(r2_11, cos_1 + ndv, sub_area);
     return sum * sub_area * max(cos_i_numerator, 0.0);
   }
   for (uint a = 0; a < m; ++a) {
@@ -194,8 +199,7 @@ float subdisk_sum(const Shooter s, vec3 pj, vec3 nj, uint m) {
     for (uint c = 0; c < m; ++c) {
       const float fc = float(c);
       const float r2 = r2_a + fc * (d0v + fc * vv);
-      const float cos_j_numerator = max(cos_j_a + fc * ndv, 0.0);
-      sum += cos_j_numerator / (r2 * (kPi * r2 + sub_area));
+      sum += subdisk_term(r2, cos_j_a + fc * ndv, sub_area);
     }
   }
   return sum * sub_area * max(cos_i_numerator, 0.0);
