@@ -40,8 +40,12 @@ layout(push_constant) uniform Push { ShotScalePush params; };
 
 // Per subgroup (at most one per invocation): the partial sums, added up behind one barrier.
 shared vec3 shared_sums[SHOT_SCALE_GROUP_SIZE];
+// workgroup_sum()'s partial sums and total.
+shared float shared_partial[SHOT_SCALE_GROUP_SIZE];
+shared float shared_total;
 
 const float kOpenTolerance = 1e-2;
+const uint kPhases = 16u;  // the open test reads a map's rows in this many interleaved parts
 
 // Does the pixel show a face that receives light from the eye: a double-sided one, or the front
 // of a single-sided one? (The back of a single-sided face blocks light and absorbs it, so light
@@ -59,6 +63,36 @@ bool near_receiver(ivec2 pixel, uint slot, int last, vec3 eye) {
     for (int dx = -1; dx <= 1; ++dx)
       if ((dx != 0 || dy != 0) && shows_receiver(clamp(pixel + ivec2(dx, dy), ivec2(0), ivec2(last)), slot, eye)) return true;
   return false;
+}
+
+// The squared map radius q of sample (sx, sy), the centre of its step x step block.
+float sample_q(uint sx, uint sy, uint step, uint res) {
+  const ivec2 pixel = ivec2(sx, sy) * int(step) + int(step / 2u);
+  const vec2 xy = pixel_centre(vec2(pixel), float(res));
+  return dot(xy, xy);
+}
+
+// A sample's weight by the receivers' kernel, per unit of map area: solid angle 4 / (1 + q)^2,
+// times cos(theta) = (1 - q) / (1 + q) for an element.
+float sample_weight(float q, uint type) {
+  const float solid = 1.0 / ((1.0 + q) * (1.0 + q));
+  return type == SHOOTER_ELEMENT ? solid * (1.0 - q) / (1.0 + q) : solid;
+}
+
+// The workgroup's sum of v, the same in every invocation (every invocation must call it):
+// within each subgroup by subgroupAdd, then across the subgroups by invocation 0, in the order
+// main() adds its own sums.
+float workgroup_sum(float v) {
+  const float subgroup_sum = subgroupAdd(v);
+  if (subgroupElect()) shared_partial[gl_SubgroupID] = subgroup_sum;
+  barrier();
+  if (gl_LocalInvocationID.x == 0u) {
+    float sum = 0.0;
+    for (uint g = 0; g < gl_NumSubgroups; ++g) sum += shared_partial[g];
+    shared_total = sum;
+  }
+  barrier();
+  return shared_total;
 }
 
 void main() {
@@ -85,16 +119,28 @@ void main() {
   const float inner_rim = 1.0 - 4.0 / float(res), inner_rim2 = inner_rim * inner_rim;
   const vec3 eye = shooter_eye(s);
   if (type != SHOOTER_DIRECTIONAL && params.closed_override == SHOT_CLOSED_FROM_MAP) {
+    // The disk's weight does not depend on the map: all of it first, with no map read.
     for (uint p = lane; p < samples * samples; p += SHOT_SCALE_GROUP_SIZE) {
-      const ivec2 pixel = ivec2(p % samples, p / samples) * int(step) + int(step / 2u);
-      const vec2 xy = pixel_centre(vec2(pixel), float(res));
-      const float q = dot(xy, xy);
-      if (q >= 1.0) continue;
-      // Per unit of map area: solid angle 4 / (1 + q)^2; cos(theta) = (1 - q) / (1 + q).
-      const float solid = 1.0 / ((1.0 + q) * (1.0 + q));
-      const float weight = type == SHOOTER_ELEMENT ? solid * (1.0 - q) / (1.0 + q) : solid;
-      all += weight;
-      if (q < inner_rim2 && !near_receiver(pixel, slot, int(res) - 1, eye)) open += weight;
+      const float q = sample_q(p % samples, p / samples, step, res);
+      if (q < 1.0) all += sample_weight(q, type);
+    }
+    const float all_total = workgroup_sum(all);
+    // Then the open weight, a few rows at a time (rows phase, phase + kPhases, ...): the weights
+    // are not negative, so once the open weight found so far exceeds the tolerance the map is
+    // open whatever the other rows show, and they are not read. A map that sees out of a scene
+    // (the Cornell box's missing wall) is decided after a sixteenth of its rows, or a few; there each open
+    // sample read its whole 3 x 3 neighbourhood, most of it cache misses, and this pass cost
+    // 0.061 ms of a 1.2 ms shot (docs/performance.md, 2026-12-24). A closed map reads every row,
+    // as before.
+    for (uint phase = 0; phase < kPhases; ++phase) {
+      const uint rows = phase < samples ? (samples - phase + kPhases - 1u) / kPhases : 0u;
+      for (uint p = lane; p < rows * samples; p += SHOT_SCALE_GROUP_SIZE) {
+        const uint sx = p % samples, sy = (p / samples) * kPhases + phase;
+        const float q = sample_q(sx, sy, step, res);
+        const ivec2 pixel = ivec2(sx, sy) * int(step) + int(step / 2u);
+        if (q < inner_rim2 && !near_receiver(pixel, slot, int(res) - 1, eye)) open += sample_weight(q, type);
+      }
+      if (phase + 1u < kPhases && workgroup_sum(open) > kOpenTolerance * all_total) break;
     }
   }
   // Within each subgroup by subgroupAdd, then across the subgroups behind one barrier: a tree
