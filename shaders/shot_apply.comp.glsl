@@ -1,9 +1,11 @@
 #version 450
 // The batch's light added to every receiver: dH_j = sum over shooters of power * scale * f_ij
-// (receivers.comp.glsl computed f, shot_scale.comp.glsl the scale), then H_j += dH,
-// B_j += rho_j dH, U_j += rho_j dH. H and B are kept with Kahan compensation, so a million small
-// additions do not drift in float. Each workgroup also sums the power it delivered, for the
-// energy balance.
+// (receivers.comp.glsl computed f, shot_scale.comp.glsl the scale), then H_j += dH and
+// U_j += rho_j dH. H is kept with Kahan compensation, so a million small additions do not drift
+// in float. The radiosity is not kept here: it is B_j = E_j + rho_j H_j at every step, and the
+// host computes it from H when it reads the state (GpuSolver's radiosity()); accumulating it as
+// well cost this pass 13% (docs/performance.md, 2026-12-24). Each workgroup also sums the power
+// it delivered, for the energy balance.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #include "gpu_shared.h"
@@ -17,12 +19,10 @@ layout(std430, binding = 3) readonly buffer PositionArea { vec4 position_area[];
 layout(std430, binding = 4) readonly buffer Reflectance { vec4 reflectance[]; };     // rgb
 layout(std430, binding = 5) buffer Irradiance { vec4 irradiance[]; };                 // rgb: H, a: unused
 layout(std430, binding = 6) buffer IrradianceCompensation { vec4 irradiance_compensation[]; };
-layout(std430, binding = 7) buffer Radiosity { vec4 radiosity[]; };
-layout(std430, binding = 8) buffer RadiosityCompensation { vec4 radiosity_compensation[]; };
-layout(std430, binding = 9) buffer Unshot { vec4 unshot[]; };
-layout(std430, binding = 10) writeonly buffer GroupDelivered { float group_delivered[]; };  // W per workgroup
-layout(std430, binding = 11) readonly buffer ReceiverIndex { uint receiver_index[]; };    // the elements that can receive, ascending
-layout(std430, binding = 12) readonly buffer ReceiverSlots { uint receiver_slots[]; };    // [j]: the slots whose factor was written
+layout(std430, binding = 7) buffer Unshot { vec4 unshot[]; };
+layout(std430, binding = 8) writeonly buffer GroupDelivered { float group_delivered[]; };  // W per workgroup
+layout(std430, binding = 9) readonly buffer ReceiverIndex { uint receiver_index[]; };    // the elements that can receive, ascending
+layout(std430, binding = 10) readonly buffer ReceiverSlots { uint receiver_slots[]; };    // [j]: the slots whose factor was written
 
 layout(push_constant) uniform Push { ShotApplyPush params; };
 
@@ -63,10 +63,6 @@ void main() {
     precise vec3 t = irradiance[j].rgb + y;
     irradiance_compensation[j].rgb = (t - irradiance[j].rgb) - y;
     irradiance[j].rgb = t;
-    precise vec3 yb = rho * dh - radiosity_compensation[j].rgb;
-    precise vec3 tb = radiosity[j].rgb + yb;
-    radiosity_compensation[j].rgb = (tb - radiosity[j].rgb) - yb;
-    radiosity[j].rgb = tb;
     if (params.reflect_onward != 0u) unshot[j].rgb += rho * dh;
     delivered = (dh.r + dh.g + dh.b) * position_area[j].w;
   }

@@ -204,8 +204,8 @@ struct GpuSolver::Impl {
     buffers.normal_sided = upload(context, element_count, [&](std::size_t i) { return v4(el.normal(i), el.two_sided[i] ? 1 : 0); }, memory);
     buffers.reflectance = upload(context, element_count, [&](std::size_t i) { return v4(el.reflectance(i), 0); }, memory);
     stop.check();
-    // Radiosity and unshot start at the emission; irradiance and the compensations at zero.
-    buffers.radiosity = upload(context, element_count, [&](std::size_t i) { return v4(el.emission(i), 0); }, memory);
+    // Unshot starts at the emission, irradiance and its compensation at zero. The radiosity is
+    // E + rho H throughout, computed from H where it is read (radiosity()).
     // An emitter that reaches nothing (the effect plan's receivers rule) is never shot.
     std::vector<std::uint8_t> shoots(element_count, 1);
     for (std::uint32_t i : plan.unreaching_emitters) shoots[i] = 0;
@@ -213,7 +213,6 @@ struct GpuSolver::Impl {
     const auto zero = [](std::size_t) { return gpu::vec4{0, 0, 0, 0}; };
     buffers.irradiance = upload(context, element_count, zero, memory);
     buffers.irradiance_compensation = upload(context, element_count, zero, memory);
-    buffers.radiosity_compensation = upload(context, element_count, zero, memory);
     stop.check();
     buffers.triangle = upload_values(context, std::span<const std::uint32_t>(el.triangle.data(), element_count), memory);
     buffers.area = upload_values(context, std::span<const float>(el.area.data(), element_count), memory);
@@ -638,9 +637,7 @@ struct GpuSolver::Impl {
   std::vector<gpu::vec4> read(const Buffer& buffer) const { return context.download<gpu::vec4>(buffer); }
 
   // What a checkpoint holds of the GPU (SolverState::buffers, in this order).
-  std::vector<const Buffer*> state_buffers() const {
-    return {&buffers.irradiance, &buffers.irradiance_compensation, &buffers.radiosity, &buffers.radiosity_compensation, &buffers.unshot};
-  }
+  std::vector<const Buffer*> state_buffers() const { return {&buffers.irradiance, &buffers.irradiance_compensation, &buffers.unshot}; }
 
   // From the irradiance, its compensation and the unshot radiosity as read back.
   EnergyBalance energy_of(std::span<const gpu::vec4> h, std::span<const gpu::vec4> hc, std::span<const gpu::vec4> u) const {
@@ -669,8 +666,20 @@ struct GpuSolver::Impl {
     }
     return out;
   }
-  std::vector<double> radiosity() const { return rgb_of(read(buffers.radiosity), read(buffers.radiosity_compensation)); }
   std::vector<double> irradiance() const { return rgb_of(read(buffers.irradiance), read(buffers.irradiance_compensation)); }
+  // B = E + rho H, per element RGB, from the irradiance as rgb_of gives it: what the apply pass
+  // would have accumulated had it kept B too (it adds rho dH to U and H alike).
+  std::vector<double> radiosity_from(const std::vector<double>& h) const {
+    std::vector<double> out(3 * element_count);
+    for (std::size_t j = 0; j < element_count; ++j) {
+      const Vec3 e = elements.emission(j), rho = elements.reflectance(j);
+      out[3 * j] = e.x + rho.x * h[3 * j];
+      out[3 * j + 1] = e.y + rho.y * h[3 * j + 1];
+      out[3 * j + 2] = e.z + rho.z * h[3 * j + 2];
+    }
+    return out;
+  }
+  std::vector<double> radiosity() const { return radiosity_from(irradiance()); }
   std::vector<double> unshot_radiosity() const { return rgb_of(read(buffers.unshot), {}); }
 
   // Each buffer read back once (energy and the arrays share the irradiance and unshot).
@@ -678,8 +687,8 @@ struct GpuSolver::Impl {
     Solution out = solution;
     const auto h = read(buffers.irradiance), hc = read(buffers.irradiance_compensation), u = read(buffers.unshot);
     out.energy = energy_of(h, hc, u);
-    out.radiosity = radiosity();
     out.irradiance = rgb_of(h, hc);
+    out.radiosity = radiosity_from(out.irradiance);
     out.unshot = rgb_of(u, {});
     tail.estimate(out, elements, solution.energy.unshot);
     return out;
@@ -703,8 +712,8 @@ EnergyBalance GpuSolver::energy() const { return impl_->energy(); }
 Solution GpuSolver::state() const { return impl_->snapshot(); }
 std::vector<double> GpuSolver::current_radiosity() const { return impl_->radiosity(); }
 
-// The state lives in five per-element buffers; the Kahan compensations are part of it, so a
-// resumed bake adds exactly what the uninterrupted one would.
+// The state lives in three per-element buffers (H, its Kahan compensation, U); the compensation
+// is part of it, so a resumed bake adds exactly what the uninterrupted one would.
 SolverState GpuSolver::save_state() const {
   const Impl& s = *impl_;
   SolverState state{.solution = s.solution, .tail = s.tail.checkpoints(), .buffers = {}};
@@ -718,6 +727,9 @@ SolverState GpuSolver::save_state() const {
 void GpuSolver::restore_state(SolverState state) {
   Impl& s = *impl_;
   const std::vector<const Buffer*> buffers = s.state_buffers();
+  // A checkpoint written before B was derived from H holds five: H, its compensation, B, B's
+  // compensation, U. B is E + rho H in both, so its pair is dropped and the bake resumes.
+  if (state.buffers.size() == 5) state.buffers.erase(state.buffers.begin() + 2, state.buffers.begin() + 4);
   if (state.buffers.size() != buffers.size())
     throw std::invalid_argument("GPU solver state: " + std::to_string(state.buffers.size()) + " buffers, expected " + std::to_string(buffers.size()));
   for (const auto& values : state.buffers)

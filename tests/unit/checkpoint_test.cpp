@@ -2,12 +2,16 @@
 // resumed in a new session ends exactly where one that never stopped ends, on both backends.
 #include <gtest/gtest.h>
 
+#include <cstring>
 #include <string>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "bake_helpers.h"
 #include "atlas.h"
 #include "bake_session.h"
+#include "checkpoint.h"
 #include "elements.h"
 #include "settings.h"
 
@@ -72,6 +76,36 @@ TEST_P(CheckpointTest, AResumedBakeEndsWithTheUninterruptedAnswer) {
   // A second resume counts on.
   const auto again = begin(settings(), resumed->checkpoint());
   EXPECT_EQ(again->result().resume.times, 2);
+}
+
+// Checkpoints written before the GPU solver derived B from H (B = E + rho H) hold five GPU
+// buffers: H, its compensation, B, B's compensation, U. They still resume, to the same answer.
+TEST_P(CheckpointTest, AFiveBufferCheckpointStillResumes) {
+  if (GetParam() != "vulkan") GTEST_SKIP() << "only the GPU solver keeps buffers";
+  const auto straight = begin(settings());
+  straight->run({});
+  const std::int64_t iterations = straight->last().iteration;
+  const auto first = begin(settings());
+  first->run([&](const SolverProgress& p) { return p.iteration < iterations / 2; });
+  const std::string checkpoint = first->checkpoint();
+
+  // The old layout, from the new: the same bytes with a B pair (any values: B is not read) put
+  // in at the third place. The identity is in the metadata after the magic and its size.
+  constexpr std::size_t kMetaAt = std::string_view("radbake checkpoint 1\n").size();
+  std::uint64_t meta_size = 0;
+  std::memcpy(&meta_size, checkpoint.data() + kMetaAt, sizeof meta_size);
+  const nlohmann::json identity = nlohmann::json::parse(checkpoint.substr(kMetaAt + sizeof meta_size, meta_size)).at("identity");
+  Checkpoint old = decode_checkpoint(checkpoint, identity);
+  ASSERT_EQ(old.state.buffers.size(), 3u);
+  const std::vector<float> stale(old.state.buffers[0].size(), 123.0f);
+  old.state.buffers.insert(old.state.buffers.begin() + 2, {stale, stale});
+
+  const auto resumed = begin(settings(), encode_checkpoint(identity, old));
+  EXPECT_EQ(resumed->result().resume.times, 1);
+  resumed->run({});
+  EXPECT_EQ(resumed->last().iteration, straight->last().iteration);
+  EXPECT_EQ(resumed->result().solution.irradiance, straight->result().solution.irradiance);
+  EXPECT_EQ(resumed->result().solution.radiosity, straight->result().solution.radiosity);
 }
 
 // A checkpoint that is not this bake's, or is damaged, is not used: the bake starts afresh and

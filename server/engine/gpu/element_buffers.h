@@ -16,8 +16,7 @@ struct ElementBuffers {
   Buffer triangle_corners;  // 3 vec4 per scene triangle: its corners (xyz, relative to the scene's centre)
   Buffer triangle_two_sided;  // uint per scene triangle: 1 if its back receives (EffectPlan::back_receives)
   Buffer area;           // float, for the selection pass
-  Buffer irradiance, irradiance_compensation;  // rgb H and its Kahan compensation
-  Buffer radiosity, radiosity_compensation;    // rgb B and its Kahan compensation
+  Buffer irradiance, irradiance_compensation;  // rgb H and its Kahan compensation (B = E + rho H: GpuSolver)
   Buffer unshot;                               // rgb U
 };
 

@@ -25,8 +25,6 @@ ShotApplyPass::ShotApplyPass(const Context& context, const Buffer& shooters, con
   set_.write_buffer(binding::Reflectance, elements.reflectance);
   set_.write_buffer(binding::Irradiance, elements.irradiance);
   set_.write_buffer(binding::IrradianceCompensation, elements.irradiance_compensation);
-  set_.write_buffer(binding::Radiosity, elements.radiosity);
-  set_.write_buffer(binding::RadiosityCompensation, elements.radiosity_compensation);
   set_.write_buffer(binding::Unshot, elements.unshot);
   set_.write_buffer(binding::GroupDelivered, group_delivered_);
   set_.write_buffer(binding::ReceiverIndex, receivers.receiver_index());

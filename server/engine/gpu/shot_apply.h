@@ -1,5 +1,5 @@
 // The apply pass (shaders/shot_apply.comp.glsl): the batch's scaled light added to every
-// receiver's irradiance, radiosity and unshot radiosity, and the power delivered.
+// receiver's irradiance and unshot radiosity, and the power delivered.
 #pragma once
 
 #include "context.h"
