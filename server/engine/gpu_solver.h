@@ -1,7 +1,8 @@
 // The GPU solver: the paper's progressive refinement radiosity on Vulkan (lavapipe by default).
 //
-// Radiosity, irradiance and unshot radiosity live in GPU buffers for the whole bake; each
-// iteration reads back only the selection's per-group maxima and the delivered power.
+// Irradiance and unshot radiosity live in GPU buffers for the whole bake (the radiosity is
+// E + rho H, derived from the irradiance where it is read); each iteration reads back only the
+// selection's per-group maxima and the delivered power.
 // One iteration is one batch: the K (gpu.batch) brightest shooters, each the brightest element
 // of one of the K brightest groups of 256 elements, get a stereographic visibility map each
 // (one layer of an array image), then one receiver dispatch gathers all K into every texel, then
