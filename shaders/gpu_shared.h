@@ -77,9 +77,10 @@ struct VisibilityPush {
 #define VISIBILITY_SORT_GROUP_SIZE 64  // clusters per workgroup
 #define SORT_CLUSTER_PIECES 64u        // consecutive pieces per cluster (one bounding sphere)
 // visibility_cast.comp.glsl: at most this many iterations per piece and invocation, each over
-// kPixelsPerStep pixels (a specialization, 2 or 8: VisibilityPass); a (slot, cluster)'s boxes
-// larger than that are shared by more workgroups.
+// one block of CAST_BLOCK x CAST_BLOCK pixels; a (slot, cluster)'s boxes larger than that are
+// shared by more workgroups (VisibilityPass counts them).
 #define CAST_STEPS_PER_PIECE 896u
+#define CAST_BLOCK 4u
 struct VisibilitySortPush {
   uint piece_count;
   uint group_count;      // sort workgroups per shooter

@@ -11,28 +11,46 @@
 // atomicMin (visibility_raster.comp.glsl).
 //
 // Which pixels to test: the box of the piece's image, bounded by the images of its three edges,
-// which the stereographic map takes to circular arcs (add_arc). Workgroups per (slot, cluster)
-// with such pieces, as the sort listed them (an indirect dispatch, so a large mesh pays nothing
-// for its far clusters): its pieces one after another, the invocations over the box's pixels,
-// each workgroup over its own chunk of kChunkPixels of every box.
+// which the stereographic map takes to circular arcs (add_arc). By blocks (kBlocks, where they
+// need no more workgroups than pixels do: VisibilityPass) of CAST_BLOCK x CAST_BLOCK pixels: a
+// block whose whole cone of directions lies outside one of the three edge planes
+// (block_may_cover) is left out before any of its pixels is tested. On Debian's 2CylinderEngine
+// only 3.4% of the boxes' pixels were inside their piece (the pieces next to a shooter on a
+// curved surface are slivers along the rim, their boxes wide), and testing the rest was most of
+// this pass; 19% of the blocks are kept. The subgroup then tests the kept blocks' pixels
+// together, one block at a time (a ballot of its lanes' blocks): lanes testing only their own
+// kept blocks mostly idled, and the pass was slower than without blocks. Otherwise every pixel
+// of the box. Workgroups per (slot, cluster) with such pieces, as the sort listed them (an
+// indirect dispatch, so a large mesh pays nothing for its far clusters): its pieces one after
+// another, the invocations over the box, each workgroup over its own chunk of every box.
 //
 // Why chunks: lavapipe ends every loop of an invocation once all its loops together have run
 // 65535 iterations (LP_MAX_TGSI_LOOP_ITERATIONS, one counter for the whole shader), silently.
 // One workgroup per (slot, cluster) over whole boxes made 64k iterations per piece that fills a
 // 2048^2 map, so a closed box's maps came out 40% empty there and light escaped, and the
-// Cornell box lost pieces at 1024^2 (tests/unit/analytic_test.cpp). Now each iteration tests
-// kPixelsPerStep pixels, and a workgroup at most kChunkPixels of each box: at most
-// CAST_STEPS_PER_PIECE (896) iterations per piece, about 57k for a record's 64 pieces.
+// Cornell box lost pieces at 1024^2 (tests/unit/analytic_test.cpp). Now an invocation runs,
+// by blocks, one iteration per block it tests and at most one per kept block of its subgroup,
+// or one per kPixelsPerStep pixels, and a workgroup takes at most kChunkBlocks or kChunkPixels
+// of each box: at most CAST_STEPS_PER_PIECE (896) iterations per piece, about 57k for a
+// record's 64 pieces.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #extension GL_EXT_shader_atomic_int64 : require
+#extension GL_KHR_shader_subgroup_ballot : require
 #include "gpu_shared.h"
 
 layout(local_size_x = SORT_CLUSTER_PIECES) in;
-// Pixels per iteration (at most 8): more halves the iterations, fewer is faster where a box
-// needs few (VisibilityPass::VisibilityPass picks it from the maps' side).
+// Blocks of each box per workgroup: CAST_STEPS_PER_PIECE per invocation, less in subgroups over 8
+// (VisibilityPass, for the loop limit below).
+// Which pixels a workgroup tests: kBlocks 1, the blocks that may hold the piece, kChunkBlocks of
+// each box's; 0, every pixel of kChunkPixels of each box's, kPixelsPerStep per iteration (at most
+// 8: more halves the iterations, fewer is faster where a box needs few). VisibilityPass picks.
 layout(constant_id = 0) const uint kPixelsPerStep = 2u;
+layout(constant_id = 2) const uint kChunkBlocks = CAST_STEPS_PER_PIECE / 9u * SORT_CLUSTER_PIECES;
 const uint kChunkPixels = CAST_STEPS_PER_PIECE * kPixelsPerStep * SORT_CLUSTER_PIECES;
+layout(constant_id = 1) const uint kBlocks = 1u;
+// A block's pixels per lane of a subgroup of 8 (the smallest VisibilityPass allows).
+const uint kBlockPixelsPerLane = CAST_BLOCK * CAST_BLOCK / 8u;
 
 #include "shooters.h"
 #include "visibility_compute_maps.h"
@@ -66,12 +84,16 @@ void add_arc(vec3 a, vec3 b, vec3 n, inout vec2 lo, inout vec2 hi) {
 
 // One piece as its pixel tests need it, set up once per piece.
 struct CastPiece {
-  ivec2 from;           // its box's first pixel
+  ivec2 from, to;       // its box's first and last pixel
   int width;            // the box's width, pixels
   float inverse_width;  // 1 / width
+  int block_columns;    // the box's width in blocks
+  float inverse_block_columns;  // 1 / block_columns
   float pixels;         // the map's side
   vec3 n0, n1, n2;      // the planes through the eye and each edge, in the shooter's frame
   vec3 margins;         // each edge's inclusive margin, in the units of its plane's normal
+  vec3 inverse_lengths; // 1 / |n0|, 1 / |n1|, 1 / |n2|
+  float margin;         // the margin in radians (margins = margin * |n|)
   float orientation;    // the sign that puts the planes' normals inside
   vec3 plane_normal;    // the piece's plane in the shooter's frame: plane_normal . x = plane_offset
   float plane_offset;
@@ -79,15 +101,51 @@ struct CastPiece {
   uint triangle, map_base;
 };
 
-// Tests pixel q of the piece's box (row by row) and keeps the piece there where it is the
-// nearest yet; true where the piece covers the pixel.
-bool cast_pixel(const CastPiece c, uint q) {
+// Pixel q of the piece's box (row by row).
+ivec2 box_pixel(const CastPiece c, uint q) {
   // The row without an integer division (a SIMD division is lane by lane on the CPU): from a
   // float reciprocal, corrected by one either way.
   int row = int(float(q) * c.inverse_width);
   row -= int(row * c.width > int(q));
   row += int((row + 1) * c.width <= int(q));
-  const ivec2 pixel = c.from + ivec2(int(q) - row * c.width, row);
+  return c.from + ivec2(int(q) - row * c.width, row);
+}
+
+// The first pixel of block b of the piece's box (row by row).
+ivec2 block_first_pixel(const CastPiece c, uint b) {
+  // The row without an integer division (a SIMD division is lane by lane on the CPU): from a
+  // float reciprocal, corrected by one either way.
+  int row = int(float(b) * c.inverse_block_columns);
+  row -= int(row * c.block_columns > int(b));
+  row += int((row + 1) * c.block_columns <= int(b));
+  return c.from + int(CAST_BLOCK) * ivec2(int(b) - row * c.block_columns, row);
+}
+
+// Can any pixel centre of the block from `first` be inside the piece? False only where every
+// direction the block's centres can have lies outside the map's disk or outside one of the
+// piece's edge planes, with room to spare for cast_pixel's rounding, so leaving the block out
+// changes no pixel. The stereographic map scales lengths on the sphere by 2 / (1 + rho^2), at
+// most that at the block's nearest radius, so every centre lies within alpha (radians) of the
+// block's centre direction d. For a unit edge normal u at angle beta to d with cos(beta) < 0,
+// the largest cosine in that cone is cos(beta - alpha) <= cos(beta) (1 - alpha^2 / 2) + alpha.
+bool block_may_cover(const CastPiece c, ivec2 first) {
+  const float to_map = 2.0 / c.pixels;  // one pixel in map units
+  const vec2 xy = (vec2(first) + 0.5 * float(CAST_BLOCK)) * to_map - 1.0;
+  const float half_diagonal = 0.5 * float(CAST_BLOCK - 1u) * 1.41421356 * to_map;  // to the farthest centre
+  const float nearest = max(length(xy) - half_diagonal, 0.0);
+  if (nearest > 1.0 + 1e-5) return false;
+  const float alpha = half_diagonal * 2.0 / (1.0 + nearest * nearest) * 1.001 + 1e-6;
+  if (alpha > 0.5) return true;  // too wide a cone for the bound to say much
+  const vec3 d = map_to_direction(xy);
+  const vec3 cosines = vec3(dot(d, c.n0), dot(d, c.n1), dot(d, c.n2)) * (c.orientation * c.inverse_lengths);
+  const vec3 largest = mix(cosines * (1.0 - 0.5 * alpha * alpha) + alpha, vec3(1.0), greaterThanEqual(cosines, vec3(0.0)));
+  return all(greaterThanEqual(largest, vec3(-c.margin - 1e-5)));
+}
+
+// Tests pixel `pixel` of the piece's box and keeps the piece there where it is the nearest yet;
+// true where the piece covers the pixel.
+bool cast_pixel(const CastPiece c, ivec2 pixel) {
+  if (any(greaterThan(pixel, c.to))) return false;  // the last blocks of a row or column overhang the box
   const vec2 xy = (vec2(pixel) + 0.5) / c.pixels * 2.0 - 1.0;
   // The unit direction of the pixel's ray; the map's disk only.
   const float r2 = dot(xy, xy);
@@ -104,11 +162,29 @@ bool cast_pixel(const CastPiece c, uint q) {
   return true;
 }
 
+// The pixels of block b of the piece's box, two per lane of the subgroup (all must be in);
+// true where this lane's covered the piece.
+bool cast_block(const CastPiece c, uint b) {
+  const ivec2 first = block_first_pixel(c, b);
+  const uint block_pixels = CAST_BLOCK * CAST_BLOCK;
+  bool covered = false;
+#define CAST_PIXEL_OF_BLOCK(i)                                                                    \
+  {                                                                                               \
+    const uint p = gl_SubgroupInvocationID + (i) * gl_SubgroupSize;                               \
+    if ((i) < kBlockPixelsPerLane && p < block_pixels && cast_pixel(c, first + ivec2(p % CAST_BLOCK, p / CAST_BLOCK))) \
+      covered = true;                                                                             \
+  }
+  CAST_PIXEL_OF_BLOCK(0u) CAST_PIXEL_OF_BLOCK(1u) CAST_PIXEL_OF_BLOCK(2u) CAST_PIXEL_OF_BLOCK(3u)
+  CAST_PIXEL_OF_BLOCK(4u) CAST_PIXEL_OF_BLOCK(5u) CAST_PIXEL_OF_BLOCK(6u) CAST_PIXEL_OF_BLOCK(7u)
+#undef CAST_PIXEL_OF_BLOCK
+  return covered;
+}
+
 void main() {
   const uint lane = gl_LocalInvocationID.x;
   // One record per workgroup (no loop over records: see above), and one chunk of its boxes.
   const uint entry = gl_WorkGroupID.z * 65535u + gl_WorkGroupID.x;
-  const uint chunk_first = gl_WorkGroupID.y * kChunkPixels;
+  const uint chunk = gl_WorkGroupID.y;  // this workgroup's share of each box
   if (entry < cast_dispatch.w) {
     const uint slot = cast_work[entry] >> 27, cluster = cast_work[entry] & 0x7ffffffu;
     const uvec2 cut = piece_classes[PIECE_CLASS_WORDS * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster) + 3u];
@@ -155,17 +231,37 @@ void main() {
       const ivec2 from = max(ivec2(floor((lo * 0.5 + 0.5) * pixels - 1.5)), ivec2(0));
       const ivec2 to = min(ivec2(ceil((hi * 0.5 + 0.5) * pixels + 0.5)), ivec2(int(side) - 1));
       const ivec2 span = max(to - from + 1, ivec2(0));
-      const uint candidates = abs(volume) > 0.0 ? min(uint(span.x * span.y), chunk_first + kChunkPixels) : 0u;
+      const ivec2 blocks = (span + int(CAST_BLOCK) - 1) / int(CAST_BLOCK);
+      const uint chunk_first = chunk * kChunkBlocks, pixel_first = chunk * kChunkPixels;
+      const uint block_end = abs(volume) > 0.0 && kBlocks != 0u ? min(uint(blocks.x * blocks.y), chunk_first + kChunkBlocks) : 0u;
+      const uint pixel_end = abs(volume) > 0.0 && kBlocks == 0u ? min(uint(span.x * span.y), pixel_first + kChunkPixels) : 0u;
       bool covered_any = false;
-      const CastPiece piece_setup = CastPiece(from, span.x, 1.0 / float(max(span.x, 1)), pixels, n0, n1, n2, vec3(m0, m1, m2),
-                                              orientation, plane_normal, plane_offset, s.power.w, triangle, map_base);
-      // kPixelsPerStep pixels per iteration, written out (the compiler drops those past it): fewer
-      // iterations for lavapipe to count against its limit (above).
-      for (uint q = chunk_first + lane; q < candidates; q += kPixelsPerStep * SORT_CLUSTER_PIECES) {
-#define CAST_AT(k) \
-  if ((k) < kPixelsPerStep && q + (k) * SORT_CLUSTER_PIECES < candidates && cast_pixel(piece_setup, q + (k) * SORT_CLUSTER_PIECES)) covered_any = true;
+      const CastPiece piece_setup =
+          CastPiece(from, to, span.x, 1.0 / float(max(span.x, 1)), blocks.x, 1.0 / float(max(blocks.x, 1)), pixels, n0, n1, n2, vec3(m0, m1, m2),
+                    1.0 / vec3(length(n0), length(n1), length(n2)), margin, orientation, plane_normal, plane_offset, s.power.w, triangle, map_base);
+      // Every pixel: kPixelsPerStep per iteration, written out (the compiler drops those past it).
+      for (uint q = pixel_first + lane; q < pixel_end; q += kPixelsPerStep * SORT_CLUSTER_PIECES) {
+#define CAST_AT(k)                                                                                                    \
+  if ((k) < kPixelsPerStep && q + (k) * SORT_CLUSTER_PIECES < pixel_end &&                                            \
+      cast_pixel(piece_setup, box_pixel(piece_setup, q + (k) * SORT_CLUSTER_PIECES)))                                 \
+    covered_any = true;
         CAST_AT(0u) CAST_AT(1u) CAST_AT(2u) CAST_AT(3u) CAST_AT(4u) CAST_AT(5u) CAST_AT(6u) CAST_AT(7u)
 #undef CAST_AT
+      }
+      // By blocks: each subgroup tests a run of consecutive blocks, one per lane (the loop's test
+      // is the same for all its lanes, so all stay in for the ballot), then the kept ones' pixels
+      // one block at a time, two pixels per lane (VisibilityPass needs subgroups of 8 or more).
+      for (uint step = chunk_first + gl_SubgroupID * gl_SubgroupSize; step < block_end; step += SORT_CLUSTER_PIECES) {
+        const uint b = step + gl_SubgroupInvocationID;
+        const bool may_cover = b < block_end && block_may_cover(piece_setup, block_first_pixel(piece_setup, b));
+        // One kept block per iteration: two or four per iteration, written out, made lavapipe's
+        // code larger and the engine's maps 6% and 10% slower, though fewer iterations would
+        // have let a workgroup take more of a box (docs/performance.md).
+        for (uvec4 todo = subgroupBallot(may_cover); todo != uvec4(0u);) {
+          const uint k = subgroupBallotFindLSB(todo);
+          todo[k / 32u] &= ~(1u << (k % 32u));
+          if (cast_block(piece_setup, step + k)) covered_any = true;
+        }
       }
       if (covered_any && (visible_mask[triangle] & bit) == 0u) atomicOr(visible_mask[triangle], bit);
     }

@@ -361,5 +361,93 @@ TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
   EXPECT_GT(rasterised_total, 1000u);
 }
 
+
+// The cast pass (visibility_cast.comp.glsl) leaves out the blocks of a box that cannot hold its
+// piece before testing their pixels. That must change no pixel: the maps come out the same bit
+// for bit as when every pixel of every box is tested. Shooters just above a bumpy surface of
+// small triangles, where the pieces next to the eye are cast, many of them slivers along the rim
+// (the case the blocks are for), at 256^2 (one chunk of blocks per box) and 1024^2 (several).
+TEST_F(GpuTest, CastBlocksLeftOutHoldNoPixelOfTheirPiece) {
+  Context& context = validated_context();
+  const auto height = [](float x, float y) { return 0.03f * std::sin(7.0f * x) * std::cos(5.0f * y); };
+  std::vector<VisibilityVertex> corners;
+  std::vector<float> planes;
+  const auto add_triangle = [&](std::array<float, 3> a, std::array<float, 3> b, std::array<float, 3> c) {
+    const std::uint32_t t = static_cast<std::uint32_t>(corners.size() / 3);
+    for (const auto& p : {a, b, c}) corners.push_back({p[0], p[1], p[2], t});
+    const std::array<float, 3> u = {b[0] - a[0], b[1] - a[1], b[2] - a[2]}, v = {c[0] - a[0], c[1] - a[1], c[2] - a[2]};
+    std::array<float, 3> n = {u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]};
+    const float length = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    for (float& x : n) x /= length;
+    planes.insert(planes.end(), {n[0], n[1], n[2], n[0] * a[0] + n[1] * a[1] + n[2] * a[2]});
+  };
+  constexpr int kGrid = 48;
+  for (int i = 0; i < kGrid; ++i)
+    for (int j = 0; j < kGrid; ++j) {
+      const float x0 = -0.5f + float(i) / kGrid, x1 = x0 + 1.0f / kGrid, y0 = -0.5f + float(j) / kGrid, y1 = y0 + 1.0f / kGrid;
+      add_triangle({x0, y0, height(x0, y0)}, {x1, y0, height(x1, y0)}, {x1, y1, height(x1, y1)});
+      add_triangle({x0, y0, height(x0, y0)}, {x1, y1, height(x1, y1)}, {x0, y1, height(x0, y1)});
+    }
+  // A few standing plates, so that some maps show pieces in front of others.
+  add_triangle({-0.2f, 0.1f, 0.0f}, {0.2f, 0.1f, 0.0f}, {0.0f, 0.1f, 0.3f});
+  add_triangle({0.15f, -0.3f, -0.05f}, {0.15f, 0.3f, -0.05f}, {0.15f, 0.0f, 0.2f});
+
+  constexpr std::uint32_t kShooters = 4;
+  Buffer shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter), vk::BufferUsageFlagBits::eUniformBuffer);
+  const std::array<std::array<float, 2>, kShooters> at = {{{0.013f, -0.021f}, {0.21f, 0.05f}, {-0.31f, 0.27f}, {-0.07f, -0.33f}}};
+  const float max_edge_angle = static_cast<float>(8.0 * std::numbers::pi / 180);
+  for (const std::uint32_t side : {256u, 1024u}) {
+    auto shooter = shooters.as<Shooter>();
+    for (std::uint32_t s = 0; s < kShooters; ++s) {
+      const float x = at[s][0], y = at[s][1], e = 1e-3f;
+      // The surface's normal there, and a tangent frame.
+      std::array<float, 3> z = {-(height(x + e, y) - height(x - e, y)) / (2 * e), -(height(x, y + e) - height(x, y - e)) / (2 * e), 1.0f};
+      const float zl = std::sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2]);
+      for (float& v : z) v /= zl;
+      std::array<float, 3> tx = {z[2], 0.0f, -z[0]};
+      const float xl = std::sqrt(tx[0] * tx[0] + tx[2] * tx[2]);
+      for (float& v : tx) v /= xl;
+      const std::array<float, 3> ty = {z[1] * tx[2] - z[2] * tx[1], z[2] * tx[0] - z[0] * tx[2], z[0] * tx[1] - z[1] * tx[0]};
+      shooter[s] = Shooter{.origin = {x, y, height(x, y), 2e-3f}, .axis_z = {z[0], z[1], z[2], 1e-4f},
+                           .axis_x = {tx[0], tx[1], tx[2], 0.0f}, .axis_y = {ty[0], ty[1], ty[2], 1.0f},
+                           .power = {1, 1, 1, 4.0f}, .spot = {}, .shape = {},
+                           .info = {SHOOTER_ELEMENT, s, 0, side}};
+    }
+    std::vector<std::vector<std::uint64_t>> maps;
+    std::vector<std::vector<bool>> cast(kShooters, std::vector<bool>(corners.size() / 3, false));  // per slot: its cast pieces
+    for (const CastBlocks blocks : {CastBlocks::always, CastBlocks::never}) {
+      const VisibilityPass pass(context, corners, planes, side, kShooters, shooters, max_edge_angle, Memory::host, 0.0f, true, blocks);
+      context.submit_and_wait([&](const vk::raii::CommandBuffer& cmd) {
+        PassSequence passes(context, cmd);
+        passes.run("visibility", pass.uses(), [&] { pass.record(cmd, kShooters); });
+        passes.finish_for_host();
+      });
+      const auto pixels = pass.id_maps().as<const std::uint64_t>();
+      maps.emplace_back(pixels.begin(), pixels.end());
+      const auto classes = pass.piece_classes().as<const std::uint32_t>();
+      const std::size_t clusters_per_slot = classes.size() / (2 * PIECE_CLASS_WORDS * kShooters);
+      for (std::uint32_t slot = 0; slot < kShooters; ++slot)
+        for (std::size_t c = 0; c < clusters_per_slot; ++c)
+          for (std::uint32_t k = 0; k < SORT_CLUSTER_PIECES; ++k) {
+            const std::uint32_t word = classes[2 * (PIECE_CLASS_WORDS * (slot * clusters_per_slot + c) + 3) + k / 32];
+            const std::size_t piece = c * SORT_CLUSTER_PIECES + k;
+            if ((word >> (k % 32)) & 1u && piece < cast[slot].size()) cast[slot][piece] = true;
+          }
+    }
+    std::size_t differing = 0;
+    for (std::size_t p = 0; p < maps[0].size(); ++p) differing += maps[0][p] != maps[1][p];
+    EXPECT_EQ(differing, 0u) << side << "^2 maps";
+    // The test means something only if the cast pieces show: the bumps next to each eye.
+    for (std::uint32_t slot = 0; slot < kShooters; ++slot) {
+      std::size_t by_cast = 0;
+      for (std::size_t p = 0; p < std::size_t{side} * side; ++p) {
+        const std::uint64_t pixel = maps[1][std::size_t{slot} * side * side + p];
+        by_cast += pixel != ~std::uint64_t{0} && cast[slot][pixel & 0xffffffffu];
+      }
+      EXPECT_GT(by_cast, std::size_t{side} * side / 50) << side << "^2 map of shooter " << slot;
+    }
+  }
+}
+
 }  // namespace
 }  // namespace radbake::gpu

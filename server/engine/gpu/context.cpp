@@ -145,13 +145,17 @@ Context::Context(const ContextOptions& options) {
   if (!available.tessellationShader || !available.shaderClipDistance || !available.fragmentStoresAndAtomics)
     throw VulkanError(device_name_ + ": needs tessellationShader, shaderClipDistance and fragmentStoresAndAtomics");
   // The receivers pass sums each workgroup's factors with subgroupAdd (shaders/receivers.comp.glsl);
-  // the selection reduces its spans by subgroupShuffleDown (shaders/unshot_power.comp.glsl).
+  // the selection reduces its spans by subgroupShuffleDown (shaders/unshot_power.comp.glsl); the
+  // cast pass gathers the blocks it tests by subgroupBallot (shaders/visibility_cast.comp.glsl).
   const auto subgroups = physical_.getProperties2<vk::PhysicalDeviceProperties2, vk::PhysicalDeviceSubgroupProperties>()
                              .get<vk::PhysicalDeviceSubgroupProperties>();
   if (!(subgroups.supportedStages & vk::ShaderStageFlagBits::eCompute) ||
       !(subgroups.supportedOperations & vk::SubgroupFeatureFlagBits::eArithmetic) ||
-      !(subgroups.supportedOperations & vk::SubgroupFeatureFlagBits::eShuffleRelative))
-    throw VulkanError(device_name_ + ": needs subgroup arithmetic and relative shuffles in compute shaders (Vulkan 1.1 subgroup operations)");
+      !(subgroups.supportedOperations & vk::SubgroupFeatureFlagBits::eShuffleRelative) ||
+      !(subgroups.supportedOperations & vk::SubgroupFeatureFlagBits::eBallot))
+    throw VulkanError(device_name_ +
+                      ": needs subgroup arithmetic, ballots and relative shuffles in compute shaders (Vulkan 1.1 subgroup operations)");
+  subgroup_size_ = subgroups.subgroupSize;
   // The visibility maps are buffers in which every path (the draws' fragment stage and both
   // compute rasterisers) keeps the nearest triangle per pixel with a 64-bit atomicMin.
   const auto device_extension_list = physical_.enumerateDeviceExtensionProperties();

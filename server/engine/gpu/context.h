@@ -107,6 +107,8 @@ class Context {
   const vk::raii::PhysicalDevice& physical_device() const { return physical_; }
   // Nanoseconds per timestamp tick; 0 when the queue has no timestamps.
   double timestamp_period_ns() const { return timestamp_period_ns_; }
+  // Invocations per subgroup in compute shaders (8 on lavapipe).
+  std::uint32_t subgroup_size() const { return subgroup_size_; }
 
   Buffer create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage = vk::BufferUsageFlagBits::eStorageBuffer,
                        Memory memory = Memory::host) const;
@@ -204,6 +206,7 @@ class Context {
   mutable std::mutex submit_mutex_;
   std::uint32_t queue_family_ = 0;
   double timestamp_period_ns_ = 0;
+  std::uint32_t subgroup_size_ = 0;
   bool discrete_ = false;
   bool labels_ = false;
   std::string device_name_;

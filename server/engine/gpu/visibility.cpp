@@ -1,6 +1,7 @@
 #include "visibility.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -36,14 +37,37 @@ constexpr std::uint32_t kPiecesPerDraw = std::numeric_limits<std::uint32_t>::max
 
 VisibilityPass::VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
                                std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle,
-                               Memory memory, float small_pixels, bool cast_cut)
+                               Memory memory, float small_pixels, bool cast_cut, CastBlocks cast_blocks)
     : resolution_(resolution),
       layers_(layers),
       max_edge_angle_(max_edge_angle),
       small_pixels_(small_pixels),
       cast_cut_(cast_cut),
       cast_pixels_per_step_(std::uint64_t{resolution} * resolution <= std::uint64_t{CAST_STEPS_PER_PIECE} * 2 * SORT_CLUSTER_PIECES ? 2 : 8),
+      // By blocks, per run of its subgroup's blocks an invocation runs one iteration to test its
+      // block and one per kept block of the run: at most 1 + subgroup size. So a chunk of
+      // CAST_STEPS_PER_PIECE / (1 + that) runs keeps a piece within CAST_STEPS_PER_PIECE
+      // iterations per invocation (lavapipe: 6336 blocks, a 318^2 map's box). A box has at most
+      // ceil(side / CAST_BLOCK)^2 blocks.
+      cast_chunk_blocks_(CAST_STEPS_PER_PIECE / (1 + context.subgroup_size()) * SORT_CLUSTER_PIECES),
+      cast_blocks_([&] {
+        // A kept block's 16 pixels are two per lane of a subgroup.
+        if (context.subgroup_size() < 8) {
+          if (cast_blocks == CastBlocks::always)
+            throw VulkanError(context.device_name() + ": the cast pass's blocks need subgroups of at least 8 invocations");
+          return false;
+        }
+        const std::uint64_t side_blocks = (resolution + CAST_BLOCK - 1) / CAST_BLOCK;
+        const std::uint64_t chunk_pixels = std::uint64_t{CAST_STEPS_PER_PIECE} * cast_pixels_per_step_ * SORT_CLUSTER_PIECES;
+        const bool no_more_chunks = (side_blocks * side_blocks + cast_chunk_blocks_ - 1) / cast_chunk_blocks_ <=
+                                    (std::uint64_t{resolution} * resolution + chunk_pixels - 1) / chunk_pixels;
+        return cast_blocks == CastBlocks::always || (cast_blocks == CastBlocks::automatic && no_more_chunks);
+      }()),
       cast_chunks_([&] {
+        if (cast_blocks_) {
+          const std::uint64_t side_blocks = (resolution + CAST_BLOCK - 1) / CAST_BLOCK;
+          return static_cast<std::uint32_t>((side_blocks * side_blocks + cast_chunk_blocks_ - 1) / cast_chunk_blocks_);
+        }
         const std::uint64_t chunk_pixels = std::uint64_t{CAST_STEPS_PER_PIECE} * cast_pixels_per_step_ * SORT_CLUSTER_PIECES;
         return static_cast<std::uint32_t>((std::uint64_t{resolution} * resolution + chunk_pixels - 1) / chunk_pixels);
       }()),
@@ -146,10 +170,14 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   scan_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_scan_comp_spv);
   if (small_pixels_ > 0) raster_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_raster_comp_spv);
   if (cast_cut_) {
-    const vk::SpecializationMapEntry step_entry{.constantID = 0, .offset = 0, .size = sizeof(std::uint32_t)};
-    const vk::SpecializationInfo step_spec{.mapEntryCount = 1, .pMapEntries = &step_entry, .dataSize = sizeof(cast_pixels_per_step_),
-                                           .pData = &cast_pixels_per_step_};
-    cast_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_cast_comp_spv, &step_spec);
+    const std::array<std::uint32_t, 3> cast_constants = {cast_pixels_per_step_, cast_blocks_ ? 1u : 0u, cast_chunk_blocks_};
+    const std::array<vk::SpecializationMapEntry, 3> cast_entries = {
+        vk::SpecializationMapEntry{.constantID = 0, .offset = 0, .size = sizeof(std::uint32_t)},
+        vk::SpecializationMapEntry{.constantID = 1, .offset = sizeof(std::uint32_t), .size = sizeof(std::uint32_t)},
+        vk::SpecializationMapEntry{.constantID = 2, .offset = 2 * sizeof(std::uint32_t), .size = sizeof(std::uint32_t)}};
+    const vk::SpecializationInfo cast_spec{.mapEntryCount = static_cast<std::uint32_t>(cast_entries.size()), .pMapEntries = cast_entries.data(),
+                                           .dataSize = sizeof(cast_constants), .pData = cast_constants.data()};
+    cast_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_cast_comp_spv, &cast_spec);
   }
 
   // The draws write the map buffer, not attachments: a render pass without any, one framebuffer

@@ -19,6 +19,12 @@ struct VisibilityVertex {
   std::uint32_t triangle;  // the scene triangle this piece came from
 };
 
+// How the cast pass (visibility_cast.comp.glsl) chooses the pixels it tests: by blocks, leaving
+// out those that cannot hold the piece, or every pixel of the piece's box. The same maps either
+// way. `automatic`: blocks where they need no more workgroups than pixels (maps to 318^2 on
+// lavapipe, so the default 256^2); the others for tests.
+enum class CastBlocks { automatic, always, never };
+
 class VisibilityPass {
  public:
   // `shooters` holds up to `layers` Shooter structs; `planes` one vec4 (unit normal, n . p) per
@@ -27,10 +33,12 @@ class VisibilityPass {
   // Pieces wholly in front that span fewer than `small_pixels` pixels of a map are rasterised in
   // compute (visibility_raster.comp.glsl); 0 draws every piece.
   // `cast_cut`: the pieces that would be cut are found pixel by pixel in compute instead
-  // (visibility_cast.comp.glsl); else they go through the tessellation stages.
+  // (visibility_cast.comp.glsl); else they go through the tessellation stages. `cast_blocks`:
+  // how the cast chooses the pixels it tests (CastBlocks).
   VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
                  std::uint32_t resolution, std::uint32_t layers, const Buffer& shooters, float max_edge_angle,
-                 Memory memory = Memory::host, float small_pixels = 0.0f, bool cast_cut = false);
+                 Memory memory = Memory::host, float small_pixels = 0.0f, bool cast_cut = false,
+                 CastBlocks cast_blocks = CastBlocks::automatic);
 
   // Clears the mask, sorts the pieces and renders shooters 0 .. shooter_count-1, each map at its
   // side in `sides` (pixels, at most resolution(); the shooters' info.w, which the receivers read;
@@ -67,10 +75,12 @@ class VisibilityPass {
   std::uint32_t resolution_, layers_;
   float max_edge_angle_, small_pixels_;
   bool cast_cut_;
-  // The cast pass's pixels per iteration: 2 where a whole map fits one workgroup's chunk with
-  // two (maps to 338^2, so the default 256^2; fastest there), else 8, so fewer workgroups share
-  // a box (a 512^2 map's fit one; visibility_cast.comp.glsl).
-  std::uint32_t cast_pixels_per_step_;
+  // The cast pass (visibility_cast.comp.glsl): every pixel of a box, kPixelsPerStep per iteration
+  // (2 where a whole map fits one workgroup's chunk with two, maps to 338^2, fastest there; else
+  // 8, so fewer workgroups share a box), or by blocks, cast_chunk_blocks_ per box and workgroup;
+  // and workgroups per record, enough chunks for the largest map's box.
+  std::uint32_t cast_pixels_per_step_, cast_chunk_blocks_;
+  bool cast_blocks_;
   std::uint32_t cast_chunks_;  // workgroups per record: enough chunks for the largest map's box
   std::uint32_t piece_count_, cluster_count_, sort_groups_, pieces_per_draw_, draws_per_list_;
   DescriptorSet set_, sort_set_;
