@@ -40,11 +40,11 @@
 #include "gpu_shared.h"
 
 layout(local_size_x = SORT_CLUSTER_PIECES) in;
-// Blocks of each box per workgroup: CAST_STEPS_PER_PIECE per invocation, less in subgroups over 8
-// (VisibilityPass, for the loop limit below).
 // Which pixels a workgroup tests: kBlocks 1, the blocks that may hold the piece, kChunkBlocks of
 // each box's; 0, every pixel of kChunkPixels of each box's, kPixelsPerStep per iteration (at most
-// 8: more halves the iterations, fewer is faster where a box needs few). VisibilityPass picks.
+// 8: more halves the iterations, fewer is faster where a box needs few). VisibilityPass picks,
+// and sets kChunkBlocks to CAST_STEPS_PER_PIECE / (1 + subgroup size) per invocation, for the loop
+// limit below.
 layout(constant_id = 0) const uint kPixelsPerStep = 2u;
 layout(constant_id = 2) const uint kChunkBlocks = CAST_STEPS_PER_PIECE / 9u * SORT_CLUSTER_PIECES;
 const uint kChunkPixels = CAST_STEPS_PER_PIECE * kPixelsPerStep * SORT_CLUSTER_PIECES;
@@ -162,8 +162,8 @@ bool cast_pixel(const CastPiece c, ivec2 pixel) {
   return true;
 }
 
-// The pixels of block b of the piece's box, two per lane of the subgroup (all must be in);
-// true where this lane's covered the piece.
+// The pixels of block b of the piece's box, kBlockPixelsPerLane per lane of the subgroup (all
+// must be in; the compiler drops the copies past it); true where this lane's covered the piece.
 bool cast_block(const CastPiece c, uint b) {
   const ivec2 first = block_first_pixel(c, b);
   const uint block_pixels = CAST_BLOCK * CAST_BLOCK;
