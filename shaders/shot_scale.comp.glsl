@@ -65,9 +65,11 @@ bool near_receiver(ivec2 pixel, uint slot, int last, vec3 eye) {
   return false;
 }
 
-// The squared map radius q of sample (sx, sy), the centre of its step x step block.
-float sample_q(uint sx, uint sy, uint step, uint res) {
-  const ivec2 pixel = ivec2(sx, sy) * int(step) + int(step / 2u);
+// The pixel of sample (sx, sy): the centre of its step x step block.
+ivec2 sample_pixel(uint sx, uint sy, uint step) { return ivec2(sx, sy) * int(step) + int(step / 2u); }
+
+// The squared map radius of a pixel's centre.
+float pixel_q(ivec2 pixel, uint res) {
   const vec2 xy = pixel_centre(vec2(pixel), float(res));
   return dot(xy, xy);
 }
@@ -121,23 +123,22 @@ void main() {
   if (type != SHOOTER_DIRECTIONAL && params.closed_override == SHOT_CLOSED_FROM_MAP) {
     // The disk's weight does not depend on the map: all of it first, with no map read.
     for (uint p = lane; p < samples * samples; p += SHOT_SCALE_GROUP_SIZE) {
-      const float q = sample_q(p % samples, p / samples, step, res);
+      const float q = pixel_q(sample_pixel(p % samples, p / samples, step), res);
       if (q < 1.0) all += sample_weight(q, type);
     }
     const float all_total = workgroup_sum(all);
     // Then the open weight, a few rows at a time (rows phase, phase + kPhases, ...): the weights
     // are not negative, so once the open weight found so far exceeds the tolerance the map is
     // open whatever the other rows show, and they are not read. A map that sees out of a scene
-    // (the Cornell box's missing wall) is decided after a sixteenth of its rows, or a few; there each open
-    // sample read its whole 3 x 3 neighbourhood, most of it cache misses, and this pass cost
+    // (the Cornell box's missing wall) is decided after a sixteenth of its rows, or a few; there
+    // each open sample read its whole 3 x 3 neighbourhood, most of it cache misses, and this pass cost
     // 0.061 ms of a 1.2 ms shot (docs/performance.md, 2026-12-24). A closed map reads every row,
     // as before.
     for (uint phase = 0; phase < kPhases; ++phase) {
       const uint rows = phase < samples ? (samples - phase + kPhases - 1u) / kPhases : 0u;
       for (uint p = lane; p < rows * samples; p += SHOT_SCALE_GROUP_SIZE) {
-        const uint sx = p % samples, sy = (p / samples) * kPhases + phase;
-        const float q = sample_q(sx, sy, step, res);
-        const ivec2 pixel = ivec2(sx, sy) * int(step) + int(step / 2u);
+        const ivec2 pixel = sample_pixel(p % samples, (p / samples) * kPhases + phase, step);
+        const float q = pixel_q(pixel, res);
         if (q < inner_rim2 && !near_receiver(pixel, slot, int(res) - 1, eye)) open += sample_weight(q, type);
       }
       if (phase + 1u < kPhases && workgroup_sum(open) > kOpenTolerance * all_total) break;

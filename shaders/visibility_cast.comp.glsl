@@ -49,8 +49,6 @@ layout(constant_id = 0) const uint kPixelsPerStep = 2u;
 layout(constant_id = 2) const uint kChunkBlocks = CAST_STEPS_PER_PIECE / 9u * SORT_CLUSTER_PIECES;
 const uint kChunkPixels = CAST_STEPS_PER_PIECE * kPixelsPerStep * SORT_CLUSTER_PIECES;
 layout(constant_id = 1) const uint kBlocks = 1u;
-// A block's pixels per lane of a subgroup of 8 (the smallest VisibilityPass allows).
-const uint kBlockPixelsPerLane = CAST_BLOCK * CAST_BLOCK / 8u;
 
 #include "shooters.h"
 #include "visibility_compute_maps.h"
@@ -162,21 +160,14 @@ bool cast_pixel(const CastPiece c, ivec2 pixel) {
   return true;
 }
 
-// The pixels of block b of the piece's box, kBlockPixelsPerLane per lane of the subgroup (all
-// must be in; the compiler drops the copies past it); true where this lane's covered the piece.
+// The 16 pixels of block b of the piece's box, two per lane of the subgroup (all must be in; a
+// subgroup over 16 leaves its upper lanes idle); true where this lane's covered the piece.
 bool cast_block(const CastPiece c, uint b) {
   const ivec2 first = block_first_pixel(c, b);
-  const uint block_pixels = CAST_BLOCK * CAST_BLOCK;
+  const uint block_pixels = CAST_BLOCK * CAST_BLOCK, p0 = gl_SubgroupInvocationID, p1 = p0 + gl_SubgroupSize;
   bool covered = false;
-#define CAST_PIXEL_OF_BLOCK(i)                                                                    \
-  {                                                                                               \
-    const uint p = gl_SubgroupInvocationID + (i) * gl_SubgroupSize;                               \
-    if ((i) < kBlockPixelsPerLane && p < block_pixels && cast_pixel(c, first + ivec2(p % CAST_BLOCK, p / CAST_BLOCK))) \
-      covered = true;                                                                             \
-  }
-  CAST_PIXEL_OF_BLOCK(0u) CAST_PIXEL_OF_BLOCK(1u) CAST_PIXEL_OF_BLOCK(2u) CAST_PIXEL_OF_BLOCK(3u)
-  CAST_PIXEL_OF_BLOCK(4u) CAST_PIXEL_OF_BLOCK(5u) CAST_PIXEL_OF_BLOCK(6u) CAST_PIXEL_OF_BLOCK(7u)
-#undef CAST_PIXEL_OF_BLOCK
+  if (p0 < block_pixels && cast_pixel(c, first + ivec2(p0 % CAST_BLOCK, p0 / CAST_BLOCK))) covered = true;
+  if (p1 < block_pixels && cast_pixel(c, first + ivec2(p1 % CAST_BLOCK, p1 / CAST_BLOCK))) covered = true;
   return covered;
 }
 

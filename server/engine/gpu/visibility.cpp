@@ -33,6 +33,31 @@ constexpr std::uint32_t kPiecesPerDraw = std::numeric_limits<std::uint32_t>::max
 #endif
 
 
+static_assert(CAST_BLOCK == 4, "visibility_cast.comp.glsl's cast_block tests a block's 16 pixels, two per lane of a subgroup of 8 or more");
+
+// How the cast pass covers the boxes of `resolution`-sided maps (VisibilityPass::CastPlan).
+VisibilityPass::CastPlan plan_cast(const Context& context, std::uint32_t resolution, CastBlocks choice) {
+  VisibilityPass::CastPlan plan;
+  const std::uint64_t pixels = std::uint64_t{resolution} * resolution, side_blocks = (resolution + CAST_BLOCK - 1) / CAST_BLOCK;
+  plan.pixels_per_step = pixels <= std::uint64_t{CAST_STEPS_PER_PIECE} * 2 * SORT_CLUSTER_PIECES ? 2 : 8;
+  const std::uint64_t chunk_pixels = std::uint64_t{CAST_STEPS_PER_PIECE} * plan.pixels_per_step * SORT_CLUSTER_PIECES;
+  // By blocks, per run of its subgroup's blocks an invocation runs one iteration to test its
+  // block and one per kept block of the run: at most 1 + subgroup size. So a chunk of
+  // CAST_STEPS_PER_PIECE / (1 + that) runs keeps a piece within CAST_STEPS_PER_PIECE iterations
+  // per invocation (lavapipe: 6336 blocks, a 318^2 map's box). A box has at most
+  // ceil(side / CAST_BLOCK)^2 blocks.
+  plan.chunk_blocks = CAST_STEPS_PER_PIECE / (1 + context.subgroup_size()) * SORT_CLUSTER_PIECES;
+  const auto pixel_chunks = static_cast<std::uint32_t>((pixels + chunk_pixels - 1) / chunk_pixels);
+  const auto block_chunks = static_cast<std::uint32_t>((side_blocks * side_blocks + plan.chunk_blocks - 1) / plan.chunk_blocks);
+  // A kept block's 16 pixels are two per lane of a subgroup.
+  const bool blocks_possible = context.subgroup_size() >= 8;
+  if (choice == CastBlocks::always && !blocks_possible)
+    throw VulkanError(context.device_name() + ": the cast pass's blocks need subgroups of at least 8 invocations");
+  plan.blocks = choice == CastBlocks::always || (choice == CastBlocks::automatic && blocks_possible && block_chunks <= pixel_chunks);
+  plan.chunks = plan.blocks ? block_chunks : pixel_chunks;
+  return plan;
+}
+
 }  // namespace
 
 VisibilityPass::VisibilityPass(const Context& context, std::span<const VisibilityVertex> vertices, std::span<const float> planes,
@@ -43,34 +68,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
       max_edge_angle_(max_edge_angle),
       small_pixels_(small_pixels),
       cast_cut_(cast_cut),
-      cast_pixels_per_step_(std::uint64_t{resolution} * resolution <= std::uint64_t{CAST_STEPS_PER_PIECE} * 2 * SORT_CLUSTER_PIECES ? 2 : 8),
-      // By blocks, per run of its subgroup's blocks an invocation runs one iteration to test its
-      // block and one per kept block of the run: at most 1 + subgroup size. So a chunk of
-      // CAST_STEPS_PER_PIECE / (1 + that) runs keeps a piece within CAST_STEPS_PER_PIECE
-      // iterations per invocation (lavapipe: 6336 blocks, a 318^2 map's box). A box has at most
-      // ceil(side / CAST_BLOCK)^2 blocks.
-      cast_chunk_blocks_(CAST_STEPS_PER_PIECE / (1 + context.subgroup_size()) * SORT_CLUSTER_PIECES),
-      cast_blocks_([&] {
-        // A kept block's 16 pixels are two per lane of a subgroup.
-        if (context.subgroup_size() < 8) {
-          if (cast_blocks == CastBlocks::always)
-            throw VulkanError(context.device_name() + ": the cast pass's blocks need subgroups of at least 8 invocations");
-          return false;
-        }
-        const std::uint64_t side_blocks = (resolution + CAST_BLOCK - 1) / CAST_BLOCK;
-        const std::uint64_t chunk_pixels = std::uint64_t{CAST_STEPS_PER_PIECE} * cast_pixels_per_step_ * SORT_CLUSTER_PIECES;
-        const bool no_more_chunks = (side_blocks * side_blocks + cast_chunk_blocks_ - 1) / cast_chunk_blocks_ <=
-                                    (std::uint64_t{resolution} * resolution + chunk_pixels - 1) / chunk_pixels;
-        return cast_blocks == CastBlocks::always || (cast_blocks == CastBlocks::automatic && no_more_chunks);
-      }()),
-      cast_chunks_([&] {
-        if (cast_blocks_) {
-          const std::uint64_t side_blocks = (resolution + CAST_BLOCK - 1) / CAST_BLOCK;
-          return static_cast<std::uint32_t>((side_blocks * side_blocks + cast_chunk_blocks_ - 1) / cast_chunk_blocks_);
-        }
-        const std::uint64_t chunk_pixels = std::uint64_t{CAST_STEPS_PER_PIECE} * cast_pixels_per_step_ * SORT_CLUSTER_PIECES;
-        return static_cast<std::uint32_t>((std::uint64_t{resolution} * resolution + chunk_pixels - 1) / chunk_pixels);
-      }()),
+      cast_(plan_cast(context, resolution, cast_blocks)),
       piece_count_(static_cast<std::uint32_t>(vertices.size() / 3)),
       cluster_count_((piece_count_ + SORT_CLUSTER_PIECES - 1) / SORT_CLUSTER_PIECES),
       sort_groups_(std::max<std::uint32_t>((cluster_count_ + VISIBILITY_SORT_GROUP_SIZE - 1) / VISIBILITY_SORT_GROUP_SIZE, 1)),
@@ -170,7 +168,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   scan_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_scan_comp_spv);
   if (small_pixels_ > 0) raster_pipeline_ = make_compute_pipeline(context, sort_layout_, visibility_raster_comp_spv);
   if (cast_cut_) {
-    const std::array<std::uint32_t, 3> cast_constants = {cast_pixels_per_step_, cast_blocks_ ? 1u : 0u, cast_chunk_blocks_};
+    const std::array<std::uint32_t, 3> cast_constants = {cast_.pixels_per_step, cast_.blocks ? 1u : 0u, cast_.chunk_blocks};
     const std::array<vk::SpecializationMapEntry, 3> cast_entries = {
         vk::SpecializationMapEntry{.constantID = 0, .offset = 0, .size = sizeof(std::uint32_t)},
         vk::SpecializationMapEntry{.constantID = 1, .offset = sizeof(std::uint32_t), .size = sizeof(std::uint32_t)},
@@ -303,7 +301,7 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
   }
   // The cast pass's dispatch: no workgroups until the sort lists some; each record's boxes in
   // chunks enough for the largest map (visibility_cast.comp.glsl says why).
-  cmd.updateBuffer<std::uint32_t>(*cast_work_.buffer, 0, std::array<std::uint32_t, 4>{0, cast_chunks_, 0, 0});
+  cmd.updateBuffer<std::uint32_t>(*cast_work_.buffer, 0, std::array<std::uint32_t, 4>{0, cast_.chunks, 0, 0});
   const vk::MemoryBarrier after_clear{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
                                       .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
   cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eFragmentShader | vk::PipelineStageFlagBits::eComputeShader,

@@ -65,6 +65,16 @@ class VisibilityPass {
   const Buffer& piece_classes() const { return piece_classes_; }
 
   // The graphics stages read the shooter (binding 0) and the push constants.
+  // How the cast pass (visibility_cast.comp.glsl) covers a box: every pixel, pixels_per_step per
+  // iteration (2 where a whole map fits one workgroup's chunk with two, maps to 338^2, fastest
+  // there; else 8, so fewer workgroups share a box), or by blocks, chunk_blocks per box and
+  // workgroup; and workgroups per record, enough chunks for the largest map's box.
+  struct CastPlan {
+    std::uint32_t pixels_per_step = 2, chunk_blocks = 0;
+    bool blocks = false;
+    std::uint32_t chunks = 1;
+  };
+
   static constexpr vk::ShaderStageFlags kPushStages = vk::ShaderStageFlagBits::eVertex | vk::ShaderStageFlagBits::eTessellationControl |
                                                       vk::ShaderStageFlagBits::eTessellationEvaluation |
                                                       vk::ShaderStageFlagBits::eFragment;
@@ -75,13 +85,7 @@ class VisibilityPass {
   std::uint32_t resolution_, layers_;
   float max_edge_angle_, small_pixels_;
   bool cast_cut_;
-  // The cast pass (visibility_cast.comp.glsl): every pixel of a box, kPixelsPerStep per iteration
-  // (2 where a whole map fits one workgroup's chunk with two, maps to 338^2, fastest there; else
-  // 8, so fewer workgroups share a box), or by blocks, cast_chunk_blocks_ per box and workgroup;
-  // and workgroups per record, enough chunks for the largest map's box.
-  std::uint32_t cast_pixels_per_step_, cast_chunk_blocks_;
-  bool cast_blocks_;
-  std::uint32_t cast_chunks_;  // workgroups per record: enough chunks for the largest map's box
+  CastPlan cast_;
   std::uint32_t piece_count_, cluster_count_, sort_groups_, pieces_per_draw_, draws_per_list_;
   DescriptorSet set_, sort_set_;
   Buffer corners_, planes_, visible_mask_;
