@@ -8,6 +8,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <fstream>
 #include <random>
@@ -88,9 +89,23 @@ pid_t spawn_process(const std::vector<std::string>& argv, const fs::path& out, c
 }
 
 unsigned short free_port() {
+  unsigned ephemeral_first = 32768;
+  std::ifstream range("/proc/sys/net/ipv4/ip_local_port_range");
+  range >> ephemeral_first;
+  // Ports 10000 and up: below them sit the well-known and registered services a machine may run.
+  const unsigned lowest = 10000, highest = std::max(ephemeral_first, lowest + 1000) - 1;
+  std::mt19937 pick(std::random_device{}());
+  std::uniform_int_distribution<unsigned> port(lowest, highest);
   asio::io_context io;
-  tcp::acceptor acceptor(io, tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0));
-  return acceptor.local_endpoint().port();
+  for (int attempt = 0; attempt < 200; ++attempt) {
+    const auto candidate = static_cast<unsigned short>(port(pick));
+    tcp::acceptor acceptor(io);
+    boost::system::error_code error;
+    acceptor.open(tcp::v4(), error);
+    if (!error) acceptor.bind(tcp::endpoint(asio::ip::make_address("127.0.0.1"), candidate), error);
+    if (!error) return candidate;
+  }
+  throw std::runtime_error("free_port: no free loopback port between " + std::to_string(lowest) + " and " + std::to_string(highest));
 }
 
 namespace {

@@ -96,7 +96,11 @@ class StalledSubscriber {
 // ours; the caller waits for it (Daemon does, for the daemon).
 pid_t spawn_process(const std::vector<std::string>& argv, const std::filesystem::path& out, const std::filesystem::path& err,
                     const std::map<std::string, std::string>& env = {});
-// A loopback TCP port nobody listened on a moment ago (for a server that cannot pick its own).
+// A loopback TCP port nobody listened on a moment ago, for a server that cannot pick its own.
+// It lies below the kernel's ephemeral range (ip_local_port_range), where no outgoing
+// connection is given a local port: a port taken from that range (bind to port 0) could be
+// handed to a client socket of a test running beside this one while the server restarts, and a
+// NATS server restarted on the same port then failed to bind.
 unsigned short free_port();
 
 struct CommandResult {
