@@ -78,7 +78,7 @@ struct VisibilityPush {
 #define SORT_CLUSTER_PIECES 64u        // consecutive pieces per cluster (one bounding sphere)
 // visibility_cast.comp.glsl: at most this many iterations per piece and invocation, each over
 // one block of CAST_BLOCK x CAST_BLOCK pixels; a (slot, cluster)'s boxes larger than that are
-// shared by more workgroups (VisibilityPass counts them).
+// shared by more workgroups (the sort counts them per record).
 #define CAST_STEPS_PER_PIECE 896u
 #define CAST_BLOCK 4u
 struct VisibilitySortPush {
@@ -92,7 +92,8 @@ struct VisibilitySortPush {
   uint resolution;       // the maps' allocated side (a shooter's map side where its info.w is 0; the maps' row stride)
   uint shooter_count;    // the batch's (the rasteriser loops over them)
   uint cast_cut;         // 1: the pieces that bend are PIECE_CAST, not PIECE_CUT
-  uint pad0, pad1;
+  uint cast_unit_side;   // the cast pass tests pixels in squares of this side (CAST_BLOCK, or 1: every pixel)
+  uint cast_chunk_units; // and one workgroup at most this many squares of each box (VisibilityPass::CastPlan)
 };
 
 // ---- shaders/receivers.comp.glsl: form factors and visibility for every texel ----------------

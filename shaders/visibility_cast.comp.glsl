@@ -11,8 +11,8 @@
 // atomicMin (visibility_raster.comp.glsl).
 //
 // Which pixels to test: the box of the piece's image, bounded by the images of its three edges,
-// which the stereographic map takes to circular arcs (add_arc). By blocks (kBlocks, where they
-// need no more workgroups than pixels do: VisibilityPass) of CAST_BLOCK x CAST_BLOCK pixels: a
+// which the stereographic map takes to circular arcs (cast_box.h). By blocks (kBlocks, wherever
+// the subgroups are wide enough: VisibilityPass) of CAST_BLOCK x CAST_BLOCK pixels: a
 // block whose whole cone of directions lies outside one of the three edge planes
 // (block_may_cover) is left out before any of its pixels is tested. On Debian's 2CylinderEngine
 // only 3.4% of the boxes' pixels were inside their piece (the pieces next to a shooter on a
@@ -22,7 +22,8 @@
 // kept blocks mostly idled, and the pass was slower than without blocks. Otherwise every pixel
 // of the box. Workgroups per (slot, cluster) with such pieces, as the sort listed them (an
 // indirect dispatch, so a large mesh pays nothing for its far clusters): its pieces one after
-// another, the invocations over the box, each workgroup over its own chunk of every box.
+// another, the invocations over the box, each workgroup over its own chunk of every box, as many
+// chunks as the record's largest box needs (the sort counts them with the same cast_box).
 //
 // Why chunks: lavapipe ends every loop of an invocation once all its loops together have run
 // 65535 iterations (LP_MAX_TGSI_LOOP_ITERATIONS, one counter for the whole shader), silently.
@@ -54,31 +55,10 @@ layout(constant_id = 1) const uint kBlocks = 1u;
 #include "visibility_compute_maps.h"
 // The sort's list of (slot, cluster) with cast pieces (w entries): workgroup i takes entries i,
 // i + workgroups, ...
-layout(std430, binding = 11) readonly buffer CastWork { uvec4 cast_dispatch; uint cast_work[]; };
+layout(std430, binding = 11) readonly buffer CastWork { uvec4 cast_dispatch; uvec4 cast_work[]; };
 
 #include "stereographic.h"
-
-// The map position of a direction of any length (not opposite the axis).
-vec2 to_map(vec3 d) { return d.xy / (length(d) + d.z); }
-
-// Grows [lo, hi] by the image of the edge from a to b (the great circle's plane: normal n =
-// a x b). The stereographic map takes a great circle to a circle (a line through the centre if
-// it holds the axis), so the arc's box is its ends' and those of the circle's four extreme points
-// that lie on the arc, between a and b.
-void add_arc(vec3 a, vec3 b, vec3 n, inout vec2 lo, inout vec2 hi) {
-  const vec2 pa = to_map(a), pb = to_map(b);
-  lo = min(lo, min(pa, pb)), hi = max(hi, max(pa, pb));
-  if (abs(n.z) < 1e-6 * length(n)) return;
-  // 2x n.x + 2y n.y + (1 - x^2 - y^2) n.z = 0: centre n.xy / n.z, radius^2 = |centre|^2 + 1.
-  const vec2 centre = n.xy / n.z;
-  const float radius = sqrt(dot(centre, centre) + 1.0);
-  const vec2 extremes[4] = vec2[4](vec2(radius, 0.0), vec2(-radius, 0.0), vec2(0.0, radius), vec2(0.0, -radius));
-  for (uint e = 0u; e < 4u; ++e) {
-    const vec2 p = centre + extremes[e];
-    const vec3 d = map_to_direction(p);
-    if (dot(cross(a, d), n) >= 0.0 && dot(cross(d, b), n) >= 0.0) lo = min(lo, p), hi = max(hi, p);
-  }
-}
+#include "cast_box.h"
 
 // One piece as its pixel tests need it, set up once per piece.
 struct CastPiece {
@@ -176,9 +156,15 @@ void main() {
   // One record per workgroup (no loop over records: see above), and one chunk of its boxes.
   const uint entry = gl_WorkGroupID.z * 65535u + gl_WorkGroupID.x;
   const uint chunk = gl_WorkGroupID.y;  // this workgroup's share of each box
-  if (entry < cast_dispatch.w) {
-    const uint slot = cast_work[entry] >> 27, cluster = cast_work[entry] & 0x7ffffffu;
-    const uvec2 cut = piece_classes[PIECE_CLASS_WORDS * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster) + 3u];
+  const uvec4 work = entry < cast_dispatch.w ? cast_work[entry] : uvec4(0u);
+  // Past its record's first chunk, a workgroup sets up only the pieces whose boxes reach beyond
+  // it, and none past the chunks the record needs (the sort counted them, visibility_sort.comp.glsl):
+  // every chunk setting up every piece made maps of 512^2 and more slower by blocks than by
+  // pixels, since their chunks are smaller.
+  if (chunk < work.y) {
+    const uint slot = work.x >> 27, cluster = work.x & 0x7ffffffu;
+    const uvec2 cast_bits = piece_classes[PIECE_CLASS_WORDS * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster) + 3u];
+    const uvec2 cut = chunk == 0u ? cast_bits : cast_bits & work.zw;
     const Shooter s = shooters[slot];
     if (s.info.x == SHOOTER_DIRECTIONAL) return;  // an orthographic map bends nothing: never cut
     const uint side = shooter_map_side(s, params.resolution);
@@ -206,21 +192,9 @@ void main() {
       const vec4 plane = planes[triangle];
       const vec3 plane_normal = vec3(dot(plane.xyz, s.axis_x.xyz), dot(plane.xyz, s.axis_y.xyz), dot(plane.xyz, s.axis_z.xyz));
       const float plane_offset = plane.w - dot(plane.xyz, shooter_eye(s));
-      // The piece's box on the map: its three arcs'. A corner near the point opposite the axis
-      // maps far out (to infinity at it): the whole map then.
-      vec2 lo = vec2(1e30), hi = vec2(-1e30);
-      const float lowest = min(min(a[0].z / length(a[0]), a[1].z / length(a[1])), a[2].z / length(a[2]));
-      if (lowest < -0.9) {
-        lo = vec2(-1.0), hi = vec2(1.0);
-      } else {
-        add_arc(a[1], a[2], n0, lo, hi);
-        add_arc(a[2], a[0], n1, lo, hi);
-        add_arc(a[0], a[1], n2, lo, hi);
-        lo = max(lo, vec2(-1.0)), hi = min(hi, vec2(1.0));
-      }
-      // Pixel centres k + 0.5 in the box, one pixel of margin.
-      const ivec2 from = max(ivec2(floor((lo * 0.5 + 0.5) * pixels - 1.5)), ivec2(0));
-      const ivec2 to = min(ivec2(ceil((hi * 0.5 + 0.5) * pixels + 0.5)), ivec2(int(side) - 1));
+      // The piece's box on the map: its three arcs'.
+      ivec2 from, to;
+      cast_box(a[0], a[1], a[2], side, from, to);
       const ivec2 span = max(to - from + 1, ivec2(0));
       const ivec2 blocks = (span + int(CAST_BLOCK) - 1) / int(CAST_BLOCK);
       const uint chunk_first = chunk * kChunkBlocks, pixel_first = chunk * kChunkPixels;

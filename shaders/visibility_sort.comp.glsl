@@ -46,14 +46,17 @@ layout(std430, binding = 8) readonly buffer ClusterBounds { vec4 cluster_bounds[
 layout(std430, binding = 9) buffer PieceClasses { uvec2 piece_classes[]; };
 // The (slot, cluster) records with PIECE_CAST pieces, for visibility_cast.comp.glsl's indirect
 // dispatch: w counts them; record e is the workgroups (e % 65535, c, e / 65535) for every chunk
-// c < y, so x is at most 65535 (the smallest maxComputeWorkGroupCount allowed) and z counts the
-// runs of 65535 (x, z and w reset to 0 and y to the chunks before the counting run); entries
-// slot << 27 | cluster.
-layout(std430, binding = 11) buffer CastWork { uvec4 cast_dispatch; uint cast_work[]; };
+// c < y, so x is at most 65535 (the smallest maxComputeWorkGroupCount allowed), z counts the
+// runs of 65535 and y is the most chunks a record needs (x, y, z and w reset to 0 before the
+// counting run). Entries: x slot << 27 | cluster; y the chunks the record's largest box needs;
+// zw its pieces whose boxes need more than one (bit k: piece first + k), the only ones the
+// workgroups of chunks past the first set up.
+layout(std430, binding = 11) buffer CastWork { uvec4 cast_dispatch; uvec4 cast_work[]; };
 
 layout(push_constant) uniform Push { VisibilitySortPush params; };
 
 #include "stereographic.h"
+#include "cast_box.h"
 
 // Does the edge from a to b (shooter frame) subtend more than max_edge_angle? By the chord
 // between the unit directions, |da - db| = 2 sin(angle / 2), against the push's chord: no arc
@@ -82,6 +85,18 @@ uint piece_class(const Shooter s, uint piece, float side) {
   // Wholly in front and within small_pixels pixels each way: the compute rasteriser's.
   const vec2 extent = (hi - lo) * 0.5 * side;
   return in_front && max(extent.x, extent.y) < params.small_pixels ? PIECE_SMALL : PIECE_WHOLE;
+}
+
+// The chunks of the cast pass a PIECE_CAST piece's box needs (visibility_cast.comp.glsl): its
+// blocks (or pixels) over a chunk's, from the box grown by a pixel each way, so that the cast's
+// own box, the same formulas in another shader, cannot need more where its rounding differs.
+uint cast_chunks(const Shooter s, uint piece, uint side) {
+  const vec3 a0 = to_shooter_frame(s, corners[3u * piece].xyz), a1 = to_shooter_frame(s, corners[3u * piece + 1u].xyz),
+             a2 = to_shooter_frame(s, corners[3u * piece + 2u].xyz);
+  ivec2 from, to;
+  cast_box(a0, a1, a2, side, from, to);
+  const uvec2 units = (uvec2(max(to - from + 3, ivec2(0))) + params.cast_unit_side - 1u) / params.cast_unit_side;
+  return (units.x * units.y + params.cast_chunk_units - 1u) / params.cast_chunk_units;
 }
 
 // Per subgroup: its (whole, cut) counts.
@@ -126,7 +141,8 @@ void main() {
   uvec2 small_bits = cluster_class == PIECE_SMALL ? uvec2(pieces >= 32u ? ~0u : (1u << pieces) - 1u,
                                                           pieces >= 64u ? ~0u : pieces > 32u ? (1u << (pieces - 32u)) - 1u : 0u)
                                                   : uvec2(0u);
-  uvec2 whole_bits = uvec2(0u), cut_bits = uvec2(0u), cast_bits = uvec2(0u);
+  uvec2 whole_bits = uvec2(0u), cut_bits = uvec2(0u), cast_bits = uvec2(0u), big_cast_bits = uvec2(0u);
+  uint cast_record_chunks = 1u;
   const uint record = PIECE_CLASS_WORDS * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster);
   if (kWrite == 0u) {
     for (uint k = 0u; k < one_by_one; ++k) {
@@ -136,14 +152,27 @@ void main() {
       if (cls == PIECE_CUT) cut_bits[k / 32u] |= bit;
       if (cls == PIECE_CAST) cast_bits[k / 32u] |= bit;
     }
+    // Where the whole map fits one chunk (maps to 318^2 by blocks on lavapipe) so does every box,
+    // and no box is worked out: in a loop no invocation enters, which lavapipe skips (behind a
+    // branch, the same test made the lit 2CylinderEngine's maps at 256^2 10% slower).
+    const uint map_units = (uint(side) + 2u + params.cast_unit_side - 1u) / params.cast_unit_side;
+    const uint sized = map_units * map_units > params.cast_chunk_units ? one_by_one : 0u;
+    for (uint k = 0u; k < sized; ++k) {
+      const uint bit = 1u << (k % 32u);
+      if ((cast_bits[k / 32u] & bit) == 0u) continue;
+      const uint chunks = cast_chunks(s, first + k, uint(side));
+      if (chunks > 1u) big_cast_bits[k / 32u] |= bit;
+      cast_record_chunks = max(cast_record_chunks, chunks);
+    }
     piece_classes[record] = small_bits;
     piece_classes[record + 1u] = whole_bits;
     piece_classes[record + 2u] = cut_bits;
     piece_classes[record + 3u] = cast_bits;
     if (cast_bits != uvec2(0u)) {
       const uint entry = atomicAdd(cast_dispatch.w, 1u);
-      cast_work[entry] = slot << 27 | cluster;
+      cast_work[entry] = uvec4(slot << 27 | cluster, cast_record_chunks, big_cast_bits);
       atomicMax(cast_dispatch.x, min(entry + 1u, 65535u));
+      atomicMax(cast_dispatch.y, cast_record_chunks);
       atomicMax(cast_dispatch.z, entry / 65535u + 1u);
     }
   } else if (one_by_one > 0u) {

@@ -38,23 +38,21 @@ static_assert(CAST_BLOCK == 4, "visibility_cast.comp.glsl's cast_block tests a b
 // How the cast pass covers the boxes of `resolution`-sided maps (VisibilityPass::CastPlan).
 VisibilityPass::CastPlan plan_cast(const Context& context, std::uint32_t resolution, CastBlocks choice) {
   VisibilityPass::CastPlan plan;
-  const std::uint64_t pixels = std::uint64_t{resolution} * resolution, side_blocks = (resolution + CAST_BLOCK - 1) / CAST_BLOCK;
+  const std::uint64_t pixels = std::uint64_t{resolution} * resolution;
   plan.pixels_per_step = pixels <= std::uint64_t{CAST_STEPS_PER_PIECE} * 2 * SORT_CLUSTER_PIECES ? 2 : 8;
   const std::uint64_t chunk_pixels = std::uint64_t{CAST_STEPS_PER_PIECE} * plan.pixels_per_step * SORT_CLUSTER_PIECES;
   // By blocks, per run of its subgroup's blocks an invocation runs one iteration to test its
   // block and one per kept block of the run: at most 1 + subgroup size. So a chunk of
   // CAST_STEPS_PER_PIECE / (1 + that) runs keeps a piece within CAST_STEPS_PER_PIECE iterations
-  // per invocation (lavapipe: 6336 blocks, a 318^2 map's box). A box has at most
-  // ceil(side / CAST_BLOCK)^2 blocks.
+  // per invocation (lavapipe: 6336 blocks, a 318^2 map's box).
   plan.chunk_blocks = CAST_STEPS_PER_PIECE / (1 + context.subgroup_size()) * SORT_CLUSTER_PIECES;
-  const auto pixel_chunks = static_cast<std::uint32_t>((pixels + chunk_pixels - 1) / chunk_pixels);
-  const auto block_chunks = static_cast<std::uint32_t>((side_blocks * side_blocks + plan.chunk_blocks - 1) / plan.chunk_blocks);
   // A kept block's 16 pixels are two per lane of a subgroup.
   const bool blocks_possible = context.subgroup_size() >= 8;
   if (choice == CastBlocks::always && !blocks_possible)
     throw VulkanError(context.device_name() + ": the cast pass's blocks need subgroups of at least 8 invocations");
-  plan.blocks = choice == CastBlocks::always || (choice == CastBlocks::automatic && blocks_possible && block_chunks <= pixel_chunks);
-  plan.chunks = plan.blocks ? block_chunks : pixel_chunks;
+  plan.blocks = choice == CastBlocks::always || (choice == CastBlocks::automatic && blocks_possible);
+  plan.unit_side = plan.blocks ? CAST_BLOCK : 1;
+  plan.chunk_units = static_cast<std::uint32_t>(plan.blocks ? plan.chunk_blocks : chunk_pixels);
   return plan;
 }
 
@@ -110,8 +108,8 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   id_maps_ = context.create_buffer(std::size_t{layers} * resolution * resolution * sizeof(std::uint64_t),
                                    storage | vk::BufferUsageFlagBits::eTransferDst, memory);
   context.fill(id_maps_, 0xffffffffu);
-  // The dispatch, then at most one entry per (slot, cluster).
-  cast_work_ = context.create_buffer((4 + std::size_t{layers} * std::max<std::uint32_t>(cluster_count_, 1)) * sizeof(std::uint32_t),
+  // The dispatch, then at most one entry (a uvec4) per (slot, cluster).
+  cast_work_ = context.create_buffer((1 + std::size_t{layers} * std::max<std::uint32_t>(cluster_count_, 1)) * 4 * sizeof(std::uint32_t),
                                      storage | vk::BufferUsageFlagBits::eIndirectBuffer | vk::BufferUsageFlagBits::eTransferDst, memory);
   // The draw's stages share one set: each binding by the stage that declares it.
   set_.write_buffer(visibility_frag_binding::Shooters, shooters);
@@ -245,7 +243,8 @@ void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32
                                 .max_chord2 = 4 * std::sin(0.5f * max_edge_angle_) * std::sin(0.5f * max_edge_angle_),
                                 .whole_angle = 0.99f * max_edge_angle_, .pieces_per_draw = pieces_per_draw_,
                                 .draws_per_list = draws_per_list_, .small_pixels = small_pixels_, .resolution = resolution_,
-                                .shooter_count = shooter_count, .cast_cut = cast_cut_ ? 1u : 0u, .pad0 = 0, .pad1 = 0};
+                                .shooter_count = shooter_count, .cast_cut = cast_cut_ ? 1u : 0u,
+                                .cast_unit_side = cast_.unit_side, .cast_chunk_units = cast_.chunk_units};
   const vk::MemoryBarrier step{.srcAccessMask = vk::AccessFlagBits::eShaderWrite, .dstAccessMask = vk::AccessFlagBits::eShaderRead};
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, sort_layout_, 0, sort_set_.set(), nullptr);
   cmd.pushConstants<VisibilitySortPush>(sort_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
@@ -299,9 +298,9 @@ void VisibilityPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sh
     const vk::DeviceSize row = vk::DeviceSize{resolution_} * sizeof(std::uint64_t);
     cmd.fillBuffer(*id_maps_.buffer, vk::DeviceSize{slot} * resolution_ * row, side * row, 0xffffffffu);
   }
-  // The cast pass's dispatch: no workgroups until the sort lists some; each record's boxes in
-  // chunks enough for the largest map (visibility_cast.comp.glsl says why).
-  cmd.updateBuffer<std::uint32_t>(*cast_work_.buffer, 0, std::array<std::uint32_t, 4>{0, cast_.chunks, 0, 0});
+  // The cast pass's dispatch: no workgroups until the sort lists some records and counts the
+  // chunks of their boxes (visibility_cast.comp.glsl says why chunks).
+  cmd.updateBuffer<std::uint32_t>(*cast_work_.buffer, 0, std::array<std::uint32_t, 4>{0, 0, 0, 0});
   const vk::MemoryBarrier after_clear{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
                                       .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
   cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eFragmentShader | vk::PipelineStageFlagBits::eComputeShader,

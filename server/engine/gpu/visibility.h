@@ -65,14 +65,15 @@ class VisibilityPass {
   const Buffer& piece_classes() const { return piece_classes_; }
 
   // The graphics stages read the shooter (binding 0) and the push constants.
-  // How the cast pass (visibility_cast.comp.glsl) covers a box: every pixel, pixels_per_step per
-  // iteration (2 where a whole map fits one workgroup's chunk with two, maps to 338^2, fastest
-  // there; else 8, so fewer workgroups share a box), or by blocks, chunk_blocks per box and
-  // workgroup; and workgroups per record, enough chunks for the largest map's box.
+  // How the cast pass (visibility_cast.comp.glsl) covers a box: by blocks, chunk_blocks per box
+  // and workgroup, or every pixel, pixels_per_step per iteration (2 where a whole map fits one
+  // workgroup's chunk with two, maps to 338^2, fastest there; else 8, so fewer workgroups share
+  // a box). A record gets as many workgroups as its largest box has chunks (the sort counts
+  // them, in squares of unit_side pixels, chunk_units per chunk).
   struct CastPlan {
     std::uint32_t pixels_per_step = 2, chunk_blocks = 0;
     bool blocks = false;
-    std::uint32_t chunks = 1;
+    std::uint32_t unit_side = 1, chunk_units = 1;
   };
 
   static constexpr vk::ShaderStageFlags kPushStages = vk::ShaderStageFlagBits::eVertex | vk::ShaderStageFlagBits::eTessellationControl |
