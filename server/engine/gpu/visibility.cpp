@@ -107,7 +107,9 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
                                          storage, memory);
   id_maps_ = context.create_buffer(std::size_t{layers} * resolution * resolution * sizeof(std::uint64_t),
                                    storage | vk::BufferUsageFlagBits::eTransferDst, memory);
-  context.fill(id_maps_, 0xffffffffu);
+  // Not emptied here: record() empties each map's rows before the batch draws it, and nothing
+  // reads a map elsewhere. Emptying all of them at once took 0.59 s of the set-up at
+  // quality=production (32 maps of 1024^2, 256 MiB).
   // The dispatch, then at most one entry (a uvec4) per (slot, cluster).
   cast_work_ = context.create_buffer((1 + std::size_t{layers} * std::max<std::uint32_t>(cluster_count_, 1)) * 4 * sizeof(std::uint32_t),
                                      storage | vk::BufferUsageFlagBits::eIndirectBuffer | vk::BufferUsageFlagBits::eTransferDst, memory);
