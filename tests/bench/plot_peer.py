@@ -35,11 +35,20 @@ curve = [r for r in csv.DictReader(open(curve_path)) if r["iteration"] != "final
 if curve:
     ax.plot([float(r["seconds"]) for r in curve], [100 * float(r["rms_with_tail"]) for r in curve], "-", color="tab:blue", alpha=0.5,
             label="radbake, target 2% settings as they converge (solve time)")
+# Configurations that bake the same (a preset is a target: the same error to four digits) share
+# one point and one label; labels of points close together are stacked rather than overprinted.
+points = {}
 for (baker, config), (t, e) in median.items():
-    if baker != "radbake":
-        continue
-    ax.plot([t], [100 * e], "s", color="tab:blue")
-    ax.annotate(config, (t, 100 * e), textcoords="offset points", xytext=(4, -10), fontsize=8, color="tab:blue")
+    if baker == "radbake":
+        points.setdefault(round(e, 4), []).append((t, e, config))
+placed = []
+for group in sorted(points.values(), key=lambda g: g[0][0]):
+    t, e = group[0][0], group[0][1]
+    ax.plot([t], [100 * e], "s", color="tab:blue", zorder=5)
+    near = sum(1 for pt, pe in placed if abs(pt / t - 1) < 0.5 and abs(pe / e - 1) < 0.5)
+    ax.annotate(", ".join(c for _, _, c in group), (t, 100 * e), textcoords="offset points", xytext=(6, -10 - 10 * near), fontsize=8,
+                color="tab:blue", bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8})
+    placed.append((t, e))
 ax.plot([], [], "s", color="tab:blue", label="radbake, whole bakes")
 ax.set_xscale("log")
 ax.set_yscale("log")
