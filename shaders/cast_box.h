@@ -27,18 +27,19 @@ void add_arc(vec3 a, vec3 b, vec3 n, inout vec2 lo, inout vec2 hi) {
 }
 
 // The box of the image of the piece with corners a0, a1, a2 (from the eye, in the shooter's
-// frame) on a map of `side` pixels: its first and last pixel, with one pixel of margin around
-// the pixel centres its three arcs bound. A corner near the point opposite the axis maps far out
-// (to infinity at it): the whole map then.
-void cast_box(vec3 a0, vec3 a1, vec3 a2, uint side, out ivec2 from, out ivec2 to) {
+// frame; n0 = a1 x a2, n1 = a2 x a0, n2 = a0 x a1, its edges' planes) on a map of `side` pixels:
+// its first and last pixel, with one pixel of margin around the pixel centres its three arcs
+// bound. A corner near the point opposite the axis maps far out (to infinity at it): the whole
+// map then.
+void cast_box(vec3 a0, vec3 a1, vec3 a2, vec3 n0, vec3 n1, vec3 n2, uint side, out ivec2 from, out ivec2 to) {
   vec2 lo = vec2(1e30), hi = vec2(-1e30);
   const float lowest = min(min(a0.z / length(a0), a1.z / length(a1)), a2.z / length(a2));
   if (lowest < -0.9) {
     lo = vec2(-1.0), hi = vec2(1.0);
   } else {
-    add_arc(a1, a2, cross(a1, a2), lo, hi);
-    add_arc(a2, a0, cross(a2, a0), lo, hi);
-    add_arc(a0, a1, cross(a0, a1), lo, hi);
+    add_arc(a1, a2, n0, lo, hi);
+    add_arc(a2, a0, n1, lo, hi);
+    add_arc(a0, a1, n2, lo, hi);
     lo = max(lo, vec2(-1.0)), hi = min(hi, vec2(1.0));
   }
   const float pixels = float(side);

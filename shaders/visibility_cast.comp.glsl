@@ -194,7 +194,7 @@ void main() {
       const float plane_offset = plane.w - dot(plane.xyz, shooter_eye(s));
       // The piece's box on the map: its three arcs'.
       ivec2 from, to;
-      cast_box(a[0], a[1], a[2], side, from, to);
+      cast_box(a[0], a[1], a[2], n0, n1, n2, side, from, to);
       const ivec2 span = max(to - from + 1, ivec2(0));
       const ivec2 blocks = (span + int(CAST_BLOCK) - 1) / int(CAST_BLOCK);
       const uint chunk_first = chunk * kChunkBlocks, pixel_first = chunk * kChunkPixels;

@@ -94,7 +94,7 @@ uint cast_chunks(const Shooter s, uint piece, uint side) {
   const vec3 a0 = to_shooter_frame(s, corners[3u * piece].xyz), a1 = to_shooter_frame(s, corners[3u * piece + 1u].xyz),
              a2 = to_shooter_frame(s, corners[3u * piece + 2u].xyz);
   ivec2 from, to;
-  cast_box(a0, a1, a2, side, from, to);
+  cast_box(a0, a1, a2, cross(a1, a2), cross(a2, a0), cross(a0, a1), side, from, to);
   const uvec2 units = (uvec2(max(to - from + 3, ivec2(0))) + params.cast_unit_side - 1u) / params.cast_unit_side;
   return (units.x * units.y + params.cast_chunk_units - 1u) / params.cast_chunk_units;
 }

@@ -40,7 +40,6 @@ VisibilityPass::CastPlan plan_cast(const Context& context, std::uint32_t resolut
   VisibilityPass::CastPlan plan;
   const std::uint64_t pixels = std::uint64_t{resolution} * resolution;
   plan.pixels_per_step = pixels <= std::uint64_t{CAST_STEPS_PER_PIECE} * 2 * SORT_CLUSTER_PIECES ? 2 : 8;
-  const std::uint64_t chunk_pixels = std::uint64_t{CAST_STEPS_PER_PIECE} * plan.pixels_per_step * SORT_CLUSTER_PIECES;
   // By blocks, per run of its subgroup's blocks an invocation runs one iteration to test its
   // block and one per kept block of the run: at most 1 + subgroup size. So a chunk of
   // CAST_STEPS_PER_PIECE / (1 + that) runs keeps a piece within CAST_STEPS_PER_PIECE iterations
@@ -51,8 +50,6 @@ VisibilityPass::CastPlan plan_cast(const Context& context, std::uint32_t resolut
   if (choice == CastBlocks::always && !blocks_possible)
     throw VulkanError(context.device_name() + ": the cast pass's blocks need subgroups of at least 8 invocations");
   plan.blocks = choice == CastBlocks::always || (choice == CastBlocks::automatic && blocks_possible);
-  plan.unit_side = plan.blocks ? CAST_BLOCK : 1;
-  plan.chunk_units = static_cast<std::uint32_t>(plan.blocks ? plan.chunk_blocks : chunk_pixels);
   return plan;
 }
 
@@ -246,7 +243,7 @@ void VisibilityPass::record_sort(const vk::raii::CommandBuffer& cmd, std::uint32
                                 .whole_angle = 0.99f * max_edge_angle_, .pieces_per_draw = pieces_per_draw_,
                                 .draws_per_list = draws_per_list_, .small_pixels = small_pixels_, .resolution = resolution_,
                                 .shooter_count = shooter_count, .cast_cut = cast_cut_ ? 1u : 0u,
-                                .cast_unit_side = cast_.unit_side, .cast_chunk_units = cast_.chunk_units};
+                                .cast_unit_side = cast_.unit_side(), .cast_chunk_units = cast_.chunk_units()};
   const vk::MemoryBarrier step{.srcAccessMask = vk::AccessFlagBits::eShaderWrite, .dstAccessMask = vk::AccessFlagBits::eShaderRead};
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, sort_layout_, 0, sort_set_.set(), nullptr);
   cmd.pushConstants<VisibilitySortPush>(sort_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);

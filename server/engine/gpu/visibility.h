@@ -11,6 +11,7 @@
 
 #include "context.h"
 #include "descriptors.h"
+#include "gpu_shared.h"
 
 namespace radbake::gpu {
 
@@ -21,8 +22,8 @@ struct VisibilityVertex {
 
 // How the cast pass (visibility_cast.comp.glsl) chooses the pixels it tests: by blocks, leaving
 // out those that cannot hold the piece, or every pixel of the piece's box. The same maps either
-// way. `automatic`: blocks where they need no more workgroups than pixels (maps to 318^2 on
-// lavapipe, so the default 256^2); the others for tests.
+// way. `automatic`: blocks wherever the device's subgroups have 8 invocations or more (lavapipe's
+// do); the others for tests.
 enum class CastBlocks { automatic, always, never };
 
 class VisibilityPass {
@@ -73,7 +74,8 @@ class VisibilityPass {
   struct CastPlan {
     std::uint32_t pixels_per_step = 2, chunk_blocks = 0;
     bool blocks = false;
-    std::uint32_t unit_side = 1, chunk_units = 1;
+    std::uint32_t unit_side() const { return blocks ? CAST_BLOCK : 1; }
+    std::uint32_t chunk_units() const { return blocks ? chunk_blocks : CAST_STEPS_PER_PIECE * pixels_per_step * SORT_CLUSTER_PIECES; }
   };
 
   static constexpr vk::ShaderStageFlags kPushStages = vk::ShaderStageFlagBits::eVertex | vk::ShaderStageFlagBits::eTessellationControl |
