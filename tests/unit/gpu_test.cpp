@@ -369,6 +369,9 @@ TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
 // (the case the blocks are for), at 256^2 (one chunk of blocks per box) and 1024^2 (several).
 TEST_F(GpuTest, CastBlocksLeftOutHoldNoPixelOfTheirPiece) {
   Context& context = validated_context();
+  // Blocks need subgroups of 8 (visibility.cpp plan_cast refuses them otherwise, by name): lavapipe
+  // on a CPU without AVX, or run with LP_NATIVE_VECTOR_WIDTH=128, has 4, and casts by pixels only.
+  if (context.subgroup_size() < 8) GTEST_SKIP() << context.device_name() << ": subgroups of " << context.subgroup_size() << ", no blocks to compare";
   const auto height = [](float x, float y) { return 0.03f * std::sin(7.0f * x) * std::cos(5.0f * y); };
   std::vector<VisibilityVertex> corners;
   std::vector<float> planes;
