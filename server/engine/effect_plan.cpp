@@ -5,6 +5,7 @@
 #include <climits>
 #include <cmath>
 #include <map>
+#include <numeric>
 #include <string>
 #include <tuple>
 
@@ -12,6 +13,7 @@
 
 #include "ray_scene.h"
 #include "solver.h"
+#include "uv_charts.h"
 
 namespace radbake {
 namespace {
@@ -246,14 +248,55 @@ std::vector<Vec3> hemisphere_directions(int count) {
 // inside). Solids touching face to face (a wall standing on a floor slab) count right, since
 // RayScene::crossed lists every coincident face. Light can reach a point only from a region of
 // the same winding as a source or lower, so a back face whose winding is above every source's
-// is inside solid material.
+// is inside solid material. Only closed meshes count (closed_triangles below): an open one
+// bounds no solid, and a ground plane under a prop made every ray that
+// crossed it downwards count -1, so the backs inside a cube or a sphere standing on it counted
+// as outside wherever their rays went down (docs/effects.md "Backs inside solids").
 struct Winding {
   const Scene& scene;
   RayScene rays;
   double offset;
+  std::vector<std::uint8_t> closed;  // per triangle: 1 where the surface it belongs to is closed
   std::vector<Vec3> directions = hemisphere_directions(16);
 
-  explicit Winding(const Scene& s) : scene(s), rays(s), offset(surface_offset(s)) {}
+  explicit Winding(const Scene& s) : scene(s), rays(s), offset(surface_offset(s)), closed(closed_triangles(s)) {}
+
+  // Per set of triangles joined by welded edges (whatever mesh or node each came from: a box
+  // may be six quads), closed where every welded edge is shared by an even number of them; a
+  // boundary edge has one. Touching solids may share edges (slabs of a room meeting: four
+  // triangles on one edge), and stay closed.
+  static std::vector<std::uint8_t> closed_triangles(const Scene& s) {
+    const Welding welding = weld_triangles(s);
+    const std::size_t n = s.triangles.size();
+    std::vector<std::tuple<int, int, int>> edges;  // (welded a < b, triangle), once per triangle using it
+    edges.reserve(3 * n);
+    for (std::size_t t = 0; t < n; ++t)
+      for (int k = 0; k < 3; ++k) {
+        const int a = welding.vertex[t][k], b = welding.vertex[t][(k + 1) % 3];
+        if (a != b) edges.emplace_back(std::min(a, b), std::max(a, b), static_cast<int>(t));
+      }
+    std::sort(edges.begin(), edges.end());
+    std::vector<int> parent(n);
+    std::iota(parent.begin(), parent.end(), 0);
+    const auto root = [&](int t) {
+      while (parent[t] != t) t = parent[t] = parent[parent[t]];
+      return t;
+    };
+    std::vector<int> odd;  // a triangle on each edge with an odd count
+    for (std::size_t e = 0; e < edges.size();) {
+      std::size_t end = e;
+      while (end < edges.size() && std::get<0>(edges[end]) == std::get<0>(edges[e]) && std::get<1>(edges[end]) == std::get<1>(edges[e])) {
+        parent[root(std::get<2>(edges[end]))] = root(std::get<2>(edges[e]));
+        ++end;
+      }
+      if ((end - e) % 2 != 0) odd.push_back(std::get<2>(edges[e]));
+      e = end;
+    }
+    std::vector<std::uint8_t> open(n, 0), out(n, 0);
+    for (const int t : odd) open[root(t)] = 1;
+    for (std::size_t t = 0; t < n; ++t) out[t] = !open[root(static_cast<int>(t))];
+    return out;
+  }
 
   // Along 16 rays over `n`'s hemisphere (32 over the sphere), sorted ascending. On an open mesh
   // the rays may disagree; the callers take the second lowest or highest, so one ray slipping
@@ -266,7 +309,8 @@ struct Winding {
       for (const Vec3& d : directions) {
         const Vec3 w = u * d.x + v * d.y + n * (side == 0 ? d.z : -d.z);
         int winding = 0;
-        for (int t : rays.crossed(p, w, offset)) winding += dot(scene.triangles[t].normal(), w) > 0 ? 1 : -1;
+        for (int t : rays.crossed(p, w, offset))
+          if (closed[t]) winding += dot(scene.triangles[t].normal(), w) > 0 ? 1 : -1;
         out.push_back(winding);
       }
     std::sort(out.begin(), out.end());

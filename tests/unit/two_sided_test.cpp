@@ -89,6 +89,36 @@ TEST_P(TwoSided, AClosedSolidLitFromOutsideStaysDarkInsideWhateverItsFacesSay) {
   for (std::size_t p = 0; p < two.size(); ++p) worst = std::max(worst, double(std::abs(two[p] - one[p])));
 }
 
+// Blender's scene of a cube, a UV sphere and a cylinder on a ground plane, exported doubleSided
+// as it does by default: the plane is one open surface, and the winding numbers counted it, so a
+// ray from inside a solid that went down through the plane counted -1 and the solid's inside 0,
+// outside. Only the backs whose rays all went up were left out (2,726 of about 20,000 in that
+// scene), the others took the light a visibility map's pixels let in at the edges, their closed
+// shots were scaled up as much as 30-fold, and 15 of its 24 charts stored the lit inside: 31 s of
+// baking against the single-sided export's 4 (docs/effects.md "Backs inside solids"). Only
+// closed meshes count now: every back of a solid is left out, the cube's bottom face even where
+// it lies on the plane.
+TEST_P(TwoSided, BacksInsideSolidsOnAGroundPlaneAreLeftOut) {
+  SceneBuilder b;
+  const int grey = b.add_material({.name = "grey", .base_color = {0.8, 0.8, 0.8}, .double_sided = true});
+  b.add_sphere({2, 0.6, 0}, 0.6, 12, 24, grey);
+  b.add_box({-1, 0, -0.5}, {0, 1, 0.5}, grey);
+  b.add_quad({-4, 0, 3}, {8, 0, 0}, {0, 0, -6}, grey);  // the ground: an open, doubleSided plane
+  b.add_light({.type = "point", .intensity = 30, .position = {1, 3, 1}});
+  const BakeResult r = bake_scene(b, {"lightmap.resolution=64", "solver.patch_size=2", "solver.stop_residual=1e-3"});
+  const std::size_t ground_triangles = 2, solids = r.scene.triangles.size() - ground_triangles;  // the quad came last
+  std::size_t solid_backs = 0;
+  for (std::size_t i = 0; i < r.elements.size(); ++i) solid_backs += r.elements.back[i] && r.elements.triangle[i] < solids;
+  ASSERT_GT(solid_backs, 300u);
+  const auto report = make_report(r);
+  const std::string receivers = report["effects"][4]["reason"];
+  EXPECT_NE(receivers.find(std::to_string(solid_backs) + " back faces of two-sided texels lie inside closed solids"), std::string::npos)
+      << receivers;
+  EXPECT_EQ(report["two_sided"]["charts_storing_the_back"], 0);
+  for (std::size_t i = 0; i < r.elements.size(); ++i)
+    if (r.elements.back[i] && r.elements.triangle[i] < solids) ASSERT_EQ(r.solution.irradiance[3 * i], 0.0) << "a back inside a solid, element " << i;
+}
+
 TEST_P(TwoSided, ARoomOfOutwardFacingPlanesIsLitInsideAndStoresItsBackFaces) {
   // A cube scaled into a room (normals out), doubleSided, a lamp inside: the lit faces are the
   // backs, so each chart stores its back, and the light inside is what the same room with its
