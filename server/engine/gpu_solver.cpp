@@ -7,6 +7,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <limits>
 #include <map>
 #include <optional>
 #include <mutex>
@@ -340,9 +341,33 @@ struct GpuSolver::Impl {
     side_y = keep_area > 0 ? side_y * keep_area : std::sqrt(area);
     const Vec3 axis_x = t * std::cos(angle) + b * std::sin(angle), axis_y = cross(normal, axis_x);
     const Vec3 u = power / area;
+    // On a convex surface (a sphere's facets, a cylinder's) the members' weighted centre lies
+    // inside the solid, below the surface by the patch's sag: about a centimetre for 8 x 8 texels
+    // of 5 cm on a 1 m sphere, against an eye offset of 1e-5 of the scene. An eye there is behind
+    // every member's facet and sees only the solid's inner faces, so the patch's light never left
+    // the solid: a single-sided solid's backs absorbed it (the floor round a sphere lacked all of
+    // the sphere's bounce), a doubleSided one's backs took it. So the disk, and its eye with it,
+    // is lifted along its normal by the least that puts the eye its offset in front of some
+    // member's facet: outside a locally convex solid, where it sees the world. A flat patch's
+    // eye is in front of its facets already, whatever the tilt of the members' mean normal, and a
+    // concave patch's centre is in the open: neither moves, bit for bit, unless the lift needed
+    // exceeds the eye's offset itself.
+    const auto lift = [&](double side) {
+      const Vec3 n = normal * side;
+      double least = std::numeric_limits<double>::infinity();
+      for (const auto& [i, w] : active) {
+        Vec3 facet = scene.triangles[elements.triangle[i]].normal();
+        if (dot(facet, elements.normal(i) * side) < 0) facet = facet * -1.0;
+        const double along = dot(facet, n);
+        if (!(along > 0.5)) continue;  // a facet far from the disk's direction bounds nothing here
+        // The eye at centre + n (eye_offset + t) stands eye_offset in front of this facet's plane at:
+        least = std::min(least, (eye_offset - dot(facet, centre - elements.position(i))) / along - eye_offset);
+      }
+      return least > eye_offset && std::isfinite(least) ? least : 0.0;
+    };
     const auto make = [&](double side) {
       Shooter s = element_shooter(first, side, {static_cast<float>(u.x), static_cast<float>(u.y), static_cast<float>(u.z), 0});
-      s.origin = v4(centre - origin, eye_offset);
+      s.origin = v4(centre + normal * (side * lift(side)) - origin, eye_offset);
       s.axis_z = v4(normal * side, area);
       s.axis_x = v4(axis_x, 0);
       s.axis_y = v4(axis_y, s.axis_y.w);

@@ -137,6 +137,39 @@ TEST_F(GpuSolverTest, AFacetedSphereGetsLambertsLawOnEveryFacet) {
   }
 }
 
+// A patch on a convex surface shoots from outside it. Its members' weighted centre lies inside
+// the solid, below the surface by the patch's sag (here about 1.4 cm: patches of 4 x 4 texels of
+// 6.6 cm on a 0.6 m sphere), and an eye there saw only the solid's inner faces: the light the
+// sphere reflected never left it (a doubleSided sphere's backs took it instead, and glowed). So
+// the floor round a sphere baked with patches lacked the sphere's bounce that texel shooters,
+// each on the surface, deliver.
+TEST_F(GpuSolverTest, ConvexPatchesShootFromOutsideTheirSolid) {
+  SceneBuilder b;
+  b.add_sphere({0, 0.6, 0}, 0.6, 24, 48, b.add_material({.name = "white", .base_color = {0.9, 0.9, 0.9}}));
+  b.add_quad({-3, 0, 3}, {6, 0, 0}, {0, 0, -6}, b.add_material({.name = "floor", .base_color = {0.5, 0.5, 0.5}}));
+  b.add_light({.type = "point", .intensity = 20, .position = {1.5, 1.2, 0}});
+  const auto floor_near = [](const BakeResult& r) {
+    double power = 0, area = 0;
+    for (std::size_t i = 0; i < r.elements.size(); ++i) {
+      const Vec3 p = r.elements.position(i);
+      if (p.y > 1e-3 || std::hypot(p.x, p.z) > 1.2) continue;
+      power += r.solution.irradiance[3 * i] * r.elements.area[i], area += r.elements.area[i];
+    }
+    return power / area;
+  };
+  const std::vector<std::string> common = {"lightmap.resolution=96", "solver.stop_residual=0", "solver.stop_chart_residual=0.02"};
+  const auto with = [&](std::string patch) {
+    auto s = common;
+    s.push_back("solver.patch_size=" + patch);
+    return bake_on("vulkan", b, s);
+  };
+  const BakeResult patches = with("4"), texels = with("1"), direct = bake_on("vulkan", b, {"lightmap.resolution=96", "effects.interreflection=off"});
+  const double by_patches = floor_near(patches), by_texels = floor_near(texels), bounce = by_texels - floor_near(direct);
+  std::printf("floor near the sphere: %.4f W/m^2 with patches, %.4f with texel shooters, of which bounced %.4f\n", by_patches, by_texels, bounce);
+  ASSERT_GT(bounce, 0.1 * by_texels) << "the sphere's bounce should be a good part of the floor's light here";
+  EXPECT_NEAR(by_patches, by_texels, 0.1 * bounce);
+}
+
 // Direct light on a floor (normal +y at height 0) against the reference backend's exact rays:
 // the floor's texels, how many of a bake's are off by more than 2% of the floor's mean, and its
 // mean over the reference's.
