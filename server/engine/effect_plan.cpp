@@ -248,10 +248,12 @@ std::vector<Vec3> hemisphere_directions(int count) {
 // inside). Solids touching face to face (a wall standing on a floor slab) count right, since
 // RayScene::crossed lists every coincident face. Light can reach a point only from a region of
 // the same winding as a source or lower, so a back face whose winding is above every source's
-// is inside solid material. Only closed meshes count (closed_triangles below): an open one
-// bounds no solid, and a ground plane under a prop made every ray that
-// crossed it downwards count -1, so the backs inside a cube or a sphere standing on it counted
-// as outside wherever their rays went down (docs/effects.md "Backs inside solids").
+// is inside solid material. The winding is counted twice: over every face, and over closed
+// surfaces' only (closed_triangles below), and a back is inside when either count says so. An
+// open surface bounds no solid, and a ground plane under a prop made every ray that crossed it
+// downwards count -1, so the backs inside a cube or a sphere standing on it counted as outside
+// wherever their rays went down; but a CAD solid with a crack is open too, and its inside is
+// found only by counting every face (docs/effects.md "Backs inside solids").
 struct Winding {
   const Scene& scene;
   RayScene rays;
@@ -298,37 +300,41 @@ struct Winding {
     return out;
   }
 
-  // Along 16 rays over `n`'s hemisphere (32 over the sphere), sorted ascending. On an open mesh
-  // the rays may disagree; the callers take the second lowest or highest, so one ray slipping
-  // through a seam by rounding changes nothing.
-  std::vector<int> along_rays(Vec3 p, Vec3 n, bool whole_sphere) const {
+  // Along 16 rays over `n`'s hemisphere (32 over the sphere), sorted ascending, twice: [0]
+  // counting every face, [1] only closed surfaces' (`closed`). On an open mesh the rays may
+  // disagree; the callers take the second lowest or highest, so one ray slipping through a seam
+  // by rounding changes nothing.
+  std::array<std::vector<int>, 2> along_rays(Vec3 p, Vec3 n, bool whole_sphere) const {
     const Vec3 helper = std::abs(n.x) < 0.9 ? Vec3{1, 0, 0} : Vec3{0, 1, 0};
     const Vec3 u = normalize(cross(helper, n)), v = cross(n, u);
-    std::vector<int> out;
+    std::array<std::vector<int>, 2> out;
     for (int side = 0; side < (whole_sphere ? 2 : 1); ++side)
       for (const Vec3& d : directions) {
         const Vec3 w = u * d.x + v * d.y + n * (side == 0 ? d.z : -d.z);
-        int winding = 0;
-        for (int t : rays.crossed(p, w, offset))
-          if (closed[t]) winding += dot(scene.triangles[t].normal(), w) > 0 ? 1 : -1;
-        out.push_back(winding);
+        int every = 0, closed_only = 0;
+        for (int t : rays.crossed(p, w, offset)) {
+          const int step = dot(scene.triangles[t].normal(), w) > 0 ? 1 : -1;
+          every += step;
+          if (closed[t]) closed_only += step;
+        }
+        out[0].push_back(every), out[1].push_back(closed_only);
       }
-    std::sort(out.begin(), out.end());
+    for (auto& o : out) std::sort(o.begin(), o.end());
     return out;
   }
 
   // A face of triangle t, from three points well inside it (a texel's centroid may sit a fraction
-  // of a millimetre from a solid's edge, where rays slip through the seam). Its back: what at
-  // least 15 of each point's 16 rays reach, the least over the points (how surely inside); its
-  // front, a source's: what at most one ray exceeds, the most over the points.
-  int face(const Triangle& tri, bool back) const {
+  // of a millimetre from a solid's edge, where rays slip through the seam), both ways of
+  // counting. Its back: what at least 15 of each point's 16 rays reach, the least over the points
+  // (how surely inside); its front, a source's: what at most one ray exceeds, the most over the points.
+  std::array<int, 2> face(const Triangle& tri, bool back) const {
     const bool low = back;
     const Vec3 n = tri.normal() * (back ? -1.0 : 1.0);
-    int result = low ? INT_MAX : INT_MIN;
+    std::array<int, 2> result = {low ? INT_MAX : INT_MIN, low ? INT_MAX : INT_MIN};
     for (int k = 0; k < 3; ++k) {
       const Vec3 p = tri.position[k] * (4.0 / 6) + tri.position[(k + 1) % 3] * (1.0 / 6) + tri.position[(k + 2) % 3] * (1.0 / 6);
-      const std::vector<int> w = along_rays(p, n, false);
-      result = low ? std::min(result, w[1]) : std::max(result, w[w.size() - 2]);
+      const auto w = along_rays(p, n, false);
+      for (int m = 0; m < 2; ++m) result[m] = low ? std::min(result[m], w[m][1]) : std::max(result[m], w[m][w[m].size() - 2]);
     }
     return result;
   }
@@ -345,37 +351,43 @@ std::size_t leave_out_enclosed_backs(const Scene& scene, const Elements& element
   const std::size_t n = elements.size();
   if (elements.back_count() == 0) return 0;
   const Winding winding(scene);
-  // The sources' level: directional lights (and the environment) shine from infinity, winding 0.
-  int sources = INT_MIN;
+  // The sources' level, each way of counting: directional lights (and the environment) shine
+  // from infinity, winding 0.
+  std::array<int, 2> sources = {INT_MIN, INT_MIN};
   for (const Light& light : scene.lights) {
     if (!(channel_sum(light.intensity) > 0)) continue;
-    if (light.type == Light::Type::directional) sources = std::max(sources, 0);
-    else sources = std::max(sources, winding.along_rays(light.position, {0, 0, 1}, true).end()[-2]);
+    const auto w = light.type == Light::Type::directional ? std::array<std::vector<int>, 2>{}
+                                                          : winding.along_rays(light.position, {0, 0, 1}, true);
+    for (int m = 0; m < 2; ++m) sources[m] = std::max(sources[m], w[m].empty() ? 0 : w[m].end()[-2]);
   }
   // Per triangle and face: the backs' low windings and the emitting fronts' high ones, marked
   // needed, then traced in parallel.
   constexpr int kUnneeded = INT_MIN, kNeeded = INT_MIN + 1;
-  std::vector<std::array<int, 2>> face(scene.triangles.size(), {kUnneeded, kUnneeded});
+  std::vector<std::array<std::array<int, 2>, 2>> face(scene.triangles.size(), {{{kUnneeded, kUnneeded}, {kUnneeded, kUnneeded}}});
   for (std::size_t i = 0; i < n; ++i)
-    if (elements.back[i] || channel_sum(elements.emission(i)) > 0) face[elements.triangle[i]][elements.back[i] ? 1 : 0] = kNeeded;
+    if (elements.back[i] || channel_sum(elements.emission(i)) > 0) face[elements.triangle[i]][elements.back[i] ? 1 : 0] = {kNeeded, kNeeded};
   const auto triangles = static_cast<std::ptrdiff_t>(scene.triangles.size());
 #pragma omp parallel for schedule(dynamic, 256)
   for (std::ptrdiff_t t = 0; t < triangles; ++t)
     for (int side = 0; side < 2; ++side)
-      if (face[t][side] == kNeeded) face[t][side] = winding.face(scene.triangles[t], side == 1);
+      if (face[t][side][0] == kNeeded) face[t][side] = winding.face(scene.triangles[t], side == 1);
   for (std::size_t i = 0; i < n; ++i)
-    if (!elements.back[i] && channel_sum(elements.emission(i)) > 0) sources = std::max(sources, face[elements.triangle[i]][0]);
+    if (!elements.back[i] && channel_sum(elements.emission(i)) > 0)
+      for (int m = 0; m < 2; ++m) sources[m] = std::max(sources[m], face[elements.triangle[i]][0][m]);
   // Emitting backs are not sources here: a lamp modelled as a closed doubleSided mesh sends its
   // inside's light nowhere, and counting it would keep every back at its winding. Only when
   // nothing else shines are they all there is, and every back is kept.
-  if (sources == INT_MIN) return 0;
-  level = std::to_string(sources);
+  if (sources[0] == INT_MIN) return 0;
+  level = std::to_string(sources[0]) + (sources[1] != sources[0] ? ", or " + std::to_string(sources[1]) + " counting closed surfaces only" : "");
+  const auto enclosed = [&](std::size_t t) {
+    return face[t][1][0] != kUnneeded && (face[t][1][0] > sources[0] || face[t][1][1] > sources[1]);
+  };
   std::size_t left_out = 0;
   if (plan.receives.empty()) plan.receives.assign(n, 1);
   std::vector<std::uint8_t> unreaching(n, 0);
   for (std::uint32_t i : plan.unreaching_emitters) unreaching[i] = 1;
   for (std::size_t i = 0; i < n; ++i) {
-    if (!elements.back[i] || face[elements.triangle[i]][1] <= sources) continue;
+    if (!elements.back[i] || !enclosed(elements.triangle[i])) continue;
     left_out += plan.receives[i];
     plan.receives[i] = 0;
     if (channel_sum(elements.emission(i)) > 0 && !unreaching[i]) plan.unreaching_emitters.push_back(static_cast<std::uint32_t>(i));
@@ -383,7 +395,7 @@ std::size_t leave_out_enclosed_backs(const Scene& scene, const Elements& element
   std::sort(plan.unreaching_emitters.begin(), plan.unreaching_emitters.end());
   if (left_out > 0) {
     plan.enclosed_backs.assign(scene.triangles.size(), 0);
-    for (std::size_t t = 0; t < scene.triangles.size(); ++t) plan.enclosed_backs[t] = face[t][1] != kUnneeded && face[t][1] > sources;
+    for (std::size_t t = 0; t < scene.triangles.size(); ++t) plan.enclosed_backs[t] = enclosed(t);
   }
   if (left_out == 0 && std::count(plan.receives.begin(), plan.receives.end(), 1) == static_cast<std::ptrdiff_t>(n)) plan.receives.clear();
   return left_out;

@@ -95,9 +95,10 @@ TEST_P(TwoSided, AClosedSolidLitFromOutsideStaysDarkInsideWhateverItsFacesSay) {
 // outside. Only the backs whose rays all went up were left out (2,726 of about 20,000 in that
 // scene), the others took the light a visibility map's pixels let in at the edges, their closed
 // shots were scaled up as much as 30-fold, and 15 of its 24 charts stored the lit inside: 31 s of
-// baking against the single-sided export's 4 (docs/effects.md "Backs inside solids"). Only
-// closed meshes count now: every back of a solid is left out, the cube's bottom face even where
-// it lies on the plane.
+// baking against the single-sided export's 4 (docs/effects.md "Backs inside solids"). Counted
+// over closed surfaces only as well, every back of a solid is left out, the cube's bottom face
+// even where it lies on the plane; counted over every face still, a cracked box's inside is
+// found too, as before.
 TEST_P(TwoSided, BacksInsideSolidsOnAGroundPlaneAreLeftOut) {
   SceneBuilder b;
   const int grey = b.add_material({.name = "grey", .base_color = {0.8, 0.8, 0.8}, .double_sided = true});
@@ -105,7 +106,8 @@ TEST_P(TwoSided, BacksInsideSolidsOnAGroundPlaneAreLeftOut) {
   b.add_box({-1, 0, -0.5}, {0, 1, 0.5}, grey);
   b.add_quad({-4, 0, 3}, {8, 0, 0}, {0, 0, -6}, grey);  // the ground: an open, doubleSided plane
   b.add_light({.type = "point", .intensity = 30, .position = {1, 3, 1}});
-  const BakeResult r = bake_scene(b, {"lightmap.resolution=64", "solver.patch_size=2", "solver.stop_residual=1e-3"});
+  const std::vector<std::string> settings = {"lightmap.resolution=64", "solver.patch_size=2", "solver.stop_residual=1e-3"};
+  const BakeResult r = bake_scene(b, settings);
   const std::size_t ground_triangles = 2, solids = r.scene.triangles.size() - ground_triangles;  // the quad came last
   std::size_t solid_backs = 0;
   for (std::size_t i = 0; i < r.elements.size(); ++i) solid_backs += r.elements.back[i] && r.elements.triangle[i] < solids;
@@ -117,6 +119,35 @@ TEST_P(TwoSided, BacksInsideSolidsOnAGroundPlaneAreLeftOut) {
   EXPECT_EQ(report["two_sided"]["charts_storing_the_back"], 0);
   for (std::size_t i = 0; i < r.elements.size(); ++i)
     if (r.elements.back[i] && r.elements.triangle[i] < solids) ASSERT_EQ(r.solution.irradiance[3 * i], 0.0) << "a back inside a solid, element " << i;
+  // A box with a crack, as CAD exports have: its top face a 4 x 4 grid with one triangle
+  // missing, so it is open, and only counting every face finds its inside (as before 2026-12-24).
+  // Not handled: a cracked box over a ground plane, which spoils both counts.
+  SceneBuilder cracked;
+  const int cgrey = cracked.add_material({.name = "grey", .base_color = {0.8, 0.8, 0.8}, .double_sided = true});
+  const Vec3 lo{0, 0.5, 0};
+  cracked.add_quad(lo, {1, 0, 0}, {0, 0, 1}, cgrey);                 // bottom, normal -y
+  cracked.add_quad(lo, {0, 1, 0}, {1, 0, 0}, cgrey);                 // z = lo, normal -z
+  cracked.add_quad(lo + Vec3{0, 0, 1}, {1, 0, 0}, {0, 1, 0}, cgrey);  // z = hi, normal +z
+  cracked.add_quad(lo, {0, 0, 1}, {0, 1, 0}, cgrey);                 // x = lo, normal -x
+  cracked.add_quad(lo + Vec3{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, cgrey);  // x = hi, normal +x
+  std::vector<Vec3> top;
+  std::vector<std::uint32_t> top_indices;
+  for (int i = 0; i <= 4; ++i)
+    for (int k = 0; k <= 4; ++k) top.push_back(lo + Vec3{0, 1, 0} + Vec3{0, 0, 1} * (i / 4.0) + Vec3{1, 0, 0} * (k / 4.0));
+  for (std::uint32_t i = 0; i < 4; ++i)
+    for (std::uint32_t k = 0; k < 4; ++k) {
+      const std::uint32_t a = i * 5 + k, c = a + 5;  // corners a, a + 1, c + 1, c; the face's normal +y
+      top_indices.insert(top_indices.end(), {a, c, c + 1});
+      if (i != 1 || k != 2) top_indices.insert(top_indices.end(), {a, c + 1, a + 1});  // the crack
+    }
+  cracked.add_mesh(top, top_indices, cgrey);
+  cracked.add_light({.type = "point", .intensity = 30, .position = {3, 3, 2}});
+  const BakeResult cr = bake_scene(cracked, {"lightmap.resolution=32", "solver.max_iterations=1"});  // the plan is what counts
+  std::size_t cracked_backs = 0, cracked_left_out = 0;
+  for (std::size_t i = 0; i < cr.elements.size(); ++i)
+    if (cr.elements.back[i]) ++cracked_backs, cracked_left_out += !cr.plan.receives.empty() && !cr.plan.receives[i];
+  ASSERT_GT(cracked_backs, 50u);
+  EXPECT_GT(cracked_left_out, 0.9 * cracked_backs) << "of the cracked box's " << cracked_backs << " backs";
 }
 
 TEST_P(TwoSided, ARoomOfOutwardFacingPlanesIsLitInsideAndStoresItsBackFaces) {
