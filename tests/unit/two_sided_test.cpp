@@ -117,8 +117,11 @@ TEST_P(TwoSided, BacksInsideSolidsOnAGroundPlaneAreLeftOut) {
   EXPECT_NE(receivers.find(std::to_string(solid_backs) + " back faces of two-sided texels lie inside closed solids"), std::string::npos)
       << receivers;
   EXPECT_EQ(report["two_sided"]["charts_storing_the_back"], 0);
-  for (std::size_t i = 0; i < r.elements.size(); ++i)
-    if (r.elements.back[i] && r.elements.triangle[i] < solids) ASSERT_EQ(r.solution.irradiance[3 * i], 0.0) << "a back inside a solid, element " << i;
+  for (std::size_t i = 0; i < r.elements.size(); ++i) {
+    if (r.elements.back[i] && r.elements.triangle[i] < solids) {
+      ASSERT_EQ(r.solution.irradiance[3 * i], 0.0) << "a back inside a solid, element " << i;
+    }
+  }
   // A box with a crack, as CAD exports have: its top face a 4 x 4 grid with one triangle
   // missing, so it is open, and only counting every face finds its inside (as before 2026-12-24).
   // Not handled: a cracked box over a ground plane, which spoils both counts.
@@ -147,7 +150,7 @@ TEST_P(TwoSided, BacksInsideSolidsOnAGroundPlaneAreLeftOut) {
   for (std::size_t i = 0; i < cr.elements.size(); ++i)
     if (cr.elements.back[i]) ++cracked_backs, cracked_left_out += !cr.plan.receives.empty() && !cr.plan.receives[i];
   ASSERT_GT(cracked_backs, 50u);
-  EXPECT_GT(cracked_left_out, 0.9 * cracked_backs) << "of the cracked box's " << cracked_backs << " backs";
+  EXPECT_GT(10 * cracked_left_out, 9 * cracked_backs) << cracked_left_out << " of the cracked box's " << cracked_backs << " backs";
 }
 
 TEST_P(TwoSided, ARoomOfOutwardFacingPlanesIsLitInsideAndStoresItsBackFaces) {
