@@ -356,9 +356,12 @@ std::size_t leave_out_enclosed_backs(const Scene& scene, const Elements& element
   std::array<int, 2> sources = {INT_MIN, INT_MIN};
   for (const Light& light : scene.lights) {
     if (!(channel_sum(light.intensity) > 0)) continue;
-    const auto w = light.type == Light::Type::directional ? std::array<std::vector<int>, 2>{}
-                                                          : winding.along_rays(light.position, {0, 0, 1}, true);
-    for (int m = 0; m < 2; ++m) sources[m] = std::max(sources[m], w[m].empty() ? 0 : w[m].end()[-2]);
+    if (light.type == Light::Type::directional) {
+      for (int& source : sources) source = std::max(source, 0);
+      continue;
+    }
+    const auto w = winding.along_rays(light.position, {0, 0, 1}, true);
+    for (int m = 0; m < 2; ++m) sources[m] = std::max(sources[m], w[m].end()[-2]);
   }
   // Per triangle and face: the backs' low windings and the emitting fronts' high ones, marked
   // needed, then traced in parallel.
