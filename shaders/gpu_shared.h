@@ -107,9 +107,20 @@ struct ReceiverPush {
   uint test_visibility;   // 0: the effect plan skipped the maps, every facing receiver sees the shooter (docs/effects.md)
   uint receiver_count;    // invocation k computes element receiver_index[k] (the effect plan's receivers)
   uint map_resolution;    // the maps' allocated side: their row stride (VisibilityPass::resolution)
-  uint pad1, pad2, pad3;
+  uint light_rays;        // 1: light shooters test each receiver's own ray (visible_from_light), 0: as element shooters
+  uint pad2, pad3;
 };
 #define RECEIVER_GROUP_SIZE 64
+// TriangleNeighbours: per scene triangle and edge k (corner k to k + 1), the triangle across it,
+// with TRIANGLE_WINDING_FLIPS set where the two run the edge the same way (their windings, so
+// their normals, disagree), or one of the two values below (receivers.comp's walk for lights).
+#define TRIANGLE_BOUNDARY 0xffffffffu     // no triangle shares the edge
+#define TRIANGLE_NON_MANIFOLD 0xfffffffeu // three or more do
+#define TRIANGLE_WINDING_FLIPS 0x80000000u
+// Triangles a light's visibility walk visits from each start: 8 left a sphere's shadow edges
+// over-dark at 64^2 maps, where the walk crosses several facets a pixel. Per receiver pair and
+// batch at most 2 x 32 x 9 x 24 = 13,824 steps, below lavapipe's 65,535 loop iterations.
+#define LIGHT_WALK_STEPS 24u
 #define RECEIVER_TEXELS 2  // receivers per invocation: a workgroup covers RECEIVER_GROUP_SIZE x this
 #define MAX_SUBDISKS 32u  // per side, near a large patch
 

@@ -32,6 +32,8 @@ layout(std430, binding = 9) writeonly buffer GroupGathered { float group_gathere
 layout(std430, binding = 10) readonly buffer ReceiverIndex { uint receiver_index[]; };  // the elements that can receive, in chart order
 layout(std430, binding = 11) writeonly buffer ReceiverSlots { uint receiver_slots[]; };  // [j]: bit slot set where shot_factor was written
 layout(std430, binding = 12) readonly buffer TriangleCorners { vec4 triangle_corners[]; };  // per scene triangle: 3 corners, xyz
+// Per scene triangle t and edge k (corner k to k + 1): the triangle across it (gpu_shared.h).
+layout(std430, binding = 13) readonly buffer TriangleNeighbours { uint triangle_neighbours[]; };  // [3 t + k]
 
 layout(push_constant) uniform Push { ReceiverPush params; };
 
@@ -125,6 +127,82 @@ bool visible(const View v, uint stored_id, uint triangle, vec4 own) {
   const uint corner = stored_id * 3u;
   for (uint k = 0u; k < 3u; ++k)
     if ((dot(own.xyz, triangle_corners[corner + k].xyz) - own.w) * toward_eye > params.receiver_offset) return false;
+  return true;
+}
+
+const uint kWalkMiss = 0u, kWalkHit = 1u, kWalkUndecided = 2u;
+
+// Does the receiver's own ray (v) meet the surface that triangle `start` is part of before it
+// reaches the receiver? The ray's crossing with a triangle's plane lies either inside the
+// triangle (a hit, if between the eye and the receiver) or outside one of its edges, and the walk
+// goes on to the triangle across that edge. It has missed where that edge is a boundary, where
+// the ray passes over a fold without meeting either side: a silhouette, seen as the two facing
+// the ray opposite ways (their windings' agreement taken into account), and where the walk
+// would go straight back. A non-manifold edge, a triangle seen edge-on, or more than
+// LIGHT_WALK_STEPS triangles leave it undecided.
+uint light_walk(const View v, uint start, float tolerance) {
+  uint current = start, previous = TRIANGLE_BOUNDARY;
+  float facing = 0.0, winding = 1.0;  // the last triangle's side towards the ray; -1 once windings flipped
+  for (uint step = 0u; step < LIGHT_WALK_STEPS; ++step) {
+    const uint c = current * 3u;
+    const vec3 a = triangle_corners[c].xyz;
+    const vec3 e1 = triangle_corners[c + 1u].xyz - a, e2 = triangle_corners[c + 2u].xyz - a;
+    // Moller-Trumbore: det is the cosine between ray and normal times twice the area.
+    const vec3 p = cross(v.ray_direction, e2);
+    const float det = dot(e1, p);
+    if (!(abs(det) > 1e-4 * length(cross(e1, e2)))) return kWalkUndecided;
+    const vec3 s = v.ray_origin - a, q = cross(s, e1);
+    const float inv = 1.0 / det;
+    const float w1 = dot(s, p) * inv, w2 = dot(v.ray_direction, q) * inv, w0 = 1.0 - w1 - w2;
+    const float least = min(w0, min(w1, w2));
+    // A crossing on the edge two triangles share is inside both by this margin, so rounding
+    // cannot send the walk back and forth across it and let light through a closed mesh.
+    if (least >= -1e-4) {
+      const float t = dot(e2, q) * inv;
+      return t > 0.0 && t + tolerance < v.depth ? kWalkHit : kWalkMiss;
+    }
+    const float side = det > 0.0 ? winding : -winding;
+    if (step > 0u && side != facing) return kWalkMiss;
+    facing = side;
+    // Across the edge opposite the most negative weight: corner 0's is edge 1 (corners 1 to 2).
+    const uint across = triangle_neighbours[c + (least == w0 ? 1u : (least == w1 ? 2u : 0u))];
+    if (across == TRIANGLE_NON_MANIFOLD) return kWalkUndecided;
+    const uint next = across & ~TRIANGLE_WINDING_FLIPS;
+    if (across == TRIANGLE_BOUNDARY || next == previous) return kWalkMiss;
+    if ((across & TRIANGLE_WINDING_FLIPS) != 0u) winding = -winding;
+    previous = current;
+    current = next;
+  }
+  return kWalkUndecided;
+}
+
+// visible() for a light shooter. A light's shadows are hard, and visible() puts their edges where
+// the map's pixel centres do: half a pixel out either way, so every texel the edge crosses is
+// wholly lit or dark by the pixel grid (on a point-lit Blender scene 7.9% RMS from exact rays at
+// 256^2 maps, 4.0% at 1024^2; docs/gpu.md "Lights"). Here the receiver's own ray decides: it is
+// hidden where it meets, in front of it, the surface of a triangle that its pixel or one of the
+// eight around it shows (light_walk). Where the walk from the pixel's own triangle is undecided,
+// visible()'s plane test of that triangle stands; the neighbours count only where they are hit
+// (their plane tests, reaching a pixel further, darkened edges again). A light is a shot or two
+// per bake, so the nine lookups and the walks cost little.
+bool visible_from_light(const View v, uint slot, uint map_side, uint triangle, vec4 own) {
+  const ivec2 centre = clamp(ivec2((v.map_xy * 0.5 + 0.5) * float(map_side)), ivec2(0), ivec2(map_side - 1u));
+  const uint res = params.map_resolution;
+  uint ids[9];  // the pixel's first, then its neighbours
+  for (int k = 0; k < 9; ++k) {
+    const int around = (k + 4) % 9;  // 4 is the centre of the 3 x 3 block
+    const ivec2 p = clamp(centre + ivec2(around % 3 - 1, around / 3 - 1), ivec2(0), ivec2(map_side - 1u));
+    ids[k] = id_maps[(slot * res + uint(p.y)) * res + uint(p.x)].x;
+  }
+  const float tolerance = v.depth * params.depth_bias + params.receiver_offset;
+  for (uint k = 0u; k < 9u; ++k) {
+    const uint id = ids[k];
+    bool skip = id == triangle || id == 0xffffffffu;
+    for (uint e = 0u; e < k; ++e) skip = skip || ids[e] == id;
+    if (skip) continue;
+    const uint walk = light_walk(v, id, tolerance);
+    if (walk == kWalkHit || (walk == kWalkUndecided && k == 0u && !visible(v, id, triangle, own))) return false;
+  }
   return true;
 }
 
@@ -273,7 +351,9 @@ float gather_light(const Shooter s, uint slot, const Receiver r) {
   if (!(factor > 0.0)) return 0.0;
   if (params.test_visibility != 0u) {
     const View v = view_from(s, pj);
-    if (!visible(v, map_id(v, slot, s.info.w), r.triangle, r.own_plane)) return 0.0;
+    if (params.light_rays != 0u ? !visible_from_light(v, slot, s.info.w, r.triangle, r.own_plane)
+                                : !visible(v, map_id(v, slot, s.info.w), r.triangle, r.own_plane))
+      return 0.0;
   }
   return factor;
 }

@@ -14,6 +14,7 @@
 #include <numbers>
 #include <span>
 #include <tuple>
+#include <unordered_map>
 
 #include "gpu/context.h"
 #include "gpu/element_buffers.h"
@@ -25,6 +26,7 @@
 #include "gpu/unshot_power.h"
 #include "gpu/visibility.h"
 #include "gpu_shared.h"
+#include "uv_charts.h"
 
 namespace radbake {
 namespace {
@@ -64,6 +66,37 @@ std::vector<std::uint32_t> chart_order(const Elements& el, std::vector<std::uint
     return std::pair(el.chart[a], el.texel[a]) < std::pair(el.chart[b], el.texel[b]);
   });
   return receivers;
+}
+
+// Per scene triangle t and edge k (corner k to k + 1), at [3 t + k]: the triangle across it
+// (vertex positions welded), with TRIANGLE_WINDING_FLIPS where both run the edge the same way;
+// or TRIANGLE_BOUNDARY, TRIANGLE_NON_MANIFOLD. The receivers' walk along an occluder's surface
+// for light shooters reads it (receivers.comp.glsl light_walk).
+std::vector<std::uint32_t> triangle_neighbours(const Scene& scene) {
+  const Welding welding = weld_triangles(scene);
+  const auto edge_key = [&](std::size_t t, int k) {
+    const auto a = static_cast<std::uint64_t>(welding.vertex[t][k]), b = static_cast<std::uint64_t>(welding.vertex[t][(k + 1) % 3]);
+    return (std::min(a, b) << 32) | std::max(a, b);
+  };
+  std::unordered_map<std::uint64_t, int> uses;
+  for (std::size_t t = 0; t < scene.triangles.size(); ++t)
+    for (int k = 0; k < 3; ++k) ++uses[edge_key(t, k)];
+  std::vector<std::uint32_t> out(scene.triangles.size() * 3);
+  for (std::size_t t = 0; t < scene.triangles.size(); ++t)
+    for (int k = 0; k < 3; ++k) {
+      const int count = uses[edge_key(t, k)], across = welding.neighbours[t][k];
+      if (count > 2 || across < 0) {
+        out[t * 3 + k] = count > 2 ? TRIANGLE_NON_MANIFOLD : TRIANGLE_BOUNDARY;
+        continue;
+      }
+      // Consistent windings run a shared edge in opposite directions: b to a in the neighbour.
+      const auto& v = welding.vertex[t];
+      const auto& w = welding.vertex[static_cast<std::size_t>(across)];
+      bool opposite = false;
+      for (int m = 0; m < 3; ++m) opposite = opposite || (w[m] == v[(k + 1) % 3] && w[(m + 1) % 3] == v[k]);
+      out[t * 3 + k] = static_cast<std::uint32_t>(across) | (opposite ? 0u : TRIANGLE_WINDING_FLIPS);
+    }
+  return out;
 }
 
 gpu::vec4 v4(Vec3 v, double w) {
@@ -240,6 +273,9 @@ struct GpuSolver::Impl {
     buffers.triangle_width = upload_values(context, std::span<const float>(width), memory);
     buffers.triangle_corners = upload_values(context, std::span<const gpu::vec4>(corners), memory);
     buffers.triangle_two_sided = upload_values(context, std::span<const std::uint32_t>(two_sided), memory);
+    // Only light shooters walk the occluders' surfaces (a placeholder where the scene has none).
+    const std::vector<std::uint32_t> neighbours = scene.lights.empty() ? std::vector<std::uint32_t>(4, TRIANGLE_BOUNDARY) : triangle_neighbours(scene);
+    buffers.triangle_neighbours = upload_values(context, std::span<const std::uint32_t>(neighbours), memory);
     visibility = std::make_unique<gpu::VisibilityPass>(context, vertices, planes,
                                                        static_cast<std::uint32_t>(settings.gpu_visibility_resolution), map_layers(), shooters,
                                                        static_cast<float>(settings.gpu_max_edge_angle_deg * std::numbers::pi / 180), memory,
@@ -490,7 +526,7 @@ struct GpuSolver::Impl {
                                      .test_visibility = plan.visibility ? 1u : 0u,
                                      .receiver_count = 0,  // the pass fills it in
                                      .map_resolution = 0,  // and this
-                                     .pad1 = 0,
+                                     .light_rays = settings.gpu_light_shadows == "rays" ? 1u : 0u,
                                      .pad2 = 0,
                                      .pad3 = 0};
         passes.run("receivers", receivers->uses(), [&] { receivers->record(cmd, push); });

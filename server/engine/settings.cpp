@@ -203,6 +203,7 @@ const std::vector<Field>& fields() {
       number_field("gpu.max_edge_angle_deg", &Settings::gpu_max_edge_angle_deg, 0.5, 180.0),
       number_field("gpu.small_piece_pixels", &Settings::gpu_small_piece_pixels, 0.0, 64.0),
       choice_field("gpu.cut_pieces", &Settings::gpu_cut_pieces, {"cast", "tessellate"}),
+      choice_field("gpu.light_shadows", &Settings::gpu_light_shadows, {"rays", "pixels"}),
       number_field("gpu.depth_bias", &Settings::gpu_depth_bias, 0.0, 0.1),
   };
   return table;

@@ -94,6 +94,7 @@ struct Settings {
   double gpu_max_edge = 0.5;             // projected triangles split to edges <= this x scene diagonal
   double gpu_max_edge_angle_deg = 8;     // and, per shooter, until no edge segment subtends more (degrees)
   std::string gpu_cut_pieces = "cast";   // cast or tessellate: how pieces near a shooter get their bent outline
+  std::string gpu_light_shadows = "rays";  // rays or pixels: how a light's receivers test the map (receivers.comp.glsl)
   double gpu_small_piece_pixels = 16;     // far pieces under this many map pixels are rasterised in compute (0: all drawn)
   double gpu_depth_bias = 1e-5;          // visibility depth tolerance, relative to the distance
 

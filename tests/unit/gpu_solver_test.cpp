@@ -220,7 +220,10 @@ TEST_F(GpuSolverTest, SmallPiecesRasterisedInComputeCastTheShadowsTheRaysDo) {
       if ((i + k) % 2 == 0 && (i * 7 + k * 3) % 5 != 0)
         b.add_quad({-0.6 + i * cell, 0.3, -0.6 + k * cell}, {0, 0, 0.8 * cell}, {0.8 * cell, 0, 0}, grey);
   b.add_light({.type = "point", .intensity = 2.0, .position = {0.05, 0.9, -0.03}});
-  const std::vector<std::string> common = {"lightmap.resolution=512", "lightmap.texels_per_meter=80", "effects.interreflection=off"};
+  // gpu.light_shadows=pixels: the pixel's triangle decides, so the map's pixels show in the answer
+  // (with rays the receivers' own rays decide, and both paths give the same; the test below).
+  const std::vector<std::string> common = {"lightmap.resolution=512", "lightmap.texels_per_meter=80", "effects.interreflection=off",
+                                           "gpu.light_shadows=pixels"};
   auto with = [&](const std::string& extra) {
     auto s = common;
     s.push_back(extra);
@@ -258,7 +261,9 @@ TEST_F(GpuSolverTest, CutPiecesCastByTheirRaysShadowAsTheReferencesRaysDo) {
     b.add_quad(at + along, along * -2.0, {0, 0.05 + 0.01 * k, 0}, grey);
   }
   b.add_light({.type = "point", .intensity = 0.5, .position = {0.01, 0.12, -0.02}});
-  const std::vector<std::string> common = {"lightmap.resolution=384", "lightmap.texels_per_meter=240", "effects.interreflection=off"};
+  // The pixels decide (gpu.light_shadows=pixels), as in the test above.
+  const std::vector<std::string> common = {"lightmap.resolution=384", "lightmap.texels_per_meter=240", "effects.interreflection=off",
+                                           "gpu.light_shadows=pixels"};
   auto with = [&](const std::string& extra) {
     auto s = common;
     s.push_back(extra);
@@ -280,6 +285,51 @@ TEST_F(GpuSolverTest, CutPiecesCastByTheirRaysShadowAsTheReferencesRaysDo) {
   EXPECT_LE(cast_wrong, tessellated_wrong * 5 / 4 + 10) << "of " << floor.floor.size() << " floor texels";
   EXPECT_NEAR(floor.mean_ratio(cast), 1, 0.01);
   EXPECT_NEAR(floor.mean_ratio(tessellated), 1, 0.01);
+}
+
+TEST_F(GpuSolverTest, LightsShadowWhereTheReceiversRaysAreBlocked) {
+  // A faceted sphere and a block over a floor, under a point light and the sun, direct light
+  // only, against the reference's exact rays. With gpu.light_shadows=pixels the map pixel's
+  // triangle decides, so a shadow's edge lies wherever the pixel centres put it, up to half a
+  // pixel out, and each texel it crosses is wholly lit or dark by the pixel grid. With rays each
+  // receiver's own ray is walked over the surfaces its pixel and the eight around it show
+  // (receivers.comp.glsl visible_from_light): the edges are the rays' own, at any map side.
+  SceneBuilder b;
+  const int grey = b.add_material({.name = "grey", .base_color = {0.5, 0.5, 0.5}});
+  b.add_quad({-2, 0, 2}, {4, 0, 0}, {0, 0, -4}, grey, 8);
+  b.add_sphere({-0.5, 0.7, 0.2}, 0.4, 16, 32, grey);
+  const Vec3 lo{0.4, 0, -0.6}, d{0.5, 0.6, 0.4};
+  b.add_quad(lo + Vec3{0, d.y, 0}, {0, 0, d.z}, {d.x, 0, 0}, grey);  // the block: top and four sides
+  b.add_quad(lo, {0, d.y, 0}, {d.x, 0, 0}, grey);
+  b.add_quad(lo + Vec3{0, 0, d.z}, {d.x, 0, 0}, {0, d.y, 0}, grey);
+  b.add_quad(lo, {0, 0, d.z}, {0, d.y, 0}, grey);
+  b.add_quad(lo + Vec3{d.x, 0, 0}, {0, d.y, 0}, {0, 0, d.z}, grey);
+  b.add_light({.type = "point", .intensity = 20, .position = {0.1, 2.4, 0.3}});
+  b.add_light({.type = "directional", .intensity = 2, .direction = normalize(Vec3{0.4, -1, 0.3})});
+  const std::vector<std::string> common = {"lightmap.resolution=256", "effects.interreflection=off"};
+  const auto with = [&](const std::string& shadows, const std::string& side) {
+    auto s = common;
+    s.push_back("gpu.light_shadows=" + shadows);
+    s.push_back("gpu.visibility_resolution=" + side);
+    return bake_on("vulkan", b, s);
+  };
+  const BakeResult reference = bake_on("reference", b, common);
+  const FloorAgainstReference floor(reference);
+  ASSERT_GT(floor.floor.size(), 10000u);
+  const BakeResult pixels = with("pixels", "256"), rays = with("rays", "256"), rays_coarse = with("rays", "64");
+  const int pixels_wrong = floor.wrong(pixels), rays_wrong = floor.wrong(rays), coarse_wrong = floor.wrong(rays_coarse);
+  const Difference pixels_off = compare(reference, pixels), rays_off = compare(reference, rays), coarse_off = compare(reference, rays_coarse);
+  std::printf("floor texels %zu off by 2%%: pixels %d, rays %d, rays at 64^2 maps %d; relative RMS %.4f, %.4f, %.4f\n", floor.floor.size(),
+              pixels_wrong, rays_wrong, coarse_wrong, pixels_off.relative_rms, rays_off.relative_rms, coarse_off.relative_rms);
+  RecordProperty("pixels_mismatches", pixels_wrong);
+  RecordProperty("rays_mismatches", rays_wrong);
+  ASSERT_GT(pixels_wrong, 100) << "the pixels should leave many shadow-edge texels wrong here, or the test shows nothing";
+  EXPECT_LE(rays_wrong, pixels_wrong / 20);
+  EXPECT_LE(coarse_wrong, pixels_wrong / 10);
+  EXPECT_LT(rays_off.relative_rms, 0.2 * pixels_off.relative_rms);
+  EXPECT_LT(rays_off.relative_rms, 0.005);
+  EXPECT_LT(coarse_off.relative_rms, 0.25 * pixels_off.relative_rms) << "at maps a sixteenth the pixels";
+  if (HasFailure()) write_difference_images("light_shadows", reference, rays);
 }
 
 TEST_F(GpuSolverTest, LampJustBelowTheCeilingShadowsIt) {

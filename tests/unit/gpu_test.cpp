@@ -38,7 +38,7 @@ TEST_F(GpuTest, ContextIsHeadlessAndNamesItsDevice) {
 TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
   using spirv::ResourceKind;
   const auto receivers = spirv::reflect(receivers_comp_spv, "receivers.comp");
-  ASSERT_EQ(receivers.size(), 13u) << "receivers.comp.glsl declares bindings 0 to 12";
+  ASSERT_EQ(receivers.size(), 14u) << "receivers.comp.glsl declares bindings 0 to 13";
   for (std::uint32_t b = 0; b < receivers.size(); ++b) {
     EXPECT_EQ(receivers[b].binding, b);
     const ResourceKind expected = b == 0 ? ResourceKind::uniform_buffer  // the shooters
@@ -144,11 +144,11 @@ TEST_F(GpuTest, AnUnwrittenBindingFailsWithThePassAndBindingNamed) {
     set.write_buffer(b, buffer);
   try {
     (void)set.set();
-    ADD_FAILURE() << "a set with bindings 5, 7 and 12 unwritten was handed out";
+    ADD_FAILURE() << "a set with bindings 5, 7, 12 and 13 unwritten was handed out";
   } catch (const VulkanError& e) {
     EXPECT_NE(std::string(e.what()).find("receivers.comp: binding 5"), std::string::npos) << e.what();
   }
-  EXPECT_THROW(set.write_buffer(13, buffer), VulkanError) << "no stage declares binding 13";
+  EXPECT_THROW(set.write_buffer(14, buffer), VulkanError) << "no stage declares binding 14";
 }
 
 TEST_F(GpuTest, UnshotPowerPassFindsTheSameShooterAsTheCpu) {

@@ -14,6 +14,7 @@ struct ElementBuffers {
   Buffer triangle;       // uint: the scene triangle with the texel's largest piece
   Buffer triangle_width; // float per scene triangle: its smallest altitude, for culling
   Buffer triangle_corners;  // 3 vec4 per scene triangle: its corners (xyz, relative to the scene's centre)
+  Buffer triangle_neighbours;  // 3 uint per scene triangle: the triangle across each edge (gpu_shared.h TRIANGLE_*)
   Buffer triangle_two_sided;  // uint per scene triangle: 1 if its back receives (EffectPlan::back_receives)
   Buffer area;           // float, for the selection pass
   Buffer irradiance, irradiance_compensation;  // rgb H and its Kahan compensation (B = E + rho H: GpuSolver)

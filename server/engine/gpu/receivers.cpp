@@ -44,6 +44,7 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   set_.write_buffer(binding::Planes, visibility.planes());
   set_.write_buffer(binding::TriangleWidth, elements.triangle_width);
   set_.write_buffer(binding::TriangleCorners, elements.triangle_corners);
+  set_.write_buffer(binding::TriangleNeighbours, elements.triangle_neighbours);
   set_.write_buffer(binding::ShotFactor, shot_factor_);
   set_.write_buffer(binding::GroupGathered, group_gathered_);
   set_.write_buffer(binding::ReceiverIndex, gather_index_);
