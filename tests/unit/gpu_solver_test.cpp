@@ -191,6 +191,14 @@ struct FloorAgainstReference {
     for (std::size_t i : floor) count += std::abs(r.solution.irradiance[3 * i] - reference->solution.irradiance[3 * i]) > 0.02 * floor_mean;
     return count;
   }
+  double relative_rms(const BakeResult& r) const {
+    double squares = 0, reference_squares = 0;
+    for (std::size_t i : floor) {
+      const double ref = reference->solution.irradiance[3 * i], diff = r.solution.irradiance[3 * i] - ref;
+      squares += diff * diff, reference_squares += ref * ref;
+    }
+    return std::sqrt(squares / reference_squares);
+  }
   double mean_ratio(const BakeResult& r) const {
     double mean = 0;
     for (std::size_t i : floor) mean += r.solution.irradiance[3 * i];
@@ -287,17 +295,43 @@ TEST_F(GpuSolverTest, CutPiecesCastByTheirRaysShadowAsTheReferencesRaysDo) {
   EXPECT_NEAR(floor.mean_ratio(tessellated), 1, 0.01);
 }
 
+// A latitude-longitude sphere of `rings` x `segments` quads, every other triangle wound the other
+// way (as meshes from some tools come): its welded edges join triangles whose normals disagree.
+void add_sphere_of_mixed_windings(SceneBuilder& b, Vec3 centre, double radius, int rings, int segments, int material) {
+  std::vector<Vec3> positions;
+  for (int i = 0; i <= rings; ++i)
+    for (int k = 0; k <= segments; ++k) {
+      const double theta = kPi * i / rings, phi = 2 * kPi * k / segments;
+      positions.push_back(centre + Vec3{std::sin(theta) * std::cos(phi), std::cos(theta), std::sin(theta) * std::sin(phi)} * radius);
+    }
+  std::vector<std::uint32_t> indices;
+  const auto at = [&](int i, int k) { return static_cast<std::uint32_t>(i * (segments + 1) + k); };
+  int count = 0;
+  const auto add = [&](std::uint32_t a, std::uint32_t c, std::uint32_t d) {
+    if (count++ % 2 == 0) indices.insert(indices.end(), {a, c, d});
+    else indices.insert(indices.end(), {a, d, c});
+  };
+  for (int i = 0; i < rings; ++i)
+    for (int k = 0; k < segments; ++k) {
+      if (i > 0) add(at(i, k), at(i, k + 1), at(i + 1, k));
+      if (i + 1 < rings) add(at(i, k + 1), at(i + 1, k + 1), at(i + 1, k));
+    }
+  b.add_mesh(positions, indices, material);
+}
+
 TEST_F(GpuSolverTest, LightsShadowWhereTheReceiversRaysAreBlocked) {
-  // A faceted sphere and a block over a floor, under a point light and the sun, direct light
-  // only, against the reference's exact rays. With gpu.light_shadows=pixels the map pixel's
-  // triangle decides, so a shadow's edge lies wherever the pixel centres put it, up to half a
-  // pixel out, and each texel it crosses is wholly lit or dark by the pixel grid. With rays each
+  // Two faceted spheres (one of mixed windings) and a block over a floor, under a point light
+  // and the sun, direct light only, against the reference's exact rays. With
+  // gpu.light_shadows=pixels the map pixel's triangle decides, so a shadow's edge lies wherever
+  // the pixel centres put it, up to half a pixel out, and each texel it crosses is wholly lit or
+  // dark by the pixel grid. With rays each
   // receiver's own ray is walked over the surfaces its pixel and the eight around it show
   // (receivers.comp.glsl visible_from_light): the edges are the rays' own, at any map side.
   SceneBuilder b;
   const int grey = b.add_material({.name = "grey", .base_color = {0.5, 0.5, 0.5}});
   b.add_quad({-2, 0, 2}, {4, 0, 0}, {0, 0, -4}, grey, 8);
   b.add_sphere({-0.5, 0.7, 0.2}, 0.4, 16, 32, grey);
+  add_sphere_of_mixed_windings(b, {0.6, 0.5, 0.9}, 0.3, 12, 24, grey);  // the walk must count the flips, or it leaks
   const Vec3 lo{0.4, 0, -0.6}, d{0.5, 0.6, 0.4};
   b.add_quad(lo + Vec3{0, d.y, 0}, {0, 0, d.z}, {d.x, 0, 0}, grey);  // the block: top and four sides
   b.add_quad(lo, {0, d.y, 0}, {d.x, 0, 0}, grey);
@@ -318,17 +352,19 @@ TEST_F(GpuSolverTest, LightsShadowWhereTheReceiversRaysAreBlocked) {
   ASSERT_GT(floor.floor.size(), 10000u);
   const BakeResult pixels = with("pixels", "256"), rays = with("rays", "256"), rays_coarse = with("rays", "64");
   const int pixels_wrong = floor.wrong(pixels), rays_wrong = floor.wrong(rays), coarse_wrong = floor.wrong(rays_coarse);
-  const Difference pixels_off = compare(reference, pixels), rays_off = compare(reference, rays), coarse_off = compare(reference, rays_coarse);
+  // The floor's: the mixed sphere's own sliver texels, where two triangles facing opposite ways
+  // share a texel, differ from the reference alike with pixels and rays.
+  const double pixels_off = floor.relative_rms(pixels), rays_off = floor.relative_rms(rays), coarse_off = floor.relative_rms(rays_coarse);
   std::printf("floor texels %zu off by 2%%: pixels %d, rays %d, rays at 64^2 maps %d; relative RMS %.4f, %.4f, %.4f\n", floor.floor.size(),
-              pixels_wrong, rays_wrong, coarse_wrong, pixels_off.relative_rms, rays_off.relative_rms, coarse_off.relative_rms);
+              pixels_wrong, rays_wrong, coarse_wrong, pixels_off, rays_off, coarse_off);
   RecordProperty("pixels_mismatches", pixels_wrong);
   RecordProperty("rays_mismatches", rays_wrong);
   ASSERT_GT(pixels_wrong, 100) << "the pixels should leave many shadow-edge texels wrong here, or the test shows nothing";
   EXPECT_LE(rays_wrong, pixels_wrong / 20);
   EXPECT_LE(coarse_wrong, pixels_wrong / 10);
-  EXPECT_LT(rays_off.relative_rms, 0.2 * pixels_off.relative_rms);
-  EXPECT_LT(rays_off.relative_rms, 0.005);
-  EXPECT_LT(coarse_off.relative_rms, 0.25 * pixels_off.relative_rms) << "at maps a sixteenth the pixels";
+  EXPECT_LT(rays_off, 0.2 * pixels_off);
+  EXPECT_LT(rays_off, 0.005);
+  EXPECT_LT(coarse_off, 0.25 * pixels_off) << "at maps a sixteenth the pixels";
   if (HasFailure()) write_difference_images("light_shadows", reference, rays);
 }
 
