@@ -39,6 +39,8 @@ struct PatchPowerPush {
 #define SHOOTER_SPOT 2u         // a spot light: its cone fits the hemisphere around its direction
 #define SHOOTER_DIRECTIONAL 3u  // an orthographic map along the light's direction
 #define GPU_MAX_BATCH 32        // shooters per pass; the visible-triangle mask holds one bit each
+#define SHOOTER_RIM_INSIDE 1u   // info.z: a receiver at d.z == 0 counts as inside the hemisphere
+#define SHOOTER_LIGHT_RAYS 2u   // info.z: a light of the scene, whose receivers test their own rays (gpu.light_shadows)
 
 struct Shooter {
   vec4 origin;        // xyz: element centre or light position (metres, from the scene bounds' centre); w: eye offset along axis_z
@@ -50,7 +52,7 @@ struct Shooter {
   vec4 shape;         // the emitter's shape, by type: x: spot: cos(inner cone); y, z: element
                       // (texel or patch): its sides along axis_x, axis_y (m); w: lights: the
                       // hemisphere's integral of the falloff (sr; 2 pi for a point light)
-  uvec4 info;         // x: SHOOTER_*; y: element index (0xffffffff for lights); z: 1 if d.z == 0 counts as inside;
+  uvec4 info;         // x: SHOOTER_*; y: element index (0xffffffff for lights); z: SHOOTER_RIM_INSIDE, SHOOTER_LIGHT_RAYS bits;
                       // w: its visibility map's side, pixels (at most the maps' allocated side; gpu_solver.cpp map_side)
 };
 
@@ -107,8 +109,7 @@ struct ReceiverPush {
   uint test_visibility;   // 0: the effect plan skipped the maps, every facing receiver sees the shooter (docs/effects.md)
   uint receiver_count;    // invocation k computes element receiver_index[k] (the effect plan's receivers)
   uint map_resolution;    // the maps' allocated side: their row stride (VisibilityPass::resolution)
-  uint light_rays;        // 1: light shooters test each receiver's own ray (visible_from_light), 0: as element shooters
-  uint pad2, pad3;
+  uint pad1, pad2, pad3;
 };
 #define RECEIVER_GROUP_SIZE 64
 // TriangleNeighbours: per scene triangle and edge k (corner k to k + 1), the triangle across it,

@@ -36,6 +36,10 @@ layout(std430, binding = 12) readonly buffer TriangleCorners { vec4 triangle_cor
 layout(std430, binding = 13) readonly buffer TriangleNeighbours { uint triangle_neighbours[]; };  // [3 t + k]
 
 layout(push_constant) uniform Push { ReceiverPush params; };
+// 1: the pipeline for batches that hold a light of the scene (SHOOTER_LIGHT_RAYS), whose receivers
+// test their own rays (visible_from_light). A constant, not a push constant: with the walk merely
+// behind a uniform test the element shooters' loop ran 8% slower on lavapipe (docs/gpu.md "Lights").
+layout(constant_id = 0) const uint kLightRays = 0u;
 
 #include "stereographic.h"
 
@@ -342,7 +346,7 @@ float gather_light(const Shooter s, uint slot, const Receiver r) {
     scale = 1.0 / r2;
     // This shooter is one hemisphere of the light: the receiver must lie in it.
     const float dz = -dot(to_light, s.axis_z.xyz);
-    if (dz < 0.0 || (dz == 0.0 && s.info.z == 0u)) return 0.0;
+    if (dz < 0.0 || (dz == 0.0 && (s.info.z & SHOOTER_RIM_INSIDE) == 0u)) return 0.0;
     if (type == SHOOTER_SPOT) scale *= spot_falloff(s, -to_light);
   }
   const float side_j = facing(nj, r.normal_sided.w != 0.0, to_light);
@@ -351,7 +355,7 @@ float gather_light(const Shooter s, uint slot, const Receiver r) {
   if (!(factor > 0.0)) return 0.0;
   if (params.test_visibility != 0u) {
     const View v = view_from(s, pj);
-    if (params.light_rays != 0u ? !visible_from_light(v, slot, s.info.w, r.triangle, r.own_plane)
+    if (kLightRays != 0u && (s.info.z & SHOOTER_LIGHT_RAYS) != 0u ? !visible_from_light(v, slot, s.info.w, r.triangle, r.own_plane)
                                 : !visible(v, map_id(v, slot, s.info.w), r.triangle, r.own_plane))
       return 0.0;
   }
@@ -368,7 +372,7 @@ float gather_light(const Shooter s, uint slot, const Receiver r) {
 //     nothing means hidden: a sub-pixel triangle may fall between pixel centres. Never within
 //     the rim band where visible() moves its lookup inside the rim: a triangle whose edge lies
 //     in the hemisphere's plane (a wall cut at the light's height) is clipped to nothing, so
-//     the map never shows it, yet its receivers on that edge count as inside (info.z). (Culling
+//     the map never shows it, yet its receivers on that edge count as inside (SHOOTER_RIM_INSIDE). (Culling
 //     them lost a light's brightest row of texels in a closed box; the closed shot then scaled
 //     the rest up by 19%.)
 // Distances are compared squared, so no square root is taken.
@@ -403,7 +407,7 @@ bool could_reach_light(const Shooter s, uint slot, const Receiver r) {
     if (facing(nj, two_sided_j, s.axis_z.xyz) == 0.0) return false;
   } else {
     const float dz = dot(to_shooter, s.axis_z.xyz);  // minus the receiver's height over the hemisphere's plane
-    if (dz > 0.0 || (dz == 0.0 && s.info.z == 0u) || facing(nj, two_sided_j, to_shooter) == 0.0) return false;
+    if (dz > 0.0 || (dz == 0.0 && (s.info.z & SHOOTER_RIM_INSIDE) == 0u) || facing(nj, two_sided_j, to_shooter) == 0.0) return false;
     // Outside a spot's outer cone its falloff is zero (glTF caps the cone at 90 degrees, so the
     // cosine is not negative): cos(angle) <= cos_outer, squared.
     if (type == SHOOTER_SPOT) {

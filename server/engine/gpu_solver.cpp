@@ -186,6 +186,9 @@ struct GpuSolver::Impl {
   // step there is 8 mm), and moving a scene changes nothing the GPU computes.
   Vec3 origin;
   double eye_offset, depth_range;
+  // gpu.light_shadows=rays and the scene has lights of its own: their receivers test their own
+  // rays (SHOOTER_LIGHT_RAYS, and the receivers pass's second pipeline).
+  bool light_rays = false;
   Buffer shooters;
   gpu::ElementBuffers buffers;
   std::unique_ptr<gpu::VisibilityPass> visibility;
@@ -273,8 +276,10 @@ struct GpuSolver::Impl {
     buffers.triangle_width = upload_values(context, std::span<const float>(width), memory);
     buffers.triangle_corners = upload_values(context, std::span<const gpu::vec4>(corners), memory);
     buffers.triangle_two_sided = upload_values(context, std::span<const std::uint32_t>(two_sided), memory);
-    // Only light shooters walk the occluders' surfaces (a placeholder where the scene has none).
-    const std::vector<std::uint32_t> neighbours = scene.lights.empty() ? std::vector<std::uint32_t>(4, TRIANGLE_BOUNDARY) : triangle_neighbours(scene);
+    // Only the scene's own lights walk the occluders' surfaces (a placeholder where none does).
+    light_rays = settings.gpu_light_shadows == "rays" && plan.visibility &&
+                 std::any_of(scene.lights.begin(), scene.lights.end(), [](const Light& l) { return l.instance >= 0; });
+    const std::vector<std::uint32_t> neighbours = light_rays ? triangle_neighbours(scene) : std::vector<std::uint32_t>(4, TRIANGLE_BOUNDARY);
     buffers.triangle_neighbours = upload_values(context, std::span<const std::uint32_t>(neighbours), memory);
     visibility = std::make_unique<gpu::VisibilityPass>(context, vertices, planes,
                                                        static_cast<std::uint32_t>(settings.gpu_visibility_resolution), map_layers(), shooters,
@@ -288,7 +293,8 @@ struct GpuSolver::Impl {
     for (std::uint32_t j = 0; j < element_count; ++j)
       if (plan.receiver(j)) receiver_list.push_back(j);
     receiver_list = chart_order(el, std::move(receiver_list));
-    receivers = std::make_unique<gpu::ReceiverPass>(context, shooters, buffers, element_count, map_layers(), *visibility, receiver_list, memory);
+    receivers = std::make_unique<gpu::ReceiverPass>(context, shooters, buffers, element_count, map_layers(), *visibility, receiver_list, memory,
+                                                    light_rays);
     shot_scale = std::make_unique<gpu::ShotScalePass>(context, shooters, *receivers, *visibility, buffers.triangle_two_sided, map_layers(),
                                                       settings.solver_normalize_shots);
     shot_apply = std::make_unique<gpu::ShotApplyPass>(context, shooters, buffers, element_count, *receivers, *shot_scale);
@@ -445,7 +451,9 @@ struct GpuSolver::Impl {
                      // w: what one hemisphere sends per unit intensity (sr), for shot_scale.comp.glsl.
                      .shape = {static_cast<float>(std::cos(light.inner_cone)), 0, 0,
                                     static_cast<float>(light.type == Light::Type::spot ? light_solid_angle_weight(light) : 2 * kPi)},
-                     .info = {type, 0xffffffffu, inclusive ? 1u : 0u, 0}};
+                     // The scene's own lights test their receivers' rays; the environment's many
+                     // directions sum to soft light, where the pixels do (docs/gpu.md "Lights").
+                     .info = {type, 0xffffffffu, (inclusive ? SHOOTER_RIM_INSIDE : 0u) | (light_rays && light.instance >= 0 ? SHOOTER_LIGHT_RAYS : 0u), 0}};
     };
     switch (light.type) {
       case Light::Type::point:
@@ -526,10 +534,12 @@ struct GpuSolver::Impl {
                                      .test_visibility = plan.visibility ? 1u : 0u,
                                      .receiver_count = 0,  // the pass fills it in
                                      .map_resolution = 0,  // and this
-                                     .light_rays = settings.gpu_light_shadows == "rays" ? 1u : 0u,
+                                     .pad1 = 0,
                                      .pad2 = 0,
                                      .pad3 = 0};
-        passes.run("receivers", receivers->uses(), [&] { receivers->record(cmd, push); });
+        const auto batch = shooters.as<const Shooter>().first(count);
+        const bool batch_rays = std::any_of(batch.begin(), batch.end(), [](const Shooter& s) { return (s.info.z & SHOOTER_LIGHT_RAYS) != 0u; });
+        passes.run("receivers", receivers->uses(), [&] { receivers->record(cmd, push, batch_rays); });
         stamp(cmd, 2);
         passes.run("shot_scale", shot_scale->uses(), [&] {
           shot_scale->record(cmd, count, plan.visibility ? SHOT_CLOSED_FROM_MAP : plan.shots_closed ? SHOT_CLOSED : SHOT_OPEN);

@@ -11,13 +11,19 @@ namespace radbake::gpu {
 
 ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const ElementBuffers& elements,
                            std::uint32_t element_count, std::uint32_t max_shooters, const VisibilityPass& visibility,
-                           std::span<const std::uint32_t> receivers, Memory memory)
+                           std::span<const std::uint32_t> receivers, Memory memory, bool light_rays)
     : receiver_count_(static_cast<std::uint32_t>(receivers.size())),
       groups_(std::max<std::uint32_t>((receiver_count_ + RECEIVER_GROUP_SIZE * RECEIVER_TEXELS - 1) / (RECEIVER_GROUP_SIZE * RECEIVER_TEXELS), 1)),
       map_resolution_(visibility.resolution()),
       set_(context, "receivers.comp", {{vk::ShaderStageFlagBits::eCompute, receivers_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ReceiverPush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, receivers_comp_spv);
+  if (light_rays) {
+    const std::uint32_t rays = 1;
+    const vk::SpecializationMapEntry entry{.constantID = 0, .offset = 0, .size = sizeof(rays)};
+    const vk::SpecializationInfo spec{.mapEntryCount = 1, .pMapEntries = &entry, .dataSize = sizeof(rays), .pData = &rays};
+    light_rays_pipeline_ = make_compute_pipeline(context, pipeline_layout_, receivers_comp_spv, &spec);
+  }
   // Zeroed once: the factors of elements left out are never written. (Those of shooters an
   // element cannot receive from are not written either; receiver_slots says which they are.)
   const std::size_t factor_bytes = std::max<std::size_t>(std::size_t{element_count} * max_shooters, 1) * sizeof(float);
@@ -52,10 +58,11 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   set_.write_buffer(binding::ReceiverSlots, receiver_slots_);
 }
 
-void ReceiverPass::record(const vk::raii::CommandBuffer& cmd, ReceiverPush push) const {
+void ReceiverPass::record(const vk::raii::CommandBuffer& cmd, ReceiverPush push, bool light_rays) const {
+  if (light_rays && !light_rays_pipeline_) throw VulkanError("receivers: a batch asks for light rays, but the pass was made without them");
   push.receiver_count = receiver_count_;
   push.map_resolution = map_resolution_;
-  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, pipeline_);
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, light_rays ? light_rays_pipeline_ : pipeline_);
   cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, pipeline_layout_, 0, set_.set(), nullptr);
   cmd.pushConstants<ReceiverPush>(pipeline_layout_, vk::ShaderStageFlagBits::eCompute, 0, push);
   cmd.dispatch(groups_, 1, 1);

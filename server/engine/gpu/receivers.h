@@ -20,13 +20,15 @@ class ReceiverPass {
   // Room for `max_shooters` factors per element. `receivers`: the elements that compute factors
   // (the effect plan's receivers rule, docs/effects.md), in the order the pass reads them; the
   // others' factors stay zero. The order changes only the rounding of the workgroups' sums.
+  // `light_rays`: also make the pipeline whose light shooters marked SHOOTER_LIGHT_RAYS test
+  // their receivers' own rays (gpu.light_shadows=rays on a scene with lights of its own).
   ReceiverPass(const Context& context, const Buffer& shooters, const ElementBuffers& elements, std::uint32_t element_count,
                std::uint32_t max_shooters, const VisibilityPass& visibility, std::span<const std::uint32_t> receivers,
-               Memory memory = Memory::host);
+               Memory memory = Memory::host, bool light_rays = false);
 
   // Records the dispatch and a barrier making its writes visible to the next compute pass;
-  // fills in push.receiver_count.
-  void record(const vk::raii::CommandBuffer& cmd, ReceiverPush push) const;
+  // fills in push.receiver_count. `light_rays`: the batch holds such a light (needs the pipeline).
+  void record(const vk::raii::CommandBuffer& cmd, ReceiverPush push, bool light_rays = false) const;
   // What record() reads and writes, for the barriers the orchestrator places (pass_sequence.h).
   std::vector<BufferUse> uses() const { return set_.buffer_uses(); }
 
@@ -46,7 +48,7 @@ class ReceiverPass {
   std::uint32_t map_resolution_;  // the visibility maps' row stride
   DescriptorSet set_;
   vk::PipelineLayout pipeline_layout_;  // kept by the context
-  vk::Pipeline pipeline_;
+  vk::Pipeline pipeline_, light_rays_pipeline_;
   Buffer shot_factor_, group_gathered_, gather_index_, receiver_index_, receiver_slots_;
 };
 
