@@ -119,8 +119,9 @@ struct ReceiverPush {
 #define TRIANGLE_NON_MANIFOLD 0xfffffffeu // three or more do
 #define TRIANGLE_WINDING_FLIPS 0x80000000u
 // Triangles a light's visibility walk visits from each start: 8 left a sphere's shadow edges
-// over-dark at 64^2 maps, where the walk crosses several facets a pixel. Per receiver pair and
-// batch at most 2 x 32 x 9 x 24 = 13,824 steps, below lavapipe's 65,535 loop iterations.
+// over-dark at 64^2 maps, where the walk crosses several facets a pixel. Per receiver and light
+// at most 9 x 24 steps and 45 more for the nine lookups and their dedupe, so a receiver pair's
+// batch of 32 lights 2 x 32 x 261 = 16,704 loop iterations, below lavapipe's 65,535.
 #define LIGHT_WALK_STEPS 24u
 #define RECEIVER_TEXELS 2  // receivers per invocation: a workgroup covers RECEIVER_GROUP_SIZE x this
 #define MAX_SUBDISKS 32u  // per side, near a large patch

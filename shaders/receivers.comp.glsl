@@ -372,9 +372,9 @@ float gather_light(const Shooter s, uint slot, const Receiver r) {
 //     nothing means hidden: a sub-pixel triangle may fall between pixel centres. Never within
 //     the rim band where visible() moves its lookup inside the rim: a triangle whose edge lies
 //     in the hemisphere's plane (a wall cut at the light's height) is clipped to nothing, so
-//     the map never shows it, yet its receivers on that edge count as inside (SHOOTER_RIM_INSIDE). (Culling
-//     them lost a light's brightest row of texels in a closed box; the closed shot then scaled
-//     the rest up by 19%.)
+//     the map never shows it, yet its receivers on that edge count as inside
+//     (SHOOTER_RIM_INSIDE). (Culling them lost a light's brightest row of texels in a closed
+//     box; the closed shot then scaled the rest up by 19%.)
 // Distances are compared squared, so no square root is taken.
 bool unculled(const Shooter s, vec3 pj, bool seen, float width) {
   if (params.test_visibility == 0u || seen) return true;
