@@ -537,8 +537,9 @@ struct GpuSolver::Impl {
                                      .pad1 = 0,
                                      .pad2 = 0,
                                      .pad3 = 0};
-        const auto batch = shooters.as<const Shooter>().first(count);
-        const bool batch_rays = std::any_of(batch.begin(), batch.end(), [](const Shooter& s) { return (s.info.z & SHOOTER_LIGHT_RAYS) != 0u; });
+        const auto batch_shooters = shooters.as<const Shooter>().first(count);
+        const bool batch_rays = std::any_of(batch_shooters.begin(), batch_shooters.end(),
+                                            [](const Shooter& s) { return (s.info.z & SHOOTER_LIGHT_RAYS) != 0u; });
         passes.run("receivers", receivers->uses(), [&] { receivers->record(cmd, push, batch_rays); });
         stamp(cmd, 2);
         passes.run("shot_scale", shot_scale->uses(), [&] {
