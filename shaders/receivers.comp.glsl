@@ -182,8 +182,8 @@ uint light_walk(const View v, uint start, float tolerance) {
 
 // visible() for a light shooter. A light's shadows are hard, and visible() puts their edges where
 // the map's pixel centres do: half a pixel out either way, so every texel the edge crosses is
-// wholly lit or dark by the pixel grid (on a point-lit Blender scene 7.9% RMS from exact rays at
-// 256^2 maps, 4.0% at 1024^2; docs/gpu.md "Lights"). Here the receiver's own ray decides: it is
+// wholly lit or dark by the pixel grid (on a point-lit Blender scene 7.8% RMS from exact rays at
+// 256^2 maps, 3.4% at 1024^2; docs/gpu.md "Lights"). Here the receiver's own ray decides: it is
 // hidden where it meets, in front of it, the surface of a triangle that its pixel or one of the
 // eight around it shows (light_walk). Where the walk from the pixel's own triangle is undecided,
 // visible()'s plane test of that triangle stands; the neighbours count only where they are hit
