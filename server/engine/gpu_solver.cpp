@@ -14,7 +14,6 @@
 #include <numbers>
 #include <span>
 #include <tuple>
-#include <unordered_map>
 
 #include "gpu/context.h"
 #include "gpu/element_buffers.h"
@@ -74,17 +73,10 @@ std::vector<std::uint32_t> chart_order(const Elements& el, std::vector<std::uint
 // for light shooters reads it (receivers.comp.glsl light_walk).
 std::vector<std::uint32_t> triangle_neighbours(const Scene& scene) {
   const Welding welding = weld_triangles(scene);
-  const auto edge_key = [&](std::size_t t, int k) {
-    const auto a = static_cast<std::uint64_t>(welding.vertex[t][k]), b = static_cast<std::uint64_t>(welding.vertex[t][(k + 1) % 3]);
-    return (std::min(a, b) << 32) | std::max(a, b);
-  };
-  std::unordered_map<std::uint64_t, int> uses;
-  for (std::size_t t = 0; t < scene.triangles.size(); ++t)
-    for (int k = 0; k < 3; ++k) ++uses[edge_key(t, k)];
   std::vector<std::uint32_t> out(scene.triangles.size() * 3);
   for (std::size_t t = 0; t < scene.triangles.size(); ++t)
     for (int k = 0; k < 3; ++k) {
-      const int count = uses[edge_key(t, k)], across = welding.neighbours[t][k];
+      const int count = welding.edge_uses[t][k], across = welding.neighbours[t][k];
       if (count > 2 || across < 0) {
         out[t * 3 + k] = count > 2 ? TRIANGLE_NON_MANIFOLD : TRIANGLE_BOUNDARY;
         continue;

@@ -46,7 +46,9 @@ Welding weld_triangles(const Scene& scene) {
   }
   out.vertex_count = static_cast<int>(welded.size());
   out.neighbours.assign(scene.triangles.size(), {-1, -1, -1});
+  out.edge_uses.assign(scene.triangles.size(), {0, 0, 0});
   for (const auto& [key, users] : edges) {
+    for (const auto& [t, k] : users) out.edge_uses[t][k] = static_cast<int>(users.size());
     if (users.size() != 2) continue;  // boundary or non-manifold edge: a chart border
     out.neighbours[users[0].first][users[0].second] = users[1].first;
     out.neighbours[users[1].first][users[1].second] = users[0].first;

@@ -24,9 +24,12 @@ namespace radbake {
 // Triangles sharing an edge, found by welding vertex positions (glTF meshes often split vertices
 // for normals or UVs, so indices alone miss neighbours): neighbours[t][k] across the edge from
 // corner k to k + 1, or -1 at a boundary or non-manifold edge. vertex[t][k]: the welded vertex.
+// edge_uses[t][k]: how many triangles share that edge (1 at a boundary, more than 2 where it is
+// non-manifold).
 struct Welding {
   std::vector<std::array<int, 3>> vertex;
   std::vector<std::array<int, 3>> neighbours;
+  std::vector<std::array<int, 3>> edge_uses;
   int vertex_count = 0;
 };
 Welding weld_triangles(const Scene& scene);
