@@ -130,7 +130,7 @@ struct ReceiverPush {
 // One workgroup per shooter: the receivers' gathered sum against the share of the hemisphere
 // its visibility map shows covered. Writes one ShotScale (as a vec4) per slot.
 struct ShotScalePush {
-  uint group_count;     // receiver workgroups, each with one partial sum per slot
+  uint group_count;     // the receivers' partial sums per slot (one per subgroup of the pass)
   uint normalize;       // 0: scale 1 (solver.normalize_shots=off); the sums are still reported
   uint closed_override; // SHOT_CLOSED_FROM_MAP, or with no maps (docs/effects.md) SHOT_CLOSED / SHOT_OPEN
   uint map_resolution;  // the maps' allocated side: their row stride

@@ -5,7 +5,7 @@
 //     f_ij = w_i * sum over sub-disks s of a cos(t_j) cos(t_i) / (pi r^2 + a),  a = A_i / m^2
 // if j is visible in i's stereographic map; for a light, Lambert's law: cos(t_j) / r^2 (spot:
 // times the cone falloff), or cos(t_j) for a directional light. The factors go to shot_factor
-// (slot-major) and each workgroup's sum of f_ij A_j per slot to group_gathered; shot_scale.comp
+// (slot-major) and each subgroup's sum of f_ij A_j per slot to group_gathered; shot_scale.comp
 // then decides how much of each shot may arrive and shot_apply.comp adds it. The same formulas
 // as the CPU reference (server/engine/reference_solver.cpp), in float.
 #extension GL_GOOGLE_include_directive : require
@@ -28,7 +28,11 @@ layout(std430, binding = 5) readonly buffer IdMaps { uvec2 id_maps[]; };
 layout(std430, binding = 6) readonly buffer Planes { vec4 planes[]; };  // per scene triangle
 layout(std430, binding = 7) readonly buffer TriangleWidth { float triangle_width[]; };  // smallest altitude, m
 layout(std430, binding = 8) writeonly buffer ShotFactor { float shot_factor[]; };  // [slot * element_count + j]
-layout(std430, binding = 9) writeonly buffer GroupGathered { float group_gathered[]; };  // [group * GPU_MAX_BATCH + slot]
+// One partial sum of f A per subgroup and slot: [slot * rows + row], row = workgroup * subgroups
+// per workgroup + subgroup. Slot-major, so that conservation reads each slot's sums in a row: at
+// 640^2 it took 33% less time than with [row * GPU_MAX_BATCH + slot] (docs/performance.md,
+// 2026-12-25).
+layout(std430, binding = 9) writeonly buffer GroupGathered { float group_gathered[]; };
 layout(std430, binding = 10) readonly buffer ReceiverIndex { uint receiver_index[]; };  // the elements that can receive, in chart order
 layout(std430, binding = 11) writeonly buffer ReceiverSlots { uint receiver_slots[]; };  // [j]: bit slot set where shot_factor was written
 layout(std430, binding = 12) readonly buffer TriangleCorners { vec4 triangle_corners[]; };  // per scene triangle: 3 corners, xyz
@@ -43,10 +47,6 @@ layout(constant_id = 0) const uint kLightRays = 0u;
 
 #include "stereographic.h"
 
-// Per slot, one partial sum per subgroup (at most one subgroup per invocation).
-shared float shared_gathered[GPU_MAX_BATCH][RECEIVER_GROUP_SIZE];
-// Per subgroup: the slots it computed (the others' sums are zero and were not written).
-shared uint shared_slots[RECEIVER_GROUP_SIZE];
 
 const float kPi = 3.14159265358979;
 
@@ -447,7 +447,6 @@ void main() {
   // and only near-field slots come near that, so a pair stays far below it.
   const uint first = gl_WorkGroupID.x * (RECEIVER_GROUP_SIZE * RECEIVER_TEXELS) + gl_LocalInvocationID.x;
   const uint second = first + RECEIVER_GROUP_SIZE;
-  const uint lane = gl_LocalInvocationID.x;
   // The effect plan may leave out elements no source can reach (docs/effects.md): their factors
   // stay zero and are never read.
   const Receiver r0 = load_receiver(first), r1 = load_receiver(second);
@@ -479,27 +478,25 @@ void main() {
   if (r0.live) receiver_slots[r0.j] = reachable0;
   if (r1.live) receiver_slots[r1.j] = reachable1;
   const uint subgroup_slots = subgroupOr(reachable0 | reachable1);
-  if (subgroupElect()) shared_slots[gl_SubgroupID] = subgroup_slots;
-  // The workgroup's sum of f A per slot: over the pair, within each subgroup by subgroupAdd,
-  // then across the subgroups through shared memory, behind one barrier (a tree over shared
-  // memory took six, and each barrier costs llvmpipe a switch of every invocation).
+  // The sum of f A per slot over the pair, then over the subgroup by subgroupAdd: one partial sum
+  // per subgroup and slot, which shot_scale.comp adds up. Not across the workgroup's subgroups
+  // through shared memory: that needs a barrier, at which lavapipe switches every invocation,
+  // and without it this pass took 6% less time (docs/performance.md, 2026-12-25).
+  // receivers.cpp sizes the buffer by the device's subgroupSize, which is gl_SubgroupSize here (no
+  // size control is asked for).
+  const uint row = gl_WorkGroupID.x * gl_NumSubgroups + gl_SubgroupID, rows = gl_NumWorkGroups.x * gl_NumSubgroups;
+  for (uint slot = gl_SubgroupInvocationID; slot < params.shooter_count; slot += gl_SubgroupSize)
+    if (!has_slot(subgroup_slots, slot)) group_gathered[slot * rows + row] = 0.0;
   for (uint todo = subgroup_slots & element_slots; todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
     const Shooter s = shooters[slot];
     const float subgroup_sum = subgroupAdd(keep_element(s, slot, r0, reachable0) + keep_element(s, slot, r1, reachable1));
-    if (subgroupElect()) shared_gathered[slot][gl_SubgroupID] = subgroup_sum;
+    if (subgroupElect()) group_gathered[slot * rows + row] = subgroup_sum;
   }
   for (uint todo = subgroup_slots & light_slots; todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
     const Shooter s = shooters[slot];
     const float subgroup_sum = subgroupAdd(keep_light(s, slot, r0, reachable0) + keep_light(s, slot, r1, reachable1));
-    if (subgroupElect()) shared_gathered[slot][gl_SubgroupID] = subgroup_sum;
-  }
-  barrier();
-  if (lane < params.shooter_count) {
-    float sum = 0.0;
-    for (uint g = 0; g < gl_NumSubgroups; ++g)
-      if (((shared_slots[g] >> lane) & 1u) != 0u) sum += shared_gathered[lane][g];
-    group_gathered[gl_WorkGroupID.x * GPU_MAX_BATCH + lane] = sum;
+    if (subgroupElect()) group_gathered[slot * rows + row] = subgroup_sum;
   }
 }

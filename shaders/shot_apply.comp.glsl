@@ -4,7 +4,7 @@
 // U_j += rho_j dH. H is kept with Kahan compensation, so a million small additions do not drift
 // in float. The radiosity is not kept here: it is B_j = E_j + rho_j H_j at every step, and the
 // host computes it from H when it reads the state (GpuSolver's radiosity()); accumulating it as
-// well cost this pass 13% (docs/performance.md, 2026-12-24). Each workgroup also sums the power
+// well cost this pass 13% (docs/performance.md, 2026-12-24). Each subgroup also sums the power
 // it delivered, for the energy balance.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
@@ -20,14 +20,11 @@ layout(std430, binding = 4) readonly buffer Reflectance { vec4 reflectance[]; };
 layout(std430, binding = 5) buffer Irradiance { vec4 irradiance[]; };                 // rgb: H, a: unused
 layout(std430, binding = 6) buffer IrradianceCompensation { vec4 irradiance_compensation[]; };
 layout(std430, binding = 7) buffer Unshot { vec4 unshot[]; };
-layout(std430, binding = 8) writeonly buffer GroupDelivered { float group_delivered[]; };  // W per workgroup
+layout(std430, binding = 8) writeonly buffer GroupDelivered { float group_delivered[]; };  // W per subgroup
 layout(std430, binding = 9) readonly buffer ReceiverIndex { uint receiver_index[]; };    // the elements that can receive, ascending
 layout(std430, binding = 10) readonly buffer ReceiverSlots { uint receiver_slots[]; };    // [j]: the slots whose factor was written
 
 layout(push_constant) uniform Push { ShotApplyPush params; };
-
-// Per subgroup (at most one per invocation): the delivered power, added up behind one barrier.
-shared float shared_delivered[SHOT_APPLY_GROUP_SIZE];
 
 // The batch's irradiance at receiver element j: the sum over the shooters it can receive
 // from (receiver_slots, written by receivers.comp.glsl; the other factors are zero and may be
@@ -51,7 +48,6 @@ vec3 batch_irradiance(uint j, bool live) {
 
 void main() {
   const uint k = gl_GlobalInvocationID.x;
-  const uint lane = gl_LocalInvocationID.x;
   float delivered = 0.0;
   const bool live = k < params.receiver_count;
   const uint j = live ? receiver_index[k] : 0u;
@@ -66,14 +62,9 @@ void main() {
     if (params.reflect_onward != 0u) unshot[j].rgb += rho * dh;
     delivered = (dh.r + dh.g + dh.b) * position_area[j].w;
   }
-  // Within each subgroup by subgroupAdd, then across the subgroups behind one barrier (a tree
-  // over shared memory took seven, and lavapipe switches every invocation at each).
+  // Within each subgroup by subgroupAdd; the host adds the subgroups' sums. Not across the
+  // workgroup through shared memory: that needs a barrier, at which lavapipe switches every
+  // invocation (docs/performance.md, 2026-12-25). shot_apply.cpp sizes the buffer as receivers.cpp.
   const float subgroup_delivered = subgroupAdd(delivered);
-  if (subgroupElect()) shared_delivered[gl_SubgroupID] = subgroup_delivered;
-  barrier();
-  if (lane == 0) {
-    float sum = 0.0;
-    for (uint g = 0; g < gl_NumSubgroups; ++g) sum += shared_delivered[g];
-    group_delivered[gl_WorkGroupID.x] = sum;
-  }
+  if (subgroupElect()) group_delivered[gl_WorkGroupID.x * gl_NumSubgroups + gl_SubgroupID] = subgroup_delivered;
 }

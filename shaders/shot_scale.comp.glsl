@@ -27,7 +27,7 @@
 layout(local_size_x = SHOT_SCALE_GROUP_SIZE) in;
 
 #include "shooters.h"
-layout(std430, binding = 1) readonly buffer GroupGathered { float group_gathered[]; };  // [group * GPU_MAX_BATCH + slot]
+layout(std430, binding = 1) readonly buffer GroupGathered { float group_gathered[]; };  // [slot * group_count + row]
 // The visibility maps, as receivers.comp.glsl reads them: x the triangle, all ones where empty.
 layout(std430, binding = 2) readonly buffer IdMaps { uvec2 id_maps[]; };
 layout(std430, binding = 3) writeonly buffer ShotScales { vec4 shot_scale[]; };  // one per slot (gpu_shared.h)
@@ -103,10 +103,11 @@ void main() {
   const Shooter s = shooters[slot];
   const uint type = s.info.x;
 
-  // The receivers' partial sums, with Kahan compensation: a million texels make 16k of them.
+  // The receivers' partial sums, with Kahan compensation: a million texels make 62k of them
+  // (one per subgroup of eight on lavapipe).
   float gathered = 0.0, lost = 0.0;
   for (uint g = lane; g < params.group_count; g += SHOT_SCALE_GROUP_SIZE) {
-    precise float y = group_gathered[g * GPU_MAX_BATCH + slot] - lost;
+    precise float y = group_gathered[slot * params.group_count + g] - lost;
     precise float t = gathered + y;
     lost = (t - gathered) - y;
     gathered = t;

@@ -71,7 +71,11 @@ TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
   EXPECT_EQ(fragment[3].binding, 10u);
   EXPECT_TRUE(fragment[3].reads && fragment[3].writes) << "the maps are read and written (atomicMin)";
 
-  const std::vector<std::uint32_t> truncated(receivers_comp_spv, receivers_comp_spv + 40);
+  // Cut inside an instruction (each starts with its word count in the high half): a cut between
+  // two would leave a shorter module that is still whole.
+  std::size_t cut = 5;  // the header's words
+  while (cut < 40 || (receivers_comp_spv[cut] >> 16) < 2) cut += receivers_comp_spv[cut] >> 16;
+  const std::vector<std::uint32_t> truncated(receivers_comp_spv, receivers_comp_spv + cut + 1);
   try {
     spirv::reflect(truncated, "receivers.comp");
     ADD_FAILURE() << "a truncated module was accepted";

@@ -14,6 +14,9 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
                            std::span<const std::uint32_t> receivers, Memory memory, bool light_rays)
     : receiver_count_(static_cast<std::uint32_t>(receivers.size())),
       groups_(std::max<std::uint32_t>((receiver_count_ + RECEIVER_GROUP_SIZE * RECEIVER_TEXELS - 1) / (RECEIVER_GROUP_SIZE * RECEIVER_TEXELS), 1)),
+      // A compute shader's subgroups have the device's subgroupSize (no size control is asked
+      // for), so a workgroup holds this many of them (gl_NumSubgroups).
+      partial_rows_(groups_ * std::max<std::uint32_t>(RECEIVER_GROUP_SIZE / context.subgroup_size(), 1)),
       map_resolution_(visibility.resolution()),
       set_(context, "receivers.comp", {{vk::ShaderStageFlagBits::eCompute, receivers_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ReceiverPush));
@@ -39,7 +42,7 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   std::sort(ascending.begin(), ascending.end());
   receiver_index_ = context.create_buffer(std::max<std::size_t>(receivers.size_bytes(), 4), storage, memory);
   context.upload(receiver_index_, std::span<const std::uint32_t>(ascending));
-  group_gathered_ = context.create_buffer(std::max<std::uint32_t>(groups_, 1) * GPU_MAX_BATCH * sizeof(float), storage, memory);
+  group_gathered_ = context.create_buffer(std::size_t{partial_rows_} * GPU_MAX_BATCH * sizeof(float), storage, memory);
   namespace binding = receivers_comp_binding;
   set_.write_buffer(binding::Shooters, shooters);
   set_.write_buffer(binding::PositionArea, elements.position_area);

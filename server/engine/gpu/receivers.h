@@ -1,6 +1,6 @@
 // The receiver pass (shaders/receivers.comp.glsl): every texel element computes the form factor
 // (or Lambert's law) of each of the batch's shooters and tests itself against the shooter's
-// visibility map. The factors, and per workgroup their area-weighted sums, go to buffers that
+// visibility map. The factors, and per subgroup their area-weighted sums, go to buffers that
 // ShotScalePass and ShotApplyPass read.
 #pragma once
 
@@ -33,7 +33,9 @@ class ReceiverPass {
   std::vector<BufferUse> uses() const { return set_.buffer_uses(); }
 
   const Buffer& shot_factor() const { return shot_factor_; }        // float [slot * element_count + j]
-  const Buffer& group_gathered() const { return group_gathered_; }  // float [group * GPU_MAX_BATCH + slot]
+  // float [slot * partial_rows() + row]: per slot, one partial sum of f A per subgroup of the
+  // pass (row = workgroup * subgroups per workgroup + subgroup).
+  const Buffer& group_gathered() const { return group_gathered_; }
   // uint per receiver: its element, ascending (ShotApplyPass reads the receivers in this order,
   // not in the pass's own: see receivers.cpp).
   const Buffer& receiver_index() const { return receiver_index_; }
@@ -41,10 +43,10 @@ class ReceiverPass {
   // (the others were not written and are zero). Only receivers' entries are written.
   const Buffer& receiver_slots() const { return receiver_slots_; }
   std::uint32_t receiver_count() const { return receiver_count_; }
-  std::uint32_t group_count() const { return groups_; }
+  std::uint32_t partial_rows() const { return partial_rows_; }
 
  private:
-  std::uint32_t receiver_count_, groups_;
+  std::uint32_t receiver_count_, groups_, partial_rows_;
   std::uint32_t map_resolution_;  // the visibility maps' row stride
   DescriptorSet set_;
   vk::PipelineLayout pipeline_layout_;  // kept by the context

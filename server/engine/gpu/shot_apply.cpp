@@ -13,10 +13,12 @@ ShotApplyPass::ShotApplyPass(const Context& context, const Buffer& shooters, con
     : element_count_(element_count),
       receiver_count_(receivers.receiver_count()),
       groups_(std::max<std::uint32_t>((receiver_count_ + SHOT_APPLY_GROUP_SIZE - 1) / SHOT_APPLY_GROUP_SIZE, 1)),
+      // One sum per subgroup, of the device's subgroupSize (as receivers.cpp).
+      partial_count_(groups_ * std::max<std::uint32_t>(SHOT_APPLY_GROUP_SIZE / context.subgroup_size(), 1)),
       set_(context, "shot_apply.comp", {{vk::ShaderStageFlagBits::eCompute, shot_apply_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ShotApplyPush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, shot_apply_comp_spv);
-  group_delivered_ = context.create_buffer(std::max<std::uint32_t>(groups_, 1) * sizeof(float));
+  group_delivered_ = context.create_buffer(std::size_t{partial_count_} * sizeof(float));
   namespace binding = shot_apply_comp_binding;
   set_.write_buffer(binding::Shooters, shooters);
   set_.write_buffer(binding::ShotScales, scales.scales());
@@ -48,7 +50,7 @@ void ShotApplyPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t sho
 
 double ShotApplyPass::delivered_power() const {
   double sum = 0;
-  for (float g : group_delivered_.as<const float>().first(groups_)) sum += g;
+  for (float g : group_delivered_.as<const float>().first(partial_count_)) sum += g;
   return sum;
 }
 

@@ -25,7 +25,7 @@ class ShotApplyPass {
   double delivered_power() const;
 
  private:
-  std::uint32_t element_count_, receiver_count_, groups_;
+  std::uint32_t element_count_, receiver_count_, groups_, partial_count_;
   DescriptorSet set_;
   vk::PipelineLayout pipeline_layout_;  // kept by the context
   vk::Pipeline pipeline_;

@@ -10,7 +10,7 @@ static_assert(sizeof(ShotScale) == sizeof(vec4));
 ShotScalePass::ShotScalePass(const Context& context, const Buffer& shooters, const ReceiverPass& receivers,
                              const VisibilityPass& visibility, const Buffer& triangle_two_sided, std::uint32_t max_shooters,
                              bool normalize)
-    : group_count_(receivers.group_count()),
+    : group_count_(receivers.partial_rows()),
       map_resolution_(visibility.resolution()),
       normalize_(normalize),
       set_(context, "shot_scale.comp", {{vk::ShaderStageFlagBits::eCompute, shot_scale_comp_spv}}) {
