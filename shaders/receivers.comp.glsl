@@ -391,6 +391,25 @@ bool unculled(const Shooter s, vec3 pj, bool seen, float width) {
   return near_rim || !(width * width > depth2 * wide * wide);
 }
 
+// Can some receiver of the subgroup, its positions inside the box [lo, hi] and its (facing)
+// normals inside [normal_lo, normal_hi], receive from element shooter s? False only where every
+// one lies less than the eye's offset in front of the shooter's plane (gather_element's in_front,
+// which makes its factor 0) or faces away from the shooter's centre (could_reach_element), each
+// bounded over the boxes with room to spare for float rounding. A test per shooter and subgroup
+// instead of one per shooter and receiver.
+bool subgroup_may_receive(const Shooter s, vec3 lo, vec3 hi, vec3 normal_lo, vec3 normal_hi) {
+  const vec3 o = s.origin.xyz, axis = s.axis_z.xyz;
+  const vec3 below = axis * (lo - o), above = axis * (hi - o);
+  const vec3 height_terms = max(below, above);  // the most of axis_k (p_k - o_k) over the box
+  const float margin = 1e-5 * (dot(abs(below) + abs(above), vec3(1.0)) + 1e-6);
+  if (height_terms.x + height_terms.y + height_terms.z < params.receiver_offset - margin) return false;
+  // n . (o - p), both in boxes: per component the most of the four corner products.
+  const vec3 d_lo = o - hi, d_hi = o - lo;
+  const vec3 facing_terms = max(max(normal_lo * d_lo, normal_lo * d_hi), max(normal_hi * d_lo, normal_hi * d_hi));
+  const float facing_margin = 1e-5 * (dot(max(abs(normal_lo), abs(normal_hi)), max(abs(d_lo), abs(d_hi))) + 1e-6);
+  return facing_terms.x + facing_terms.y + facing_terms.z >= -facing_margin;
+}
+
 // could_reach for an element shooter, and for a light (as gather_element and gather_light).
 bool could_reach_element(const Shooter s, uint slot, const Receiver r) {
   const vec3 pj = r.position_area.xyz, to_shooter = s.origin.xyz - pj;
@@ -461,9 +480,26 @@ void main() {
     if (shooters[slot].info.x == SHOOTER_ELEMENT) element_slots |= 1u << slot;
   const uint all_slots = params.shooter_count >= 32u ? 0xffffffffu : (1u << params.shooter_count) - 1u;
   const uint light_slots = all_slots & ~element_slots;
+  // The element shooters some receiver of the subgroup may receive from: the subgroup's lanes
+  // test the slots in turn against its receivers' bounds (subgroup_may_receive), so the loop
+  // below skips the others for every lane. On the Cornell box a fifth of the (subgroup, shooter)
+  // pairs, on Debian's 2CylinderEngine a third (docs/performance.md, 2026-12-25).
+  const vec3 far = vec3(3.0e38);
+  const vec3 lo = subgroupMin(min(r0.live ? r0.position_area.xyz : far, r1.live ? r1.position_area.xyz : far));
+  const vec3 hi = subgroupMax(max(r0.live ? r0.position_area.xyz : -far, r1.live ? r1.position_area.xyz : -far));
+  // A two-sided receiver faces either way: its normal's box holds both.
+  const vec3 n0 = r0.normal_sided.xyz, n1 = r1.normal_sided.xyz;
+  const vec3 n0_lo = r0.normal_sided.w != 0.0 ? -abs(n0) : n0, n0_hi = r0.normal_sided.w != 0.0 ? abs(n0) : n0;
+  const vec3 n1_lo = r1.normal_sided.w != 0.0 ? -abs(n1) : n1, n1_hi = r1.normal_sided.w != 0.0 ? abs(n1) : n1;
+  const vec3 normal_lo = subgroupMin(min(r0.live ? n0_lo : far, r1.live ? n1_lo : far));
+  const vec3 normal_hi = subgroupMax(max(r0.live ? n0_hi : -far, r1.live ? n1_hi : -far));
+  uint lane_slots = 0u;
+  for (uint slot = gl_SubgroupInvocationID; slot < params.shooter_count; slot += gl_SubgroupSize)
+    if (has_slot(element_slots, slot) && subgroup_may_receive(shooters[slot], lo, hi, normal_lo, normal_hi)) lane_slots |= 1u << slot;
+  const uint candidate_slots = subgroupOr(lane_slots);
   uint reachable0 = 0u, reachable1 = 0u;
   // A loop per shooter type, as below: one loop branching on the type was 5% slower.
-  for (uint todo = element_slots; todo != 0u; todo &= todo - 1u) {
+  for (uint todo = candidate_slots; todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
     const Shooter s = shooters[slot];
     if (r0.live && could_reach_element(s, slot, r0)) reachable0 |= 1u << slot;
