@@ -47,7 +47,6 @@ layout(constant_id = 0) const uint kLightRays = 0u;
 
 #include "stereographic.h"
 
-
 const float kPi = 3.14159265358979;
 
 // Which face of the receiver sees direction `to_shooter`: +1 front, -1 back (two-sided only), 0 none.
@@ -482,8 +481,8 @@ void main() {
   const uint light_slots = all_slots & ~element_slots;
   // The element shooters some receiver of the subgroup may receive from: the subgroup's lanes
   // test the slots in turn against its receivers' bounds (subgroup_may_receive), so the loop
-  // below skips the others for every lane. On the Cornell box a fifth of the (subgroup, shooter)
-  // pairs, on Debian's 2CylinderEngine a third (docs/performance.md, 2026-12-25).
+  // below skips the others for every lane: the receivers took 6% less time on the Cornell box and
+  // 13% less on Debian's 2CylinderEngine (docs/performance.md, 2026-12-25).
   const vec3 far = vec3(3.0e38);
   const vec3 lo = subgroupMin(min(r0.live ? r0.position_area.xyz : far, r1.live ? r1.position_area.xyz : far));
   const vec3 hi = subgroupMax(max(r0.live ? r0.position_area.xyz : -far, r1.live ? r1.position_area.xyz : -far));
