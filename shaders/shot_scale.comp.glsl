@@ -97,6 +97,15 @@ float workgroup_sum(float v) {
   return shared_total;
 }
 
+// Adds slot's partial sum g (if there is one) to gathered, with Kahan compensation.
+void add_partial(uint slot, uint g, inout float gathered, inout float lost) {
+  if (g >= params.group_count) return;
+  precise float y = group_gathered[slot * params.group_count + g] - lost;
+  precise float t = gathered + y;
+  lost = (t - gathered) - y;
+  gathered = t;
+}
+
 void main() {
   const uint slot = gl_WorkGroupID.x;
   const uint lane = gl_LocalInvocationID.x;
@@ -104,13 +113,16 @@ void main() {
   const uint type = s.info.x;
 
   // The receivers' partial sums, with Kahan compensation: a million texels make 62k of them
-  // (one per subgroup of eight on lavapipe).
+  // (one per subgroup of eight on lavapipe). Four of the lane's per iteration, written out, in
+  // the order one per iteration would add them: lavapipe ends an invocation's loops after 65535
+  // iterations in all (docs/gpu.md "Cut pieces"), and a 16384^2 atlas makes 16.8M per slot, 65.5k
+  // for each of 256 lanes one at a time.
   float gathered = 0.0, lost = 0.0;
-  for (uint g = lane; g < params.group_count; g += SHOT_SCALE_GROUP_SIZE) {
-    precise float y = group_gathered[slot * params.group_count + g] - lost;
-    precise float t = gathered + y;
-    lost = (t - gathered) - y;
-    gathered = t;
+  for (uint g = lane; g < params.group_count; g += 4u * SHOT_SCALE_GROUP_SIZE) {
+    add_partial(slot, g, gathered, lost);
+    add_partial(slot, g + SHOT_SCALE_GROUP_SIZE, gathered, lost);
+    add_partial(slot, g + 2u * SHOT_SCALE_GROUP_SIZE, gathered, lost);
+    add_partial(slot, g + 3u * SHOT_SCALE_GROUP_SIZE, gathered, lost);
   }
 
   // Open and total weight of the pixels inside the unit disk (the hemisphere), from one pixel in
