@@ -517,8 +517,7 @@ void main() {
   // per subgroup and slot, which shot_scale.comp adds up. Not across the workgroup's subgroups
   // through shared memory: that needs a barrier, at which lavapipe switches every invocation,
   // and without it this pass took 6% less time (docs/performance.md, 2026-12-25).
-  // receivers.cpp sizes the buffer by the device's subgroupSize, which is gl_SubgroupSize here (no
-  // size control is asked for).
+  // receivers.cpp sizes the buffer by Context::subgroups_per_workgroup, this gl_NumSubgroups.
   const uint row = gl_WorkGroupID.x * gl_NumSubgroups + gl_SubgroupID, rows = gl_NumWorkGroups.x * gl_NumSubgroups;
   for (uint slot = gl_SubgroupInvocationID; slot < params.shooter_count; slot += gl_SubgroupSize)
     if (!has_slot(subgroup_slots, slot)) group_gathered[slot * rows + row] = 0.0;

@@ -64,7 +64,8 @@ void main() {
   }
   // Within each subgroup by subgroupAdd; the host adds the subgroups' sums. Not across the
   // workgroup through shared memory: that needs a barrier, at which lavapipe switches every
-  // invocation (docs/performance.md, 2026-12-25). shot_apply.cpp sizes the buffer as receivers.cpp.
+  // invocation (docs/performance.md, 2026-12-25). shot_apply.cpp sizes the buffer by
+  // Context::subgroups_per_workgroup, this gl_NumSubgroups.
   const float subgroup_delivered = subgroupAdd(delivered);
   if (subgroupElect()) group_delivered[gl_WorkGroupID.x * gl_NumSubgroups + gl_SubgroupID] = subgroup_delivered;
 }

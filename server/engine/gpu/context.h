@@ -3,6 +3,7 @@
 // Every object is owned by vulkan.hpp's RAII wrappers; failures throw (never abort the process).
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <functional>
 #include <map>
@@ -109,6 +110,9 @@ class Context {
   double timestamp_period_ns() const { return timestamp_period_ns_; }
   // Invocations per subgroup in compute shaders (8 on lavapipe).
   std::uint32_t subgroup_size() const { return subgroup_size_; }
+  // Subgroups in a compute workgroup of `invocations` (gl_NumSubgroups): the pipelines ask for no
+  // subgroup size control, so their subgroups have the device's subgroupSize.
+  std::uint32_t subgroups_per_workgroup(std::uint32_t invocations) const { return std::max<std::uint32_t>(invocations / subgroup_size_, 1); }
 
   Buffer create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage = vk::BufferUsageFlagBits::eStorageBuffer,
                        Memory memory = Memory::host) const;

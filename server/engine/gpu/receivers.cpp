@@ -14,9 +14,7 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
                            std::span<const std::uint32_t> receivers, Memory memory, bool light_rays)
     : receiver_count_(static_cast<std::uint32_t>(receivers.size())),
       groups_(std::max<std::uint32_t>((receiver_count_ + RECEIVER_GROUP_SIZE * RECEIVER_TEXELS - 1) / (RECEIVER_GROUP_SIZE * RECEIVER_TEXELS), 1)),
-      // A compute shader's subgroups have the device's subgroupSize (no size control is asked
-      // for), so a workgroup holds this many of them (gl_NumSubgroups).
-      partial_rows_(groups_ * std::max<std::uint32_t>(RECEIVER_GROUP_SIZE / context.subgroup_size(), 1)),
+      partial_rows_(groups_ * context.subgroups_per_workgroup(RECEIVER_GROUP_SIZE)),
       map_resolution_(visibility.resolution()),
       set_(context, "receivers.comp", {{vk::ShaderStageFlagBits::eCompute, receivers_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ReceiverPush));

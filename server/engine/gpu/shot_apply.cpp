@@ -13,8 +13,7 @@ ShotApplyPass::ShotApplyPass(const Context& context, const Buffer& shooters, con
     : element_count_(element_count),
       receiver_count_(receivers.receiver_count()),
       groups_(std::max<std::uint32_t>((receiver_count_ + SHOT_APPLY_GROUP_SIZE - 1) / SHOT_APPLY_GROUP_SIZE, 1)),
-      // One sum per subgroup, of the device's subgroupSize (as receivers.cpp).
-      partial_count_(groups_ * std::max<std::uint32_t>(SHOT_APPLY_GROUP_SIZE / context.subgroup_size(), 1)),
+      partial_count_(groups_ * context.subgroups_per_workgroup(SHOT_APPLY_GROUP_SIZE)),  // one sum per subgroup
       set_(context, "shot_apply.comp", {{vk::ShaderStageFlagBits::eCompute, shot_apply_comp_spv}}) {
   pipeline_layout_ = make_pipeline_layout(context, set_, vk::ShaderStageFlagBits::eCompute, sizeof(ShotApplyPush));
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, shot_apply_comp_spv);
