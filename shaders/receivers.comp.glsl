@@ -18,26 +18,30 @@ layout(local_size_x = RECEIVER_GROUP_SIZE) in;
 #endif
 
 #include "shooters.h"
-layout(std430, binding = 1) readonly buffer PositionArea { vec4 position_area[]; };      // xyz, area
-layout(std430, binding = 2) readonly buffer NormalSided { vec4 normal_sided[]; };        // xyz, 1 if two-sided
-layout(std430, binding = 3) readonly buffer Triangle { uint element_triangle[]; };
-layout(std430, binding = 4) readonly buffer VisibleMask { uint visible_mask[]; };
+// The buffers read or written per receiver and shooter are bound as storage texel buffers
+// (imageBuffer), not storage buffers: lavapipe loads a storage buffer at a different index per
+// invocation lane by lane, in a loop with a bounds test per lane, and a texel buffer by one
+// gather, 3 to 10 times cheaper per load (docs/performance.md "Texel buffers", 2026-12-25).
+layout(binding = 1, rgba32f) uniform readonly imageBuffer position_area;  // xyz, area
+layout(binding = 2, rgba32f) uniform readonly imageBuffer normal_sided;   // xyz, 1 if two-sided
+layout(binding = 3, r32ui) uniform readonly uimageBuffer element_triangle;
+layout(binding = 4, r32ui) uniform readonly uimageBuffer visible_mask;
 // The visibility maps, [slot * res^2 + y * res + x] for res = map_resolution: x the triangle
 // (all ones where empty), y its depth's bits (visibility_compute_maps.h).
-layout(std430, binding = 5) readonly buffer IdMaps { uvec2 id_maps[]; };
-layout(std430, binding = 6) readonly buffer Planes { vec4 planes[]; };  // per scene triangle
-layout(std430, binding = 7) readonly buffer TriangleWidth { float triangle_width[]; };  // smallest altitude, m
-layout(std430, binding = 8) writeonly buffer ShotFactor { float shot_factor[]; };  // [slot * element_count + j]
+layout(binding = 5, rg32ui) uniform readonly uimageBuffer id_maps;
+layout(binding = 6, rgba32f) uniform readonly imageBuffer planes;  // per scene triangle
+layout(binding = 7, r32f) uniform readonly imageBuffer triangle_width;  // smallest altitude, m
+layout(binding = 8, r32f) uniform writeonly imageBuffer shot_factor;  // [slot * element_count + j]
 // One partial sum of f A per subgroup and slot: [slot * rows + row], row = workgroup * subgroups
 // per workgroup + subgroup. Slot-major, so that conservation reads each slot's sums in a row: at
 // 640^2 it took 33% less time than with [row * GPU_MAX_BATCH + slot] (docs/performance.md,
 // 2026-12-25).
 layout(std430, binding = 9) writeonly buffer GroupGathered { float group_gathered[]; };
-layout(std430, binding = 10) readonly buffer ReceiverIndex { uint receiver_index[]; };  // the elements that can receive, in chart order
-layout(std430, binding = 11) writeonly buffer ReceiverSlots { uint receiver_slots[]; };  // [j]: bit slot set where shot_factor was written
-layout(std430, binding = 12) readonly buffer TriangleCorners { vec4 triangle_corners[]; };  // per scene triangle: 3 corners, xyz
+layout(binding = 10, r32ui) uniform readonly uimageBuffer receiver_index;  // the elements that can receive, in chart order
+layout(binding = 11, r32ui) uniform writeonly uimageBuffer receiver_slots;  // [j]: bit slot set where shot_factor was written
+layout(binding = 12, rgba32f) uniform readonly imageBuffer triangle_corners;  // per scene triangle: 3 corners, xyz
 // Per scene triangle t and edge k (corner k to k + 1): the triangle across it (gpu_shared.h).
-layout(std430, binding = 13) readonly buffer TriangleNeighbours { uint triangle_neighbours[]; };  // [3 t + k]
+layout(binding = 13, r32ui) uniform readonly uimageBuffer triangle_neighbours;  // [3 t + k]
 
 layout(push_constant) uniform Push { ReceiverPush params; };
 // 1: the pipeline for batches that hold a light of the scene (SHOOTER_LIGHT_RAYS), whose receivers
@@ -97,7 +101,7 @@ View view_from(const Shooter s, vec3 point) {
 uint map_id(const View v, uint slot, uint map_side) {
   const ivec2 pixel = clamp(ivec2((v.map_xy * 0.5 + 0.5) * float(map_side)), ivec2(0), ivec2(map_side - 1u));
   const uint res = params.map_resolution;
-  return id_maps[(slot * res + uint(pixel.y)) * res + uint(pixel.x)].x;
+  return imageLoad(id_maps, int((slot * res + uint(pixel.y)) * res + uint(pixel.x))).x;
 }
 
 // Is the receiver on `triangle`, seen as `v`, visible where its map shows `stored_id`
@@ -109,7 +113,7 @@ uint map_id(const View v, uint slot, uint map_side) {
 // an occluder even 0.1 mm in front still shadows. Only the pixel's choice of T is quantised.
 bool visible(const View v, uint stored_id, uint triangle, vec4 own) {
   if (stored_id == triangle || stored_id == 0xffffffffu) return true;
-  const vec4 plane = planes[stored_id];
+  const vec4 plane = imageLoad(planes, int(stored_id));
   const float tolerance = v.depth * params.depth_bias + params.receiver_offset;
   // T hides the receiver only if its plane crosses the ray between eye and receiver: a crossing
   // behind the eye (t <= 0) hides nothing, and neither does a T seen edge-on, whose plane holds
@@ -129,7 +133,7 @@ bool visible(const View v, uint stored_id, uint triangle, vec4 own) {
   const float toward_eye = sign(eye_side);
   const uint corner = stored_id * 3u;
   for (uint k = 0u; k < 3u; ++k)
-    if ((dot(own.xyz, triangle_corners[corner + k].xyz) - own.w) * toward_eye > params.receiver_offset) return false;
+    if ((dot(own.xyz, imageLoad(triangle_corners, int(corner + k)).xyz) - own.w) * toward_eye > params.receiver_offset) return false;
   return true;
 }
 
@@ -148,8 +152,8 @@ uint light_walk(const View v, uint start, float tolerance) {
   float facing = 0.0, winding = 1.0;  // the last triangle's side towards the ray; -1 once windings flipped
   for (uint step = 0u; step < LIGHT_WALK_STEPS; ++step) {
     const uint c = current * 3u;
-    const vec3 a = triangle_corners[c].xyz;
-    const vec3 e1 = triangle_corners[c + 1u].xyz - a, e2 = triangle_corners[c + 2u].xyz - a;
+    const vec3 a = imageLoad(triangle_corners, int(c)).xyz;
+    const vec3 e1 = imageLoad(triangle_corners, int(c + 1u)).xyz - a, e2 = imageLoad(triangle_corners, int(c + 2u)).xyz - a;
     // Moller-Trumbore: det is the cosine between ray and normal times twice the area.
     const vec3 p = cross(v.ray_direction, e2);
     const float det = dot(e1, p);
@@ -168,7 +172,7 @@ uint light_walk(const View v, uint start, float tolerance) {
     if (step > 0u && side != facing) return kWalkMiss;
     facing = side;
     // Across the edge opposite the most negative weight: corner 0's is edge 1 (corners 1 to 2).
-    const uint across = triangle_neighbours[c + (least == w0 ? 1u : (least == w1 ? 2u : 0u))];
+    const uint across = imageLoad(triangle_neighbours, int(c + (least == w0 ? 1u : (least == w1 ? 2u : 0u)))).x;
     if (across == TRIANGLE_NON_MANIFOLD) return kWalkUndecided;
     const uint next = across & ~TRIANGLE_WINDING_FLIPS;
     if (across == TRIANGLE_BOUNDARY || next == previous) return kWalkMiss;
@@ -195,7 +199,7 @@ bool visible_from_light(const View v, uint slot, uint map_side, uint triangle, v
   for (int k = 0; k < 9; ++k) {
     const int around = (k + 4) % 9;  // 4 is the centre of the 3 x 3 block
     const ivec2 p = clamp(centre + ivec2(around % 3 - 1, around / 3 - 1), ivec2(0), ivec2(map_side - 1u));
-    ids[k] = id_maps[(slot * res + uint(p.y)) * res + uint(p.x)].x;
+    ids[k] = imageLoad(id_maps, int((slot * res + uint(p.y)) * res + uint(p.x))).x;
   }
   const float tolerance = v.depth * params.depth_bias + params.receiver_offset;
   for (uint k = 0u; k < 9u; ++k) {
@@ -222,16 +226,16 @@ struct Receiver {
 Receiver load_receiver(uint k) {
   Receiver r;
   r.live = k < params.receiver_count;
-  r.j = r.live ? receiver_index[k] : 0u;
-  r.position_area = r.live ? position_area[r.j] : vec4(0.0);
-  r.normal_sided = r.live ? normal_sided[r.j] : vec4(0.0, 0.0, 1.0, 0.0);
-  r.triangle = r.live ? element_triangle[r.j] : 0u;
+  r.j = r.live ? imageLoad(receiver_index, int(k)).x : 0u;
+  r.position_area = r.live ? imageLoad(position_area, int(r.j)) : vec4(0.0);
+  r.normal_sided = r.live ? imageLoad(normal_sided, int(r.j)) : vec4(0.0, 0.0, 1.0, 0.0);
+  r.triangle = r.live ? imageLoad(element_triangle, int(r.j)).x : 0u;
   // One load each for the whole batch (the mask holds a bit per slot), not one per shooter.
-  r.seen_bits = r.live ? visible_mask[r.triangle] : 0u;
-  r.width = r.live ? triangle_width[r.triangle] : 0.0;
+  r.seen_bits = r.live ? imageLoad(visible_mask, int(r.triangle)).x : 0u;
+  r.width = r.live ? imageLoad(triangle_width, int(r.triangle)).x : 0.0;
   // One load per texel, not one per shooter (a storage-buffer load costs lavapipe a load per
   // lane and component).
-  r.own_plane = r.live ? planes[r.triangle] : vec4(0.0);
+  r.own_plane = r.live ? imageLoad(planes, int(r.triangle)) : vec4(0.0);
   return r;
 }
 
@@ -442,14 +446,14 @@ bool could_reach_light(const Shooter s, uint slot, const Receiver r) {
 float keep_element(const Shooter s, uint slot, const Receiver r, uint reachable) {
   const bool mine = has_slot(reachable, slot);
   const float f = mine ? gather_element(s, slot, r) : 0.0;
-  if (mine) shot_factor[slot * params.element_count + r.j] = f;
+  if (mine) imageStore(shot_factor, int(slot * params.element_count + r.j), vec4(f));
   return f * r.position_area.w;
 }
 
 float keep_light(const Shooter s, uint slot, const Receiver r, uint reachable) {
   const bool mine = has_slot(reachable, slot);
   const float f = mine ? gather_light(s, slot, r) : 0.0;
-  if (mine) shot_factor[slot * params.element_count + r.j] = f;
+  if (mine) imageStore(shot_factor, int(slot * params.element_count + r.j), vec4(f));
   return f * r.position_area.w;
 }
 
@@ -510,8 +514,8 @@ void main() {
     if (r0.live && could_reach_light(s, slot, r0)) reachable0 |= 1u << slot;
     if (r1.live && could_reach_light(s, slot, r1)) reachable1 |= 1u << slot;
   }
-  if (r0.live) receiver_slots[r0.j] = reachable0;
-  if (r1.live) receiver_slots[r1.j] = reachable1;
+  if (r0.live) imageStore(receiver_slots, int(r0.j), uvec4(reachable0));
+  if (r1.live) imageStore(receiver_slots, int(r1.j), uvec4(reachable1));
   const uint subgroup_slots = subgroupOr(reachable0 | reachable1);
   // The sum of f A per slot over the pair, then over the subgroup by subgroupAdd: one partial sum
   // per subgroup and slot, which shot_scale.comp adds up. Not across the workgroup's subgroups

@@ -14,15 +14,17 @@ layout(local_size_x = SHOT_APPLY_GROUP_SIZE) in;
 
 #include "shooters.h"
 layout(std140, binding = 1) uniform ShotScales { vec4 shot_scale[GPU_MAX_BATCH]; };
-layout(std430, binding = 2) readonly buffer ShotFactor { float shot_factor[]; };  // [slot * element_count + j]
-layout(std430, binding = 3) readonly buffer PositionArea { vec4 position_area[]; };  // xyz, area
-layout(std430, binding = 4) readonly buffer Reflectance { vec4 reflectance[]; };     // rgb
-layout(std430, binding = 5) buffer Irradiance { vec4 irradiance[]; };                 // rgb: H, a: unused
-layout(std430, binding = 6) buffer IrradianceCompensation { vec4 irradiance_compensation[]; };
-layout(std430, binding = 7) buffer Unshot { vec4 unshot[]; };
+// Per-element data as storage texel buffers, as in receivers.comp.glsl: lavapipe loads them by
+// one gather instead of lane by lane (docs/performance.md "Texel buffers").
+layout(binding = 2, r32f) uniform readonly imageBuffer shot_factor;  // [slot * element_count + j]
+layout(binding = 3, rgba32f) uniform readonly imageBuffer position_area;  // xyz, area
+layout(binding = 4, rgba32f) uniform readonly imageBuffer reflectance;    // rgb
+layout(binding = 5, rgba32f) uniform imageBuffer irradiance;              // rgb: H, a: unused
+layout(binding = 6, rgba32f) uniform imageBuffer irradiance_compensation;
+layout(binding = 7, rgba32f) uniform imageBuffer unshot;
 layout(std430, binding = 8) writeonly buffer GroupDelivered { float group_delivered[]; };  // W per subgroup
-layout(std430, binding = 9) readonly buffer ReceiverIndex { uint receiver_index[]; };    // the elements that can receive, ascending
-layout(std430, binding = 10) readonly buffer ReceiverSlots { uint receiver_slots[]; };    // [j]: the slots whose factor was written
+layout(binding = 9, r32ui) uniform readonly uimageBuffer receiver_index;  // the elements that can receive, ascending
+layout(binding = 10, r32ui) uniform readonly uimageBuffer receiver_slots;  // [j]: the slots whose factor was written
 
 layout(push_constant) uniform Push { ShotApplyPush params; };
 
@@ -32,12 +34,12 @@ layout(push_constant) uniform Push { ShotApplyPush params; };
 // device pays for a shooter any lane of the subgroup needs. Grey scenes (effects.colour): the red channel's
 // sum is every channel's.
 vec3 batch_irradiance(uint j, bool live) {
-  const uint mine = live ? receiver_slots[j] : 0u;
+  const uint mine = live ? imageLoad(receiver_slots, int(j)).x : 0u;
   vec3 dh = vec3(0.0);
   for (uint todo = subgroupOr(mine); todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
     if (((mine >> slot) & 1u) == 0u) continue;
-    const float f = shot_scale[slot].x * shot_factor[slot * params.element_count + j];
+    const float f = shot_scale[slot].x * imageLoad(shot_factor, int(slot * params.element_count + j)).x;
     if (params.grey != 0u)
       dh.r += shooters[slot].power.r * f;
     else
@@ -50,17 +52,22 @@ void main() {
   const uint k = gl_GlobalInvocationID.x;
   float delivered = 0.0;
   const bool live = k < params.receiver_count;
-  const uint j = live ? receiver_index[k] : 0u;
+  const uint j = live ? imageLoad(receiver_index, int(k)).x : 0u;
   const vec3 dh = batch_irradiance(j, live);
   if (live && dh != vec3(0.0)) {
-    const vec3 rho = reflectance[j].rgb;
+    const vec3 rho = imageLoad(reflectance, int(j)).rgb;
     // Kahan: the compensation holds what the last addition lost (precise: no reassociation).
-    precise vec3 y = dh - irradiance_compensation[j].rgb;
-    precise vec3 t = irradiance[j].rgb + y;
-    irradiance_compensation[j].rgb = (t - irradiance[j].rgb) - y;
-    irradiance[j].rgb = t;
-    if (params.reflect_onward != 0u) unshot[j].rgb += rho * dh;
-    delivered = (dh.r + dh.g + dh.b) * position_area[j].w;
+    const vec4 h = imageLoad(irradiance, int(j)), lost = imageLoad(irradiance_compensation, int(j));
+    precise vec3 y = dh - lost.rgb;
+    precise vec3 t = h.rgb + y;
+    precise vec3 lost_now = (t - h.rgb) - y;
+    imageStore(irradiance_compensation, int(j), vec4(lost_now, lost.a));
+    imageStore(irradiance, int(j), vec4(t, h.a));
+    if (params.reflect_onward != 0u) {
+      const vec4 u = imageLoad(unshot, int(j));
+      imageStore(unshot, int(j), vec4(u.rgb + rho * dh, u.a));
+    }
+    delivered = (dh.r + dh.g + dh.b) * imageLoad(position_area, int(j)).w;
   }
   // Within each subgroup by subgroupAdd; the host adds the subgroups' sums. Not across the
   // workgroup through shared memory: that needs a barrier, at which lavapipe switches every

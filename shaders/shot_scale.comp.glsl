@@ -27,12 +27,13 @@
 layout(local_size_x = SHOT_SCALE_GROUP_SIZE) in;
 
 #include "shooters.h"
-layout(std430, binding = 1) readonly buffer GroupGathered { float group_gathered[]; };  // [slot * group_count + row]
+// Read as storage texel buffers, as in receivers.comp.glsl (docs/performance.md "Texel buffers").
+layout(binding = 1, r32f) uniform readonly imageBuffer group_gathered;  // [slot * group_count + row]
 // The visibility maps, as receivers.comp.glsl reads them: x the triangle, all ones where empty.
-layout(std430, binding = 2) readonly buffer IdMaps { uvec2 id_maps[]; };
+layout(binding = 2, rg32ui) uniform readonly uimageBuffer id_maps;
 layout(std430, binding = 3) writeonly buffer ShotScales { vec4 shot_scale[]; };  // one per slot (gpu_shared.h)
-layout(std430, binding = 4) readonly buffer Planes { vec4 planes[]; };  // per scene triangle: unit normal, n . p
-layout(std430, binding = 5) readonly buffer TriangleTwoSided { uint triangle_two_sided[]; };
+layout(binding = 4, rgba32f) uniform readonly imageBuffer planes;  // per scene triangle: unit normal, n . p
+layout(binding = 5, r32ui) uniform readonly uimageBuffer triangle_two_sided;
 
 layout(push_constant) uniform Push { ShotScalePush params; };
 
@@ -52,9 +53,11 @@ const uint kPhases = 16u;  // the open test reads a map's rows in this many inte
 // sent there is lost, not redistributed: a floor texel under a box sees only the box's backs.)
 bool shows_receiver(ivec2 pixel, uint slot, vec3 eye) {
   const uint res = params.map_resolution;
-  const uint id = id_maps[(slot * res + uint(pixel.y)) * res + uint(pixel.x)].x;
+  const uint id = imageLoad(id_maps, int((slot * res + uint(pixel.y)) * res + uint(pixel.x))).x;
   if (id == 0xffffffffu) return false;
-  return triangle_two_sided[id] != 0u || dot(planes[id].xyz, eye) > planes[id].w;
+  if (imageLoad(triangle_two_sided, int(id)).x != 0u) return true;
+  const vec4 plane = imageLoad(planes, int(id));
+  return dot(plane.xyz, eye) > plane.w;
 }
 
 bool near_receiver(ivec2 pixel, uint slot, int last, vec3 eye) {
@@ -100,7 +103,7 @@ float workgroup_sum(float v) {
 // Adds slot's partial sum g (if there is one) to gathered, with Kahan compensation.
 void add_partial(uint slot, uint g, inout float gathered, inout float lost) {
   if (g >= params.group_count) return;
-  precise float y = group_gathered[slot * params.group_count + g] - lost;
+  precise float y = imageLoad(group_gathered, int(slot * params.group_count + g)).x - lost;
   precise float t = gathered + y;
   lost = (t - gathered) - y;
   gathered = t;

@@ -140,6 +140,22 @@ gpu::Memory memory_for(const Settings& settings, const gpu::Context& context) {
   return context.discrete() ? gpu::Memory::device : gpu::Memory::host;
 }
 
+// gpu.batch, or fewer where a batch's factors (one per element and shooter) or maps (one pixel per
+// map texel and shooter) would not fit one texel-buffer view: the receivers and apply passes bind
+// them as texel buffers (receivers.comp.glsl), whose views hold at most maxTexelBufferElements
+// texels (2^27 on lavapipe: 32 shooters at 4.2M texels or at 2048^2 maps). A batch is at least
+// the two maps of a point light's hemispheres (map_layers).
+std::uint32_t batch_for(const Settings& settings, const gpu::Context& context, std::uint32_t element_count) {
+  const std::uint64_t map = std::uint64_t(settings.gpu_visibility_resolution) * std::uint64_t(settings.gpu_visibility_resolution);
+  const std::uint64_t per_shooter = std::max<std::uint64_t>({element_count, map, 1});
+  const std::uint64_t fits = context.max_texel_buffer_elements() / per_shooter;
+  if (fits < 2)
+    throw SceneError("the atlas's " + std::to_string(element_count) + " texels and " + std::to_string(settings.gpu_visibility_resolution) +
+                     "^2 maps are more than " + context.device_name() + " can bind for two shooters (" +
+                     std::to_string(context.max_texel_buffer_elements()) + " texels per buffer); lower lightmap.resolution or gpu.visibility_resolution");
+  return static_cast<std::uint32_t>(std::min<std::uint64_t>(settings.gpu_batch, fits));
+}
+
 }  // namespace
 
 std::uint32_t map_side(double power, double largest, std::uint32_t full, std::uint32_t least) {
@@ -221,7 +237,7 @@ struct GpuSolver::Impl {
         plan(std::move(effect_plan)),
         context(pick(given, st)),
         element_count(static_cast<std::uint32_t>(e.size())),
-        batch(static_cast<std::uint32_t>(st.gpu_batch)),
+        batch(batch_for(st, context, element_count)),
         memory(memory_for(st, context)) {
     if (element_count == 0) throw SceneError("the scene has no surface that covers a lightmap texel");
     origin = (scene.bounds_min + scene.bounds_max) * 0.5;

@@ -34,7 +34,8 @@ struct Construct {
 
 // The kernel's constructs, in its order. 10 to 12 loop over a batch of 32 slots instead, and
 // their figures are per invocation and slot. 13 to 15 write a 16 MiB map of 64-bit pixels
-// (all ones before each dispatch, so every atomicMin stores).
+// (all ones before each dispatch, so every atomicMin stores). 16 to 18 write and read the 16 MiB
+// of 3 to 5 as storage texel buffers.
 constexpr Construct kConstructs[] = {
     {0, "baseline: one dependent multiply-add"},
     {1, "uniform block, vec4 at a loop index (lavapipe reads it lane by lane)"},
@@ -52,6 +53,9 @@ constexpr Construct kConstructs[] = {
     {13, "64-bit atomicMin, consecutive pixels (as the visibility maps are written)"},
     {14, "the same behind a read of the pixel that always passes"},
     {15, "a plain 64-bit store to the same pixels"},
+    {16, "storage texel buffer, float stored at consecutive indices (as 5)"},
+    {17, "storage texel buffer, float at an index per invocation (as 3)"},
+    {18, "storage texel buffer, vec4 at an index per invocation (as 4)"},
 };
 
 std::vector<std::uint32_t> compile(const std::string& glslang, const std::string& source, int construct) {
@@ -103,6 +107,7 @@ int main(int argc, char** argv) {
     set.write_buffer(0, table);
     set.write_buffer(1, scattered);
     set.write_buffer(2, results);
+    if (construct.number >= 16) set.write_buffer(3, scattered);
     const vk::PipelineLayout layout = radbake::gpu::make_pipeline_layout(context, set, vk::ShaderStageFlagBits::eCompute, 16);
     const vk::Pipeline pipeline = radbake::gpu::make_compute_pipeline(context, layout, spirv);
     double best = 1e30;

@@ -507,6 +507,36 @@ TEST_F(GpuSolverTest, FinerEmitterPatchesBringTheDirectLightBack) {
   EXPECT_LT(fine_lamp.solution.map_sides.maps, texels.solution.map_sides.maps / 4) << "the rest still shoots as patches";
 }
 
+// The receivers and apply passes bind a batch's factors (elements x shooters) and maps (pixels x
+// shooters) as texel buffers, whose views hold at most maxTexelBufferElements texels. On a device
+// whose limit holds five shooters' factors, a bake asking for gpu.batch=32 runs batches of five:
+// the same bake, bit for bit, as gpu.batch=5. Where the limit holds fewer than two it fails at
+// set-up, naming the settings that make it so.
+TEST_F(GpuSolverTest, BatchesShrinkToWhatATexelBufferHolds) {
+  const Scene scene = load_scene_file(cornell_box_path());
+  const auto settings = [](const std::string& batch) {
+    return parse_settings({"quality=custom", "lightmap.resolution=32", "gpu.visibility_resolution=16", "solver.max_iterations=4",
+                           "solver.stop_residual=0", "gpu.batch=" + batch});
+  };
+  const BakeResult five = bake(scene, settings("5"), {}, &validated_context());
+  const std::uint32_t elements = static_cast<std::uint32_t>(five.elements.size());
+  ASSERT_GT(elements, 16u * 16u) << "the factors, not the maps, must set the limit here";
+  // Never destroyed, like the shared context (gpu_support.h).
+  static gpu::Context* small = new gpu::Context(gpu::ContextOptions{.validation = true, .max_texel_buffer_elements = 5 * elements + 3});
+  const BakeResult cut = bake(scene, settings("32"), {}, small);
+  EXPECT_EQ(cut.solution.last.shots, five.solution.last.shots);
+  EXPECT_EQ(cut.solution.irradiance, five.solution.irradiance) << "batches of five on both";
+  static gpu::Context* tiny = new gpu::Context(gpu::ContextOptions{.validation = true, .max_texel_buffer_elements = 2 * elements - 1});
+  try {
+    (void)bake(scene, settings("32"), {}, tiny);
+    ADD_FAILURE() << "a device that cannot bind two shooters' factors baked";
+  } catch (const SceneError& e) {
+    EXPECT_NE(std::string(e.what()).find("lightmap.resolution"), std::string::npos) << e.what();
+  }
+  for (const gpu::Context* context : {small, tiny})
+    for (const std::string& message : context->validation_messages()) ADD_FAILURE() << "Vulkan validation: " << message;
+}
+
 TEST_F(GpuSolverTest, TwoSidedShootersFitBatchesOfOne) {
   // A two-sided lamp needs a map per face; with gpu.batch=1 it must still be shot, both faces.
   SceneBuilder b;
@@ -590,12 +620,12 @@ TEST_F(GpuSolverTest, TheBufferDumpHoldsWhatEachPassWrote) {
   ASSERT_TRUE(std::filesystem::exists(dir / "batch-0000" / "01-selection-SpanMax.bin")) << "the first submission only selects";
   std::map<std::string, std::uintmax_t> files;
   for (const auto& entry : std::filesystem::directory_iterator(dir / "batch-0001")) files[entry.path().filename().string()] = entry.file_size();
-  for (const char* expected : {"01-visibility-VisibleMask.bin", "02-receivers-ShotFactor.bin", "03-shot_scale-ShotScales.bin",
-                               "04-shot_apply-Irradiance.bin", "05-selection-SpanMax.bin"})
+  for (const char* expected : {"01-visibility-VisibleMask.bin", "02-receivers-shot_factor.bin", "03-shot_scale-ShotScales.bin",
+                               "04-shot_apply-irradiance.bin", "05-selection-SpanMax.bin"})
     EXPECT_TRUE(files.count(expected)) << expected << " missing";
   const std::size_t elements = r.solution.irradiance.size() / 3;
-  ASSERT_EQ(files["04-shot_apply-Irradiance.bin"], elements * 4 * sizeof(float));
-  std::ifstream in(dir / "batch-0001" / "04-shot_apply-Irradiance.bin", std::ios::binary);
+  ASSERT_EQ(files["04-shot_apply-irradiance.bin"], elements * 4 * sizeof(float));
+  std::ifstream in(dir / "batch-0001" / "04-shot_apply-irradiance.bin", std::ios::binary);
   std::vector<float> h(elements * 4);
   in.read(reinterpret_cast<char*>(h.data()), static_cast<std::streamsize>(h.size() * sizeof(float)));
   double dumped = 0, baked = 0;

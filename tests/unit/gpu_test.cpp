@@ -41,22 +41,31 @@ TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
   ASSERT_EQ(receivers.size(), 14u) << "receivers.comp.glsl declares bindings 0 to 13";
   for (std::uint32_t b = 0; b < receivers.size(); ++b) {
     EXPECT_EQ(receivers[b].binding, b);
-    const ResourceKind expected = b == 0 ? ResourceKind::uniform_buffer  // the shooters
-                                         : ResourceKind::storage_buffer;
+    const ResourceKind expected = b == 0   ? ResourceKind::uniform_buffer  // the shooters
+                                  : b == 9 ? ResourceKind::storage_buffer  // the subgroups' sums
+                                           : ResourceKind::storage_texel_buffer;
     EXPECT_EQ(receivers[b].kind, expected) << "binding " << b;
   }
   EXPECT_EQ(receivers[0].name, "Shooters");
-  EXPECT_EQ(receivers[5].name, "IdMaps");
-  EXPECT_TRUE(receivers[5].reads) << "readonly buffer IdMaps";
+  EXPECT_EQ(receivers[9].name, "GroupGathered");
+  EXPECT_TRUE(receivers[9].writes) << "writeonly buffer GroupGathered";
+  EXPECT_FALSE(receivers[9].reads);
+  EXPECT_EQ(receivers[9].format, spirv::TexelFormat::unknown) << "a buffer has no texel format";
+  // A texel buffer is named by its variable, and carries the format its view must have.
+  EXPECT_EQ(receivers[5].name, "id_maps");
+  EXPECT_EQ(receivers[5].format, spirv::TexelFormat::rg32ui);
+  EXPECT_TRUE(receivers[5].reads) << "readonly uimageBuffer id_maps";
   EXPECT_FALSE(receivers[5].writes);
-  EXPECT_EQ(receivers[8].name, "ShotFactor");
-  EXPECT_TRUE(receivers[8].writes) << "writeonly buffer ShotFactor";
+  EXPECT_EQ(receivers[8].name, "shot_factor");
+  EXPECT_EQ(receivers[8].format, spirv::TexelFormat::r32f);
+  EXPECT_TRUE(receivers[8].writes) << "writeonly imageBuffer shot_factor";
   EXPECT_FALSE(receivers[8].reads);
-  EXPECT_TRUE(receivers[1].reads) << "readonly buffer PositionArea";
+  EXPECT_EQ(receivers[1].format, spirv::TexelFormat::rgba32f);
+  EXPECT_TRUE(receivers[1].reads) << "readonly imageBuffer position_area";
   EXPECT_FALSE(receivers[1].writes);
   // The generated constants are the reflected numbers.
-  EXPECT_EQ(receivers_comp_binding::ShotFactor, 8u);
-  EXPECT_EQ(receivers_comp_binding::IdMaps, 5u);
+  EXPECT_EQ(receivers_comp_binding::shot_factor, 8u);
+  EXPECT_EQ(receivers_comp_binding::id_maps, 5u);
   EXPECT_EQ(visibility_frag_binding::VisibleMask, 1u);
 
   const auto vertex = spirv::reflect(visibility_vert_spv, "visibility.vert");
@@ -143,8 +152,8 @@ TEST_F(GpuTest, AnUnwrittenBindingFailsWithThePassAndBindingNamed) {
   const DescriptorSet set(context, "receivers.comp", {{vk::ShaderStageFlagBits::eCompute, receivers_comp_spv}});
   Buffer buffer = context.create_buffer(256, vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eUniformBuffer);
   namespace binding = receivers_comp_binding;
-  for (std::uint32_t b : {binding::Shooters, binding::PositionArea, binding::NormalSided, binding::Triangle, binding::VisibleMask,
-                          binding::Planes, binding::ShotFactor, binding::GroupGathered, binding::ReceiverIndex, binding::ReceiverSlots})
+  for (std::uint32_t b : {binding::Shooters, binding::position_area, binding::normal_sided, binding::element_triangle, binding::visible_mask,
+                          binding::planes, binding::shot_factor, binding::GroupGathered, binding::receiver_index, binding::receiver_slots})
     set.write_buffer(b, buffer);
   try {
     (void)set.set();

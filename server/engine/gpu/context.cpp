@@ -136,6 +136,8 @@ Context::Context(const ContextOptions& options) {
   if (family == families.end()) throw VulkanError(device_name_ + ": no queue family with graphics and compute");
   queue_family_ = static_cast<std::uint32_t>(family - families.begin());
   if (family->timestampValidBits > 0) timestamp_period_ns_ = properties.limits.timestampPeriod;
+  max_texel_buffer_elements_ = properties.limits.maxTexelBufferElements;
+  if (options.max_texel_buffer_elements > 0) max_texel_buffer_elements_ = std::min(max_texel_buffer_elements_, options.max_texel_buffer_elements);
   discrete_ = properties.deviceType == vk::PhysicalDeviceType::eDiscreteGpu;
 
   // The visibility pass cuts triangles by the angle they subtend (tessellation shaders), clips at
@@ -223,6 +225,7 @@ Buffer Context::create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage, M
   // Device memory is reached only by transfers (upload, download, fill); any buffer may be copied
   // out by the opt-in dump (pass_sequence.h).
   usage |= vk::BufferUsageFlagBits::eTransferSrc;
+  if (usage & vk::BufferUsageFlagBits::eStorageBuffer) usage |= vk::BufferUsageFlagBits::eStorageTexelBuffer;
   if (memory == Memory::device) usage |= vk::BufferUsageFlagBits::eTransferDst;
   out.buffer = vk::raii::Buffer(device_, vk::BufferCreateInfo{.size = size, .usage = usage, .sharingMode = vk::SharingMode::eExclusive});
   const vk::MemoryRequirements needs = out.buffer.getMemoryRequirements();

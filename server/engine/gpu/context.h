@@ -69,6 +69,9 @@ struct ContextOptions {
   // pipelines it compiled are not compiled again. Data made by another device, driver or
   // driver version is ignored (pipeline_cache_origin() says so); empty: start with none.
   std::vector<std::byte> pipeline_cache = {};
+  // Below the device's maxTexelBufferElements: acts as a device with that limit (0: the device's),
+  // for tests of what a smaller device does.
+  std::uint32_t max_texel_buffer_elements = 0;
 };
 
 // Where a buffer lives. Host: host-visible and coherent, persistently mapped, read and written
@@ -113,7 +116,10 @@ class Context {
   // Subgroups in a compute workgroup of `invocations` (gl_NumSubgroups): the pipelines ask for no
   // subgroup size control, so their subgroups have the device's subgroupSize.
   std::uint32_t subgroups_per_workgroup(std::uint32_t invocations) const { return std::max<std::uint32_t>(invocations / subgroup_size_, 1); }
+  // The most texels one texel-buffer view may hold (maxTexelBufferElements; 2^27 on lavapipe).
+  std::uint32_t max_texel_buffer_elements() const { return max_texel_buffer_elements_; }
 
+  // A storage buffer may also be bound as a storage texel buffer (DescriptorSet::write_buffer).
   Buffer create_buffer(vk::DeviceSize size, vk::BufferUsageFlags usage = vk::BufferUsageFlagBits::eStorageBuffer,
                        Memory memory = Memory::host) const;
   // Host <-> buffer transfers that work for either memory: a host buffer is copied in place, a
@@ -210,6 +216,7 @@ class Context {
   mutable std::mutex submit_mutex_;
   std::uint32_t queue_family_ = 0;
   double timestamp_period_ns_ = 0;
+  std::uint32_t max_texel_buffer_elements_ = 0;
   std::uint32_t subgroup_size_ = 0;
   bool discrete_ = false;
   bool labels_ = false;

@@ -2,6 +2,8 @@
 
 #include <map>
 
+#include <vulkan/vulkan_format_traits.hpp>
+
 #include "spirv_reflect.h"
 
 namespace radbake::gpu {
@@ -12,8 +14,23 @@ vk::DescriptorType descriptor_type(spirv::ResourceKind kind) {
     case spirv::ResourceKind::storage_buffer: return vk::DescriptorType::eStorageBuffer;
     case spirv::ResourceKind::uniform_buffer: return vk::DescriptorType::eUniformBuffer;
     case spirv::ResourceKind::sampled_image: return vk::DescriptorType::eCombinedImageSampler;
+    case spirv::ResourceKind::storage_texel_buffer: return vk::DescriptorType::eStorageTexelBuffer;
   }
   return vk::DescriptorType::eStorageBuffer;
+}
+
+vk::Format texel_format(spirv::TexelFormat format) {
+  switch (format) {
+    case spirv::TexelFormat::rgba32f: return vk::Format::eR32G32B32A32Sfloat;
+    case spirv::TexelFormat::r32f: return vk::Format::eR32Sfloat;
+    case spirv::TexelFormat::rg32f: return vk::Format::eR32G32Sfloat;
+    case spirv::TexelFormat::r32i: return vk::Format::eR32Sint;
+    case spirv::TexelFormat::rgba32ui: return vk::Format::eR32G32B32A32Uint;
+    case spirv::TexelFormat::r32ui: return vk::Format::eR32Uint;
+    case spirv::TexelFormat::rg32ui: return vk::Format::eR32G32Uint;
+    case spirv::TexelFormat::unknown: break;
+  }
+  return vk::Format::eUndefined;
 }
 
 // The pipeline stages where shader stages run.
@@ -42,9 +59,9 @@ DescriptorSet::DescriptorSet(const Context& context, std::string pass_name, std:
     for (const spirv::Binding& b : reflected) {
       const vk::DescriptorType type = descriptor_type(b.kind);
       const auto [it, fresh] = bindings_.try_emplace(
-          b.binding, Binding{.type = type, .stages = stage.stage, .name = b.name, .reads = b.reads, .writes = b.writes});
+          b.binding, Binding{.type = type, .stages = stage.stage, .name = b.name, .format = texel_format(b.format), .reads = b.reads, .writes = b.writes});
       if (fresh) continue;
-      if (it->second.type != type)
+      if (it->second.type != type || it->second.format != texel_format(b.format))
         throw VulkanError(module_name + ": binding " + std::to_string(b.binding) + " is a " + vk::to_string(type) +
                           " here and a " + vk::to_string(it->second.type) + " in another stage");
       it->second.stages |= stage.stage;
@@ -112,6 +129,26 @@ vk::DescriptorSet DescriptorSet::set() const {
 void DescriptorSet::write_buffer(std::uint32_t binding, const Buffer& buffer) const {
   Binding& declared = buffer_binding(binding);
   declared.buffer = &buffer;
+  if (declared.type == vk::DescriptorType::eStorageTexelBuffer) {
+    const vk::DeviceSize texel = vk::blockSize(declared.format);
+    const vk::DeviceSize texels = buffer.size / texel;
+    if (texels > context_.max_texel_buffer_elements())
+      throw VulkanError(pass_name_ + ": binding " + std::to_string(binding) + " (" + declared.name + ") would view " + std::to_string(texels) +
+                        " texels of " + vk::to_string(declared.format) + ", more than the device's " +
+                        std::to_string(context_.max_texel_buffer_elements()));
+    declared.view = vk::raii::BufferView(context_.device(), vk::BufferViewCreateInfo{.buffer = *buffer.buffer,
+                                                                                     .format = declared.format,
+                                                                                     .offset = 0,
+                                                                                     .range = texels * texel});
+    const vk::BufferView view = *declared.view;
+    context_.device().updateDescriptorSets(vk::WriteDescriptorSet{.dstSet = *set_, .dstBinding = binding, .descriptorCount = 1,
+                                                                  .descriptorType = declared.type, .pTexelBufferView = &view},
+                                           nullptr);
+    return;
+  }
+  if (declared.type != vk::DescriptorType::eStorageBuffer && declared.type != vk::DescriptorType::eUniformBuffer)
+    throw VulkanError(pass_name_ + ": binding " + std::to_string(binding) + " (" + declared.name + ") is a " + vk::to_string(declared.type) +
+                      ", not a buffer");
   const vk::DescriptorBufferInfo info{.buffer = *buffer.buffer, .offset = 0, .range = VK_WHOLE_SIZE};
   context_.device().updateDescriptorSets(vk::WriteDescriptorSet{.dstSet = *set_, .dstBinding = binding, .descriptorCount = 1,
                                                                 .descriptorType = declared.type, .pBufferInfo = &info},

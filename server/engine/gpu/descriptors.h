@@ -42,6 +42,9 @@ class DescriptorSet {
   vk::DescriptorSetLayout layout() const { return layout_; }  // kept by the context
   vk::DescriptorSet set() const;
 
+  // A buffer, or for a storage texel buffer (`layout(rgba32f) uniform imageBuffer`) a view of the
+  // buffer as texels of the format the shader declares, which the set keeps. On lavapipe a
+  // texel's load costs a few times less than a storage buffer's (docs/performance.md, 2026-12-25).
   void write_buffer(std::uint32_t binding, const Buffer& buffer) const;
 
   // The buffers bound, with how the shaders use them.
@@ -52,8 +55,10 @@ class DescriptorSet {
     vk::DescriptorType type;
     vk::ShaderStageFlags stages;
     std::string name;
+    vk::Format format = vk::Format::eUndefined;  // a storage texel buffer's
     bool reads = true, writes = false;
     const Buffer* buffer = nullptr;
+    vk::raii::BufferView view = nullptr;  // a storage texel buffer's view of `buffer`
     bool written = false;
   };
   Binding& buffer_binding(std::uint32_t binding) const;  // marks it written

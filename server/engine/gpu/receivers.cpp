@@ -43,20 +43,20 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   group_gathered_ = context.create_buffer(std::size_t{partial_rows_} * GPU_MAX_BATCH * sizeof(float), storage, memory);
   namespace binding = receivers_comp_binding;
   set_.write_buffer(binding::Shooters, shooters);
-  set_.write_buffer(binding::PositionArea, elements.position_area);
-  set_.write_buffer(binding::NormalSided, elements.normal_sided);
-  set_.write_buffer(binding::Triangle, elements.triangle);
-  set_.write_buffer(binding::VisibleMask, visibility.visible_mask());
-  set_.write_buffer(binding::IdMaps, visibility.id_maps());
-  set_.write_buffer(binding::Planes, visibility.planes());
-  set_.write_buffer(binding::TriangleWidth, elements.triangle_width);
-  set_.write_buffer(binding::TriangleCorners, elements.triangle_corners);
-  set_.write_buffer(binding::TriangleNeighbours, elements.triangle_neighbours);
-  set_.write_buffer(binding::ShotFactor, shot_factor_);
+  set_.write_buffer(binding::position_area, elements.position_area);
+  set_.write_buffer(binding::normal_sided, elements.normal_sided);
+  set_.write_buffer(binding::element_triangle, elements.triangle);
+  set_.write_buffer(binding::visible_mask, visibility.visible_mask());
+  set_.write_buffer(binding::id_maps, visibility.id_maps());
+  set_.write_buffer(binding::planes, visibility.planes());
+  set_.write_buffer(binding::triangle_width, elements.triangle_width);
+  set_.write_buffer(binding::triangle_corners, elements.triangle_corners);
+  set_.write_buffer(binding::triangle_neighbours, elements.triangle_neighbours);
+  set_.write_buffer(binding::shot_factor, shot_factor_);
   set_.write_buffer(binding::GroupGathered, group_gathered_);
-  set_.write_buffer(binding::ReceiverIndex, gather_index_);
+  set_.write_buffer(binding::receiver_index, gather_index_);
   receiver_slots_ = context.create_buffer(std::max<std::size_t>(element_count, 1) * sizeof(std::uint32_t), storage, memory);
-  set_.write_buffer(binding::ReceiverSlots, receiver_slots_);
+  set_.write_buffer(binding::receiver_slots, receiver_slots_);
 }
 
 void ReceiverPass::record(const vk::raii::CommandBuffer& cmd, ReceiverPush push, bool light_rays) const {

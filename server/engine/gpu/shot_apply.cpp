@@ -21,15 +21,15 @@ ShotApplyPass::ShotApplyPass(const Context& context, const Buffer& shooters, con
   namespace binding = shot_apply_comp_binding;
   set_.write_buffer(binding::Shooters, shooters);
   set_.write_buffer(binding::ShotScales, scales.scales());
-  set_.write_buffer(binding::ShotFactor, receivers.shot_factor());
-  set_.write_buffer(binding::PositionArea, elements.position_area);
-  set_.write_buffer(binding::Reflectance, elements.reflectance);
-  set_.write_buffer(binding::Irradiance, elements.irradiance);
-  set_.write_buffer(binding::IrradianceCompensation, elements.irradiance_compensation);
-  set_.write_buffer(binding::Unshot, elements.unshot);
+  set_.write_buffer(binding::shot_factor, receivers.shot_factor());
+  set_.write_buffer(binding::position_area, elements.position_area);
+  set_.write_buffer(binding::reflectance, elements.reflectance);
+  set_.write_buffer(binding::irradiance, elements.irradiance);
+  set_.write_buffer(binding::irradiance_compensation, elements.irradiance_compensation);
+  set_.write_buffer(binding::unshot, elements.unshot);
   set_.write_buffer(binding::GroupDelivered, group_delivered_);
-  set_.write_buffer(binding::ReceiverIndex, receivers.receiver_index());
-  set_.write_buffer(binding::ReceiverSlots, receivers.receiver_slots());
+  set_.write_buffer(binding::receiver_index, receivers.receiver_index());
+  set_.write_buffer(binding::receiver_slots, receivers.receiver_slots());
 }
 
 void ShotApplyPass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, bool reflect_onward, bool grey) const {

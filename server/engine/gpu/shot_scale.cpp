@@ -23,11 +23,11 @@ ShotScalePass::ShotScalePass(const Context& context, const Buffer& shooters, con
                                   vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eUniformBuffer);
   namespace binding = shot_scale_comp_binding;
   set_.write_buffer(binding::Shooters, shooters);
-  set_.write_buffer(binding::GroupGathered, receivers.group_gathered());
-  set_.write_buffer(binding::IdMaps, visibility.id_maps());
+  set_.write_buffer(binding::group_gathered, receivers.group_gathered());
+  set_.write_buffer(binding::id_maps, visibility.id_maps());
   set_.write_buffer(binding::ShotScales, scales_);
-  set_.write_buffer(binding::Planes, visibility.planes());
-  set_.write_buffer(binding::TriangleTwoSided, triangle_two_sided);
+  set_.write_buffer(binding::planes, visibility.planes());
+  set_.write_buffer(binding::triangle_two_sided, triangle_two_sided);
 }
 
 void ShotScalePass::record(const vk::raii::CommandBuffer& cmd, std::uint32_t shooter_count, std::uint32_t closed_override) const {

@@ -15,11 +15,13 @@ constexpr std::uint32_t kOpName = 5, kOpTypeImage = 25, kOpTypeSampler = 26, kOp
 constexpr std::uint32_t kDecorationBlock = 2, kDecorationBufferBlock = 3, kDecorationNonWritable = 24, kDecorationNonReadable = 25,
                         kDecorationBinding = 33, kDecorationDescriptorSet = 34;
 constexpr std::uint32_t kStorageUniformConstant = 0, kStorageUniform = 2, kStorageStorageBuffer = 12;
+constexpr std::uint32_t kDimBuffer = 5, kSampledStorage = 2;
 
 struct Id {
   std::uint32_t opcode = 0;
   std::uint32_t storage_class = 0, pointee = 0;  // pointers and variables (a variable's type is its pointer)
   std::uint32_t members = 0;                     // structs
+  std::uint32_t dim = 0, sampled = 0, format = 0;  // images: Dim, Sampled (2: storage) and Image Format
   std::int64_t binding = -1, set = -1;
   bool block = false, buffer_block = false;
   bool non_writable = false, non_readable = false;  // decorated on the variable itself
@@ -84,7 +86,10 @@ std::vector<Binding> reflect(std::span<const std::uint32_t> spirv, const std::st
       case kOpTypeStruct:
         if (words >= 2) ids[op[1]].opcode = opcode, ids[op[1]].members = words - 2;
         break;
-      case kOpTypeImage: case kOpTypeSampler: case kOpTypeSampledImage: case kOpTypeArray: case kOpTypeRuntimeArray:
+      case kOpTypeImage:
+        if (words >= 9) ids[op[1]].opcode = opcode, ids[op[1]].dim = op[3], ids[op[1]].sampled = op[7], ids[op[1]].format = op[8];
+        break;
+      case kOpTypeSampler: case kOpTypeSampledImage: case kOpTypeArray: case kOpTypeRuntimeArray:
         if (words >= 2) ids[op[1]].opcode = opcode;
         break;
       default:
@@ -107,10 +112,26 @@ std::vector<Binding> reflect(std::span<const std::uint32_t> spirv, const std::st
     if (storage == kStorageStorageBuffer || (storage == kStorageUniform && type.buffer_block)) binding.kind = ResourceKind::storage_buffer;
     else if (storage == kStorageUniform && type.block) binding.kind = ResourceKind::uniform_buffer;
     else if (storage == kStorageUniformConstant && type.opcode == kOpTypeSampledImage) binding.kind = ResourceKind::sampled_image;
+    else if (storage == kStorageUniformConstant && type.opcode == kOpTypeImage && type.dim == kDimBuffer && type.sampled == kSampledStorage) {
+      binding.kind = ResourceKind::storage_texel_buffer;
+      switch (static_cast<TexelFormat>(type.format)) {
+        case TexelFormat::rgba32f: case TexelFormat::r32f: case TexelFormat::rg32f: case TexelFormat::r32i:
+        case TexelFormat::rgba32ui: case TexelFormat::r32ui: case TexelFormat::rg32ui:
+          binding.format = static_cast<TexelFormat>(type.format);
+          break;
+        default:
+          throw fail(where + " is a texel buffer of image format " + std::to_string(type.format) +
+                     "; declare one of rgba32f, r32f, rg32f, r32i, rgba32ui, r32ui, rg32ui");
+      }
+    }
     else throw fail(where + " is a resource kind the passes do not use");
     // A block is named by its type (the variable of `buffer Name { ... };` has none).
-    binding.name = binding.kind == ResourceKind::sampled_image || type.name.empty() ? variable.name : type.name;
+    binding.name = storage == kStorageUniformConstant || type.name.empty() ? variable.name : type.name;
     if (binding.name.empty()) throw fail(where + " has no name (compile without stripping debug names)");
+    if (binding.kind == ResourceKind::storage_texel_buffer) {
+      binding.writes = !variable.non_writable;
+      binding.reads = !variable.non_readable;
+    }
     if (binding.kind == ResourceKind::storage_buffer) {
       const bool all_non_writable = variable.non_writable || (type.members > 0 && type.non_writable_members >= type.members);
       const bool all_non_readable = variable.non_readable || (type.members > 0 && type.non_readable_members >= type.members);

@@ -12,14 +12,20 @@
 
 namespace radbake::spirv {
 
-enum class ResourceKind { storage_buffer, uniform_buffer, sampled_image };
+// storage_texel_buffer: GLSL `layout(rgba32f) uniform imageBuffer`, a buffer read and written as
+// texels of its declared format.
+enum class ResourceKind { storage_buffer, uniform_buffer, sampled_image, storage_texel_buffer };
+
+// The texel formats a storage texel buffer may declare (SPIR-V's Image Format numbers).
+enum class TexelFormat : std::uint32_t { unknown = 0, rgba32f = 1, r32f = 3, rg32f = 6, r32i = 24, rgba32ui = 30, r32ui = 33, rg32ui = 35 };
 
 struct Binding {
   std::uint32_t binding = 0;
   ResourceKind kind = ResourceKind::storage_buffer;
   std::string name;       // the block's type name (ShotFactor) or the variable's (id_maps)
   bool reads = true;      // false: every member is writeonly (NonReadable)
-  bool writes = false;    // true: a storage buffer not declared readonly (NonWritable)
+  bool writes = false;    // true: a storage buffer or texel buffer not declared readonly (NonWritable)
+  TexelFormat format = TexelFormat::unknown;  // a storage texel buffer's
 };
 
 struct ReflectError : std::runtime_error {
@@ -28,7 +34,8 @@ struct ReflectError : std::runtime_error {
 
 // Every resource variable of descriptor set 0 in `spirv`, by binding number. Throws ReflectError
 // naming `module_name` for a malformed module, another descriptor set, an array of descriptors or
-// a resource kind the passes do not use (storage and uniform buffers, combined image samplers).
+// a resource kind the passes do not use (storage and uniform buffers, combined image samplers,
+// storage texel buffers of the formats above).
 std::vector<Binding> reflect(std::span<const std::uint32_t> spirv, const std::string& module_name);
 
 }  // namespace radbake::spirv

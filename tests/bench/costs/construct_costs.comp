@@ -15,6 +15,12 @@ layout(std430, binding = 1) buffer Scattered { float scattered[]; };  // 16 MiB 
 layout(std430, binding = 1) buffer Packed { uint64_t packed_values[]; };  // the same, as a map of 64-bit pixels
 #endif
 layout(std430, binding = 2) buffer Results { vec4 results[]; };  // one per invocation
+// The same 16 MiB as storage texel buffers: one float or one vec4 per texel.
+#if CONSTRUCT == 16 || CONSTRUCT == 17
+layout(binding = 3, r32f) uniform imageBuffer scattered_texels;
+#elif CONSTRUCT == 18
+layout(binding = 3, rgba32f) uniform readonly imageBuffer scattered_vec4_texels;
+#endif
 layout(push_constant) uniform Push { uint n; uint slot; uint pad0, pad1; } push;
 shared float shared_values[64];
 
@@ -92,6 +98,13 @@ void main() {
     const uint64_t value = uint64_t(floatBitsToUint(acc)) << 32 | uint64_t(i);
     if (value < packed_values[pixel]) atomicMin(packed_values[pixel], value);
     acc = acc * 0.999 + 1.0;
+#elif CONSTRUCT == 16
+    imageStore(scattered_texels, int((k + i * 65536u) & 0x3fffffu), vec4(acc));
+    acc = acc * 0.999 + 1.0;
+#elif CONSTRUCT == 17
+    acc = acc * 0.999 + imageLoad(scattered_texels, int((k * 17u + i * 64u) & 0xffffu)).x;
+#elif CONSTRUCT == 18
+    acc = acc * 0.999 + dot(imageLoad(scattered_vec4_texels, int((k * 17u + i * 64u) % 46976u)), vec4(1.0));
 #elif CONSTRUCT == 15
     // A plain 64-bit store to the same pixels.
     packed_values[(k + i * 46976u) & 0x1fffffu] = uint64_t(floatBitsToUint(acc)) << 32 | uint64_t(i);
