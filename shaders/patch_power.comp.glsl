@@ -7,11 +7,13 @@
 
 layout(local_size_x = PATCH_POWER_GROUP_SIZE) in;
 
-layout(std430, binding = 0) readonly buffer Unshot { vec4 unshot[]; };
-layout(std430, binding = 1) readonly buffer Area { float area[]; };
-layout(std430, binding = 2) readonly buffer PatchFirst { uint patch_first[]; };  // patch_count + 1 offsets
-layout(std430, binding = 3) readonly buffer PatchMembers { uint patch_members[]; };
-layout(std430, binding = 4) writeonly buffer PatchPower { vec4 patch_power[]; };
+// Storage texel buffers: lavapipe loads them by one gather, a storage buffer lane by lane
+// (docs/gpu.md "Bindings and barriers").
+layout(binding = 0, rgba32f) uniform readonly imageBuffer unshot;
+layout(binding = 1, r32f) uniform readonly imageBuffer area;
+layout(binding = 2, r32ui) uniform readonly uimageBuffer patch_first;  // patch_count + 1 offsets
+layout(binding = 3, r32ui) uniform readonly uimageBuffer patch_members;
+layout(binding = 4, rgba32f) uniform writeonly imageBuffer patch_power;
 
 layout(push_constant) uniform Push { PatchPowerPush params; };
 
@@ -19,9 +21,11 @@ void main() {
   const uint p = gl_GlobalInvocationID.x;
   if (p >= params.patch_count) return;
   float power = 0.0;
-  for (uint k = patch_first[p]; k < patch_first[p + 1]; ++k) {
-    const uint i = patch_members[k];
-    power += (unshot[i].r + unshot[i].g + unshot[i].b) * area[i];
+  const uint end = imageLoad(patch_first, int(p + 1u)).x;
+  for (uint k = imageLoad(patch_first, int(p)).x; k < end; ++k) {
+    const int i = int(imageLoad(patch_members, int(k)).x);
+    const vec4 u = imageLoad(unshot, i);
+    power += (u.r + u.g + u.b) * imageLoad(area, i).x;
   }
-  patch_power[p] = vec4(power, 0.0, 0.0, 0.0);
+  imageStore(patch_power, int(p), vec4(power, 0.0, 0.0, 0.0));
 }

@@ -16,8 +16,10 @@
 
 layout(local_size_x = UNSHOT_POWER_GROUP_SIZE) in;
 
-layout(std430, binding = 0) readonly buffer Unshot { vec4 unshot[]; };  // rgb per element
-layout(std430, binding = 1) readonly buffer Area { float area[]; };
+// Storage texel buffers: lavapipe loads them by one gather, a storage buffer lane by lane
+// (docs/gpu.md "Bindings and barriers").
+layout(binding = 0, rgba32f) uniform readonly imageBuffer unshot;  // rgb per element
+layout(binding = 1, r32f) uniform readonly imageBuffer area;
 layout(std430, binding = 2) writeonly buffer SpanMax { uvec4 span_max[]; };  // (max bits, element, sum bits, 0)
 
 layout(push_constant) uniform Push { UnshotPowerPush params; };
@@ -45,7 +47,8 @@ void main() {
   // Out-of-range lanes carry power -1 so they never win and add 0; no branch around the barrier.
   const bool live = i < params.element_count;
   const uint at = live ? i : 0;
-  const float own = (unshot[at].r + unshot[at].g + unshot[at].b) * area[at];
+  const vec4 u = imageLoad(unshot, int(at));
+  const float own = (u.r + u.g + u.b) * imageLoad(area, int(at)).x;
   float power = live ? own : -1.0, sum = live ? own : 0.0;
   uint index = i;
   const uint within = min(params.span, gl_SubgroupSize);

@@ -22,7 +22,7 @@
 layout(location = 0) flat in uint in_triangle;
 
 #include "shooters.h"
-layout(std430, binding = 2) readonly buffer Planes { vec4 planes[]; };  // unit normal n, n . p
+layout(binding = 2, rgba32f) uniform readonly imageBuffer planes;  // unit normal n, n . p
 layout(std430, binding = 1) buffer VisibleMask { uint visible_mask[]; };
 // As visibility_compute_maps.h: [slot * resolution^2 + y * resolution + x], depth bits << 32 | triangle.
 layout(std430, binding = 10) buffer IdMaps { uint64_t id_maps[]; };
@@ -32,7 +32,7 @@ layout(push_constant) uniform Push { VisibilityPush params; };
 
 void main() {
   const Shooter s = shooters[params.slot];
-  const float depth = map_depth(s, gl_FragCoord.xy / float(params.map_resolution) * 2.0 - 1.0, planes[in_triangle], gl_FragCoord.z);
+  const float depth = map_depth(s, gl_FragCoord.xy / float(params.map_resolution) * 2.0 - 1.0, imageLoad(planes, int(in_triangle)), gl_FragCoord.z);
   const uvec2 pixel = uvec2(gl_FragCoord.xy);
   const uint index = params.slot * params.resolution * params.resolution + pixel.y * params.resolution + pixel.x;
   const uint64_t packed = (uint64_t(floatBitsToUint(depth)) << 32) | uint64_t(in_triangle);

@@ -179,8 +179,8 @@ void main() {
       // The corners from the eye, in the shooter's frame, and the planes through the eye and
       // each edge (their normals point inside for a counter-clockwise view from the eye).
       vec3 a[3];
-      for (uint c = 0u; c < 3u; ++c) a[c] = to_shooter_frame(s, corners[3u * piece + c].xyz);
-      const uint triangle = floatBitsToUint(corners[3u * piece].w);
+      for (uint c = 0u; c < 3u; ++c) a[c] = to_shooter_frame(s, corner_at(int(3u * piece + c)).xyz);
+      const uint triangle = floatBitsToUint(corner_at(int(3u * piece)).w);
       const vec3 n0 = cross(a[1], a[2]), n1 = cross(a[2], a[0]), n2 = cross(a[0], a[1]);
       const float volume = dot(a[0], n0);  // the eye in the piece's plane: seen edge-on, no pixel
       const float orientation = volume < 0.0 ? -1.0 : 1.0;
@@ -189,7 +189,7 @@ void main() {
       const float margin = 2.0 / (1024.0 * pixels);
       const float m0 = margin * length(n0), m1 = margin * length(n1), m2 = margin * length(n2);
       // The piece's plane in the shooter's frame: n_l . x = w_l.
-      const vec4 plane = planes[triangle];
+      const vec4 plane = imageLoad(planes, int(triangle));
       const vec3 plane_normal = vec3(dot(plane.xyz, s.axis_x.xyz), dot(plane.xyz, s.axis_y.xyz), dot(plane.xyz, s.axis_z.xyz));
       const float plane_offset = plane.w - dot(plane.xyz, shooter_eye(s));
       // The piece's box on the map: its three arcs'.

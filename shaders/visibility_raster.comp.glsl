@@ -35,9 +35,9 @@ void main() {
   const uint piece = cluster * SORT_CLUSTER_PIECES + k;
   const bool real = piece < params.piece_count;
   vec4 corner[3];
-  for (uint c = 0u; c < 3u; ++c) corner[c] = real ? corners[3u * piece + c] : vec4(0.0);
+  for (uint c = 0u; c < 3u; ++c) corner[c] = real ? corner_at(int(3u * piece + c)) : vec4(0.0);
   const uint triangle = floatBitsToUint(corner[0].w);
-  const vec4 plane = real ? planes[triangle] : vec4(0.0, 0.0, 1.0, 0.0);
+  const vec4 plane = real ? imageLoad(planes, int(triangle)) : vec4(0.0, 0.0, 1.0, 0.0);
   for (uint slot = 0u; slot < params.shooter_count; ++slot) {
     const uvec2 bits = piece_classes[PIECE_CLASS_WORDS * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster)];
     const bool small = real && ((k < 32u ? bits.x >> k : bits.y >> (k - 32u)) & 1u) != 0u;

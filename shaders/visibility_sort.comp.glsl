@@ -35,11 +35,14 @@ layout(constant_id = 0) const uint kWrite = 0;  // 0: count, 1: write the lists
 layout(local_size_x = VISIBILITY_SORT_GROUP_SIZE) in;
 
 #include "shooters.h"
-layout(std430, binding = 3) readonly buffer Corners { vec4 corners[]; };  // as visibility_pull.h
+layout(binding = 3, rgba32ui) uniform readonly uimageBuffer corners;  // as visibility_pull.h: a texel buffer, one gather on lavapipe
+// Corner k, its triangle's bits in w exactly: read as uints, since a float texel's load may
+// flush the small integers' denormal bit patterns.
+vec4 corner_at(int k) { return uintBitsToFloat(imageLoad(corners, k)); }
 layout(std430, binding = 4) writeonly buffer DrawnPieces { uint drawn_pieces[]; };
 layout(std430, binding = 5) buffer GroupCounts { uvec2 group_counts[]; };  // [slot * group_count + g]: (whole, cut)
 layout(std430, binding = 6) readonly buffer GroupOffsets { uvec2 group_offsets[]; };  // the scan's, the same index
-layout(std430, binding = 8) readonly buffer ClusterBounds { vec4 cluster_bounds[]; };  // per cluster: (centre, radius), (longest edge, 0, 0, 0)
+layout(binding = 8, rgba32f) uniform readonly imageBuffer cluster_bounds;  // per cluster: (centre, radius), (longest edge, 0, 0, 0)
 // [PIECE_CLASS_WORDS (slot * group_count * VISIBILITY_SORT_GROUP_SIZE + cluster) + c]: which of its
 // pieces (bit k: piece first + k) are, for this shooter, c = 0: the compute rasteriser's; 1: whole;
 // 2: cut; 3: cast (the last three only for a cluster decided piece by piece)
@@ -73,7 +76,7 @@ uint piece_class(const Shooter s, uint piece, float side) {
   bool behind = true, in_front = true;
   vec2 lo = vec2(1e30), hi = vec2(-1e30);
   for (uint k = 0u; k < 3u; ++k) {
-    const vec3 local = to_shooter_frame(s, corners[3u * piece + k].xyz);
+    const vec3 local = to_shooter_frame(s, corner_at(int(3u * piece + k)).xyz);
     behind = behind && local.z < 0.0;
     in_front = in_front && local.z > 0.0;
     d[k] = local * inversesqrt(max(dot(local, local), 1e-30));
@@ -91,8 +94,8 @@ uint piece_class(const Shooter s, uint piece, float side) {
 // blocks (or pixels) over a chunk's, from the box grown by a pixel each way, so that the cast's
 // own box, the same formulas in another shader, cannot need more where its rounding differs.
 uint cast_chunks(const Shooter s, uint piece, uint side) {
-  const vec3 a0 = to_shooter_frame(s, corners[3u * piece].xyz), a1 = to_shooter_frame(s, corners[3u * piece + 1u].xyz),
-             a2 = to_shooter_frame(s, corners[3u * piece + 2u].xyz);
+  const vec3 a0 = to_shooter_frame(s, corner_at(int(3u * piece)).xyz), a1 = to_shooter_frame(s, corner_at(int(3u * piece + 1u)).xyz),
+             a2 = to_shooter_frame(s, corner_at(int(3u * piece + 2u)).xyz);
   ivec2 from, to;
   cast_box(a0, a1, a2, cross(a1, a2), cross(a2, a0), cross(a0, a1), side, from, to);
   const uvec2 units = (uvec2(max(to - from + 3, ivec2(0))) + params.cast_unit_side - 1u) / params.cast_unit_side;
@@ -113,11 +116,11 @@ void main() {
     cluster_class = PIECE_CULLED;
   } else if (s.info.x == SHOOTER_DIRECTIONAL) {
     // The longest edge in pixels: the map's half side per unit of its half extent.
-    const float longest_pixels = cluster_bounds[2u * cluster + 1u].x / s.axis_x.w * 0.5 * side;
+    const float longest_pixels = imageLoad(cluster_bounds, int(2u * cluster + 1u)).x / s.axis_x.w * 0.5 * side;
     cluster_class = longest_pixels < params.small_pixels ? PIECE_SMALL : PIECE_WHOLE;
   } else {
-    const vec4 sphere = cluster_bounds[2u * cluster];  // centre, radius
-    const float longest_edge = cluster_bounds[2u * cluster + 1u].x;
+    const vec4 sphere = imageLoad(cluster_bounds, int(2u * cluster));  // centre, radius
+    const float longest_edge = imageLoad(cluster_bounds, int(2u * cluster + 1u)).x;
     const vec3 centre = to_shooter_frame(s, sphere.xyz);
     const float radius = sphere.w * 1.001 + 1e-6;  // the corners' own rounding
     // Every point of the cluster is at least (distance - radius) from the eye, and a segment of

@@ -71,7 +71,8 @@ TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
   const auto vertex = spirv::reflect(visibility_vert_spv, "visibility.vert");
   ASSERT_EQ(vertex.size(), 2u) << "the cut path's vertex stage pulls the corners and the sort's lists";
   EXPECT_EQ(vertex[0].binding, 3u);
-  EXPECT_EQ(vertex[1].kind, ResourceKind::storage_buffer);
+  EXPECT_EQ(vertex[1].kind, ResourceKind::storage_texel_buffer);
+  EXPECT_EQ(vertex[0].format, spirv::TexelFormat::rgba32ui) << "the corners, read as uints so the triangle's bits stay exact";
   const auto fragment = spirv::reflect(visibility_frag_spv, "visibility.frag");
   ASSERT_EQ(fragment.size(), 4u) << "the shooters, the visible-triangle mask, the planes and the maps";
   EXPECT_EQ(fragment[0].kind, ResourceKind::uniform_buffer);

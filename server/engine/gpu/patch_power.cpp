@@ -23,11 +23,11 @@ PatchPowerPass::PatchPowerPass(const Context& context, const Buffer& unshot, con
   const std::vector<float> ones(patch_count_, 1.0f);
   context.upload(unit_area_, std::span<const float>(ones));
   namespace binding = patch_power_comp_binding;
-  set_.write_buffer(binding::Unshot, unshot);
-  set_.write_buffer(binding::Area, area);
-  set_.write_buffer(binding::PatchFirst, first_);
-  set_.write_buffer(binding::PatchMembers, members_);
-  set_.write_buffer(binding::PatchPower, patch_power_);
+  set_.write_buffer(binding::unshot, unshot);
+  set_.write_buffer(binding::area, area);
+  set_.write_buffer(binding::patch_first, first_);
+  set_.write_buffer(binding::patch_members, members_);
+  set_.write_buffer(binding::patch_power, patch_power_);
 }
 
 void PatchPowerPass::record(const vk::raii::CommandBuffer& cmd) const {

@@ -22,8 +22,8 @@ UnshotPowerPass::UnshotPowerPass(const Context& context, const Buffer& unshot, c
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, unshot_power_comp_spv);
   group_max_ = context.create_buffer(spans_ * sizeof(uvec4));
   namespace binding = unshot_power_comp_binding;
-  set_.write_buffer(binding::Unshot, unshot);
-  set_.write_buffer(binding::Area, area);
+  set_.write_buffer(binding::unshot, unshot);
+  set_.write_buffer(binding::area, area);
   set_.write_buffer(binding::SpanMax, group_max_);
 }
 

@@ -113,9 +113,9 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   // The draw's stages share one set: each binding by the stage that declares it.
   set_.write_buffer(visibility_frag_binding::Shooters, shooters);
   set_.write_buffer(visibility_frag_binding::VisibleMask, visible_mask_);
-  set_.write_buffer(visibility_frag_binding::Planes, planes_);
-  set_.write_buffer(visibility_vert_binding::Corners, corners_);
-  set_.write_buffer(visibility_vert_binding::DrawnPieces, drawn_pieces_);
+  set_.write_buffer(visibility_frag_binding::planes, planes_);
+  set_.write_buffer(visibility_vert_binding::corners, corners_);
+  set_.write_buffer(visibility_vert_binding::drawn_pieces, drawn_pieces_);
   set_.write_buffer(visibility_frag_binding::IdMaps, id_maps_);
   // Each cluster's bounding sphere (the box's centre, and the farthest corner from it) and its
   // longest edge, for the sort's whole-cluster tests.
@@ -142,9 +142,9 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   cluster_bounds_ = context.create_buffer(bounds.size() * sizeof(float), storage, memory);
   context.upload(cluster_bounds_, std::span<const float>(bounds));
   namespace sort = visibility_sort_comp_binding;
-  sort_set_.write_buffer(sort::ClusterBounds, cluster_bounds_);
+  sort_set_.write_buffer(sort::cluster_bounds, cluster_bounds_);
   sort_set_.write_buffer(sort::Shooters, shooters);
-  sort_set_.write_buffer(sort::Corners, corners_);
+  sort_set_.write_buffer(sort::corners, corners_);
   sort_set_.write_buffer(sort::DrawnPieces, drawn_pieces_);
   sort_set_.write_buffer(sort::GroupCounts, group_counts_);
   sort_set_.write_buffer(sort::GroupOffsets, group_offsets_);
@@ -154,7 +154,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   namespace small = visibility_raster_comp_binding;
   sort_set_.write_buffer(small::IdMaps, id_maps_);
   sort_set_.write_buffer(small::VisibleMask, visible_mask_);
-  sort_set_.write_buffer(small::Planes, planes_);
+  sort_set_.write_buffer(small::planes, planes_);
   sort_layout_ = make_pipeline_layout(context, sort_set_, vk::ShaderStageFlagBits::eCompute, sizeof(VisibilitySortPush));
   const std::uint32_t write_lists = 1;
   const vk::SpecializationMapEntry write_entry{.constantID = 0, .offset = 0, .size = sizeof(std::uint32_t)};
