@@ -61,9 +61,12 @@ DescriptorSet::DescriptorSet(const Context& context, std::string pass_name, std:
       const auto [it, fresh] = bindings_.try_emplace(
           b.binding, Binding{.type = type, .stages = stage.stage, .name = b.name, .format = texel_format(b.format), .reads = b.reads, .writes = b.writes});
       if (fresh) continue;
+      const auto what = [](vk::DescriptorType t, vk::Format f) {
+        return vk::to_string(t) + (f == vk::Format::eUndefined ? "" : " of " + vk::to_string(f));
+      };
       if (it->second.type != type || it->second.format != texel_format(b.format))
-        throw VulkanError(module_name + ": binding " + std::to_string(b.binding) + " is a " + vk::to_string(type) +
-                          " here and a " + vk::to_string(it->second.type) + " in another stage");
+        throw VulkanError(module_name + ": binding " + std::to_string(b.binding) + " is a " + what(type, texel_format(b.format)) +
+                          " here and a " + what(it->second.type, it->second.format) + " in another stage");
       it->second.stages |= stage.stage;
       it->second.reads = it->second.reads || b.reads;
       it->second.writes = it->second.writes || b.writes;
