@@ -6,10 +6,7 @@
 layout(std430, binding = 1) buffer VisibleMask { uint visible_mask[]; };
 // Storage texel buffers where only read: one gather on lavapipe, not a load per lane.
 layout(binding = 2, rgba32f) uniform readonly imageBuffer planes;  // unit normal n, n . p
-layout(binding = 3, rgba32ui) uniform readonly uimageBuffer corners;  // as visibility_pull.h
-// Corner k, its triangle's bits in w exactly: read as uints, since a float texel's load may
-// flush the small integers' denormal bit patterns.
-vec4 corner_at(int k) { return uintBitsToFloat(imageLoad(corners, k)); }
+#include "visibility_corners.h"
 // The sort's: [PIECE_CLASS_WORDS (slot, cluster) + c], bit k: piece first + k; c = 0 small, 3 cast
 layout(std430, binding = 9) readonly buffer PieceClasses { uvec2 piece_classes[]; };
 // The maps, [slot * resolution^2 + y * resolution + x]: depth bits << 32 | triangle; all ones

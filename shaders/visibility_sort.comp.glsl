@@ -35,10 +35,7 @@ layout(constant_id = 0) const uint kWrite = 0;  // 0: count, 1: write the lists
 layout(local_size_x = VISIBILITY_SORT_GROUP_SIZE) in;
 
 #include "shooters.h"
-layout(binding = 3, rgba32ui) uniform readonly uimageBuffer corners;  // as visibility_pull.h: a texel buffer, one gather on lavapipe
-// Corner k, its triangle's bits in w exactly: read as uints, since a float texel's load may
-// flush the small integers' denormal bit patterns.
-vec4 corner_at(int k) { return uintBitsToFloat(imageLoad(corners, k)); }
+#include "visibility_corners.h"
 layout(std430, binding = 4) writeonly buffer DrawnPieces { uint drawn_pieces[]; };
 layout(std430, binding = 5) buffer GroupCounts { uvec2 group_counts[]; };  // [slot * group_count + g]: (whole, cut)
 layout(std430, binding = 6) readonly buffer GroupOffsets { uvec2 group_offsets[]; };  // the scan's, the same index
