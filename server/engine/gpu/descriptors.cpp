@@ -133,6 +133,11 @@ void DescriptorSet::write_buffer(std::uint32_t binding, const Buffer& buffer) co
   Binding& declared = buffer_binding(binding);
   declared.buffer = &buffer;
   if (declared.type == vk::DescriptorType::eStorageTexelBuffer) {
+    // Not every format need be a storage texel buffer on every device (lavapipe has all the
+    // passes use): one a device lacks fails here, named, not in the driver.
+    if (!(context_.physical_device().getFormatProperties(declared.format).bufferFeatures & vk::FormatFeatureFlagBits::eStorageTexelBuffer))
+      throw VulkanError(pass_name_ + ": binding " + std::to_string(binding) + " (" + declared.name + ") is a texel buffer of " +
+                        vk::to_string(declared.format) + ", which " + context_.device_name() + " cannot bind as one");
     const vk::DeviceSize texel = vk::blockSize(declared.format);
     const vk::DeviceSize texels = buffer.size / texel;
     if (texels > context_.max_texel_buffer_elements())
