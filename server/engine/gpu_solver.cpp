@@ -583,6 +583,7 @@ struct GpuSolver::Impl {
       }
     }
     ++solution.gpu_passes.batches;
+    solution.gpu_passes.batch_shooters = batch;
     selection_fresh = true;
     solution.energy.unshot = selection->total_power();
     if (count == 0) return 0.0;

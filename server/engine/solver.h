@@ -62,6 +62,9 @@ struct Solution {
     // receivers: the form factors and visibility tests; conservation: shot_scale.comp; apply: shot_apply.comp.
     double visibility_ms = 0, receivers_ms = 0, conservation_ms = 0, apply_ms = 0, selection_ms = 0;
     std::int64_t batches = 0;
+    // Shooters per batch: gpu.batch, or fewer where a texel buffer would not hold the batch's
+    // factors or maps (gpu_solver.cpp batch_for).
+    std::int64_t batch_shooters = 0;
   } gpu_passes;
   // The visibility maps' sides (gpu_solver.cpp map_side; vulkan backend only): each element
   // shot's map shrinks with its power against the largest element shot so far.

@@ -74,6 +74,7 @@ TEST(CornellBox, BakeCommandWritesItsOutputs) {
   EXPECT_EQ(report["solver"]["backend"], "vulkan");  // the default
   EXPECT_FALSE(report["solver"]["device"].get<std::string>().empty());
   EXPECT_GT(report["gpu_pass_ms"]["batches"].get<int>(), 0);
+  EXPECT_EQ(report["gpu_pass_ms"]["batch_shooters"], 32) << "gpu.batch's default, which the small atlas does not cut";
   EXPECT_EQ(report["settings"]["lightmap.resolution"], 32);
   EXPECT_LE(report["residual"].get<double>(), 0.05);
   EXPECT_FALSE(report["history"].empty());

@@ -524,6 +524,8 @@ TEST_F(GpuSolverTest, BatchesShrinkToWhatATexelBufferHolds) {
   // Never destroyed, like the shared context (gpu_support.h).
   static gpu::Context* small = new gpu::Context(gpu::ContextOptions{.validation = true, .max_texel_buffer_elements = 5 * elements + 3});
   const BakeResult cut = bake(scene, settings("32"), {}, small);
+  EXPECT_EQ(cut.solution.gpu_passes.batch_shooters, 5);
+  EXPECT_EQ(five.solution.gpu_passes.batch_shooters, 5);
   EXPECT_EQ(cut.solution.last.shots, five.solution.last.shots);
   EXPECT_EQ(cut.solution.irradiance, five.solution.irradiance) << "batches of five on both";
   static gpu::Context* tiny = new gpu::Context(gpu::ContextOptions{.validation = true, .max_texel_buffer_elements = 2 * elements - 1});

@@ -421,7 +421,7 @@ export class JobView {
     add('atlas', r.atlas && `${r.atlas.resolution}², ${r.atlas.charts} charts, ${(num(r.atlas.used_fraction) * 100).toFixed(1)}% used, ${num(r.atlas.texels_per_meter).toFixed(1)} texels/m`);
     if (r.energy_w) for (const k of Object.keys(r.energy_w)) add(`energy: ${k}`, r.energy_w[k], w);
     add('error estimate', r.error_estimate?.estimate, (x) => `${(num(x) * 100).toFixed(2)}% (floor ${(num(r.error_estimate.floor) * 100).toFixed(2)}%)`);
-    if (r.gpu_pass_ms) for (const k of Object.keys(r.gpu_pass_ms)) if (k !== 'batches') add(`gpu: ${k}`, r.gpu_pass_ms[k], ms);
+    if (r.gpu_pass_ms) for (const k of Object.keys(r.gpu_pass_ms)) if (k !== 'batches' && k !== 'batch_shooters') add(`gpu: ${k}`, r.gpu_pass_ms[k], ms);
     // The full file, with the long per-iteration history shortened.
     const shown = { ...r };
     if (Array.isArray(shown.history)) shown.history = `[${shown.history.length} entries: see the chart]`;
