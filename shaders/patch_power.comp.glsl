@@ -7,8 +7,8 @@
 
 layout(local_size_x = PATCH_POWER_GROUP_SIZE) in;
 
-// Storage texel buffers: lavapipe loads them by one gather, a storage buffer lane by lane
-// (docs/gpu.md "Bindings and barriers").
+// Storage texel buffers: lavapipe loads them in straight-line code, a storage buffer in a loop
+// over the lanes (docs/gpu.md "Bindings and barriers").
 layout(binding = 0, rgba32f) uniform readonly imageBuffer unshot;
 layout(binding = 1, r32f) uniform readonly imageBuffer area;
 layout(binding = 2, r32ui) uniform readonly uimageBuffer patch_first;  // patch_count + 1 offsets

@@ -20,8 +20,9 @@ layout(local_size_x = RECEIVER_GROUP_SIZE) in;
 #include "shooters.h"
 // The buffers read or written per receiver and shooter are bound as storage texel buffers
 // (imageBuffer), not storage buffers: lavapipe loads a storage buffer at a different index per
-// invocation lane by lane, in a loop with a bounds test per lane, and a texel buffer by one
-// gather, 3 to 10 times cheaper per load (docs/performance.md "Storage texel buffers", 2026-12-25).
+// invocation lane by lane, in a loop with a bounds test per lane, and a texel buffer in
+// straight-line code, 3 to 10 times cheaper per load (docs/performance.md "Storage texel
+// buffers", 2026-12-25).
 layout(binding = 1, rgba32f) uniform readonly imageBuffer position_area;  // xyz, area
 layout(binding = 2, rgba32f) uniform readonly imageBuffer normal_sided;   // xyz, 1 if two-sided
 layout(binding = 3, r32ui) uniform readonly uimageBuffer element_triangle;

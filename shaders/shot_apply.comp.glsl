@@ -14,8 +14,9 @@ layout(local_size_x = SHOT_APPLY_GROUP_SIZE) in;
 
 #include "shooters.h"
 layout(std140, binding = 1) uniform ShotScales { vec4 shot_scale[GPU_MAX_BATCH]; };
-// Per-element data as storage texel buffers, as in receivers.comp.glsl: lavapipe loads them by
-// one gather instead of lane by lane (docs/performance.md "Storage texel buffers").
+// Per-element data as storage texel buffers, as in receivers.comp.glsl: lavapipe loads them in
+// straight-line code instead of a loop over the lanes (docs/performance.md "Storage texel
+// buffers").
 layout(binding = 2, r32f) uniform readonly imageBuffer shot_factor;  // [slot * element_count + j]
 layout(binding = 3, rgba32f) uniform readonly imageBuffer position_area;  // xyz, area
 layout(binding = 4, rgba32f) uniform readonly imageBuffer reflectance;    // rgb

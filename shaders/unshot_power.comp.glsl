@@ -16,8 +16,8 @@
 
 layout(local_size_x = UNSHOT_POWER_GROUP_SIZE) in;
 
-// Storage texel buffers: lavapipe loads them by one gather, a storage buffer lane by lane
-// (docs/gpu.md "Bindings and barriers").
+// Storage texel buffers: lavapipe loads them in straight-line code, a storage buffer in a loop
+// over the lanes (docs/gpu.md "Bindings and barriers").
 layout(binding = 0, rgba32f) uniform readonly imageBuffer unshot;  // rgb per element
 layout(binding = 1, r32f) uniform readonly imageBuffer area;
 layout(std430, binding = 2) writeonly buffer SpanMax { uvec4 span_max[]; };  // (max bits, element, sum bits, 0)

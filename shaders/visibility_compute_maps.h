@@ -4,7 +4,8 @@
 #define RADBAKE_VISIBILITY_COMPUTE_MAPS_H
 
 layout(std430, binding = 1) buffer VisibleMask { uint visible_mask[]; };
-// Storage texel buffers where only read: one gather on lavapipe, not a load per lane.
+// Storage texel buffers where only read: straight-line loads on lavapipe, not a loop over the
+// lanes.
 layout(binding = 2, rgba32f) uniform readonly imageBuffer planes;  // unit normal n, n . p
 #include "visibility_corners.h"
 // The sort's: [PIECE_CLASS_WORDS (slot, cluster) + c], bit k: piece first + k; c = 0 small, 3 cast
