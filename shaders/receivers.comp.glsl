@@ -234,8 +234,7 @@ Receiver load_receiver(uint k) {
   // One load each for the whole batch (the mask holds a bit per slot), not one per shooter.
   r.seen_bits = r.live ? imageLoad(visible_mask, int(r.triangle)).x : 0u;
   r.width = r.live ? imageLoad(triangle_width, int(r.triangle)).x : 0.0;
-  // One load per texel, not one per shooter (a storage-buffer load costs lavapipe a load per
-  // lane and component).
+  // One load per texel, not one per shooter.
   r.own_plane = r.live ? imageLoad(planes, int(r.triangle)) : vec4(0.0);
   return r;
 }

@@ -27,7 +27,8 @@
 layout(local_size_x = SHOT_SCALE_GROUP_SIZE) in;
 
 #include "shooters.h"
-// Read as storage texel buffers, as in receivers.comp.glsl (docs/performance.md "Storage texel buffers").
+// Read as storage texel buffers, as in receivers.comp.glsl (docs/performance.md "Storage texel
+// buffers").
 layout(binding = 1, r32f) uniform readonly imageBuffer group_gathered;  // [slot * group_count + row]
 // The visibility maps, as receivers.comp.glsl reads them: x the triangle, all ones where empty.
 layout(binding = 2, rg32ui) uniform readonly uimageBuffer id_maps;

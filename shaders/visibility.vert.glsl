@@ -2,7 +2,7 @@
 // Visibility, vertex stage of the cut path: hands the world-space corners of the pieces the sort
 // pass marked PIECE_CUT for this shooter to the tessellation stages, which split each by the
 // angle it subtends at the shooter and project the parts (visibility.tesc.glsl,
-// visibility.tese.glsl). The corners are pulled from storage buffers (visibility_pull.h).
+// visibility.tese.glsl). The corners are pulled from storage texel buffers (visibility_pull.h).
 #extension GL_GOOGLE_include_directive : require
 #include "gpu_shared.h"
 

@@ -58,15 +58,16 @@ DescriptorSet::DescriptorSet(const Context& context, std::string pass_name, std:
     }
     for (const spirv::Binding& b : reflected) {
       const vk::DescriptorType type = descriptor_type(b.kind);
+      const vk::Format format = texel_format(b.format);
       const auto [it, fresh] = bindings_.try_emplace(
-          b.binding, Binding{.type = type, .stages = stage.stage, .name = b.name, .format = texel_format(b.format), .reads = b.reads, .writes = b.writes});
+          b.binding, Binding{.type = type, .stages = stage.stage, .name = b.name, .format = format, .reads = b.reads, .writes = b.writes});
       if (fresh) continue;
       const auto what = [](vk::DescriptorType t, vk::Format f) {
         return vk::to_string(t) + (f == vk::Format::eUndefined ? "" : " of " + vk::to_string(f));
       };
-      if (it->second.type != type || it->second.format != texel_format(b.format))
-        throw VulkanError(module_name + ": binding " + std::to_string(b.binding) + " is a " + what(type, texel_format(b.format)) +
-                          " here and a " + what(it->second.type, it->second.format) + " in another stage");
+      if (it->second.type != type || it->second.format != format)
+        throw VulkanError(module_name + ": binding " + std::to_string(b.binding) + " is a " + what(type, format) + " here and a " +
+                          what(it->second.type, it->second.format) + " in another stage");
       it->second.stages |= stage.stage;
       it->second.reads = it->second.reads || b.reads;
       it->second.writes = it->second.writes || b.writes;
