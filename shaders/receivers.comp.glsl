@@ -480,7 +480,7 @@ void main() {
   // shot_apply.comp which.
   uint element_slots = 0u;  // the same for every invocation
   for (uint slot = 0; slot < params.shooter_count; ++slot)
-    if (shooters[slot].info.x == SHOOTER_ELEMENT) element_slots |= 1u << slot;
+    if (shooter_type(slot) == SHOOTER_ELEMENT) element_slots |= 1u << slot;
   const uint all_slots = params.shooter_count >= 32u ? 0xffffffffu : (1u << params.shooter_count) - 1u;
   const uint light_slots = all_slots & ~element_slots;
   // The element shooters some receiver of the subgroup may receive from: the subgroup's lanes
@@ -498,19 +498,19 @@ void main() {
   const vec3 normal_hi = subgroupMax(max(r0.live ? n0_hi : -far, r1.live ? n1_hi : -far));
   uint lane_slots = 0u;
   for (uint slot = gl_SubgroupInvocationID; slot < params.shooter_count; slot += gl_SubgroupSize)
-    if (has_slot(element_slots, slot) && subgroup_may_receive(shooters[slot], lo, hi, normal_lo, normal_hi)) lane_slots |= 1u << slot;
+    if (has_slot(element_slots, slot) && subgroup_may_receive(shooter_at(slot), lo, hi, normal_lo, normal_hi)) lane_slots |= 1u << slot;
   const uint candidate_slots = subgroupOr(lane_slots);
   uint reachable0 = 0u, reachable1 = 0u;
   // A loop per shooter type, as below: one loop branching on the type was 5% slower.
   for (uint todo = candidate_slots; todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
-    const Shooter s = shooters[slot];
+    const Shooter s = shooter_at(slot);
     if (r0.live && could_reach_element(s, slot, r0)) reachable0 |= 1u << slot;
     if (r1.live && could_reach_element(s, slot, r1)) reachable1 |= 1u << slot;
   }
   for (uint todo = light_slots; todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
-    const Shooter s = shooters[slot];
+    const Shooter s = shooter_at(slot);
     if (r0.live && could_reach_light(s, slot, r0)) reachable0 |= 1u << slot;
     if (r1.live && could_reach_light(s, slot, r1)) reachable1 |= 1u << slot;
   }
@@ -527,13 +527,13 @@ void main() {
     if (!has_slot(subgroup_slots, slot)) group_gathered[slot * rows + row] = 0.0;
   for (uint todo = subgroup_slots & element_slots; todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
-    const Shooter s = shooters[slot];
+    const Shooter s = shooter_at(slot);
     const float subgroup_sum = subgroupAdd(keep_element(s, slot, r0, reachable0) + keep_element(s, slot, r1, reachable1));
     if (subgroupElect()) group_gathered[slot * rows + row] = subgroup_sum;
   }
   for (uint todo = subgroup_slots & light_slots; todo != 0u; todo &= todo - 1u) {
     const uint slot = findLSB(todo);
-    const Shooter s = shooters[slot];
+    const Shooter s = shooter_at(slot);
     const float subgroup_sum = subgroupAdd(keep_light(s, slot, r0, reachable0) + keep_light(s, slot, r1, reachable1));
     if (subgroupElect()) group_gathered[slot * rows + row] = subgroup_sum;
   }

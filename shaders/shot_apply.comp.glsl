@@ -42,9 +42,9 @@ vec3 batch_irradiance(uint j, bool live) {
     if (((mine >> slot) & 1u) == 0u) continue;
     const float f = shot_scale[slot].x * imageLoad(shot_factor, int(slot * params.element_count + j)).x;
     if (params.grey != 0u)
-      dh.r += shooters[slot].power.r * f;
+      dh.r += shooter_power(slot).r * f;
     else
-      dh += shooters[slot].power.rgb * f;
+      dh += shooter_power(slot).rgb * f;
   }
   return params.grey != 0u ? vec3(dh.r) : dh;
 }

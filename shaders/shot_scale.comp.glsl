@@ -113,7 +113,7 @@ void add_partial(uint slot, uint g, inout float gathered, inout float lost) {
 void main() {
   const uint slot = gl_WorkGroupID.x;
   const uint lane = gl_LocalInvocationID.x;
-  const Shooter s = shooters[slot];
+  const Shooter s = shooter_at(slot);
   const uint type = s.info.x;
 
   // The receivers' partial sums, with Kahan compensation: a million texels make 62k of them

@@ -31,7 +31,7 @@ layout(push_constant) uniform Push { VisibilityPush params; };
 #include "stereographic.h"
 
 void main() {
-  const Shooter s = shooters[params.slot];
+  const Shooter s = shooter_at(params.slot);
   const float depth = map_depth(s, gl_FragCoord.xy / float(params.map_resolution) * 2.0 - 1.0, imageLoad(planes, int(in_triangle)), gl_FragCoord.z);
   const uvec2 pixel = uvec2(gl_FragCoord.xy);
   const uint index = params.slot * params.resolution * params.resolution + pixel.y * params.resolution + pixel.x;

@@ -32,7 +32,7 @@ void main() {
   out_position[gl_InvocationID] = in_position[gl_InvocationID];
   if (gl_InvocationID != 0) return;
   patch_triangle = in_triangle[0];
-  const Shooter s = shooters[params.slot];
+  const Shooter s = shooter_at(params.slot);
   vec3 local[3];
   for (int k = 0; k < 3; ++k) local[k] = to_shooter_frame(s, in_position[k]);
   const bool directional = s.info.x == SHOOTER_DIRECTIONAL;

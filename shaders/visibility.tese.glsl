@@ -25,6 +25,6 @@ layout(push_constant) uniform Push { VisibilityPush params; };
 
 void main() {
   const vec3 position = gl_TessCoord.x * in_position[0] + gl_TessCoord.y * in_position[1] + gl_TessCoord.z * in_position[2];
-  gl_Position = map_position(shooters[params.slot], position, gl_ClipDistance[0]);
+  gl_Position = map_position(shooter_at(params.slot), position, gl_ClipDistance[0]);
   out_triangle = patch_triangle;
 }

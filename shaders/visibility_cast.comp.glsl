@@ -165,7 +165,7 @@ void main() {
     const uint slot = work.x >> 27, cluster = work.x & 0x7ffffffu;
     const uvec2 cast_bits = piece_classes[PIECE_CLASS_WORDS * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster) + 3u];
     const uvec2 cut = chunk == 0u ? cast_bits : cast_bits & work.zw;
-    const Shooter s = shooters[slot];
+    const Shooter s = shooter_at(slot);
     if (s.info.x == SHOOTER_DIRECTIONAL) return;  // an orthographic map bends nothing: never cut
     const uint side = shooter_map_side(s, params.resolution);
     const float pixels = float(side);

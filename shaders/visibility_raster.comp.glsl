@@ -41,7 +41,7 @@ void main() {
   for (uint slot = 0u; slot < params.shooter_count; ++slot) {
     const uvec2 bits = piece_classes[PIECE_CLASS_WORDS * (slot * params.group_count * VISIBILITY_SORT_GROUP_SIZE + cluster)];
     const bool small = real && ((k < 32u ? bits.x >> k : bits.y >> (k - 32u)) & 1u) != 0u;
-    const Shooter s = shooters[slot];
+    const Shooter s = shooter_at(slot);
     const uint side = shooter_map_side(s, params.resolution);
     const float pixels = float(side);
     vec2 p[3];   // pixels

@@ -104,7 +104,7 @@ shared uvec2 shared_counts[VISIBILITY_SORT_GROUP_SIZE];
 
 void main() {
   const uint cluster = gl_GlobalInvocationID.x, slot = gl_WorkGroupID.y, group = gl_WorkGroupID.x;
-  const Shooter s = shooters[slot];
+  const Shooter s = shooter_at(slot);
   const float side = float(shooter_map_side(s, params.resolution));
   const uint first = cluster * SORT_CLUSTER_PIECES;
   const uint pieces = first < params.piece_count ? min(params.piece_count - first, SORT_CLUSTER_PIECES) : 0u;

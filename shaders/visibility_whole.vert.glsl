@@ -18,6 +18,6 @@ layout(push_constant) uniform Push { VisibilityPush params; };
 
 void main() {
   const vec4 corner = pulled_corner(params.slot, params.piece_count, uint(gl_VertexIndex));
-  gl_Position = map_position(shooters[params.slot], corner.xyz, gl_ClipDistance[0]);
+  gl_Position = map_position(shooter_at(params.slot), corner.xyz, gl_ClipDistance[0]);
   out_triangle = floatBitsToUint(corner.w);
 }

@@ -261,7 +261,7 @@ struct GpuSolver::Impl {
     stop.check();
     buffers.triangle = upload_values(context, std::span<const std::uint32_t>(el.triangle.data(), element_count), memory);
     buffers.area = upload_values(context, std::span<const float>(el.area.data(), element_count), memory);
-    shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter), vk::BufferUsageFlagBits::eUniformBuffer);
+    shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter));
 
     stop.check();
     const auto vertices = tessellate(scene, settings.gpu_max_edge * scene.diagonal(), origin);

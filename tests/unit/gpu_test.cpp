@@ -13,6 +13,7 @@
 #include "pass_sequence.h"
 #include "spirv_reflect.h"
 #include "shaders/receivers.comp.h"
+#include "shaders/shot_apply.comp.h"
 #include "shaders/visibility.frag.h"
 #include "shaders/visibility.vert.h"
 #include "unshot_power.h"
@@ -41,12 +42,12 @@ TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
   ASSERT_EQ(receivers.size(), 14u) << "receivers.comp.glsl declares bindings 0 to 13";
   for (std::uint32_t b = 0; b < receivers.size(); ++b) {
     EXPECT_EQ(receivers[b].binding, b);
-    const ResourceKind expected = b == 0   ? ResourceKind::uniform_buffer  // the shooters
-                                  : b == 9 ? ResourceKind::storage_buffer  // the subgroups' sums
-                                           : ResourceKind::storage_texel_buffer;
+    const ResourceKind expected = b == 9 ? ResourceKind::storage_buffer  // the subgroups' sums
+                                         : ResourceKind::storage_texel_buffer;
     EXPECT_EQ(receivers[b].kind, expected) << "binding " << b;
   }
-  EXPECT_EQ(receivers[0].name, "Shooters");
+  EXPECT_EQ(receivers[0].name, "shooters");
+  EXPECT_EQ(receivers[0].format, spirv::TexelFormat::rgba32ui) << "read as words: info's integers are denormal as floats";
   EXPECT_EQ(receivers[9].name, "GroupGathered");
   EXPECT_TRUE(receivers[9].writes) << "writeonly buffer GroupGathered";
   EXPECT_FALSE(receivers[9].reads);
@@ -63,6 +64,10 @@ TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
   EXPECT_EQ(receivers[1].format, spirv::TexelFormat::rgba32f);
   EXPECT_TRUE(receivers[1].reads) << "readonly imageBuffer position_area";
   EXPECT_FALSE(receivers[1].writes);
+  const auto apply = spirv::reflect(shot_apply_comp_spv, "shot_apply.comp");
+  ASSERT_GT(apply.size(), 1u);
+  EXPECT_EQ(apply[1].kind, ResourceKind::uniform_buffer) << "the scales, a uniform block";
+  EXPECT_EQ(apply[1].name, "ShotScales");
   // The generated constants are the reflected numbers.
   EXPECT_EQ(receivers_comp_binding::shot_factor, 8u);
   EXPECT_EQ(receivers_comp_binding::id_maps, 5u);
@@ -75,7 +80,7 @@ TEST_F(GpuTest, BindingsAreReflectedFromTheShaders) {
   EXPECT_EQ(vertex[0].format, spirv::TexelFormat::rgba32ui) << "the corners, read as uints so the triangle's bits stay exact";
   const auto fragment = spirv::reflect(visibility_frag_spv, "visibility.frag");
   ASSERT_EQ(fragment.size(), 4u) << "the shooters, the visible-triangle mask, the planes and the maps";
-  EXPECT_EQ(fragment[0].kind, ResourceKind::uniform_buffer);
+  EXPECT_EQ(fragment[0].kind, ResourceKind::storage_texel_buffer) << "the shooters (shooters.h)";
   EXPECT_TRUE(fragment[1].reads && fragment[1].writes) << "the mask is read and written (atomicOr)";
   EXPECT_EQ(fragment[3].name, "IdMaps");
   EXPECT_EQ(fragment[3].binding, 10u);
@@ -153,7 +158,7 @@ TEST_F(GpuTest, AnUnwrittenBindingFailsWithThePassAndBindingNamed) {
   const DescriptorSet set(context, "receivers.comp", {{vk::ShaderStageFlagBits::eCompute, receivers_comp_spv}});
   Buffer buffer = context.create_buffer(256, vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eUniformBuffer);
   namespace binding = receivers_comp_binding;
-  for (std::uint32_t b : {binding::Shooters, binding::position_area, binding::normal_sided, binding::element_triangle, binding::visible_mask,
+  for (std::uint32_t b : {binding::shooters, binding::position_area, binding::normal_sided, binding::element_triangle, binding::visible_mask,
                           binding::planes, binding::shot_factor, binding::GroupGathered, binding::receiver_index, binding::receiver_slots})
     set.write_buffer(b, buffer);
   try {
@@ -228,7 +233,7 @@ TEST_F(GpuTest, VisibilitySortListsWhatTheTessellationStagesWouldDraw) {
   for (std::uint32_t t = 0; t < pieces; ++t) planes[4 * t + 2] = 1.0f;  // unused by the sort
 
   constexpr std::uint32_t kShooters = 6;
-  Buffer shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter), vk::BufferUsageFlagBits::eUniformBuffer);
+  Buffer shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter));
   auto shooter = shooters.as<Shooter>();
   std::vector<std::array<std::array<double, 3>, 4>> frames;  // eye, x, y, z
   for (std::uint32_t s = 0; s < kShooters; ++s) {
@@ -410,7 +415,7 @@ TEST_F(GpuTest, CastBlocksLeftOutHoldNoPixelOfTheirPiece) {
   add_triangle({0.15f, -0.3f, -0.05f}, {0.15f, 0.3f, -0.05f}, {0.15f, 0.0f, 0.2f});
 
   constexpr std::uint32_t kShooters = 4;
-  Buffer shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter), vk::BufferUsageFlagBits::eUniformBuffer);
+  Buffer shooters = context.create_buffer(GPU_MAX_BATCH * sizeof(Shooter));
   const std::array<std::array<float, 2>, kShooters> at = {{{0.013f, -0.021f}, {0.21f, 0.05f}, {-0.31f, 0.27f}, {-0.07f, -0.33f}}};
   const float max_edge_angle = static_cast<float>(8.0 * std::numbers::pi / 180);
   for (const std::uint32_t side : {256u, 1024u}) {

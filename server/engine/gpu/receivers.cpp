@@ -42,7 +42,7 @@ ReceiverPass::ReceiverPass(const Context& context, const Buffer& shooters, const
   context.upload(receiver_index_, std::span<const std::uint32_t>(ascending));
   group_gathered_ = context.create_buffer(std::size_t{partial_rows_} * GPU_MAX_BATCH * sizeof(float), storage, memory);
   namespace binding = receivers_comp_binding;
-  set_.write_buffer(binding::Shooters, shooters);
+  set_.write_buffer(binding::shooters, shooters);
   set_.write_buffer(binding::position_area, elements.position_area);
   set_.write_buffer(binding::normal_sided, elements.normal_sided);
   set_.write_buffer(binding::element_triangle, elements.triangle);

@@ -19,7 +19,7 @@ ShotApplyPass::ShotApplyPass(const Context& context, const Buffer& shooters, con
   pipeline_ = make_compute_pipeline(context, pipeline_layout_, shot_apply_comp_spv);
   group_delivered_ = context.create_buffer(std::size_t{partial_count_} * sizeof(float));
   namespace binding = shot_apply_comp_binding;
-  set_.write_buffer(binding::Shooters, shooters);
+  set_.write_buffer(binding::shooters, shooters);
   set_.write_buffer(binding::ShotScales, scales.scales());
   set_.write_buffer(binding::shot_factor, receivers.shot_factor());
   set_.write_buffer(binding::position_area, elements.position_area);

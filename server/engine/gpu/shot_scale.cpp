@@ -22,7 +22,7 @@ ShotScalePass::ShotScalePass(const Context& context, const Buffer& shooters, con
   scales_ = context.create_buffer(std::max<std::uint32_t>(max_shooters, GPU_MAX_BATCH) * sizeof(ShotScale),
                                   vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eUniformBuffer);
   namespace binding = shot_scale_comp_binding;
-  set_.write_buffer(binding::Shooters, shooters);
+  set_.write_buffer(binding::shooters, shooters);
   set_.write_buffer(binding::group_gathered, receivers.group_gathered());
   set_.write_buffer(binding::id_maps, visibility.id_maps());
   set_.write_buffer(binding::ShotScales, scales_);

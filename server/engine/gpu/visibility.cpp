@@ -111,7 +111,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   cast_work_ = context.create_buffer((1 + std::size_t{layers} * std::max<std::uint32_t>(cluster_count_, 1)) * 4 * sizeof(std::uint32_t),
                                      storage | vk::BufferUsageFlagBits::eIndirectBuffer | vk::BufferUsageFlagBits::eTransferDst, memory);
   // The draw's stages share one set: each binding by the stage that declares it.
-  set_.write_buffer(visibility_frag_binding::Shooters, shooters);
+  set_.write_buffer(visibility_frag_binding::shooters, shooters);
   set_.write_buffer(visibility_frag_binding::VisibleMask, visible_mask_);
   set_.write_buffer(visibility_frag_binding::planes, planes_);
   set_.write_buffer(visibility_vert_binding::corners, corners_);
@@ -143,7 +143,7 @@ VisibilityPass::VisibilityPass(const Context& context, std::span<const Visibilit
   context.upload(cluster_bounds_, std::span<const float>(bounds));
   namespace sort = visibility_sort_comp_binding;
   sort_set_.write_buffer(sort::cluster_bounds, cluster_bounds_);
-  sort_set_.write_buffer(sort::Shooters, shooters);
+  sort_set_.write_buffer(sort::shooters, shooters);
   sort_set_.write_buffer(sort::corners, corners_);
   sort_set_.write_buffer(sort::DrawnPieces, drawn_pieces_);
   sort_set_.write_buffer(sort::GroupCounts, group_counts_);
