@@ -249,7 +249,11 @@ void run_points(const std::vector<Study>& studies, const std::vector<Point>& poi
 // how optimistic the estimate was.
 void run_targets(const std::vector<Study>& studies, const fs::path& csv_path) {
   std::ofstream csv(csv_path);
-  csv << "scene,target,patch_size,stop_residual,time_s,iterations,residual,estimate,rms,max,true_over_estimate\n";
+  // The stop target mode set (the chart residual) and the one it reached, with the estimate's
+  // two parts, so that the residual term's gain can be read off the table where the estimate
+  // misses: sqrt(true^2 - floor^2) / chart_residual.
+  csv << "scene,target,patch_size,emitter_patch_size,stop_chart_residual,time_s,iterations,residual,chart_residual,floor,residual_term,"
+         "estimate,rms,max,true_over_estimate\n";
   for (const Study& s : studies)
     for (const char* target : {"0.05", "0.02", "0.01"}) {
       std::vector<std::string> settings;
@@ -262,12 +266,14 @@ void run_targets(const std::vector<Study>& studies, const fs::path& csv_path) {
       const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       const Error err = measure(r.elements, r.solution.irradiance, s.truth);
       const ErrorEstimate e = estimate_error(parsed, static_cast<int>(r.elements.atlas_resolution), r.solution);
-      csv << s.name << "," << target << "," << parsed.solver_patch_size << "," << parsed.solver_stop_residual << "," << seconds << ","
-          << r.solution.last.iteration << "," << r.solution.last.residual << "," << e.estimate << "," << err.rms << "," << err.max << ","
-          << err.rms / e.estimate << "\n";
+      csv << s.name << "," << target << "," << parsed.solver_patch_size << "," << parsed.emitter_patch_size() << ","
+          << parsed.solver_stop_chart_residual << "," << seconds << "," << r.solution.last.iteration << "," << r.solution.last.residual << ","
+          << r.solution.chart_residual << "," << e.floor << "," << e.residual_term << "," << e.estimate << "," << err.rms << "," << err.max
+          << "," << err.rms / e.estimate << "\n";
       csv.flush();
-      std::fprintf(stderr, "%-9s target %-5s p %d stop %.2e  %7.2f s  estimate %.4f  true %.4f\n", s.name.c_str(), target,
-                   parsed.solver_patch_size, parsed.solver_stop_residual, seconds, e.estimate, err.rms);
+      std::fprintf(stderr, "%-9s target %-5s p %d q %d chart stop %.3f reached %.3f  %7.2f s  floor %.4f  estimate %.4f  true %.4f\n",
+                   s.name.c_str(), target, parsed.solver_patch_size, parsed.emitter_patch_size(), parsed.solver_stop_chart_residual,
+                   r.solution.chart_residual, seconds, e.floor, e.estimate, err.rms);
     }
 }
 
