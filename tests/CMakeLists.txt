@@ -36,8 +36,16 @@ if(TARGET radbake_web)
   add_dependencies(radbake_unit_tests radbake_web)
 endif()
 add_dependencies(radbake_unit_tests radbake-server)
+# LeakSanitizer's options for every test binary. intercept_tls_get_addr=0: Debian 12's
+# libasan (GCC 12) records the dynamic TLS blocks of dlopen'ed libraries (lavapipe, the validation
+# layer) from __tls_get_addr, and with glibc 2.36 it can record a garbage range; its leak check at
+# exit then reads it and dies ("Tracer caught signal 11", "DTLS 11 at 0x000100008811-...") after
+# the test itself passed. Seen on Backends/EffectsAgree.AGroundPlaneNeedsNoVisibility/vulkan under
+# ctest, every time, once the shooters became a texel buffer (28053b0). Without the interception
+# dynamic TLS is not scanned for pointers; those libraries' leaks are suppressed anyway.
+set(RADBAKE_LSAN_OPTIONS "suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp:intercept_tls_get_addr=0")
 gtest_discover_tests(radbake_unit_tests DISCOVERY_TIMEOUT 60
-  PROPERTIES ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")
+  PROPERTIES ENVIRONMENT "LSAN_OPTIONS=${RADBAKE_LSAN_OPTIONS}")
 target_compile_options(radbake_unit_tests PRIVATE -Wno-missing-field-initializers)
 
 # The service end to end: real daemon and client processes on loopback (tests/integration).
@@ -53,7 +61,7 @@ target_compile_definitions(radbake_service_tests PRIVATE RADBAKE_SOURCE_DIR="${P
   RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>")
 add_dependencies(radbake_service_tests radbake-server radbake)
 gtest_discover_tests(radbake_service_tests DISCOVERY_TIMEOUT 60
-  PROPERTIES ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp" TIMEOUT 600)
+  PROPERTIES ENVIRONMENT "LSAN_OPTIONS=${RADBAKE_LSAN_OPTIONS}" TIMEOUT 600)
 # The farm (issue 18): three daemons on a nats-server the test starts; skipped without nats-server.
 add_executable(radbake_farm_tests integration/farm_test.cpp)
 target_link_libraries(radbake_farm_tests PRIVATE radbake_daemon_support radbake_test_support radbake_proto GTest::gtest_main)
@@ -61,13 +69,13 @@ target_compile_definitions(radbake_farm_tests PRIVATE RADBAKE_SOURCE_DIR="${PROJ
   RADBAKE_SERVER_BINARY="$<TARGET_FILE:radbake-server>")
 add_dependencies(radbake_farm_tests radbake-server radbake)
 gtest_discover_tests(radbake_farm_tests DISCOVERY_TIMEOUT 60
-  PROPERTIES ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp" TIMEOUT 600)
+  PROPERTIES ENVIRONMENT "LSAN_OPTIONS=${RADBAKE_LSAN_OPTIONS}" TIMEOUT 600)
 
 # The one test that compares two timings runs with nothing beside it.
 add_test(NAME ServiceTimingTest.StalledSubscriberDoesNotSlowTheBake
   COMMAND radbake_service_tests --gtest_filter=ServiceTest.StalledSubscriberDoesNotSlowTheBake)
 set_tests_properties(ServiceTimingTest.StalledSubscriberDoesNotSlowTheBake PROPERTIES RUN_SERIAL TRUE TIMEOUT 600
-  ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp;RADBAKE_TIMING_TEST=1")
+  ENVIRONMENT "LSAN_OPTIONS=${RADBAKE_LSAN_OPTIONS};RADBAKE_TIMING_TEST=1")
 
 # The engine/service seam (server/engine/bake_session.h): the service includes no other engine
 # header and nothing of Vulkan, and JobService::run stays on one screen.
@@ -89,7 +97,7 @@ target_compile_definitions(radbake_stability_tests PRIVATE RADBAKE_SOURCE_DIR="$
 # shares the cores (a 0.5 s furnace took 45 s with two threads on two busy cores). Each receiver
 # is written by one thread and the sums are sequential, so the results do not depend on it.
 gtest_discover_tests(radbake_stability_tests DISCOVERY_TIMEOUT 60
-  PROPERTIES ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp" ENVIRONMENT_MODIFICATION "OMP_NUM_THREADS=set:1")
+  PROPERTIES ENVIRONMENT "LSAN_OPTIONS=${RADBAKE_LSAN_OPTIONS}" ENVIRONMENT_MODIFICATION "OMP_NUM_THREADS=set:1")
 target_compile_options(radbake_stability_tests PRIVATE -Wno-missing-field-initializers)
 
 # The web page in a real browser (web/test/page.test.mjs): Playwright (playwright-core) driving
@@ -100,7 +108,7 @@ if(TARGET radbake_web)
   if(CHROMIUM_EXECUTABLE)
     add_test(NAME BrowserTest.WatchABakeInThePage COMMAND ${NODE_EXECUTABLE} ${PROJECT_SOURCE_DIR}/web/test/page.test.mjs)
     set_tests_properties(BrowserTest.WatchABakeInThePage PROPERTIES TIMEOUT 900
-      ENVIRONMENT "RADBAKE_SERVER_BIN=$<TARGET_FILE:radbake-server>;RADBAKE_WEB_DIR=${RADBAKE_WEB_DIR};RADBAKE_SCENE=${PROJECT_SOURCE_DIR}/scenes/cornell_box.glb;CHROMIUM=${CHROMIUM_EXECUTABLE};RADBAKE_ARTIFACTS=${CMAKE_BINARY_DIR}/test-artifacts/browser;LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")
+      ENVIRONMENT "RADBAKE_SERVER_BIN=$<TARGET_FILE:radbake-server>;RADBAKE_WEB_DIR=${RADBAKE_WEB_DIR};RADBAKE_SCENE=${PROJECT_SOURCE_DIR}/scenes/cornell_box.glb;CHROMIUM=${CHROMIUM_EXECUTABLE};RADBAKE_ARTIFACTS=${CMAKE_BINARY_DIR}/test-artifacts/browser;LSAN_OPTIONS=${RADBAKE_LSAN_OPTIONS}")
   else()
     message(WARNING "radbake: chromium not found: the browser test (BrowserTest.WatchABakeInThePage) is not run; deploy/setup-debian.sh installs it")
   endif()
@@ -126,7 +134,7 @@ if(RADBAKE_DEPLOY_PYTHON)
   add_test(NAME DeployTest.ManifestsAreValid
     COMMAND ${RADBAKE_DEPLOY_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_deploy.py ${deploy_check_args})
   set_tests_properties(DeployTest.ManifestsAreValid PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300
-    ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")
+    ENVIRONMENT "LSAN_OPTIONS=${RADBAKE_LSAN_OPTIONS}")
 else()
   message(WARNING "radbake: python3 not found: the deploy/ manifests' test (DeployTest.ManifestsAreValid) is not run")
 endif()
