@@ -13,6 +13,11 @@ layout(binding = 0, rgba32ui) uniform readonly uimageBuffer shooters;
 
 const int kShooterWords = 8;  // uvec4s per Shooter
 
+// Only the fields a pass needs, where it needs one or two; shooter_at reads them the same way.
+vec4 shooter_power(uint slot) { return uintBitsToFloat(imageLoad(shooters, int(slot) * kShooterWords + 4)); }
+uvec4 shooter_info(uint slot) { return imageLoad(shooters, int(slot) * kShooterWords + 7); }
+uint shooter_type(uint slot) { return shooter_info(slot).x; }
+
 Shooter shooter_at(uint slot) {
   const int at = int(slot) * kShooterWords;
   Shooter s;
@@ -20,15 +25,11 @@ Shooter shooter_at(uint slot) {
   s.axis_z = uintBitsToFloat(imageLoad(shooters, at + 1));
   s.axis_x = uintBitsToFloat(imageLoad(shooters, at + 2));
   s.axis_y = uintBitsToFloat(imageLoad(shooters, at + 3));
-  s.power = uintBitsToFloat(imageLoad(shooters, at + 4));
+  s.power = shooter_power(slot);
   s.spot = uintBitsToFloat(imageLoad(shooters, at + 5));
   s.shape = uintBitsToFloat(imageLoad(shooters, at + 6));
-  s.info = imageLoad(shooters, at + 7);
+  s.info = shooter_info(slot);
   return s;
 }
-
-// Only the fields a pass needs, where it needs one or two.
-vec4 shooter_power(uint slot) { return uintBitsToFloat(imageLoad(shooters, int(slot) * kShooterWords + 4)); }
-uint shooter_type(uint slot) { return imageLoad(shooters, int(slot) * kShooterWords + 7).x; }
 
 #endif
