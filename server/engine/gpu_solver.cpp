@@ -834,7 +834,11 @@ Solution GpuSolver::solve(const ProgressCallback& on_progress) {
     s.shoot_lights();
     run_progressive_refinement(
         s.settings, s.solution, [&] { return s.solution.energy.injected > 0 ? s.solution.energy.unshot / s.solution.energy.injected : 0.0; },
-        [&] { return chart_residual(s.elements, s.unshot_radiosity(), s.radiosity()); },
+        [&] {
+          const std::vector<double> h = s.irradiance();
+          return ChartStopMeasures{.chart_residual = chart_residual(s.elements, s.unshot_radiosity(), s.radiosity_from(h)),
+                                   .tail_share = s.tail.share(s.elements, h, s.solution.energy.unshot)};
+        },
         [&] { return s.shoot_next_batch(); }, on_progress);
     return s.snapshot();
   } catch (const vk::SystemError& e) {

@@ -397,7 +397,10 @@ Solution ReferenceSolver::solve(const ProgressCallback& on_progress) {
   shoot_lights();
   run_progressive_refinement(
       s.settings, s.solution, [&] { return s.residual(); },
-      [&] { return chart_residual(s.elements, s.solution.unshot, s.solution.radiosity); },
+      [&] {
+        return ChartStopMeasures{.chart_residual = chart_residual(s.elements, s.solution.unshot, s.solution.radiosity),
+                                 .tail_share = s.tail.share(s.elements, s.solution.irradiance, s.solution.energy.unshot)};
+      },
       [&] { return shoot_next_block(); }, on_progress);
   s.solution.energy = energy();
   return snapshot();

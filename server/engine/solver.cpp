@@ -92,7 +92,7 @@ double chart_residual(const Elements& elements, const std::vector<double>& unsho
 }
 
 void run_progressive_refinement(const Settings& settings, Solution& solution, const std::function<double()>& residual,
-                                const std::function<double()>& chart_residual_now, const std::function<bool()>& shoot_next,
+                                const std::function<ChartStopMeasures()>& measure_now, const std::function<bool()>& shoot_next,
                                 const ProgressCallback& on_progress) {
   const SolverProgress& last = solution.last;
   const bool by_charts = settings.solver_stop_chart_residual > 0;
@@ -107,10 +107,12 @@ void run_progressive_refinement(const Settings& settings, Solution& solution, co
     const double r = residual();
     if (by_charts) {
       if (evaluated_residual < 0 || r <= 0.9 * evaluated_residual || last.iteration >= evaluated_iteration + 16) {
-        solution.chart_residual = chart_residual_now();
+        const ChartStopMeasures now = measure_now();
+        solution.chart_residual = now.chart_residual, solution.tail_share = now.tail_share;
         evaluated_residual = r, evaluated_iteration = last.iteration;
       }
-      if (solution.chart_residual <= settings.solver_stop_chart_residual) return stop(StopReason::converged, "chart_residual");
+      const bool tail_small = !(settings.solver_stop_tail_share > 0) || solution.tail_share <= settings.solver_stop_tail_share;
+      if (solution.chart_residual <= settings.solver_stop_chart_residual && tail_small) return stop(StopReason::converged, "chart_residual");
     } else if (r <= settings.solver_stop_residual) {
       return stop(StopReason::converged, "residual");
     }
@@ -153,22 +155,45 @@ void TailEstimator::observe(double unshot, const std::function<std::vector<doubl
   if (checkpoints_.size() > 2) checkpoints_.erase(checkpoints_.begin());
 }
 
-void TailEstimator::estimate(Solution& solution, const Elements& elements, double unshot) const {
-  solution.tail.clear();
-  solution.tail_power = 0;
+std::vector<double> TailEstimator::extrapolate(const std::vector<double>& irradiance, double unshot) const {
   // Nothing unshot, nothing to come; and a window in which nothing was shot (both 0, as in a
   // direct-only bake once the lights have shot) would make the gain 0 / 0.
-  if (!(unshot > 0)) return;
+  if (!(unshot > 0)) return {};
   for (auto c = checkpoints_.rbegin(); c != checkpoints_.rend(); ++c) {
-    if (!(c->unshot >= 1.5 * unshot) || c->irradiance.size() != solution.irradiance.size()) continue;
+    if (!(c->unshot >= 1.5 * unshot) || c->irradiance.size() != irradiance.size()) continue;
     const double gain = unshot / (c->unshot - unshot);
-    solution.tail.resize(solution.irradiance.size());
-    for (std::size_t k = 0; k < solution.tail.size(); ++k) {
-      solution.tail[k] = std::max(solution.irradiance[k] - c->irradiance[k], 0.0) * gain;
-      solution.tail_power += solution.tail[k] * elements.area[k / 3];
-    }
-    return;
+    std::vector<double> tail(irradiance.size());
+    for (std::size_t k = 0; k < tail.size(); ++k) tail[k] = std::max(irradiance[k] - c->irradiance[k], 0.0) * gain;
+    return tail;
   }
+  return {};
+}
+
+namespace {
+
+double tail_share_of(const Elements& elements, const std::vector<double>& irradiance, const std::vector<double>& tail) {
+  if (tail.size() != irradiance.size()) return 0;
+  double tail_squares = 0, answer_squares = 0;
+  for (std::size_t i = 0; i < elements.size(); ++i) {
+    const double extra = tail[3 * i] + tail[3 * i + 1] + tail[3 * i + 2];
+    const double answer = extra + irradiance[3 * i] + irradiance[3 * i + 1] + irradiance[3 * i + 2];
+    tail_squares += extra * extra * elements.area[i];
+    answer_squares += answer * answer * elements.area[i];
+  }
+  return answer_squares > 0 ? std::sqrt(tail_squares / answer_squares) : 0;
+}
+
+}  // namespace
+
+void TailEstimator::estimate(Solution& solution, const Elements& elements, double unshot) const {
+  solution.tail = extrapolate(solution.irradiance, unshot);
+  solution.tail_power = 0;
+  for (std::size_t k = 0; k < solution.tail.size(); ++k) solution.tail_power += solution.tail[k] * elements.area[k / 3];
+  solution.tail_share = tail_share_of(elements, solution.irradiance, solution.tail);
+}
+
+double TailEstimator::share(const Elements& elements, const std::vector<double>& irradiance, double unshot) const {
+  return tail_share_of(elements, irradiance, extrapolate(irradiance, unshot));
 }
 
 void apply_extrapolated_tail(Solution& s, const Elements& elements) {

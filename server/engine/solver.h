@@ -52,6 +52,11 @@ struct Solution {
   std::string converged_by;
   // The stop test's last chart residual (chart_residual()); -1 when the stop test did not use it.
   double chart_residual = -1;
+  // The extrapolated tail's RMS over the elements by area against that of the irradiance with
+  // the tail added (the three channels summed): how much of the answer is extrapolated
+  // (TailEstimator::share). Evaluated with the chart residual, and by TailEstimator::estimate
+  // at the end; 0 without a tail.
+  double tail_share = 0;
   // When run_progressive_refinement last evaluated it: at this residual and iteration (-1: not yet).
   double chart_residual_evaluated_residual = -1;
   std::int64_t chart_residual_evaluated_iteration = 0;
@@ -118,7 +123,11 @@ class TailEstimator {
   void observe(double unshot, const std::function<std::vector<double>()>& read_irradiance);
   // Fills solution.tail and tail_power from H now, its unshot power `unshot`, and the newest
   // checkpoint whose unshot power is at least 1.5 times `unshot`; leaves them empty without one.
+  // Also sets solution.tail_share.
   void estimate(Solution& solution, const Elements& elements, double unshot) const;
+  // The tail's share of the answer (Solution::tail_share) for the irradiance H now (3 per
+  // element) and its unshot power, as estimate() would give it.
+  double share(const Elements& elements, const std::vector<double>& irradiance, double unshot) const;
 
   struct Checkpoint {
     double unshot;
@@ -129,6 +138,8 @@ class TailEstimator {
   void restore(std::vector<Checkpoint> checkpoints) { checkpoints_ = std::move(checkpoints); }
 
  private:
+  // The tail for H now (3 per element), or empty without a checkpoint to extrapolate from.
+  std::vector<double> extrapolate(const std::vector<double>& irradiance, double unshot) const;
   std::vector<Checkpoint> checkpoints_;
 };
 
@@ -187,15 +198,22 @@ std::unique_ptr<Solver> make_solver(const Scene& scene, const Elements& elements
 // `radiosity`: 3 per element.
 double chart_residual(const Elements& elements, const std::vector<double>& unshot, const std::vector<double>& radiosity);
 
+// What the chart-residual stop reads from a solver's buffers.
+struct ChartStopMeasures {
+  double chart_residual = 1;
+  double tail_share = 0;  // Solution::tail_share
+};
+
 // The loop every backend runs after shooting its lights: shoot until the bake has converged, a
 // budget (solver.max_iterations, solver.max_seconds) runs out, nothing unshot is left, or
 // `on_progress` returns false. Converged means: with solver.stop_chart_residual > 0, the chart
-// residual (`chart_residual_now`, which reads the GPU's buffers: evaluated when the residual has
-// fallen by a tenth since the last time, or 16 iterations on) has fallen to it; else the residual
-// to solver.stop_residual. Sets solution.stop_reason, converged_by and chart_residual;
-// solution.last is the solver's own progress record.
+// residual (`measure_now`, which reads the GPU's buffers: evaluated when the residual has fallen
+// by a tenth since the last time, or 16 iterations on) has fallen to it and, with
+// solver.stop_tail_share > 0, the tail's share to that; else the residual to solver.stop_residual.
+// Sets solution.stop_reason, converged_by, chart_residual and tail_share; solution.last is the
+// solver's own progress record.
 void run_progressive_refinement(const Settings& settings, Solution& solution, const std::function<double()>& residual,
-                                const std::function<double()>& chart_residual_now, const std::function<bool()>& shoot_next,
+                                const std::function<ChartStopMeasures()>& measure_now, const std::function<bool()>& shoot_next,
                                 const ProgressCallback& on_progress);
 
 // Sub-disks per side for receivers closer than two shooter widths (docs/elements.md).

@@ -249,11 +249,11 @@ void run_points(const std::vector<Study>& studies, const std::vector<Point>& poi
 // how optimistic the estimate was.
 void run_targets(const std::vector<Study>& studies, const fs::path& csv_path) {
   std::ofstream csv(csv_path);
-  // The stop target mode set (the chart residual) and the one it reached, with the estimate's
-  // two parts, so that the residual term's gain can be read off the table where the estimate
-  // misses: sqrt(true^2 - floor^2) / chart_residual.
-  csv << "scene,target,patch_size,emitter_patch_size,stop_chart_residual,time_s,iterations,residual,chart_residual,floor,residual_term,"
-         "estimate,rms,max,true_over_estimate\n";
+  // The stops target mode set (the chart residual, the tail's share) and what they reached, with
+  // the estimate's parts, so that the residual term's gain can be read off the table where the
+  // estimate misses: sqrt(true^2 - floor^2) / chart_residual, or over the tail's share.
+  csv << "scene,target,patch_size,emitter_patch_size,stop_chart_residual,stop_tail_share,time_s,iterations,residual,chart_residual,"
+         "tail_share,floor,residual_term,tail_term,estimate,rms,rms_without_tail,max,true_over_estimate\n";
   for (const Study& s : studies)
     for (const char* target : {"0.05", "0.02", "0.01"}) {
       std::vector<std::string> settings;
@@ -265,15 +265,21 @@ void run_targets(const std::vector<Study>& studies, const fs::path& csv_path) {
       const BakeResult r = bake(s.scene, parsed);
       const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       const Error err = measure(r.elements, r.solution.irradiance, s.truth);
+      // What the tail bought: the same bake's answer with it taken out again.
+      std::vector<double> no_tail = r.solution.irradiance;
+      if (r.settings.solver_extrapolate && r.solution.tail.size() == no_tail.size())
+        for (std::size_t k = 0; k < no_tail.size(); ++k) no_tail[k] -= r.solution.tail[k];
+      const double rms_without_tail = measure(r.elements, no_tail, s.truth).rms;
       const ErrorEstimate e = estimate_error(parsed, static_cast<int>(r.elements.atlas_resolution), r.solution);
       csv << s.name << "," << target << "," << parsed.solver_patch_size << "," << parsed.emitter_patch_size() << ","
-          << parsed.solver_stop_chart_residual << "," << seconds << "," << r.solution.last.iteration << "," << r.solution.last.residual << ","
-          << r.solution.chart_residual << "," << e.floor << "," << e.residual_term << "," << e.estimate << "," << err.rms << "," << err.max
-          << "," << err.rms / e.estimate << "\n";
+          << parsed.solver_stop_chart_residual << "," << parsed.solver_stop_tail_share << "," << seconds << "," << r.solution.last.iteration
+          << "," << r.solution.last.residual << "," << r.solution.chart_residual << "," << r.solution.tail_share << "," << e.floor << ","
+          << e.residual_term << "," << e.tail_term << "," << e.estimate << "," << err.rms << "," << rms_without_tail << "," << err.max << ","
+          << err.rms / e.estimate << "\n";
       csv.flush();
-      std::fprintf(stderr, "%-9s target %-5s p %d q %d chart stop %.3f reached %.3f  %7.2f s  floor %.4f  estimate %.4f  true %.4f\n",
+      std::fprintf(stderr, "%-9s target %-5s p %d q %d chart stop %.3f reached %.3f  %7.2f s  floor %.4f  estimate %.4f  true %.4f  tail share %.3f\n",
                    s.name.c_str(), target, parsed.solver_patch_size, parsed.emitter_patch_size(), parsed.solver_stop_chart_residual,
-                   r.solution.chart_residual, seconds, e.floor, e.estimate, err.rms);
+                   r.solution.chart_residual, seconds, e.floor, e.estimate, err.rms, r.solution.tail_share);
     }
 }
 

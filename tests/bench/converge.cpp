@@ -138,8 +138,8 @@ int main(int argc, char** argv) {
       const double texels = radbake::chart_residual(*elements, now.unshot, now.radiosity);
       const double local = texel_rms(*elements, reference, now.irradiance);
       const double seconds = (p.elapsed_ms - readback_ms) / 1000;
-      std::printf("iteration %6lld  %8.2f s  residual %.2e  chart residual %.2e  rms %.4f  with tail %.4f  texel rms %.4f\n",
-                  static_cast<long long>(p.iteration), seconds, p.residual, texels, raw, with_tail, local);
+      std::printf("iteration %6lld  %8.2f s  residual %.2e  chart residual %.2e  rms %.4f  with tail %.4f  texel rms %.4f  tail share %.3f\n",
+                  static_cast<long long>(p.iteration), seconds, p.residual, texels, raw, with_tail, local, now.tail_share);
       if (csv)
         *csv << label << "," << p.iteration << "," << seconds << "," << p.residual << "," << texels << "," << raw << "," << with_tail << "\n";
       readback_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();

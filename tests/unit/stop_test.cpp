@@ -8,6 +8,7 @@
 #include <cmath>
 
 #include "bake.h"
+#include "error_model.h"
 #include "gltf_builder.h"
 #include "gpu_support.h"
 
@@ -103,6 +104,61 @@ TEST_F(StopTest, ADefaultBakeStopsWithTheRoomWithinItsTarget) {
     mean_of_target += error / defaults.quality_target_error / 3;
   }
   EXPECT_LT(mean_of_target, 1);
+}
+
+// solver.stop_tail_share: the chart residual at its stop does not end the bake while the tail's
+// share is above its own; the two are read together, at the chart residual's evaluations.
+TEST(StopLoop, TheTailShareHoldsTheChartStopBack) {
+  Settings settings = parse_settings({"quality=custom", "solver.stop_chart_residual=0.1", "solver.stop_tail_share=0.05"});
+  Solution solution;
+  int shots = 0;
+  // Each shot halves the residual; the chart residual is at its stop from the start, the tail's
+  // share falls by 0.1 a shot from 0.4.
+  const auto residual = [&] { return std::pow(0.5, shots); };
+  const auto measures = [&] { return ChartStopMeasures{.chart_residual = 0.05, .tail_share = std::max(0.4 - 0.1 * shots, 0.0)}; };
+  const auto shoot = [&] { ++shots, ++solution.last.iteration; return true; };
+  run_progressive_refinement(settings, solution, residual, measures, shoot, {});
+  EXPECT_EQ(shots, 4) << "the share 0.4 falls to at most 0.05 after four shots";
+  EXPECT_EQ(solution.stop_reason, StopReason::converged);
+  EXPECT_EQ(solution.converged_by, "chart_residual");
+  EXPECT_NEAR(solution.tail_share, 0, 1e-12);
+  settings.solver_stop_tail_share = 0;
+  Solution without;
+  shots = 0;
+  run_progressive_refinement(settings, without, residual, measures, [&] { ++shots, ++without.last.iteration; return true; }, {});
+  EXPECT_EQ(shots, 0) << "without the tail's stop the chart residual alone ends it at once";
+}
+
+// Where every texel emits alike (the closed furnace, rho 0.5, H = E / (1 - rho) exactly), the
+// light still unshot at the chart residual's stop lies in texels the sweep has not reached, and
+// the tail's pattern, the last window's, was wrong texel by texel: at 5% the bake ended 6.3%
+// off, at 2% 2.3% off (docs/accuracy.md "Target error"). The tail's share stop keeps each within
+// its target and the estimate on the safe side.
+TEST_F(StopTest, ATargetHoldsWhereEveryTexelEmits) {
+  const double rho = 0.5, exact = kPi / (1 - rho);
+  SceneBuilder b;
+  const int wall = b.add_material({.name = "furnace", .base_color = {rho, rho, rho}, .emissive = {1, 1, 1}});
+  b.add_box_interior({0, 0, 0}, {1, 1, 1}, wall);
+  for (const char* target : {"0.05", "0.02"}) {
+    SCOPED_TRACE(std::string("quality.target_error=") + target);
+    const Settings settings = parse_settings({"lightmap.resolution=64", std::string("quality.target_error=") + target});
+    ASSERT_GT(settings.solver_stop_tail_share, 0);
+    const BakeResult r = bake(b.load(), settings, {}, &validated_context());
+    double squares = 0, area = 0;
+    for (std::size_t i = 0; i < r.elements.size(); ++i) {
+      const double e = r.solution.irradiance[3 * i] / exact - 1;
+      squares += e * e * r.elements.area[i];
+      area += r.elements.area[i];
+    }
+    const double rms = std::sqrt(squares / area);
+    const ErrorEstimate estimate = estimate_error(settings, static_cast<int>(r.elements.atlas_resolution), r.solution);
+    RecordProperty(std::string("rms_percent_at_") + target, std::to_string(100 * rms));
+    RecordProperty(std::string("tail_share_at_") + target, std::to_string(r.solution.tail_share));
+    EXPECT_EQ(r.solution.converged_by, "chart_residual");
+    EXPECT_LE(r.solution.tail_share, settings.solver_stop_tail_share);
+    EXPECT_LT(rms, settings.quality_target_error);
+    EXPECT_LT(rms, estimate.estimate) << "the estimate was optimistic";
+  }
 }
 
 }  // namespace
