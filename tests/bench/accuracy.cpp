@@ -3,6 +3,7 @@
 // time, iterations and the irradiance error against a trusted answer: the closed form where there
 // is one (furnace, parallel plates), else a converged reference-solver bake of the same scene.
 //   radbake_accuracy --out DIR [--scenes cornell,furnace,plates,occluder] [--presets] [--targets]
+//                    [--furnace-reflectance RHO] [--target-set key=value ...]
 // Writes DIR/accuracy.csv (one row per bake), DIR/convergence.csv (error and residual against time
 // through one bake of each scene), with --presets DIR/presets.csv and with --targets
 // DIR/target.csv (quality.target_error's estimate against the true error). tests/bench/run_accuracy.sh
@@ -120,17 +121,17 @@ double corner_view_factor(double a, double b, double h) {
   return (a < 0) != (b < 0) ? -f : f;
 }
 
-std::vector<Study> make_studies(const std::vector<std::string>& names, const std::string& cornell_path) {
+std::vector<Study> make_studies(const std::vector<std::string>& names, const std::string& cornell_path, double furnace_rho) {
   std::vector<Study> studies;
   for (const std::string& name : names) {
     Study s;
     s.name = name;
     if (name == "furnace") {
-      // Every face emits pi W/m^2 and reflects 0.5: H = E / (1 - rho) = 2 pi everywhere.
-      s.scene = furnace_scene(0.5);
+      // Every face emits pi W/m^2 and reflects rho (0.5 unless --furnace-reflectance): H = E / (1 - rho) everywhere.
+      s.scene = furnace_scene(furnace_rho);
       s.base = {"lightmap.resolution=64", "solver.patch_size=4"};
       s.truth.counts = [](const Elements&, std::size_t) { return true; };
-      s.truth.irradiance = [](const Elements&, std::size_t) { return 3 * kPi / (1 - 0.5); };
+      s.truth.irradiance = [furnace_rho](const Elements&, std::size_t) { return 3 * kPi / (1 - furnace_rho); };
       s.fine_truth = s.truth;
     } else if (name == "plates") {
       // A black emitting unit square 1 m above a black unit square: H(x, z) = pi F(x, z).
@@ -247,7 +248,7 @@ void run_points(const std::vector<Study>& studies, const std::vector<Point>& poi
 // quality.target_error: each scene baked with only its atlas given and a target, the model's
 // estimate (report.json error_estimate) against the true error. The ratio true / estimate is
 // how optimistic the estimate was.
-void run_targets(const std::vector<Study>& studies, const fs::path& csv_path) {
+void run_targets(const std::vector<Study>& studies, const std::vector<std::string>& extra, const fs::path& csv_path) {
   std::ofstream csv(csv_path);
   // The stops target mode set (the chart residual, the tail's share) and what they reached, with
   // the estimate's parts, so that the residual term's gain can be read off the table where the
@@ -260,6 +261,7 @@ void run_targets(const std::vector<Study>& studies, const fs::path& csv_path) {
       for (const std::string& kv : s.base)
         if (kv.starts_with("lightmap.")) settings.push_back(kv);
       settings.push_back(std::string("quality.target_error=") + target);
+      settings.insert(settings.end(), extra.begin(), extra.end());
       const Settings parsed = parse_settings(settings);
       const auto t0 = std::chrono::steady_clock::now();
       const BakeResult r = bake(s.scene, parsed);
@@ -322,12 +324,16 @@ int main(int argc, char** argv) {
   CLI::App app{"What accuracy costs in time: sweeps of the accuracy settings against trusted answers"};
   std::string out_dir, scene_list = "cornell,furnace,plates,occluder", cornell = "scenes/cornell_box.glb";
   bool with_presets = false, sweep_points = true, with_targets = false;
+  double furnace_rho = 0.5;
+  std::vector<std::string> target_extra;
   app.add_option("--out", out_dir, "Directory for the CSV files")->required();
   app.add_option("--scenes", scene_list, "Comma-separated: cornell, furnace, plates, occluder")->capture_default_str();
   app.add_option("--cornell", cornell, "The Cornell box GLB")->capture_default_str();
   app.add_flag("--presets", with_presets, "Also measure the quality presets");
   app.add_flag("--targets", with_targets, "Also check quality.target_error's estimate against the true error");
   app.add_flag("!--no-sweep", sweep_points, "Skip the sweep (presets and convergence only)");
+  app.add_option("--furnace-reflectance", furnace_rho, "The furnace's reflectance")->check(CLI::Range(0.0, 0.999))->capture_default_str();
+  app.add_option("--target-set", target_extra, "key=value added to every --targets bake (e.g. solver.stop_tail_share=0)");
   CLI11_PARSE(app, argc, argv);
   try {
     std::vector<std::string> names;
@@ -337,10 +343,10 @@ int main(int argc, char** argv) {
       at = comma + 1;
     }
     std::filesystem::create_directories(out_dir);
-    const auto studies = make_studies(names, cornell);
+    const auto studies = make_studies(names, cornell, furnace_rho);
     if (sweep_points) run_points(studies, sweep(), std::filesystem::path(out_dir) / "accuracy.csv");
     if (with_presets) run_points(studies, presets(), std::filesystem::path(out_dir) / "presets.csv");
-    if (with_targets) run_targets(studies, std::filesystem::path(out_dir) / "target.csv");
+    if (with_targets) run_targets(studies, target_extra, std::filesystem::path(out_dir) / "target.csv");
     run_convergence(studies, std::filesystem::path(out_dir) / "convergence.csv");
   } catch (const std::exception& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
