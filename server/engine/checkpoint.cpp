@@ -95,7 +95,7 @@ std::string encode_checkpoint(const nlohmann::json& identity, const Checkpoint& 
       {"resumes", checkpoint.resumes},
       {"last", progress_json(s.last)},
       {"chart_residual", s.chart_residual},
-      {"tail_share", s.tail_share},
+      {"tail", {s.tail_share, s.tail_next_bounce}},
       {"chart_residual_evaluated", {s.chart_residual_evaluated_residual, s.chart_residual_evaluated_iteration}},
       {"energy", {e.emitted, e.injected, e.absorbed, e.unshot, e.escaped, e.unfollowed}},
       {"conservation", {c.shots, c.closed, c.scaled_down, c.scaled_up, c.highest_ratio, c.lowest_closed_ratio}},
@@ -151,7 +151,8 @@ Checkpoint decode_checkpoint(std::string_view bytes, const nlohmann::json& ident
     if (!arrays.at_end()) throw CheckpointError("checkpoint: data beyond its arrays");
     s.last = progress_from(meta.at("last"));
     s.chart_residual = meta.at("chart_residual");
-    s.tail_share = meta.at("tail_share");
+    s.tail_share = meta.at("tail").at(0);
+    s.tail_next_bounce = meta.at("tail").at(1);
     s.chart_residual_evaluated_residual = meta.at("chart_residual_evaluated").at(0);
     s.chart_residual_evaluated_iteration = meta.at("chart_residual_evaluated").at(1);
     const auto& e = meta.at("energy");

@@ -21,7 +21,7 @@ ErrorFloorInputs floor_inputs(const Settings& settings, int atlas_resolution) {
           .map_min_resolution = settings.gpu_visibility_min_resolution > 0 ? std::min(settings.gpu_visibility_min_resolution, full) : full};
 }
 
-ErrorEstimate estimate_error(const ErrorFloorInputs& in, double measure, double gain, double tail_share) {
+ErrorEstimate estimate_error(const ErrorFloorInputs& in, double measure, double gain, double tail_term) {
   ErrorEstimate e;
   const double res = std::max(in.atlas_resolution, 1);
   // m, the maps' mean side: the geometric mean of the full side and the smallest.
@@ -30,7 +30,7 @@ ErrorEstimate estimate_error(const ErrorFloorInputs& in, double measure, double 
   e.emitters = ErrorModel::kFloorPerEmitterTexel * in.emitter_patch_size / res;
   e.patches = ErrorModel::kFloorPerPatchTexel * in.patch_size / res;
   e.floor = std::sqrt(e.maps * e.maps + e.emitters * e.emitters + e.patches * e.patches);
-  e.tail_term = ErrorModel::kTailShareGain * std::max(tail_share, 0.0);
+  e.tail_term = std::max(tail_term, 0.0);
   e.residual_term = std::max(gain * std::max(measure, 0.0), e.tail_term);
   e.estimate = std::hypot(e.floor, e.residual_term);
   return e;
@@ -40,7 +40,7 @@ ErrorEstimate estimate_error(const Settings& settings, int atlas_resolution, con
   const bool by_charts = settings.solver_stop_chart_residual > 0 && solution.chart_residual >= 0;
   const bool tail = settings.solver_extrapolate && !solution.tail.empty();
   return estimate_error(floor_inputs(settings, atlas_resolution), by_charts ? solution.chart_residual : solution.last.residual,
-                        ErrorModel::gain(by_charts, tail), tail ? solution.tail_share : 0);
+                        ErrorModel::gain(by_charts, tail), tail ? ErrorModel::tail_term(solution.tail_share, solution.tail_next_bounce) : 0);
 }
 
 std::string describe_error_model(const Settings& settings) {
@@ -48,9 +48,9 @@ std::string describe_error_model(const Settings& settings) {
   char text[480];
   if (settings.solver_extrapolate)
     std::snprintf(text, sizeof text,
-                  "sqrt(c_m^2 / m + (c_e q / resolution)^2 + (c p / resolution)^2 + max(k r, f t)^2), c_m = %g, c_e = %g, c = %g, "
-                  "m the maps' mean side, q the emitters' patch size, p the patch size, r the %s, k = %g with the extrapolated tail, "
-                  "t the tail's share of the answer, f = %g (docs/accuracy.md)",
+                  "sqrt(c_m^2 / m + (c_e q / resolution)^2 + (c p / resolution)^2 + max(k r, f min(1, 2 s) t)^2), c_m = %g, c_e = %g, "
+                  "c = %g, m the maps' mean side, q the emitters' patch size, p the patch size, r the %s, k = %g with the extrapolated "
+                  "tail, t the tail's share of the answer, s its next bounce's share of the tail, f = %g (docs/accuracy.md)",
                   ErrorModel::kFloorPerSqrtMapPixel, ErrorModel::kFloorPerEmitterTexel, ErrorModel::kFloorPerPatchTexel,
                   by_charts ? "chart residual" : "residual", ErrorModel::gain(by_charts, true), ErrorModel::kTailShareGain);
   else
@@ -161,10 +161,9 @@ std::string apply_target_error(Settings& settings, const std::vector<std::string
   } else if (settings.solver_stop_chart_residual <= 0) {  // the job turned the chart stop off
     settings.solver_stop_residual = left / ErrorModel::gain(false, settings.solver_extrapolate);
   }
-  // The tail's share where f t meets what the floor leaves, a condition of the chart stop.
-  if (!given("solver.stop_tail_share"))
-    settings.solver_stop_tail_share =
-        settings.solver_stop_chart_residual > 0 && settings.solver_extrapolate ? std::min(left / ErrorModel::kTailShareGain, 1.0) : 0;
+  // The tail's term may take what the floor leaves, as k r may: a condition of the chart stop.
+  if (!given("solver.stop_tail_error"))
+    settings.solver_stop_tail_error = settings.solver_stop_chart_residual > 0 && settings.solver_extrapolate ? std::min(left, 1.0) : 0;
   if (!raised.empty()) return raised;
   if (floor.floor <= target) return "";
   // Which term stands in the way: the patches' fall with the atlas resolution, the maps' with

@@ -1,13 +1,14 @@
 // The accuracy model behind quality.target_error (docs/accuracy.md "Target error"): the relative
 // RMS irradiance error of a bake, estimated from its settings and how far it converged as
-//     error^2 ~= c_m^2 / m + (c_e q / res)^2 + (c p / res)^2 + max(k r, f t)^2,
+//     error^2 ~= c_m^2 / m + (c_e q / res)^2 + (c p / res)^2 + max(k r, f min(1, 2 s) t)^2,
 // res the atlas resolution, p the shooter patch size, q the emitting texels' patch size
 // (solver.emitter_patch_size), m the visibility maps' side (the geometric mean of the full side
 // and the side dim shots may shrink to), r what the stop test measured: the residual, or with
 // solver.stop_chart_residual the chart residual (solver.h), and k that measure's gain, smaller
-// when the extrapolated tail (solver.extrapolate) fills in the light still to come, and t the
-// tail's share of the answer (Solution::tail_share) where the tail is added, f the share of the
-// tail that is wrong texel by texel. The first three terms are the floor that no number of shots
+// when the extrapolated tail (solver.extrapolate) fills in the light still to come; and where the
+// tail is added, t its share of the answer and s the share of it its next bounce carries
+// (Solution::tail_share, tail_next_bounce), f the share of the tail that is wrong texel by texel
+// where s is 1/2 (tail_term). The first three terms are the floor that no number of shots
 // removes. The maps' term falls as 1 / sqrt(m),
 // not 1 / m: their error lies in bands along shadow edges as wide as a pixel, whose share of the
 // texels goes as 1 / m, and an RMS over them as its square root. The constants were fitted with
@@ -16,6 +17,7 @@
 // or with the residual stop were measured at 128 with tests/bench/run_converge.sh.
 #pragma once
 
+#include <algorithm>
 #include <string>
 #include <vector>
 
@@ -45,11 +47,21 @@ struct ErrorModel {
   // at 1. A target's chart-residual stop is therefore never set above this.
   static constexpr double kLargestChartResidualStop = 0.7;
   // f: the tail is exact in the mean in a closed scene but not texel by texel. Where many equal
-  // emitters are still being swept (the furnace, docs/accuracy.md "Target error") its pattern is
-  // the last window's, and k r alone was optimistic by 1.27: the residual part of the true error
-  // there was 0.30 of t at a 5% target and 0.22 at 2%; on the Cornell box 0.24 to 0.44 of t,
-  // where k r was the larger. Rounded up, as k is.
+  // emitters are still being swept (the furnace of rho 0.5, docs/accuracy.md "Target error") its
+  // pattern is the last window's, and k r alone was optimistic by 1.27: the residual part of the
+  // true error there was 0.30 of t at a 5% target and 0.22 at 2%, with s = 1 - rho = 0.5; on the
+  // Cornell box (s 0.57) 0.24 to 0.44 of t, where k r was the larger; on the open plates (s 5)
+  // at most 0.16. Rounded up, as k is.
   static constexpr double kTailShareGain = 0.35;
+  // The wrong part of the tail is its next bounce: each later bounce evens the pattern out (the
+  // furnace of rho 0.9, s 0.1, was within its floor with k r alone). So f shrinks with s below
+  // the 1/2 it was measured at, and is never taken above it, since where light escapes (s > 1)
+  // it was measured smaller.
+  static constexpr double kTailNextBounceMeasured = 0.5;
+  // The tail's term of the estimate, f min(1, s / 0.5) t.
+  static double tail_term(double share, double next_bounce) {
+    return kTailShareGain * std::min(1.0, std::max(next_bounce, 0.0) / kTailNextBounceMeasured) * std::max(share, 0.0);
+  }
   static double gain(bool chart_residual, bool tail) {
     return chart_residual ? (tail ? kChartResidualGainWithTail : kChartResidualGain) : (tail ? kResidualGainWithTail : kResidualGain);
   }
@@ -67,12 +79,12 @@ struct ErrorEstimate {
   double maps = 0, emitters = 0, patches = 0;  // the floor's terms
   double floor = 0;          // the settings' error floor, their root sum of squares
   double residual_term = 0;  // max(k r, f t)
-  double tail_term = 0;      // f t (0 without the tail added)
+  double tail_term = 0;      // ErrorModel::tail_term (0 without the tail added)
   double estimate = 0;       // sqrt(floor^2 + residual_term^2)
 };
 
-// `tail_share`: t where the tail is added to the answer, else 0.
-ErrorEstimate estimate_error(const ErrorFloorInputs& inputs, double measure, double gain, double tail_share = 0);
+// `tail_term`: ErrorModel::tail_term where the tail is added to the answer, else 0.
+ErrorEstimate estimate_error(const ErrorFloorInputs& inputs, double measure, double gain, double tail_term = 0);
 // A finished bake's estimate: its settings' floor, and the measure its stop test used with its gain.
 ErrorEstimate estimate_error(const Settings& settings, int atlas_resolution, const Solution& solution);
 // The model's own description, for report.json.
@@ -83,8 +95,8 @@ std::string describe_error_model(const Settings& settings);
 // 512 at 1.5%, 1024 at 1%), with m = 2; the extrapolated tail; the pair of patch sizes (p, q) of
 // the cheapest bake whose floor stays within 0.95 of the target, by a cost of
 // (1 / p^2 + 0.01 / q^2) (1 + ln(1 / r)) (shots per sweep, emitters taken as 1% of the texels,
-// and sweeps to bring the chart residual to r); and the chart-residual stop r and the tail-share
-// stop t at which the estimate meets the target (a stop residual the job gives keeps the
+// and sweeps to bring the chart residual to r); and the chart-residual stop r and the tail-error
+// stop at which the estimate meets the target (a stop residual the job gives keeps the
 // residual stop).
 // `explicit_keys` holds the keys the job gave itself, which are left alone. Returns a warning
 // when the target is below the floor of one-texel shooters at this atlas resolution, else "". A

@@ -113,7 +113,7 @@ const std::vector<std::pair<std::string, std::vector<std::string>>>& presets() {
 // names a preset, so the keys it gives mean what they say, with the plain defaults for the rest.
 bool is_accuracy_key(std::string_view key) {
   static constexpr std::string_view keys[] = {"quality", "quality.target_error", "solver.patch_size", "solver.emitter_patch_size",
-                                              "solver.stop_residual", "solver.stop_chart_residual", "solver.stop_tail_share", "solver.subdisks",
+                                              "solver.stop_residual", "solver.stop_chart_residual", "solver.stop_tail_error", "solver.subdisks",
                                               "gpu.visibility_resolution", "gpu.visibility_min_resolution"};
   return std::find(std::begin(keys), std::end(keys), key) != std::end(keys);
 }
@@ -149,7 +149,7 @@ const std::vector<Field>& fields() {
             [](const Settings& s) { return nlohmann::json(to_string(s.solver_backend)); }},
       number_field("solver.stop_residual", &Settings::solver_stop_residual, 0.0, 1.0),
       number_field("solver.stop_chart_residual", &Settings::solver_stop_chart_residual, 0.0, 1.0),
-      number_field("solver.stop_tail_share", &Settings::solver_stop_tail_share, 0.0, 1.0),
+      number_field("solver.stop_tail_error", &Settings::solver_stop_tail_error, 0.0, 1.0),
       number_field("solver.max_iterations", &Settings::solver_max_iterations, std::int64_t{0},
                    std::int64_t{1} << 40),
       number_field("solver.max_seconds", &Settings::solver_max_seconds, 0.0, 1e7),
@@ -251,8 +251,8 @@ Settings parse_settings(const std::vector<std::string>& key_values) {
     throw SettingsError("solver.extrapolate", "solver.ambient and solver.extrapolate both estimate the light still unshot; turn one off");
   // Then a target error picks the accuracy settings the job did not give (error_model.h).
   settings.target_error_warning = apply_target_error(settings, explicit_keys);
-  if (settings.solver_stop_tail_share > 0 && !(settings.solver_stop_chart_residual > 0))
-    throw SettingsError("solver.stop_tail_share", "is a condition of the chart-residual stop; give solver.stop_chart_residual as well");
+  if (settings.solver_stop_tail_error > 0 && !(settings.solver_stop_chart_residual > 0))
+    throw SettingsError("solver.stop_tail_error", "is a condition of the chart-residual stop; give solver.stop_chart_residual as well");
   return settings;
 }
 

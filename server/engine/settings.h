@@ -58,9 +58,9 @@ struct Settings {
   Backend solver_backend = Backend::vulkan;
   double solver_stop_residual = 1e-3;    // stop when unshot / injected power falls below
   double solver_stop_chart_residual = 0;  // > 0: stop on every chart's own residual instead (chart_residual, solver.h)
-  // > 0, with the chart-residual stop: stop only once the extrapolated tail is also at most this
-  // share of the answer (Solution::tail_share)
-  double solver_stop_tail_share = 0;
+  // > 0, with the chart-residual stop: stop only once the extrapolated tail's error term
+  // (ErrorModel::tail_term) has also fallen to this
+  double solver_stop_tail_error = 0;
   std::int64_t solver_max_iterations = 1'000'000;
   double solver_max_seconds = 0;         // 0 = no time budget
   double solver_checkpoint_s = 30;       // a daemon's bake saves a checkpoint this often (s); 0 = only at a drain
@@ -109,7 +109,7 @@ struct Settings {
 void apply_setting(Settings& settings, std::string_view key_value);
 // A job's "key=value" list: a preset (quality=; kDefaultQuality when the list names no accuracy
 // key: quality, quality.target_error, solver.patch_size, solver.emitter_patch_size,
-// solver.stop_residual, solver.stop_chart_residual, solver.stop_tail_share, solver.subdisks, gpu.visibility_resolution,
+// solver.stop_residual, solver.stop_chart_residual, solver.stop_tail_error, solver.subdisks, gpu.visibility_resolution,
 // gpu.visibility_min_resolution), then the keys in order, then the target error's picks for the
 // keys the list does not give (apply_target_error).
 Settings parse_settings(const std::vector<std::string>& key_values);

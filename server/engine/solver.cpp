@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "error_model.h"
 #include "gpu_solver.h"
 #include "reference_solver.h"
 
@@ -108,10 +109,11 @@ void run_progressive_refinement(const Settings& settings, Solution& solution, co
     if (by_charts) {
       if (evaluated_residual < 0 || r <= 0.9 * evaluated_residual || last.iteration >= evaluated_iteration + 16) {
         const ChartStopMeasures now = measure_now();
-        solution.chart_residual = now.chart_residual, solution.tail_share = now.tail_share;
+        solution.chart_residual = now.chart_residual, solution.tail_share = now.tail_share, solution.tail_next_bounce = now.tail_next_bounce;
         evaluated_residual = r, evaluated_iteration = last.iteration;
       }
-      const bool tail_small = !(settings.solver_stop_tail_share > 0) || solution.tail_share <= settings.solver_stop_tail_share;
+      const bool tail_small = !(settings.solver_stop_tail_error > 0) ||
+                              ErrorModel::tail_term(solution.tail_share, solution.tail_next_bounce) <= settings.solver_stop_tail_error;
       if (solution.chart_residual <= settings.solver_stop_chart_residual && tail_small) return stop(StopReason::converged, "chart_residual");
     } else if (r <= settings.solver_stop_residual) {
       return stop(StopReason::converged, "residual");
@@ -155,16 +157,23 @@ void TailEstimator::observe(double unshot, const std::function<std::vector<doubl
   if (checkpoints_.size() > 2) checkpoints_.erase(checkpoints_.begin());
 }
 
-std::vector<double> TailEstimator::extrapolate(const std::vector<double>& irradiance, double unshot) const {
+TailEstimator::Extrapolation TailEstimator::extrapolate(const Elements& elements, const std::vector<double>& irradiance, double unshot) const {
   // Nothing unshot, nothing to come; and a window in which nothing was shot (both 0, as in a
   // direct-only bake once the lights have shot) would make the gain 0 / 0.
   if (!(unshot > 0)) return {};
   for (auto c = checkpoints_.rbegin(); c != checkpoints_.rend(); ++c) {
     if (!(c->unshot >= 1.5 * unshot) || c->irradiance.size() != irradiance.size()) continue;
-    const double gain = unshot / (c->unshot - unshot);
-    std::vector<double> tail(irradiance.size());
-    for (std::size_t k = 0; k < tail.size(); ++k) tail[k] = std::max(irradiance[k] - c->irradiance[k], 0.0) * gain;
-    return tail;
+    const double fall = c->unshot - unshot, gain = unshot / fall;
+    Extrapolation out;
+    out.tail.resize(irradiance.size());
+    double delivered = 0;  // W, the three channels summed, as the unshot power is
+    for (std::size_t k = 0; k < out.tail.size(); ++k) {
+      const double window = std::max(irradiance[k] - c->irradiance[k], 0.0);
+      out.tail[k] = window * gain;
+      delivered += window * elements.area[k / 3];
+    }
+    out.next_bounce = delivered > 0 ? fall / delivered : 0;
+    return out;
   }
   return {};
 }
@@ -186,14 +195,17 @@ double tail_share_of(const Elements& elements, const std::vector<double>& irradi
 }  // namespace
 
 void TailEstimator::estimate(Solution& solution, const Elements& elements, double unshot) const {
-  solution.tail = extrapolate(solution.irradiance, unshot);
+  Extrapolation e = extrapolate(elements, solution.irradiance, unshot);
+  solution.tail = std::move(e.tail);
   solution.tail_power = 0;
   for (std::size_t k = 0; k < solution.tail.size(); ++k) solution.tail_power += solution.tail[k] * elements.area[k / 3];
   solution.tail_share = tail_share_of(elements, solution.irradiance, solution.tail);
+  solution.tail_next_bounce = e.next_bounce;
 }
 
-double TailEstimator::share(const Elements& elements, const std::vector<double>& irradiance, double unshot) const {
-  return tail_share_of(elements, irradiance, extrapolate(irradiance, unshot));
+TailEstimator::Measures TailEstimator::measure(const Elements& elements, const std::vector<double>& irradiance, double unshot) const {
+  const Extrapolation e = extrapolate(elements, irradiance, unshot);
+  return {.share = tail_share_of(elements, irradiance, e.tail), .next_bounce = e.next_bounce};
 }
 
 void apply_extrapolated_tail(Solution& s, const Elements& elements) {

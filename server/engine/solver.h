@@ -53,10 +53,11 @@ struct Solution {
   // The stop test's last chart residual (chart_residual()); -1 when the stop test did not use it.
   double chart_residual = -1;
   // The extrapolated tail's RMS over the elements by area against that of the irradiance with
-  // the tail added (the three channels summed): how much of the answer is extrapolated
-  // (TailEstimator::share). Evaluated with the chart residual, and by TailEstimator::estimate
-  // at the end; 0 without a tail.
+  // the tail added (the three channels summed): how much of the answer is extrapolated; and the
+  // share of the tail's power its next bounce carries, s (TailEstimator::measure). Evaluated with
+  // the chart residual, and by TailEstimator::estimate at the end; 0 without a tail.
   double tail_share = 0;
+  double tail_next_bounce = 0;
   // When run_progressive_refinement last evaluated it: at this residual and iteration (-1: not yet).
   double chart_residual_evaluated_residual = -1;
   std::int64_t chart_residual_evaluated_iteration = 0;
@@ -123,11 +124,17 @@ class TailEstimator {
   void observe(double unshot, const std::function<std::vector<double>()>& read_irradiance);
   // Fills solution.tail and tail_power from H now, its unshot power `unshot`, and the newest
   // checkpoint whose unshot power is at least 1.5 times `unshot`; leaves them empty without one.
-  // Also sets solution.tail_share.
+  // Also sets solution.tail_share and tail_next_bounce.
   void estimate(Solution& solution, const Elements& elements, double unshot) const;
-  // The tail's share of the answer (Solution::tail_share) for the irradiance H now (3 per
-  // element) and its unshot power, as estimate() would give it.
-  double share(const Elements& elements, const std::vector<double>& irradiance, double unshot) const;
+  // Solution::tail_share and tail_next_bounce for the irradiance H now (3 per element) and its
+  // unshot power, as estimate() would give them. The next bounce's share is the window's fall of
+  // the unshot power over the power it delivered: shooting P delivers D and leaves rho D unshot
+  // again, so of the tail's U / (1 - rho) its next bounce carries 1 - rho (in the closed furnace
+  // exactly; above 1 where light escapes, and then there is no later bounce).
+  struct Measures {
+    double share = 0, next_bounce = 0;
+  };
+  Measures measure(const Elements& elements, const std::vector<double>& irradiance, double unshot) const;
 
   struct Checkpoint {
     double unshot;
@@ -138,8 +145,13 @@ class TailEstimator {
   void restore(std::vector<Checkpoint> checkpoints) { checkpoints_ = std::move(checkpoints); }
 
  private:
-  // The tail for H now (3 per element), or empty without a checkpoint to extrapolate from.
-  std::vector<double> extrapolate(const std::vector<double>& irradiance, double unshot) const;
+  // The tail for H now (3 per element), empty without a checkpoint to extrapolate from, and its
+  // next bounce's share (Measures).
+  struct Extrapolation {
+    std::vector<double> tail;
+    double next_bounce = 0;
+  };
+  Extrapolation extrapolate(const Elements& elements, const std::vector<double>& irradiance, double unshot) const;
   std::vector<Checkpoint> checkpoints_;
 };
 
@@ -201,7 +213,7 @@ double chart_residual(const Elements& elements, const std::vector<double>& unsho
 // What the chart-residual stop reads from a solver's buffers.
 struct ChartStopMeasures {
   double chart_residual = 1;
-  double tail_share = 0;  // Solution::tail_share
+  double tail_share = 0, tail_next_bounce = 0;  // Solution::tail_share, tail_next_bounce
 };
 
 // The loop every backend runs after shooting its lights: shoot until the bake has converged, a
@@ -209,9 +221,9 @@ struct ChartStopMeasures {
 // `on_progress` returns false. Converged means: with solver.stop_chart_residual > 0, the chart
 // residual (`measure_now`, which reads the GPU's buffers: evaluated when the residual has fallen
 // by a tenth since the last time, or 16 iterations on) has fallen to it and, with
-// solver.stop_tail_share > 0, the tail's share to that; else the residual to solver.stop_residual.
-// Sets solution.stop_reason, converged_by, chart_residual and tail_share; solution.last is the
-// solver's own progress record.
+// solver.stop_tail_error > 0, the tail's error term (ErrorModel::tail_term) to that; else the
+// residual to solver.stop_residual. Sets solution.stop_reason, converged_by, chart_residual,
+// tail_share and tail_next_bounce; solution.last is the solver's own progress record.
 void run_progressive_refinement(const Settings& settings, Solution& solution, const std::function<double()>& residual,
                                 const std::function<ChartStopMeasures()>& measure_now, const std::function<bool()>& shoot_next,
                                 const ProgressCallback& on_progress);

@@ -250,11 +250,11 @@ void run_points(const std::vector<Study>& studies, const std::vector<Point>& poi
 // how optimistic the estimate was.
 void run_targets(const std::vector<Study>& studies, const std::vector<std::string>& extra, const fs::path& csv_path) {
   std::ofstream csv(csv_path);
-  // The stops target mode set (the chart residual, the tail's share) and what they reached, with
-  // the estimate's parts, so that the residual term's gain can be read off the table where the
+  // The stops target mode set (the chart residual, the tail's error) and what they reached, with
+  // the estimate's parts, so that the residual terms' gains can be read off the table where the
   // estimate misses: sqrt(true^2 - floor^2) / chart_residual, or over the tail's share.
-  csv << "scene,target,patch_size,emitter_patch_size,stop_chart_residual,stop_tail_share,time_s,iterations,residual,chart_residual,"
-         "tail_share,floor,residual_term,tail_term,estimate,rms,rms_without_tail,max,true_over_estimate\n";
+  csv << "scene,target,patch_size,emitter_patch_size,stop_chart_residual,stop_tail_error,time_s,iterations,residual,chart_residual,"
+         "tail_share,tail_next_bounce,floor,residual_term,tail_term,estimate,rms,rms_without_tail,max,true_over_estimate\n";
   for (const Study& s : studies)
     for (const char* target : {"0.05", "0.02", "0.01"}) {
       std::vector<std::string> settings;
@@ -274,14 +274,15 @@ void run_targets(const std::vector<Study>& studies, const std::vector<std::strin
       const double rms_without_tail = measure(r.elements, no_tail, s.truth).rms;
       const ErrorEstimate e = estimate_error(parsed, static_cast<int>(r.elements.atlas_resolution), r.solution);
       csv << s.name << "," << target << "," << parsed.solver_patch_size << "," << parsed.emitter_patch_size() << ","
-          << parsed.solver_stop_chart_residual << "," << parsed.solver_stop_tail_share << "," << seconds << "," << r.solution.last.iteration
-          << "," << r.solution.last.residual << "," << r.solution.chart_residual << "," << r.solution.tail_share << "," << e.floor << ","
+          << parsed.solver_stop_chart_residual << "," << parsed.solver_stop_tail_error << "," << seconds << "," << r.solution.last.iteration
+          << "," << r.solution.last.residual << "," << r.solution.chart_residual << "," << r.solution.tail_share << ","
+          << r.solution.tail_next_bounce << "," << e.floor << ","
           << e.residual_term << "," << e.tail_term << "," << e.estimate << "," << err.rms << "," << rms_without_tail << "," << err.max << ","
           << err.rms / e.estimate << "\n";
       csv.flush();
-      std::fprintf(stderr, "%-9s target %-5s p %d q %d chart stop %.3f reached %.3f  %7.2f s  floor %.4f  estimate %.4f  true %.4f  tail share %.3f\n",
+      std::fprintf(stderr, "%-9s target %-5s p %d q %d chart stop %.3f reached %.3f  %7.2f s  floor %.4f  estimate %.4f  true %.4f  tail share %.3f next bounce %.3f\n",
                    s.name.c_str(), target, parsed.solver_patch_size, parsed.emitter_patch_size(), parsed.solver_stop_chart_residual,
-                   r.solution.chart_residual, seconds, e.floor, e.estimate, err.rms, r.solution.tail_share);
+                   r.solution.chart_residual, seconds, e.floor, e.estimate, err.rms, r.solution.tail_share, r.solution.tail_next_bounce);
     }
 }
 
@@ -333,7 +334,7 @@ int main(int argc, char** argv) {
   app.add_flag("--targets", with_targets, "Also check quality.target_error's estimate against the true error");
   app.add_flag("!--no-sweep", sweep_points, "Skip the sweep (presets and convergence only)");
   app.add_option("--furnace-reflectance", furnace_rho, "The furnace's reflectance")->check(CLI::Range(0.0, 0.999))->capture_default_str();
-  app.add_option("--target-set", target_extra, "key=value added to every --targets bake (e.g. solver.stop_tail_share=0)");
+  app.add_option("--target-set", target_extra, "key=value added to every --targets bake (e.g. solver.stop_tail_error=0)");
   CLI11_PARSE(app, argc, argv);
   try {
     std::vector<std::string> names;

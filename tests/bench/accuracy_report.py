@@ -90,12 +90,13 @@ if os.path.exists(targets_path):
     worst = max(float(t["true_over_estimate"]) for t in targets)
     tables.append("\n#### `quality.target_error`: the estimate against the true error\n\n"
                   f"Largest true / estimate: **{worst:.2f}** (above 1: the estimate was optimistic by that factor).\n\n"
-                  "| scene | target | p, q | chart residual: stop, reached | tail's share: stop, reached | time (s) | iterations | residual | floor (%) | estimate (%) | true RMS (%) | without the tail (%) | true / estimate |\n"
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+                  "| scene | target | p, q | chart residual: stop, reached | tail's term: stop, reached | tail's share, next bounce | time (s) | iterations | residual | floor (%) | estimate (%) | true RMS (%) | without the tail (%) | true / estimate |\n"
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for t in targets:
         tables.append(f"| {t['scene']} | {t['target']} | {t['patch_size']}, {t['emitter_patch_size']} | "
                       f"{float(t['stop_chart_residual']):.3f}, {float(t['chart_residual']):.3f} | "
-                      f"{float(t['stop_tail_share']):.3f}, {float(t['tail_share']):.3f} | {float(t['time_s']):.2f} | "
+                      f"{float(t['stop_tail_error']):.4f}, {float(t['tail_term']):.4f} | "
+                      f"{float(t['tail_share']):.3f}, {float(t['tail_next_bounce']):.2f} | {float(t['time_s']):.2f} | "
                       f"{t['iterations']} | {float(t['residual']):.1e} | {100 * float(t['floor']):.2f} | {100 * float(t['estimate']):.2f} | "
                       f"{100 * float(t['rms']):.2f} | {100 * float(t['rms_without_tail']):.2f} | {float(t['true_over_estimate']):.2f} |")
 block = (f"<!-- BEGIN accuracy tables -->\nMachine: {machine}. Measured {datetime.date.today()} by "

@@ -106,18 +106,23 @@ TEST(Settings, TargetErrorPicksPatchesTheTailAndTheChartResidual) {
   EXPECT_NEAR(s.solver_stop_chart_residual, left / ErrorModel::kChartResidualGainWithTail, 1e-12);
   const ErrorEstimate at_stop = estimate_error(floor_inputs(s, 256), s.solver_stop_chart_residual, ErrorModel::kChartResidualGainWithTail);
   EXPECT_NEAR(at_stop.estimate, 0.05, 1e-12) << "the stop is where the estimate meets the target";
-  // The tail's share has a stop of its own where f t meets the same part of the target, and the
-  // estimate takes the larger of the two residual terms.
-  EXPECT_NEAR(s.solver_stop_tail_share, left / ErrorModel::kTailShareGain, 1e-12);
-  const ErrorEstimate at_both = estimate_error(floor_inputs(s, 256), s.solver_stop_chart_residual, ErrorModel::kChartResidualGainWithTail,
-                                               s.solver_stop_tail_share);
+  // The tail's error term has a stop of its own at the same part of the target, and the estimate
+  // takes the larger of the two residual terms.
+  EXPECT_NEAR(s.solver_stop_tail_error, left, 1e-12);
+  const ErrorEstimate at_both =
+      estimate_error(floor_inputs(s, 256), s.solver_stop_chart_residual, ErrorModel::kChartResidualGainWithTail, s.solver_stop_tail_error);
   EXPECT_NEAR(at_both.estimate, 0.05, 1e-12);
-  const ErrorEstimate tail_larger = estimate_error(floor_inputs(s, 256), 0.1, ErrorModel::kChartResidualGainWithTail, 0.2);
-  EXPECT_NEAR(tail_larger.tail_term, ErrorModel::kTailShareGain * 0.2, 1e-15);
-  EXPECT_NEAR(tail_larger.residual_term, ErrorModel::kTailShareGain * 0.2, 1e-15) << "f t = 0.07 is above k r = 0.008";
+  const ErrorEstimate tail_larger = estimate_error(floor_inputs(s, 256), 0.1, ErrorModel::kChartResidualGainWithTail, 0.07);
+  EXPECT_NEAR(tail_larger.tail_term, 0.07, 1e-15);
+  EXPECT_NEAR(tail_larger.residual_term, 0.07, 1e-15) << "the tail's 0.07 is above k r = 0.008";
   EXPECT_NEAR(tail_larger.estimate, std::hypot(floor, 0.07), 1e-12);
   EXPECT_NEAR(estimate_error(floor_inputs(s, 256), 0.5, ErrorModel::kChartResidualGainWithTail, 0.01).residual_term,
               0.5 * ErrorModel::kChartResidualGainWithTail, 1e-15);
+  // f t where the next bounce carries half the tail or more, in proportion to it below.
+  EXPECT_NEAR(ErrorModel::tail_term(0.2, 0.5), ErrorModel::kTailShareGain * 0.2, 1e-15);
+  EXPECT_NEAR(ErrorModel::tail_term(0.2, 5.0), ErrorModel::kTailShareGain * 0.2, 1e-15) << "open scenes: never above f t";
+  EXPECT_NEAR(ErrorModel::tail_term(0.2, 0.1), ErrorModel::kTailShareGain * 0.2 * 0.2, 1e-15) << "rho 0.9: a fifth of it";
+  EXPECT_EQ(ErrorModel::tail_term(0.2, 0.0), 0.0);
   EXPECT_EQ(parse_settings({"quality=custom"}).gpu_visibility_min_resolution, 0) << "outside target mode every map is full";
   EXPECT_EQ(parse_settings({"quality=custom"}).solver_emitter_patch_size, 0) << "outside target mode emitters share the patches";
   EXPECT_EQ(parse_settings({"quality.target_error=0.05", "gpu.visibility_min_resolution=256"}).gpu_visibility_min_resolution, 256);
@@ -144,12 +149,12 @@ TEST(Settings, TargetErrorPicksPatchesTheTailAndTheChartResidual) {
   const Settings residual = parse_settings({"quality.target_error=0.05", "solver.stop_residual=0.01"});
   EXPECT_EQ(residual.solver_stop_chart_residual, 0);
   EXPECT_EQ(residual.solver_stop_residual, 0.01);
-  EXPECT_EQ(residual.solver_stop_tail_share, 0) << "the tail's stop is a condition of the chart residual's";
-  EXPECT_EQ(parse_settings({"quality.target_error=0.05", "solver.stop_tail_share=0.5"}).solver_stop_tail_share, 0.5);
-  EXPECT_EQ(error_key("solver.stop_tail_share=0.1"), "solver.stop_tail_share") << "without the chart-residual stop";
+  EXPECT_EQ(residual.solver_stop_tail_error, 0) << "the tail's stop is a condition of the chart residual's";
+  EXPECT_EQ(parse_settings({"quality.target_error=0.05", "solver.stop_tail_error=0.5"}).solver_stop_tail_error, 0.5);
+  EXPECT_EQ(error_key("solver.stop_tail_error=0.1"), "solver.stop_tail_error") << "without the chart-residual stop";
   const Settings no_tail = parse_settings({"quality.target_error=0.05", "solver.extrapolate=off"});
   EXPECT_FALSE(no_tail.solver_extrapolate);
-  EXPECT_EQ(no_tail.solver_stop_tail_share, 0);
+  EXPECT_EQ(no_tail.solver_stop_tail_error, 0);
   EXPECT_GT(no_tail.solver_stop_chart_residual, 0);
   EXPECT_LT(no_tail.solver_stop_chart_residual, s.solver_stop_chart_residual) << "without the tail the chart residual's gain is larger";
   const Settings ambient = parse_settings({"quality.target_error=0.05", "solver.ambient=on"});

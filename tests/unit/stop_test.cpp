@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <utility>
 
 #include "bake.h"
 #include "error_model.h"
@@ -106,23 +107,36 @@ TEST_F(StopTest, ADefaultBakeStopsWithTheRoomWithinItsTarget) {
   EXPECT_LT(mean_of_target, 1);
 }
 
-// solver.stop_tail_share: the chart residual at its stop does not end the bake while the tail's
-// share is above its own; the two are read together, at the chart residual's evaluations.
-TEST(StopLoop, TheTailShareHoldsTheChartStopBack) {
-  Settings settings = parse_settings({"quality=custom", "solver.stop_chart_residual=0.1", "solver.stop_tail_share=0.05"});
+// solver.stop_tail_error: the chart residual at its stop does not end the bake while the tail's
+// error term is above its own; the two are read together, at the chart residual's evaluations.
+TEST(StopLoop, TheTailsErrorHoldsTheChartStopBack) {
+  Settings settings = parse_settings({"quality=custom", "solver.stop_chart_residual=0.1", "solver.stop_tail_error=0.02"});
   Solution solution;
   int shots = 0;
   // Each shot halves the residual; the chart residual is at its stop from the start, the tail's
-  // share falls by 0.1 a shot from 0.4.
+  // share falls by 0.1 a shot from 0.4, and its next bounce carries half of it: the term is
+  // 0.35 t, at most 0.02 once t <= 0.057, after four shots.
   const auto residual = [&] { return std::pow(0.5, shots); };
-  const auto measures = [&] { return ChartStopMeasures{.chart_residual = 0.05, .tail_share = std::max(0.4 - 0.1 * shots, 0.0)}; };
+  const auto measures = [&] {
+    return ChartStopMeasures{.chart_residual = 0.05, .tail_share = std::max(0.4 - 0.1 * shots, 0.0), .tail_next_bounce = 0.5};
+  };
   const auto shoot = [&] { ++shots, ++solution.last.iteration; return true; };
   run_progressive_refinement(settings, solution, residual, measures, shoot, {});
-  EXPECT_EQ(shots, 4) << "the share 0.4 falls to at most 0.05 after four shots";
+  EXPECT_EQ(shots, 4);
   EXPECT_EQ(solution.stop_reason, StopReason::converged);
   EXPECT_EQ(solution.converged_by, "chart_residual");
   EXPECT_NEAR(solution.tail_share, 0, 1e-12);
-  settings.solver_stop_tail_share = 0;
+  EXPECT_EQ(solution.tail_next_bounce, 0.5);
+  // Where the next bounce carries a tenth of the tail (a closed scene of rho 0.9) the term is a
+  // fifth as large: 0.07 t, at most 0.02 from t = 0.2 on, after two shots.
+  Solution bright;
+  shots = 0;
+  run_progressive_refinement(
+      settings, bright, residual,
+      [&] { return ChartStopMeasures{.chart_residual = 0.05, .tail_share = std::max(0.4 - 0.1 * shots, 0.0), .tail_next_bounce = 0.1}; },
+      [&] { ++shots, ++bright.last.iteration; return true; }, {});
+  EXPECT_EQ(shots, 2);
+  settings.solver_stop_tail_error = 0;
   Solution without;
   shots = 0;
   run_progressive_refinement(settings, without, residual, measures, [&] { ++shots, ++without.last.iteration; return true; }, {});
@@ -132,17 +146,19 @@ TEST(StopLoop, TheTailShareHoldsTheChartStopBack) {
 // Where every texel emits alike (the closed furnace, rho 0.5, H = E / (1 - rho) exactly), the
 // light still unshot at the chart residual's stop lies in texels the sweep has not reached, and
 // the tail's pattern, the last window's, was wrong texel by texel: at 5% the bake ended 6.3%
-// off, at 2% 2.3% off (docs/accuracy.md "Target error"). The tail's share stop keeps each within
-// its target and the estimate on the safe side.
+// off, at 2% 2.3% off (docs/accuracy.md "Target error"). The tail's error stop keeps each within
+// its target and the estimate on the safe side; at rho 0.9 too, where the tail's next bounce
+// carries a tenth of it and its term is a fifth of what it is at 0.5.
 TEST_F(StopTest, ATargetHoldsWhereEveryTexelEmits) {
-  const double rho = 0.5, exact = kPi / (1 - rho);
-  SceneBuilder b;
-  const int wall = b.add_material({.name = "furnace", .base_color = {rho, rho, rho}, .emissive = {1, 1, 1}});
-  b.add_box_interior({0, 0, 0}, {1, 1, 1}, wall);
-  for (const char* target : {"0.05", "0.02"}) {
-    SCOPED_TRACE(std::string("quality.target_error=") + target);
+  const std::pair<double, const char*> cases[] = {{0.5, "0.05"}, {0.5, "0.02"}, {0.9, "0.05"}};
+  for (const auto& [rho, target] : cases) {
+    SCOPED_TRACE("rho " + std::to_string(rho) + ", quality.target_error=" + target);
+    const double exact = kPi / (1 - rho);
+    SceneBuilder b;
+    const int wall = b.add_material({.name = "furnace", .base_color = {rho, rho, rho}, .emissive = {1, 1, 1}});
+    b.add_box_interior({0, 0, 0}, {1, 1, 1}, wall);
     const Settings settings = parse_settings({"lightmap.resolution=64", std::string("quality.target_error=") + target});
-    ASSERT_GT(settings.solver_stop_tail_share, 0);
+    ASSERT_GT(settings.solver_stop_tail_error, 0);
     const BakeResult r = bake(b.load(), settings, {}, &validated_context());
     double squares = 0, area = 0;
     for (std::size_t i = 0; i < r.elements.size(); ++i) {
@@ -152,10 +168,12 @@ TEST_F(StopTest, ATargetHoldsWhereEveryTexelEmits) {
     }
     const double rms = std::sqrt(squares / area);
     const ErrorEstimate estimate = estimate_error(settings, static_cast<int>(r.elements.atlas_resolution), r.solution);
-    RecordProperty(std::string("rms_percent_at_") + target, std::to_string(100 * rms));
-    RecordProperty(std::string("tail_share_at_") + target, std::to_string(r.solution.tail_share));
+    const std::string at = "_rho_" + std::to_string(rho) + "_at_" + target;
+    RecordProperty("rms_percent" + at, std::to_string(100 * rms));
+    RecordProperty("tail_share" + at, std::to_string(r.solution.tail_share));
     EXPECT_EQ(r.solution.converged_by, "chart_residual");
-    EXPECT_LE(r.solution.tail_share, settings.solver_stop_tail_share);
+    EXPECT_NEAR(r.solution.tail_next_bounce, 1 - rho, 1e-2) << "in the closed furnace the next bounce carries 1 - rho of the tail";
+    EXPECT_LE(ErrorModel::tail_term(r.solution.tail_share, r.solution.tail_next_bounce), settings.solver_stop_tail_error);
     EXPECT_LT(rms, settings.quality_target_error);
     EXPECT_LT(rms, estimate.estimate) << "the estimate was optimistic";
   }
