@@ -9,9 +9,9 @@
 // tail is added, t its share of the answer and s the share of it its next bounce carries
 // (Solution::tail_share, tail_next_bounce), f the share of the tail that is wrong texel by texel
 // where s is 1/2 (tail_term). The first three terms are the floor that no number of shots
-// removes. The maps' term falls as 1 / sqrt(m),
-// not 1 / m: their error lies in bands along shadow edges as wide as a pixel, whose share of the
-// texels goes as 1 / m, and an RMS over them as its square root. The constants were fitted with
+// removes. The maps' term falls as 1 / sqrt(m), not 1 / m: their error lies in bands along
+// shadow edges as wide as a pixel, whose share of the texels goes as 1 / m, and an RMS over them
+// as its square root. The constants were fitted with
 // tests/bench/run_target_fit.sh: the Cornell box at 256 x 256 converging at nine pairs (p, q),
 // against the independent Cycles reference (tests/bench/reference/). The gains without the tail
 // or with the residual stop were measured at 128 with tests/bench/run_converge.sh.
@@ -78,7 +78,7 @@ ErrorFloorInputs floor_inputs(const Settings& settings, int atlas_resolution);
 struct ErrorEstimate {
   double maps = 0, emitters = 0, patches = 0;  // the floor's terms
   double floor = 0;          // the settings' error floor, their root sum of squares
-  double residual_term = 0;  // max(k r, f t)
+  double residual_term = 0;  // max(k r, tail_term)
   double tail_term = 0;      // ErrorModel::tail_term (0 without the tail added)
   double estimate = 0;       // sqrt(floor^2 + residual_term^2)
 };
