@@ -163,7 +163,7 @@ std::string apply_target_error(Settings& settings, const std::vector<std::string
   }
   // The tail's term may take what the floor leaves, as k r may: a condition of the chart stop.
   if (!given("solver.stop_tail_error"))
-    settings.solver_stop_tail_error = settings.solver_stop_chart_residual > 0 && settings.solver_extrapolate ? std::min(left, 1.0) : 0;
+    settings.solver_stop_tail_error = settings.solver_stop_chart_residual > 0 && settings.solver_extrapolate ? left : 0;
   if (!raised.empty()) return raised;
   if (floor.floor <= target) return "";
   // Which term stands in the way: the patches' fall with the atlas resolution, the maps' with

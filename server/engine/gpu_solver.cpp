@@ -836,10 +836,7 @@ Solution GpuSolver::solve(const ProgressCallback& on_progress) {
         s.settings, s.solution, [&] { return s.solution.energy.injected > 0 ? s.solution.energy.unshot / s.solution.energy.injected : 0.0; },
         [&] {
           const std::vector<double> h = s.irradiance();
-          const TailEstimator::Measures tail = s.tail.measure(s.elements, h, s.solution.energy.unshot);
-          return ChartStopMeasures{.chart_residual = chart_residual(s.elements, s.unshot_radiosity(), s.radiosity_from(h)),
-                                   .tail_share = tail.share,
-                                   .tail_next_bounce = tail.next_bounce};
+          return chart_stop_measures(s.settings, s.elements, s.tail, h, s.unshot_radiosity(), s.radiosity_from(h), s.solution.energy.unshot);
         },
         [&] { return s.shoot_next_batch(); }, on_progress);
     return s.snapshot();

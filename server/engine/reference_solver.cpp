@@ -398,10 +398,8 @@ Solution ReferenceSolver::solve(const ProgressCallback& on_progress) {
   run_progressive_refinement(
       s.settings, s.solution, [&] { return s.residual(); },
       [&] {
-        const TailEstimator::Measures tail = s.tail.measure(s.elements, s.solution.irradiance, s.solution.energy.unshot);
-        return ChartStopMeasures{.chart_residual = chart_residual(s.elements, s.solution.unshot, s.solution.radiosity),
-                                 .tail_share = tail.share,
-                                 .tail_next_bounce = tail.next_bounce};
+        return chart_stop_measures(s.settings, s.elements, s.tail, s.solution.irradiance, s.solution.unshot, s.solution.radiosity,
+                                   s.solution.energy.unshot);
       },
       [&] { return shoot_next_block(); }, on_progress);
   s.solution.energy = energy();

@@ -208,6 +208,17 @@ TailEstimator::Measures TailEstimator::measure(const Elements& elements, const s
   return {.share = tail_share_of(elements, irradiance, e.tail), .next_bounce = e.next_bounce};
 }
 
+ChartStopMeasures chart_stop_measures(const Settings& settings, const Elements& elements, const TailEstimator& tail,
+                                      const std::vector<double>& irradiance, const std::vector<double>& unshot,
+                                      const std::vector<double>& radiosity, double unshot_power) {
+  ChartStopMeasures out{.chart_residual = chart_residual(elements, unshot, radiosity)};
+  if (settings.solver_stop_tail_error > 0) {
+    const TailEstimator::Measures m = tail.measure(elements, irradiance, unshot_power);
+    out.tail_share = m.share, out.tail_next_bounce = m.next_bounce;
+  }
+  return out;
+}
+
 void apply_extrapolated_tail(Solution& s, const Elements& elements) {
   if (s.tail.size() != s.irradiance.size()) return;
   for (std::size_t i = 0; i < elements.size(); ++i) {

@@ -55,7 +55,8 @@ struct Solution {
   // The extrapolated tail's RMS over the elements by area against that of the irradiance with
   // the tail added (the three channels summed): how much of the answer is extrapolated; and the
   // share of the tail's power its next bounce carries, s (TailEstimator::measure). Evaluated with
-  // the chart residual, and by TailEstimator::estimate at the end; 0 without a tail.
+  // the chart residual where solver.stop_tail_error uses them, and by TailEstimator::estimate at
+  // the end; 0 without a tail.
   double tail_share = 0;
   double tail_next_bounce = 0;
   // When run_progressive_refinement last evaluated it: at this residual and iteration (-1: not yet).
@@ -215,6 +216,11 @@ struct ChartStopMeasures {
   double chart_residual = 1;
   double tail_share = 0, tail_next_bounce = 0;  // Solution::tail_share, tail_next_bounce
 };
+// Both backends' measures from their H, U and B now (3 per element) and total unshot power; the
+// tail's only where solver.stop_tail_error uses them (else 0).
+ChartStopMeasures chart_stop_measures(const Settings& settings, const Elements& elements, const TailEstimator& tail,
+                                      const std::vector<double>& irradiance, const std::vector<double>& unshot,
+                                      const std::vector<double>& radiosity, double unshot_power);
 
 // The loop every backend runs after shooting its lights: shoot until the bake has converged, a
 // budget (solver.max_iterations, solver.max_seconds) runs out, nothing unshot is left, or
